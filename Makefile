@@ -1,0 +1,35 @@
+# Two commands do all the set-up: `make run` and `make test`.
+PY      ?= python3
+VENV    ?= .venv
+VPY     := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed
+ARGS    ?=
+
+.PHONY: install run test bench lint clean
+
+$(STAMP): pyproject.toml
+	test -x $(VPY) || $(PY) -m venv $(VENV)
+	$(VPY) -m pip install -q --upgrade pip
+	# CPU build of torch first, so nothing later can pull a multi-GB CUDA build.
+	$(VPY) -m pip install -q "torch==2.13.0+cpu" || $(VPY) -m pip install -q "torch==2.13.0" --index-url https://download.pytorch.org/whl/cpu
+	$(VPY) -m pip install -q -e ".[dev,bench]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+run: $(STAMP)
+	$(VPY) -m fisher_rl $(ARGS)
+
+test: $(STAMP)
+	$(VPY) -m pytest tests $(ARGS)
+
+bench: $(STAMP)
+	$(VPY) benchmarks/env_throughput.py
+	@for b in benchmarks/dataset_io.py benchmarks/train_throughput.py; do \
+		if [ -f $$b ]; then $(VPY) $$b || exit 1; fi; done
+
+lint: $(STAMP)
+	$(VPY) -m ruff check src tests benchmarks experiments
+
+clean:
+	rm -rf $(VENV) outputs multirun .pytest_cache

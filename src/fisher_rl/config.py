@@ -1,0 +1,167 @@
+"""Structured configs (dataclasses in Hydra's ConfigStore).
+
+Every YAML file under ``conf/`` is validated against one of these schemas, so a mistyped
+key or a wrong type fails at once with OmegaConf's message.  The physics dataclasses
+(:class:`~fisher_rl.sim.dynamics.FossenParams`, :class:`~fisher_rl.sim.controller.ControllerGains`,
+:class:`~fisher_rl.sim.sonar.SonarParams`) are reused as schemas directly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, List, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+from .sim.dynamics import FossenParams
+
+__all__ = [
+    "SegmentConfig", "ObstacleConfig", "TargetConfig", "StartConfig", "ScenarioConfig",
+    "RewardConfig", "EnvConfig", "PathsConfig", "Config", "CONF_DIR", "register_configs",
+]
+
+#: ``conf/`` at the repository root (the package is installed in editable mode).
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+
+
+# --------------------------------------------------------------------------- scenario
+@dataclass
+class SegmentConfig:
+    """One piece of the target path: ``line`` (``length``) or ``arc`` (``radius``, ``angle_deg``)."""
+
+    kind: str = MISSING
+    length: Optional[float] = None
+    radius: Optional[float] = None
+    angle_deg: Optional[float] = None  # signed: > 0 anticlockwise (left), < 0 clockwise
+
+
+@dataclass
+class ObstacleConfig:
+    center: List[float] = MISSING  # [x, y] in metres
+    radius: float = MISSING
+
+
+@dataclass
+class TargetConfig:
+    start: List[float] = MISSING  # [x, y]
+    heading_deg: float = 0.0
+    speed: float = 1.2
+    path: List[SegmentConfig] = MISSING
+
+
+@dataclass
+class StartConfig:
+    """Where the AUVs start, relative to the target's start pose.
+
+    ``offsets`` (a list of [dx, dy] in the target's frame, one per AUV) wins when its length
+    equals n_agents; otherwise AUVs are spread on an arc of ``arc_radius`` behind the target
+    with chord ``spacing`` between neighbours (N = 2 gives the paper's (-20, +-8) m).
+    """
+
+    heading_deg: float = 0.0
+    offsets: Optional[List[List[float]]] = None
+    arc_radius: float = 21.540659  # |(-20, 8)|
+    spacing: float = 16.0
+
+
+@dataclass
+class ScenarioConfig:
+    name: str = MISSING
+    description: str = ""
+    obstacles: List[ObstacleConfig] = field(default_factory=list)
+    target: TargetConfig = MISSING
+    start: StartConfig = field(default_factory=StartConfig)
+    max_steps: Optional[int] = None  # default: the target path's duration at nominal speed
+
+
+# --------------------------------------------------------------------------- environment
+@dataclass
+class RewardConfig:
+    """Eq. 12-15 and Table 1.  ``setting`` picks (w1, w2); ``team_aggregate`` defines r_tc.
+
+    The paper writes r_tc = max_i r_ti but describes (and its results fit) the team term as
+    satisfied when at least one AUV is close, i.e. min_i r_ti: ``min`` is the default.
+    """
+
+    setting: str = "mixed"  # cooperative (1, 0) | mixed (0.5, 0.5) | split (0, 1)
+    team_aggregate: str = "min"  # min | max
+    a: float = -0.125
+    w3: float = -0.2
+    w4: float = -0.1
+    r_b: float = 3.0
+    d_min_target: float = 12.0
+    d_safe: float = 8.0
+    d_min_swarm: float = 16.0
+
+
+@dataclass
+class EnvConfig:
+    """Everything about the simulated task that is not scenario geometry."""
+
+    dt: float = 0.08  # 12.5 Hz control
+    substeps: int = 2  # physics sub-steps per control step
+    v_max: float = 2.4
+    omega_max: float = 1.0
+    n_obstacles_observed: int = 2  # N_o
+    collision_distance: float = 1.0  # AUV-AUV distance (m) that counts as a collision
+    lost_target_timeout: float = 10.0  # s without any AUV detecting the target -> terminated
+    mask_undetected_target: bool = True  # zero the target entries beyond detection range
+    sensor_noise: float = 0.0  # std (m, m/s) of Gaussian noise added to relative states
+    start_jitter: float = 0.0  # uniform +- (m) on each AUV start coordinate
+    heading_jitter_deg: float = 0.0  # uniform +- on each AUV start heading
+    speed_jitter: float = 0.0  # relative uniform +- on the target speed, per episode
+    k_u: float = 2.0  # surge gain (1/s) of the velocity controller
+    k_r: float = 4.0  # yaw-rate gain (1/s)
+    max_surge_force: Optional[float] = None
+    max_yaw_moment: Optional[float] = None
+    source_level: float = 100.0
+    target_strength: float = 3.0
+    directivity_index: float = 3.0
+    detection_threshold: float = 20.0
+    noise_level: float = 30.0
+    frequency_khz: float = 10.0
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+
+# --------------------------------------------------------------------------- top level
+@dataclass
+class PathsConfig:
+    data: str = "./data"  # shared expert/dataset files (relative to the launch directory)
+
+
+@dataclass
+class Config:
+    """The root of every run: ``python -m fisher_rl stage=<name> scenario=<id> ...``."""
+
+    stage: Any = MISSING
+    scenario: ScenarioConfig = MISSING
+    dynamics: FossenParams = MISSING
+    env: EnvConfig = field(default_factory=EnvConfig)
+    paths: PathsConfig = field(default_factory=PathsConfig)
+    n_agents: int = 2
+    num_envs: int = 1
+    reward: str = "mixed"
+    seed: int = 0
+    device: str = "cpu"
+    n_experts: int = 10
+
+
+@dataclass
+class RolloutStageConfig:
+    """``stage=rollout``: run the hand-written pursuit policy and report the indicators."""
+
+    name: str = "rollout"
+    policy: str = "pursuit"
+    episodes: int = 1
+    plot: bool = True
+    slot_distance: float = 12.0  # the pursuit policy's tracking radius (m)
+    gain: float = 0.8  # the pursuit policy's position gain (1/s)
+
+
+def register_configs() -> None:
+    """Put the schemas in Hydra's ConfigStore (idempotent)."""
+    cs = ConfigStore.instance()
+    cs.store(name="base_config", node=Config)
+    cs.store(group="stage", name="rollout_schema", node=RolloutStageConfig)

@@ -1,0 +1,101 @@
+"""The per-AUV observation of eq. 10, in each AUV's own heading frame.
+
+Layout of the last dimension (size ``4 + 4 (N - 1) + 2 N_o``):
+
+* ``[0:2]`` target position relative to the AUV, ``[2:4]`` target velocity relative to the
+  AUV's world velocity; zeros when the target is beyond the detection radius (optional);
+* for each other AUV j (index order, i skipped): relative position (2) then relative
+  velocity (2); zeros when j is beyond the communication range;
+* for the ``N_o`` nearest detected obstacles: ``EM cos(theta), EM sin(theta)``, the active
+  echo margin (dB) of the obstacle's nearest point times the unit bearing; zeros when fewer
+  than ``N_o`` obstacles are detected (EM < 0).
+
+Rotating every relative vector by the AUV's heading makes the observation invariant to
+translating and rotating the whole world.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ..sim.sonar import SonarParams, active_echo_margin
+from .geometry import Geometry
+
+__all__ = ["observation_size", "build_observation"]
+
+
+def observation_size(n_agents: int, n_obstacles_observed: int) -> int:
+    return 4 + 4 * (n_agents - 1) + 2 * n_obstacles_observed
+
+
+def build_observation(
+    geo: Geometry,
+    heading: torch.Tensor,
+    auv_vel: torch.Tensor,
+    target_vel: torch.Tensor,
+    others: torch.Tensor,
+    *,
+    sonar: SonarParams,
+    detection_radius: float,
+    comm_range: float,
+    n_obstacles_observed: int,
+    mask_undetected_target: bool = True,
+    noise: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """``[B, N, obs]`` from the shared geometry.
+
+    ``heading`` ``[B, N]``, ``auv_vel`` ``[B, N, 2]`` (world), ``target_vel`` ``[B, 2]``,
+    ``others`` the ``[N, N-1]`` index of :func:`~fisher_rl.envs.geometry.others_index`;
+    ``noise`` (optional) ``[B, N, 2 + 2 (N-1), 2]`` is added to the relative states.
+    """
+    b, n = heading.shape
+    c, s = torch.cos(heading).unsqueeze(-1), torch.sin(heading).unsqueeze(-1)
+    rows = torch.arange(n, device=heading.device).unsqueeze(-1)
+    rel_vel_auv = auv_vel.unsqueeze(-3) - auv_vel.unsqueeze(-2)  # [B, N, N, 2]
+    vecs = torch.cat(
+        (
+            geo.rel_target.unsqueeze(-2),
+            (target_vel.unsqueeze(-2) - auv_vel).unsqueeze(-2),
+            geo.rel_auv[:, rows, others],
+            rel_vel_auv[:, rows, others],
+            geo.rel_obstacle,
+        ),
+        dim=-2,
+    )  # [B, N, 2 + 2(N-1) + M, 2] world frame
+    x, y = vecs[..., 0], vecs[..., 1]
+    body = torch.stack((c * x + s * y, c * y - s * x), dim=-1)  # rotate by -heading
+    n_rel = 2 + 2 * (n - 1)
+    rel = body[..., :n_rel, :]
+    if noise is not None:
+        rel = rel + noise
+    if mask_undetected_target:
+        seen_t = (geo.d_target <= detection_radius).unsqueeze(-1).unsqueeze(-1)
+        rel[..., :2, :] = rel[..., :2, :] * seen_t
+    d_oth = geo.d_auv[:, rows, others]  # [B, N, N-1]
+    in_range = (d_oth <= comm_range).unsqueeze(-1)
+    rel_pos = rel[..., 2 : 2 + (n - 1), :] * in_range
+    rel_vel = rel[..., 2 + (n - 1) :, :] * in_range
+    target_part = rel[..., :2, :].reshape(b, n, 4)
+    others_part = torch.stack((rel_pos, rel_vel), dim=-2).reshape(b, n, 4 * (n - 1))
+    obs_part = _obstacle_features(geo, body[..., n_rel:, :], sonar, detection_radius, n_obstacles_observed)
+    return torch.cat((target_part, others_part, obs_part), dim=-1)
+
+
+def _obstacle_features(geo, body_rel, sonar, detection_radius, k):
+    """``[B, N, 2 k]``: EM-scaled bearings of the k nearest detected obstacles."""
+    b, n, m = geo.d_obstacle.shape
+    if m == 0 or k == 0:
+        return geo.d_target.new_zeros(b, n, 2 * k)
+    kk = min(k, m)
+    edge = geo.d_obstacle
+    detected = edge <= detection_radius
+    key = torch.where(detected, edge, torch.full_like(edge, float("inf")))
+    dist, idx = torch.topk(key, kk, dim=-1, largest=False)  # [B, N, kk]
+    em = active_echo_margin(dist.clamp_min(1.0), sonar).clamp_min(0.0)
+    em = torch.where(torch.isfinite(dist), em, torch.zeros_like(em))
+    bearing = torch.gather(body_rel, -2, idx.unsqueeze(-1).expand(b, n, kk, 2))
+    unit = bearing / torch.linalg.vector_norm(bearing, dim=-1, keepdim=True).clamp_min(1e-6)
+    feats = (em.unsqueeze(-1) * unit).reshape(b, n, 2 * kk)
+    if kk < k:
+        feats = torch.cat((feats, feats.new_zeros(b, n, 2 * (k - kk))), dim=-1)
+    return feats

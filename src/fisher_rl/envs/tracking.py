@@ -1,0 +1,343 @@
+"""The batched multi-AUV target-tracking environment (TorchRL ``EnvBase``).
+
+``batch_size = [num_envs]``; per-AUV entries live in the ``"agents"`` group with shape
+``[num_envs, n_agents]``.  Keys (all float32 unless said):
+
+==============================  =====================  ==========================================
+key                             shape                  meaning
+==============================  =====================  ==========================================
+``("agents", "observation")``   ``[B, N, obs]``        eq. 10, see :mod:`~fisher_rl.envs.observation`
+``("agents", "action")``        ``[B, N, 2]``          ``[v, omega]`` command, clipped to bounds
+``("agents", "reward")``        ``[B, N, 1]``          eq. 15 (the chosen reward setting)
+``("agents", "position")``      ``[B, N, 2]``          world position (m)
+``("agents", "heading")``       ``[B, N, 1]``          world yaw psi (rad, [-pi, pi))
+``("agents", "velocity")``      ``[B, N, 3]``          body velocity ``[u, v, r]``
+``("target", "position")``      ``[B, 2]``             world position of the target
+``("target", "velocity")``      ``[B, 2]``             world velocity of the target
+``"time"``                      ``[B, 1]``             seconds since the episode started
+``"done"``/``"terminated"``/    ``[B, 1]`` bool        truncated at the end of the target path;
+``"truncated"``                                        terminated on collision or a lost target
+==============================  =====================  ==========================================
+
+All state lives in tensors on ``device``; partial resets use the ``"_reset"`` mask and
+``torch.where`` (no Python loop over envs).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from ..config import EnvConfig, RewardConfig
+from ..sim.controller import ControllerGains
+from ..sim.dynamics import FossenParams
+from ..sim.scenario import Scenario
+from ..sim.sonar import SonarParams, communication_range, detection_radius
+from ..sim.vehicle import advance_vehicles
+from .geometry import others_index, world_geometry
+from .observation import build_observation, observation_size
+from .rewards import reward_weights, tracking_reward
+from .scenarios import build_scenario
+
+__all__ = ["TrackingEnv", "make_env"]
+
+
+class TrackingEnv(EnvBase):
+    """N AUVs track a moving target through a scenario's obstacles (see module docstring)."""
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        n_agents: int = 2,
+        num_envs: int = 1,
+        cfg: EnvConfig | None = None,
+        dynamics: FossenParams | None = None,
+        seed: int | None = 0,
+        device="cpu",
+    ):
+        if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 2:
+            raise ValueError(f"n_agents must be an integer >= 2, got {n_agents!r}")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        cfg = cfg or EnvConfig()
+        _validate_env_cfg(cfg)
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.cfg = cfg
+        self.n_agents = n_agents
+        self.num_envs = num_envs
+        self.scenario = scenario.to(self.device)
+        self.params = dynamics or FossenParams()
+        self.gains = ControllerGains(cfg.k_u, cfg.k_r, cfg.max_surge_force, cfg.max_yaw_moment)
+        self.sonar = SonarParams(
+            cfg.source_level, cfg.target_strength, cfg.directivity_index,
+            cfg.detection_threshold, cfg.noise_level, cfg.frequency_khz,
+        )
+        self.reward_cfg: RewardConfig = cfg.reward
+        reward_weights(cfg.reward.setting)  # validate early
+        self.detection_radius = detection_radius(**self.sonar.__dict__)
+        self.comm_range = communication_range(**self.sonar.__dict__)
+        self.dt = float(cfg.dt)
+        jitter = max(cfg.speed_jitter, 0.0)
+        self.max_steps = int(math.ceil(scenario.max_steps / max(1e-6, 1.0 - jitter)))
+        self.obs_dim = observation_size(n_agents, cfg.n_obstacles_observed)
+        self._others = others_index(n_agents, self.device)
+        self._act_low = torch.tensor([0.0, -cfg.omega_max], device=self.device)
+        self._act_high = torch.tensor([cfg.v_max, cfg.omega_max], device=self.device)
+        self._make_specs()
+        self._alloc_state()
+        self.set_seed(seed)
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        b, n, dev = self.num_envs, self.n_agents, self.device
+        agents_obs = Composite(
+            observation=Unbounded(shape=(b, n, self.obs_dim), device=dev),
+            position=Unbounded(shape=(b, n, 2), device=dev),
+            heading=Unbounded(shape=(b, n, 1), device=dev),
+            velocity=Unbounded(shape=(b, n, 3), device=dev),
+            shape=(b, n), device=dev,
+        )
+        target = Composite(
+            position=Unbounded(shape=(b, 2), device=dev),
+            velocity=Unbounded(shape=(b, 2), device=dev),
+            shape=(b,), device=dev,
+        )
+        self.observation_spec = Composite(
+            agents=agents_obs, target=target, time=Unbounded(shape=(b, 1), device=dev),
+            shape=(b,), device=dev,
+        )
+        low = self._act_low.expand(b, n, 2)
+        high = self._act_high.expand(b, n, 2)
+        self.action_spec = Composite(
+            agents=Composite(action=Bounded(low=low, high=high, shape=(b, n, 2), device=dev),
+                             shape=(b, n), device=dev),
+            shape=(b,), device=dev,
+        )
+        self.reward_spec = Composite(
+            agents=Composite(reward=Unbounded(shape=(b, n, 1), device=dev), shape=(b, n), device=dev),
+            shape=(b,), device=dev,
+        )
+        done = Composite(
+            done=Unbounded(shape=(b, 1), dtype=torch.bool, device=dev),
+            terminated=Unbounded(shape=(b, 1), dtype=torch.bool, device=dev),
+            truncated=Unbounded(shape=(b, 1), dtype=torch.bool, device=dev),
+            shape=(b,), device=dev,
+        )
+        self.done_spec = done
+
+    def _alloc_state(self) -> None:
+        b, n, dev = self.num_envs, self.n_agents, self.device
+        self._eta = torch.zeros(b, n, 3, device=dev)
+        self._nu = torch.zeros(b, n, 3, device=dev)
+        self._s = torch.zeros(b, device=dev)  # target arclength along its path
+        self._speed = torch.full((b,), self.scenario.target_speed, device=dev)
+        self._lost = torch.zeros(b, device=dev)  # seconds without any AUV detecting the target
+        self._steps = torch.zeros(b, dtype=torch.long, device=dev)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.rng = torch.Generator(device=self.device)
+        if seed is None:
+            self.rng.seed()
+        else:
+            self.rng.manual_seed(int(seed))
+
+    # ------------------------------------------------------------------ dynamics
+    def _uniform(self, shape, scale: float) -> torch.Tensor:
+        if scale == 0:
+            return torch.zeros(shape, device=self.device)
+        u = torch.rand(shape, generator=self.rng, device=self.device)
+        return (2.0 * u - 1.0) * scale
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        b, n = self.num_envs, self.n_agents
+        scen, cfg = self.scenario, self.cfg
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        start = scen.auv_starts().to(self.device).expand(b, n, 2)
+        pos = start + self._uniform((b, n, 2), cfg.start_jitter)
+        psi = scen.auv_heading + self._uniform((b, n), math.radians(cfg.heading_jitter_deg))
+        eta = torch.cat((pos, psi.unsqueeze(-1)), dim=-1)
+        speed = scen.target_speed * (1.0 + self._uniform((b,), cfg.speed_jitter))
+        if mask is None:
+            self._eta, self._speed = eta, speed
+            self._nu = torch.zeros_like(self._nu)
+            self._s.zero_(), self._lost.zero_(), self._steps.zero_()
+        else:
+            m = mask.reshape(b)
+            m3 = m.view(b, 1, 1)
+            self._eta = torch.where(m3, eta, self._eta)
+            self._nu = torch.where(m3, torch.zeros_like(self._nu), self._nu)
+            self._speed = torch.where(m, speed, self._speed)
+            zero = torch.zeros_like(self._s)
+            self._s = torch.where(m, zero, self._s)
+            self._lost = torch.where(m, zero, self._lost)
+            self._steps = torch.where(m, torch.zeros_like(self._steps), self._steps)
+        obs, *_ = self._observe()
+        out = self._pack(obs)
+        zeros = torch.zeros(b, 1, dtype=torch.bool, device=self.device)
+        out.set("done", zeros)
+        out.set("terminated", zeros.clone())
+        out.set("truncated", zeros.clone())
+        return out
+
+    def _observe(self):
+        """Observation and geometry of the current state."""
+        pos, psi = self._eta[..., :2], self._eta[..., 2]
+        tgt, tgt_h = self.scenario.path.pose_at(self._s)
+        tgt_vel = self._speed.unsqueeze(-1) * torch.stack((torch.cos(tgt_h), torch.sin(tgt_h)), -1)
+        c, s = torch.cos(psi), torch.sin(psi)
+        u, v = self._nu[..., 0], self._nu[..., 1]
+        auv_vel = torch.stack((c * u - s * v, s * u + c * v), dim=-1)
+        geo = world_geometry(pos, tgt, self.scenario.obstacles)
+        noise = None
+        if self.cfg.sensor_noise > 0:
+            noise = torch.randn(
+                (self.num_envs, self.n_agents, 2 * self.n_agents, 2),
+                generator=self.rng, device=self.device,
+            ) * self.cfg.sensor_noise
+        obs = build_observation(
+            geo, psi, auv_vel, tgt_vel, self._others,
+            sonar=self.sonar, detection_radius=self.detection_radius, comm_range=self.comm_range,
+            n_obstacles_observed=self.cfg.n_obstacles_observed,
+            mask_undetected_target=self.cfg.mask_undetected_target, noise=noise,
+        )
+        self._tgt, self._tgt_vel = tgt, tgt_vel
+        return obs, geo
+
+    def _pack(self, obs: torch.Tensor, reward: torch.Tensor | None = None) -> TensorDict:
+        b, n = self.num_envs, self.n_agents
+        agents = {
+            "observation": obs,
+            "position": self._eta[..., :2],
+            "heading": self._eta[..., 2:],
+            "velocity": self._nu,
+        }
+        if reward is not None:
+            agents["reward"] = reward.unsqueeze(-1)
+        return TensorDict(
+            {
+                "agents": TensorDict(agents, batch_size=(b, n), device=self.device),
+                "target": TensorDict(
+                    {"position": self._tgt, "velocity": self._tgt_vel}, batch_size=(b,), device=self.device
+                ),
+                "time": (self._steps.to(obs.dtype) * self.dt).unsqueeze(-1),
+            },
+            batch_size=(b,),
+            device=self.device,
+        )
+
+    def _check_action(self, action: torch.Tensor) -> torch.Tensor:
+        if action.shape != (self.num_envs, self.n_agents, 2):
+            raise ValueError(
+                f"('agents', 'action') must have shape {[self.num_envs, self.n_agents, 2]}, "
+                f"got {list(action.shape)}"
+            )
+        finite = torch.isfinite(action).all(-1)
+        if not bool(finite.all()):
+            env_i, agent_i = (~finite).nonzero()[0].tolist()
+            raise ValueError(
+                f"non-finite action {action[env_i, agent_i].tolist()} for env {env_i}, agent {agent_i}"
+            )
+        return torch.maximum(torch.minimum(action, self._act_high), self._act_low)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = self._check_action(tensordict.get(("agents", "action")))
+        self._eta, self._nu = advance_vehicles(
+            self._eta, self._nu, action, self.params, self.gains, self.dt, self.cfg.substeps
+        )
+        self._s = self._s + self._speed * self.dt
+        self._steps = self._steps + 1
+        obs, geo = self._observe()
+        reward = tracking_reward(geo.d_target, geo.d_auv, geo.d_obstacle, self.reward_cfg)
+        # termination: collision with an obstacle or another AUV, or the target lost too long
+        collided = (geo.d_obstacle < 0).flatten(1).any(-1) | (
+            geo.d_auv < self.cfg.collision_distance
+        ).flatten(1).any(-1)
+        seen = (geo.d_target <= self.detection_radius).any(-1)
+        self._lost = torch.where(seen, torch.zeros_like(self._lost), self._lost + self.dt)
+        lost = self._lost >= self.cfg.lost_target_timeout
+        terminated = (collided | lost).unsqueeze(-1)
+        truncated = ((self._s >= self.scenario.path.length) | (self._steps >= self.max_steps)).unsqueeze(-1)
+        truncated = truncated & ~terminated
+        out = self._pack(obs, reward)
+        out.set("terminated", terminated)
+        out.set("truncated", truncated)
+        out.set("done", terminated | truncated)
+        return out
+
+    # ------------------------------------------------------------------ rendering
+    def render(self, env_index: int = 0, trail: torch.Tensor | None = None):
+        """An RGB array ``[H, W, 3]`` (uint8) of env ``env_index`` drawn with matplotlib."""
+        from .render import render_state
+
+        return render_state(self, env_index, trail)
+
+
+def _validate_env_cfg(cfg: EnvConfig) -> None:
+    if not cfg.dt > 0:
+        raise ValueError(f"env.dt must be > 0, got {cfg.dt}")
+    if not (isinstance(cfg.substeps, int) and cfg.substeps >= 1):
+        raise ValueError(f"env.substeps must be an integer >= 1, got {cfg.substeps}")
+    if not (cfg.v_max > 0 and cfg.omega_max > 0):
+        raise ValueError(f"env.v_max and env.omega_max must be > 0, got {cfg.v_max}, {cfg.omega_max}")
+    if cfg.n_obstacles_observed < 0:
+        raise ValueError(f"env.n_obstacles_observed must be >= 0, got {cfg.n_obstacles_observed}")
+    for name in ("collision_distance", "lost_target_timeout", "sensor_noise", "start_jitter",
+                 "heading_jitter_deg", "speed_jitter"):
+        if getattr(cfg, name) < 0:
+            raise ValueError(f"env.{name} must be >= 0, got {getattr(cfg, name)}")
+    if cfg.speed_jitter >= 1:
+        raise ValueError(f"env.speed_jitter must be < 1, got {cfg.speed_jitter}")
+    if cfg.reward.team_aggregate not in ("min", "max"):
+        raise ValueError(f"unknown reward team_aggregate {cfg.reward.team_aggregate!r}; expected 'min' or 'max'")
+
+
+_ENV_FIELDS = {f.name for f in fields(EnvConfig)}
+_REWARD_FIELDS = {f.name for f in fields(RewardConfig)}
+
+
+def make_env(
+    scenario=1,
+    num_envs: int = 1,
+    n_agents: int = 2,
+    seed: int | None = 0,
+    device="cpu",
+    reward: str | None = None,
+    dynamics: FossenParams | dict | None = None,
+    **overrides,
+) -> TrackingEnv:
+    """Build a :class:`TrackingEnv`.
+
+    Args:
+        scenario: an id of ``conf/scenario`` (``1``-``4``, ``"2ccw"``), a YAML path or a config.
+        reward: ``"cooperative"``, ``"mixed"`` or ``"split"`` (default: EnvConfig's).
+        dynamics: :class:`FossenParams` or a dict of its fields.
+        **overrides: any :class:`~fisher_rl.config.EnvConfig` or
+            :class:`~fisher_rl.config.RewardConfig` field, e.g. ``substeps=4, d_safe=10``.
+    """
+    env_kw, reward_kw = {}, {}
+    for k, v in overrides.items():
+        if k in _ENV_FIELDS and k != "reward":
+            env_kw[k] = v
+        elif k in _REWARD_FIELDS:
+            reward_kw[k] = v
+        else:
+            raise ValueError(f"make_env: unknown option {k!r}")
+    if reward is not None:
+        reward_kw["setting"] = reward
+    rcfg = RewardConfig(**reward_kw)
+    reward_weights(rcfg.setting)
+    cfg = EnvConfig(**env_kw, reward=rcfg)
+    if isinstance(dynamics, dict):
+        dynamics = FossenParams(**dynamics)
+    if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 2:
+        raise ValueError(f"n_agents must be an integer >= 2, got {n_agents!r}")
+    scen = build_scenario(scenario, n_agents, cfg.dt)
+    return TrackingEnv(scen, n_agents=n_agents, num_envs=num_envs, cfg=cfg, dynamics=dynamics,
+                       seed=seed, device=device)
