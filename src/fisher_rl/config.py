@@ -136,7 +136,7 @@ class Config:
     """The root of every run: ``python -m fisher_rl stage=<name> scenario=<id> ...``."""
 
     stage: Any = MISSING
-    scenario: ScenarioConfig = MISSING
+    scenario: str = "1"  # an id of conf/scenarios/*.yaml or a path to a scenario YAML
     dynamics: FossenParams = MISSING
     env: EnvConfig = field(default_factory=EnvConfig)
     paths: PathsConfig = field(default_factory=PathsConfig)

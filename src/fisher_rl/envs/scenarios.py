@@ -1,4 +1,4 @@
-"""Finding, validating and compiling scenario YAML files (``conf/scenario/*.yaml``)."""
+"""Finding, validating and compiling scenario YAML files (``conf/scenarios/*.yaml``)."""
 
 from __future__ import annotations
 
@@ -14,11 +14,11 @@ from ..sim.scenario import Scenario, arc_start_offsets, compile_path
 
 __all__ = ["available_scenarios", "load_scenario_config", "build_scenario"]
 
-SCENARIO_DIR = CONF_DIR / "scenario"
+SCENARIO_DIR = CONF_DIR / "scenarios"
 
 
 def available_scenarios() -> list[str]:
-    """Ids of the scenarios shipped in ``conf/scenario`` (file stems)."""
+    """Ids of the scenarios shipped in ``conf/scenarios`` (file stems)."""
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
 
 

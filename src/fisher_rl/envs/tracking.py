@@ -315,7 +315,7 @@ def make_env(
     """Build a :class:`TrackingEnv`.
 
     Args:
-        scenario: an id of ``conf/scenario`` (``1``-``4``, ``"2ccw"``), a YAML path or a config.
+        scenario: an id of ``conf/scenarios`` (``1``-``4``, ``"2ccw"``), a YAML path or a config.
         reward: ``"cooperative"``, ``"mixed"`` or ``"split"`` (default: EnvConfig's).
         dynamics: :class:`FossenParams` or a dict of its fields.
         **overrides: any :class:`~fisher_rl.config.EnvConfig` or

@@ -1,6 +1,6 @@
 """Scenario geometry as data: obstacles, the target's path and the AUVs' start.
 
-A scenario is read from a YAML file (``conf/scenario/<id>.yaml``) into
+A scenario is read from a YAML file (``conf/scenarios/<id>.yaml``) into
 :class:`fisher_rl.config.ScenarioConfig` and compiled here into tensors.  The target path
 is "turtle" geometry: from a start pose, a list of straight ``line`` segments and circular
 ``arc`` segments, each continuing from the previous one's end pose, so paths are always

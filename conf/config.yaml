@@ -1,0 +1,23 @@
+# Root config of `python -m fisher_rl`.  Schema: fisher_rl.config.Config (a typo fails at once).
+defaults:
+  - base_config
+  - dynamics: remus100
+  - stage: rollout
+  - _self_
+
+scenario: "1"          # id of conf/scenarios/<id>.yaml, or a path to a scenario YAML
+n_agents: 2
+num_envs: 1
+reward: mixed          # cooperative | mixed | split (eq. 15)
+seed: 0
+device: cpu
+n_experts: 10
+
+hydra:
+  run:
+    dir: outputs/${stage.name}/scenario${scenario}_n${n_agents}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${stage.name}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false

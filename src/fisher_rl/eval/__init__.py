@@ -1,0 +1,1 @@
+"""Rollouts, indicator tables, plots and reports."""

@@ -1,0 +1,47 @@
+"""Batched evaluation rollouts: one episode per env, cut at each env's first ``done``."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+
+from ..envs.metrics import tracking_indicators
+
+__all__ = ["rollout_episodes", "episode_valid_mask", "indicators_of_rollout"]
+
+
+def episode_valid_mask(done: torch.Tensor) -> torch.Tensor:
+    """``[B, T]`` True up to and including each env's first done (``done`` ``[B, T, 1]``)."""
+    d = done.squeeze(-1).to(torch.long)
+    before = torch.cumsum(d, dim=-1) - d  # dones strictly before t
+    return before == 0
+
+
+@torch.no_grad()
+def rollout_episodes(env, policy, max_steps: int | None = None) -> TensorDictBase:
+    """Run ``policy`` from a fresh reset for one episode in every env (TorchRL's
+    ``env.rollout``, not stopped at the first done so the batch stays rectangular), and
+    store the per-step ``"valid"`` mask ``[B, T]`` of each env's first episode."""
+    steps = max_steps or env.max_steps
+    td = env.rollout(steps, policy, break_when_any_done=False, auto_reset=True)
+    td.set("valid", episode_valid_mask(td.get(("next", "done"))))
+    return td
+
+
+def indicators_of_rollout(env, td: TensorDictBase) -> dict[str, torch.Tensor]:
+    """Six indicators (+ lambda and mean reward) per env of a :func:`rollout_episodes` output."""
+    valid = td.get("valid")
+    ind = tracking_indicators(
+        td.get(("next", "agents", "position")),
+        td.get(("next", "target", "position")),
+        env.scenario.obstacles,
+        env.dt,
+        valid=valid,
+        d_safe=env.reward_cfg.d_safe,
+        sonar=env.sonar,
+    )
+    rew = td.get(("next", "agents", "reward")).squeeze(-1)  # [B, T, N]
+    ind["return"] = (rew * valid.unsqueeze(-1)).sum(1).mean(-1)
+    term = (td.get(("next", "terminated")).squeeze(-1) & valid).any(-1)
+    ind["terminated"] = term.to(rew.dtype)
+    return ind

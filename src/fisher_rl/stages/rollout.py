@@ -1,0 +1,37 @@
+"""``stage=rollout``: the pursuit policy in a scenario, its indicators and a trajectory plot."""
+
+from __future__ import annotations
+
+import json
+
+from omegaconf import DictConfig
+
+from ..eval.plots import plot_rollout
+from ..eval.rollout import indicators_of_rollout, rollout_episodes
+from ..eval.tables import format_table, summarize
+from ..experts.pursuit import PursuitPolicy
+from ..utils.io import atomic_write_text
+from .common import env_from_config, run_dir
+
+__all__ = ["run_rollout"]
+
+
+def run_rollout(cfg: DictConfig) -> dict:
+    st = cfg.stage
+    if st.episodes < 1:
+        raise ValueError(f"stage.episodes must be >= 1, got {st.episodes}")
+    if st.policy != "pursuit":
+        raise ValueError(f"unknown stage.policy {st.policy!r}; available: pursuit")
+    env = env_from_config(cfg, num_envs=st.episodes)
+    policy = PursuitPolicy.for_env(env, slot_distance=st.slot_distance, k_attract=st.gain)
+    td = rollout_episodes(env, policy)
+    summary = summarize(indicators_of_rollout(env, td))
+    title = (f"pursuit policy, scenario {env.scenario.name}, N = {env.n_agents}, "
+             f"{st.episodes} episode(s), reward = {cfg.reward}")
+    print(format_table(summary, title))
+    out = run_dir()
+    atomic_write_text(out / "indicators.json", json.dumps(summary, indent=2))
+    if st.plot:
+        png = plot_rollout(env, td, out / "trajectory.png", title=f"Scenario {env.scenario.name}: pursuit policy")
+        print(f"trajectory plot: {png}")
+    return summary
