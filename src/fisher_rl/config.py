@@ -122,6 +122,7 @@ class EnvConfig:
     detection_threshold: float = 20.0
     noise_level: float = 30.0
     frequency_khz: float = 10.0
+    compile: bool = False  # torch.compile the step kernel (first call takes ~30 s)
     reward: RewardConfig = field(default_factory=RewardConfig)
 
 

@@ -88,9 +88,7 @@ def build_scenario(scenario, n_agents: int, dt: float) -> Scenario:
         auv_heading=math.radians(st.heading_deg),
         offsets=offsets,
         max_steps=max_steps,
-        start_jitter=0.0,
-        heading_jitter=0.0,
-        speed_jitter=0.0,
+        explicit_max_steps=cfg.max_steps is not None,
     )
     starts = scen.auv_starts()
     if obstacles_t.numel():

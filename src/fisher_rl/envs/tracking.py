@@ -35,13 +35,14 @@ from torchrl.envs import EnvBase
 
 from ..config import EnvConfig, RewardConfig
 from ..sim.controller import ControllerGains
-from ..sim.dynamics import FossenParams
+from ..sim.dynamics import FossenParams, wrap_angle
 from ..sim.scenario import Scenario
 from ..sim.sonar import SonarParams, communication_range, detection_radius
-from ..sim.vehicle import advance_vehicles
-from .geometry import others_index, world_geometry
-from .observation import build_observation, observation_size
-from .rewards import reward_weights, tracking_reward
+from ..sim.vehicle import VehicleModel
+from .geometry import others_index
+from .kernel import TrackingKernel
+from .observation import observation_size
+from .rewards import reward_weights
 from .scenarios import build_scenario
 
 __all__ = ["TrackingEnv", "make_env"]
@@ -84,12 +85,22 @@ class TrackingEnv(EnvBase):
         self.detection_radius = detection_radius(**self.sonar.__dict__)
         self.comm_range = communication_range(**self.sonar.__dict__)
         self.dt = float(cfg.dt)
-        jitter = max(cfg.speed_jitter, 0.0)
-        self.max_steps = int(math.ceil(scenario.max_steps / max(1e-6, 1.0 - jitter)))
+        # a slower (jittered) target needs longer to finish the path, unless the scenario
+        # fixes the episode length itself
+        stretch = 1.0 if scenario.explicit_max_steps else 1.0 / (1.0 - cfg.speed_jitter)
+        self.max_steps = int(math.ceil(scenario.max_steps * stretch))
         self.obs_dim = observation_size(n_agents, cfg.n_obstacles_observed)
-        self._others = others_index(n_agents, self.device)
         self._act_low = torch.tensor([0.0, -cfg.omega_max], device=self.device)
         self._act_high = torch.tensor([cfg.v_max, cfg.omega_max], device=self.device)
+        self.kernel = TrackingKernel(
+            model=VehicleModel.build(self.params, self.gains, self.device), path=self.scenario.path,
+            obstacles=self.scenario.obstacles, others=others_index(n_agents, self.device),
+            sonar=self.sonar, reward=self.reward_cfg, detection_radius=self.detection_radius,
+            comm_range=self.comm_range, dt=self.dt, substeps=cfg.substeps, act_low=self._act_low,
+            act_high=self._act_high, n_obstacles_observed=cfg.n_obstacles_observed,
+            mask_undetected_target=cfg.mask_undetected_target, collision_distance=cfg.collision_distance,
+            lost_target_timeout=cfg.lost_target_timeout, max_steps=self.max_steps, compile=cfg.compile,
+        )
         self._make_specs()
         self._alloc_state()
         self.set_seed(seed)
@@ -135,11 +146,13 @@ class TrackingEnv(EnvBase):
     def _alloc_state(self) -> None:
         b, n, dev = self.num_envs, self.n_agents, self.device
         self._eta = torch.zeros(b, n, 3, device=dev)
+        self._eta[..., :2] = self.scenario.auv_starts().to(dev)
         self._nu = torch.zeros(b, n, 3, device=dev)
         self._s = torch.zeros(b, device=dev)  # target arclength along its path
         self._speed = torch.full((b,), self.scenario.target_speed, device=dev)
         self._lost = torch.zeros(b, device=dev)  # seconds without any AUV detecting the target
-        self._steps = torch.zeros(b, dtype=torch.long, device=dev)
+        self._steps = torch.zeros(b, device=dev)  # control steps since the reset (float)
+        self._tgt, self._tgt_vel = self.kernel.target(self._s, self._speed)
 
     def _set_seed(self, seed: int | None) -> None:
         self.rng = torch.Generator(device=self.device)
@@ -149,87 +162,62 @@ class TrackingEnv(EnvBase):
             self.rng.manual_seed(int(seed))
 
     # ------------------------------------------------------------------ dynamics
-    def _uniform(self, shape, scale: float) -> torch.Tensor:
-        if scale == 0:
-            return torch.zeros(shape, device=self.device)
-        u = torch.rand(shape, generator=self.rng, device=self.device)
-        return (2.0 * u - 1.0) * scale
+    def _start_state(self):
+        """Fresh start states for every env; draws the same random numbers whatever the
+        jitter settings, so one setting never shifts another's stream."""
+        b, n, cfg, scen = self.num_envs, self.n_agents, self.cfg, self.scenario
+        u = 2.0 * torch.rand((b, n * 3 + 1), generator=self.rng, device=self.device) - 1.0
+        pos = scen.auv_starts().to(self.device) + cfg.start_jitter * u[:, : 2 * n].view(b, n, 2)
+        psi = scen.auv_heading + math.radians(cfg.heading_jitter_deg) * u[:, 2 * n : 3 * n]
+        eta = torch.cat((pos, wrap_angle(psi).unsqueeze(-1)), dim=-1)
+        speed = scen.target_speed * (1.0 + cfg.speed_jitter * u[:, -1])
+        return eta, speed
+
+    def _noise(self):
+        if self.cfg.sensor_noise <= 0:
+            return None
+        shape = (self.num_envs, self.n_agents, 2 * self.n_agents, 2)
+        return torch.randn(shape, generator=self.rng, device=self.device) * self.cfg.sensor_noise
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        b, n = self.num_envs, self.n_agents
-        scen, cfg = self.scenario, self.cfg
+        b = self.num_envs
         mask = None if tensordict is None else tensordict.get("_reset", None)
-        start = scen.auv_starts().to(self.device).expand(b, n, 2)
-        pos = start + self._uniform((b, n, 2), cfg.start_jitter)
-        psi = scen.auv_heading + self._uniform((b, n), math.radians(cfg.heading_jitter_deg))
-        eta = torch.cat((pos, psi.unsqueeze(-1)), dim=-1)
-        speed = scen.target_speed * (1.0 + self._uniform((b,), cfg.speed_jitter))
+        eta, speed = self._start_state()
         if mask is None:
             self._eta, self._speed = eta, speed
             self._nu = torch.zeros_like(self._nu)
-            self._s.zero_(), self._lost.zero_(), self._steps.zero_()
+            self._s, self._lost, self._steps = (torch.zeros_like(self._s) for _ in range(3))
         else:
             m = mask.reshape(b)
-            m3 = m.view(b, 1, 1)
-            self._eta = torch.where(m3, eta, self._eta)
-            self._nu = torch.where(m3, torch.zeros_like(self._nu), self._nu)
+            self._eta = torch.where(m.view(b, 1, 1), eta, self._eta)
+            self._nu = self._nu.masked_fill(m.view(b, 1, 1), 0.0)
             self._speed = torch.where(m, speed, self._speed)
-            zero = torch.zeros_like(self._s)
-            self._s = torch.where(m, zero, self._s)
-            self._lost = torch.where(m, zero, self._lost)
-            self._steps = torch.where(m, torch.zeros_like(self._steps), self._steps)
-        obs, *_ = self._observe()
-        out = self._pack(obs)
-        zeros = torch.zeros(b, 1, dtype=torch.bool, device=self.device)
-        out.set("done", zeros)
-        out.set("terminated", zeros.clone())
-        out.set("truncated", zeros.clone())
-        return out
-
-    def _observe(self):
-        """Observation and geometry of the current state."""
-        pos, psi = self._eta[..., :2], self._eta[..., 2]
-        tgt, tgt_h = self.scenario.path.pose_at(self._s)
-        tgt_vel = self._speed.unsqueeze(-1) * torch.stack((torch.cos(tgt_h), torch.sin(tgt_h)), -1)
-        c, s = torch.cos(psi), torch.sin(psi)
-        u, v = self._nu[..., 0], self._nu[..., 1]
-        auv_vel = torch.stack((c * u - s * v, s * u + c * v), dim=-1)
-        geo = world_geometry(pos, tgt, self.scenario.obstacles)
-        noise = None
-        if self.cfg.sensor_noise > 0:
-            noise = torch.randn(
-                (self.num_envs, self.n_agents, 2 * self.n_agents, 2),
-                generator=self.rng, device=self.device,
-            ) * self.cfg.sensor_noise
-        obs = build_observation(
-            geo, psi, auv_vel, tgt_vel, self._others,
-            sonar=self.sonar, detection_radius=self.detection_radius, comm_range=self.comm_range,
-            n_obstacles_observed=self.cfg.n_obstacles_observed,
-            mask_undetected_target=self.cfg.mask_undetected_target, noise=noise,
+            self._s = self._s.masked_fill(m, 0.0)
+            self._lost = self._lost.masked_fill(m, 0.0)
+            self._steps = self._steps.masked_fill(m, 0.0)
+        obs, _, self._tgt, self._tgt_vel = self.kernel.observe(
+            self._eta, self._nu, self._s, self._speed, self._noise()
         )
-        self._tgt, self._tgt_vel = tgt, tgt_vel
-        return obs, geo
+        zeros = torch.zeros(b, 1, dtype=torch.bool, device=self.device)
+        return self._pack(obs, None, zeros, zeros, zeros)
 
-    def _pack(self, obs: torch.Tensor, reward: torch.Tensor | None = None) -> TensorDict:
-        b, n = self.num_envs, self.n_agents
-        agents = {
-            "observation": obs,
-            "position": self._eta[..., :2],
-            "heading": self._eta[..., 2:],
-            "velocity": self._nu,
-        }
+    def _pack(self, obs, reward, done, terminated, truncated) -> TensorDict:
+        """The output tensordict, built without per-key validation (shapes are ours)."""
+        b, n, dev = self.num_envs, self.n_agents, self.device
+        agents = {"observation": obs, "position": self._eta[..., :2], "heading": self._eta[..., 2:],
+                  "velocity": self._nu}
         if reward is not None:
             agents["reward"] = reward.unsqueeze(-1)
-        return TensorDict(
-            {
-                "agents": TensorDict(agents, batch_size=(b, n), device=self.device),
-                "target": TensorDict(
-                    {"position": self._tgt, "velocity": self._tgt_vel}, batch_size=(b,), device=self.device
+        return TensorDict._new_unsafe(
+            source={
+                "agents": TensorDict._new_unsafe(source=agents, batch_size=(b, n), device=dev),
+                "target": TensorDict._new_unsafe(
+                    source={"position": self._tgt, "velocity": self._tgt_vel}, batch_size=(b,), device=dev
                 ),
-                "time": (self._steps.to(obs.dtype) * self.dt).unsqueeze(-1),
+                "time": (self._steps * self.dt).unsqueeze(-1),
+                "done": done, "terminated": terminated, "truncated": truncated,
             },
-            batch_size=(b,),
-            device=self.device,
+            batch_size=(b,), device=dev,
         )
 
     def _check_action(self, action: torch.Tensor) -> torch.Tensor:
@@ -238,38 +226,30 @@ class TrackingEnv(EnvBase):
                 f"('agents', 'action') must have shape {[self.num_envs, self.n_agents, 2]}, "
                 f"got {list(action.shape)}"
             )
-        finite = torch.isfinite(action).all(-1)
-        if not bool(finite.all()):
-            env_i, agent_i = (~finite).nonzero()[0].tolist()
+        if not bool(torch.isfinite(action).all()):
+            env_i, agent_i = (~torch.isfinite(action).all(-1)).nonzero()[0].tolist()
             raise ValueError(
                 f"non-finite action {action[env_i, agent_i].tolist()} for env {env_i}, agent {agent_i}"
             )
-        return torch.maximum(torch.minimum(action, self._act_high), self._act_low)
+        return action.to(self._eta.dtype)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = self._check_action(tensordict.get(("agents", "action")))
-        self._eta, self._nu = advance_vehicles(
-            self._eta, self._nu, action, self.params, self.gains, self.dt, self.cfg.substeps
+        old = (self._eta, self._nu, self._s, self._lost, self._steps)
+        (eta, nu, s, lost, steps, obs, reward, tgt, tgt_vel, terminated, truncated) = self.kernel.step(
+            self._eta, self._nu, self._s, self._speed, self._lost, self._steps, action, self._noise()
         )
-        self._s = self._s + self._speed * self.dt
-        self._steps = self._steps + 1
-        obs, geo = self._observe()
-        reward = tracking_reward(geo.d_target, geo.d_auv, geo.d_obstacle, self.reward_cfg)
-        # termination: collision with an obstacle or another AUV, or the target lost too long
-        collided = (geo.d_obstacle < 0).flatten(1).any(-1) | (
-            geo.d_auv < self.cfg.collision_distance
-        ).flatten(1).any(-1)
-        seen = (geo.d_target <= self.detection_radius).any(-1)
-        self._lost = torch.where(seen, torch.zeros_like(self._lost), self._lost + self.dt)
-        lost = self._lost >= self.cfg.lost_target_timeout
-        terminated = (collided | lost).unsqueeze(-1)
-        truncated = ((self._s >= self.scenario.path.length) | (self._steps >= self.max_steps)).unsqueeze(-1)
-        truncated = truncated & ~terminated
-        out = self._pack(obs, reward)
-        out.set("terminated", terminated)
-        out.set("truncated", truncated)
-        out.set("done", terminated | truncated)
-        return out
+        partial = tensordict.get("_step", None)
+        if partial is not None:  # envs outside the mask keep their state
+            m = partial.reshape(self.num_envs)
+            eta, nu, s, lost, steps = (
+                torch.where(m.view(-1, *([1] * (new.dim() - 1))), new, prev)
+                for new, prev in zip((eta, nu, s, lost, steps), old)
+            )
+        self._eta, self._nu, self._s, self._lost, self._steps = eta, nu, s, lost, steps
+        self._tgt, self._tgt_vel = tgt, tgt_vel
+        terminated, truncated = terminated.unsqueeze(-1), truncated.unsqueeze(-1)
+        return self._pack(obs, reward, terminated | truncated, terminated, truncated)
 
     # ------------------------------------------------------------------ rendering
     def render(self, env_index: int = 0, trail: torch.Tensor | None = None):
@@ -334,6 +314,7 @@ def make_env(
     rcfg = RewardConfig(**reward_kw)
     reward_weights(rcfg.setting)
     cfg = EnvConfig(**env_kw, reward=rcfg)
+    _validate_env_cfg(cfg)
     if isinstance(dynamics, dict):
         dynamics = FossenParams(**dynamics)
     if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 2:

@@ -39,7 +39,7 @@ def slot_angles(n_agents: int, cfg: APFConfig, device=None) -> torch.Tensor:
     """``[N]`` slot bearings relative to the target's heading (pi = straight behind)."""
     step = 2.0 * math.asin(min(1.0, cfg.spacing / (2.0 * cfg.slot_distance)))
     idx = torch.arange(n_agents, dtype=torch.float32, device=device) - (n_agents - 1) / 2.0
-    return math.pi - step * idx
+    return math.pi + step * idx  # agent 0 on the +y side, like the start offsets
 
 
 def tracking_slots(target_pos, target_vel, n_agents: int, cfg: APFConfig, obstacles=None) -> torch.Tensor:

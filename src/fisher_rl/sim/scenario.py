@@ -107,7 +107,7 @@ def arc_start_offsets(n_agents: int, radius: float, spacing: float) -> torch.Ten
     """
     step = 2.0 * math.asin(min(1.0, spacing / (2.0 * radius)))
     idx = torch.arange(n_agents, dtype=torch.float32) - (n_agents - 1) / 2.0
-    ang = math.pi - step * idx  # agent 0 on the +y side, like the paper's first AUV
+    ang = math.pi + step * idx  # agent 0 on the +y side, like the paper's first AUV
     return torch.stack((radius * torch.cos(ang), radius * torch.sin(ang)), dim=-1)
 
 
@@ -123,9 +123,7 @@ class Scenario:
     auv_heading: float  # rad, initial heading of every AUV (world frame)
     offsets: torch.Tensor  # [N, 2] start offsets in the target's start frame
     max_steps: int
-    start_jitter: float
-    heading_jitter: float  # rad
-    speed_jitter: float  # relative
+    explicit_max_steps: bool = False  # True when the YAML fixed max_steps
 
     def auv_starts(self) -> torch.Tensor:
         """Nominal AUV start positions ``[N, 2]`` in the world frame."""

@@ -102,7 +102,7 @@ def _radius(kind: str, p: SonarParams) -> float:
 
 
 def detection_radius(**overrides) -> float:
-    """Active-sonar detection radius r_c (m), eq. 9; Table 1 gives about 25.1 m.
+    """Active-sonar detection radius r_c (m), eq. 9; Table 1 gives about 25.03 m.
 
     Keyword overrides are :class:`SonarParams` fields, e.g. ``detection_radius(source_level=110)``.
     """
@@ -110,5 +110,5 @@ def detection_radius(**overrides) -> float:
 
 
 def communication_range(**overrides) -> float:
-    """Passive-sonar range (m) at which AUV-to-AUV messages still clear DT; about 440 m."""
+    """Passive-sonar range (m) at which AUV-to-AUV messages still clear DT; about 421.7 m."""
     return _radius("passive", SonarParams(**overrides))
