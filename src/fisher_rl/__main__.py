@@ -8,14 +8,13 @@ import hydra
 from omegaconf import DictConfig
 
 from .config import CONF_DIR, register_configs
+from .stages import STAGES  # importing the stages stores their schemas
 
 register_configs()
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base=None)
 def main(cfg: DictConfig):
-    from .stages import STAGES
-
     name = cfg.stage.name
     if name not in STAGES:
         raise SystemExit(f"unknown stage {name!r}; available: {', '.join(sorted(STAGES))}")

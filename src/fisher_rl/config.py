@@ -20,6 +20,7 @@ from .sim.dynamics import FossenParams
 __all__ = [
     "SegmentConfig", "ObstacleConfig", "TargetConfig", "StartConfig", "ScenarioConfig",
     "RewardConfig", "EnvConfig", "PathsConfig", "Config", "CONF_DIR", "register_configs",
+    "register_stage_schema",
 ]
 
 #: ``conf/`` at the repository root (the package is installed in editable mode).
@@ -149,20 +150,12 @@ class Config:
     n_experts: int = 10
 
 
-@dataclass
-class RolloutStageConfig:
-    """``stage=rollout``: run the hand-written pursuit policy and report the indicators."""
-
-    name: str = "rollout"
-    policy: str = "pursuit"
-    episodes: int = 1
-    plot: bool = True
-    slot_distance: float = 12.0  # the pursuit policy's tracking radius (m)
-    gain: float = 0.8  # the pursuit policy's position gain (1/s)
-
-
 def register_configs() -> None:
-    """Put the schemas in Hydra's ConfigStore (idempotent)."""
-    cs = ConfigStore.instance()
-    cs.store(name="base_config", node=Config)
-    cs.store(group="stage", name="rollout_schema", node=RolloutStageConfig)
+    """Put the root schema in Hydra's ConfigStore (idempotent).  Each stage module stores
+    its own ``stage/<name>_schema`` with :func:`register_stage_schema`."""
+    ConfigStore.instance().store(name="base_config", node=Config)
+
+
+def register_stage_schema(name: str, node) -> None:
+    """Store a stage's config dataclass as ``stage/<name>_schema``."""
+    ConfigStore.instance().store(group="stage", name=f"{name}_schema", node=node)

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 from omegaconf import DictConfig
 
+from ..config import register_stage_schema
 from ..eval.plots import plot_rollout
 from ..eval.rollout import indicators_of_rollout, rollout_episodes
 from ..eval.tables import format_table, summarize
@@ -13,7 +15,22 @@ from ..experts.pursuit import PursuitPolicy
 from ..utils.io import atomic_write_text
 from .common import env_from_config, run_dir
 
-__all__ = ["run_rollout"]
+__all__ = ["RolloutStageConfig", "run_rollout"]
+
+
+@dataclass
+class RolloutStageConfig:
+    """``stage=rollout``: run the hand-written pursuit policy and report the indicators."""
+
+    name: str = "rollout"
+    policy: str = "pursuit"
+    episodes: int = 1
+    plot: bool = True
+    slot_distance: float = 12.0  # the pursuit policy's tracking radius (m)
+    gain: float = 0.8  # the pursuit policy's position gain (1/s)
+
+
+register_stage_schema("rollout", RolloutStageConfig)
 
 
 def run_rollout(cfg: DictConfig) -> dict:
