@@ -80,7 +80,7 @@ def test_step_outputs_are_consistent_with_geometry_reward_and_observation(scenar
         c, s = torch.cos(psi), torch.sin(psi)
         vel = torch.stack((c * nu[..., 0] - s * nu[..., 1], s * nu[..., 0] + c * nu[..., 1]), -1)
         geo = world_geometry(pos, td["target", "position"], scen.obstacles)
-        r = tracking_reward(geo.d_target, geo.d_auv, geo.d_obstacle, env.reward_cfg)
+        r = tracking_reward(geo.d_target, geo.d_others, geo.d_obstacle, env.reward_cfg)
         assert torch.allclose(td["agents", "reward"][..., 0], r, atol=1e-5)
         obs = build_observation(geo, psi, vel, td["target", "velocity"], others_index(3), sonar=sonar,
                                 detection_radius=detection_radius(), comm_range=communication_range(),

@@ -52,8 +52,8 @@ def test_world_geometry_by_hand():
     geo = world_geometry(pos, torch.tensor([[6.0, 8.0]]), torch.tensor([[0.0, 10.0, 2.0]]))
     assert geo.rel_target.tolist() == [[[6.0, 8.0], [3.0, 4.0]]]
     assert geo.d_target.tolist() == [[10.0, 5.0]]
-    assert geo.rel_auv[0, 0, 1].tolist() == [3.0, 4.0] and geo.rel_auv[0, 1, 0].tolist() == [-3.0, -4.0]
-    assert geo.d_auv.tolist() == [[[math.inf, 5.0], [5.0, math.inf]]]
+    assert geo.rel_others[0, 0, 0].tolist() == [3.0, 4.0] and geo.rel_others[0, 1, 0].tolist() == [-3.0, -4.0]
+    assert geo.d_others.tolist() == [[[5.0], [5.0]]]
     assert geo.rel_obstacle[0, :, 0].tolist() == [[0.0, 10.0], [-3.0, 6.0]]
     assert geo.d_obstacle[0, :, 0].tolist() == pytest.approx([8.0, math.hypot(3, 6) - 2.0])
     inside = world_geometry(pos, torch.tensor([[6.0, 8.0]]), torch.tensor([[0.5, 0.0, 1.0]]))

@@ -54,7 +54,7 @@ class TrackingKernel:
         c, sn = torch.cos(psi), torch.sin(psi)
         u, v = nu[..., 0], nu[..., 1]
         auv_vel = torch.stack((c * u - sn * v, sn * u + c * v), dim=-1)
-        geo = world_geometry(eta[..., :2], tgt, self.obstacles)
+        geo = world_geometry(eta[..., :2], tgt, self.obstacles, self.others)
         obs = build_observation(
             geo, psi, auv_vel, tgt_vel, self.others, sonar=self.sonar,
             detection_radius=self.detection_radius, comm_range=self.comm_range,
@@ -75,8 +75,8 @@ class TrackingKernel:
         s = s + speed * self.dt
         steps = steps + 1.0
         obs, geo, tgt, tgt_vel = self.observe(eta, nu, s, speed, noise)
-        reward = tracking_reward(geo.d_target, geo.d_auv, geo.d_obstacle, self.reward_cfg)
-        collided = (geo.d_obstacle < 0).flatten(1).any(-1) | (geo.d_auv < self.collision_distance).flatten(1).any(-1)
+        reward = tracking_reward(geo.d_target, geo.d_others, geo.d_obstacle, self.reward_cfg)
+        collided = (geo.d_obstacle < 0).flatten(1).any(-1) | (geo.d_others < self.collision_distance).flatten(1).any(-1)
         seen = (geo.d_target <= self.detection_radius).any(-1)
         lost = torch.where(seen, torch.zeros_like(lost), lost + self.dt)
         terminated = collided | (lost >= self.lost_target_timeout)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import torch
 
 from ..sim.sonar import SonarParams, active_echo_margin
-from .geometry import Geometry
+from .geometry import Geometry, gather_others, norm2
 
 __all__ = ["observation_size", "build_observation"]
 
@@ -46,55 +46,51 @@ def build_observation(
 
     ``heading`` ``[B, N]``, ``auv_vel`` ``[B, N, 2]`` (world), ``target_vel`` ``[B, 2]``,
     ``others`` the ``[N, N-1]`` index of :func:`~fisher_rl.envs.geometry.others_index`;
-    ``noise`` (optional) ``[B, N, 2 + 2 (N-1), 2]`` is added to the relative states.
+    ``noise`` (optional) ``[B, N, 2 N, 2]`` is added to the relative states, in the order
+    (target position, target velocity, other positions..., other velocities...).
     """
     b, n = heading.shape
-    c, s = torch.cos(heading).unsqueeze(-1), torch.sin(heading).unsqueeze(-1)
-    rows = torch.arange(n, device=heading.device).unsqueeze(-1)
-    rel_vel_auv = auv_vel.unsqueeze(-3) - auv_vel.unsqueeze(-2)  # [B, N, N, 2]
+    m = geo.rel_obstacle.shape[-2]
+    vel_others = gather_others(auv_vel, others) - auv_vel.unsqueeze(-2)
     vecs = torch.cat(
-        (
-            geo.rel_target.unsqueeze(-2),
-            (target_vel.unsqueeze(-2) - auv_vel).unsqueeze(-2),
-            geo.rel_auv[:, rows, others],
-            rel_vel_auv[:, rows, others],
-            geo.rel_obstacle,
-        ),
+        (geo.rel_target.unsqueeze(-2), (target_vel.unsqueeze(-2) - auv_vel).unsqueeze(-2),
+         geo.rel_others, vel_others, geo.rel_obstacle),
         dim=-2,
-    )  # [B, N, 2 + 2(N-1) + M, 2] world frame
+    )  # [B, N, 2 + 2 (N-1) + M, 2] world frame
+    c, s = torch.cos(heading).unsqueeze(-1), torch.sin(heading).unsqueeze(-1)
     x, y = vecs[..., 0], vecs[..., 1]
     body = torch.stack((c * x + s * y, c * y - s * x), dim=-1)  # rotate by -heading
-    n_rel = 2 + 2 * (n - 1)
-    rel = body[..., :n_rel, :]
+    rel = body[..., : 2 * n, :]
     if noise is not None:
         rel = rel + noise
-    if mask_undetected_target:
-        seen_t = (geo.d_target <= detection_radius).unsqueeze(-1).unsqueeze(-1)
-        rel[..., :2, :] = rel[..., :2, :] * seen_t
-    d_oth = geo.d_auv[:, rows, others]  # [B, N, N-1]
-    in_range = (d_oth <= comm_range).unsqueeze(-1)
-    rel_pos = rel[..., 2 : 2 + (n - 1), :] * in_range
-    rel_vel = rel[..., 2 + (n - 1) :, :] * in_range
+    # visibility of each relative-state row: target rows by detection, others by comm range
+    ones = torch.ones_like(geo.d_target).unsqueeze(-1)
+    seen_t = (geo.d_target <= detection_radius).unsqueeze(-1).to(rel.dtype) if mask_undetected_target else ones
+    in_range = (geo.d_others <= comm_range).to(rel.dtype)
+    vis = torch.cat((seen_t, seen_t, in_range, in_range), dim=-1)  # [B, N, 2 N]
+    rel = rel * vis.unsqueeze(-1)
     target_part = rel[..., :2, :].reshape(b, n, 4)
-    others_part = torch.stack((rel_pos, rel_vel), dim=-2).reshape(b, n, 4 * (n - 1))
-    obs_part = _obstacle_features(geo, body[..., n_rel:, :], sonar, detection_radius, n_obstacles_observed)
+    # per other AUV: (dx, dy, dvx, dvy)
+    others_part = torch.stack((rel[..., 2 : n + 1, :], rel[..., n + 1 :, :]), dim=-2).reshape(b, n, 4 * (n - 1))
+    obs_part = _obstacle_features(geo.d_obstacle, body[..., 2 * n :, :], sonar, detection_radius,
+                                  n_obstacles_observed, m)
     return torch.cat((target_part, others_part, obs_part), dim=-1)
 
 
-def _obstacle_features(geo, body_rel, sonar, detection_radius, k):
+def _obstacle_features(edge, body_rel, sonar, detection_radius, k, m):
     """``[B, N, 2 k]``: EM-scaled bearings of the k nearest detected obstacles."""
-    b, n, m = geo.d_obstacle.shape
+    b, n = edge.shape[:2]
     if m == 0 or k == 0:
-        return geo.d_target.new_zeros(b, n, 2 * k)
+        return edge.new_zeros(b, n, 2 * k)
     kk = min(k, m)
-    edge = geo.d_obstacle
-    detected = edge <= detection_radius
-    key = torch.where(detected, edge, torch.full_like(edge, float("inf")))
-    dist, idx = torch.topk(key, kk, dim=-1, largest=False)  # [B, N, kk]
-    em = active_echo_margin(dist.clamp_min(1.0), sonar).clamp_min(0.0)
-    em = torch.where(torch.isfinite(dist), em, torch.zeros_like(em))
-    bearing = torch.gather(body_rel, -2, idx.unsqueeze(-1).expand(b, n, kk, 2))
-    unit = bearing / torch.linalg.vector_norm(bearing, dim=-1, keepdim=True).clamp_min(1e-6)
+    if m > 1:
+        dist, idx = torch.topk(edge, kk, dim=-1, largest=False)  # nearest first
+        bearing = torch.gather(body_rel, -2, idx.unsqueeze(-1).expand(b, n, kk, 2))
+    else:
+        dist, bearing = edge, body_rel
+    em = active_echo_margin(dist.clamp_min(1.0), sonar)
+    em = torch.where(dist <= detection_radius, em.clamp_min(0.0), torch.zeros_like(em))
+    unit = bearing / norm2(bearing).clamp_min(1e-6).unsqueeze(-1)
     feats = (em.unsqueeze(-1) * unit).reshape(b, n, 2 * kk)
     if kk < k:
         feats = torch.cat((feats, feats.new_zeros(b, n, 2 * (k - kk))), dim=-1)

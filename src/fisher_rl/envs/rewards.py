@@ -32,7 +32,11 @@ def reward_weights(setting: str) -> tuple[float, float]:
 
 
 def reward_terms(d_target, d_auv, d_obstacle, cfg: RewardConfig) -> dict[str, torch.Tensor]:
-    """The terms of eq. 12-14, each ``[B, N]`` (``d_auv`` has +inf on its diagonal)."""
+    """The terms of eq. 12-14, each ``[B, N]``.
+
+    ``d_auv`` holds each AUV's distances to the others, ``[B, N, N-1]`` (or ``[B, N, N]``
+    with +inf on the diagonal); ``d_obstacle`` ``[B, N, M]`` is measured to obstacle edges.
+    """
     r_ti = (d_target - cfg.d_min_target).clamp_min(0.0)
     r_o = (cfg.d_safe - d_auv).clamp_min(0.0).sum(-1) + (cfg.d_safe - d_obstacle).clamp_min(0.0).sum(-1)
     r_l = (d_auv.amin(-1) - cfg.d_min_swarm).clamp_min(0.0)

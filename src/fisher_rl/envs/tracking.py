@@ -153,6 +153,8 @@ class TrackingEnv(EnvBase):
         self._lost = torch.zeros(b, device=dev)  # seconds without any AUV detecting the target
         self._steps = torch.zeros(b, device=dev)  # control steps since the reset (float)
         self._tgt, self._tgt_vel = self.kernel.target(self._s, self._speed)
+        self._obs = torch.zeros(b, n, self.obs_dim, device=dev)
+        self._start_cache = None  # (eta, obs, target, target velocity) of the fresh start
 
     def _set_seed(self, seed: int | None) -> None:
         self.rng = torch.Generator(device=self.device)
@@ -179,25 +181,43 @@ class TrackingEnv(EnvBase):
         shape = (self.num_envs, self.n_agents, 2 * self.n_agents, 2)
         return torch.randn(shape, generator=self.rng, device=self.device) * self.cfg.sensor_noise
 
+    @property
+    def _deterministic_start(self) -> bool:
+        c = self.cfg
+        return c.start_jitter == 0 and c.heading_jitter_deg == 0 and c.speed_jitter == 0 and c.sensor_noise == 0
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         b = self.num_envs
         mask = None if tensordict is None else tensordict.get("_reset", None)
-        eta, speed = self._start_state()
-        if mask is None:
-            self._eta, self._speed = eta, speed
-            self._nu = torch.zeros_like(self._nu)
-            self._s, self._lost, self._steps = (torch.zeros_like(self._s) for _ in range(3))
-        else:
+        if self._deterministic_start and mask is not None and self._start_cache is not None:
+            # every fresh start is the same state: blend the cached one in, nothing to recompute
+            eta0, obs0, tgt0, vel0 = self._start_cache
             m = mask.reshape(b)
-            self._eta = torch.where(m.view(b, 1, 1), eta, self._eta)
-            self._nu = self._nu.masked_fill(m.view(b, 1, 1), 0.0)
-            self._speed = torch.where(m, speed, self._speed)
-            self._s = self._s.masked_fill(m, 0.0)
-            self._lost = self._lost.masked_fill(m, 0.0)
-            self._steps = self._steps.masked_fill(m, 0.0)
-        obs, _, self._tgt, self._tgt_vel = self.kernel.observe(
-            self._eta, self._nu, self._s, self._speed, self._noise()
-        )
+            m3 = m.view(b, 1, 1)
+            self._eta = torch.where(m3, eta0, self._eta)
+            self._nu = self._nu.masked_fill(m3, 0.0)
+            self._s, self._lost, self._steps = (x.masked_fill(m, 0.0) for x in (self._s, self._lost, self._steps))
+            self._tgt = torch.where(m.view(b, 1), tgt0, self._tgt)
+            self._tgt_vel = torch.where(m.view(b, 1), vel0, self._tgt_vel)
+            obs = torch.where(m3, obs0, self._obs)
+        else:
+            eta, speed = self._start_state()
+            if mask is None:
+                self._eta, self._speed = eta, speed
+                self._nu = torch.zeros_like(self._nu)
+                self._s, self._lost, self._steps = (torch.zeros_like(self._s) for _ in range(3))
+            else:
+                m = mask.reshape(b)
+                self._eta = torch.where(m.view(b, 1, 1), eta, self._eta)
+                self._nu = self._nu.masked_fill(m.view(b, 1, 1), 0.0)
+                self._speed = torch.where(m, speed, self._speed)
+                self._s, self._lost, self._steps = (x.masked_fill(m, 0.0) for x in (self._s, self._lost, self._steps))
+            obs, _, self._tgt, self._tgt_vel = self.kernel.observe(
+                self._eta, self._nu, self._s, self._speed, self._noise()
+            )
+            if mask is None and self._deterministic_start:
+                self._start_cache = (self._eta[:1], obs[:1], self._tgt[:1], self._tgt_vel[:1])
+        self._obs = obs
         zeros = torch.zeros(b, 1, dtype=torch.bool, device=self.device)
         return self._pack(obs, None, zeros, zeros, zeros)
 
@@ -242,12 +262,13 @@ class TrackingEnv(EnvBase):
         partial = tensordict.get("_step", None)
         if partial is not None:  # envs outside the mask keep their state
             m = partial.reshape(self.num_envs)
-            eta, nu, s, lost, steps = (
+            eta, nu, s, lost, steps, obs, tgt, tgt_vel = (
                 torch.where(m.view(-1, *([1] * (new.dim() - 1))), new, prev)
-                for new, prev in zip((eta, nu, s, lost, steps), old)
+                for new, prev in zip((eta, nu, s, lost, steps, obs, tgt, tgt_vel),
+                                     (*old, self._obs, self._tgt, self._tgt_vel))
             )
         self._eta, self._nu, self._s, self._lost, self._steps = eta, nu, s, lost, steps
-        self._tgt, self._tgt_vel = tgt, tgt_vel
+        self._tgt, self._tgt_vel, self._obs = tgt, tgt_vel, obs
         terminated, truncated = terminated.unsqueeze(-1), truncated.unsqueeze(-1)
         return self._pack(obs, reward, terminated | truncated, terminated, truncated)
 
