@@ -96,3 +96,30 @@ def velocity_to_command(v_des, heading, cfg: APFConfig) -> torch.Tensor:
     speed = torch.linalg.vector_norm(v_des, dim=-1) * torch.cos(err).clamp_min(0.0)
     omega = (cfg.k_heading * err).clamp(-cfg.omega_max, cfg.omega_max)
     return torch.stack((speed.clamp(0.0, cfg.v_max), omega), dim=-1)
+
+
+class ParticlePlanner:
+    """The sim2sim planning world: one massless particle per AUV, moved by the APF field.
+
+    No hydrodynamics: ``x <- x + dt * v_apf(x)``, with the speed capped at ``cfg.v_max``.
+    The particles' positions and velocities are the points that the real AUVs then reach
+    with the learned point-reaching policy.  Batched over ``[B, N]``; ``reset_where`` starts
+    the particles of the masked envs at the AUVs' own positions.
+    """
+
+    def __init__(self, obstacles: torch.Tensor, cfg: APFConfig):
+        self.obstacles, self.cfg = obstacles, cfg
+        self.pos: torch.Tensor | None = None
+
+    def reset_where(self, mask: torch.Tensor, auv_pos: torch.Tensor) -> None:
+        """``mask`` ``[B]`` bool: which envs start a new episode (all on first use)."""
+        if self.pos is None or self.pos.shape != auv_pos.shape:
+            self.pos = auv_pos.clone()
+        else:
+            self.pos = torch.where(mask.view(-1, 1, 1), auv_pos, self.pos)
+
+    def advance(self, target_pos, target_vel, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """Move every particle one step; returns their new positions and velocities."""
+        v = apf_velocity(self.pos, target_pos, target_vel, self.obstacles, self.cfg)
+        self.pos = self.pos + dt * v
+        return self.pos, v

@@ -263,7 +263,7 @@ def train_waypoint_policy(
     )
     collector = Collector(
         env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=cfg.total_frames,
-        init_random_frames=cfg.init_random_frames,
+        init_random_frames=cfg.init_random_frames, auto_register_policy_transforms=False,
     )
     keys = ["observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
             ("next", "terminated")]
@@ -307,7 +307,7 @@ def train_waypoint_policy(
                         opt.step()
                     target.step()
                     updates += 1
-                last_losses = {k: float(out[k]) for k in ("loss_qvalue", "loss_actor", "alpha", "entropy")} \
+                last_losses = {k: float(out[k].detach()) for k in ("loss_qvalue", "loss_actor", "alpha", "entropy")} \
                     if cfg.updates_per_batch else {}
                 collector.update_policy_weights_()
             row: dict[str, float] = {}
