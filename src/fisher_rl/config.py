@@ -148,6 +148,7 @@ class Config:
     seed: int = 0
     device: str = "cpu"
     n_experts: int = 10
+    path: Optional[str] = None  # a file argument of stages such as stage=inspect
 
 
 def register_configs() -> None:

@@ -54,3 +54,14 @@ def tracking_reward(d_target, d_auv, d_obstacle, cfg: RewardConfig) -> torch.Ten
     w1, w2 = reward_weights(cfg.setting)
     t = reward_terms(d_target, d_auv, d_obstacle, cfg)
     return cfg.a * (w1 * t["r_tc"] + w2 * t["r_ti"]) + cfg.w3 * t["r_o"] + cfg.w4 * t["r_l"] + cfg.r_b
+
+
+def reward_of_positions(auv_pos, target_pos, obstacles, cfg: RewardConfig) -> torch.Tensor:
+    """Eq. 15 recomputed from world positions (``[..., N, 2]`` and ``[..., 2]``), e.g. to score
+    a recorded dataset in another reward setting.  Returns ``[..., N]``."""
+    from .geometry import world_geometry
+
+    lead = auv_pos.shape[:-2]
+    n = auv_pos.shape[-2]
+    geo = world_geometry(auv_pos.reshape(-1, n, 2), target_pos.reshape(-1, 2), obstacles)
+    return tracking_reward(geo.d_target, geo.d_others, geo.d_obstacle, cfg).reshape(*lead, n)

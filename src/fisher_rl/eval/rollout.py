@@ -45,3 +45,19 @@ def indicators_of_rollout(env, td: TensorDictBase) -> dict[str, torch.Tensor]:
     term = (td.get(("next", "terminated")).squeeze(-1) & valid).any(-1)
     ind["terminated"] = term.to(rew.dtype)
     return ind
+
+
+def rollout_to_transitions(td: TensorDictBase, first_episode: int = 0) -> TensorDictBase:
+    """Flatten a :func:`rollout_episodes` output ``[B, T]`` into TED transitions ``[sum valid]``.
+
+    Keeps each env's first episode, adds ``"episode"`` (``first_episode + env index``) and
+    ``"step_count"`` ``[.., 1]``, and drops the bookkeeping keys.
+    """
+    valid = td.get("valid")
+    b, t = valid.shape
+    ep = torch.arange(first_episode, first_episode + b, device=valid.device).unsqueeze(1).expand(b, t)
+    step = torch.arange(t, device=valid.device).unsqueeze(0).expand(b, t)
+    out = td.exclude("valid", "_reset", ("next", "_reset"))
+    out.set("episode", ep)
+    out.set("step_count", step.unsqueeze(-1))
+    return out[valid]

@@ -25,7 +25,9 @@ class APFConfig:
     spacing: float = 16.0  # d_min^l
     k_attract: float = 0.8  # 1/s, gain on the slot error
     obstacle_influence: float = 12.0  # edge distance (m) below which obstacles repel
-    slot_clearance: float = 9.5  # slots closer than this to an obstacle edge are pushed out
+    slot_clearance: float = 11.0  # slots closer than this to an obstacle edge are pushed out
+    column_clearance: float = 14.0  # an abreast slot this close to an obstacle edge -> column
+    column_blend: float = 4.0  # metres over which the formation blends from abreast to column
     k_obstacle: float = 3.0  # m/s of push at the obstacle edge
     k_agent: float = 1.0  # m/s of push between AUVs, linear below `spacing`
     agent_close: float = 8.0  # below this AUV distance a steep 1/d repulsion adds in
@@ -42,16 +44,36 @@ def slot_angles(n_agents: int, cfg: APFConfig, device=None) -> torch.Tensor:
     return math.pi + step * idx  # agent 0 on the +y side, like the start offsets
 
 
-def tracking_slots(target_pos, target_vel, n_agents: int, cfg: APFConfig, obstacles=None) -> torch.Tensor:
+def _edge_distance(points: torch.Tensor, obstacles: torch.Tensor) -> torch.Tensor:
+    """``[..., P]`` distance of ``points`` ``[..., P, 2]`` to the nearest obstacle edge."""
+    rel = points.unsqueeze(-2) - obstacles[:, :2]
+    return (torch.hypot(rel[..., 0], rel[..., 1]) - obstacles[:, 2]).amin(-1)
+
+
+def tracking_slots(target_pos, target_vel, n_agents: int, cfg: APFConfig, obstacles=None,
+                   column=None, agent_pos=None) -> torch.Tensor:
     """``[B, N, 2]`` slot positions around the target (``[B, 2]`` position and velocity).
 
-    With ``obstacles`` ``[M, 3]``, a slot closer than ``slot_clearance`` to an obstacle's edge
-    is moved radially out to that clearance, so the attraction never pulls into danger.
+    In open water the slots stand abreast behind the target (``slot_distance`` away,
+    ``spacing`` apart).  When an abreast slot comes within ``column_clearance`` of an
+    obstacle edge, the whole team blends into a column on the target's track (agent k at
+    ``slot_distance + k * spacing`` behind it), which passes wherever the target passes.
+    ``column`` ``[B, N, 2]`` gives those track points (from the target's history, see
+    :class:`ParticlePlanner`); without it the track is extrapolated straight back.  With
+    ``agent_pos`` the team also stays in column while any AUV is still near an obstacle.
+    Finally a slot closer than ``slot_clearance`` to an obstacle edge is moved radially out.
     """
     h = torch.atan2(target_vel[..., 1], target_vel[..., 0]).unsqueeze(-1)
     ang = h + slot_angles(n_agents, cfg, target_pos.device)
     slots = target_pos.unsqueeze(-2) + cfg.slot_distance * torch.stack((torch.cos(ang), torch.sin(ang)), -1)
     if obstacles is not None and obstacles.numel():
+        if column is None:
+            back = -torch.cat((torch.cos(h), torch.sin(h)), -1).unsqueeze(-2)  # [B, 1, 2]
+            column = target_pos.unsqueeze(-2) + column_lags(n_agents, cfg, slots).unsqueeze(-1) * back
+        near = slots if agent_pos is None else torch.cat((slots, agent_pos), dim=-2)
+        tight = _edge_distance(near, obstacles).amin(-1, keepdim=True)  # [B, 1]
+        w = ((cfg.column_clearance - tight) / cfg.column_blend).clamp(0.0, 1.0).unsqueeze(-1)
+        slots = slots + w * (column - slots)
         rel = slots.unsqueeze(-2) - obstacles[:, :2]  # [B, N, M, 2]
         dist = torch.linalg.vector_norm(rel, dim=-1, keepdim=True).clamp_min(1e-6)
         safe = obstacles[:, 2:3].T.unsqueeze(-1) + cfg.slot_clearance
@@ -60,16 +82,23 @@ def tracking_slots(target_pos, target_vel, n_agents: int, cfg: APFConfig, obstac
     return slots
 
 
-def apf_velocity(pos, target_pos, target_vel, obstacles, cfg: APFConfig, slots=None) -> torch.Tensor:
+def column_lags(n_agents: int, cfg: APFConfig, like: torch.Tensor) -> torch.Tensor:
+    """``[N]`` distance behind the target of each AUV in column formation."""
+    return cfg.slot_distance + cfg.spacing * torch.arange(n_agents, device=like.device, dtype=like.dtype)
+
+
+def apf_velocity(pos, target_pos, target_vel, obstacles, cfg: APFConfig, slots=None,
+                 column=None, feedforward=None) -> torch.Tensor:
     """Desired world velocity ``[B, N, 2]`` of AUVs at ``pos`` ``[B, N, 2]``.
 
-    Feed-forward of the target's velocity + attraction to the slot + repulsions, with the
-    total clipped to ``v_max``.
+    Feed-forward (the slots' own velocity when given, else the target's) + attraction to
+    the slot + repulsions, with the total clipped to ``v_max``.
     """
     n = pos.shape[-2]
     if slots is None:
-        slots = tracking_slots(target_pos, target_vel, n, cfg, obstacles)
-    v = target_vel.unsqueeze(-2) + cfg.k_attract * (slots - pos)
+        slots = tracking_slots(target_pos, target_vel, n, cfg, obstacles, column, pos)
+    ff = target_vel.unsqueeze(-2) if feedforward is None else feedforward
+    v = ff + cfg.k_attract * (slots - pos)
     if obstacles.numel():
         rel = pos.unsqueeze(-2) - obstacles[:, :2]  # [B, N, M, 2] away from the centre
         dist = torch.linalg.vector_norm(rel, dim=-1, keepdim=True).clamp_min(1e-6)
@@ -103,23 +132,58 @@ class ParticlePlanner:
 
     No hydrodynamics: ``x <- x + dt * v_apf(x)``, with the speed capped at ``cfg.v_max``.
     The particles' positions and velocities are the points that the real AUVs then reach
-    with the learned point-reaching policy.  Batched over ``[B, N]``; ``reset_where`` starts
-    the particles of the masked envs at the AUVs' own positions.
+    with the learned point-reaching policy.  The planner also remembers the target's recent
+    track (a ring buffer of ``history`` steps), so that column formation follows the path the
+    target actually swam.  Batched over ``[B, N]``.
     """
 
-    def __init__(self, obstacles: torch.Tensor, cfg: APFConfig):
-        self.obstacles, self.cfg = obstacles, cfg
+    def __init__(self, obstacles: torch.Tensor, cfg: APFConfig, dt: float, history: int = 512):
+        self.obstacles, self.cfg, self.dt, self.history = obstacles, cfg, dt, history
         self.pos: torch.Tensor | None = None
+        self.track: torch.Tensor | None = None  # [B, H, 2] ring buffer of target positions
+        self.ptr = 0
+        self.slots: torch.Tensor | None = None  # last slots, for their velocity feed-forward
+        self.fresh: torch.Tensor | None = None  # [B] envs whose episode just started
 
-    def reset_where(self, mask: torch.Tensor, auv_pos: torch.Tensor) -> None:
-        """``mask`` ``[B]`` bool: which envs start a new episode (all on first use)."""
-        if self.pos is None or self.pos.shape != auv_pos.shape:
+    def reset_where(self, mask: torch.Tensor, auv_pos, target_pos, target_vel) -> None:
+        """``mask`` ``[B]``: envs starting a new episode (all on first use).  Their particles
+        start at the AUVs, their track memory at a straight line behind the target."""
+        b, h = auv_pos.shape[0], self.history
+        first = self.pos is None or self.pos.shape != auv_pos.shape
+        if first:
             self.pos = auv_pos.clone()
+            self.track = auv_pos.new_zeros(b, h, 2)
+            self.ptr, mask = 0, torch.ones(b, dtype=torch.bool, device=auv_pos.device)
         else:
             self.pos = torch.where(mask.view(-1, 1, 1), auv_pos, self.pos)
+        self.fresh = mask.clone() if first or self.fresh is None else (self.fresh | mask)
+        if bool(mask.any()):
+            # ring slot (ptr - k) holds the position k steps ago
+            k = (self.ptr - torch.arange(h, device=auv_pos.device)) % h
+            ago = torch.arange(h, device=auv_pos.device, dtype=auv_pos.dtype)
+            line = target_pos.unsqueeze(1) - self.dt * ago.view(1, h, 1) * target_vel.unsqueeze(1)
+            filled = self.track.clone()
+            filled[:, k] = line
+            self.track = torch.where(mask.view(-1, 1, 1), filled, self.track)
 
-    def advance(self, target_pos, target_vel, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
-        """Move every particle one step; returns their new positions and velocities."""
-        v = apf_velocity(self.pos, target_pos, target_vel, self.obstacles, self.cfg)
-        self.pos = self.pos + dt * v
+    def column_points(self, target_vel: torch.Tensor, n_agents: int) -> torch.Tensor:
+        """``[B, N, 2]``: where the target was ``column_lags`` metres of track ago."""
+        speed = torch.hypot(target_vel[..., 0], target_vel[..., 1]).clamp_min(1e-3)  # [B]
+        lags = column_lags(n_agents, self.cfg, target_vel)
+        steps = (lags.unsqueeze(0) / (speed.unsqueeze(-1) * self.dt)).round().long().clamp(0, self.history - 1)
+        idx = (self.ptr - steps) % self.history  # [B, N]
+        return torch.gather(self.track, 1, idx.unsqueeze(-1).expand(-1, -1, 2))
+
+    def advance(self, target_pos, target_vel) -> tuple[torch.Tensor, torch.Tensor]:
+        """Record the target, move every particle one step; returns positions and velocities."""
+        self.ptr = (self.ptr + 1) % self.history
+        self.track[:, self.ptr] = target_pos
+        column = self.column_points(target_vel, self.pos.shape[1])
+        slots = tracking_slots(target_pos, target_vel, self.pos.shape[1], self.cfg, self.obstacles, column,
+                               self.pos)
+        ff = target_vel.unsqueeze(-2) if self.slots is None else (slots - self.slots) / self.dt
+        ff = torch.where(self.fresh.view(-1, 1, 1), target_vel.unsqueeze(-2), ff)
+        v = apf_velocity(self.pos, target_pos, target_vel, self.obstacles, self.cfg, slots=slots, feedforward=ff)
+        self.slots, self.fresh = slots, torch.zeros_like(self.fresh)
+        self.pos = self.pos + self.dt * v
         return self.pos, v

@@ -15,7 +15,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from .apf import APFConfig, ParticlePlanner
 
-__all__ = ["ExpertPolicy"]
+__all__ = ["ExpertPolicy", "load_waypoint_tracker"]
 
 #: ``tracker(eta [B, N, 3], nu [B, N, 3], goal_pos [B, N, 2], goal_vel [B, N, 2]) -> action [B, N, 2]``
 Tracker = Callable[[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -34,15 +34,13 @@ class ExpertPolicy(TensorDictModuleBase):
 
     def __init__(self, obstacles: torch.Tensor, tracker: Tracker, dt: float, cfg: APFConfig | None = None):
         super().__init__()
-        self.planner = ParticlePlanner(obstacles, cfg or APFConfig())
+        self.planner = ParticlePlanner(obstacles, cfg or APFConfig(), dt)
         self.tracker, self.dt = tracker, dt
         self.goal_position: torch.Tensor | None = None  # the last APF points, for inspection
 
     @classmethod
     def for_env(cls, env, tracker: Tracker | None = None, **apf_overrides) -> ExpertPolicy:
         if tracker is None:
-            from .waypoint_policy import load_waypoint_tracker
-
             tracker = load_waypoint_tracker(device=env.device)
         cfg = APFConfig(omega_max=env.cfg.omega_max, **{"v_max": 0.9 * env.cfg.v_max, **apf_overrides})
         return cls(env.scenario.obstacles, tracker, env.dt, cfg)
@@ -52,8 +50,22 @@ class ExpertPolicy(TensorDictModuleBase):
         pos = td.get(("agents", "position"))
         eta = torch.cat((pos, td.get(("agents", "heading"))), dim=-1)
         fresh = td.get("time").squeeze(-1) <= 0
-        self.planner.reset_where(fresh, pos)
-        goal, goal_vel = self.planner.advance(td.get(("target", "position")), td.get(("target", "velocity")), self.dt)
+        tgt, tgt_vel = td.get(("target", "position")), td.get(("target", "velocity"))
+        self.planner.reset_where(fresh, pos, tgt, tgt_vel)
+        goal, goal_vel = self.planner.advance(tgt, tgt_vel)
         self.goal_position = goal
         td.set(("agents", "action"), self.tracker(eta, td.get(("agents", "velocity")), goal, goal_vel))
         return td
+
+
+def load_waypoint_tracker(path=None, device="cpu") -> Tracker:
+    """The shipped point-reaching policy (or the one at ``path``) as a :data:`Tracker`,
+    with deterministic actions."""
+    from .waypoint_policy import load_waypoint_policy, waypoint_action
+
+    actor = load_waypoint_policy(path).to(device)
+
+    def tracker(eta, nu, goal_pos, goal_vel):
+        return waypoint_action(actor, eta, nu, goal_pos, goal_vel, deterministic=True)
+
+    return tracker

@@ -6,10 +6,16 @@ its config schema (``conf/stage/<name>.yaml`` points at it) when imported.
 
 from __future__ import annotations
 
+from .expert import run_expert
+from .inspect import run_inspect
 from .rollout import run_rollout
+from .waypoint import run_waypoint
 
 STAGES = {
     "rollout": run_rollout,
+    "waypoint": run_waypoint,
+    "expert": run_expert,
+    "inspect": run_inspect,
 }
 
 __all__ = ["STAGES"]

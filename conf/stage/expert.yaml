@@ -1,0 +1,5 @@
+defaults:
+  - expert_schema
+  - _self_
+
+name: expert

@@ -1,0 +1,114 @@
+"""``stage=expert``: sim2sim demonstrations for a scenario, written as one MCAP dataset.
+
+Later stages call :func:`ensure_expert_dataset`, which finds the scenario's file in
+``paths.data`` and generates it first when it is missing — under a file lock, so parallel
+multirun jobs never build it twice or read it half-written.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig
+
+from ..config import register_stage_schema
+from ..data import DatasetError, dataset_info, write_dataset
+from ..eval.tables import format_table
+from ..experts.generate import expert_demonstrations, random_transitions
+from ..experts.normalisation import normalisation_constants
+from ..utils.locks import file_lock
+from .common import config_dict, env_from_config, scenario_metadata
+
+__all__ = ["ExpertStageConfig", "run_expert", "expert_dataset_path", "ensure_expert_dataset"]
+
+
+@dataclass
+class ExpertStageConfig:
+    """Disturbances that make the k demonstrations diverse, and where they go."""
+
+    name: str = "expert"
+    start_jitter: float = 1.0  # m, uniform on each start coordinate
+    heading_jitter_deg: float = 5.0
+    speed_jitter: float = 0.05  # relative target speed
+    sensor_noise: float = 0.05  # m, m/s on the recorded relative states
+    random_episodes: int = 8  # uniform-random episodes measured for return normalisation
+    compression: str = "zstd"
+    overwrite: bool = False
+    path: Optional[str] = None  # default: <paths.data>/experts_scenario<id>_n<N>.mcap
+
+
+register_stage_schema("expert", ExpertStageConfig)
+
+
+def expert_dataset_path(cfg: DictConfig) -> Path:
+    st = cfg.stage if cfg.stage.name == "expert" else None
+    if st is not None and st.path:
+        return Path(st.path)
+    name = Path(str(cfg.scenario)).stem
+    return Path(cfg.paths.data) / f"experts_scenario{name}_n{cfg.n_agents}.mcap"
+
+
+def _stage_defaults(cfg: DictConfig):
+    return cfg.stage if cfg.stage.name == "expert" else ExpertStageConfig()
+
+
+def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwrite: bool = False) -> dict:
+    """Run ``n_episodes`` expert episodes as one batch and write them to ``path``."""
+    if n_episodes < 1:
+        raise ValueError(f"n_experts must be >= 1, got {n_episodes}")
+    st = _stage_defaults(cfg)
+    env = env_from_config(cfg, num_envs=n_episodes, start_jitter=st.start_jitter,
+                          heading_jitter_deg=st.heading_jitter_deg, speed_jitter=st.speed_jitter,
+                          sensor_noise=st.sensor_noise)
+    td, summary = expert_demonstrations(env)
+    rnd_env = env_from_config(cfg, num_envs=max(1, st.random_episodes), seed=cfg.seed + 10_000)
+    rnd = random_transitions(rnd_env, seed=cfg.seed)
+    consts = normalisation_constants(td, rnd, env.scenario.obstacles, env.reward_cfg)
+    meta = {
+        "kind": "expert_demonstrations",
+        "scenario": scenario_metadata(env, cfg),
+        "n_agents": env.n_agents,
+        "dt": env.dt,
+        "seed": cfg.seed,
+        "normalisation": consts,
+        "indicators": {k: v for k, v in summary.items() if k not in ("returns", "agent_returns")},
+        "returns": summary["returns"],
+        "config": config_dict(cfg),
+    }
+    write_dataset(path, td, meta, compression=st.compression, overwrite=overwrite)
+    return meta
+
+
+def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
+    """The scenario's expert file holding at least ``n_required`` episodes (made if missing)."""
+    if n_required < 1:
+        raise ValueError(f"n_experts must be >= 1, got {n_required}")
+    path = expert_dataset_path(cfg)
+    with file_lock(path):
+        if not path.exists():
+            generate_expert_dataset(cfg, max(n_required, cfg.n_experts), path)
+    info = dataset_info(path)
+    if info.n_episodes < n_required:
+        raise DatasetError(
+            f"{path}: holds {info.n_episodes} expert episodes but n_experts={n_required} were requested; "
+            f"regenerate with `python -m fisher_rl stage=expert scenario={cfg.scenario} "
+            f"n_agents={cfg.n_agents} n_experts={n_required} stage.overwrite=true`"
+        )
+    return path
+
+
+def run_expert(cfg: DictConfig) -> dict:
+    st = cfg.stage
+    path = expert_dataset_path(cfg)
+    if path.exists() and not st.overwrite:
+        raise FileExistsError(f"{path} exists; pass stage.overwrite=true to replace it")
+    with torch.no_grad(), file_lock(path):
+        meta = generate_expert_dataset(cfg, cfg.n_experts, path, overwrite=st.overwrite)
+    print(format_table({k: tuple(v) for k, v in meta["indicators"].items()},
+                       f"expert demonstrations, scenario {meta['scenario']['name']}, N = {meta['n_agents']}, "
+                       f"{cfg.n_experts} episode(s)"))
+    print(f"dataset: {path}")
+    return meta
