@@ -127,40 +127,33 @@ def velocity_to_command(v_des, heading, cfg: APFConfig) -> torch.Tensor:
     return torch.stack((speed.clamp(0.0, cfg.v_max), omega), dim=-1)
 
 
-class ParticlePlanner:
-    """The sim2sim planning world: one massless particle per AUV, moved by the APF field.
-
-    No hydrodynamics: ``x <- x + dt * v_apf(x)``, with the speed capped at ``cfg.v_max``.
-    The particles' positions and velocities are the points that the real AUVs then reach
-    with the learned point-reaching policy.  The planner also remembers the target's recent
-    track (a ring buffer of ``history`` steps), so that column formation follows the path the
-    target actually swam.  Batched over ``[B, N]``.
+class FormationField:
+    """The APF field with memory: it remembers the target's recent track (a ring buffer of
+    ``history`` steps), so column formation follows the path the target actually swam, and
+    the last slots, whose velocity is the field's feed-forward.  Batched over ``[B, N]``;
+    used at the real AUVs (:class:`~fisher_rl.experts.pursuit.PursuitPolicy`) or at the
+    particles of :class:`ParticlePlanner`.
     """
 
     def __init__(self, obstacles: torch.Tensor, cfg: APFConfig, dt: float, history: int = 512):
         self.obstacles, self.cfg, self.dt, self.history = obstacles, cfg, dt, history
-        self.pos: torch.Tensor | None = None
         self.track: torch.Tensor | None = None  # [B, H, 2] ring buffer of target positions
         self.ptr = 0
         self.slots: torch.Tensor | None = None  # last slots, for their velocity feed-forward
         self.fresh: torch.Tensor | None = None  # [B] envs whose episode just started
 
-    def reset_where(self, mask: torch.Tensor, auv_pos, target_pos, target_vel) -> None:
-        """``mask`` ``[B]``: envs starting a new episode (all on first use).  Their particles
-        start at the AUVs, their track memory at a straight line behind the target."""
-        b, h = auv_pos.shape[0], self.history
-        first = self.pos is None or self.pos.shape != auv_pos.shape
-        if first:
-            self.pos = auv_pos.clone()
-            self.track = auv_pos.new_zeros(b, h, 2)
-            self.ptr, mask = 0, torch.ones(b, dtype=torch.bool, device=auv_pos.device)
-        else:
-            self.pos = torch.where(mask.view(-1, 1, 1), auv_pos, self.pos)
-        self.fresh = mask.clone() if first or self.fresh is None else (self.fresh | mask)
+    def reset_where(self, mask: torch.Tensor, target_pos, target_vel) -> None:
+        """``mask`` ``[B]``: envs starting a new episode (all on first use); their track
+        memory starts as a straight line behind the target."""
+        b, h = target_pos.shape[0], self.history
+        if self.track is None or self.track.shape[0] != b:
+            self.track = target_pos.new_zeros(b, h, 2)
+            self.ptr, self.slots = 0, None
+            mask = torch.ones(b, dtype=torch.bool, device=target_pos.device)
+        self.fresh = mask.clone() if self.fresh is None or self.fresh.shape != mask.shape else (self.fresh | mask)
         if bool(mask.any()):
-            # ring slot (ptr - k) holds the position k steps ago
-            k = (self.ptr - torch.arange(h, device=auv_pos.device)) % h
-            ago = torch.arange(h, device=auv_pos.device, dtype=auv_pos.dtype)
+            k = (self.ptr - torch.arange(h, device=target_pos.device)) % h  # ring slot of "k steps ago"
+            ago = torch.arange(h, device=target_pos.device, dtype=target_pos.dtype)
             line = target_pos.unsqueeze(1) - self.dt * ago.view(1, h, 1) * target_vel.unsqueeze(1)
             filled = self.track.clone()
             filled[:, k] = line
@@ -174,16 +167,41 @@ class ParticlePlanner:
         idx = (self.ptr - steps) % self.history  # [B, N]
         return torch.gather(self.track, 1, idx.unsqueeze(-1).expand(-1, -1, 2))
 
-    def advance(self, target_pos, target_vel) -> tuple[torch.Tensor, torch.Tensor]:
-        """Record the target, move every particle one step; returns positions and velocities."""
+    def velocity(self, pos, target_pos, target_vel) -> torch.Tensor:
+        """Record the target and return the desired world velocity ``[B, N, 2]`` at ``pos``."""
         self.ptr = (self.ptr + 1) % self.history
         self.track[:, self.ptr] = target_pos
-        column = self.column_points(target_vel, self.pos.shape[1])
-        slots = tracking_slots(target_pos, target_vel, self.pos.shape[1], self.cfg, self.obstacles, column,
-                               self.pos)
+        n = pos.shape[-2]
+        column = self.column_points(target_vel, n)
+        slots = tracking_slots(target_pos, target_vel, n, self.cfg, self.obstacles, column, pos)
         ff = target_vel.unsqueeze(-2) if self.slots is None else (slots - self.slots) / self.dt
         ff = torch.where(self.fresh.view(-1, 1, 1), target_vel.unsqueeze(-2), ff)
-        v = apf_velocity(self.pos, target_pos, target_vel, self.obstacles, self.cfg, slots=slots, feedforward=ff)
         self.slots, self.fresh = slots, torch.zeros_like(self.fresh)
+        return apf_velocity(pos, target_pos, target_vel, self.obstacles, self.cfg, slots=slots, feedforward=ff)
+
+
+class ParticlePlanner(FormationField):
+    """The sim2sim planning world: one massless particle per AUV, moved by the APF field.
+
+    No hydrodynamics: ``x <- x + dt * v_apf(x)``, with the speed capped at ``cfg.v_max``.
+    The particles' positions and velocities are the points that the real AUVs then reach
+    with the learned point-reaching policy.
+    """
+
+    def __init__(self, obstacles: torch.Tensor, cfg: APFConfig, dt: float, history: int = 512):
+        super().__init__(obstacles, cfg, dt, history)
+        self.pos: torch.Tensor | None = None
+
+    def reset_where(self, mask: torch.Tensor, auv_pos, target_pos, target_vel) -> None:
+        """Particles of the masked envs start at the AUVs' own positions."""
+        if self.pos is None or self.pos.shape != auv_pos.shape:
+            self.pos = auv_pos.clone()
+        else:
+            self.pos = torch.where(mask.view(-1, 1, 1), auv_pos, self.pos)
+        super().reset_where(mask, target_pos, target_vel)
+
+    def advance(self, target_pos, target_vel) -> tuple[torch.Tensor, torch.Tensor]:
+        """Move every particle one step; returns their positions and velocities."""
+        v = self.velocity(self.pos, target_pos, target_vel)
         self.pos = self.pos + self.dt * v
         return self.pos, v

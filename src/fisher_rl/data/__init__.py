@@ -1,0 +1,31 @@
+"""Datasets: TED TensorDicts on disk as MCAP files, and loading them into replay buffers.
+
+See ``docs/dataset.md`` for the on-disk format.
+"""
+
+from .buffers import load_sequences, load_transitions
+from .mcap_io import (
+    SCHEMA_VERSION,
+    DatasetError,
+    DatasetExistsError,
+    DatasetInfo,
+    DatasetNotFoundError,
+    dataset_info,
+    iter_episodes,
+    read_dataset,
+    write_dataset,
+)
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "DatasetError",
+    "DatasetExistsError",
+    "DatasetInfo",
+    "DatasetNotFoundError",
+    "dataset_info",
+    "iter_episodes",
+    "load_sequences",
+    "load_transitions",
+    "read_dataset",
+    "write_dataset",
+]
