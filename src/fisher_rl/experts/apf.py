@@ -135,7 +135,7 @@ class FormationField:
     particles of :class:`ParticlePlanner`.
     """
 
-    def __init__(self, obstacles: torch.Tensor, cfg: APFConfig, dt: float, history: int = 512):
+    def __init__(self, obstacles: torch.Tensor, cfg: APFConfig, dt: float, history: int = 1024):
         self.obstacles, self.cfg, self.dt, self.history = obstacles, cfg, dt, history
         self.track: torch.Tensor | None = None  # [B, H, 2] ring buffer of target positions
         self.ptr = 0
@@ -188,7 +188,7 @@ class ParticlePlanner(FormationField):
     with the learned point-reaching policy.
     """
 
-    def __init__(self, obstacles: torch.Tensor, cfg: APFConfig, dt: float, history: int = 512):
+    def __init__(self, obstacles: torch.Tensor, cfg: APFConfig, dt: float, history: int = 1024):
         super().__init__(obstacles, cfg, dt, history)
         self.pos: torch.Tensor | None = None
 

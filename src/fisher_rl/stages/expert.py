@@ -19,6 +19,7 @@ from ..data import DatasetError, dataset_info, write_dataset
 from ..eval.tables import format_table
 from ..experts.generate import expert_demonstrations, random_transitions
 from ..experts.normalisation import normalisation_constants
+from ..utils.io import json_safe
 from ..utils.locks import file_lock
 from .common import config_dict, env_from_config, scenario_metadata
 
@@ -78,7 +79,7 @@ def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwr
         "returns": summary["returns"],
         "config": config_dict(cfg),
     }
-    write_dataset(path, td, meta, compression=st.compression, overwrite=overwrite)
+    write_dataset(path, td, json_safe(meta), compression=st.compression, overwrite=overwrite)
     return meta
 
 

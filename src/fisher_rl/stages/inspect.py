@@ -38,7 +38,7 @@ def run_inspect(cfg: DictConfig) -> dict:
         f"scenario:  {scen.get('name', '?')}  ({len(scen.get('obstacles', []))} obstacle(s))",
         f"episodes:  {len(lengths)}   steps: {td.shape[0]}   agents: {n_agents}",
         f"lengths:   min {int(lengths.min())}, mean {float(lengths.float().mean()):.1f}, max {int(lengths.max())} steps",
-        f"provenance: fisher_rl {meta.get('code_version', meta.get('fisher_rl_version', '?'))}, "
+        f"provenance: fisher_rl {info.code_version if info else '?'} (git {info.git_hash[:10] if info else '?'}), "
         f"seed {meta.get('seed', '?')}, schema v{info.schema_version if info else '?'}",
     ]
     if info is not None:

@@ -12,7 +12,7 @@ from ..eval.plots import plot_rollout
 from ..eval.rollout import indicators_of_rollout, rollout_episodes
 from ..eval.tables import format_table, summarize
 from ..experts.pursuit import PursuitPolicy
-from ..utils.io import atomic_write_text
+from ..utils.io import atomic_write_text, json_safe
 from .common import env_from_config, run_dir
 
 __all__ = ["RolloutStageConfig", "run_rollout"]
@@ -47,7 +47,7 @@ def run_rollout(cfg: DictConfig) -> dict:
              f"{st.episodes} episode(s), reward = {cfg.reward}")
     print(format_table(summary, title))
     out = run_dir()
-    atomic_write_text(out / "indicators.json", json.dumps(summary, indent=2))
+    atomic_write_text(out / "indicators.json", json.dumps(json_safe(summary), indent=2))
     if st.plot:
         png = plot_rollout(env, td, out / "trajectory.png", title=f"Scenario {env.scenario.name}: pursuit policy")
         print(f"trajectory plot: {png}")

@@ -32,3 +32,17 @@ def atomic_write_text(path, text: str) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
     return Path(path)
+
+
+def json_safe(obj):
+    """``obj`` with non-finite floats replaced by ``None`` (strict JSON has no inf/NaN;
+    e.g. the minimum obstacle distance of an obstacle-free scenario is +inf)."""
+    import math
+
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj

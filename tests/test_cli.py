@@ -1,0 +1,70 @@
+"""The Hydra entry point: composition, typed configs, the rollout stage, clear errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+
+from fisher_rl.config import CONF_DIR, register_configs
+from fisher_rl.stages import STAGES
+
+register_configs()
+
+
+def _cfg(*overrides):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def test_default_config_is_the_rollout_stage_on_scenario_1():
+    cfg = _cfg()
+    assert cfg.stage.name == "rollout" and cfg.scenario == "1" and cfg.n_agents == 2
+    assert cfg.env.dt == pytest.approx(0.08) and cfg.dynamics.m11 == pytest.approx(31.43)
+
+
+def test_typos_and_wrong_types_fail_at_composition():
+    with pytest.raises(ConfigCompositionException):
+        _cfg("n_agent=3")
+    with pytest.raises(ConfigCompositionException):
+        _cfg("n_agents=two")
+    with pytest.raises(ConfigCompositionException):
+        _cfg("stage.episode=3")
+
+
+def test_rollout_stage_writes_indicators_and_plot(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = _cfg("scenario=2", "n_agents=3", "stage.episodes=2")
+    summary = STAGES["rollout"](cfg)
+    assert summary["danger_time"] == (0.0, 0.0)
+    saved = json.loads((tmp_path / "indicators.json").read_text())
+    assert saved["min_distance_mean"][0] == pytest.approx(summary["min_distance_mean"][0])
+    png = (tmp_path / "trajectory.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and not list(tmp_path.glob(".*tmp*"))
+
+
+@pytest.mark.parametrize("override, message", [
+    ("scenario=9", "unknown scenario '9'; available: 1, 2, 2ccw, 3, 4"),
+    ("n_agents=1", "n_agents must be an integer >= 2"),
+    ("reward=greedy", "unknown reward setting 'greedy'"),
+    ("stage.episodes=0", "stage.episodes must be >= 1"),
+])
+def test_bad_values_raise_naming_the_culprit(tmp_path, monkeypatch, override, message):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        STAGES["rollout"](_cfg(override, "stage.plot=false"))
+
+
+def test_cli_prints_one_error_line_and_exits_2(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "fisher_rl", "scenario=9", f"hydra.run.dir={tmp_path}"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines()[-1] == (
+        "error: unknown scenario '9'; available: 1, 2, 2ccw, 3, 4 (or a path to a scenario YAML file)"
+    )

@@ -1,0 +1,123 @@
+"""APF planner, pursuit policy, demonstration generation and the expert-file store."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+import fisher_rl
+from fisher_rl.experts.apf import (
+    APFConfig,
+    ParticlePlanner,
+    apf_velocity,
+    slot_angles,
+    tracking_slots,
+    velocity_to_command,
+)
+from fisher_rl.experts.demos import ExpertPolicy
+from fisher_rl.experts.generate import expert_demonstrations, random_transitions
+from fisher_rl.experts.normalisation import episode_returns, normalisation_constants, normalise
+from fisher_rl.experts.pursuit import PursuitPolicy
+from fisher_rl.eval.rollout import indicators_of_rollout, rollout_episodes
+
+CFG = APFConfig()
+
+
+def ideal_tracker(eta, nu, goal, goal_vel):
+    """A stand-in for the learned point-reaching policy (keeps these tests independent of it)."""
+    return velocity_to_command(goal_vel + 1.0 * (goal - eta[..., :2]), eta[..., 2], CFG)
+
+
+def test_slots_stand_abreast_behind_the_target():
+    ang = slot_angles(2, CFG)
+    half = math.asin(8.0 / 12.0)  # chord 16 on radius 12
+    assert torch.allclose(ang, torch.tensor([math.pi - half, math.pi + half]))
+    tgt = torch.tensor([[10.0, 5.0]])
+    slots = tracking_slots(tgt, torch.tensor([[1.2, 0.0]]), 2, CFG)
+    assert torch.allclose(torch.linalg.norm(slots - tgt, dim=-1), torch.full((1, 2), 12.0))
+    assert torch.linalg.norm(slots[0, 0] - slots[0, 1]) == pytest.approx(16.0, rel=1e-5)
+    assert (slots[0, :, 0] < 10.0).all() and slots[0, 0, 1] > 5.0  # behind; agent 0 on +y
+
+
+def test_slots_form_a_column_next_to_obstacles():
+    obst = torch.tensor([[0.0, 22.0, 8.0]])  # 6 m from the upper abreast slot's edge
+    tgt, vel = torch.tensor([[10.0, 0.0]]), torch.tensor([[1.2, 0.0]])
+    slots = tracking_slots(tgt, vel, 2, CFG, obst)
+    # column on the (straight) track: 12 m and 28 m behind, on y = 0
+    assert torch.allclose(slots[0], torch.tensor([[-2.0, 0.0], [-18.0, 0.0]]), atol=1e-4)
+
+
+def test_apf_field_repels_from_obstacles_and_caps_speed():
+    obst = torch.tensor([[0.0, 0.0, 8.0]])
+    pos = torch.tensor([[[9.0, 0.0], [40.0, 40.0]]])  # agent 0 one metre from the edge
+    v = apf_velocity(pos, torch.tensor([[9.0, -30.0]]), torch.zeros(1, 2), obst, CFG,
+                     slots=pos.clone())  # at its slot: only repulsion acts
+    assert v[0, 0, 0] > 0 and abs(float(v[0, 0, 1])) < 1e-6  # pushed radially outward
+    assert torch.allclose(v[0, 1], torch.zeros(2))
+    far = apf_velocity(pos, torch.tensor([[500.0, 0.0]]), torch.zeros(1, 2), obst, CFG)
+    assert torch.linalg.norm(far, dim=-1).max() <= CFG.v_max + 1e-5
+
+
+def test_velocity_to_command_turns_towards_and_slows_when_misaligned():
+    cmd = velocity_to_command(torch.tensor([[[0.0, 2.0], [1.5, 0.0]]]), torch.tensor([[0.0, 0.0]]), CFG)
+    assert cmd[0, 0].tolist() == pytest.approx([0.0, 1.0], abs=1e-6)  # 90 deg off: turn, no speed
+    assert cmd[0, 1].tolist() == pytest.approx([1.5, 0.0], abs=1e-6)
+
+
+def test_particle_planner_remembers_the_track_and_resets_per_env():
+    plan = ParticlePlanner(torch.zeros(0, 3), CFG, dt=0.1, history=512)
+    auv = torch.zeros(2, 2, 2)
+    tgt, vel = torch.tensor([[0.0, 0.0], [5.0, 5.0]]), torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    plan.reset_where(torch.ones(2, dtype=torch.bool), auv, tgt, vel)
+    for _ in range(20):
+        tgt = tgt + 0.1 * vel
+        plan.advance(tgt, vel)
+    col = plan.column_points(vel, 2)  # 12 m and 28 m of track ago: straight lines here
+    assert torch.allclose(col[0], torch.tensor([[2.0 - 12.0, 0.0], [2.0 - 28.0, 0.0]]), atol=1e-4)
+    assert torch.allclose(col[1], torch.tensor([[5.0, 7.0 - 12.0], [5.0, 7.0 - 28.0]]), atol=1e-4)
+    before = plan.pos.clone()
+    plan.reset_where(torch.tensor([True, False]), torch.full((2, 2, 2), 3.0), tgt, vel)
+    assert torch.all(plan.pos[0] == 3.0) and torch.equal(plan.pos[1], before[1])
+
+
+@pytest.mark.parametrize("scenario", ["1", "4"])
+def test_pursuit_policy_tracks_without_danger(scenario):
+    env = fisher_rl.make_env(scenario, num_envs=2, start_jitter=0.5)
+    ind = indicators_of_rollout(env, rollout_episodes(env, PursuitPolicy.for_env(env)))
+    assert torch.all(ind["danger_time"] == 0) and torch.all(ind["terminated"] == 0)
+    assert torch.all((ind["min_distance_mean"] - 12.0).abs() < 1.5)
+
+
+def test_expert_policy_demonstrations_meet_the_quality_bar():
+    env = fisher_rl.make_env("4", num_envs=3, start_jitter=1.0, speed_jitter=0.05)
+    td, summary = expert_demonstrations(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
+    assert summary["danger_time"][0] == 0.0
+    assert summary["min_obstacle_distance"][0] > 9.0
+    assert abs(summary["min_distance_mean"][0] - 12.0) < 1.5
+    assert abs(summary["consistency_mean"][0] - 16.0) < 2.0
+    # TED layout: flat over steps, contiguous episode ids, step counters restart per episode
+    assert td.batch_dims == 1 and ("next", "agents", "reward") in td.keys(True)
+    ep = td["episode"]
+    assert torch.equal(torch.unique_consecutive(ep), torch.arange(3))
+    first = torch.cat((torch.tensor([True]), ep[1:] != ep[:-1]))
+    assert torch.all(td["step_count"][first] == 0)
+
+
+def test_normalisation_constants_put_expert_at_one_and_random_at_zero():
+    env = fisher_rl.make_env("1", num_envs=2)
+    exp_td, _ = expert_demonstrations(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
+    rnd_td = random_transitions(fisher_rl.make_env("1", num_envs=2, seed=3))
+    consts = normalisation_constants(exp_td, rnd_td, env.scenario.obstacles, env.reward_cfg)
+    for setting, c in consts.items():
+        assert c["expert"] > c["random"], setting
+        ret = episode_returns(exp_td, env.scenario.obstacles, env.reward_cfg, setting)
+        assert float(normalise(ret.mean(), consts, setting)) == pytest.approx(1.0, abs=1e-5)
+        assert normalise(c["random"], consts, setting) == pytest.approx(0.0)
+    # the env's own reward equals the recomputed one in its setting
+    own = exp_td["next", "agents", "reward"].squeeze(-1).mean(-1)
+    ids, inv = torch.unique(exp_td["episode"], return_inverse=True)
+    per_ep = torch.zeros(len(ids)).index_add_(0, inv, own)
+    assert torch.allclose(per_ep, episode_returns(exp_td, env.scenario.obstacles, env.reward_cfg,
+                                                  env.reward_cfg.setting), rtol=1e-4)
