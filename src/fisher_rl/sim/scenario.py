@@ -36,7 +36,9 @@ class CompiledPath:
     def pose_at(self, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Position ``[..., 2]`` and heading ``[...]`` at arclength ``s`` (clamped to the path)."""
         s = s.clamp(0.0, self.length)
-        k = (torch.searchsorted(self.s0, s.contiguous(), right=True) - 1).clamp_min(0)
+        # segment index = number of later segment starts already passed (a compare-and-sum
+        # instead of searchsorted, so torch.compile can fuse it; paths have few segments)
+        k = (s.unsqueeze(-1) >= self.s0[1:]).sum(-1)
         sigma = s - self.s0[k]
         h0, kap, p0 = self.heading[k], self.curvature[k], self.start[k]
         h = h0 + kap * sigma
