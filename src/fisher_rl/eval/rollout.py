@@ -19,11 +19,13 @@ def episode_valid_mask(done: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def rollout_episodes(env, policy, max_steps: int | None = None) -> TensorDictBase:
-    """Run ``policy`` from a fresh reset for one episode in every env (TorchRL's
-    ``env.rollout``, not stopped at the first done so the batch stays rectangular), and
-    store the per-step ``"valid"`` mask ``[B, T]`` of each env's first episode."""
+    """Run ``policy`` from a fresh reset for one episode in every env and store the per-step
+    ``"valid"`` mask ``[B, T]`` of each env's episode.
+
+    TorchRL's ``env.rollout(break_when_all_done=True)`` stops stepping the envs that are
+    done (``"_step"`` mask) and ends when all are, so ``T`` is the longest episode."""
     steps = max_steps or env.max_steps
-    td = env.rollout(steps, policy, break_when_any_done=False, auto_reset=True)
+    td = env.rollout(steps, policy, break_when_any_done=False, break_when_all_done=True, auto_reset=True)
     td.set("valid", episode_valid_mask(td.get(("next", "done"))))
     return td
 
