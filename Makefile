@@ -24,9 +24,9 @@ test: $(STAMP)
 	$(VPY) -m pytest tests $(ARGS)
 
 bench: $(STAMP)
-	$(VPY) benchmarks/env_throughput.py
-	@for b in benchmarks/dataset_io.py benchmarks/train_throughput.py; do \
-		if [ -f $$b ]; then $(VPY) $$b || exit 1; fi; done
+	$(VPY) benchmarks/env_throughput.py --compile
+	$(VPY) benchmarks/dataset_io.py
+	@if [ -f benchmarks/train_throughput.py ]; then $(VPY) benchmarks/train_throughput.py; fi
 
 lint: $(STAMP)
 	$(VPY) -m ruff check src tests benchmarks experiments

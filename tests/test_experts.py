@@ -8,6 +8,7 @@ import pytest
 import torch
 
 import fisher_rl
+from fisher_rl.eval.rollout import indicators_of_rollout, rollout_episodes
 from fisher_rl.experts.apf import (
     APFConfig,
     ParticlePlanner,
@@ -20,7 +21,6 @@ from fisher_rl.experts.demos import ExpertPolicy
 from fisher_rl.experts.generate import expert_demonstrations, random_transitions
 from fisher_rl.experts.normalisation import episode_returns, normalisation_constants, normalise
 from fisher_rl.experts.pursuit import PursuitPolicy
-from fisher_rl.eval.rollout import indicators_of_rollout, rollout_episodes
 
 CFG = APFConfig()
 

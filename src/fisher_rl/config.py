@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, List, Optional
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
@@ -33,23 +33,23 @@ class SegmentConfig:
     """One piece of the target path: ``line`` (``length``) or ``arc`` (``radius``, ``angle_deg``)."""
 
     kind: str = MISSING
-    length: Optional[float] = None
-    radius: Optional[float] = None
-    angle_deg: Optional[float] = None  # signed: > 0 anticlockwise (left), < 0 clockwise
+    length: float | None = None
+    radius: float | None = None
+    angle_deg: float | None = None  # signed: > 0 anticlockwise (left), < 0 clockwise
 
 
 @dataclass
 class ObstacleConfig:
-    center: List[float] = MISSING  # [x, y] in metres
+    center: list[float] = MISSING  # [x, y] in metres
     radius: float = MISSING
 
 
 @dataclass
 class TargetConfig:
-    start: List[float] = MISSING  # [x, y]
+    start: list[float] = MISSING  # [x, y]
     heading_deg: float = 0.0
     speed: float = 1.2
-    path: List[SegmentConfig] = MISSING
+    path: list[SegmentConfig] = MISSING
 
 
 @dataclass
@@ -62,7 +62,7 @@ class StartConfig:
     """
 
     heading_deg: float = 0.0
-    offsets: Optional[List[List[float]]] = None
+    offsets: list[list[float]] | None = None
     arc_radius: float = 21.540659  # |(-20, 8)|
     spacing: float = 16.0
 
@@ -71,10 +71,10 @@ class StartConfig:
 class ScenarioConfig:
     name: str = MISSING
     description: str = ""
-    obstacles: List[ObstacleConfig] = field(default_factory=list)
+    obstacles: list[ObstacleConfig] = field(default_factory=list)
     target: TargetConfig = MISSING
     start: StartConfig = field(default_factory=StartConfig)
-    max_steps: Optional[int] = None  # default: the target path's duration at nominal speed
+    max_steps: int | None = None  # default: the target path's duration at nominal speed
 
 
 # --------------------------------------------------------------------------- environment
@@ -115,8 +115,8 @@ class EnvConfig:
     speed_jitter: float = 0.0  # relative uniform +- on the target speed, per episode
     k_u: float = 2.0  # surge gain (1/s) of the velocity controller
     k_r: float = 4.0  # yaw-rate gain (1/s)
-    max_surge_force: Optional[float] = None
-    max_yaw_moment: Optional[float] = None
+    max_surge_force: float | None = None
+    max_yaw_moment: float | None = None
     source_level: float = 100.0
     target_strength: float = 3.0
     directivity_index: float = 3.0
@@ -148,7 +148,7 @@ class Config:
     seed: int = 0
     device: str = "cpu"
     n_experts: int = 10
-    path: Optional[str] = None  # a file argument of stages such as stage=inspect
+    path: str | None = None  # a file argument of stages such as stage=inspect
 
 
 def register_configs() -> None:

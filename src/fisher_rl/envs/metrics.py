@@ -60,7 +60,7 @@ def tracking_indicators(
     * danger time: seconds with at least one AUV closer than ``d_safe`` to an obstacle edge.
     * algebraic connectivity: mean over the episode of the link graph's lambda_2.
     """
-    t, n = auv_pos.shape[-3], auv_pos.shape[-2]
+    n = auv_pos.shape[-2]
     if valid is None:
         valid = torch.ones(auv_pos.shape[:-2], dtype=torch.bool, device=auv_pos.device)
     d_t = torch.linalg.vector_norm(auv_pos - target_pos.unsqueeze(-2), dim=-1).amin(-1)

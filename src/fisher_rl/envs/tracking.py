@@ -265,7 +265,7 @@ class TrackingEnv(EnvBase):
             eta, nu, s, lost, steps, obs, tgt, tgt_vel = (
                 torch.where(m.view(-1, *([1] * (new.dim() - 1))), new, prev)
                 for new, prev in zip((eta, nu, s, lost, steps, obs, tgt, tgt_vel),
-                                     (*old, self._obs, self._tgt, self._tgt_vel))
+                                     (*old, self._obs, self._tgt, self._tgt_vel), strict=True)
             )
         self._eta, self._nu, self._s, self._lost, self._steps = eta, nu, s, lost, steps
         self._tgt, self._tgt_vel, self._obs = tgt, tgt_vel, obs

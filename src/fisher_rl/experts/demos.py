@@ -7,7 +7,7 @@ its particle.  The (observation, action) pairs the real env records are the demo
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 from tensordict import TensorDictBase

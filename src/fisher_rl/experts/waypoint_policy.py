@@ -29,7 +29,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, List
+from typing import Any, List  # noqa: UP035 (OmegaConf needs typing.List)
 
 import torch
 from tensordict import TensorDict
@@ -68,15 +68,17 @@ class WaypointTrainConfig:
     """SAC hyper-parameters and the task (``task``) of the point-reaching policy."""
 
     task: WaypointConfig = field(default_factory=WaypointConfig)
-    total_frames: int = 400_000
+    total_frames: int = 400_128  # a multiple of frames_per_batch
     num_envs: int = 32
     frames_per_batch: int = 256  # collector batch (num_envs x steps)
-    init_random_frames: int = 10_000  # uniform random actions before the first update
+    init_random_frames: int = 10_240  # uniform random actions before the first update
     updates_per_batch: int = 64  # gradient steps per collected batch
     batch_size: int = 256
     buffer_size: int = 1_000_000
-    hidden: List[int] = field(default_factory=lambda: [256, 256])
-    obs_scale: List[float] = field(default_factory=lambda: list(DEFAULT_OBS_SCALE))
+    hidden: List[int] = field(default_factory=lambda: [256, 256])  # noqa: UP006
+    obs_scale: List[float] = field(default_factory=lambda: list(DEFAULT_OBS_SCALE))  # noqa: UP006
+    fine_gain: float = 2.0  # 1/m: extra tanh(fine_gain * goal rel. position) inputs; 0 = none
+    mirror: bool = True  # also store every transition reflected y -> -y (the task's symmetry)
     lr_actor: float = 3e-4
     lr_critic: float = 3e-4
     lr_alpha: float = 3e-4
@@ -121,13 +123,31 @@ class _Affine(nn.Module):
         return x * self.scale + self.shift
 
 
-class _QNet(nn.Module):
-    def __init__(self, obs_scale, act_low, act_high, hidden):
+class _Features(nn.Module):
+    """The network's input: the observation times ``scale``, plus ``tanh(fine_gain * p)`` of the
+    goal's relative position ``p`` (a fine-resolution copy near the goal; none when 0)."""
+
+    def __init__(self, scale, fine_gain: float = 0.0):
         super().__init__()
-        self.obs = _Affine(obs_scale)
+        self.affine = _Affine(scale)
+        self.fine_gain = float(fine_gain)
+        self.size = OBS_DIM + (2 if self.fine_gain > 0 else 0)
+
+    def forward(self, obs):
+        x = self.affine(obs)
+        if self.fine_gain > 0:
+            x = torch.cat((x, torch.tanh(self.fine_gain * obs[..., :2])), dim=-1)
+        return x
+
+
+class _QNet(nn.Module):
+    def __init__(self, obs_scale, act_low, act_high, hidden, fine_gain=0.0):
+        super().__init__()
+        self.obs = _Features(obs_scale, fine_gain)
         half = (act_high - act_low) / 2.0  # actions to [-1, 1]
         self.act = _Affine(1.0 / half, -(act_low + half) / half)
-        self.mlp = MLP(in_features=OBS_DIM + 2, out_features=1, num_cells=list(hidden), activation_class=nn.ReLU)
+        self.mlp = MLP(in_features=self.obs.size + 2, out_features=1, num_cells=list(hidden),
+                       activation_class=nn.ReLU)
 
     def forward(self, observation, action):
         return self.mlp(torch.cat((self.obs(observation), self.act(action)), dim=-1))
@@ -137,13 +157,16 @@ def _bounds(env_cfg: EnvConfig):
     return torch.tensor([0.0, -env_cfg.omega_max]), torch.tensor([env_cfg.v_max, env_cfg.omega_max])
 
 
-def make_waypoint_actor(env_cfg: EnvConfig | None = None, hidden=(256, 256), obs_scale=DEFAULT_OBS_SCALE) -> ProbabilisticActor:
+def make_waypoint_actor(
+    env_cfg: EnvConfig | None = None, hidden=(256, 256), obs_scale=DEFAULT_OBS_SCALE, fine_gain: float = 0.0,
+) -> ProbabilisticActor:
     """``ProbabilisticActor``: ``"observation"`` -> MLP -> ``TanhNormal`` over ``[v, omega]``."""
     env_cfg = env_cfg or EnvConfig()
     low, high = _bounds(env_cfg)
+    feats = _Features(obs_scale, fine_gain)
     net = nn.Sequential(
-        _Affine(obs_scale),
-        MLP(in_features=OBS_DIM, out_features=4, num_cells=list(hidden), activation_class=nn.ReLU),
+        feats,
+        MLP(in_features=feats.size, out_features=4, num_cells=list(hidden), activation_class=nn.ReLU),
         NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=1e-4),
     )
     module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
@@ -154,10 +177,27 @@ def make_waypoint_actor(env_cfg: EnvConfig | None = None, hidden=(256, 256), obs
     )
 
 
-def make_waypoint_qvalue(env_cfg: EnvConfig | None = None, hidden=(256, 256), obs_scale=DEFAULT_OBS_SCALE) -> ValueOperator:
+def make_waypoint_qvalue(
+    env_cfg: EnvConfig | None = None, hidden=(256, 256), obs_scale=DEFAULT_OBS_SCALE, fine_gain: float = 0.0,
+) -> ValueOperator:
+    """``ValueOperator``: ``("observation", "action")`` -> Q."""
     env_cfg = env_cfg or EnvConfig()
     low, high = _bounds(env_cfg)
-    return ValueOperator(_QNet(obs_scale, low, high, hidden), in_keys=["observation", "action"])
+    return ValueOperator(_QNet(obs_scale, low, high, hidden, fine_gain), in_keys=["observation", "action"])
+
+
+#: The task is symmetric under the reflection y -> -y: these observation / action entries flip.
+_MIRROR_OBS = torch.tensor([1.0, -1.0, 1.0, -1.0, 1.0, -1.0, -1.0])
+_MIRROR_ACT = torch.tensor([1.0, -1.0])
+
+
+def _mirrored(data):
+    """The transitions reflected about the AUV's x axis (the same rewards and dones)."""
+    out = data.clone(False)
+    out.set("observation", data["observation"] * _MIRROR_OBS)
+    out.set(("next", "observation"), data["next", "observation"] * _MIRROR_OBS)
+    out.set("action", data["action"] * _MIRROR_ACT)
+    return out
 
 
 # --------------------------------------------------------------------------- evaluation
@@ -248,8 +288,8 @@ def train_waypoint_policy(
     t_start = time.perf_counter()
 
     env = WaypointEnv(num_envs=cfg.num_envs, cfg=cfg.task, env_cfg=env_cfg, dynamics=dynamics, seed=seed)
-    actor = make_waypoint_actor(env_cfg, cfg.hidden, cfg.obs_scale)
-    qvalue = make_waypoint_qvalue(env_cfg, cfg.hidden, cfg.obs_scale)
+    actor = make_waypoint_actor(env_cfg, cfg.hidden, cfg.obs_scale, cfg.fine_gain)
+    qvalue = make_waypoint_qvalue(env_cfg, cfg.hidden, cfg.obs_scale, cfg.fine_gain)
     loss = SACLoss(actor, qvalue, num_qvalue_nets=2, loss_function="l2", alpha_init=cfg.alpha_init,
                    target_entropy=cfg.target_entropy, action_spec=actor.spec)
     loss.make_value_estimator(gamma=cfg.gamma)
@@ -259,7 +299,8 @@ def train_waypoint_policy(
     optims = (torch.optim.Adam(actor_params, lr=cfg.lr_actor), torch.optim.Adam(critic_params, lr=cfg.lr_critic),
               torch.optim.Adam([loss.log_alpha], lr=cfg.lr_alpha))
     buffer = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(min(cfg.buffer_size, cfg.total_frames)), batch_size=cfg.batch_size,
+        storage=LazyTensorStorage(min(cfg.buffer_size, cfg.total_frames * (2 if cfg.mirror else 1))),
+        batch_size=cfg.batch_size,
     )
     collector = Collector(
         env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=cfg.total_frames,
@@ -284,7 +325,8 @@ def train_waypoint_policy(
         for data in collector:
             data = data.reshape(-1)  # [num_envs * steps], env-major: order does not matter here
             frames += data.numel()
-            buffer.extend(data.select(*keys))
+            stored = data.select(*keys)
+            buffer.extend(torch.cat((stored, _mirrored(stored))) if cfg.mirror else stored)
             # episode returns, for the bar
             rew = data["next", "reward"].view(cfg.num_envs, -1)
             done = data["next", "done"].view(cfg.num_envs, -1)
@@ -382,7 +424,7 @@ def load_waypoint_policy(path=None) -> ProbabilisticActor:
         raise ValueError(f"{path}: unknown waypoint policy format {blob.get('format')!r}")
     meta = blob["meta"]
     env_cfg = EnvConfig(**{k: v for k, v in meta["env"].items() if k != "reward"})
-    actor = make_waypoint_actor(env_cfg, meta["train"]["hidden"], meta["obs_scale"])
+    actor = make_waypoint_actor(env_cfg, meta["train"]["hidden"], meta["obs_scale"], meta["train"].get("fine_gain", 0.0))
     actor.load_state_dict(blob["state_dict"])
     actor.eval()
     actor.meta = meta

@@ -9,7 +9,7 @@ vectorised tensor ops because at small batch the op count is the cost.
 
 from __future__ import annotations
 
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import torch
 
@@ -28,10 +28,10 @@ class VehicleModel(NamedTuple):
     d_lin: torch.Tensor  # [3]
     d_quad: torch.Tensor  # [3]
     coriolis: torch.Tensor  # [3] (-m22, m11, m22 - m11): C(nu) nu = coef * (v r, u r, u v)
-    restoring: Optional[torch.Tensor]  # [3] or None when zero
+    restoring: torch.Tensor | None  # [3] or None when zero
     gain: torch.Tensor  # [3] (m11 k_u, 0, m33 k_r)
     actuated: torch.Tensor  # [3] (1, 0, 1): surge and yaw only
-    force_limit: Optional[torch.Tensor]  # [3] or None
+    force_limit: torch.Tensor | None  # [3] or None
     cmd_map: torch.Tensor  # [2, 3] maps [v, omega] to the velocity set-point [v, 0, omega]
 
     @classmethod

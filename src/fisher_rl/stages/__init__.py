@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from .expert import run_expert
 from .inspect import run_inspect
+from .madac import run_madac
 from .rollout import run_rollout
 from .waypoint import run_waypoint
 
@@ -16,6 +17,7 @@ STAGES = {
     "waypoint": run_waypoint,
     "expert": run_expert,
     "inspect": run_inspect,
+    "madac": run_madac,
 }
 
 __all__ = ["STAGES"]

@@ -7,8 +7,8 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from ..config import EnvConfig
-from ..envs.tracking import TrackingEnv
 from ..envs.scenarios import build_scenario
+from ..envs.tracking import TrackingEnv
 from ..sim.dynamics import FossenParams
 
 __all__ = ["env_from_config", "run_dir", "scenario_metadata", "config_dict"]

@@ -8,7 +8,6 @@ multirun jobs never build it twice or read it half-written.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 from pathlib import Path
 
 import torch
@@ -38,7 +37,7 @@ class ExpertStageConfig:
     random_episodes: int = 8  # uniform-random episodes measured for return normalisation
     compression: str = "zstd"
     overwrite: bool = False
-    path: Optional[str] = None  # default: <paths.data>/experts_scenario<id>_n<N>.mcap
+    path: str | None = None  # default: <paths.data>/experts_scenario<id>_n<N>.mcap
 
 
 register_stage_schema("expert", ExpertStageConfig)

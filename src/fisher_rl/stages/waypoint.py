@@ -17,7 +17,12 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..config import EnvConfig, register_stage_schema
 from ..experts.waypoint_policy import (
-    HELD_OUT_SEED, SHIPPED_WEIGHTS, WaypointTrainConfig, policy_meta, save_policy, tracking_errors,
+    HELD_OUT_SEED,
+    SHIPPED_WEIGHTS,
+    WaypointTrainConfig,
+    policy_meta,
+    save_policy,
+    tracking_errors,
     train_waypoint_policy,
 )
 from ..sim.dynamics import FossenParams
@@ -36,7 +41,7 @@ class WaypointStageConfig:
     eval_paths: int = 32  # held-out goal paths for the reported tracking error
     eval_seed: int = HELD_OUT_SEED
     ship: bool = False  # also write the weights to ship_path
-    ship_path: Optional[str] = None  # default: src/fisher_rl/experts/weights/waypoint.pt
+    ship_path: Optional[str] = None  # noqa: UP045 (OmegaConf); default: src/fisher_rl/experts/weights/waypoint.pt
     progress: bool = True  # tqdm bar
 
 
