@@ -1,0 +1,343 @@
+"""Pieces every multi-AUV algorithm shares (TorchRL-native, CTDE).
+
+* :func:`make_actor`: a per-AUV tanh-Gaussian policy (``MultiAgentMLP``, ``centralized=False``)
+  reading ``("agents", "observation")`` and writing ``("agents", "action")`` within the env's
+  bounds (``ProbabilisticActor`` + ``TanhNormal``).
+* :func:`make_critic`: a centralised Q critic (``MultiAgentMLP``, ``centralized=True``) over the
+  concatenated observations (+ absorbing flags) and actions of all AUVs, one value per AUV in
+  ``("agents", "state_action_value")``.
+* :func:`make_sac_loss`: TorchRL ``SACLoss`` (twin critics) with the nested multi-agent keys,
+  plus its ``SoftUpdate``; :func:`expand_done_to_agents` copies the root done flags ``[B, 1]``
+  to ``("next", "agents", ...)`` ``[B, N, 1]``, which the loss reads.
+* :func:`make_replay_buffer`, :func:`save_checkpoint` / :func:`load_checkpoint` (networks,
+  optimisers, buffer, counters and every RNG state, written atomically) and
+  :class:`EpisodeLogger` (per-episode rows into a TorchRL CSV/TensorBoard logger + tqdm bar).
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
+from torchrl.data import (
+    Bounded,
+    Composite,
+    LazyTensorStorage,
+    RandomSampler,
+    TensorDictReplayBuffer,
+)
+from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
+from torchrl.objectives import SACLoss, SoftUpdate
+
+from ..utils.io import atomic_path
+
+__all__ = [
+    "OBS_KEY", "ACTION_KEY", "ABSORBING_KEY", "REWARD_KEY", "DONE_KEY", "TERMINATED_KEY", "VALUE_KEY",
+    "Affine", "make_actor", "make_critic", "make_sac_loss", "expand_done_to_agents",
+    "make_replay_buffer", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state",
+    "make_logger", "EpisodeLogger",
+]
+
+OBS_KEY = ("agents", "observation")
+ACTION_KEY = ("agents", "action")
+ABSORBING_KEY = ("agents", "absorbing")  # [B, N, 1] float: 1 in DAC's absorbing state
+REWARD_KEY = ("agents", "reward")
+DONE_KEY = ("agents", "done")
+TERMINATED_KEY = ("agents", "terminated")
+VALUE_KEY = ("agents", "state_action_value")
+
+
+# --------------------------------------------------------------------------- networks
+class Affine(nn.Module):
+    """``x * scale + shift`` with fixed (saved) buffers: the inputs' fixed normalisation."""
+
+    def __init__(self, scale, shift=0.0):
+        super().__init__()
+        scale = torch.as_tensor(scale, dtype=torch.float32)
+        self.register_buffer("scale", scale.clone())
+        self.register_buffer("shift", torch.as_tensor(shift, dtype=torch.float32).expand_as(scale).clone())
+
+    def forward(self, x):
+        return x * self.scale + self.shift
+
+
+def action_normaliser(low: torch.Tensor, high: torch.Tensor) -> Affine:
+    """Maps the action box ``[low, high]`` onto ``[-1, 1]``."""
+    half = (high - low) / 2.0
+    return Affine(1.0 / half, -(low + half) / half)
+
+
+def make_actor(obs_dim: int, n_agents: int, low: torch.Tensor, high: torch.Tensor, *, hidden: int = 256,
+               depth: int = 2, share_params: bool = True, obs_scale: float = 1.0,
+               device="cpu") -> ProbabilisticActor:
+    """Per-AUV ``TanhNormal`` policy: ``("agents", "observation")`` ``[B, N, obs]`` ->
+    ``("agents", "action")`` ``[B, N, 2]`` in ``[low, high]`` (``low``/``high``: ``[2]``).
+
+    ``share_params=True`` gives every AUV the same network (homogeneous AUVs); each AUV only
+    sees its own observation (``centralized=False``), so execution is decentralised.
+    """
+    low = torch.as_tensor(low, dtype=torch.float32, device=device)
+    high = torch.as_tensor(high, dtype=torch.float32, device=device)
+    act_dim = low.numel()
+    net = nn.Sequential(
+        Affine(torch.full((obs_dim,), float(obs_scale))),
+        MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=2 * act_dim, n_agents=n_agents, centralized=False,
+                      share_params=share_params, depth=depth, num_cells=hidden, activation_class=nn.ReLU,
+                      device=device),
+        NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=1e-4),
+    ).to(device)
+    module = TensorDictModule(net, in_keys=[OBS_KEY], out_keys=[("agents", "loc"), ("agents", "scale")])
+    spec = Bounded(low=low.expand(n_agents, act_dim), high=high.expand(n_agents, act_dim),
+                   shape=(n_agents, act_dim), device=device)
+    return ProbabilisticActor(
+        module, in_keys=[("agents", "loc"), ("agents", "scale")], out_keys=[ACTION_KEY], spec=spec,
+        distribution_class=TanhNormal, distribution_kwargs={"low": low, "high": high},
+        return_log_prob=False,
+    )
+
+
+class _JointQ(nn.Module):
+    """``Q_i(o_1..o_N, f_1..f_N, a_1..a_N)`` for every AUV i: a centralised MultiAgentMLP over the
+    concatenated per-AUV ``[o_i * scale, f_i, a_i normalised]``."""
+
+    def __init__(self, obs_dim, act_dim, n_agents, hidden, depth, share_params, obs_scale, low, high, device):
+        super().__init__()
+        self.obs = Affine(torch.full((obs_dim,), float(obs_scale)))
+        self.act = action_normaliser(low, high)
+        self.mlp = MultiAgentMLP(n_agent_inputs=obs_dim + 1 + act_dim, n_agent_outputs=1, n_agents=n_agents,
+                                 centralized=True, share_params=share_params, depth=depth, num_cells=hidden,
+                                 activation_class=nn.ReLU, device=device)
+
+    def forward(self, obs, absorbing, action):
+        return self.mlp(torch.cat((self.obs(obs), absorbing, self.act(action)), dim=-1))
+
+
+def make_critic(obs_dim: int, n_agents: int, low: torch.Tensor, high: torch.Tensor, *, hidden: int = 256,
+                depth: int = 2, share_params: bool = False, obs_scale: float = 1.0,
+                device="cpu") -> TensorDictModule:
+    """Centralised Q critic (CTDE). Reads ``("agents", "observation" | "absorbing" | "action")``,
+    writes ``("agents", "state_action_value")`` ``[B, N, 1]``.
+
+    ``share_params=False`` gives each AUV its own centralised head (MADDPG-style, needed when
+    AUVs get different rewards); ``True`` is one joint Q copied to every AUV.
+    """
+    low = torch.as_tensor(low, dtype=torch.float32, device=device)
+    high = torch.as_tensor(high, dtype=torch.float32, device=device)
+    net = _JointQ(obs_dim, low.numel(), n_agents, hidden, depth, share_params, obs_scale, low, high,
+                  device).to(device)
+    return TensorDictModule(net, in_keys=[OBS_KEY, ABSORBING_KEY, ACTION_KEY], out_keys=[VALUE_KEY])
+
+
+def make_sac_loss(actor: ProbabilisticActor, critic: TensorDictModule, cfg) -> tuple[SACLoss, SoftUpdate]:
+    """TorchRL ``SACLoss`` (2 Q nets, TD(0) with ``cfg.gamma``, learned alpha) on the nested keys,
+    and the ``SoftUpdate`` (``cfg.tau``) of its target critics.
+
+    The batch must hold ``("next", "agents", "reward" | "done" | "terminated")`` ``[B, N, 1]``
+    (:func:`expand_done_to_agents` makes the flags). The target entropy is ``-2`` per AUV.
+    """
+    target_entropy = getattr(cfg, "target_entropy", "auto")
+    if target_entropy == "auto":  # -dim(a_i): SACLoss's own "auto" would count all AUVs' actions
+        spec = actor.spec
+        spec = spec[ACTION_KEY] if isinstance(spec, Composite) else spec
+        target_entropy = -float(spec.shape[-1])
+    loss = SACLoss(actor, critic, num_qvalue_nets=2, loss_function="l2",
+                   alpha_init=getattr(cfg, "alpha_init", 1.0), target_entropy=target_entropy)
+    loss.set_keys(action=ACTION_KEY, state_action_value=VALUE_KEY, reward=REWARD_KEY, done=DONE_KEY,
+                  terminated=TERMINATED_KEY)
+    loss.make_value_estimator(gamma=cfg.gamma)
+    return loss, SoftUpdate(loss, tau=getattr(cfg, "tau", 0.005))
+
+
+def expand_done_to_agents(td: TensorDictBase, n_agents: int | None = None) -> TensorDictBase:
+    """Copy the root ``("next", "done" | "terminated" | "truncated")`` ``[*B, 1]`` into
+    ``("next", "agents", ...)`` ``[*B, N, 1]`` (in place; returns ``td``)."""
+    nxt = td.get("next")
+    n = n_agents or nxt.get(OBS_KEY).shape[-2]
+    for name in ("done", "terminated", "truncated"):
+        flag = nxt.get(name, None)
+        if flag is None:
+            continue
+        nxt.set(("agents", name), flag.unsqueeze(-2).expand(*flag.shape[:-1], n, 1).clone())
+    return td
+
+
+# --------------------------------------------------------------------------- replay buffer
+def make_replay_buffer(size: int, batch_size: int, device="cpu") -> TensorDictReplayBuffer:
+    """Uniform replay over a ``LazyTensorStorage`` of ``size`` transitions."""
+    return TensorDictReplayBuffer(storage=LazyTensorStorage(int(size), device=torch.device(device)),
+                                  sampler=RandomSampler(), batch_size=int(batch_size))
+
+
+# --------------------------------------------------------------------------- checkpoints
+def rng_state(env=None) -> dict:
+    """The global torch / numpy / random states, plus ``env.rng`` when given."""
+    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    if env is not None and getattr(env, "rng", None) is not None:
+        state["env"] = env.rng.get_state()
+    return state
+
+
+def set_rng_state(state: Mapping, env=None) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+    if env is not None and "env" in state:
+        env.rng.set_state(state["env"])
+
+
+def _buffer_state(buffer: TensorDictReplayBuffer) -> dict:
+    """The buffer's state with only its filled rows (a ``LazyTensorStorage`` state_dict would
+    hold the whole preallocated capacity)."""
+    sd = buffer.state_dict()
+    n = len(buffer)
+    data = buffer.storage[:n].clone() if n else None
+    sd["_storage"] = {"_storage": {}, "initialized": False, "_len": 0}
+    return {"state": sd, "data": data}
+
+
+def _load_buffer_state(buffer: TensorDictReplayBuffer, state: dict) -> None:
+    if len(buffer):
+        raise ValueError("load_checkpoint restores into an empty replay buffer only")
+    sd = dict(state["state"])
+    if state["data"] is not None:
+        buffer.extend(state["data"])  # into rows 0..n-1, in storage order, as they were
+    sd["_storage"] = buffer.storage.state_dict()  # what is now there (no copy: same tensors)
+    buffer.load_state_dict(sd)  # writer cursor, sampler, batch size as they were
+
+
+def save_checkpoint(path, modules: Mapping[str, Any], buffer: TensorDictReplayBuffer | None = None,
+                    counters: Mapping[str, Any] | None = None, env=None, extra: Mapping | None = None) -> Path:
+    """Write ``{name: obj.state_dict()}`` for every module / optimiser in ``modules``, the
+    replay buffer, ``counters`` and the RNG states to ``path`` (temp file + ``os.replace``)."""
+    state = {
+        "modules": {k: v.state_dict() for k, v in modules.items()},
+        "buffer": None if buffer is None else _buffer_state(buffer),
+        "counters": dict(counters or {}),
+        "rng": rng_state(env),
+        "extra": dict(extra or {}),
+    }
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+    return Path(path)
+
+
+def load_checkpoint(path, modules: Mapping[str, Any], buffer: TensorDictReplayBuffer | None = None, env=None,
+                    restore_rng: bool = True) -> dict:
+    """Restore what :func:`save_checkpoint` wrote into ``modules`` (same names) and ``buffer``;
+    returns ``{"counters": ..., "extra": ...}``."""
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    missing = set(modules) - set(state["modules"])
+    if missing:
+        raise KeyError(f"{path}: checkpoint has no state for {sorted(missing)}")
+    for k, obj in modules.items():
+        obj.load_state_dict(state["modules"][k])
+    if buffer is not None and state["buffer"] is not None:
+        _load_buffer_state(buffer, state["buffer"])
+    if restore_rng:
+        set_rng_state(state["rng"], env)
+    return {"counters": state["counters"], "extra": state["extra"]}
+
+
+# --------------------------------------------------------------------------- logging
+def make_logger(run_dir, exp_name: str, backend: str = "csv"):
+    """A TorchRL logger writing under ``run_dir``: ``csv`` (``<run_dir>/<exp_name>/scalars/*.csv``)
+    or ``tensorboard``; ``none`` gives ``None``."""
+    if backend == "none":
+        return None
+    if backend == "csv":
+        from torchrl.record.loggers.csv import CSVLogger
+
+        return CSVLogger(exp_name=exp_name, log_dir=str(run_dir))
+    if backend == "tensorboard":
+        from torchrl.record.loggers.tensorboard import TensorboardLogger
+
+        return TensorboardLogger(exp_name=exp_name, log_dir=str(run_dir))
+    raise ValueError(f"unknown logger {backend!r}; expected csv, tensorboard or none")
+
+
+class EpisodeLogger:
+    """Per-env running sums of the env reward (per AUV) and of any other per-AUV signal;
+    one row per finished episode, logged at ``step=frames`` and shown on a tqdm bar.
+
+    ``normalise(ret) -> float`` turns a mean-over-AUVs env return into its expert-normalised
+    value (expert = 1, random = 0).
+    """
+
+    def __init__(self, num_envs: int, n_agents: int, logger=None, normalise=None, progress: bool = False,
+                 total: int | None = None, unit: str = "frame", window: int = 20):
+        self.sums: dict[str, torch.Tensor] = {}
+        self.length = torch.zeros(num_envs)
+        self.n_agents, self.num_envs = n_agents, num_envs
+        self.logger, self.normalise, self.window = logger, normalise, window
+        self.episodes = 0
+        self.rows: list[dict] = []
+        self.bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=total, unit=unit, dynamic_ncols=True)
+
+    def update(self, signals: Mapping[str, torch.Tensor], done: torch.Tensor, frames: int) -> list[dict]:
+        """``signals``: ``{name: [num_envs, T, N]}`` per-step values; ``done`` ``[num_envs, T]``.
+        Returns the rows of the episodes that ended in this batch."""
+        rows = []
+        done = done.reshape(self.num_envs, -1).cpu()
+        sig = {k: v.detach().reshape(self.num_envs, done.shape[1], -1).float().cpu() for k, v in signals.items()}
+        for k, v in sig.items():
+            if k not in self.sums:
+                self.sums[k] = torch.zeros(self.num_envs, v.shape[-1])
+        for t in range(done.shape[1]):  # a loop over time steps only
+            for k, v in sig.items():
+                self.sums[k] += v[:, t]
+            self.length += 1
+            d = done[:, t]
+            if bool(d.any()):
+                for e in d.nonzero().flatten().tolist():
+                    rows.append(self._row(e))
+                for k in self.sums:
+                    self.sums[k][d] = 0.0
+                self.length[d] = 0
+        for row in rows:
+            self.episodes += 1
+            row["episode"] = self.episodes
+            self.rows.append(row)
+            if self.logger is not None:
+                for k, v in row.items():
+                    self.logger.log_scalar(f"train/{k}", v, step=frames)
+        return rows
+
+    def _row(self, e: int) -> dict:
+        row: dict[str, float] = {"length": float(self.length[e])}
+        for k, s in self.sums.items():
+            for i in range(s.shape[-1]):
+                row[f"{k}_agent{i}"] = float(s[e, i])
+            row[k] = float(s[e].mean())
+        if self.normalise is not None and "env_return" in row:
+            row["normalised_return"] = float(self.normalise(row["env_return"]))
+        return row
+
+    def recent(self, key: str) -> float | None:
+        vals = [r[key] for r in self.rows[-self.window:] if key in r]
+        return sum(vals) / len(vals) if vals else None
+
+    def log(self, values: Mapping[str, float], frames: int, prefix: str = "") -> None:
+        if self.logger is not None:
+            for k, v in values.items():
+                self.logger.log_scalar(f"{prefix}{k}", float(v), step=frames)
+
+    def advance(self, n: int, postfix: Mapping[str, Any] | None = None) -> None:
+        if self.bar is not None:
+            self.bar.update(n)
+            if postfix:
+                self.bar.set_postfix(postfix, refresh=False)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
