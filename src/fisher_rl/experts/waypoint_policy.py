@@ -79,6 +79,9 @@ class WaypointTrainConfig:
     obs_scale: List[float] = field(default_factory=lambda: list(DEFAULT_OBS_SCALE))  # noqa: UP006
     fine_gain: float = 2.0  # 1/m: extra tanh(fine_gain * goal rel. position) inputs; 0 = none
     mirror: bool = True  # also store every transition reflected y -> -y (the task's symmetry)
+    # potential-based shaping in the SAC targets only: r + k (d - gamma d'), d = AUV-goal
+    # distance (Ng et al. 1999: the optimal policy is unchanged; approaching pays at once)
+    progress_shaping: float = 0.0
     lr_actor: float = 3e-4
     lr_critic: float = 3e-4
     lr_alpha: float = 3e-4
@@ -189,6 +192,15 @@ def make_waypoint_qvalue(
 #: The task is symmetric under the reflection y -> -y: these observation / action entries flip.
 _MIRROR_OBS = torch.tensor([1.0, -1.0, 1.0, -1.0, 1.0, -1.0, -1.0])
 _MIRROR_ACT = torch.tensor([1.0, -1.0])
+
+
+def _shaped(data, k: float, gamma: float):
+    """``reward + k (d - gamma d')`` with ``d`` the distance in ``observation`` (potential ``-k d``;
+    the next state's potential is kept on terminal steps too, so getting lost never pays)."""
+    d = torch.linalg.vector_norm(data["observation"][..., :2], dim=-1, keepdim=True)
+    d_next = torch.linalg.vector_norm(data["next", "observation"][..., :2], dim=-1, keepdim=True)
+    data.set(("next", "reward"), data["next", "reward"] + k * (d - gamma * d_next))
+    return data
 
 
 def _mirrored(data):
@@ -326,6 +338,8 @@ def train_waypoint_policy(
             data = data.reshape(-1)  # [num_envs * steps], env-major: order does not matter here
             frames += data.numel()
             stored = data.select(*keys)
+            if cfg.progress_shaping:
+                stored = _shaped(stored, cfg.progress_shaping, cfg.gamma)
             buffer.extend(torch.cat((stored, _mirrored(stored))) if cfg.mirror else stored)
             # episode returns, for the bar
             rew = data["next", "reward"].view(cfg.num_envs, -1)

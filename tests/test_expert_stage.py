@@ -1,0 +1,101 @@
+"""stage=expert / stage=inspect and the shared expert file (lock, reuse, bad inputs)."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+import fisher_rl.experts.demos as demos
+from fisher_rl.config import CONF_DIR, register_configs
+from fisher_rl.data import DatasetError, dataset_info, read_dataset
+from fisher_rl.stages import STAGES
+from fisher_rl.stages.expert import ensure_expert_dataset, expert_dataset_path
+
+from .test_experts import ideal_tracker
+
+register_configs()
+
+
+@pytest.fixture(autouse=True)
+def _ideal_tracker(monkeypatch):
+    """Expert generation without the shipped policy (tested on its own in test_waypoint)."""
+    monkeypatch.setattr(demos, "load_waypoint_tracker", lambda path=None, device="cpu": ideal_tracker)
+
+
+def _cfg(tmp_path, *overrides):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return compose(config_name="config", overrides=[f"paths.data={tmp_path}", *overrides])
+
+
+def test_expert_stage_writes_a_dataset_that_inspect_summarises(tmp_path, capsys):
+    cfg = _cfg(tmp_path, "stage=expert", "scenario=2", "n_experts=3", "stage.random_episodes=2")
+    meta = STAGES["expert"](cfg)
+    path = expert_dataset_path(cfg)
+    assert path == tmp_path / "experts_scenario2_n2.mcap" and path.exists()
+    info = dataset_info(path)
+    assert info.n_episodes == 3 and info.metadata["kind"] == "expert_demonstrations"
+    assert info.metadata["scenario"]["obstacles"] == [[0.0, 0.0, 8.0]]
+    assert set(info.metadata["normalisation"]) == {"cooperative", "mixed", "split"}
+    assert meta["indicators"]["danger_time"][0] == 0.0
+    td = read_dataset(path)
+    assert td["agents", "position"].shape[1:] == (2, 2) and td["target", "position"].shape[1:] == (2,)
+    # the disturbances make the episodes differ
+    starts = td["agents", "position"][td["step_count"].squeeze(-1) == 0]
+    assert starts.shape[0] == 3 and not torch.allclose(starts[0], starts[1])
+    # inspect recomputes the indicators from the recorded states
+    summary = STAGES["inspect"](_cfg(tmp_path, "stage=inspect", f"path={path}"))
+    out = capsys.readouterr().out
+    assert "episodes:  3" in out and "scenario:  2" in out
+    assert summary["min_distance_mean"][0] == pytest.approx(meta["indicators"]["min_distance_mean"][0], rel=1e-4)
+    assert summary["danger_time"][0] == pytest.approx(meta["indicators"]["danger_time"][0])
+
+
+def test_expert_stage_refuses_to_overwrite(tmp_path):
+    cfg = _cfg(tmp_path, "stage=expert", "scenario=1", "n_experts=1", "stage.random_episodes=1")
+    STAGES["expert"](cfg)
+    with pytest.raises(FileExistsError, match="stage.overwrite=true"):
+        STAGES["expert"](cfg)
+
+
+def test_ensure_generates_once_under_concurrency_and_checks_counts(tmp_path):
+    cfg = _cfg(tmp_path, "scenario=1", "n_experts=2")
+    calls = []
+    import fisher_rl.stages.expert as expert
+
+    real = expert.generate_expert_dataset
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    expert.generate_expert_dataset = counting
+    try:
+        paths = []
+        threads = [threading.Thread(target=lambda: paths.append(ensure_expert_dataset(cfg, 2))) for _ in range(3)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        expert.generate_expert_dataset = real
+    assert len(calls) == 1 and len(set(paths)) == 1 and dataset_info(paths[0]).n_episodes == 2
+    with pytest.raises(DatasetError, match="holds 2 expert episodes but n_experts=5"):
+        ensure_expert_dataset(cfg, 5)
+    with pytest.raises(ValueError, match="n_experts must be >= 1"):
+        ensure_expert_dataset(cfg, 0)
+
+
+def test_corrupt_expert_file_is_a_clear_error(tmp_path):
+    cfg = _cfg(tmp_path, "scenario=1")
+    path = expert_dataset_path(cfg)
+    path.write_bytes(b"not an mcap file at all")
+    with pytest.raises(DatasetError, match=str(path.name)):
+        ensure_expert_dataset(cfg, 1)
+
+
+def test_inspect_needs_a_path(tmp_path):
+    with pytest.raises(ValueError, match="stage=inspect needs path="):
+        STAGES["inspect"](_cfg(tmp_path, "stage=inspect"))
