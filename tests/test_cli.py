@@ -68,3 +68,16 @@ def test_cli_prints_one_error_line_and_exits_2(tmp_path):
     assert out.stderr.strip().splitlines()[-1] == (
         "error: unknown scenario '9'; available: 1, 2, 2ccw, 3, 4 (or a path to a scenario YAML file)"
     )
+
+
+def test_multirun_flag_may_follow_overrides(tmp_path):
+    """The design card's form: ``stage=... scenario=1 -m key=a,b`` (flag after overrides)."""
+    out = subprocess.run(
+        [sys.executable, "-m", "fisher_rl", "stage=rollout", "stage.plot=false", "-m", "scenario=1,2",
+         f"hydra.sweep.dir={tmp_path}", "hydra.sweep.subdir=${hydra.job.num}"],
+        capture_output=True, text=True, timeout=240,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    for job in ("0", "1"):
+        saved = json.loads((tmp_path / job / "indicators.json").read_text())
+        assert saved["danger_time"][0] == 0.0

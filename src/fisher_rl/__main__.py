@@ -25,5 +25,14 @@ def main(cfg: DictConfig):
         raise SystemExit(2) from None
 
 
+def _flags_first(argv: list[str]) -> list[str]:
+    """Let ``-m``/``--multirun`` stand anywhere (``stage=madac scenario=1 -m n_experts=1,5,10``):
+    Hydra's argparse only accepts flags before the first override."""
+    flags = [a for a in argv[1:] if a in ("-m", "--multirun")]
+    rest = [a for a in argv[1:] if a not in ("-m", "--multirun")]
+    return [argv[0], *flags, *rest]
+
+
 if __name__ == "__main__":
+    sys.argv = _flags_first(sys.argv)
     main()
