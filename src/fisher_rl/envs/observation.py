@@ -83,7 +83,14 @@ def _obstacle_features(edge, body_rel, sonar, detection_radius, k, m):
     if m == 0 or k == 0:
         return edge.new_zeros(b, n, 2 * k)
     kk = min(k, m)
-    if m > 1:
+    if m == 2:  # the shipped scenarios: an elementwise swap that torch.compile fuses (topk does not)
+        swap = edge[..., 1] < edge[..., 0]
+        e0, e1 = edge[..., 0], edge[..., 1]
+        b0, b1 = body_rel[..., 0, :], body_rel[..., 1, :]
+        sw = swap.unsqueeze(-1)
+        dist = torch.stack((torch.where(swap, e1, e0), torch.where(swap, e0, e1)), -1)[..., :kk]
+        bearing = torch.stack((torch.where(sw, b1, b0), torch.where(sw, b0, b1)), -2)[..., :kk, :]
+    elif m > 1:
         dist, idx = torch.topk(edge, kk, dim=-1, largest=False)  # nearest first
         bearing = torch.gather(body_rel, -2, idx.unsqueeze(-1).expand(b, n, kk, 2))
     else:
