@@ -60,6 +60,7 @@ class TrackingKernel:
             detection_radius=self.detection_radius, comm_range=self.comm_range,
             n_obstacles_observed=self.n_obstacles_observed,
             mask_undetected_target=self.mask_undetected_target, noise=noise,
+            heading_cos_sin=(c, sn), obstacle_radius=self.obstacles[:, 2],
         )
         return obs, geo, tgt, tgt_vel
 

@@ -41,6 +41,8 @@ def build_observation(
     n_obstacles_observed: int,
     mask_undetected_target: bool = True,
     noise: torch.Tensor | None = None,
+    heading_cos_sin: tuple[torch.Tensor, torch.Tensor] | None = None,
+    obstacle_radius: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """``[B, N, obs]`` from the shared geometry.
 
@@ -48,6 +50,8 @@ def build_observation(
     ``others`` the ``[N, N-1]`` index of :func:`~fisher_rl.envs.geometry.others_index`;
     ``noise`` (optional) ``[B, N, 2 N, 2]`` is added to the relative states, in the order
     (target position, target velocity, other positions..., other velocities...).
+    ``heading_cos_sin`` and ``obstacle_radius`` ``[M]`` are optional, already-computed
+    values that save transcendental functions on the hot path.
     """
     b, n = heading.shape
     m = geo.rel_obstacle.shape[-2]
@@ -57,7 +61,8 @@ def build_observation(
          geo.rel_others, vel_others, geo.rel_obstacle),
         dim=-2,
     )  # [B, N, 2 + 2 (N-1) + M, 2] world frame
-    c, s = torch.cos(heading).unsqueeze(-1), torch.sin(heading).unsqueeze(-1)
+    c, s = heading_cos_sin if heading_cos_sin is not None else (torch.cos(heading), torch.sin(heading))
+    c, s = c.unsqueeze(-1), s.unsqueeze(-1)
     x, y = vecs[..., 0], vecs[..., 1]
     body = torch.stack((c * x + s * y, c * y - s * x), dim=-1)  # rotate by -heading
     rel = body[..., : 2 * n, :]
@@ -73,15 +78,18 @@ def build_observation(
     # per other AUV: (dx, dy, dvx, dvy)
     others_part = torch.stack((rel[..., 2 : n + 1, :], rel[..., n + 1 :, :]), dim=-2).reshape(b, n, 4 * (n - 1))
     obs_part = _obstacle_features(geo.d_obstacle, body[..., 2 * n :, :], sonar, detection_radius,
-                                  n_obstacles_observed, m)
+                                  n_obstacles_observed, m, obstacle_radius)
     return torch.cat((target_part, others_part, obs_part), dim=-1)
 
 
-def _obstacle_features(edge, body_rel, sonar, detection_radius, k, m):
+def _obstacle_features(edge, body_rel, sonar, detection_radius, k, m, radius=None):
     """``[B, N, 2 k]``: EM-scaled bearings of the k nearest detected obstacles."""
     b, n = edge.shape[:2]
     if m == 0 or k == 0:
         return edge.new_zeros(b, n, 2 * k)
+    # unit bearings; the distance to the centre is the edge distance + the radius when known
+    centre = (edge + radius) if radius is not None else norm2(body_rel)
+    body_rel = body_rel / centre.clamp_min(1e-6).unsqueeze(-1)
     kk = min(k, m)
     if m == 2:  # the shipped scenarios: an elementwise swap that torch.compile fuses (topk does not)
         swap = edge[..., 1] < edge[..., 0]
@@ -97,8 +105,7 @@ def _obstacle_features(edge, body_rel, sonar, detection_radius, k, m):
         dist, bearing = edge, body_rel
     em = active_echo_margin(dist.clamp_min(1.0), sonar)
     em = torch.where(dist <= detection_radius, em.clamp_min(0.0), torch.zeros_like(em))
-    unit = bearing / norm2(bearing).clamp_min(1e-6).unsqueeze(-1)
-    feats = (em.unsqueeze(-1) * unit).reshape(b, n, 2 * kk)
+    feats = (em.unsqueeze(-1) * bearing).reshape(b, n, 2 * kk)
     if kk < k:
         feats = torch.cat((feats, feats.new_zeros(b, n, 2 * (k - kk))), dim=-1)
     return feats
