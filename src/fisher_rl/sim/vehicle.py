@@ -55,10 +55,6 @@ class VehicleModel(NamedTuple):
         )
 
 
-_PAIR_A = (1, 0, 0)  # v, u, u
-_PAIR_B = (2, 2, 1)  # r, r, v
-
-
 def advance_vehicles(
     eta: torch.Tensor, nu: torch.Tensor, command: torch.Tensor, model: VehicleModel, dt: float,
     substeps: int = 1,
@@ -67,22 +63,36 @@ def advance_vehicles(
 
     Shapes: ``eta``, ``nu`` ``[..., 3]``, ``command`` ``[..., 2]``.  The inner controller
     (feedback linearisation, see :mod:`~fisher_rl.sim.controller`) runs at the sub-step rate.
+    The loop works on one tensor per component (structure of arrays), so that a compiled
+    kernel vectorises over vehicles rather than over the three components.
     """
     h = dt / substeps
-    setpoint = command @ model.cmd_map  # [..., 3] = (v, 0, omega)
+    x, y, psi = eta.unbind(-1)
+    u, v, r = nu.unbind(-1)
+    v_cmd, w_cmd = command.unbind(-1)
+    im_u, im_v, im_r = model.inv_mass.unbind(-1)
+    dl_u, dl_v, dl_r = model.d_lin.unbind(-1)
+    dq_u, dq_v, dq_r = model.d_quad.unbind(-1)
+    c_u, c_v, c_r = model.coriolis.unbind(-1)
+    g_u, _, g_r = model.gain.unbind(-1)
+    rest = model.restoring.unbind(-1) if model.restoring is not None else None
+    lim = model.force_limit.unbind(-1) if model.force_limit is not None else None
     for _ in range(substeps):
-        comp = model.coriolis * nu[..., _PAIR_A] * nu[..., _PAIR_B] + (model.d_lin + model.d_quad * nu.abs()) * nu
-        if model.restoring is not None:
-            comp = comp + model.restoring
-        tau = (comp + model.gain * (setpoint - nu)) * model.actuated
-        if model.force_limit is not None:
-            tau = torch.maximum(torch.minimum(tau, model.force_limit), -model.force_limit)
-        psi = eta[..., 2]
+        # C(nu) nu + D(nu) nu (+ G), per component
+        comp_u = c_u * v * r + (dl_u + dq_u * u.abs()) * u
+        comp_v = c_v * u * r + (dl_v + dq_v * v.abs()) * v
+        comp_r = c_r * u * v + (dl_r + dq_r * r.abs()) * r
+        if rest is not None:
+            comp_u, comp_v, comp_r = comp_u + rest[0], comp_v + rest[1], comp_r + rest[2]
+        tau_u = comp_u + g_u * (v_cmd - u)
+        tau_r = comp_r + g_r * (w_cmd - r)
+        if lim is not None:
+            tau_u = torch.maximum(torch.minimum(tau_u, lim[0]), -lim[0])
+            tau_r = torch.maximum(torch.minimum(tau_r, lim[2]), -lim[2])
         c, s = torch.cos(psi), torch.sin(psi)
-        u, v = nu[..., 0], nu[..., 1]
-        eta_dot = torch.stack((c * u - s * v, s * u + c * v, nu[..., 2]), dim=-1)  # J(eta) nu
-        nu = nu + h * (tau - comp) * model.inv_mass
-        eta = eta + h * eta_dot
-    eta = torch.cat((eta[..., :2], wrap_angle(eta[..., 2:])), dim=-1)
+        x, y, psi = x + h * (c * u - s * v), y + h * (s * u + c * v), psi + h * r  # J(eta) nu
+        u, v, r = u + h * (tau_u - comp_u) * im_u, v - h * comp_v * im_v, r + h * (tau_r - comp_r) * im_r
+    eta = torch.stack((x, y, wrap_angle(psi)), dim=-1)
+    nu = torch.stack((u, v, r), dim=-1)
     nu = nu.masked_fill(nu.abs() < _TINY, 0.0)
     return eta, nu
