@@ -5,7 +5,8 @@ FISHER's expert generation (REFERENCE §4, step 2) trains one AUV, in the real s
 without obstacles, to follow a moving goal point; each AUV of the multi-agent task later runs
 that policy towards its APF point.  The goal here moves the way such a point does: along a
 smooth random path with a slowly changing speed (0 to ``goal_speed_max``, occasional stops) and
-a slowly changing curvature (radii down to ``min_radius``), starting a few metres from the AUV.
+a slowly changing curvature (radii down to ``min_radius``), starting 1-4 m from the AUV in
+its front half-plane (``start_bearing_spread_deg``) with a heading within 90 deg of the AUV's.
 
 ``batch_size = [num_envs]``.  Keys (float32 unless said):
 
@@ -59,9 +60,11 @@ class WaypointConfig:
     terminate_distance: float = 30.0  # goal farther than this (m) -> terminated; 0 disables
     w_distance: float = 1.0  # reward weight on the AUV-goal distance (m)
     w_velocity: float = 1.0  # reward weight on the velocity MSE (mean over x, y of (m/s)^2)
-    # start: goal at a random bearing, start_distance_min..max from the AUV
+    # start: goal start_distance_min..max from the AUV, at a bearing within +- the spread of its
+    # bow (180 = anywhere; a goal behind a slow AUV means a U-turn, a planning problem)
     start_distance_min: float = 1.0
     start_distance_max: float = 4.0
+    start_bearing_spread_deg: float = 90.0
     start_heading_spread_deg: float = 90.0  # goal heading = AUV heading +- this (uniform)
     start_speed_max: float = 2.0  # initial goal speed ~ U(0, this); AUV surge ~ U(0, 1) * it
     # goal motion
@@ -78,7 +81,7 @@ class WaypointConfig:
         if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
             raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps!r}")
         for name in ("terminate_distance", "w_distance", "w_velocity", "start_distance_min",
-                     "start_heading_spread_deg", "start_speed_max", "goal_speed_max", "goal_accel",
+                     "start_bearing_spread_deg", "start_heading_spread_deg", "start_speed_max", "goal_speed_max", "goal_accel",
                      "curvature_rate"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -219,7 +222,7 @@ class WaypointEnv(EnvBase):
         cfg = self.cfg
         u = self._rand(8)
         psi = math.pi * (2.0 * u[:, 0] - 1.0)
-        bearing = math.pi * (2.0 * u[:, 1] - 1.0)
+        bearing = psi + math.radians(cfg.start_bearing_spread_deg) * (2.0 * u[:, 1] - 1.0)
         dist = cfg.start_distance_min + (cfg.start_distance_max - cfg.start_distance_min) * u[:, 2]
         goal = dist.unsqueeze(-1) * torch.stack((torch.cos(bearing), torch.sin(bearing)), dim=-1)
         g_heading = wrap_angle(psi + math.radians(cfg.start_heading_spread_deg) * (2.0 * u[:, 3] - 1.0))

@@ -20,6 +20,18 @@ physical units; the network scales it) and writes ``"action"``.
 Tracking error (:func:`evaluate_tracking`): on held-out goal paths, the mean over the steps
 after a 5 s transient of the AUV-goal distance, with the deterministic action (``tanh`` of the
 Gaussian mean).
+
+Training (:func:`train_waypoint_policy`) is plain TorchRL SAC (``SACLoss`` with two Q-nets,
+``SoftUpdate``, a ``Collector`` over the batched env, a ``TensorDictReplayBuffer`` on a
+``LazyTensorStorage``); the policy is fully learned (no pursuit law inside).  What brought the
+error under 0.2 m within a CPU budget of about 15 minutes:
+
+* mirror augmentation: every transition is also stored reflected about the AUV's x axis;
+* fine inputs: ``tanh(2 p)`` of the goal's relative position next to the scaled observation;
+* potential-based shaping ``k (d - gamma d')`` in the SAC targets (optimal policy unchanged);
+* ``gamma = 0.97``;
+* an EMA of the actor's weights, and the checkpoint with the lowest error on validation paths
+  (:data:`VALIDATION_SEED`, never the held-out :data:`HELD_OUT_SEED`) is the one returned.
 """
 
 from __future__ import annotations
@@ -65,10 +77,13 @@ FORMAT_VERSION = 1
 
 @dataclass
 class WaypointTrainConfig:
-    """SAC hyper-parameters and the task (``task``) of the point-reaching policy."""
+    """SAC hyper-parameters and the task (``task``) of the point-reaching policy.
+
+    The defaults are those of the shipped weights (about 14 min on one CPU thread).
+    """
 
     task: WaypointConfig = field(default_factory=WaypointConfig)
-    total_frames: int = 400_128  # a multiple of frames_per_batch
+    total_frames: int = 150_016  # env steps (a multiple of frames_per_batch)
     num_envs: int = 32
     frames_per_batch: int = 256  # collector batch (num_envs x steps)
     init_random_frames: int = 10_240  # uniform random actions before the first update
@@ -81,17 +96,21 @@ class WaypointTrainConfig:
     mirror: bool = True  # also store every transition reflected y -> -y (the task's symmetry)
     # potential-based shaping in the SAC targets only: r + k (d - gamma d'), d = AUV-goal
     # distance (Ng et al. 1999: the optimal policy is unchanged; approaching pays at once)
-    progress_shaping: float = 0.0
+    progress_shaping: float = 5.0
+    # the deployed actor may be an exponential moving average of the trained one's weights
+    # (smooths SAC's step-to-step oscillation); validation picks the better of the two
+    ema_decay: float = 0.999  # per gradient step; 0 = no EMA
     lr_actor: float = 3e-4
     lr_critic: float = 3e-4
     lr_alpha: float = 3e-4
-    gamma: float = 0.99
+    lr_final_fraction: float = 1.0  # actor/critic learning rates decay linearly to this fraction
+    gamma: float = 0.97  # 0.99 trained less stably here, 0.98 no better
     tau: float = 0.005  # SoftUpdate: target <- (1 - tau) target + tau online
     alpha_init: float = 0.1
-    target_entropy: float = -2.0  # per action (2 dims); lower = less exploration noise
+    target_entropy: float = -2.0  # of the 2-D action ("auto" = -2); lower = less exploration
     grad_clip: float = 10.0
-    eval_every: int = 20_000  # frames between validations (keep the best checkpoint)
-    eval_paths: int = 16
+    eval_every: int = 10_000  # frames between validations (the best checkpoint is kept)
+    eval_paths: int = 16  # validation paths (VALIDATION_SEED)
     num_threads: int = 1
 
     def __post_init__(self) -> None:
@@ -302,11 +321,14 @@ def train_waypoint_policy(
     env = WaypointEnv(num_envs=cfg.num_envs, cfg=cfg.task, env_cfg=env_cfg, dynamics=dynamics, seed=seed)
     actor = make_waypoint_actor(env_cfg, cfg.hidden, cfg.obs_scale, cfg.fine_gain)
     qvalue = make_waypoint_qvalue(env_cfg, cfg.hidden, cfg.obs_scale, cfg.fine_gain)
+    ema_actor = copy.deepcopy(actor) if cfg.ema_decay > 0 else None
     loss = SACLoss(actor, qvalue, num_qvalue_nets=2, loss_function="l2", alpha_init=cfg.alpha_init,
                    target_entropy=cfg.target_entropy, action_spec=actor.spec)
     loss.make_value_estimator(gamma=cfg.gamma)
     target = SoftUpdate(loss, tau=cfg.tau)
     actor_params = [p for p in loss.actor_network_params.values(True, True) if p.requires_grad]
+    if ema_actor is not None:
+        live, ema = list(actor.parameters()), list(ema_actor.parameters())
     critic_params = [p for p in loss.qvalue_network_params.values(True, True) if p.requires_grad]
     optims = (torch.optim.Adam(actor_params, lr=cfg.lr_actor), torch.optim.Adam(critic_params, lr=cfg.lr_critic),
               torch.optim.Adam([loss.log_alpha], lr=cfg.lr_alpha))
@@ -328,7 +350,7 @@ def train_waypoint_policy(
 
         bar = tqdm(total=cfg.total_frames, unit="frame", dynamic_ncols=True)
     frames, updates, next_eval = 0, 0, cfg.eval_every
-    best_err, best_state, best_frames = math.inf, None, 0
+    best_err, best_state, best_frames, best_is_ema = math.inf, None, 0, False
     history: list[dict] = []
     ep_return = torch.zeros(cfg.num_envs)
     recent_returns: list[float] = []
@@ -352,6 +374,13 @@ def train_waypoint_policy(
                     ep_return[d] = 0.0
             recent_returns = recent_returns[-50:]
             if frames >= cfg.init_random_frames:
+                if cfg.lr_final_fraction != 1.0:
+                    span = max(1, cfg.total_frames - cfg.init_random_frames)
+                    progress_frac = min(1.0, (frames - cfg.init_random_frames) / span)
+                    scale = 1.0 - (1.0 - cfg.lr_final_fraction) * progress_frac
+                    for opt, lr in zip(optims[:2], (cfg.lr_actor, cfg.lr_critic), strict=True):
+                        for group in opt.param_groups:
+                            group["lr"] = lr * scale
                 for _ in range(cfg.updates_per_batch):
                     out = loss(buffer.sample())
                     for opt in optims:
@@ -362,6 +391,9 @@ def train_waypoint_policy(
                     for opt in optims:
                         opt.step()
                     target.step()
+                    if ema_actor is not None:
+                        with torch.no_grad():
+                            torch._foreach_lerp_(ema, live, 1.0 - cfg.ema_decay)
                     updates += 1
                 last_losses = {k: float(out[k].detach()) for k in ("loss_qvalue", "loss_actor", "alpha", "entropy")} \
                     if cfg.updates_per_batch else {}
@@ -369,11 +401,16 @@ def train_waypoint_policy(
             row: dict[str, float] = {}
             if cfg.eval_every and (frames >= next_eval or frames >= cfg.total_frames) and updates:
                 next_eval += cfg.eval_every
-                err = evaluate_tracking(actor, cfg.eval_paths, VALIDATION_SEED, **task_kw)
-                row["val_tracking_error"] = err
-                if err < best_err:
-                    best_err, best_frames = err, frames
-                    best_state = copy.deepcopy(actor.state_dict())
+                candidates = [actor] if ema_actor is None else [actor, ema_actor]
+                errs = [evaluate_tracking(a, cfg.eval_paths, VALIDATION_SEED, **task_kw) for a in candidates]
+                row["val_tracking_error"] = errs[0]
+                if ema_actor is not None:
+                    row["val_tracking_error_ema"] = errs[1]
+                i = min(range(len(errs)), key=errs.__getitem__)
+                if errs[i] < best_err:
+                    best_err, best_frames = errs[i], frames
+                    best_state = copy.deepcopy(candidates[i].state_dict())
+                    best_is_ema = i == 1
             if recent_returns:
                 row["episode_return"] = sum(recent_returns) / len(recent_returns)
             row.update(last_losses)
@@ -399,6 +436,7 @@ def train_waypoint_policy(
     metrics = {
         "frames": frames, "updates": updates, "wall_s": time.perf_counter() - t_start,
         "val_tracking_error": best_err if math.isfinite(best_err) else None, "best_frames": best_frames,
+        "best_is_ema": best_is_ema,
         "history": history,
     }
     return actor, metrics
