@@ -39,6 +39,7 @@ from ..sim.dynamics import FossenParams, wrap_angle
 from ..sim.scenario import Scenario
 from ..sim.sonar import SonarParams, communication_range, detection_radius
 from ..sim.vehicle import VehicleModel
+from ..utils.validation import check_int
 from .geometry import others_index
 from .kernel import TrackingKernel
 from .observation import observation_size
@@ -63,10 +64,8 @@ class TrackingEnv(EnvBase):
         seed: int | None = 0,
         device="cpu",
     ):
-        if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 2:
-            raise ValueError(f"n_agents must be an integer >= 2, got {n_agents!r}")
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        check_int("n_agents", n_agents, 2)
+        check_int("num_envs", num_envs, 1)
         cfg = cfg or EnvConfig()
         _validate_env_cfg(cfg)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
@@ -338,8 +337,7 @@ def make_env(
     _validate_env_cfg(cfg)
     if isinstance(dynamics, dict):
         dynamics = FossenParams(**dynamics)
-    if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 2:
-        raise ValueError(f"n_agents must be an integer >= 2, got {n_agents!r}")
+    check_int("n_agents", n_agents, 2)
     scen = build_scenario(scenario, n_agents, cfg.dt)
     return TrackingEnv(scen, n_agents=n_agents, num_envs=num_envs, cfg=cfg, dynamics=dynamics,
                        seed=seed, device=device)

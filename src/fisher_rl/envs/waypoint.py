@@ -45,6 +45,7 @@ from ..config import EnvConfig
 from ..sim.controller import ControllerGains
 from ..sim.dynamics import FossenParams, wrap_angle
 from ..sim.vehicle import VehicleModel, advance_vehicles
+from ..utils.validation import check_int
 
 __all__ = ["WaypointConfig", "WaypointEnv", "waypoint_observation", "waypoint_reward", "OBS_DIM"]
 
@@ -78,8 +79,7 @@ class WaypointConfig:
     straight_probability: float = 0.3  # chance that a new curvature set-point is 0
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
-            raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps!r}")
+        check_int("max_steps", self.max_steps, 1)
         for name in ("terminate_distance", "w_distance", "w_velocity", "start_distance_min",
                      "start_bearing_spread_deg", "start_heading_spread_deg", "start_speed_max", "goal_speed_max", "goal_accel",
                      "curvature_rate"):
@@ -152,8 +152,7 @@ class WaypointEnv(EnvBase):
         seed: int | None = 0,
         device="cpu",
     ):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        check_int("num_envs", num_envs, 1)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.cfg = cfg or WaypointConfig()
         self.env_cfg = env_cfg or EnvConfig()
