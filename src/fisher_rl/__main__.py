@@ -20,7 +20,7 @@ def main(cfg: DictConfig):
         raise SystemExit(f"unknown stage {name!r}; available: {', '.join(sorted(STAGES))}")
     try:
         return STAGES[name](cfg)
-    except (ValueError, FileNotFoundError, FileExistsError) as err:
+    except (ValueError, FileNotFoundError, FileExistsError, FloatingPointError) as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
 

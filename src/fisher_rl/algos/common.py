@@ -42,7 +42,7 @@ __all__ = [
     "OBS_KEY", "ACTION_KEY", "ABSORBING_KEY", "REWARD_KEY", "DONE_KEY", "TERMINATED_KEY", "VALUE_KEY",
     "Affine", "make_actor", "make_critic", "make_sac_loss", "expand_done_to_agents",
     "make_replay_buffer", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state",
-    "make_logger", "EpisodeLogger",
+    "make_logger", "EpisodeLogger", "NonFiniteLossError", "check_finite",
 ]
 
 OBS_KEY = ("agents", "observation")
@@ -243,6 +243,22 @@ def load_checkpoint(path, modules: Mapping[str, Any], buffer: TensorDictReplayBu
     if restore_rng:
         set_rng_state(state["rng"], env)
     return {"counters": state["counters"], "extra": state["extra"]}
+
+
+# --------------------------------------------------------------------------- NaN guard
+class NonFiniteLossError(FloatingPointError):
+    """A loss became NaN or infinite; training stops and the last good checkpoint is kept."""
+
+
+def check_finite(losses: Mapping[str, torch.Tensor], step: int) -> None:
+    """Raise :class:`NonFiniteLossError` naming the update ``step`` and the first loss in
+    ``losses`` (``{name: scalar tensor}``) that is not finite.  Call before ``backward()`` so
+    no optimiser ever steps on a NaN."""
+    for name, value in losses.items():
+        v = value.detach() if torch.is_tensor(value) else torch.as_tensor(value)
+        if not bool(torch.isfinite(v).all()):
+            raise NonFiniteLossError(f"update {step}: {name} is {float(v.float().mean())} (not finite); "
+                                     "stopped, the last checkpoint is kept")
 
 
 # --------------------------------------------------------------------------- logging

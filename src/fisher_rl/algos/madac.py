@@ -30,10 +30,9 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 from torchrl.collectors import Collector
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ..data import load_transitions
-from ..eval.rollout import indicators_of_rollout, rollout_episodes
+from ..eval.evaluate import evaluate_policy
 from ..utils.io import atomic_write_text, json_safe
 from .common import (
     OBS_KEY,
@@ -185,19 +184,6 @@ def select_expert_episodes(td: TensorDictBase, n: int) -> TensorDictBase:
     if n > len(ids):
         raise ValueError(f"{n} expert episodes requested but the dataset holds {len(ids)}")
     return td[torch.isin(ep, ids[:n])]
-
-
-@torch.no_grad()
-def evaluate_policy(actor, env, normalise: Callable | None = None) -> dict[str, float]:
-    """Mean indicators (and the env return, normalised when possible) of deterministic
-    episodes, one per env of ``env``."""
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        td = rollout_episodes(env, actor)
-    ind = indicators_of_rollout(env, td)
-    out = {k: float(v.float().mean()) for k, v in ind.items()}
-    if normalise is not None:
-        out["normalised_return"] = float(normalise(out["return"]))
-    return out
 
 
 def train_madac(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=None, n_experts: int | None = None,

@@ -1,0 +1,110 @@
+"""Which algorithm wrote a checkpoint, and how to turn it back into an env policy.
+
+Every training stage writes ``checkpoint.pt`` with :func:`~fisher_rl.algos.common.save_checkpoint`
+and ``extra=checkpoint_provenance(...)``: the algorithm's name, its config, the seed, the
+scenario, the number of AUVs and the observation size.  ``stage=evaluate``, ``stage=dataset`` and
+``resume=true`` read that back through :func:`load_policy` / :func:`check_provenance`, so a
+checkpoint from another algorithm, scenario or observation layout is refused with one line
+naming the file and the mismatch instead of failing deep inside ``load_state_dict``.
+
+An algorithm module registers itself with :func:`register_policy_loader`::
+
+    @register_policy_loader("madac", "maidac")
+    def policy_from_checkpoint(state: dict, env) -> TensorDictModuleBase: ...
+
+``state`` is the dict :func:`torch.load` returns for the file (``state["modules"]``,
+``state["extra"]``); the loader returns a policy that reads the env's tensordict and writes
+``("agents", "action")`` (deterministic under ``ExplorationType.DETERMINISTIC``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+
+__all__ = [
+    "register_policy_loader", "checkpoint_provenance", "read_checkpoint", "check_provenance", "load_policy",
+    "POLICY_LOADERS", "ALGO_MODULES",
+]
+
+#: algo name -> loader; filled by the algorithm modules when they are imported.
+POLICY_LOADERS: dict[str, Callable[[dict, Any], Any]] = {}
+
+#: algo name -> module that registers its loader (imported lazily by :func:`load_policy`).
+ALGO_MODULES = {
+    "madac": "fisher_rl.algos.madac",
+    "maidac": "fisher_rl.algos.madac",
+    "masac": "fisher_rl.algos.madac",
+    "gail": "fisher_rl.algos.gail",
+    "maigdt": "fisher_rl.algos.maigdt",
+    "cql": "fisher_rl.algos.cql",
+}
+
+
+def register_policy_loader(*names: str):
+    """Decorator: ``fn(state, env) -> policy`` is how checkpoints of ``names`` are loaded."""
+
+    def deco(fn):
+        for name in names:
+            POLICY_LOADERS[name] = fn
+        return fn
+
+    return deco
+
+
+def checkpoint_provenance(algo: str, config: Mapping | None, env, seed: int, **more) -> dict:
+    """The ``extra`` every checkpoint carries (what :func:`check_provenance` compares)."""
+    return {
+        "algo": algo,
+        "config": dict(config or {}),
+        "seed": int(seed),
+        "scenario": env.scenario.name,
+        "n_agents": int(env.n_agents),
+        "obs_dim": int(env.obs_dim),
+        **more,
+    }
+
+
+def read_checkpoint(path) -> dict:
+    """``torch.load`` of a checkpoint, with a one-line error for a missing or unreadable file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such checkpoint")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # truncated, not a torch file, ...
+        raise ValueError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+    if not isinstance(state, dict) or "modules" not in state or "extra" not in state:
+        raise ValueError(f"{path}: not a fisher_rl checkpoint (no 'modules'/'extra' entries)")
+    return state
+
+
+def check_provenance(path, extra: Mapping, *, algo: str | tuple[str, ...] | None = None, env=None) -> None:
+    """Refuse a checkpoint written by another algorithm, or for another scenario, number of
+    AUVs or observation size than ``env``'s."""
+    if algo is not None:
+        allowed = (algo,) if isinstance(algo, str) else tuple(algo)
+        if extra.get("algo") not in allowed:
+            raise ValueError(f"{path}: checkpoint of algorithm {extra.get('algo')!r}, expected {' or '.join(allowed)}")
+    if env is not None:
+        want = {"scenario": env.scenario.name, "n_agents": int(env.n_agents), "obs_dim": int(env.obs_dim)}
+        for key, value in want.items():
+            if key in extra and extra[key] != value:
+                raise ValueError(f"{path}: checkpoint {key} is {extra[key]!r} but the env's is {value!r}")
+
+
+def load_policy(path, env):
+    """The env policy stored in checkpoint ``path``, for ``env`` (checked against it)."""
+    state = read_checkpoint(path)
+    extra = state["extra"]
+    algo = extra.get("algo")
+    if algo not in ALGO_MODULES:
+        raise ValueError(f"{path}: checkpoint names no known algorithm (algo={algo!r}; known: {sorted(ALGO_MODULES)})")
+    check_provenance(path, extra, env=env)
+    if algo not in POLICY_LOADERS:
+        importlib.import_module(ALGO_MODULES[algo])
+    return POLICY_LOADERS[algo](state, env)
