@@ -12,6 +12,8 @@ reward: mixed          # cooperative | mixed | split (eq. 15)
 seed: 0
 device: cpu
 n_experts: 10
+discriminator: null    # stage=madac: centralized (MADAC) | decentralized (MAIDAC)
+resume: false          # true: continue the latest run with the same overrides
 
 hydra:
   run:
@@ -21,3 +23,6 @@ hydra:
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
     chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [resume]

@@ -148,6 +148,10 @@ class Config:
     seed: int = 0
     device: str = "cpu"
     n_experts: int = 10
+    # MADAC's discriminator: centralized (MADAC) | decentralized (MAIDAC); None: stage.algo's
+    discriminator: str | None = None
+    # continue the latest run of this stage with the same overrides from its last checkpoint
+    resume: bool = False
     path: str | None = None  # a file argument of stages such as stage=inspect
 
 

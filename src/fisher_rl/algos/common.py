@@ -76,12 +76,14 @@ def action_normaliser(low: torch.Tensor, high: torch.Tensor) -> Affine:
 
 def make_actor(obs_dim: int, n_agents: int, low: torch.Tensor, high: torch.Tensor, *, hidden: int = 256,
                depth: int = 2, share_params: bool = True, obs_scale: float = 1.0,
-               device="cpu") -> ProbabilisticActor:
+               return_log_prob: bool = False, device="cpu") -> ProbabilisticActor:
     """Per-AUV ``TanhNormal`` policy: ``("agents", "observation")`` ``[B, N, obs]`` ->
     ``("agents", "action")`` ``[B, N, 2]`` in ``[low, high]`` (``low``/``high``: ``[2]``).
 
     ``share_params=True`` gives every AUV the same network (homogeneous AUVs); each AUV only
     sees its own observation (``centralized=False``), so execution is decentralised.
+    ``return_log_prob=True`` also writes ``("agents", "action_log_prob")`` ``[B, N]`` (what an
+    on-policy loss such as PPO needs from the collected batch).
     """
     low = torch.as_tensor(low, dtype=torch.float32, device=device)
     high = torch.as_tensor(high, dtype=torch.float32, device=device)
@@ -99,7 +101,7 @@ def make_actor(obs_dim: int, n_agents: int, low: torch.Tensor, high: torch.Tenso
     return ProbabilisticActor(
         module, in_keys=[("agents", "loc"), ("agents", "scale")], out_keys=[ACTION_KEY], spec=spec,
         distribution_class=TanhNormal, distribution_kwargs={"low": low, "high": high},
-        return_log_prob=False,
+        return_log_prob=return_log_prob,
     )
 
 

@@ -38,7 +38,7 @@ POLICY_LOADERS: dict[str, Callable[[dict, Any], Any]] = {}
 ALGO_MODULES = {
     "madac": "fisher_rl.algos.madac",
     "maidac": "fisher_rl.algos.madac",
-    "masac": "fisher_rl.algos.madac",
+    "masac": "fisher_rl.algos.masac",
     "gail": "fisher_rl.algos.gail",
     "maigdt": "fisher_rl.algos.maigdt",
     "cql": "fisher_rl.algos.cql",

@@ -6,9 +6,11 @@ its config schema (``conf/stage/<name>.yaml`` points at it) when imported.
 
 from __future__ import annotations
 
+from .dataset import run_dataset
 from .expert import run_expert
 from .inspect import run_inspect
 from .madac import run_madac
+from .masac import run_masac
 from .rollout import run_rollout
 from .waypoint import run_waypoint
 
@@ -18,6 +20,8 @@ STAGES = {
     "expert": run_expert,
     "inspect": run_inspect,
     "madac": run_madac,
+    "masac": run_masac,
+    "dataset": run_dataset,
 }
 
 __all__ = ["STAGES"]

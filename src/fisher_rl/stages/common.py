@@ -11,7 +11,7 @@ from ..envs.scenarios import build_scenario
 from ..envs.tracking import TrackingEnv
 from ..sim.dynamics import FossenParams
 
-__all__ = ["env_from_config", "run_dir", "scenario_metadata", "config_dict"]
+__all__ = ["env_from_config", "run_dir", "scenario_metadata", "config_dict", "resume_checkpoint", "expert_normaliser"]
 
 
 def env_from_config(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None,
@@ -55,3 +55,59 @@ def scenario_metadata(env: TrackingEnv, cfg: DictConfig) -> dict:
 
 def config_dict(cfg: DictConfig) -> dict:
     return OmegaConf.to_container(cfg, resolve=True)
+
+
+def expert_normaliser(meta: dict, setting: str):
+    """``ret -> (ret - random) / (expert - random)`` from an expert file's metadata, or None
+    when the file carries no constants for ``setting``."""
+    from ..experts.normalisation import normalise
+
+    consts = (meta.get("normalisation") or {}).get(setting)
+    if consts is None:
+        return None
+    return lambda ret: normalise(ret, {setting: consts}, setting)
+
+
+def _overrides_without_resume(job_dir: Path) -> list[str] | None:
+    f = job_dir / ".hydra" / "overrides.yaml"
+    if not f.is_file():
+        return None
+    items = OmegaConf.load(f)
+    return sorted(str(o) for o in items if not str(o).split("=", 1)[0].lstrip("+~") == "resume")
+
+
+def resume_checkpoint(cfg: DictConfig, name: str = "checkpoint.pt") -> str | None:
+    """The checkpoint a training stage continues from: ``stage.resume`` (a path) if set; with
+    ``resume=true`` the newest ``checkpoint.pt`` of an earlier run of the same stage whose Hydra
+    overrides are this run's (``resume`` aside); ``None`` for a fresh run.
+
+    Single runs look in the sibling run directories (``outputs/<stage>/<scenario>_<N>/*/``),
+    multirun jobs in the same job sub-directory of earlier sweeps (``multirun/<stage>/*/<job>/``).
+    """
+    explicit = cfg.stage.get("resume", None)
+    if explicit:
+        if not Path(explicit).is_file():
+            raise FileNotFoundError(f"stage.resume={explicit}: no such checkpoint")
+        return str(explicit)
+    if not cfg.get("resume", False):
+        return None
+    here = run_dir().resolve()
+    mine = _overrides_without_resume(here)
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        hc = HydraConfig.get()
+        multirun = str(hc.mode) == "RunMode.MULTIRUN"
+    except Exception:
+        multirun = False
+    pattern = f"*/{here.name}/{name}" if multirun else f"*/{name}"
+    root = here.parent.parent if multirun else here.parent
+    found = []
+    for ck in root.glob(pattern):
+        job = ck.parent
+        if job.resolve() == here or (mine is not None and _overrides_without_resume(job) != mine):
+            continue
+        found.append(ck)
+    if not found:
+        raise FileNotFoundError(f"resume=true: no {name} of an earlier run with the same overrides under {root}")
+    return str(max(found, key=lambda p: p.stat().st_mtime))

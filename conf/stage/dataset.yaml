@@ -1,0 +1,13 @@
+# stage=dataset stage.checkpoint=<stage-1 checkpoint.pt>: roll the policy out at several
+# action-noise levels and write the offline dataset for stage 2 (MCAP, TED layout).
+# Schema: fisher_rl.stages.dataset.DatasetStageConfig.
+defaults:
+  - dataset_schema
+  - _self_
+
+name: dataset
+checkpoint: null
+out: null        # default: <paths.data>/madac_scenario<id>_n<N>.mcap
+rollout:
+  episodes: 40
+  noise_levels: [0.0, 0.2, 0.5, 1.0]

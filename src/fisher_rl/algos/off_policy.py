@@ -1,0 +1,279 @@
+"""Multi-agent SAC with CTDE and the off-policy training loop MADAC and MASAC share.
+
+* :class:`SACConfig`: the hyperparameters of the SAC learner and of the collect/update loop.
+* :class:`MultiAgentSAC`: per-AUV actors, centralised twin critics, TorchRL ``SACLoss`` +
+  ``SoftUpdate`` and their optimisers; :meth:`MultiAgentSAC.sac_update` is one gradient step on
+  a batch whose ``("next", "agents", "reward")`` is already what the algorithm learns from.
+* :func:`train_off_policy`: a TorchRL ``Collector`` on the ``TrackingEnv``; every batch is
+  logged per episode (env reward of every AUV, expert-normalised), stored in the replay buffer
+  and followed by ``utd`` x frames updates of the agent; deterministic evaluations, periodic
+  checkpoints (networks, optimisers, buffer, counters, history, RNG) and exact resume.
+
+An algorithm plugs in by subclassing :class:`MultiAgentSAC` and defining ``ALGO`` (its name in
+checkpoints), :meth:`~MultiAgentSAC.transitions` (env batch -> buffer rows),
+:meth:`~MultiAgentSAC.update` (one update from a buffer batch) and optionally
+:meth:`~MultiAgentSAC.step_signals` (extra per-step, per-AUV values to log).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from torchrl.collectors import Collector
+
+from ..eval.evaluate import evaluate_policy
+from ..utils.io import atomic_write_text, json_safe
+from .common import (
+    REWARD_KEY,
+    EpisodeLogger,
+    check_finite,
+    load_checkpoint,
+    make_actor,
+    make_critic,
+    make_replay_buffer,
+    make_sac_loss,
+    save_checkpoint,
+)
+from .registry import check_provenance, checkpoint_provenance, read_checkpoint
+
+__all__ = ["SACConfig", "MultiAgentSAC", "train_off_policy", "config_from"]
+
+
+@dataclass
+class SACConfig:
+    """SAC learner and off-policy loop (defaults: REFERENCE §1 and §6)."""
+
+    lr: float = 3e-4  # actor, critics, alpha
+    hidden: int = 256  # actor and critic width
+    depth: int = 2  # hidden layers of actor and critic
+    batch_size: int = 256
+    gamma: float = 0.99
+    tau: float = 0.005  # SoftUpdate of the target critics
+    alpha_init: float = 1.0
+    utd: float = 1.0  # gradient updates per collected frame
+    warmup_steps: int = 1000  # uniform-random frames before learning starts
+    frames_per_batch: int = 200  # frames collected between update phases (all envs together)
+    buffer_size: int = 1_000_000
+    episodes: int = 200  # training episodes (all envs together)
+    total_frames: int | None = None  # an extra cap on collected frames (smoke runs)
+    eval_interval: int = 10  # episodes between deterministic evaluations (0: none)
+    eval_episodes: int = 1
+    checkpoint_interval: int = 50  # episodes between checkpoints (0: only the final one)
+    share_actor_params: bool = True  # one policy for all (identical) AUVs
+    share_critic_params: bool | None = None  # None: the algorithm's default
+    obs_scale: float = 0.05  # fixed input scaling of observations (m, m/s, dB -> ~[-1, 1])
+    grad_clip: float = 10.0
+    num_threads: int = 1
+    logger: str = "csv"  # csv | tensorboard | none
+    progress: bool = True  # tqdm bar
+
+    def __post_init__(self) -> None:
+        for name in ("lr", "hidden", "batch_size", "frames_per_batch", "buffer_size", "episodes"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("utd", "warmup_steps", "eval_interval", "checkpoint_interval"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
+            raise ValueError(f"gamma and tau must be in (0, 1], got {self.gamma}, {self.tau}")
+        if self.total_frames is not None and self.total_frames < 1:
+            raise ValueError(f"total_frames must be >= 1 or null, got {self.total_frames}")
+
+
+def config_from(cls, cfg):
+    """``cfg`` (a ``cls``, a dict or an OmegaConf node) as a ``cls`` instance."""
+    if isinstance(cfg, cls):
+        return cfg
+    if isinstance(cfg, dict):
+        return cls(**cfg)
+    from omegaconf import OmegaConf
+
+    return cls(**OmegaConf.to_container(cfg, resolve=True))
+
+
+class MultiAgentSAC(nn.Module):
+    """Per-AUV tanh-Gaussian actors + centralised twin critics + ``SACLoss`` (CTDE)."""
+
+    ALGO = "sac"
+    #: critic heads when ``cfg.share_critic_params`` is None: False = one centralised Q per AUV
+    SHARE_CRITIC_DEFAULT = False
+
+    def __init__(self, cfg: SACConfig, obs_dim: int, n_agents: int, low, high, device="cpu"):
+        super().__init__()
+        self.cfg = cfg
+        low = torch.as_tensor(low, dtype=torch.float32)
+        high = torch.as_tensor(high, dtype=torch.float32)
+        kw = {"hidden": cfg.hidden, "depth": cfg.depth, "obs_scale": cfg.obs_scale, "device": device}
+        self.actor = make_actor(obs_dim, n_agents, low, high, share_params=cfg.share_actor_params, **kw)
+        share_q = self.SHARE_CRITIC_DEFAULT if cfg.share_critic_params is None else cfg.share_critic_params
+        self.critic = make_critic(obs_dim, n_agents, low, high, share_params=share_q, **kw)
+        self.loss, self.target_updater = make_sac_loss(self.actor, self.critic, cfg)
+        self.register_buffer("absorbing_action", ((low + high) / 2.0).to(device))
+        self.actor_params = [p for p in self.loss.actor_network_params.values(True, True) if p.requires_grad]
+        self.critic_params = [p for p in self.loss.qvalue_network_params.values(True, True) if p.requires_grad]
+        self.optimizers = {
+            "opt_actor": torch.optim.Adam(self.actor_params, lr=cfg.lr),
+            "opt_critic": torch.optim.Adam(self.critic_params, lr=cfg.lr),
+            "opt_alpha": torch.optim.Adam([self.loss.log_alpha], lr=cfg.lr),
+        }
+        self.n_updates = 0
+
+    # -- what an algorithm defines
+    def transitions(self, td: TensorDictBase) -> TensorDictBase:
+        """Flat env transitions -> replay-buffer rows."""
+        raise NotImplementedError
+
+    def update(self, batch: TensorDictBase, expert: Any = None) -> dict[str, float]:
+        """One update from a replay-buffer ``batch`` (``expert``: the expert buffer, if any)."""
+        raise NotImplementedError
+
+    def step_signals(self, flat: TensorDictBase) -> dict[str, torch.Tensor]:
+        """Extra per-step per-AUV values ``{name: [T, N]}`` summed per episode in the log."""
+        return {}
+
+    def provenance(self) -> dict:
+        """What else the checkpoint records about this agent (e.g. the reward setting)."""
+        return {}
+
+    def checkpoint_modules(self) -> dict:
+        """What a checkpoint stores (``loss`` holds actor, critics, targets and log alpha)."""
+        return {"loss": self.loss, **self.optimizers}
+
+    # -- the shared SAC step
+    def sac_update(self, batch: TensorDictBase) -> dict[str, float]:
+        """One SAC step (critics, actor, alpha) and the target update, on ``batch`` as it is."""
+        self.n_updates += 1
+        out = self.loss(batch)
+        check_finite({k: out[k] for k in ("loss_qvalue", "loss_actor", "loss_alpha")}, self.n_updates)
+        opts = [self.optimizers[k] for k in ("opt_actor", "opt_critic", "opt_alpha")]
+        for opt in opts:
+            opt.zero_grad(set_to_none=True)
+        (out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]).backward()
+        if self.cfg.grad_clip > 0:
+            nn.utils.clip_grad_norm_(self.critic_params, self.cfg.grad_clip)
+            nn.utils.clip_grad_norm_(self.actor_params, self.cfg.grad_clip)
+        for opt in opts:
+            opt.step()
+        self.target_updater.step()
+        return {k: float(out[k].detach()) for k in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy")}
+
+
+def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, out_dir=None,
+                     normalise: Callable | None = None, eval_env=None, logger=None, resume=None,
+                     extra: dict | None = None, postfix_keys=()) -> dict:
+    """Collect with ``agent.actor`` on ``env`` and update ``agent`` off-policy.
+
+    Frames are joint steps of one env; after ``warmup_steps`` uniform-random frames every
+    collected frame earns ``utd`` updates.  ``out_dir`` receives ``checkpoint.pt`` (every
+    ``checkpoint_interval`` episodes and at the end) and ``metrics.json``; ``resume`` is a
+    checkpoint to continue from (refused when written by another algorithm or for another
+    scenario / N / observation size).  A resume is exact when the checkpoint was taken at a
+    moment when no episode was in flight (one env, ``frames_per_batch`` a multiple of the
+    episode length); otherwise the episodes in flight restart from a reset.
+    """
+    cfg: SACConfig = agent.cfg
+    t_start = time.perf_counter()
+    n_agents = env.n_agents
+    if cfg.frames_per_batch % env.num_envs:
+        raise ValueError(f"frames_per_batch ({cfg.frames_per_batch}) must be a multiple of num_envs ({env.num_envs})")
+    buffer = make_replay_buffer(cfg.buffer_size, cfg.batch_size, env.device)
+    out_dir = Path(out_dir) if out_dir is not None else None
+    counters = {"frames": 0, "updates": 0, "episodes": 0, "next_eval": cfg.eval_interval,
+                "next_checkpoint": cfg.checkpoint_interval, "update_debt": 0.0}
+    history: dict[str, list] = {"episodes": [], "evaluations": []}
+    if resume is not None:
+        check_provenance(resume, read_checkpoint(resume)["extra"], algo=agent.ALGO, env=env)
+        state = load_checkpoint(resume, agent.checkpoint_modules(), buffer, env=env)
+        counters.update(state["counters"])
+        history = state["extra"].get("history", history)
+        agent.n_updates = counters["updates"]
+    # warm-up rounds up to whole batches; none again after a resume past it
+    warmup = 0 if counters["frames"] >= cfg.warmup_steps else \
+        int(math.ceil((cfg.warmup_steps - counters["frames"]) / cfg.frames_per_batch)) * cfg.frames_per_batch
+    learn_from = counters["frames"] + warmup  # absolute frame count at which updates start
+    collector = Collector(env, agent.actor, frames_per_batch=cfg.frames_per_batch, total_frames=-1,
+                          init_random_frames=warmup or None, auto_register_policy_transforms=False)
+    frame_cap = cfg.total_frames if cfg.total_frames is not None else math.inf
+    ep_log = EpisodeLogger(env.num_envs, n_agents, logger=logger, normalise=normalise, progress=cfg.progress,
+                           total=int(min(frame_cap, cfg.episodes * env.max_steps)))
+    ep_log.episodes = counters["episodes"]
+    ep_log.rows = history["episodes"]
+    if ep_log.bar is not None:
+        ep_log.bar.update(counters["frames"])
+    last: dict[str, float] = {}
+    update_time = 0.0
+    updates_at_start = counters["updates"]
+    provenance = checkpoint_provenance(agent.ALGO, asdict(cfg), env, seed, **agent.provenance(), **(extra or {}))
+
+    def checkpoint(name="checkpoint.pt"):
+        if out_dir is not None:
+            save_checkpoint(out_dir / name, agent.checkpoint_modules(), buffer, counters, env=env,
+                            extra={**provenance, "history": history})
+
+    try:
+        for data in collector:
+            counters["frames"] += data.numel()
+            flat = data.reshape(-1)
+            signals = {"env_return": data.get(("next", *REWARD_KEY)).squeeze(-1)}
+            with torch.no_grad():
+                for k, v in agent.step_signals(flat).items():
+                    signals[k] = v.reshape(*data.shape, n_agents)
+            ep_log.update(signals, data.get(("next", "done")).squeeze(-1), counters["frames"])
+            counters["episodes"] = ep_log.episodes
+            buffer.extend(agent.transitions(flat))
+            if counters["frames"] >= learn_from:
+                counters["update_debt"] += cfg.utd * data.numel()
+                n_up = int(counters["update_debt"])
+                counters["update_debt"] -= n_up
+                t0 = time.perf_counter()
+                for _ in range(n_up):
+                    last.update(agent.update(buffer.sample(), expert))
+                    counters["updates"] += 1
+                update_time += time.perf_counter() - t0
+                if n_up:
+                    ep_log.log(last, counters["frames"], prefix="train/")
+            if eval_env is not None and cfg.eval_interval and counters["episodes"] >= counters["next_eval"]:
+                while counters["next_eval"] <= counters["episodes"]:
+                    counters["next_eval"] += cfg.eval_interval
+                ev = evaluate_policy(agent.actor, eval_env, normalise)
+                history["evaluations"].append({"frames": counters["frames"], "episodes": counters["episodes"],
+                                               "updates": counters["updates"], **ev})
+                ep_log.log(ev, counters["frames"], prefix="eval/")
+            if cfg.checkpoint_interval and counters["episodes"] >= counters["next_checkpoint"]:
+                while counters["next_checkpoint"] <= counters["episodes"]:
+                    counters["next_checkpoint"] += cfg.checkpoint_interval
+                checkpoint()
+            post = {"ep": counters["episodes"]}
+            for key, short in (("normalised_return", "norm_ret"), ("env_return", "ret")):
+                v = ep_log.recent(key)
+                if v is not None:
+                    post[short] = f"{v:.2f}"
+            for key, short in postfix_keys:
+                if key in last:
+                    post[short] = f"{last[key]:.2f}"
+            ep_log.advance(data.numel(), post)
+            if counters["episodes"] >= cfg.episodes or counters["frames"] >= frame_cap:
+                break
+    finally:
+        collector.shutdown()
+        ep_log.close()
+    checkpoint()
+    n_upd = counters["updates"] - updates_at_start
+    metrics = {
+        "algo": agent.ALGO, "frames": counters["frames"], "updates": counters["updates"],
+        "episodes": counters["episodes"], "wall_s": time.perf_counter() - t_start, "update_s": update_time,
+        "updates_per_s": n_upd / update_time if update_time > 0 else None,
+        "last": last, "history": history, "resumed_from": None if resume is None else str(resume),
+    }
+    if out_dir is not None:
+        atomic_write_text(out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2))
+    return metrics

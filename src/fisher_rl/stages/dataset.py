@@ -1,0 +1,184 @@
+"""``stage=dataset``: the offline dataset for stage 2, rolled out from a stage-1 checkpoint.
+
+The dataset must mix expert-level and sub-optimal episodes (the paper's Fig. 5 dataset mean sits
+well below the expert), so the policy of the checkpoint is rolled out at several action-noise
+levels in one batch: each env gets its own level ``sigma`` and acts ``clip(a_det + sigma * h * e)``
+with ``a_det`` the deterministic action, ``h`` the half-width of the action box and
+``e ~ N(0, 1)``.  ``stage.checkpoints`` may add earlier checkpoints (each rolled out the same
+way), so snapshots along training also contribute.
+
+Writes one MCAP dataset (TED layout, as the expert files) with metadata: the source
+checkpoints and algorithm, each episode's noise level and expert-normalised return, the
+normalisation constants copied from the expert file, and the scenario.  ``stage=madac`` calls
+:func:`write_offline_dataset` at its end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from ..algos.common import ACTION_KEY
+from ..algos.registry import load_policy, read_checkpoint
+from ..config import register_stage_schema
+from ..data import dataset_info, write_dataset
+from ..eval.rollout import indicators_of_rollout, rollout_episodes, rollout_to_transitions
+from ..eval.tables import format_table, summarize
+from ..utils.io import json_safe
+from ..utils.locks import file_lock
+from .common import config_dict, env_from_config, expert_normaliser, run_dir, scenario_metadata
+
+__all__ = ["OfflineDatasetConfig", "DatasetStageConfig", "NoisyPolicy", "write_offline_dataset",
+           "offline_dataset_path", "run_dataset"]
+
+
+@dataclass
+class OfflineDatasetConfig:
+    """How many rollouts at which noise levels; where they go."""
+
+    episodes: int = 40  # 0: write no dataset (stage=madac)
+    noise_levels: list[float] = field(default_factory=lambda: [0.0, 0.2, 0.5, 1.0])  # x half action range
+    compression: str = "zstd"
+    # also write to the scenario's shared <paths.data>/madac_scenario<id>_n<N>.mcap when absent
+    publish: bool = True
+
+
+@dataclass
+class DatasetStageConfig:
+    name: str = "dataset"
+    checkpoint: str | None = None  # the stage-1 checkpoint.pt to roll out (required)
+    checkpoints: list[str] = field(default_factory=list)  # earlier snapshots, rolled out too
+    out: str | None = None  # default: <paths.data>/madac_scenario<id>_n<N>.mcap
+    overwrite: bool = False
+    rollout: OfflineDatasetConfig = field(default_factory=OfflineDatasetConfig)
+
+
+register_stage_schema("dataset", DatasetStageConfig)
+
+
+def offline_dataset_path(cfg: DictConfig) -> Path:
+    """The scenario's shared stage-1 dataset, where stage 2 looks by default."""
+    name = Path(str(cfg.scenario)).stem
+    return Path(cfg.paths.data) / f"madac_scenario{name}_n{cfg.n_agents}.mcap"
+
+
+class NoisyPolicy(TensorDictModuleBase):
+    """``policy``'s deterministic action plus per-env Gaussian noise ``sigma[b] * half_range``,
+    clipped to the action box; ``sigma`` is ``[B]`` (one level per env)."""
+
+    def __init__(self, policy, sigma: torch.Tensor, low: torch.Tensor, high: torch.Tensor, seed: int = 0):
+        super().__init__()
+        self.policy = policy
+        self.in_keys = list(policy.in_keys)
+        self.out_keys = [ACTION_KEY]
+        self.register_buffer("sigma", sigma.view(-1, 1, 1).float())
+        self.register_buffer("low", low.float())
+        self.register_buffer("high", high.float())
+        self.gen = torch.Generator(device=sigma.device).manual_seed(seed)
+
+    @torch.no_grad()
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            self.policy(td)
+        a = td.get(ACTION_KEY)
+        noise = torch.randn(a.shape, generator=self.gen, device=a.device, dtype=a.dtype)
+        a = a + self.sigma.to(a.dtype) * (self.high - self.low) / 2.0 * noise
+        td.set(ACTION_KEY, torch.maximum(torch.minimum(a, self.high), self.low))
+        return td
+
+
+def _levels(episodes: int, levels: list[float]) -> torch.Tensor:
+    if episodes < 1:
+        raise ValueError(f"dataset episodes must be >= 1, got {episodes}")
+    if not levels or any(s < 0 for s in levels):
+        raise ValueError(f"noise_levels must be a non-empty list of values >= 0, got {list(levels)}")
+    lv = torch.tensor(list(levels), dtype=torch.float32)
+    return lv[torch.arange(episodes) % len(lv)]  # as even a mix as the count allows
+
+
+@torch.no_grad()
+def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig, expert_meta: dict | None = None,
+                          *, out: Path | None = None, extra_checkpoints=(), overwrite: bool = False) -> Path:
+    """Roll out ``checkpoint`` (and ``extra_checkpoints``) at ``ds.noise_levels`` and write the
+    episodes to ``out`` (default ``<run dir>/offline_dataset.mcap``); with ``ds.publish`` also to
+    the scenario's shared file when it does not exist yet."""
+    sources = [str(checkpoint), *map(str, extra_checkpoints)]
+    sigma = _levels(ds.episodes, ds.noise_levels)
+    parts, rows, first = [], [], 0
+    env = None
+    for k, ck in enumerate(sources):
+        env = env_from_config(cfg, num_envs=ds.episodes, seed=cfg.seed + 20_000 + k)
+        policy = NoisyPolicy(load_policy(ck, env), sigma, env._act_low, env._act_high, seed=cfg.seed + k)
+        td = rollout_episodes(env, policy)
+        ind = indicators_of_rollout(env, td)
+        parts.append(rollout_to_transitions(td, first_episode=first))
+        for b in range(ds.episodes):
+            rows.append({"episode": first + b, "checkpoint": ck, "noise": float(sigma[b]),
+                         "return": float(ind["return"][b]), "terminated": bool(ind["terminated"][b])})
+        first += ds.episodes
+    data = torch.cat(parts, 0)
+    norm = expert_normaliser(expert_meta or {}, cfg.reward)
+    for r in rows:
+        r["normalised_return"] = None if norm is None else float(norm(r["return"]))
+    algo = read_checkpoint(sources[0])["extra"].get("algo")
+    meta = {
+        "kind": "offline_dataset",
+        "algo": algo,
+        "checkpoints": sources,
+        "scenario": scenario_metadata(env, cfg),
+        "n_agents": env.n_agents,
+        "dt": env.dt,
+        "seed": cfg.seed,
+        "reward": cfg.reward,
+        "noise_levels": list(ds.noise_levels),
+        "episodes": rows,
+        "normalisation": (expert_meta or {}).get("normalisation"),
+        "config": config_dict(cfg),
+    }
+    if out is None:  # the run's own artefact, rewritten like its checkpoint.pt
+        out, overwrite = run_dir() / "offline_dataset.mcap", True
+    out = Path(out)
+    write_dataset(out, data, json_safe(meta), compression=ds.compression, overwrite=overwrite)
+    _print_summary(rows, out)
+    if ds.publish and out != offline_dataset_path(cfg):
+        shared = offline_dataset_path(cfg)
+        with file_lock(shared):
+            if not shared.exists():
+                write_dataset(shared, data, json_safe(meta), compression=ds.compression)
+                print(f"also published as {shared}")
+            else:
+                print(f"kept the existing {shared} (stage=dataset stage.overwrite=true replaces it)")
+    return out
+
+
+def _print_summary(rows: list[dict], out: Path) -> None:
+    by_level: dict[float, list[dict]] = {}
+    for r in rows:
+        by_level.setdefault(r["noise"], []).append(r)
+    stats = {}
+    for lv, rs in sorted(by_level.items()):
+        key = "normalised_return" if rs[0]["normalised_return"] is not None else "return"
+        stats[f"noise {lv:g}: {key}"] = summarize({"x": torch.tensor([r[key] for r in rs])})["x"]
+    print(format_table(stats, f"offline dataset: {len(rows)} episodes -> {out}"))
+
+
+def run_dataset(cfg: DictConfig) -> Path:
+    st = cfg.stage
+    if not st.checkpoint:
+        raise ValueError("stage=dataset needs stage.checkpoint=<a stage-1 checkpoint.pt>")
+    ds: OfflineDatasetConfig = OmegaConf.to_object(st.rollout)
+    out = Path(st.out) if st.out else offline_dataset_path(cfg)
+    if out.exists() and not st.overwrite:
+        raise FileExistsError(f"{out} exists; pass stage.overwrite=true to replace it")
+    ck = read_checkpoint(st.checkpoint)
+    expert_path = ck["extra"].get("expert_path")
+    meta = dataset_info(expert_path).metadata if expert_path and Path(expert_path).exists() else None
+    ds.publish = False
+    return write_offline_dataset(cfg, st.checkpoint, ds, meta, out=out, extra_checkpoints=list(st.checkpoints),
+                                 overwrite=bool(st.overwrite))

@@ -1,0 +1,50 @@
+"""``stage=masac reward=cooperative|mixed|split``: the reward-engineering baseline.
+
+Multi-agent SAC (CTDE, one centralised critic head per AUV) on the env reward of the chosen
+setting (:mod:`fisher_rl.algos.masac`). The expert file is only read for its normalisation
+constants (made when missing, like every stage-1 run). Writes ``checkpoint.pt``,
+``metrics.json`` and TorchRL logs (``masac/scalars``) into the run directory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from omegaconf import DictConfig, OmegaConf
+
+from ..algos.common import make_logger
+from ..algos.masac import MASACConfig, train_masac
+from ..config import register_stage_schema
+from .common import env_from_config, resume_checkpoint, run_dir
+from .madac import load_experts
+
+__all__ = ["MASACStageConfig", "run_masac"]
+
+
+@dataclass
+class MASACStageConfig:
+    name: str = "masac"
+    algo: MASACConfig = field(default_factory=MASACConfig)
+    expert_path: str | None = None  # only for the normalisation constants
+    resume: str | None = None
+
+
+register_stage_schema("masac", MASACStageConfig)
+
+
+def run_masac(cfg: DictConfig) -> dict:
+    algo: MASACConfig = OmegaConf.to_object(cfg.stage.algo)
+    resume = resume_checkpoint(cfg)
+    _, _, norm, expert_path = load_experts(cfg)
+    env = env_from_config(cfg)
+    eval_env = env_from_config(cfg, num_envs=algo.eval_episodes, seed=cfg.seed + 1) if algo.eval_interval else None
+    out = run_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    _, metrics = train_masac(algo, env, seed=cfg.seed, out_dir=out, normalise=norm, eval_env=eval_env,
+                             logger=make_logger(out, "masac", algo.logger), resume=resume,
+                             extra={"expert_path": str(expert_path)})
+    rate = metrics["updates_per_s"]
+    print(f"MASAC ({cfg.reward}): {metrics['episodes']} episodes, {metrics['frames']} frames, "
+          f"{metrics['updates']} updates ({'-' if rate is None else f'{rate:.1f}'} updates/s) in "
+          f"{metrics['wall_s']:.1f} s; checkpoint: {out / 'checkpoint.pt'}")
+    return metrics

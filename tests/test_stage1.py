@@ -1,0 +1,273 @@
+"""Stage 1 around the learners: MASAC, exact resume, resume=true, provenance checks, the NaN
+guard, the offline dataset (stage=dataset) and the bad inputs of the training stages."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+import fisher_rl
+from fisher_rl.algos.common import NonFiniteLossError, check_finite
+from fisher_rl.algos.madac import MADACConfig, train_madac
+from fisher_rl.algos.masac import MASAC, MASACConfig, env_transitions, train_masac
+from fisher_rl.algos.registry import load_policy, read_checkpoint
+from fisher_rl.config import CONF_DIR, register_configs
+from fisher_rl.data import dataset_info, read_dataset
+from fisher_rl.stages import STAGES
+from fisher_rl.stages.dataset import NoisyPolicy, _levels
+
+from .test_madac import expert_file  # noqa: F401 - the module-scoped fixture
+
+register_configs()
+torch.set_num_threads(1)
+
+TINY = dict(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.25,
+            progress=False, logger="none")
+
+
+def _cfg(*overrides):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def _params(agent):
+    return torch.cat([p.detach().flatten() for p in agent.loss.parameters()])
+
+
+# --------------------------------------------------------------------------- MASAC
+def test_env_transitions_keep_the_env_reward_and_expand_flags():
+    env = fisher_rl.make_env("1", num_envs=2)
+    td = env.rollout(5, break_when_any_done=False).reshape(-1)
+    rows = env_transitions(td)
+    assert torch.equal(rows["next", "agents", "reward"], td["next", "agents", "reward"])
+    assert rows["agents", "absorbing"].shape == (10, 2, 1) and not rows["agents", "absorbing"].any()
+    assert rows["next", "agents", "done"].shape == (10, 2, 1)
+
+
+@pytest.mark.parametrize("setting", ["cooperative", "mixed", "split"])
+def test_masac_stage_runs_in_every_reward_setting(tmp_path, monkeypatch, expert_file, setting):  # noqa: F811
+    scen, path = expert_file
+    monkeypatch.chdir(tmp_path)
+    cfg = _cfg("stage=masac", f"scenario='{scen}'", f"reward={setting}", f"stage.expert_path='{path}'",
+               *(f"stage.algo.{k}={v}" for k, v in TINY.items() if k != "disc_hidden"),
+               "stage.algo.total_frames=120", "stage.algo.eval_interval=1")
+    m = STAGES["masac"](cfg)
+    assert (m["frames"], m["updates"], m["episodes"]) == (120, 30, 2)  # 0.25 per frame from batch 1
+    assert m["algo"] == "masac" and all(math.isfinite(v) for v in m["last"].values())
+    ev = m["history"]["evaluations"][-1]
+    assert {"normalised_return", "normalised_return_agent0", "return_agent1", "danger_time"} <= set(ev)
+    ck = read_checkpoint(tmp_path / "checkpoint.pt")
+    assert ck["extra"]["algo"] == "masac" and ck["extra"]["reward"] == setting
+    assert ck["extra"]["config"]["share_critic_params"] is False  # one critic head per AUV
+
+
+def test_masac_learns_from_the_env_reward():
+    torch.manual_seed(0)
+    agent = MASAC(MASACConfig(hidden=16, batch_size=8), 12, 2, torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0]))
+    env = fisher_rl.make_env("1", num_envs=2)
+    batch = env_transitions(env.rollout(8, break_when_any_done=False).reshape(-1))
+    reward = batch["next", "agents", "reward"].clone()
+    before = _params(agent).clone()
+    out = agent.update(batch)
+    assert torch.equal(batch["next", "agents", "reward"], reward)  # not relabelled
+    assert not torch.equal(before, _params(agent)) and math.isfinite(out["loss_qvalue"])
+
+
+# --------------------------------------------------------------------------- exact resume
+class _Killer:
+    """A logger that raises once the run has collected ``at`` frames: a crash mid-run."""
+
+    def __init__(self, at):
+        self.at = at
+
+    def log_scalar(self, name, value, step=None):
+        if step is not None and step >= self.at:
+            raise KeyboardInterrupt("killed")
+
+
+def _short_env(scen, seed=0):
+    return fisher_rl.make_env(str(scen), num_envs=1, seed=seed)
+
+
+def test_a_killed_run_resumed_from_its_checkpoint_ends_like_the_uninterrupted_run(tmp_path, expert_file):  # noqa: F811
+    scen, path = expert_file
+    experts = read_dataset(path)
+    cfg = MADACConfig(**TINY, episodes=4, checkpoint_interval=1, eval_interval=2)
+
+    whole_dir, crash_dir = tmp_path / "whole", tmp_path / "crash"
+    whole_dir.mkdir(), crash_dir.mkdir()
+    a, ma = train_madac(cfg, _short_env(scen), experts, seed=3, out_dir=whole_dir, n_experts=2,
+                        eval_env=_short_env(scen, 9))
+    with pytest.raises(KeyboardInterrupt):  # killed while collecting episode 3
+        train_madac(cfg, _short_env(scen), experts, seed=3, out_dir=crash_dir, n_experts=2,
+                    eval_env=_short_env(scen, 9), logger=_Killer(at=170))
+    saved = read_checkpoint(crash_dir / "checkpoint.pt")
+    assert saved["counters"]["episodes"] == 2  # the last checkpoint before the crash
+    b, mb = train_madac(cfg, _short_env(scen), experts, seed=3, out_dir=crash_dir, n_experts=2,
+                        eval_env=_short_env(scen, 9), resume=crash_dir / "checkpoint.pt")
+    assert (mb["frames"], mb["updates"], mb["episodes"]) == (ma["frames"], ma["updates"], ma["episodes"])
+    assert torch.equal(_params(a), _params(b))
+    assert mb["last"] == ma["last"]
+    assert mb["history"]["evaluations"] == ma["history"]["evaluations"]
+    assert [r["env_return"] for r in mb["history"]["episodes"]] == [r["env_return"] for r in ma["history"]["episodes"]]
+
+
+def test_resume_refuses_another_algorithm_or_scenario(tmp_path, expert_file):  # noqa: F811
+    scen, path = expert_file
+    env = _short_env(scen)
+    _, _ = train_masac(MASACConfig(**{k: v for k, v in TINY.items() if k != "disc_hidden"}, total_frames=60),
+                       env, out_dir=tmp_path)
+    with pytest.raises(ValueError, match="checkpoint of algorithm 'masac', expected madac"):
+        train_madac(MADACConfig(**TINY, total_frames=60), _short_env(scen), read_dataset(path),
+                    resume=tmp_path / "checkpoint.pt")
+    with pytest.raises(ValueError, match="checkpoint scenario is 'short' but the env's is '1'"):
+        load_policy(tmp_path / "checkpoint.pt", fisher_rl.make_env("1"))
+    with pytest.raises(ValueError, match="checkpoint n_agents is 2 but the env's is 3"):
+        load_policy(tmp_path / "checkpoint.pt", fisher_rl.make_env(str(scen), n_agents=3))
+    bad = tmp_path / "junk.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="junk.pt: not a readable checkpoint"):
+        load_policy(bad, env)
+
+
+def test_resume_true_finds_the_latest_matching_run_and_fails_clearly_without_one(tmp_path):
+    from fisher_rl.stages.common import resume_checkpoint
+
+    runs = tmp_path / "outputs" / "madac" / "scenario1_n2"
+    for name, overrides in (("a", ["stage=madac", "seed=1"]), ("b", ["stage=madac", "seed=2"]),
+                            ("c", ["stage=madac", "seed=1", "resume=true"])):
+        (runs / name / ".hydra").mkdir(parents=True)
+        OmegaConf.save(OmegaConf.create(overrides), runs / name / ".hydra" / "overrides.yaml")
+    (runs / "a" / "checkpoint.pt").write_bytes(b"x")
+    (runs / "b" / "checkpoint.pt").write_bytes(b"x")
+    cfg = _cfg("stage=madac", "resume=true")
+    import fisher_rl.stages.common as common
+
+    orig = common.run_dir
+    try:
+        common.run_dir = lambda: runs / "c"
+        assert resume_checkpoint(cfg) == str(runs / "a" / "checkpoint.pt")  # seed=1 as in c, not b
+        (runs / "a" / "checkpoint.pt").unlink()
+        with pytest.raises(FileNotFoundError, match="resume=true: no checkpoint.pt of an earlier run"):
+            resume_checkpoint(cfg)
+    finally:
+        common.run_dir = orig
+    with pytest.raises(FileNotFoundError, match="stage.resume=nowhere.pt: no such checkpoint"):
+        resume_checkpoint(_cfg("stage=madac", "stage.resume=nowhere.pt"))
+    assert resume_checkpoint(_cfg("stage=madac")) is None
+
+
+# --------------------------------------------------------------------------- NaN guard
+def test_check_finite_names_the_update_and_the_loss():
+    check_finite({"a": torch.tensor(1.0)}, 3)
+    with pytest.raises(NonFiniteLossError, match=r"update 7: loss_qvalue is nan"):
+        check_finite({"a": torch.tensor(1.0), "loss_qvalue": torch.tensor(float("nan"))}, 7)
+
+
+def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_path, expert_file, monkeypatch):  # noqa: F811
+    scen, path = expert_file
+    cfg = MADACConfig(**TINY, episodes=4, checkpoint_interval=1, eval_interval=0)
+    from fisher_rl.algos import off_policy
+
+    real = off_policy.MultiAgentSAC.sac_update
+
+    def poisoned(self, batch):
+        if self.n_updates >= 20:  # from the 21st update on, the rewards are NaN
+            batch.set(("next", "agents", "reward"), torch.full_like(batch["next", "agents", "reward"], float("nan")))
+        return real(self, batch)
+
+    monkeypatch.setattr(off_policy.MultiAgentSAC, "sac_update", poisoned)
+    with pytest.raises(NonFiniteLossError, match="update 21: loss_qvalue is nan"):
+        train_madac(cfg, _short_env(scen), read_dataset(path), out_dir=tmp_path)
+    good = read_checkpoint(tmp_path / "checkpoint.pt")
+    assert good["counters"]["updates"] == 15  # written after episode 1, before the NaN in batch 2
+    assert all(torch.isfinite(v).all() for v in good["modules"]["loss"].values() if torch.is_tensor(v))
+
+
+# --------------------------------------------------------------------------- bad input
+def test_training_stage_bad_inputs(tmp_path, monkeypatch, expert_file):  # noqa: F811
+    scen, path = expert_file
+    monkeypatch.chdir(tmp_path)
+    base = ["stage=madac", f"scenario='{scen}'", f"stage.expert_path='{path}'", "stage.algo.progress=false"]
+    with pytest.raises(ValueError, match="5 expert episodes requested but the dataset holds 2"):
+        STAGES["madac"](_cfg(*base, "n_experts=5"))
+    with pytest.raises(ValueError, match="n_experts must be >= 1"):
+        STAGES["madac"](_cfg(*base, "n_experts=0"))
+    corrupt = tmp_path / "corrupt.mcap"
+    corrupt.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
+    with pytest.raises(fisher_rl.data.DatasetError, match="corrupt.mcap"):
+        STAGES["madac"](_cfg(*base[:2], f"stage.expert_path='{corrupt}'", "n_experts=1"))
+    with pytest.raises(FileNotFoundError, match="missing.mcap"):
+        STAGES["madac"](_cfg(*base[:2], "stage.expert_path=missing.mcap", "n_experts=1"))
+    with pytest.raises(ValueError, match="unknown discriminator 'both'"):
+        STAGES["madac"](_cfg(*base, "n_experts=1", "discriminator=both"))
+
+
+def test_top_level_discriminator_override_gives_maidac(tmp_path, monkeypatch, expert_file):  # noqa: F811
+    scen, path = expert_file
+    monkeypatch.chdir(tmp_path)
+    cfg = _cfg("stage=madac", f"scenario='{scen}'", f"stage.expert_path='{path}'", "n_experts=1",
+               "discriminator=decentralized", *(f"stage.algo.{k}={v}" for k, v in TINY.items()),
+               "stage.algo.total_frames=60", "stage.algo.eval_interval=0", "stage.dataset.episodes=0")
+    STAGES["madac"](cfg)
+    ck = read_checkpoint(tmp_path / "checkpoint.pt")
+    assert ck["extra"]["algo"] == "maidac" and ck["extra"]["config"]["discriminator"] == "decentralized"
+
+
+# --------------------------------------------------------------------------- offline dataset
+def test_noise_levels_are_spread_evenly_and_validated():
+    assert _levels(6, [0.0, 0.5, 1.0]).tolist() == [0.0, 0.5, 1.0, 0.0, 0.5, 1.0]
+    with pytest.raises(ValueError, match="noise_levels"):
+        _levels(4, [])
+    with pytest.raises(ValueError, match="dataset episodes must be >= 1"):
+        _levels(0, [0.0])
+
+
+def test_noisy_policy_adds_per_env_noise_within_the_box():
+    env = fisher_rl.make_env("1", num_envs=3)
+    const = torch.tensor([1.2, 0.0])
+
+    def fixed(td):
+        td.set(("agents", "action"), const.expand(3, 2, 2).clone())
+        return td
+
+    fixed.in_keys = [("agents", "observation")]
+    pol = NoisyPolicy(fixed, torch.tensor([0.0, 0.1, 10.0]), env._act_low, env._act_high, seed=0)
+    a = pol(env.reset())["agents", "action"]
+    assert torch.equal(a[0], const.expand(2, 2))  # sigma 0: the deterministic action
+    assert 0 < (a[1] - const).abs().max() < 0.6  # small noise
+    assert (a >= env._act_low).all() and (a <= env._act_high).all()  # huge noise: clipped
+
+
+def test_madac_ends_with_an_offline_dataset_and_stage_dataset_remakes_it(tmp_path, monkeypatch, expert_file):  # noqa: F811
+    scen, path = expert_file
+    monkeypatch.chdir(tmp_path)
+    train = ["stage=madac", f"scenario='{scen}'", f"stage.expert_path='{path}'", "n_experts=2",
+             *(f"stage.algo.{k}={v}" for k, v in TINY.items()), "stage.algo.total_frames=120",
+             "stage.algo.eval_interval=0", "stage.dataset.episodes=6", "stage.dataset.noise_levels=[0.0,0.5,1.0]"]
+    m = STAGES["madac"](_cfg(*train))
+    own = tmp_path / "offline_dataset.mcap"
+    assert m["dataset"] == str(own)
+    info = dataset_info(own)
+    assert info.n_episodes == 6 and info.metadata["kind"] == "offline_dataset"
+    assert [e["noise"] for e in info.metadata["episodes"]] == [0.0, 0.5, 1.0] * 2
+    assert info.metadata["normalisation"] == dataset_info(path).metadata["normalisation"]
+    assert all(e["normalised_return"] is not None for e in info.metadata["episodes"])
+    shared = tmp_path / "data" / "madac_scenarioshort_n2.mcap"
+    assert shared.exists()  # published for stage 2
+    td = read_dataset(own)
+    assert {("next", "agents", "reward"), ("agents", "position"), ("target", "position")} <= set(
+        td.keys(True, True))
+    # stage=dataset from the checkpoint: refuses to overwrite, then writes where asked
+    ds = ["stage=dataset", f"scenario='{scen}'", f"stage.checkpoint='{tmp_path / 'checkpoint.pt'}'",
+          "stage.rollout.episodes=2"]
+    with pytest.raises(FileExistsError, match="madac_scenarioshort_n2.mcap exists"):
+        STAGES["dataset"](_cfg(*ds))
+    out = STAGES["dataset"](_cfg(*ds, "stage.out=again.mcap"))
+    assert dataset_info(out).n_episodes == 2
+    with pytest.raises(ValueError, match="needs stage.checkpoint"):
+        STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'"))
