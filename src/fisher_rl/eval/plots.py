@@ -1,15 +1,17 @@
-"""Trajectory figures like the paper's Fig. 2 / Fig. 7."""
+"""Trajectory figures like the paper's Fig. 2 / Fig. 7, and training curves with seed bands."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 
-from ..envs.render import draw_trajectories
+from ..envs.render import AUV_COLORS, draw_trajectories
 from ..utils.io import atomic_path
 
-__all__ = ["plot_rollout"]
+__all__ = ["plot_rollout", "plot_trajectory_panels", "plot_curves"]
 
 
 def plot_rollout(env, td, path: Path, env_index: int = 0, title: str | None = None) -> Path:
@@ -27,3 +29,59 @@ def plot_rollout(env, td, path: Path, env_index: int = 0, title: str | None = No
     finally:
         plt.close(fig)
     return Path(path)
+
+
+def _save(fig, path: Path) -> Path:
+    try:
+        fig.tight_layout()
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)
+    return Path(path)
+
+
+def plot_trajectory_panels(panels: list[dict], path: Path, title: str | None = None) -> Path:
+    """Fig. 7: one panel per method.  Each panel is a dict with ``title``, ``target_xy`` ``[T, 2]``,
+    ``auv_xy`` ``[T, N, 2]``, ``obstacles`` ``[K, 3]``, ``d_safe`` and optionally ``path_xy``."""
+    ncols = min(len(panels), 3)
+    nrows = math.ceil(len(panels) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.5 * ncols, 5.0 * nrows), dpi=100, squeeze=False)
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    for ax, p in zip(axes.flat, panels, strict=False):
+        path_xy = p.get("path_xy")
+        draw_trajectories(ax, np.asarray(p["target_xy"]), np.asarray(p["auv_xy"]),
+                          np.asarray(p.get("obstacles", []), dtype=float).reshape(-1, 3), p.get("d_safe", 8.0),
+                          title=p.get("title"), path_xy=None if path_xy is None else np.asarray(path_xy))
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_curves(series: dict[str, list[tuple[np.ndarray, np.ndarray]]], path: Path, xlabel: str,
+                ylabel: str = "normalised return", title: str | None = None) -> Path:
+    """One line per method: the mean over its runs (seeds) with a ± std band.
+
+    ``series[method]`` is a list of ``(x, y)`` runs; they are interpolated onto the first run's
+    x values inside the range every run covers."""
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)
+    for i, (method, runs) in enumerate(series.items()):
+        col = AUV_COLORS[i % len(AUV_COLORS)]
+        lo = max(float(np.min(x)) for x, _ in runs)
+        hi = min(float(np.max(x)) for x, _ in runs)
+        grid = np.asarray(runs[0][0], dtype=float)
+        grid = grid[(grid >= lo) & (grid <= hi)]
+        if grid.size == 0:
+            continue
+        ys = np.stack([np.interp(grid, np.asarray(x, dtype=float), np.asarray(y, dtype=float)) for x, y in runs])
+        mean, std = ys.mean(0), ys.std(0)
+        ax.plot(grid, mean, color=col, lw=1.6, label=f"{method} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+        ax.fill_between(grid, mean - std, mean + std, color=col, alpha=0.2, lw=0)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=10)
+    return _save(fig, path)

@@ -7,10 +7,13 @@ its config schema (``conf/stage/<name>.yaml`` points at it) when imported.
 from __future__ import annotations
 
 from .dataset import run_dataset
+from .evaluate import run_evaluate
 from .expert import run_expert
+from .gail import run_gail
 from .inspect import run_inspect
 from .madac import run_madac
 from .masac import run_masac
+from .report import run_report
 from .rollout import run_rollout
 from .waypoint import run_waypoint
 
@@ -22,6 +25,9 @@ STAGES = {
     "madac": run_madac,
     "masac": run_masac,
     "dataset": run_dataset,
+    "gail": run_gail,
+    "evaluate": run_evaluate,
+    "report": run_report,
 }
 
 __all__ = ["STAGES"]

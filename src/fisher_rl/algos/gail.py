@@ -1,0 +1,470 @@
+"""GAIL + PPO, the on-policy baseline of FISHER stage 1 (REFERENCE §4 "Baselines", §6).
+
+ikostrikov's pytorch-a2c-ppo-acktr-gail (the paper's footnote 1) in the centralised
+multi-agent setting, with TorchRL parts:
+
+* per-AUV tanh-Gaussian actors (``common.make_actor`` with ``return_log_prob=True``), executed
+  on each AUV's own observation;
+* a centralised state-value critic (``MultiAgentMLP(centralized=True)`` over all AUVs'
+  observations, one value per AUV in ``("agents", "state_value")``);
+* a centralised discriminator (``discriminator.Discriminator``, 2 x 100 tanh, no spectral norm,
+  BCE with logits + ``gp_weight`` (10) x gradient penalty), trained once per rollout for
+  ``disc_epochs`` passes over the rollout against expert samples;
+* the rollout's rewards relabelled with ``log D - log(1 - D)`` (the logit,
+  ``discriminator.policy_reward``) and divided by a running std of the discounted return
+  (:class:`ReturnScaler`, ikostrikov's ``ret_rms``), then TorchRL ``GAE`` (gamma 0.99,
+  lambda 0.95) and ``MAPPOLoss`` (``ClipPPOLoss`` with clipped value loss, 0.2) for
+  ``ppo_epochs`` x ``num_minibatches`` Adam steps.
+
+The env reward is never used for learning, only logged per AUV (and expert-normalised).
+:func:`train_gail` is the loop: a TorchRL ``Collector`` of ``frames_per_batch`` frames (all
+envs together) per PPO iteration.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.modules import MultiAgentMLP
+from torchrl.objectives.multiagent import MAPPOLoss
+from torchrl.objectives.value import GAE
+
+from ..data import load_transitions
+from ..eval.evaluate import evaluate_policy
+from ..utils.io import atomic_write_text, json_safe
+from .common import (
+    ACTION_KEY,
+    DONE_KEY,
+    OBS_KEY,
+    REWARD_KEY,
+    TERMINATED_KEY,
+    Affine,
+    EpisodeLogger,
+    check_finite,
+    expand_done_to_agents,
+    load_checkpoint,
+    make_actor,
+    save_checkpoint,
+)
+from .discriminator import DISCRIMINATOR_MODES, Discriminator, discriminator_loss
+from .registry import (
+    check_provenance,
+    checkpoint_provenance,
+    read_checkpoint,
+    register_policy_loader,
+)
+
+__all__ = ["GAILConfig", "GAIL", "ReturnScaler", "train_gail", "policy_from_checkpoint",
+           "STATE_VALUE_KEY", "LOG_PROB_KEY", "ADVANTAGE_KEY", "VALUE_TARGET_KEY"]
+
+STATE_VALUE_KEY = ("agents", "state_value")
+LOG_PROB_KEY = ("agents", "action_log_prob")
+ADVANTAGE_KEY = ("agents", "advantage")
+VALUE_TARGET_KEY = ("agents", "value_target")
+_ROLLOUT_KEYS = (OBS_KEY, ACTION_KEY, LOG_PROB_KEY, ("next", *OBS_KEY), ("next", *REWARD_KEY), ("next", "done"),
+                 ("next", "terminated"), ("next", "truncated"))
+
+
+@dataclass
+class GAILConfig:
+    """Hyperparameters of GAIL + PPO (defaults: ikostrikov's MuJoCo GAIL settings, REFERENCE §6)."""
+
+    # PPO
+    lr: float = 3e-4  # actor and critic (one Adam, eps 1e-5)
+    hidden: int = 64  # actor and critic width
+    depth: int = 2
+    frames_per_batch: int = 2048  # frames per PPO iteration (all envs together)
+    ppo_epochs: int = 10
+    num_minibatches: int = 32  # minibatches per epoch (2048 / 32 = 64 frames each)
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_epsilon: float = 0.2  # ratio clip, also the value-clip radius when clip_value
+    clip_value: bool = True
+    entropy_coeff: float = 0.0  # 0: no entropy term (TanhNormal has no closed form)
+    critic_coeff: float = 0.25  # x squared error = ikostrikov's value_loss_coef 0.5 x its 0.5 * MSE
+    max_grad_norm: float = 0.5  # over actor + critic together (0: no clipping)
+    normalize_advantage: bool = True  # standardised over the whole rollout (per AUV), as ikostrikov
+    # discriminator
+    discriminator: str = "centralized"  # one D over all AUVs (the baseline); decentralized: one per AUV
+    disc_hidden: int = 100
+    disc_depth: int = 2
+    lr_discriminator: float = 1e-3  # ikostrikov: Adam's default
+    gp_weight: float = 10.0  # gradient-penalty factor (ikostrikov: 10)
+    use_spectral_norm: bool = False
+    disc_batch_size: int = 128  # policy and expert samples per discriminator step
+    disc_epochs: int = 5  # passes over the rollout per iteration
+    disc_warmup_iterations: int = 10  # the first iterations train D for disc_warmup_epochs instead
+    disc_warmup_epochs: int = 100
+    reward_scaling: bool = True  # divide the reward by the running std of its discounted return
+    # loop
+    episodes: int = 200  # training episodes (all envs together)
+    total_frames: int | None = None  # an extra cap on collected frames (smoke runs)
+    eval_interval: int = 10  # episodes between deterministic evaluations (0: none)
+    eval_episodes: int = 1
+    checkpoint_interval: int = 50  # episodes between checkpoints (0: only the final one)
+    share_actor_params: bool = True  # one policy for all (identical) AUVs
+    share_critic_params: bool = True  # one joint value copied to every AUV (they share D's score)
+    obs_scale: float = 0.05  # fixed input scaling of observations (as MADAC)
+    num_threads: int = 1
+    logger: str = "csv"  # csv | tensorboard | none
+    progress: bool = True  # tqdm bar
+
+    def __post_init__(self) -> None:
+        if self.discriminator not in DISCRIMINATOR_MODES:
+            raise ValueError(f"unknown discriminator {self.discriminator!r}; expected one of {DISCRIMINATOR_MODES}")
+        for name in ("lr", "hidden", "frames_per_batch", "ppo_epochs", "num_minibatches", "disc_hidden",
+                     "lr_discriminator", "disc_batch_size", "episodes"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("entropy_coeff", "critic_coeff", "max_grad_norm", "gp_weight", "disc_epochs",
+                     "disc_warmup_iterations", "disc_warmup_epochs", "eval_interval", "checkpoint_interval"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 < self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
+            raise ValueError(f"gamma must be in (0, 1] and gae_lambda in [0, 1], got {self.gamma}, {self.gae_lambda}")
+        if not 0 < self.clip_epsilon < 1:
+            raise ValueError(f"clip_epsilon must be in (0, 1), got {self.clip_epsilon}")
+        if self.num_minibatches > self.frames_per_batch:
+            raise ValueError(f"num_minibatches ({self.num_minibatches}) exceeds frames_per_batch "
+                             f"({self.frames_per_batch})")
+        if self.total_frames is not None and self.total_frames < 1:
+            raise ValueError(f"total_frames must be >= 1 or null, got {self.total_frames}")
+
+
+def _as_config(cfg) -> GAILConfig:
+    if isinstance(cfg, GAILConfig):
+        return cfg
+    if isinstance(cfg, dict):
+        return GAILConfig(**cfg)
+    from omegaconf import OmegaConf
+
+    return GAILConfig(**OmegaConf.to_container(cfg, resolve=True))
+
+
+# --------------------------------------------------------------------------- reward scaling
+class ReturnScaler(nn.Module):
+    """ikostrikov's GAIL reward scaling: ``r_t / sqrt(Var[G] + eps)`` with the running
+    discounted return ``G_t = gamma * G_{t-1} * (1 - done_{t-1}) + r_t`` per env and AUV.
+
+    ``Var[G]`` is a running (parallel-algorithm) variance of every ``G_t`` seen so far, as in
+    baselines' ``RunningMeanStd`` (count starts at 1e-4, variance at 1). One difference: the
+    statistics are updated once per rollout, with all its returns, before the rollout is
+    scaled, instead of step by step. The reward is only divided, not centred.
+    """
+
+    def __init__(self, gamma: float, eps: float = 1e-8):
+        super().__init__()
+        self.gamma, self.eps = float(gamma), float(eps)
+        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("var", torch.ones((), dtype=torch.float64))
+        # the returns of the episodes in flight: not saved (they restart from a reset on resume)
+        self.register_buffer("ret", torch.zeros(0), persistent=False)
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        x = x.detach().double().flatten()
+        b_mean, b_var, b_count = x.mean(), x.var(unbiased=False), x.numel()
+        delta = b_mean - self.mean
+        tot = self.count + b_count
+        m2 = self.var * self.count + b_var * b_count + delta.pow(2) * self.count * b_count / tot
+        self.mean.copy_(self.mean + delta * b_count / tot)
+        self.var.copy_(m2 / tot)
+        self.count.copy_(tot)
+
+    @property
+    def std(self) -> torch.Tensor:
+        return torch.sqrt(self.var + self.eps)
+
+    @torch.no_grad()
+    def forward(self, reward: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+        """``reward`` ``[E, T, N, 1]`` and root ``done`` ``[E, T, 1]`` of one rollout -> the
+        scaled reward (same shape); the returns carry over to the next rollout."""
+        r = reward.squeeze(-1)
+        e, t, n = r.shape
+        if self.ret.shape != (e, n):
+            self.ret = r.new_zeros(e, n)
+        keep = (~done.reshape(e, t, 1).bool()).to(r.dtype)
+        returns = torch.empty_like(r)
+        g = self.ret
+        for k in range(t):  # a loop over time steps only
+            g = g * self.gamma + r[:, k]
+            returns[:, k] = g
+            g = g * keep[:, k]
+        self.ret = g
+        self.update(returns)
+        return reward / self.std.to(reward.dtype)
+
+    def reset(self) -> None:
+        self.ret = self.ret.new_zeros(0)
+
+
+# --------------------------------------------------------------------------- agent
+def make_value_critic(obs_dim: int, n_agents: int, *, hidden: int = 64, depth: int = 2, share_params: bool = True,
+                      obs_scale: float = 1.0, device="cpu") -> TensorDictModule:
+    """Centralised state value (CTDE): ``("agents", "observation")`` of all AUVs ->
+    ``("agents", "state_value")`` ``[B, N, 1]``."""
+    net = nn.Sequential(
+        Affine(torch.full((obs_dim,), float(obs_scale))),
+        MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=1, n_agents=n_agents, centralized=True,
+                      share_params=share_params, depth=depth, num_cells=hidden, activation_class=nn.ReLU,
+                      device=device),
+    ).to(device)
+    return TensorDictModule(net, in_keys=[OBS_KEY], out_keys=[STATE_VALUE_KEY])
+
+
+class GAIL(nn.Module):
+    """Networks, losses and optimisers of GAIL + PPO, and its two update phases."""
+
+    ALGO = "gail"
+
+    def __init__(self, cfg: GAILConfig, obs_dim: int, n_agents: int, low, high, device="cpu"):
+        super().__init__()
+        self.cfg = cfg
+        low = torch.as_tensor(low, dtype=torch.float32)
+        high = torch.as_tensor(high, dtype=torch.float32)
+        kw = {"hidden": cfg.hidden, "depth": cfg.depth, "obs_scale": cfg.obs_scale, "device": device}
+        self.actor = make_actor(obs_dim, n_agents, low, high, share_params=cfg.share_actor_params,
+                                return_log_prob=True, **kw)
+        self.critic = make_value_critic(obs_dim, n_agents, share_params=cfg.share_critic_params, **kw)
+        self.loss = MAPPOLoss(
+            self.actor, self.critic, clip_epsilon=cfg.clip_epsilon, clip_value=cfg.clip_value,
+            entropy_bonus=cfg.entropy_coeff > 0, entropy_coeff=cfg.entropy_coeff, critic_coeff=cfg.critic_coeff,
+            loss_critic_type="l2", normalize_advantage=False,  # done once over the rollout, below
+        )
+        keys = {"advantage": ADVANTAGE_KEY, "value_target": VALUE_TARGET_KEY, "value": STATE_VALUE_KEY,
+                "reward": REWARD_KEY, "done": DONE_KEY, "terminated": TERMINATED_KEY}
+        self.loss.set_keys(action=ACTION_KEY, sample_log_prob=LOG_PROB_KEY, **keys)
+        # GAE over the rollout [num_envs, T] (time = dim 1), on per-AUV rewards and flags
+        self.gae = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=self.critic, time_dim=1,
+                       deactivate_vmap=True)
+        self.gae.set_keys(**keys)
+        self.disc = Discriminator(obs_dim, n_agents, low, high, mode=cfg.discriminator, hidden=cfg.disc_hidden,
+                                  depth=cfg.disc_depth, obs_scale=cfg.obs_scale,
+                                  use_spectral_norm=cfg.use_spectral_norm, device=device)
+        self.reward_scaler = ReturnScaler(cfg.gamma).to(device)
+        self.params = [p for p in (*self.actor.parameters(), *self.critic.parameters()) if p.requires_grad]
+        self.optimizers = {
+            "opt_ppo": torch.optim.Adam(self.params, lr=cfg.lr, eps=1e-5),
+            "opt_discriminator": torch.optim.Adam(self.disc.parameters(), lr=cfg.lr_discriminator),
+        }
+        self.n_updates = 0  # PPO gradient steps
+        self.n_disc_updates = 0
+
+    def checkpoint_modules(self) -> dict:
+        """What a checkpoint stores (``loss`` holds actor and critic)."""
+        return {"loss": self.loss, "discriminator": self.disc, "reward_scaler": self.reward_scaler,
+                **self.optimizers}
+
+    # -- discriminator
+    def update_discriminator(self, policy: TensorDictBase, expert, epochs: int) -> dict[str, float]:
+        """``epochs`` passes over the flat rollout ``policy`` in ``disc_batch_size`` chunks, each
+        against a fresh expert sample (``expert``: a replay buffer or a TensorDict batch)."""
+        opt = self.optimizers["opt_discriminator"]
+        n = policy.shape[0]
+        bs = min(self.cfg.disc_batch_size, n)
+        out: dict[str, torch.Tensor] = {}
+        for _ in range(epochs):
+            for idx in torch.randperm(n, device=policy.device)[: n - n % bs].split(bs):
+                exp = expert.sample() if hasattr(expert, "sample") else expert
+                self.n_disc_updates += 1
+                out = discriminator_loss(self.disc, exp, policy[idx], self.cfg.gp_weight)
+                check_finite({"discriminator loss": out["loss"]}, self.n_disc_updates)
+                opt.zero_grad(set_to_none=True)
+                out["loss"].backward()
+                opt.step()
+        return {f"disc_{k}": float(v.detach()) for k, v in out.items()}
+
+    @torch.no_grad()
+    def relabel(self, data: TensorDictBase) -> torch.Tensor:
+        """Write the (scaled) discriminator reward into ``("next", "agents", "reward")`` of the
+        rollout ``data`` ``[E, T]`` and expand the done flags per AUV; returns the unscaled
+        reward ``[E, T, N, 1]``."""
+        raw = self.disc.reward(data.reshape(-1)).reshape(*data.shape, -1, 1)
+        rew = self.reward_scaler(raw, data.get(("next", "done"))) if self.cfg.reward_scaling else raw
+        data.set(("next", *REWARD_KEY), rew)
+        expand_done_to_agents(data)
+        return raw
+
+    # -- PPO
+    @torch.no_grad()
+    def advantages(self, data: TensorDictBase) -> TensorDictBase:
+        """GAE on the relabelled rollout ``[E, T]``: writes ``("agents", "state_value" |
+        "advantage" | "value_target")`` ``[E, T, N, 1]`` (advantage standardised per AUV over
+        the rollout when ``normalize_advantage``)."""
+        self.gae(data)
+        if self.cfg.normalize_advantage:
+            adv = data.get(ADVANTAGE_KEY)
+            dims = tuple(range(adv.ndim - 2))  # over envs and time, not AUVs
+            data.set(ADVANTAGE_KEY, (adv - adv.mean(dims, keepdim=True)) / (adv.std(dims, keepdim=True) + 1e-5))
+        return data
+
+    def update_policy(self, data: TensorDictBase) -> dict[str, float]:
+        """GAE, then ``ppo_epochs`` x ``num_minibatches`` clipped-PPO steps on the rollout."""
+        self.advantages(data)
+        flat = data.reshape(-1)
+        n = flat.shape[0]
+        mb = n // self.cfg.num_minibatches
+        opt = self.optimizers["opt_ppo"]
+        out = None
+        for _ in range(self.cfg.ppo_epochs):
+            for idx in torch.randperm(n, device=flat.device)[: mb * self.cfg.num_minibatches].split(mb):
+                self.n_updates += 1
+                out = self.loss(flat[idx])
+                losses = {k: out[k] for k in ("loss_objective", "loss_critic", "loss_entropy") if k in out.keys()}
+                check_finite(losses, self.n_updates)
+                opt.zero_grad(set_to_none=True)
+                sum(losses.values()).backward()
+                if self.cfg.max_grad_norm > 0:
+                    nn.utils.clip_grad_norm_(self.params, self.cfg.max_grad_norm)
+                opt.step()
+        keys = ("loss_objective", "loss_critic", "loss_entropy", "entropy", "clip_fraction", "kl_approx",
+                "explained_variance", "ESS")
+        return {k: float(out[k].detach().float().mean()) for k in keys if k in out.keys()}
+
+
+def _select_expert_episodes(td: TensorDictBase, n: int) -> TensorDictBase:
+    from .madac import select_expert_episodes
+
+    return select_expert_episodes(td, n)
+
+
+# --------------------------------------------------------------------------- loop
+def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=None, n_experts: int | None = None,
+               normalise: Callable | None = None, eval_env=None, logger=None, resume=None) -> tuple[GAIL, dict]:
+    """Train GAIL + PPO on ``env`` (a ``TrackingEnv``) from expert transitions ``expert_td``.
+
+    Per iteration: collect ``frames_per_batch`` frames with the stochastic actor, log them per
+    episode, train the discriminator on them against expert samples, relabel their rewards,
+    GAE, PPO. ``normalise(ret)`` maps a mean-over-AUVs env return to its expert-normalised
+    value; ``out_dir`` receives ``checkpoint.pt`` (every ``checkpoint_interval`` episodes and
+    at the end) and ``metrics.json``; ``resume`` a checkpoint to continue from (networks,
+    optimisers, reward statistics, counters, history, RNG; refused when written by another
+    algorithm or for another scenario / N / observation size; episodes in flight restart from
+    a reset). Returns the trained :class:`GAIL` and a metrics dict.
+    """
+    cfg = _as_config(cfg)
+    torch.set_num_threads(cfg.num_threads)
+    torch.manual_seed(seed)
+    t_start = time.perf_counter()
+    n_agents, obs_dim = env.n_agents, env.obs_dim
+    if cfg.frames_per_batch % env.num_envs:
+        raise ValueError(f"frames_per_batch ({cfg.frames_per_batch}) must be a multiple of num_envs ({env.num_envs})")
+    if n_experts is not None:
+        expert_td = _select_expert_episodes(expert_td, n_experts)
+    e_obs = expert_td.get(OBS_KEY)
+    if tuple(e_obs.shape[1:]) != (n_agents, obs_dim):
+        raise ValueError(f"expert observations have shape {list(e_obs.shape[1:])} per step, the env's are "
+                         f"{[n_agents, obs_dim]}: the expert file is for another N or observation layout")
+    agent = GAIL(cfg, obs_dim, n_agents, env._act_low, env._act_high, device=env.device)
+    expert_rb = load_transitions(expert_td.select(OBS_KEY, ACTION_KEY), batch_size=cfg.disc_batch_size,
+                                 device=env.device)
+    out_dir = Path(out_dir) if out_dir is not None else None
+    counters = {"frames": 0, "iterations": 0, "updates": 0, "disc_updates": 0, "episodes": 0,
+                "next_eval": cfg.eval_interval, "next_checkpoint": cfg.checkpoint_interval}
+    history: dict[str, list] = {"episodes": [], "evaluations": []}
+    provenance = checkpoint_provenance(GAIL.ALGO, asdict(cfg), env, seed)
+    if resume is not None:
+        check_provenance(resume, read_checkpoint(resume)["extra"], algo=GAIL.ALGO, env=env)
+        state = load_checkpoint(resume, agent.checkpoint_modules(), env=env)
+        counters.update(state["counters"])
+        history = state["extra"].get("history", history)
+        agent.n_updates, agent.n_disc_updates = counters["updates"], counters["disc_updates"]
+        agent.reward_scaler.reset()
+    collector = Collector(env, agent.actor, frames_per_batch=cfg.frames_per_batch, total_frames=-1,
+                          auto_register_policy_transforms=False)
+    frame_cap = cfg.total_frames if cfg.total_frames is not None else math.inf
+    ep_log = EpisodeLogger(env.num_envs, n_agents, logger=logger, normalise=normalise, progress=cfg.progress,
+                           total=int(min(frame_cap, cfg.episodes * env.max_steps)))
+    ep_log.episodes = counters["episodes"]
+    ep_log.rows = history["episodes"]
+    if ep_log.bar is not None:
+        ep_log.bar.update(counters["frames"])
+    last: dict[str, float] = {}
+    update_time = 0.0
+    updates_at_start, frames_at_start = counters["updates"], counters["frames"]
+
+    def checkpoint(name="checkpoint.pt"):
+        if out_dir is not None:
+            save_checkpoint(out_dir / name, agent.checkpoint_modules(), None, counters, env=env,
+                            extra={**provenance, "history": history})
+
+    try:
+        for batch in collector:
+            counters["frames"] += batch.numel()
+            # a shallow selection: what we add (advantages, ...) stays out of the collector's buffer
+            data = batch.select(*_ROLLOUT_KEYS, strict=False)
+            env_rew = data.get(("next", *REWARD_KEY)).squeeze(-1).clone()
+            t0 = time.perf_counter()
+            epochs = cfg.disc_warmup_epochs if counters["iterations"] < cfg.disc_warmup_iterations else cfg.disc_epochs
+            last.update(agent.update_discriminator(data.reshape(-1), expert_rb, epochs))
+            raw = agent.relabel(data)
+            last.update(agent.update_policy(data))
+            update_time += time.perf_counter() - t0
+            counters["iterations"] += 1
+            counters["updates"], counters["disc_updates"] = agent.n_updates, agent.n_disc_updates
+            ep_log.update({"env_return": env_rew, "disc_return": raw.squeeze(-1)},
+                          data.get(("next", "done")).squeeze(-1), counters["frames"])
+            counters["episodes"] = ep_log.episodes
+            last["reward_std"] = float(agent.reward_scaler.std)
+            last["updates_per_s"] = (counters["updates"] - updates_at_start) / max(update_time, 1e-9)
+            last["frames_per_s"] = (counters["frames"] - frames_at_start) / (time.perf_counter() - t_start)
+            ep_log.log(last, counters["frames"], prefix="train/")
+            if eval_env is not None and cfg.eval_interval and counters["episodes"] >= counters["next_eval"]:
+                while counters["next_eval"] <= counters["episodes"]:
+                    counters["next_eval"] += cfg.eval_interval
+                ev = evaluate_policy(agent.actor, eval_env, normalise)
+                history["evaluations"].append({"frames": counters["frames"], "episodes": counters["episodes"],
+                                               "updates": counters["updates"], **ev})
+                ep_log.log(ev, counters["frames"], prefix="eval/")
+            if cfg.checkpoint_interval and counters["episodes"] >= counters["next_checkpoint"]:
+                while counters["next_checkpoint"] <= counters["episodes"]:
+                    counters["next_checkpoint"] += cfg.checkpoint_interval
+                checkpoint()
+            post = {"ep": counters["episodes"]}
+            for key, short in (("normalised_return", "norm_ret"), ("env_return", "ret")):
+                v = ep_log.recent(key)
+                if v is not None:
+                    post[short] = f"{v:.2f}"
+            if "disc_accuracy" in last:
+                post["d_acc"] = f"{last['disc_accuracy']:.2f}"
+            ep_log.advance(batch.numel(), post)
+            if counters["episodes"] >= cfg.episodes or counters["frames"] >= frame_cap:
+                break
+    finally:
+        collector.shutdown()
+        ep_log.close()
+    checkpoint()
+    n_upd = counters["updates"] - updates_at_start
+    wall = time.perf_counter() - t_start
+    metrics = {
+        "algo": GAIL.ALGO, "frames": counters["frames"], "iterations": counters["iterations"],
+        "updates": counters["updates"], "disc_updates": counters["disc_updates"], "episodes": counters["episodes"],
+        "wall_s": wall, "update_s": update_time,
+        "updates_per_s": n_upd / update_time if update_time > 0 else None,
+        "frames_per_s": (counters["frames"] - frames_at_start) / wall if wall > 0 else None,
+        "last": last, "history": history, "resumed_from": None if resume is None else str(resume),
+    }
+    if out_dir is not None:
+        atomic_write_text(out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2))
+    return agent, metrics
+
+
+@register_policy_loader("gail")
+def policy_from_checkpoint(state: dict, env):
+    """The per-AUV actor of a GAIL checkpoint (deterministic under
+    ``ExplorationType.DETERMINISTIC``: the TanhNormal's mode)."""
+    cfg = GAILConfig(**state["extra"]["config"])
+    agent = GAIL(cfg, env.obs_dim, env.n_agents, env._act_low, env._act_high, device=env.device)
+    agent.loss.load_state_dict(state["modules"]["loss"])
+    return agent.actor.eval()

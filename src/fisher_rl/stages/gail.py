@@ -1,0 +1,55 @@
+"""``stage=gail``: the GAIL + PPO baseline of FISHER stage 1 (ikostrikov's, centralised).
+
+Reads the scenario's expert file (``stage.expert_path``, or the shared file that
+:func:`~fisher_rl.stages.expert.ensure_expert_dataset` finds or makes, with ``n_experts``
+episodes), trains :func:`~fisher_rl.algos.gail.train_gail` and writes into the run directory
+``checkpoint.pt`` (periodic + final), ``metrics.json`` and TorchRL logs
+(``gail/scalars/*.csv`` or TensorBoard).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from omegaconf import DictConfig, OmegaConf
+
+from ..algos.common import make_logger
+from ..algos.gail import GAILConfig, train_gail
+from ..config import register_stage_schema
+from .common import env_from_config, resume_checkpoint, run_dir
+from .madac import load_experts
+
+__all__ = ["GAILStageConfig", "run_gail"]
+
+
+@dataclass
+class GAILStageConfig:
+    """``stage=gail``: hyperparameters under ``algo``, data and resume paths beside them."""
+
+    name: str = "gail"
+    algo: GAILConfig = field(default_factory=GAILConfig)
+    expert_path: str | None = None  # default: the scenario's shared expert file (made if missing)
+    resume: str | None = None  # a GAIL checkpoint.pt to continue from
+
+
+register_stage_schema("gail", GAILStageConfig)
+
+
+def run_gail(cfg: DictConfig) -> dict:
+    st = cfg.stage
+    algo: GAILConfig = OmegaConf.to_object(st.algo)
+    resume = resume_checkpoint(cfg)
+    expert_td, _, norm, _ = load_experts(cfg)
+    env = env_from_config(cfg)
+    eval_env = env_from_config(cfg, num_envs=algo.eval_episodes, seed=cfg.seed + 1) if algo.eval_interval else None
+    out = run_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    logger = make_logger(out, "gail", algo.logger)
+    _, metrics = train_gail(algo, env, expert_td, seed=cfg.seed, out_dir=out, n_experts=cfg.n_experts,
+                            normalise=norm, eval_env=eval_env, logger=logger, resume=resume)
+    rate = metrics["updates_per_s"]
+    print(f"GAIL+PPO: {metrics['episodes']} episodes, {metrics['frames']} frames, {metrics['iterations']} "
+          f"iterations, {metrics['updates']} PPO updates ({'-' if rate is None else f'{rate:.1f}'} updates/s, "
+          f"{metrics['frames_per_s']:.0f} frames/s overall) in {metrics['wall_s']:.1f} s; "
+          f"checkpoint: {out / 'checkpoint.pt'}")
+    return metrics

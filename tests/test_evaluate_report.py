@@ -1,0 +1,282 @@
+"""stage=evaluate (experts and a tiny MADAC checkpoint, bad checkpoints) and stage=report
+(Table 2 cells across seeds, refusal of mixed sweeps, grouping, figures)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+import fisher_rl
+import fisher_rl.experts.demos as demos
+from fisher_rl.config import CONF_DIR, register_configs
+from fisher_rl.data import read_dataset, write_dataset
+from fisher_rl.eval.report import build_report, format_cell, method_cells
+from fisher_rl.experts.demos import ExpertPolicy
+from fisher_rl.experts.generate import expert_demonstrations, random_transitions
+from fisher_rl.experts.normalisation import normalisation_constants
+from fisher_rl.stages import STAGES
+from fisher_rl.stages.evaluate import EVALUATION_COLUMNS, method_name
+
+from .test_experts import ideal_tracker
+
+register_configs()
+torch.set_num_threads(1)
+
+SHORT = {
+    "name": "short", "obstacles": [{"center": [30.0, 14.0], "radius": 4.0}],
+    "target": {"start": [0.0, 0.0], "heading_deg": 0.0, "speed": 1.2, "path": [{"kind": "line", "length": 100.0}]},
+    "max_steps": 60,
+}
+
+
+@pytest.fixture(autouse=True)
+def _ideal_tracker(monkeypatch):
+    """The experts without the shipped point-reaching policy (tested in test_waypoint)."""
+    monkeypatch.setattr(demos, "load_waypoint_tracker", lambda path=None, device="cpu": ideal_tracker)
+
+
+def _cfg(*overrides):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def _read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+# --------------------------------------------------------------------------- evaluate: experts
+@pytest.fixture(scope="module")
+def expert_eval(tmp_path_factory):
+    d = tmp_path_factory.mktemp("eval_experts")
+    mp = pytest.MonkeyPatch()
+    mp.setattr(demos, "load_waypoint_tracker", lambda path=None, device="cpu": ideal_tracker)
+    mp.chdir(d)
+    try:
+        report = STAGES["evaluate"](_cfg("stage=evaluate", "scenario=1", "stage.episodes=2", "stage.plot=true",
+                                         f"paths.data={d}", "seed=3"))
+    finally:
+        mp.undo()
+    return d, report
+
+
+def test_evaluate_experts_writes_csv_json_and_mcap(expert_eval, capsys):
+    d, report = expert_eval
+    rows = _read_csv(d / "evaluation.csv")
+    assert len(rows) == 2 and [r["episode"] for r in rows] == ["0", "1"]
+    assert set(EVALUATION_COLUMNS) <= set(rows[0])
+    ev = json.loads((d / "evaluation.json").read_text())
+    assert ev == json.loads(json.dumps(report))  # what the stage returned is what it wrote
+    assert (ev["method"], ev["algo"], ev["checkpoint"], ev["seed"]) == ("experts", "experts", None, 3)
+    assert (ev["scenario"], ev["n_agents"], ev["n_episodes"]) == ("1", 2, 2)
+    assert len(ev["rows"]) == 2
+    for key in EVALUATION_COLUMNS:
+        vals = [float(r[key]) for r in rows]
+        if all(math.isinf(v) for v in vals):  # no obstacle in scenario 1: inf in CSV, null in JSON
+            assert key == "min_obstacle_distance" and ev["summary"][key]["mean"] is None
+            continue
+        mean = sum(vals) / len(vals)
+        std = math.sqrt(sum((v - mean) ** 2 for v in vals) / len(vals))
+        assert ev["summary"][key]["mean"] == pytest.approx(mean, rel=1e-9, abs=1e-9), key
+        assert ev["summary"][key]["std"] == pytest.approx(std, abs=1e-6), key
+    assert ev["summary"]["danger_time"]["mean"] == 0.0
+    assert abs(ev["summary"]["min_distance_mean"]["mean"] - 12.0) < 2.0
+    td, meta = read_dataset(d / ev["dataset"], with_metadata=True)
+    assert torch.unique_consecutive(td["episode"]).tolist() == [0, 1]
+    assert meta["kind"] == "evaluation" and meta["scenario"]["obstacles"] == [] and meta["n_agents"] == 2
+    assert len(meta["target_path"]) == 200
+    # the recorded states give back the same indicators
+    lengths = torch.unique_consecutive(td["episode"], return_counts=True)[1]
+    assert lengths.tolist() == [round(float(r["episode_length"]) / 0.08) for r in rows]
+    assert (d / "trajectory.png").stat().st_size > 10_000
+    assert not list(d.glob(".*tmp*"))
+
+
+def test_method_names_from_checkpoint_provenance():
+    assert method_name({"algo": "madac", "config": {"discriminator": "centralized"}}) == "madac"
+    assert method_name({"algo": "madac", "config": {"discriminator": "decentralized"}}) == "maidac"
+    assert method_name({"algo": "masac", "reward": "split", "config": {}}) == "masac_split"
+    assert method_name({"algo": "maigdt", "config": {}}) == "maigdt"
+
+
+# --------------------------------------------------------------------------- evaluate: a checkpoint
+@pytest.fixture(scope="module")
+def madac_run(tmp_path_factory):
+    """A tiny MADAC training run (one 60-step episode after warm-up) on a short scenario."""
+    d = tmp_path_factory.mktemp("madac_run")
+    scen = d / "short.yaml"
+    OmegaConf.save(OmegaConf.create(SHORT), scen)
+    env = fisher_rl.make_env(str(scen), num_envs=2, start_jitter=0.5)
+    td, _ = expert_demonstrations(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
+    rnd = random_transitions(fisher_rl.make_env(str(scen), num_envs=2, seed=3))
+    consts = normalisation_constants(td, rnd, env.scenario.obstacles, env.reward_cfg)
+    experts = write_dataset(d / "experts.mcap", td, {"kind": "expert_demonstrations", "normalisation": consts})
+    train = d / "train"
+    train.mkdir()
+    mp = pytest.MonkeyPatch()
+    mp.chdir(train)
+    try:
+        STAGES["madac"](_cfg("stage=madac", f"scenario='{scen}'", "n_experts=2", f"stage.expert_path='{experts}'",
+                             "stage.algo.hidden=16", "stage.algo.disc_hidden=16", "stage.algo.batch_size=16",
+                             "stage.algo.warmup_steps=60", "stage.algo.frames_per_batch=60",
+                             "stage.algo.total_frames=120", "stage.algo.utd=0.1", "stage.algo.eval_interval=0",
+                             "stage.algo.progress=false", "stage.algo.logger=none", "seed=7"))
+    finally:
+        mp.undo()
+    return scen, train / "checkpoint.pt"
+
+
+def test_evaluate_a_madac_checkpoint(tmp_path, monkeypatch, madac_run):
+    scen, ck = madac_run
+    monkeypatch.chdir(tmp_path)
+    ev = STAGES["evaluate"](_cfg("stage=evaluate", f"scenario='{scen}'", f"stage.policy='{ck}'", "stage.episodes=2",
+                                 "stage.plot=false", "stage.foxglove_every=0", f"paths.data={tmp_path}"))
+    assert (ev["method"], ev["algo"], ev["seed"], ev["scenario"]) == ("madac", "madac", 7, "short")
+    assert ev["checkpoint"] == str(ck.resolve())
+    assert len(_read_csv(tmp_path / "evaluation.csv")) == 2
+    assert math.isfinite(ev["summary"]["min_obstacle_distance"]["mean"])
+    td = read_dataset(tmp_path / "evaluation.mcap")
+    assert td["agents", "action"].shape[1:] == (2, 2)
+    # deterministic policy, deterministic env: both episodes are the same
+    r0, r1 = ev["rows"]
+    assert r0["return"] == pytest.approx(r1["return"])
+    # stage.label overrides the method name
+    monkeypatch.chdir(tmp_path.parent)
+    (tmp_path.parent / "labelled").mkdir()
+    monkeypatch.chdir(tmp_path.parent / "labelled")
+    ev2 = STAGES["evaluate"](_cfg("stage=evaluate", f"scenario='{scen}'", f"stage.policy='{ck}'", "stage.episodes=1",
+                                  "stage.plot=false", "stage.foxglove_every=0", "stage.label=fisher_s1"))
+    assert ev2["method"] == "fisher_s1" and ev2["algo"] == "madac"
+
+
+def test_evaluate_refuses_mismatched_or_foreign_checkpoints(tmp_path, monkeypatch, madac_run):
+    scen, ck = madac_run
+    monkeypatch.chdir(tmp_path)
+    common = ["stage=evaluate", f"scenario='{scen}'", "stage.episodes=1", "stage.plot=false"]
+    with pytest.raises(ValueError, match=r"checkpoint n_agents is 2 but the env's is 3"):
+        STAGES["evaluate"](_cfg(*common, "n_agents=3", f"stage.policy='{ck}'"))
+    junk = tmp_path / "junk.pt"
+    junk.write_text("not a checkpoint")
+    with pytest.raises(ValueError, match="not a readable checkpoint"):
+        STAGES["evaluate"](_cfg(*common, f"stage.policy='{junk}'"))
+    with pytest.raises(FileNotFoundError, match="no such checkpoint"):
+        STAGES["evaluate"](_cfg(*common, f"stage.policy='{tmp_path / 'missing.pt'}'"))
+    with pytest.raises(ValueError, match="stage.episodes must be >= 1"):
+        STAGES["evaluate"](_cfg(*common, "stage.episodes=0"))
+    assert not (tmp_path / "evaluation.json").exists()
+
+
+def test_cli_prints_one_line_error(tmp_path, monkeypatch, capsys):
+    from fisher_rl.__main__ import main
+
+    junk = tmp_path / "junk.pt"
+    junk.write_text("not a checkpoint")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["fisher_rl", "stage=evaluate", f"stage.policy={junk}", "stage.episodes=1",
+                                      "hydra.run.dir=.", "hydra.output_subdir=null", "hydra/job_logging=disabled",
+                                      "hydra/hydra_logging=disabled"])
+    with pytest.raises(SystemExit) as exc:
+        main()
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "not a readable checkpoint" in err[0]
+
+
+# --------------------------------------------------------------------------- report
+def _fake_eval(d, method, seed, scenario="4", n_agents=2, **means):
+    """A hand-made evaluation.json: the summary means the report averages across seeds."""
+    d.mkdir(parents=True)
+    summary = {k: {"mean": v, "std": 0.1} for k, v in means.items()}
+    ev = {"kind": "fisher_rl.evaluation", "version": 1, "method": method, "algo": method, "seed": seed,
+          "scenario": scenario, "n_agents": n_agents, "reward": "mixed", "n_episodes": 10, "checkpoint": None,
+          "summary": summary, "rows": []}
+    (d / "evaluation.json").write_text(json.dumps(ev))
+    return d / "evaluation.json"
+
+
+def test_report_table_cells_are_mean_std_across_seeds(tmp_path, capsys):
+    sweep = tmp_path / "sweep"
+    _fake_eval(sweep / "0_seed=0", "madac", 0, min_distance_mean=12.0, danger_time=0.0, min_obstacle_distance=None,
+               algebraic_connectivity=97.0)
+    _fake_eval(sweep / "1_seed=1", "madac", 1, min_distance_mean=13.0, danger_time=2.0, min_obstacle_distance=None,
+               algebraic_connectivity=99.0)
+    _fake_eval(sweep / "2_experts", "experts", 0, min_distance_mean=11.5, danger_time=0.0)
+    report = STAGES["report"](_cfg("stage=report", f"path={sweep}"))
+    assert report == sweep / "report" / "report.md"
+    text = report.read_text()
+    lines = text.splitlines()
+    assert "| indicator | experts | madac |" in lines
+    # by hand: mean(12, 13) = 12.5, population std = 0.5; danger time mean 1, std 1
+    assert "| E(min-distance) | 11.50 ± 0.00 m | 12.50 ± 0.50 m |" in lines
+    assert "| Danger time | 0.00 ± 0.00 s | 1.00 ± 1.00 s |" in lines
+    assert "| Min(obstacle distance) | ∞ (no obstacle) | ∞ (no obstacle) |" in lines
+    assert "| λ (algebraic connectivity) | — | 98.00 ± 1.00 |" in lines
+    assert sum(ln.startswith("| E(consistency)") for ln in lines) == 1
+    assert "12.50 ± 0.50 m" in capsys.readouterr().out
+    data = json.loads((sweep / "report" / "report.json").read_text())
+    assert data["groups"][0]["methods"]["madac"]["min_distance_mean"] == {"mean": 12.5, "std": 0.5, "n_seeds": 2}
+    assert not list((sweep / "report").glob("*.png"))  # no trajectories, no training runs
+    # a repeated evaluation of one seed counts once (averaged)
+    _fake_eval(sweep / "3_seed=1_again", "madac", 1, min_distance_mean=14.0)
+    cells = method_cells([json.loads(p.read_text()) | {"_path": p} for p in sorted(sweep.rglob("evaluation.json"))])
+    # seed 1: mean(13, 14) = 13.5; across seeds mean(12, 13.5) = 12.75, std 0.75
+    assert cells["madac"]["min_distance_mean"] == pytest.approx((12.75, 0.75, 2))
+    assert format_cell(cells["madac"]["min_distance_mean"], "min_distance_mean") == "12.75 ± 0.75 m"
+
+
+def test_report_refuses_mixed_scenarios_unless_grouped(tmp_path):
+    sweep = tmp_path / "sweep"
+    _fake_eval(sweep / "a", "madac", 0, min_distance_mean=12.0)
+    _fake_eval(sweep / "b", "madac", 0, scenario="1", min_distance_mean=14.0)
+    _fake_eval(sweep / "c", "madac", 0, n_agents=3, min_distance_mean=15.0)
+    with pytest.raises(ValueError, match=r"different scenarios or agent counts: .*stage.group=true"):
+        STAGES["report"](_cfg("stage=report", f"path={sweep}"))
+    out = tmp_path / "elsewhere"
+    report = STAGES["report"](_cfg("stage=report", f"path={sweep}", "stage.group=true", f"stage.out={out}"))
+    text = report.read_text()
+    assert report.parent == out
+    assert [ln for ln in text.splitlines() if ln.startswith("## ")] == \
+        ["## Scenario 1, N = 2", "## Scenario 4, N = 2", "## Scenario 4, N = 3"]
+    assert "| E(min-distance) | 14.00 ± 0.00 m |" in text and "| E(min-distance) | 15.00 ± 0.00 m |" in text
+    with pytest.raises(ValueError, match="no evaluation.json"):
+        build_report(tmp_path / "elsewhere", tmp_path / "r2")
+    bad = tmp_path / "bad" / "evaluation.json"
+    bad.parent.mkdir()
+    bad.write_text("{not json")
+    with pytest.raises(ValueError, match="not a readable evaluation.json"):
+        build_report(bad.parent, tmp_path / "r3")
+
+
+def test_report_over_real_evaluations_draws_trajectories_and_curves(tmp_path, expert_eval, madac_run, monkeypatch):
+    d, _ = expert_eval
+    scen, ck = madac_run
+    ev_dir = tmp_path / "madac_eval"
+    ev_dir.mkdir()
+    monkeypatch.chdir(ev_dir)
+    STAGES["evaluate"](_cfg("stage=evaluate", f"scenario='{scen}'", f"stage.policy='{ck}'", "stage.episodes=1",
+                            "stage.plot=false", "stage.foxglove_every=0"))
+    report = build_report([d / "evaluation.json", ev_dir], tmp_path / "report", group=True)
+    text = report.read_text()
+    pngs = {p.name for p in (tmp_path / "report").glob("*.png")}
+    assert {"trajectories_scenario1_n2.png", "trajectories_scenarioshort_n2.png"} <= pngs
+    assert "curves_scenarioshort_n2_episodes.png" in pngs  # stage 1 curve from the run's metrics.json
+    assert "Stage 1 (online imitation)" in text and "![trajectories, scenario 1, N = 2]" in text
+    assert all((tmp_path / "report" / p).stat().st_size > 5_000 for p in pngs)
+
+
+def test_curves_average_seeds_on_a_common_grid(tmp_path):
+    import numpy as np
+
+    from fisher_rl.eval.plots import plot_curves
+
+    runs = [(np.array([0.0, 10.0, 20.0, 30.0]), np.array([0.0, 0.5, 1.0, 1.0])),
+            (np.array([0.0, 5.0, 25.0]), np.array([0.0, 0.25, 1.25]))]  # other x values, shorter range
+    png = plot_curves({"madac": runs, "maidac": runs[:1]}, tmp_path / "c.png", xlabel="episodes")
+    assert png.stat().st_size > 5_000
