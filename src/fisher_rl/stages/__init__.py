@@ -6,6 +6,7 @@ its config schema (``conf/stage/<name>.yaml`` points at it) when imported.
 
 from __future__ import annotations
 
+from .cql import run_cql
 from .dataset import run_dataset
 from .evaluate import run_evaluate
 from .expert import run_expert
@@ -28,6 +29,7 @@ STAGES = {
     "gail": run_gail,
     "evaluate": run_evaluate,
     "report": run_report,
+    "cql": run_cql,
 }
 
 __all__ = ["STAGES"]
