@@ -13,6 +13,7 @@ from .expert import run_expert
 from .gail import run_gail
 from .inspect import run_inspect
 from .madac import run_madac
+from .maigdt import run_maigdt
 from .masac import run_masac
 from .report import run_report
 from .rollout import run_rollout
@@ -24,12 +25,13 @@ STAGES = {
     "expert": run_expert,
     "inspect": run_inspect,
     "madac": run_madac,
+    "gail": run_gail,
     "masac": run_masac,
     "dataset": run_dataset,
-    "gail": run_gail,
     "evaluate": run_evaluate,
     "report": run_report,
     "cql": run_cql,
+    "maigdt": run_maigdt,
 }
 
 __all__ = ["STAGES"]

@@ -1,0 +1,30 @@
+# stage=maigdt: FISHER stage 2 (offline MAIGDT on the stage-1 dataset; no reward function).
+# Hyperparameters: fisher_rl.algos.maigdt.MAIGDTConfig (REFERENCE §6, CPU-sized).
+# Multi-task: `python -m fisher_rl stage=maigdt scenario=2 stage.tasks=[2,2ccw]`.
+defaults:
+  - maigdt_schema
+  - _self_
+
+name: maigdt
+tasks: null            # scenario ids trained together; null = [scenario]
+dataset_paths: null    # null = <paths.data>/madac_scenario<task>_n<N>.mcap per task (stage=dataset)
+expert_paths: null     # null = the tasks' shared expert files (made if missing)
+algo:
+  context: 20          # K
+  embed: 64
+  n_layers: 2
+  n_heads: 1
+  phi_embed: 32
+  phi_layers: 1
+  z_dim: 16
+  dropout: 0.1
+  share_params: true
+  lr: 1.0e-4
+  weight_decay: 1.0e-4
+  warmup_steps: 1000
+  grad_clip: 0.25
+  batch_size: 64
+  updates: 5000
+  eval_interval: 250
+  eval_episodes: 4
+  checkpoint_interval: 1000

@@ -1,0 +1,629 @@
+"""MAIGDT: multi-agent independent generalized decision transformer (FISHER stage 2, REFERENCE §4).
+
+One GDT per AUV (``share_params=True``: the same weights for every AUV), each reading only its own
+observations and actions, trained offline by behaviour cloning of the dataset's actions; no reward
+is used anywhere.  Per AUV and step ``t`` of a context of ``K`` steps:
+
+* **Φ** (:class:`_PhiNet`), the anti-causal encoder that replaces return-to-go: it reads the window
+  of ``K`` states ``s_t .. s_{t+K-1}`` *reversed* (future first) under a causal mask over the
+  reversed order, so the token of ``s_{t+j}`` sees ``s_{t+j} .. s_{t+K-1}`` only; its output at
+  the token of ``s_t`` (the last one in reversed order, which sees the whole window) is
+  ``z_t`` (``z_dim``).  During training the windows come from the dataset slice itself (slices of
+  ``2K - 1`` steps: the ``K`` context steps plus ``K - 1`` steps of look-ahead for the last one);
+  at execution from the expert trajectory chosen to condition on.
+* **the decision transformer** (:class:`_GDTNet`): tokens ``(z_t, s_t, a_t)`` for the ``K``
+  context steps (``3K`` tokens), a learned per-step position embedding, a causal mask, and a
+  ``tanh`` action head on the output of each ``s_t`` token (it has seen ``z_<=t, s_<=t, a_<t``).
+
+Both are ``nn.TransformerEncoder`` stacks (pre-norm, GELU), wrapped as TorchRL
+``MultiAgentNetBase`` networks so ``share_params=False`` gives per-AUV weights run in one
+``vmap``.  The loss is TorchRL's ``DTLoss`` (MSE between predicted and dataset actions) on the
+nested keys; Φ trains end-to-end through it.
+
+:class:`MAIGDTPolicy` executes the model in a batched ``TrackingEnv``: per env it keeps the last
+``K`` (z, s, a) of each AUV (a left-aligned window, so early steps see a prefix exactly as in a
+training window), restarts it where the env was reset, and conditions Φ on the expert
+observations ``t .. t+K-1`` (indices clamped at the trajectory's end).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from torch import nn
+from torchrl.modules.models.multiagent import MultiAgentNetBase
+from torchrl.objectives import DTLoss
+
+from .common import ACTION_KEY, OBS_KEY, Affine, action_normaliser, check_finite
+from .registry import check_provenance, register_policy_loader
+
+__all__ = [
+    "MAIGDTConfig", "MAIGDTModel", "MAIGDT", "MAIGDTPolicy", "ACTION_PRED_KEY", "ARCH_KEYS",
+    "causal_mask", "sequence_batch", "check_arch", "model_from_state", "policy_from_checkpoint",
+    "read_offline_datasets", "conditioning_trajectory", "episode_returns", "train_maigdt",
+]
+
+ACTION_PRED_KEY = ("agents", "action_pred")
+
+# vmap over per-AUV weights (share_params=False) has no batching rule for CPU flash attention yet
+warnings.filterwarnings("ignore", message=".*batching rule for aten::_scaled_dot_product.*")
+
+#: the config fields that fix the networks' shapes (a checkpoint must match them all)
+ARCH_KEYS = ("context", "embed", "n_layers", "n_heads", "phi_embed", "phi_layers", "z_dim", "share_params")
+
+
+@dataclass
+class MAIGDTConfig:
+    """Hyperparameters of MAIGDT (REFERENCE §6: DT / bi-directional DT, CPU-sized)."""
+
+    context: int = 20  # K
+    embed: int = 64  # decision-transformer width (kzl: 128)
+    n_layers: int = 2  # (kzl: 3)
+    n_heads: int = 1
+    phi_embed: int = 32  # Φ width (it runs on K windows of K states per context)
+    phi_layers: int = 1
+    z_dim: int = 16
+    dropout: float = 0.1
+    share_params: bool = True  # one GDT for all (identical) AUVs
+    obs_scale: float = 0.05  # fixed input scaling of observations (as MADAC's)
+    lr: float = 1e-4
+    weight_decay: float = 1e-4
+    warmup_steps: int = 1000  # linear learning-rate warm-up (updates)
+    grad_clip: float = 0.25
+    batch_size: int = 64  # sequences per update
+    updates: int = 5000
+    eval_interval: int = 250  # updates between evaluations (0: only at the end)
+    eval_episodes: int = 4  # batched episodes per task and evaluation
+    checkpoint_interval: int = 1000  # updates between checkpoints (0: only the final one)
+    log_interval: int = 50  # updates between logged training losses
+    condition_episode: int | None = None  # expert episode to condition on (None: best return)
+    num_threads: int = 1
+    logger: str = "csv"  # csv | tensorboard | none
+    progress: bool = True  # tqdm bar
+
+    def __post_init__(self) -> None:
+        for name in ("context", "embed", "n_layers", "n_heads", "phi_embed", "phi_layers", "z_dim", "lr",
+                     "batch_size", "updates", "eval_episodes", "log_interval"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("warmup_steps", "eval_interval", "checkpoint_interval", "grad_clip", "weight_decay"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 <= self.dropout < 1:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        if self.embed % self.n_heads or self.phi_embed % self.n_heads:
+            raise ValueError(f"embed ({self.embed}) and phi_embed ({self.phi_embed}) must be multiples of "
+                             f"n_heads ({self.n_heads})")
+
+    @property
+    def slice_len(self) -> int:
+        """Steps per training slice: ``K`` context steps plus ``K - 1`` look-ahead for Φ."""
+        return 2 * self.context - 1
+
+    def arch(self, n_agents: int, obs_dim: int) -> dict:
+        return {**{k: getattr(self, k) for k in ARCH_KEYS}, "n_agents": int(n_agents), "obs_dim": int(obs_dim)}
+
+
+def as_config(cfg) -> MAIGDTConfig:
+    if isinstance(cfg, MAIGDTConfig):
+        return cfg
+    if isinstance(cfg, Mapping) and not hasattr(cfg, "_metadata"):
+        return MAIGDTConfig(**cfg)
+    from omegaconf import OmegaConf
+
+    return MAIGDTConfig(**OmegaConf.to_container(cfg, resolve=True))
+
+
+# --------------------------------------------------------------------------- networks
+def causal_mask(n: int, device=None) -> torch.Tensor:
+    """``[n, n]`` float mask, ``-inf`` above the diagonal: token i attends to tokens <= i."""
+    return nn.Transformer.generate_square_subsequent_mask(n, device=device)
+
+
+def _encoder(width: int, layers: int, heads: int, dropout: float, device) -> nn.TransformerEncoder:
+    layer = nn.TransformerEncoderLayer(width, heads, 4 * width, dropout, activation="gelu", batch_first=True,
+                                       norm_first=True, device=device)
+    return nn.TransformerEncoder(layer, layers, norm=nn.LayerNorm(width, device=device), enable_nested_tensor=False)
+
+
+class _PhiNet(nn.Module):
+    """Φ for one AUV: a window ``[..., K, obs]`` in time order -> ``z`` ``[..., z_dim]``."""
+
+    def __init__(self, *, obs_dim, context, width, layers, heads, z_dim, dropout, device=None):
+        super().__init__()
+        self.context = context
+        self.embed = nn.Linear(obs_dim, width, device=device)
+        self.pos = nn.Embedding(context, width, device=device)  # position in reversed order
+        self.drop = nn.Dropout(dropout)
+        self.encoder = _encoder(width, layers, heads, dropout, device)
+        self.head = nn.Linear(width, z_dim, device=device)
+
+    def tokens(self, window: torch.Tensor) -> torch.Tensor:
+        """Per-token outputs ``[..., K, z_dim]`` in *reversed* order (index 0 = the window's last
+        state); token r sees reversed tokens <= r, i.e. the states from its own to the window's end."""
+        lead, k = window.shape[:-2], window.shape[-2]
+        x = window.flip(-2).reshape(-1, k, window.shape[-1])
+        h = self.drop(self.embed(x) + self.pos.weight[:k])
+        h = self.encoder(h, mask=causal_mask(k, x.device), is_causal=True)
+        return self.head(h).reshape(*lead, k, -1)
+
+    def forward(self, window: torch.Tensor) -> torch.Tensor:
+        return self.tokens(window)[..., -1, :]  # the token of the window's first state sees it all
+
+
+class _GDTNet(nn.Module):
+    """The decision transformer for one AUV: ``[..., K, z + obs + act]`` (z, scaled s, normalised a
+    per step) -> the action predicted at every step's state token, in ``[-1, 1]`` ``[..., K, act]``.
+
+    (No buffers in the per-AUV nets: TorchRL keeps a meta-device template of them.)"""
+
+    def __init__(self, *, obs_dim, context, width, layers, heads, z_dim, dropout, act_dim, device=None):
+        super().__init__()
+        self.sizes = (z_dim, obs_dim, act_dim)
+        self.embed_z = nn.Linear(z_dim, width, device=device)
+        self.embed_s = nn.Linear(obs_dim, width, device=device)
+        self.embed_a = nn.Linear(self.sizes[2], width, device=device)
+        self.pos = nn.Embedding(context, width, device=device)
+        self.ln = nn.LayerNorm(width, device=device)
+        self.drop = nn.Dropout(dropout)
+        self.encoder = _encoder(width, layers, heads, dropout, device)
+        self.head = nn.Linear(width, self.sizes[2], device=device)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        lead, k = x.shape[:-2], x.shape[-2]
+        z, s, a = x.reshape(-1, k, x.shape[-1]).split(self.sizes, dim=-1)
+        pos = self.pos.weight[:k]
+        tok = torch.stack((self.embed_z(z) + pos, self.embed_s(s) + pos, self.embed_a(a) + pos), dim=2)  # [B,K,3,W]
+        h = self.drop(self.ln(tok.reshape(tok.shape[0], 3 * k, -1)))
+        h = self.encoder(h, mask=causal_mask(3 * k, x.device), is_causal=True)
+        return torch.tanh(self.head(h[:, 1::3])).reshape(*lead, k, -1)  # at the state tokens
+
+
+class _MultiAgent(MultiAgentNetBase):
+    """A per-AUV network on inputs ``[..., N, K, features]`` (agent dim -3), weights shared or
+    stacked per AUV (TorchRL's vmap over parameter stacks)."""
+
+    def __init__(self, net_cls, n_agents: int, share_params: bool, device=None, **kwargs):
+        self._net_cls = net_cls
+        super().__init__(n_agents=n_agents, centralized=False, share_params=share_params, agent_dim=-3,
+                         device=device, **kwargs)
+
+    def _build_single_net(self, *, device, **kwargs):
+        return self._net_cls(device=device, **kwargs)
+
+    def _pre_forward_check(self, inputs):
+        if inputs.shape[-3] != self.n_agents:
+            raise ValueError(f"expected {self.n_agents} AUVs in dim -3 of the input, got shape {list(inputs.shape)}")
+        return inputs
+
+
+class MAIGDTModel(nn.Module):
+    """Φ and the decision transformer of every AUV.
+
+    ``forward(obs [B, 2K-1, N, obs], action [B, K, N, 2]) -> predicted actions [B, K, N, 2]``
+    (training layout: the first ``K`` steps are the context, all ``2K - 1`` feed Φ's windows).
+    """
+
+    def __init__(self, cfg: MAIGDTConfig, obs_dim: int, n_agents: int, low, high, device="cpu"):
+        super().__init__()
+        self.cfg, self.obs_dim, self.n_agents = cfg, int(obs_dim), int(n_agents)
+        low = torch.as_tensor(low, dtype=torch.float32)
+        high = torch.as_tensor(high, dtype=torch.float32)
+        self.act_dim = int(low.numel())
+        common = {"obs_dim": obs_dim, "context": cfg.context, "heads": cfg.n_heads, "z_dim": cfg.z_dim,
+                  "dropout": cfg.dropout}
+        self.obs = Affine(torch.full((obs_dim,), float(cfg.obs_scale), device=device))
+        self.act = action_normaliser(low.to(device), high.to(device))  # [low, high] -> [-1, 1]
+        self.register_buffer("low", low.to(device).clone())
+        self.register_buffer("high", high.to(device).clone())
+        self.phi = _MultiAgent(_PhiNet, n_agents, cfg.share_params, device=device, width=cfg.phi_embed,
+                               layers=cfg.phi_layers, **common)
+        self.dt = _MultiAgent(_GDTNet, n_agents, cfg.share_params, device=device, width=cfg.embed,
+                              layers=cfg.n_layers, act_dim=self.act_dim, **common)
+
+    @property
+    def context(self) -> int:
+        return self.cfg.context
+
+    def z(self, windows: torch.Tensor) -> torch.Tensor:
+        """``[..., N, K, obs]`` windows (time order) -> ``z`` ``[..., N, z_dim]``."""
+        return self.phi(self.obs(windows))
+
+    def predict(self, z: torch.Tensor, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``z [..., N, K, z]``, ``obs [..., N, K, obs]``, ``action [..., N, K, 2]`` -> ``[..., N, K, 2]``."""
+        u = self.dt(torch.cat((z, self.obs(obs), self.act(action)), dim=-1))
+        return self.low + (u + 1.0) * 0.5 * (self.high - self.low)
+
+    def windows(self, obs: torch.Tensor) -> torch.Tensor:
+        """``obs [B, 2K-1, N, obs]`` -> Φ's window of every context step ``[B, K, N, K, obs]``."""
+        k = self.context
+        if obs.shape[-3] != 2 * k - 1:
+            raise ValueError(f"expected {2 * k - 1} steps (2K-1, K={k}) in dim -3, got shape {list(obs.shape)}")
+        return obs.unfold(-3, k, 1).movedim(-1, -2)  # [B, K, N, obs, K] -> [B, K, N, K, obs]
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        k = self.context
+        z = self.z(self.windows(obs))  # [B, K, N, z]
+        pred = self.predict(z.transpose(-2, -3), obs[..., :k, :, :].transpose(-2, -3), action.transpose(-2, -3))
+        return pred.transpose(-2, -3)
+
+
+def sequence_batch(flat: TensorDictBase, slice_len: int, context: int) -> TensorDictBase:
+    """A flat ``load_sequences`` sample ``[n * slice_len]`` -> ``TensorDict [n]`` with
+    ``("agents", "observation")`` ``[n, 2K-1, N, obs]`` and ``("agents", "action")`` ``[n, K, N, 2]``."""
+    seq = flat.reshape(-1, slice_len)
+    obs = seq.get(OBS_KEY)
+    act = seq.get(ACTION_KEY)[:, :context]
+    n = obs.shape[0]
+    return TensorDict({"agents": TensorDict({"observation": obs, "action": act}, [n])}, [n])
+
+
+# --------------------------------------------------------------------------- training
+class MAIGDT(nn.Module):
+    """Model, ``DTLoss``, AdamW with linear warm-up, and one update step."""
+
+    def __init__(self, cfg: MAIGDTConfig, obs_dim: int, n_agents: int, low, high, device="cpu"):
+        super().__init__()
+        self.cfg = cfg
+        self.model = MAIGDTModel(cfg, obs_dim, n_agents, low, high, device=device)
+        self.module = TensorDictModule(self.model, in_keys=[OBS_KEY, ACTION_KEY], out_keys=[ACTION_PRED_KEY])
+        self.loss = DTLoss(self.module, loss_function="l2")
+        self.loss.set_keys(action_target=ACTION_KEY, action_pred=ACTION_PRED_KEY)
+        self.params = [p for p in self.model.parameters() if p.requires_grad]
+        self.optimizer = torch.optim.AdamW(self.params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        warm = max(1, cfg.warmup_steps)
+        self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda i: min(1.0, (i + 1) / warm))
+
+    def checkpoint_modules(self) -> dict:
+        return {"model": self.model, "optimizer": self.optimizer, "scheduler": self.scheduler}
+
+    def update(self, batch: TensorDictBase, step: int = 0) -> dict[str, float]:
+        """One AdamW step on a :func:`sequence_batch` ``batch``; returns ``loss``, ``grad_norm``, ``lr``."""
+        self.model.train()
+        loss = self.loss(batch)["loss"]
+        check_finite({"loss_action": loss}, step)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        clip = self.cfg.grad_clip if self.cfg.grad_clip > 0 else math.inf
+        gnorm = nn.utils.clip_grad_norm_(self.params, clip)
+        self.optimizer.step()
+        lr = self.optimizer.param_groups[0]["lr"]
+        self.scheduler.step()
+        return {"loss": float(loss.detach()), "grad_norm": float(gnorm), "lr": float(lr)}
+
+
+# --------------------------------------------------------------------------- execution
+class MAIGDTPolicy(TensorDictModuleBase):
+    """The env policy: ``("agents", "observation")`` -> ``("agents", "action")``, conditioned on
+    ``expert_obs`` ``[T, N, obs]`` (one expert episode's observations).
+
+    Per env it keeps the last ``K`` steps of (z, s, a) for every AUV.  A step is a reset when
+    ``"is_init"`` is set (TorchRL's ``InitTracker``), else when ``"step_count"`` or the
+    ``TrackingEnv``'s ``"time"`` is 0 (its value right after a reset); a batch of another size
+    also restarts every env.  At env step ``t`` (counted since the env's reset), Φ reads the
+    expert observations ``t .. t+K-1`` (clamped at ``T - 1``).  Always deterministic (the model
+    runs in eval mode); call :meth:`reset` to forget all contexts.
+    """
+
+    def __init__(self, model: MAIGDTModel, expert_obs: torch.Tensor, *, name: str = "expert trajectory"):
+        super().__init__()
+        self.in_keys = [OBS_KEY]
+        self.out_keys = [ACTION_KEY]
+        self.model = model
+        expert_obs = torch.as_tensor(expert_obs, dtype=torch.float32)
+        want = (model.n_agents, model.obs_dim)
+        if expert_obs.dim() != 3 or tuple(expert_obs.shape[1:]) != want or expert_obs.shape[0] < 1:
+            raise ValueError(f"{name}: conditioning trajectory has shape {list(expert_obs.shape)}, expected "
+                             f"[T, {want[0]}, {want[1]}] (T >= 1 steps of {want[0]} AUVs): "
+                             "another number of AUVs or observation layout")
+        self.register_buffer("expert_obs", expert_obs.clone())
+        self.state: dict[str, torch.Tensor] | None = None
+
+    def reset(self) -> None:
+        self.state = None
+
+    def _alloc(self, e: int, device) -> dict:
+        m, k = self.model, self.model.context
+        n = m.n_agents
+        return {"s": torch.zeros(e, n, k, m.obs_dim, device=device),
+                "a": torch.zeros(e, n, k, m.act_dim, device=device),
+                "z": torch.zeros(e, n, k, m.cfg.z_dim, device=device),
+                "len": torch.zeros(e, dtype=torch.long, device=device),
+                "t": torch.zeros(e, dtype=torch.long, device=device)}
+
+    @staticmethod
+    def reset_mask(td: TensorDictBase, e: int) -> torch.Tensor | None:
+        """``[e]`` True where the env has just been reset (None: the tensordict does not say)."""
+        for key in ("is_init", "step_count", "time"):
+            v = td.get(key, None)
+            if v is not None:
+                v = v.reshape(e, -1)[:, 0]
+                return v.bool() if key == "is_init" else v <= 0
+        return None
+
+    @torch.no_grad()
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        m, k = self.model, self.model.context
+        obs = td.get(OBS_KEY)
+        lead = obs.shape[:-2]
+        obs = obs.reshape(-1, m.n_agents, m.obs_dim)
+        e, dev = obs.shape[0], obs.device
+        reset = self.reset_mask(td, e)
+        st = self.state
+        if st is None or st["s"].shape[0] != e or st["s"].device != dev:
+            st = self.state = self._alloc(e, dev)
+            reset = torch.ones(e, dtype=torch.bool, device=dev)
+        elif reset is None:
+            reset = torch.zeros(e, dtype=torch.bool, device=dev)
+        if m.training:
+            m.eval()
+        r4 = reset.view(e, 1, 1, 1)
+        length = st["len"].masked_fill(reset, 0)
+        t = st["t"].masked_fill(reset, 0)
+        full = (length >= k).view(e, 1, 1, 1)
+        ctx = {}
+        for name in ("s", "a", "z"):  # drop the contexts of reset envs, slide full ones left by one
+            x = st[name].masked_fill(r4, 0.0)
+            ctx[name] = torch.where(full, x.roll(-1, dims=2), x)
+        pos = length.clamp(max=k - 1)
+        rows = torch.arange(e, device=dev)
+        idx = (t.unsqueeze(1) + torch.arange(k, device=dev)).clamp(max=self.expert_obs.shape[0] - 1)
+        window = self.expert_obs.to(dev)[idx].transpose(1, 2)  # [E, K, N, obs] -> [E, N, K, obs]
+        ctx["z"][rows, :, pos] = m.z(window)
+        ctx["s"][rows, :, pos] = obs
+        ctx["a"][rows, :, pos] = 0.0  # not yet known; the causal mask hides it from the prediction
+        pred = m.predict(ctx["z"], ctx["s"], ctx["a"])  # [E, N, K, 2]
+        action = pred[rows, :, pos]
+        ctx["a"][rows, :, pos] = action
+        st.update(ctx)
+        st["len"] = (length + 1).clamp(max=k)
+        st["t"] = t + 1
+        td.set(ACTION_KEY, action.reshape(*lead, m.n_agents, m.act_dim))
+        return td
+
+
+# --------------------------------------------------------------------------- checkpoints
+def check_arch(path, saved: Mapping, wanted: Mapping) -> None:
+    """One-line ValueError when a checkpoint's network sizes differ from ``wanted``."""
+    diff = [f"{k}={saved.get(k)!r} (wanted {wanted[k]!r})" for k in wanted if saved.get(k) != wanted[k]]
+    if diff:
+        raise ValueError(f"{path}: checkpoint of another MAIGDT architecture: {', '.join(diff)}")
+
+
+def model_from_state(state: Mapping, low, high, path="<checkpoint>", wanted_arch: Mapping | None = None,
+                     device="cpu") -> MAIGDTModel:
+    """The :class:`MAIGDTModel` a checkpoint holds (sizes from its ``extra["arch"]``)."""
+    extra = state["extra"]
+    arch = extra.get("arch")
+    if not arch:
+        raise ValueError(f"{path}: MAIGDT checkpoint without its architecture ('arch') entry")
+    if wanted_arch is not None:
+        check_arch(path, arch, wanted_arch)
+    cfg = as_config({**extra.get("config", {}), **{k: arch[k] for k in ARCH_KEYS}})
+    model = MAIGDTModel(cfg, arch["obs_dim"], arch["n_agents"], low, high, device=device)
+    try:
+        model.load_state_dict({k: v.to(device) for k, v in state["modules"]["model"].items()})
+    except (RuntimeError, KeyError) as exc:
+        raise ValueError(f"{path}: MAIGDT weights do not fit the architecture {arch} "
+                         f"({str(exc).splitlines()[0]})") from None
+    return model
+
+
+@register_policy_loader("maigdt")
+def policy_from_checkpoint(state: dict, env, path="<checkpoint>") -> MAIGDTPolicy:
+    """A :class:`MAIGDTPolicy` for ``env``, conditioned on the expert trajectory the checkpoint
+    stored for ``env``'s scenario (``extra["condition"][scenario]``)."""
+    extra = state["extra"]
+    check_provenance(path, {k: v for k, v in extra.items() if k != "scenario"}, algo="maigdt", env=env)
+    cond = extra.get("condition") or {}
+    name = env.scenario.name
+    if name not in cond:
+        raise ValueError(f"{path}: checkpoint holds no conditioning trajectory for scenario {name!r} "
+                         f"(it has {sorted(cond)})")
+    # built on the env's device (TorchRL's multi-agent nets keep a meta-device template: no .to())
+    model = model_from_state(state, env._act_low.cpu(), env._act_high.cpu(), path, device=env.device).eval()
+    return MAIGDTPolicy(model, torch.as_tensor(cond[name]).to(env.device), name=f"{path} [{name}]")
+
+
+# --------------------------------------------------------------------------- data
+DATA_KEYS = [OBS_KEY, ACTION_KEY, "episode", ("next", "agents", "reward")]
+
+
+def _episode_bounds(ep: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Ids and lengths of the contiguous episode runs of a flat ``"episode"`` column."""
+    ep = ep.reshape(-1)
+    change = torch.nonzero(ep[1:] != ep[:-1]).flatten() + 1
+    starts = torch.cat([torch.zeros(1, dtype=torch.long), change])
+    ends = torch.cat([change, torch.tensor([len(ep)])])
+    return ep[starts], ends - starts
+
+
+def episode_returns(td: TensorDictBase) -> torch.Tensor:
+    """``[n_episodes, N]`` env return of every AUV per episode of a flat TED dataset."""
+    ep = td.get("episode").reshape(-1)
+    _, inverse = torch.unique_consecutive(ep, return_inverse=True)
+    rew = td.get(("next", "agents", "reward")).squeeze(-1)  # [T, N]
+    out = torch.zeros(int(inverse.max()) + 1, rew.shape[-1], dtype=rew.dtype)
+    return out.index_add_(0, inverse, rew)
+
+
+def read_offline_datasets(paths, cfg: MAIGDTConfig, n_agents: int, obs_dim: int) -> tuple[TensorDictBase, list]:
+    """The union of the datasets at ``paths`` (observations, actions, episode ids renumbered so
+    that no two files share an id, rewards for the logs only) and one ``(path, meta, returns)``
+    per file.  Refuses a file whose episodes are all shorter than the ``2K - 1`` steps a training
+    slice needs, or whose per-step shapes are not ``[N, obs]``; warns about short episodes."""
+    from ..data import read_dataset
+
+    parts, infos, offset = [], [], 0
+    need = cfg.slice_len
+    for path in paths:
+        td, meta = read_dataset(path, keys=DATA_KEYS, with_metadata=True)
+        obs = td.get(OBS_KEY)
+        if tuple(obs.shape[1:]) != (n_agents, obs_dim):
+            raise ValueError(f"{path}: observations are {list(obs.shape[1:])} per step, the env's are "
+                             f"{[n_agents, obs_dim]} (another number of AUVs or observation layout)")
+        ids, lengths = _episode_bounds(td.get("episode"))
+        short = lengths < need
+        if bool(short.all()):
+            listed = ", ".join(f"{int(i)} ({int(n)} steps)" for i, n in zip(ids[:5], lengths[:5], strict=True))
+            raise ValueError(f"{path}: every episode is shorter than the {need} steps (2K-1, K={cfg.context}) a "
+                             f"MAIGDT training slice needs: episodes {listed}{' ...' if len(ids) > 5 else ''}")
+        if bool(short.any()):
+            listed = ", ".join(str(int(i)) for i in ids[short][:10])
+            warnings.warn(f"{path}: {int(short.sum())} episode(s) shorter than {need} steps (2K-1) are never "
+                          f"sampled: {listed}", stacklevel=2)
+        ep = td.get("episode").reshape(-1)
+        _, inverse = torch.unique_consecutive(ep, return_inverse=True)
+        td.set("episode", inverse + offset)
+        offset += int(inverse.max()) + 1
+        infos.append((str(path), meta, episode_returns(td)))
+        parts.append(td)
+    return torch.cat(parts, 0) if len(parts) > 1 else parts[0], infos
+
+
+def conditioning_trajectory(path, env, episode: int | None = None) -> tuple[torch.Tensor, dict]:
+    """The observations ``[T, N, obs]`` of one episode of the expert file ``path`` for ``env``
+    (``episode``: its index in file order; None: the episode with the highest mean return).
+
+    Refuses, with one line naming the file, an expert file recorded in another scenario (its
+    ``metadata["scenario"]["name"]``) or with another number of AUVs / observation layout."""
+    from ..data import read_dataset
+
+    td, meta = read_dataset(path, keys=DATA_KEYS, with_metadata=True)
+    scen = meta.get("scenario")
+    name = scen.get("name") if isinstance(scen, Mapping) else scen
+    if name is not None and str(name) != env.scenario.name:
+        raise ValueError(f"{path}: expert trajectory of scenario {name!r}, but the env's scenario is "
+                         f"{env.scenario.name!r}")
+    n = meta.get("n_agents")
+    obs = td.get(OBS_KEY)
+    if (n is not None and int(n) != env.n_agents) or tuple(obs.shape[1:]) != (env.n_agents, env.obs_dim):
+        raise ValueError(f"{path}: expert trajectory of {n if n is not None else obs.shape[1]} AUVs with "
+                         f"observations {list(obs.shape[1:])}, the env has {env.n_agents} AUVs with "
+                         f"{[env.n_agents, env.obs_dim]}")
+    ep = td.get("episode").reshape(-1)
+    ids, _ = _episode_bounds(ep)
+    if episode is None:
+        episode = int(episode_returns(td).mean(-1).argmax())
+    if not 0 <= episode < len(ids):
+        raise ValueError(f"{path}: condition_episode={episode} but the file holds {len(ids)} episodes")
+    _, inverse = torch.unique_consecutive(ep, return_inverse=True)
+    return obs[inverse == episode].clone(), meta
+
+
+# --------------------------------------------------------------------------- loop
+def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditions: Mapping[str, torch.Tensor],
+                 envs: Mapping, normalisers: Mapping[str, Callable | None] | None = None,
+                 dataset_scores: Mapping[str, Mapping[str, float]] | None = None, seed: int = 0, out_dir=None,
+                 logger=None, provenance: Mapping | None = None, resume=None) -> tuple[MAIGDT, dict]:
+    """Train MAIGDT on sequences from ``buffer`` (a :func:`~fisher_rl.data.load_sequences` buffer
+    with slices of ``2K - 1`` steps).
+
+    Every ``eval_interval`` updates (and at the end) the current model runs in ``envs[task]``
+    conditioned on ``conditions[task]`` for every task (:func:`evaluate_policy`, expert-normalised
+    with ``normalisers[task]``); rows go to ``logger`` (``eval/<task>/...``), the history and
+    ``metrics.json`` with ``dataset_scores[task]`` (the dataset's own normalised returns) beside
+    them.  ``out_dir`` receives ``checkpoint.pt`` (periodic and final; ``provenance`` is its
+    ``extra``, completed with ``condition``).  No reward is used for learning.
+    """
+    import json
+    import time
+
+    from ..utils.io import atomic_write_text, json_safe
+
+    cfg = as_config(cfg)
+    torch.set_num_threads(cfg.num_threads)
+    torch.manual_seed(seed)
+    t_start = time.perf_counter()
+    normalisers = dict(normalisers or {})
+    dataset_scores = {k: dict(v) for k, v in (dataset_scores or {}).items()}
+    agent = MAIGDT(cfg, obs_dim, n_agents, low, high)
+    counters = {"updates": 0}
+    extra = {**dict(provenance or {}), "arch": cfg.arch(n_agents, obs_dim),
+             "condition": {envs[t].scenario.name: c.cpu() for t, c in conditions.items()}}
+    if resume is not None:
+        from .common import load_checkpoint
+
+        state = torch.load(resume, map_location="cpu", weights_only=False)
+        check_arch(resume, state["extra"].get("arch") or {}, extra["arch"])
+        counters.update(load_checkpoint(resume, agent.checkpoint_modules())["counters"])
+    policies = {t: MAIGDTPolicy(agent.model, c, name=t) for t, c in conditions.items()}
+    out_dir = Path(out_dir) if out_dir is not None else None
+    history: dict[str, list] = {"train": [], "evaluations": []}
+    last: dict[str, float] = {}
+    bar = None
+    if cfg.progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=cfg.updates, initial=counters["updates"], unit="update", dynamic_ncols=True)
+
+    def checkpoint():
+        if out_dir is not None:
+            from .common import save_checkpoint
+
+            save_checkpoint(out_dir / "checkpoint.pt", agent.checkpoint_modules(), None, counters, extra=extra)
+
+    def evaluate():
+        step = counters["updates"]
+        row = {"updates": step}
+        for task, pol in policies.items():
+            from ..eval.evaluate import evaluate_policy
+
+            pol.reset()
+            ev = evaluate_policy(pol, envs[task], normalisers.get(task))
+            pol.reset()
+            ev.update({f"dataset_{k}": v for k, v in dataset_scores.get(task, {}).items()})
+            row[task] = ev
+            if logger is not None:
+                for k, v in ev.items():
+                    logger.log_scalar(f"eval/{task}/{k}", float(v), step=step)
+        history["evaluations"].append(row)
+        agent.model.train()
+        return row
+
+    update_time = 0.0
+    updates_at_start = counters["updates"]
+    try:
+        while counters["updates"] < cfg.updates:
+            t0 = time.perf_counter()
+            batch = sequence_batch(buffer.sample(), cfg.slice_len, cfg.context)
+            last = agent.update(batch, counters["updates"])
+            update_time += time.perf_counter() - t0
+            counters["updates"] += 1
+            step = counters["updates"]
+            if step % cfg.log_interval == 0 or step == cfg.updates:
+                history["train"].append({"updates": step, **last})
+                if logger is not None:
+                    for k, v in last.items():
+                        logger.log_scalar(f"train/{k}", v, step=step)
+            post = {"loss": f"{last['loss']:.4f}"}
+            if cfg.eval_interval and step % cfg.eval_interval == 0 and step < cfg.updates:
+                row = evaluate()
+                post.update({f"{t}_nret": f"{row[t].get('normalised_return', float('nan')):.2f}" for t in policies})
+            if cfg.checkpoint_interval and step % cfg.checkpoint_interval == 0:
+                checkpoint()
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(post, refresh=False)
+    finally:
+        if bar is not None:
+            bar.close()
+    final = evaluate()
+    checkpoint()
+    n_upd = counters["updates"] - updates_at_start
+    metrics = {
+        "updates": counters["updates"], "wall_s": time.perf_counter() - t_start, "update_s": update_time,
+        "updates_per_s": n_upd / update_time if update_time > 0 else None,
+        "sequences_per_s": n_upd * cfg.batch_size / update_time if update_time > 0 else None,
+        "last": last, "final": final, "dataset": dataset_scores, "history": history,
+    }
+    if out_dir is not None:
+        atomic_write_text(out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2))
+    return agent, metrics

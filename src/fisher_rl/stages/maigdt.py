@@ -1,0 +1,161 @@
+"""``stage=maigdt``: FISHER stage 2, offline MAIGDT on the stage-1 dataset(s), no reward function.
+
+Reads the offline datasets ``stage.dataset_paths`` (default: one per task,
+``<paths.data>/madac_scenario<id>_n<N>.mcap``, written by ``stage=dataset``), samples slices of
+``2K - 1`` steps within episodes (:func:`~fisher_rl.data.load_sequences`) and trains
+:func:`~fisher_rl.algos.maigdt.train_maigdt`.  ``stage.tasks`` (scenario ids, default
+``[scenario]``) trains one model on the union of the tasks' datasets and evaluates it on each
+task, conditioned on that task's expert trajectory (its expert file: ``stage.expert_paths`` or
+:func:`~fisher_rl.stages.expert.ensure_expert_dataset`).  Writes ``checkpoint.pt``,
+``metrics.json`` and TorchRL logs (``maigdt/scalars/...``) into the run directory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from ..algos.common import make_logger
+from ..algos.maigdt import (
+    MAIGDTConfig,
+    conditioning_trajectory,
+    read_offline_datasets,
+    train_maigdt,
+)
+from ..algos.registry import checkpoint_provenance
+from ..config import register_stage_schema
+from ..data import load_sequences
+from ..experts.normalisation import normalise
+from .common import env_from_config, resume_checkpoint, run_dir
+
+__all__ = ["MAIGDTStageConfig", "run_maigdt", "default_dataset_path"]
+
+
+@dataclass
+class MAIGDTStageConfig:
+    """``stage=maigdt``: hyperparameters under ``algo``; tasks and data paths beside them."""
+
+    name: str = "maigdt"
+    algo: MAIGDTConfig = field(default_factory=MAIGDTConfig)
+    tasks: list[str] | None = None  # scenario ids trained together (default: [scenario])
+    dataset_paths: list[str] | None = None  # default: <paths.data>/madac_scenario<task>_n<N>.mcap per task
+    expert_paths: list[str] | None = None  # one per task; default: the tasks' shared expert files
+    resume: str | None = None  # a checkpoint.pt to continue from
+
+
+register_stage_schema("maigdt", MAIGDTStageConfig)
+
+
+def _task_cfg(cfg: DictConfig, task: str) -> DictConfig:
+    c = cfg.copy()
+    c.scenario = str(task)
+    return c
+
+
+def default_dataset_path(cfg: DictConfig, task: str | None = None) -> Path:
+    name = Path(str(task if task is not None else cfg.scenario)).stem
+    return Path(cfg.paths.data) / f"madac_scenario{name}_n{cfg.n_agents}.mcap"
+
+
+def _dataset_paths(cfg: DictConfig, tasks: list[str]) -> list[Path]:
+    st = cfg.stage
+    if st.dataset_paths:
+        paths = [Path(p) for p in st.dataset_paths]
+        for p in paths:
+            if not p.is_file():
+                raise FileNotFoundError(f"{p}: no such dataset (stage.dataset_paths)")
+        return paths
+    paths = [default_dataset_path(cfg, t) for t in tasks]
+    for task, p in zip(tasks, paths, strict=True):
+        if not p.is_file():
+            raise FileNotFoundError(
+                f"{p}: no offline dataset for scenario {task}; make it with `python -m fisher_rl stage=dataset "
+                f"scenario={task} n_agents={cfg.n_agents}` or pass stage.dataset_paths=[...]")
+    return paths
+
+
+def _expert_paths(cfg: DictConfig, tasks: list[str]) -> list[Path]:
+    st = cfg.stage
+    if st.expert_paths:
+        if len(st.expert_paths) != len(tasks):
+            raise ValueError(f"stage.expert_paths has {len(st.expert_paths)} entries for {len(tasks)} tasks {tasks}")
+        return [Path(p) for p in st.expert_paths]
+    from .expert import ensure_expert_dataset
+
+    return [ensure_expert_dataset(_task_cfg(cfg, t), cfg.n_experts) for t in tasks]
+
+
+def _normaliser(meta: dict, setting: str):
+    consts = (meta.get("normalisation") or {}).get(setting)
+    return None if consts is None else (lambda ret: normalise(ret, {setting: consts}, setting))
+
+
+def _dataset_scores(infos, tasks, envs, normalisers) -> dict[str, dict[str, float]]:
+    """Per task, the mean episode return (and expert-normalised, per AUV) of its dataset(s):
+    a file belongs to the task whose scenario its metadata names (the only task if it names none)."""
+    by_name = {envs[t].scenario.name: t for t in tasks}
+    groups: dict[str, list[torch.Tensor]] = {t: [] for t in tasks}
+    for _path, meta, returns in infos:
+        scen = meta.get("scenario")
+        name = scen.get("name") if isinstance(scen, dict) else scen
+        task = by_name.get(str(name)) if name is not None else None
+        if task is None and len(tasks) == 1:
+            task = tasks[0]
+        if task is not None:
+            groups[task].append(returns)
+    out = {}
+    for task, rets in groups.items():
+        if not rets:
+            continue
+        r = torch.cat(rets).mean(0)  # [N]
+        row = {"return": float(r.mean())}
+        for i, v in enumerate(r.tolist()):
+            row[f"return_agent{i}"] = v
+        norm = normalisers.get(task)
+        if norm is not None:
+            row["normalised_return"] = float(norm(row["return"]))
+            for i, v in enumerate(r.tolist()):
+                row[f"normalised_return_agent{i}"] = float(norm(v))
+        out[task] = row
+    return out
+
+
+def run_maigdt(cfg: DictConfig) -> dict:
+    st = cfg.stage
+    algo: MAIGDTConfig = OmegaConf.to_object(st.algo)
+    torch.set_num_threads(algo.num_threads)
+    tasks = [str(t) for t in (st.tasks or [cfg.scenario])]
+    if len(set(tasks)) != len(tasks):
+        raise ValueError(f"stage.tasks lists a scenario twice: {tasks}")
+    data_paths = _dataset_paths(cfg, tasks)
+    envs = {t: env_from_config(_task_cfg(cfg, t), num_envs=algo.eval_episodes, seed=cfg.seed + 1) for t in tasks}
+    main = envs[tasks[0]]
+    conditions, normalisers = {}, {}
+    for task, path in zip(tasks, _expert_paths(cfg, tasks), strict=True):
+        conditions[task], meta = conditioning_trajectory(path, envs[task], algo.condition_episode)
+        normalisers[task] = _normaliser(meta, cfg.reward)
+    td, infos = read_offline_datasets(data_paths, algo, main.n_agents, main.obs_dim)
+    scores = _dataset_scores(infos, tasks, envs, normalisers)
+    buffer = load_sequences(td.select("agents", "episode").exclude(("agents", "reward")), algo.slice_len,
+                            batch_size=algo.batch_size * algo.slice_len)
+    del td
+    out = run_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    logger = make_logger(out, "maigdt", algo.logger)
+    prov = checkpoint_provenance("maigdt", OmegaConf.to_container(st.algo, resolve=True), main, cfg.seed,
+                                 tasks=tasks, datasets=[str(p) for p in data_paths])
+    if len(tasks) > 1:  # loadable for each task's env (the loader checks its conditioning trajectory)
+        prov.pop("scenario")
+    agent, metrics = train_maigdt(algo, buffer, main.n_agents, main.obs_dim, main._act_low.cpu(),
+                                  main._act_high.cpu(), conditions=conditions, envs=envs, normalisers=normalisers,
+                                  dataset_scores=scores, seed=cfg.seed, out_dir=out, logger=logger,
+                                  provenance=prov, resume=resume_checkpoint(cfg))
+    rate = metrics["sequences_per_s"]
+    final = "; ".join(f"{t}: normalised return {metrics['final'][t].get('normalised_return', float('nan')):.3f} "
+                      f"(dataset {scores.get(t, {}).get('normalised_return', float('nan')):.3f})" for t in tasks)
+    print(f"MAIGDT: {metrics['updates']} updates ({'-' if rate is None else f'{rate:.0f}'} sequences/s) in "
+          f"{metrics['wall_s']:.1f} s; {final}; checkpoint: {out / 'checkpoint.pt'}")
+    return metrics

@@ -1,0 +1,282 @@
+"""MAIGDT: masks, shapes, learning, the execution policy's rolling context, the stage, bad inputs.
+
+Expert data is made in-process with an ideal point tracker (as tests/test_madac.py); it serves as
+both the offline dataset and the conditioning trajectory.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+
+import fisher_rl
+from fisher_rl.algos.common import ACTION_KEY, OBS_KEY
+from fisher_rl.algos.maigdt import (
+    MAIGDT,
+    MAIGDTConfig,
+    MAIGDTModel,
+    MAIGDTPolicy,
+    conditioning_trajectory,
+    read_offline_datasets,
+    sequence_batch,
+)
+from fisher_rl.algos.registry import load_policy
+from fisher_rl.config import CONF_DIR, register_configs
+from fisher_rl.data import load_sequences, write_dataset
+from fisher_rl.eval.evaluate import evaluate_policy
+from fisher_rl.experts.apf import APFConfig, velocity_to_command
+from fisher_rl.experts.demos import ExpertPolicy
+from fisher_rl.experts.generate import expert_demonstrations, random_transitions
+from fisher_rl.experts.normalisation import normalisation_constants
+from fisher_rl.stages import STAGES
+
+register_configs()
+torch.set_num_threads(1)
+
+LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
+APF = APFConfig()
+TINY = {"context": 4, "embed": 16, "n_layers": 2, "phi_embed": 16, "phi_layers": 2, "z_dim": 4, "dropout": 0.0}
+
+
+def ideal_tracker(eta, nu, goal, goal_vel):
+    return velocity_to_command(goal_vel + 1.0 * (goal - eta[..., :2]), eta[..., 2], APF)
+
+
+def _model(share=True, **kw):
+    torch.manual_seed(0)
+    cfg = MAIGDTConfig(**{**TINY, "share_params": share, **kw})
+    return MAIGDTModel(cfg, 12, 2, LOW, HIGH).eval()
+
+
+# --------------------------------------------------------------------------- masks and shapes
+@pytest.mark.parametrize("share", [True, False])
+def test_decision_transformer_is_causal_and_shapes(share):
+    m = _model(share)
+    k, b = m.context, 3
+    z, s, a = torch.randn(b, 2, k, 4), torch.randn(b, 2, k, 12), LOW + (HIGH - LOW) * torch.rand(b, 2, k, 2)
+    pred = m.predict(z, s, a)
+    assert pred.shape == (b, 2, k, 2)
+    assert bool((pred >= LOW).all() and (pred <= HIGH).all())
+    for t in range(k):
+        for name in ("z", "s", "a"):  # changing step t's token moves no prediction before t ...
+            zz, ss, aa = z.clone(), s.clone(), a.clone()
+            {"z": zz, "s": ss, "a": aa}[name][:, :, t] += 5.0
+            p2 = m.predict(zz, ss, aa)
+            assert torch.allclose(p2[:, :, :t], pred[:, :, :t], atol=1e-5), (name, t)
+            moved = not torch.allclose(p2[:, :, t], pred[:, :, t], atol=1e-6)
+            # ... and the prediction at t sees z_t and s_t, never its own action a_t
+            assert moved == (name != "a"), (name, t)
+    if not share:  # per-AUV weights
+        same = m.predict(z[:, :1].expand(-1, 2, -1, -1), s[:, :1].expand(-1, 2, -1, -1), a[:, :1].expand(-1, 2, -1, -1))
+        assert not torch.allclose(same[:, 0], same[:, 1])
+
+
+def test_phi_reversed_mask_sees_only_the_future():
+    m = _model()
+    k = m.context
+    x = torch.randn(5, 2, 2 * k - 1, 12)  # one AUV-major sequence of 2K-1 states
+    net = m.phi._empty_net
+    with m.phi.params.to_module(net):
+        tok = net.tokens(x[:, :, :k])  # reversed order: token r is state k-1-r
+        assert tok.shape == (5, 2, k, 4)
+        for j in range(k):  # the token of state j sees states j..k-1 only
+            y = x[:, :, :k].clone()
+            y[:, :, :j] += 3.0  # the past of j
+            assert torch.allclose(net.tokens(y)[:, :, k - 1 - j], tok[:, :, k - 1 - j], atol=1e-5)
+            y = x[:, :, :k].clone()
+            y[:, :, k - 1] += 3.0  # the window's last state reaches every token
+            assert not torch.allclose(net.tokens(y)[:, :, k - 1 - j], tok[:, :, k - 1 - j])
+    # training layout: z_t reads states t..t+K-1 of the 2K-1 slice, nothing else
+    obs = x.transpose(1, 2)  # [B, 2K-1, N, obs]
+    zt = m.z(m.windows(obs))
+    assert zt.shape == (5, k, 2, 4)
+    for t in range(k):
+        y = obs.clone()
+        y[:, :t] += 3.0
+        y[:, t + k:] += 3.0
+        assert torch.allclose(m.z(m.windows(y))[:, t], zt[:, t], atol=1e-5)
+        y = obs.clone()
+        y[:, t + k - 1] += 3.0
+        assert not torch.allclose(m.z(m.windows(y))[:, t], zt[:, t])
+    assert m(obs, torch.rand(5, k, 2, 2)).shape == (5, k, 2, 2)
+
+
+# --------------------------------------------------------------------------- learning
+def test_loss_decreases_on_a_tiny_dataset():
+    torch.manual_seed(0)
+    cfg = MAIGDTConfig(**{**TINY, "warmup_steps": 5, "lr": 3e-3, "batch_size": 8, "grad_clip": 1.0})
+    agent = MAIGDT(cfg, 12, 2, LOW, HIGH)
+    t, k = 40, cfg.context
+    obs = 20.0 * torch.randn(3 * t, 2, 12)  # metres, as the env's (obs_scale 0.05)
+    u = obs / 20.0
+    act = torch.stack((1.2 + torch.tanh(u[..., 0]), torch.tanh(u[..., 1] - u[..., 2])), -1)  # a = f(s)
+    ep = torch.arange(3).repeat_interleave(t)
+    td = TensorDict({"agents": TensorDict({"observation": obs, "action": act}, [3 * t, 2]), "episode": ep}, [3 * t])
+    rb = load_sequences(td, cfg.slice_len, batch_size=cfg.batch_size * cfg.slice_len)
+    batch = sequence_batch(rb.sample(), cfg.slice_len, k)
+    assert batch[OBS_KEY].shape == (8, 2 * k - 1, 2, 12) and batch[ACTION_KEY].shape == (8, k, 2, 2)
+    first = agent.loss(batch)["loss"].item()
+    losses = [agent.update(sequence_batch(rb.sample(), cfg.slice_len, k), i)["loss"] for i in range(60)]
+    assert all(math.isfinite(v) for v in losses)
+    assert sum(losses[-5:]) / 5 < 0.4 * first
+
+
+def test_nan_guard_stops_before_the_step():
+    cfg = MAIGDTConfig(**TINY)
+    agent = MAIGDT(cfg, 12, 2, LOW, HIGH)
+    k = cfg.context
+    obs = torch.full((2, 2 * k - 1, 2, 12), float("nan"))
+    batch = TensorDict({"agents": TensorDict({"observation": obs, "action": torch.zeros(2, k, 2, 2)}, [2])}, [2])
+    before = [p.clone() for p in agent.model.parameters()]
+    with pytest.raises(FloatingPointError, match="update 7: loss_action"):
+        agent.update(batch, 7)
+    assert all(torch.equal(a, b) for a, b in zip(before, agent.model.parameters(), strict=True))
+
+
+# --------------------------------------------------------------------------- execution
+def test_policy_rolling_context_matches_hand_built_windows_and_resets_per_env():
+    m = _model()
+    k = m.context
+    expert = torch.randn(9, 2, 12)
+    pol = MAIGDTPolicy(m, expert)
+    e, steps = 2, 7
+    obs = torch.randn(steps, e, 2, 12)
+    reset = torch.zeros(steps, e, dtype=torch.bool)
+    reset[0] = True
+    reset[4, 1] = True  # env 1 restarts at step 4
+    acts = []
+    for i in range(steps):
+        td = TensorDict({OBS_KEY: obs[i], "is_init": reset[i].unsqueeze(-1)}, [e])
+        acts.append(pol(td)[ACTION_KEY])
+    acts = torch.stack(acts)  # [steps, E, N, 2]
+
+    def by_hand(env, i, start):
+        """Action of env at step i from its own history since its reset at `start`."""
+        hist = range(max(start, i - k + 1), i + 1)
+        t_of = {j: j - start for j in hist}
+        z = torch.stack([m.z(expert[(torch.arange(k) + t_of[j]).clamp(max=8)].transpose(0, 1)) for j in hist], 1)
+        s = obs[list(hist), env].transpose(0, 1)
+        a = torch.stack([acts[j, env] if j < i else torch.zeros(2, 2) for j in hist], 1)
+        return m.predict(z, s, a)[:, -1]
+
+    for i in range(steps):
+        for env in range(e):
+            start = 4 if (env == 1 and i >= 4) else 0
+            assert torch.allclose(acts[i, env], by_hand(env, i, start), atol=1e-5), (i, env)
+    assert pol.state["t"].tolist() == [7, 3] and pol.state["len"].tolist() == [4, 3]
+
+
+def test_policy_runs_in_the_batched_env_and_reads_tracking_env_resets():
+    m = _model()
+    env = fisher_rl.make_env("1", num_envs=3)
+    pol = MAIGDTPolicy(m, torch.randn(30, 2, 12))
+    td = env.rollout(6, pol, break_when_any_done=False)
+    assert td[ACTION_KEY].shape == (3, 6, 2, 2)
+    assert pol.state["t"].tolist() == [6, 6, 6]
+    env.rollout(2, pol, break_when_any_done=False)  # a new rollout resets: "time" is 0 again
+    assert pol.state["t"].tolist() == [2, 2, 2]
+    with pytest.raises(ValueError, match="another number of AUVs"):
+        MAIGDTPolicy(m, torch.randn(30, 3, 12), name="x.mcap")
+
+
+# --------------------------------------------------------------------------- stage
+SHORT_SCENARIO = {
+    "name": "short", "obstacles": [{"center": [30.0, 14.0], "radius": 4.0}],
+    "target": {"start": [0.0, 0.0], "heading_deg": 0.0, "speed": 1.2, "path": [{"kind": "line", "length": 100.0}]},
+    "max_steps": 30,
+}
+
+
+@pytest.fixture(scope="module")
+def expert_file(tmp_path_factory):
+    d = tmp_path_factory.mktemp("maigdt")
+    scen = d / "short.yaml"
+    OmegaConf.save(OmegaConf.create(SHORT_SCENARIO), scen)
+    env = fisher_rl.make_env(str(scen), num_envs=2, start_jitter=0.5)
+    td, _ = expert_demonstrations(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
+    rnd = random_transitions(fisher_rl.make_env(str(scen), num_envs=2, seed=3))
+    consts = normalisation_constants(td, rnd, env.scenario.obstacles, env.reward_cfg)
+    meta = {"kind": "expert_demonstrations", "normalisation": consts, "scenario": {"name": "short"}, "n_agents": 2}
+    path = write_dataset(d / "experts.mcap", td, meta, foxglove_every=0)
+    other = write_dataset(d / "other.mcap", td, {**meta, "scenario": {"name": "elsewhere"}}, foxglove_every=0)
+    return scen, path, other, td
+
+
+def _cfg(*overrides):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def _stage_args(scen, path, *more):
+    return ["stage=maigdt", f"scenario='{scen}'", f"stage.dataset_paths=['{path}']", f"stage.expert_paths=['{path}']",
+            *(f"stage.algo.{k}={v}" for k, v in TINY.items()), "stage.algo.batch_size=4", "stage.algo.updates=6",
+            "stage.algo.eval_interval=3", "stage.algo.eval_episodes=2", "stage.algo.checkpoint_interval=4",
+            "stage.algo.log_interval=2", "stage.algo.progress=false", *more]
+
+
+def test_maigdt_stage_smoke_train_checkpoint_and_loader(tmp_path, monkeypatch, expert_file):
+    scen, path, _, _ = expert_file
+    monkeypatch.chdir(tmp_path)
+    cfg = _cfg(*_stage_args(scen, path))
+    assert cfg.stage.algo.lr == pytest.approx(1e-4) and cfg.stage.algo.grad_clip == pytest.approx(0.25)
+    metrics = STAGES["maigdt"](cfg)
+    assert metrics["updates"] == 6 and metrics["sequences_per_s"] > 0
+    evals = metrics["history"]["evaluations"]
+    assert [r["updates"] for r in evals] == [3, 6]
+    task = str(scen)
+    row = evals[-1][task]
+    assert {"normalised_return", "normalised_return_agent0", "normalised_return_agent1", "return",
+            "dataset_normalised_return"} <= set(row)
+    assert len([k for k in row if not k.startswith(("return", "normalised", "dataset", "terminated"))]) >= 6
+    assert metrics["dataset"][task]["normalised_return"] == pytest.approx(1.0, abs=0.05)  # experts score 1
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved["updates"] == 6
+    assert list((tmp_path / "maigdt").rglob("*normalised_return*.csv"))
+    env = fisher_rl.make_env(str(scen), num_envs=2, seed=1)
+    pol = load_policy(tmp_path / "checkpoint.pt", env)
+    assert isinstance(pol, MAIGDTPolicy)
+    ev = evaluate_policy(pol, env)
+    assert math.isfinite(ev["return"])
+    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert ck["counters"]["updates"] == 6 and ck["extra"]["algo"] == "maigdt"
+    assert ck["extra"]["arch"]["context"] == 4 and "short" in ck["extra"]["condition"]
+    # resume with other sizes: one line naming the checkpoint and the size
+    bad = _cfg(*_stage_args(scen, path, "stage.algo.embed=32", "stage.algo.updates=8",
+                            f"stage.resume='{tmp_path / 'checkpoint.pt'}'"))
+    with pytest.raises(ValueError, match=r"checkpoint.pt: checkpoint of another MAIGDT architecture: embed=16"):
+        STAGES["maigdt"](bad)
+
+
+def test_multi_task_config_and_missing_default_dataset(tmp_path):
+    cfg = _cfg("stage=maigdt", "scenario=2", "stage.tasks=[2,2ccw]", f"paths.data={tmp_path}")
+    assert list(cfg.stage.tasks) == ["2", "2ccw"]
+    with pytest.raises(FileNotFoundError, match=r"madac_scenario2_n2.mcap.*stage=dataset scenario=2"):
+        STAGES["maigdt"](cfg)
+
+
+def test_bad_inputs(tmp_path, expert_file):
+    scen, path, other, td = expert_file
+    env = fisher_rl.make_env(str(scen), num_envs=1)
+    obs, _ = conditioning_trajectory(path, env)
+    assert obs.shape[1:] == (2, 12) and obs.shape[0] >= 20
+    with pytest.raises(ValueError, match=r"other.mcap: expert trajectory of scenario 'elsewhere'"):
+        conditioning_trajectory(other, env)
+    env3 = fisher_rl.make_env(str(scen), num_envs=1, n_agents=3)
+    with pytest.raises(ValueError, match=r"experts.mcap: expert trajectory of 2 AUVs"):
+        conditioning_trajectory(path, env3)
+    with pytest.raises(ValueError, match=r"experts.mcap: every episode is shorter than the 79 steps.*K=40.*episodes 0"):
+        read_offline_datasets([path], MAIGDTConfig(context=40), 2, 12)
+    with pytest.raises(ValueError, match=r"experts.mcap: observations are \[2, 12\] per step"):
+        read_offline_datasets([path], MAIGDTConfig(context=4), 3, 15)
+    short = td[td["episode"] == td["episode"][0]][:5].clone()
+    mixed = torch.cat([td, short.set("episode", torch.full((5,), 99))])
+    p2 = write_dataset(tmp_path / "mixed.mcap", mixed, foxglove_every=0)
+    with pytest.warns(UserWarning, match=r"mixed.mcap: 1 episode\(s\) shorter than 7 steps.*: 99"):
+        both, infos = read_offline_datasets([p2, path], MAIGDTConfig(context=4), 2, 12)
+    assert len(infos) == 2 and both["episode"].unique().numel() == 3 + 2  # renumbered, never merged
