@@ -2,7 +2,7 @@
 defaults:
   - base_config
   - dynamics: remus100
-  - stage: rollout
+  - stage: pipeline
   - _self_
 
 scenario: "1"          # id of conf/scenarios/<id>.yaml, or a path to a scenario YAML

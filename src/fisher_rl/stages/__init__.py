@@ -15,11 +15,13 @@ from .inspect import run_inspect
 from .madac import run_madac
 from .maigdt import run_maigdt
 from .masac import run_masac
+from .pipeline import run_pipeline
 from .report import run_report
 from .rollout import run_rollout
 from .waypoint import run_waypoint
 
 STAGES = {
+    "pipeline": run_pipeline,
     "rollout": run_rollout,
     "waypoint": run_waypoint,
     "expert": run_expert,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -11,7 +12,7 @@ from ..envs.scenarios import build_scenario
 from ..envs.tracking import TrackingEnv
 from ..sim.dynamics import FossenParams
 
-__all__ = ["env_from_config", "run_dir", "scenario_metadata", "config_dict", "resume_checkpoint", "expert_normaliser"]
+__all__ = ["env_from_config", "run_dir", "in_run_dir", "scenario_metadata", "config_dict", "resume_checkpoint", "expert_normaliser"]
 
 
 def env_from_config(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None,
@@ -32,8 +33,27 @@ def env_from_config(cfg: DictConfig, num_envs: int | None = None, seed: int | No
     )
 
 
+_RUN_DIR_OVERRIDE: list[Path] = []
+
+
+@contextmanager
+def in_run_dir(path):
+    """Make :func:`run_dir` return ``path`` inside the block (the pipeline runs each stage in
+    its own artefact directory this way)."""
+    path = Path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    _RUN_DIR_OVERRIDE.append(path)
+    try:
+        yield path
+    finally:
+        _RUN_DIR_OVERRIDE.pop()
+
+
 def run_dir() -> Path:
-    """Hydra's output directory for this job (the cwd when not run under Hydra)."""
+    """Hydra's output directory for this job (the cwd when not run under Hydra), or the
+    directory of the enclosing :func:`in_run_dir`."""
+    if _RUN_DIR_OVERRIDE:
+        return _RUN_DIR_OVERRIDE[-1]
     try:
         from hydra.core.hydra_config import HydraConfig
 

@@ -1,0 +1,215 @@
+"""``stage=pipeline`` (the default job): FISHER end to end for one scenario and N.
+
+experts -> MADAC -> offline dataset -> MAIGDT -> evaluation (experts, MADAC, MAIGDT) -> report.
+
+Every step's artefact lives in ``<work_dir>/<step>-<key>/`` where ``key`` is a hash of the
+config that produced it (the step's own settings, the world it ran in and the keys of the
+steps it read from), and a step is complete when its ``done.json`` is there.  A re-run with
+the same config reuses complete steps; a step that was killed mid-way continues from its last
+checkpoint (MADAC and MAIGDT) or starts again.  Changing one setting re-runs only the steps at
+and after it.  The report goes to the Hydra run directory and into the work directory.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from ..algos.madac import MADACConfig
+from ..algos.maigdt import MAIGDTConfig
+from ..config import register_stage_schema
+from ..data import dataset_info
+from ..eval.report import build_report
+from ..utils.io import atomic_write_text, json_safe
+from .common import in_run_dir, run_dir
+from .dataset import OfflineDatasetConfig, write_offline_dataset
+from .evaluate import EvaluateStageConfig, run_evaluate
+from .expert import ensure_expert_dataset
+from .madac import MADACStageConfig, run_madac
+from .maigdt import MAIGDTStageConfig, run_maigdt
+
+__all__ = ["PipelineConfig", "run_pipeline", "step_key"]
+
+PIPELINE_VERSION = 1  # bump when a step's outputs change meaning: old artefacts are not reused
+
+
+def _madac_default() -> MADACStageConfig:
+    # CPU-sized for `make run` (<= 15 min on 2 cores); the paper-sized runs live in experiments/
+    return MADACStageConfig(algo=MADACConfig(episodes=20, utd=0.25, alpha_init=0.1, eval_interval=5,
+                                             eval_episodes=2, checkpoint_interval=2, warmup_steps=1000),
+                            dataset=OfflineDatasetConfig(episodes=0))
+
+
+def _maigdt_default() -> MAIGDTStageConfig:
+    return MAIGDTStageConfig(algo=MAIGDTConfig(updates=600, warmup_steps=100, eval_interval=200,
+                                               checkpoint_interval=200, eval_episodes=2))
+
+
+@dataclass
+class PipelineConfig:
+    """``stage=pipeline``: each step's stage config, and where artefacts are kept."""
+
+    name: str = "pipeline"
+    work_dir: str | None = None  # default: <paths.data>/pipeline
+    madac: MADACStageConfig = field(default_factory=_madac_default)
+    dataset: OfflineDatasetConfig = field(default_factory=lambda: OfflineDatasetConfig(
+        episodes=24, noise_levels=[0.0, 0.1, 0.3, 0.6], publish=False))
+    maigdt: MAIGDTStageConfig = field(default_factory=_maigdt_default)
+    evaluate: EvaluateStageConfig = field(default_factory=lambda: EvaluateStageConfig(episodes=4))
+    methods: list[str] = field(default_factory=lambda: ["experts", "madac", "maigdt"])  # evaluated
+
+
+register_stage_schema("pipeline", PipelineConfig)
+
+_METHODS = ("experts", "madac", "maigdt")
+
+
+def _world(cfg: DictConfig) -> dict:
+    """What every step's artefact depends on."""
+    return {"version": PIPELINE_VERSION, "scenario": str(cfg.scenario), "n_agents": cfg.n_agents,
+            "seed": cfg.seed, "reward": cfg.reward, "n_experts": cfg.n_experts,
+            "env": OmegaConf.to_container(cfg.env, resolve=True),
+            "dynamics": OmegaConf.to_container(cfg.dynamics, resolve=True)}
+
+
+def step_key(name: str, settings, *upstream: str, world: dict) -> str:
+    """12 hex digits of the SHA-256 of the step's settings, world and upstream keys."""
+    blob = json.dumps(json_safe({"step": name, "settings": settings, "upstream": upstream, "world": world}),
+                      sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def _sub_cfg(cfg: DictConfig, schema, stage: dict) -> DictConfig:
+    """``cfg`` with ``stage`` replaced by one step's stage config (validated by ``schema``)."""
+    c = cfg.copy()
+    OmegaConf.set_struct(c, False)
+    c.stage = OmegaConf.merge(OmegaConf.structured(schema), stage)
+    return c
+
+
+class _Progress:
+    def __init__(self, steps: list[str]):
+        self.steps, self.i, self.t0 = steps, 0, time.perf_counter()
+
+    def start(self, name: str, what: str) -> None:
+        self.i += 1
+        print(f"\n[pipeline {self.i}/{len(self.steps)} | {time.perf_counter() - self.t0:6.0f} s] {name}: {what}",
+              flush=True)
+
+
+def _done(d: Path) -> dict | None:
+    f = d / "done.json"
+    return json.loads(f.read_text()) if f.is_file() else None
+
+
+def _mark_done(d: Path, info: dict) -> None:
+    atomic_write_text(d / "done.json", json.dumps(json_safe(info), indent=2))
+
+
+def run_pipeline(cfg: DictConfig) -> Path:
+    st = cfg.stage
+    unknown = sorted(set(st.methods) - set(_METHODS))
+    if unknown:
+        raise ValueError(f"stage.methods: unknown method(s) {unknown}; expected some of {list(_METHODS)}")
+    work = (Path(st.work_dir) if st.work_dir else Path(cfg.paths.data) / "pipeline").resolve()
+    world = _world(cfg)
+    steps = ["experts", "madac", "dataset", "maigdt", *[f"evaluate {m}" for m in st.methods], "report"]
+    prog = _Progress(steps)
+    summary: dict = {"steps": {}}
+
+    # 1. experts (shared file in paths.data, made once under a lock)
+    prog.start("experts", f"{cfg.n_experts} sim2sim demonstrations")
+    expert_path = ensure_expert_dataset(cfg, cfg.n_experts)
+    expert_meta = dataset_info(expert_path).metadata
+    summary["steps"]["experts"] = str(expert_path)
+    print(f"  {expert_path}")
+
+    # 2. MADAC
+    madac_stage = OmegaConf.to_container(st.madac, resolve=True)
+    madac_stage.update(expert_path=str(expert_path), resume=None)
+    madac_stage["dataset"]["episodes"] = 0  # the dataset is its own step
+    k_madac = step_key("madac", {k: v for k, v in madac_stage.items() if k not in ("resume", "expert_path")},
+                       world=world)
+    d_madac = work / f"madac-{k_madac}"
+    ck_madac = d_madac / "checkpoint.pt"
+    prog.start("madac", f"{madac_stage['algo']['episodes']} training episodes -> {d_madac}")
+    if _done(d_madac):
+        print("  reused (complete)")
+    else:
+        if ck_madac.is_file():
+            madac_stage["resume"] = str(ck_madac)
+            print(f"  continuing from {ck_madac}")
+        with in_run_dir(d_madac):
+            m = run_madac(_sub_cfg(cfg, MADACStageConfig, madac_stage))
+        _mark_done(d_madac, {"key": k_madac, "episodes": m["episodes"], "wall_s": m["wall_s"]})
+    summary["steps"]["madac"] = str(ck_madac)
+
+    # 3. offline dataset
+    ds = OmegaConf.to_object(st.dataset)
+    ds.publish = False
+    k_ds = step_key("dataset", OmegaConf.to_container(st.dataset, resolve=True), k_madac, world=world)
+    d_ds = work / f"dataset-{k_ds}"
+    ds_path = d_ds / "offline_dataset.mcap"
+    prog.start("dataset", f"{ds.episodes} rollouts at noise {list(ds.noise_levels)} -> {ds_path}")
+    if _done(d_ds):
+        print("  reused (complete)")
+    else:
+        with in_run_dir(d_ds):
+            write_offline_dataset(cfg, ck_madac, ds, expert_meta, out=ds_path, overwrite=True)
+        _mark_done(d_ds, {"key": k_ds})
+    summary["steps"]["dataset"] = str(ds_path)
+
+    # 4. MAIGDT
+    mg_stage = OmegaConf.to_container(st.maigdt, resolve=True)
+    mg_stage.update(tasks=None, dataset_paths=[str(ds_path)], expert_paths=[str(expert_path)], resume=None)
+    k_mg = step_key("maigdt", {k: v for k, v in mg_stage.items() if k not in ("resume", "dataset_paths",
+                                                                              "expert_paths")},
+                    k_ds, world=world)
+    d_mg = work / f"maigdt-{k_mg}"
+    ck_mg = d_mg / "checkpoint.pt"
+    prog.start("maigdt", f"{mg_stage['algo']['updates']} updates -> {d_mg}")
+    if _done(d_mg):
+        print("  reused (complete)")
+    else:
+        if ck_mg.is_file():
+            mg_stage["resume"] = str(ck_mg)
+            print(f"  continuing from {ck_mg}")
+        with in_run_dir(d_mg):
+            m = run_maigdt(_sub_cfg(cfg, MAIGDTStageConfig, mg_stage))
+        _mark_done(d_mg, {"key": k_mg, "updates": m["updates"], "wall_s": m["wall_s"]})
+    summary["steps"]["maigdt"] = str(ck_mg)
+
+    # 5. evaluations
+    policies = {"experts": "experts", "madac": str(ck_madac), "maigdt": str(ck_mg)}
+    upstream = {"experts": str(expert_path), "madac": k_madac, "maigdt": k_mg}
+    eval_dirs = []
+    for method in st.methods:
+        ev_stage = OmegaConf.to_container(st.evaluate, resolve=True)
+        ev_stage.update(policy=policies[method], label=ev_stage.get("label") or method)
+        k_ev = step_key("evaluate", ev_stage, upstream[method], world=world)
+        d_ev = work / f"evaluate-{method}-{k_ev}"
+        prog.start(f"evaluate {method}", f"{ev_stage['episodes']} episodes -> {d_ev}")
+        if _done(d_ev):
+            print("  reused (complete)")
+        else:
+            with in_run_dir(d_ev):
+                run_evaluate(_sub_cfg(cfg, EvaluateStageConfig, ev_stage))
+            _mark_done(d_ev, {"key": k_ev})
+        eval_dirs.append(d_ev)
+    summary["steps"]["evaluate"] = [str(d) for d in eval_dirs]
+
+    # 6. report
+    prog.start("report", "Table 2 layout, trajectories, training curves")
+    out = run_dir() / "report"
+    report = build_report(eval_dirs, out)
+    latest = work / "report"
+    build_report(eval_dirs, latest)
+    summary["report"] = str(report)
+    atomic_write_text(run_dir() / "pipeline.json", json.dumps(json_safe(summary), indent=2))
+    print(f"\nreport: {report}  (also {latest / 'report.md'})  in {time.perf_counter() - prog.t0:.0f} s")
+    return report

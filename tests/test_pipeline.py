@@ -1,0 +1,103 @@
+"""stage=pipeline end to end on a tiny budget: every artefact, the report, reuse by config hash,
+continuing an interrupted step, and re-running only what a changed setting touches."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from fisher_rl.config import CONF_DIR, register_configs
+from fisher_rl.stages import STAGES
+from fisher_rl.stages.pipeline import step_key
+
+from .test_madac import SHORT_SCENARIO
+
+register_configs()
+torch.set_num_threads(1)
+
+TINY = [
+    "n_experts=2", "stage.madac.algo.episodes=2", "stage.madac.algo.warmup_steps=60",
+    "stage.madac.algo.frames_per_batch=60", "stage.madac.algo.hidden=16", "stage.madac.algo.disc_hidden=16",
+    "stage.madac.algo.batch_size=16", "stage.madac.algo.eval_interval=1", "stage.madac.algo.eval_episodes=1",
+    "stage.madac.algo.progress=false", "stage.madac.algo.checkpoint_interval=1",
+    "stage.dataset.episodes=3", "stage.maigdt.algo.updates=3", "stage.maigdt.algo.embed=16",
+    "stage.maigdt.algo.phi_embed=8", "stage.maigdt.algo.batch_size=4", "stage.maigdt.algo.eval_interval=0",
+    "stage.maigdt.algo.eval_episodes=1", "stage.maigdt.algo.progress=false", "stage.evaluate.episodes=2",
+    "stage.evaluate.plot=false",
+]
+
+
+def _cfg(*overrides):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+@pytest.fixture
+def world(tmp_path, monkeypatch):
+    scen = tmp_path / "short.yaml"
+    OmegaConf.save(OmegaConf.create(SHORT_SCENARIO), scen)
+    monkeypatch.chdir(tmp_path)
+    return scen, tmp_path
+
+
+def _dirs(work, step):
+    return sorted(p.name for p in work.glob(f"{step}-*"))
+
+
+def test_pipeline_is_the_default_stage():
+    assert _cfg().stage.name == "pipeline"
+    with pytest.raises(ValueError, match=r"stage.methods: unknown method\(s\) \['gail'\]"):
+        STAGES["pipeline"](_cfg("stage.methods=[experts,gail]"))
+
+
+def test_step_keys_depend_on_settings_upstream_and_world():
+    w = {"scenario": "1"}
+    k = step_key("madac", {"lr": 1}, world=w)
+    assert k == step_key("madac", {"lr": 1}, world=dict(w)) and len(k) == 12
+    assert k != step_key("madac", {"lr": 2}, world=w)
+    assert k != step_key("madac", {"lr": 1}, "up", world=w)
+    assert k != step_key("madac", {"lr": 1}, world={"scenario": "4"})
+
+
+def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
+    scen, root = world
+    base = [f"scenario='{scen}'", *TINY]
+    report = STAGES["pipeline"](_cfg(*base))
+    work = root / "data" / "pipeline"
+    text = report.read_text()
+    assert "| indicator | experts | madac | maigdt |" in text and "Danger time" in text
+    for step in ("madac", "dataset", "maigdt", "evaluate-experts", "evaluate-madac", "evaluate-maigdt"):
+        (d,) = work.glob(f"{step}-*")
+        assert (d / "done.json").is_file(), step
+    (ds,) = work.glob("dataset-*")
+    assert (ds / "offline_dataset.mcap").is_file()
+    (ev,) = work.glob("evaluate-maigdt-*")
+    rows = json.loads((ev / "evaluation.json").read_text())
+    assert rows["method"] == "maigdt"
+    assert (root / "data" / "experts_scenarioshort_n2.mcap").is_file()
+    capsys.readouterr()
+
+    # the same config again: every step reused
+    STAGES["pipeline"](_cfg(*base))
+    out = capsys.readouterr().out
+    assert out.count("reused (complete)") == 6
+
+    # an interrupted MAIGDT step (checkpoint, no done.json) continues from its checkpoint
+    (mg,) = work.glob("maigdt-*")
+    (mg / "done.json").unlink()
+    STAGES["pipeline"](_cfg(*base))
+    out = capsys.readouterr().out
+    assert f"continuing from {mg / 'checkpoint.pt'}" in out and out.count("reused (complete)") == 5
+
+    # a changed stage-2 setting re-runs MAIGDT and its evaluation only
+    before = {s: _dirs(work, s) for s in ("madac", "dataset", "maigdt", "evaluate-madac", "evaluate-maigdt")}
+    STAGES["pipeline"](_cfg(*base, "stage.maigdt.algo.updates=4"))
+    after = {s: _dirs(work, s) for s in before}
+    for s in ("madac", "dataset", "evaluate-madac"):
+        assert after[s] == before[s], s
+    for s in ("maigdt", "evaluate-maigdt"):
+        assert len(after[s]) == 2, s
