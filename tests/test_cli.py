@@ -21,9 +21,9 @@ def _cfg(*overrides):
         return compose(config_name="config", overrides=list(overrides))
 
 
-def test_default_config_is_the_rollout_stage_on_scenario_1():
+def test_default_config_is_the_pipeline_on_scenario_1():
     cfg = _cfg()
-    assert cfg.stage.name == "rollout" and cfg.scenario == "1" and cfg.n_agents == 2
+    assert cfg.stage.name == "pipeline" and cfg.scenario == "1" and cfg.n_agents == 2
     assert cfg.env.dt == pytest.approx(0.08) and cfg.dynamics.m11 == pytest.approx(31.43)
 
 
@@ -33,12 +33,12 @@ def test_typos_and_wrong_types_fail_at_composition():
     with pytest.raises(ConfigCompositionException):
         _cfg("n_agents=two")
     with pytest.raises(ConfigCompositionException):
-        _cfg("stage.episode=3")
+        _cfg("stage=rollout", "stage.episode=3")
 
 
 def test_rollout_stage_writes_indicators_and_plot(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    cfg = _cfg("scenario=2", "n_agents=3", "stage.episodes=2")
+    cfg = _cfg("stage=rollout", "scenario=2", "n_agents=3", "stage.episodes=2")
     summary = STAGES["rollout"](cfg)
     assert summary["danger_time"] == (0.0, 0.0)
     saved = json.loads((tmp_path / "indicators.json").read_text())
@@ -56,7 +56,7 @@ def test_rollout_stage_writes_indicators_and_plot(tmp_path, monkeypatch):
 def test_bad_values_raise_naming_the_culprit(tmp_path, monkeypatch, override, message):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
-        STAGES["rollout"](_cfg(override, "stage.plot=false"))
+        STAGES["rollout"](_cfg("stage=rollout", override, "stage.plot=false"))
 
 
 def test_cli_prints_one_error_line_and_exits_2(tmp_path):
