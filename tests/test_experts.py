@@ -13,6 +13,7 @@ from fisher_rl.experts.apf import (
     APFConfig,
     ParticlePlanner,
     apf_velocity,
+    clear_of_obstacles,
     slot_angles,
     tracking_slots,
     velocity_to_command,
@@ -82,6 +83,42 @@ def test_particle_planner_remembers_the_track_and_resets_per_env():
     assert torch.all(plan.pos[0] == 3.0) and torch.equal(plan.pos[1], before[1])
 
 
+def test_clear_of_obstacles_projects_out_of_the_band_and_centres_in_gaps():
+    one = torch.tensor([[0.0, 0.0, 8.0]])
+    pts = torch.tensor([[[15.0, 0.0], [0.0, 30.0]]])  # 7 m from the edge; far away
+    out = clear_of_obstacles(pts, one, 10.0)
+    assert torch.allclose(out, torch.tensor([[[18.0, 0.0], [0.0, 30.0]]]))
+    capped = clear_of_obstacles(pts, one, 10.0, max_step=0.5)
+    assert torch.allclose(capped[0, 0], torch.tensor([15.5, 0.0]))
+    gap = torch.tensor([[0.0, 18.0, 8.0], [0.0, -18.0, 8.0]])  # scenarios 3/4: a 20 m gap
+    off = torch.tensor([[[0.0, 0.3], [0.0, -0.2], [5.0, 0.1]]])
+    out = clear_of_obstacles(off, gap, 10.0)
+    assert torch.allclose(out[0, :2], torch.zeros(2, 2), atol=1e-5)  # onto the centre line
+    edge = torch.linalg.norm(out.unsqueeze(-2) - gap[:, :2], dim=-1) - gap[:, 2]
+    assert edge.min() > 10.0 - 1e-4
+
+
+def test_expert_plan_keeps_ten_metres_from_obstacles_through_a_gap():
+    """Scenario 3 leaves through the 20 m gap between its obstacles, whose centre line is the
+    only place 10 m from both edges: the planned points keep >= 10 m all the way."""
+    env = fisher_rl.make_env("3", num_envs=1, start_jitter=1.0, speed_jitter=0.05)
+    policy = ExpertPolicy.for_env(env, tracker=ideal_tracker)
+    goals = []
+    tracker = policy.tracker
+
+    def recording_tracker(eta, nu, goal, goal_vel):
+        goals.append(goal)
+        return tracker(eta, nu, goal, goal_vel)
+
+    policy.tracker = recording_tracker
+    ind = indicators_of_rollout(env, rollout_episodes(env, policy))
+    obst = env.scenario.obstacles
+    goal_edge = torch.linalg.norm(torch.stack(goals).unsqueeze(-2) - obst[:, :2], dim=-1) - obst[:, 2]
+    assert goal_edge.min() > 10.0 - 1e-3
+    assert torch.all(ind["danger_time"] == 0) and torch.all(ind["terminated"] == 0)
+    assert torch.all(ind["min_obstacle_distance"] > 9.9)  # the tracker's cm-level cross-track error
+
+
 @pytest.mark.parametrize("scenario", ["1", "4"])
 def test_pursuit_policy_tracks_without_danger(scenario):
     env = fisher_rl.make_env(scenario, num_envs=2, start_jitter=0.5)
@@ -94,7 +131,7 @@ def test_expert_policy_demonstrations_meet_the_quality_bar():
     env = fisher_rl.make_env("4", num_envs=3, start_jitter=1.0, speed_jitter=0.05)
     td, summary = expert_demonstrations(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
     assert summary["danger_time"][0] == 0.0
-    assert summary["min_obstacle_distance"][0] > 9.0
+    assert summary["min_obstacle_distance"][0] > 9.9
     assert abs(summary["min_distance_mean"][0] - 12.0) < 1.5
     assert abs(summary["consistency_mean"][0] - 16.0) < 2.0
     # TED layout: flat over steps, contiguous episode ids, step counters restart per episode

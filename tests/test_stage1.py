@@ -271,3 +271,15 @@ def test_madac_ends_with_an_offline_dataset_and_stage_dataset_remakes_it(tmp_pat
     assert dataset_info(out).n_episodes == 2
     with pytest.raises(ValueError, match="needs stage.checkpoint"):
         STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'"))
+
+
+def test_training_snapshots_are_evenly_spaced_and_exclude_the_final_policy(tmp_path):
+    from fisher_rl.stages.dataset import training_snapshots
+
+    (tmp_path / "snapshots").mkdir()
+    for k in (10, 20, 30, 40, 50, 60):
+        (tmp_path / "snapshots" / f"episode{k:05d}.pt").write_bytes(b"x")
+    names = [p.name for p in training_snapshots(tmp_path, 3)]
+    assert names == ["episode00010.pt", "episode00030.pt", "episode00050.pt"]  # 60 = the final policy
+    assert len(training_snapshots(tmp_path, 10)) == 5 and training_snapshots(tmp_path, 0) == []
+    assert training_snapshots(tmp_path / "nowhere", 3) == []

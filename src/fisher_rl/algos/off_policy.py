@@ -174,7 +174,8 @@ def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, o
 
     Frames are joint steps of one env; after ``warmup_steps`` uniform-random frames every
     collected frame earns ``utd`` updates.  ``out_dir`` receives ``checkpoint.pt`` (every
-    ``checkpoint_interval`` episodes and at the end) and ``metrics.json``; ``resume`` is a
+    ``checkpoint_interval`` episodes and at the end), a policy-only snapshot of each checkpoint
+    (``snapshots/episode<k>.pt``) and ``metrics.json``; ``resume`` is a
     checkpoint to continue from (refused when written by another algorithm or for another
     scenario / N / observation size).  A resume is exact when the checkpoint was taken at a
     moment when no episode was in flight (one env, ``frames_per_batch`` a multiple of the
@@ -218,6 +219,9 @@ def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, o
         if out_dir is not None:
             save_checkpoint(out_dir / name, agent.checkpoint_modules(), buffer, counters, env=env,
                             extra={**provenance, "history": history})
+            # a small policy-only snapshot per checkpoint: the offline dataset rolls these out
+            save_checkpoint(out_dir / "snapshots" / f"episode{counters['episodes']:05d}.pt",
+                            {"loss": agent.loss}, None, counters, extra=provenance)
 
     try:
         for data in collector:

@@ -4,7 +4,8 @@ Each AUV is attracted to its *tracking slot*, a point ``slot_distance`` (d_min^t
 from the target, the slots spread behind the target with ``spacing`` (d_min^l = 16 m)
 between neighbours; it is repelled from obstacles whose edge is closer than
 ``obstacle_influence`` and from AUVs closer than ``spacing``.  The field gives a desired
-world velocity; everything is batched over ``[B, N]``.
+world velocity; everything is batched over ``[B, N]``.  Near obstacles the team closes up
+into a column on the target's track (see :class:`APFConfig` for the clearances).
 """
 
 from __future__ import annotations
@@ -16,18 +17,32 @@ import torch
 
 from ..sim.dynamics import wrap_angle
 
-__all__ = ["APFConfig", "slot_angles", "tracking_slots", "apf_velocity", "velocity_to_command"]
+__all__ = ["APFConfig", "slot_angles", "tracking_slots", "apf_velocity", "velocity_to_command",
+           "clear_of_obstacles"]
 
 
 @dataclass
 class APFConfig:
+    """Gains and distances of the field (metres, seconds; obstacle distances to the disc's edge).
+
+    Near obstacles the team flies in column on the target's remembered track: fully so
+    once any slot or AUV is within ``column_clearance - column_blend`` (12 m) of an edge,
+    abreast again beyond ``column_clearance`` (16 m).  Slots are then pushed out to
+    ``slot_clearance`` (13 m) from every edge; where two obstacles are closer than that
+    (scenarios 3 and 4: a 20 m gap) the two pushes meet on the gap's centre line, so the
+    slots run down the middle.  :class:`ParticlePlanner` finally keeps its particles (the
+    AUVs' goal points) ``particle_clearance`` (10 m) from every edge where that is possible,
+    and on the centre line of a gap too narrow for it.
+    """
+
     slot_distance: float = 12.0  # d_min^t
     spacing: float = 16.0  # d_min^l
     k_attract: float = 0.8  # 1/s, gain on the slot error
     obstacle_influence: float = 12.0  # edge distance (m) below which obstacles repel
-    slot_clearance: float = 11.0  # slots closer than this to an obstacle edge are pushed out
-    column_clearance: float = 14.0  # an abreast slot this close to an obstacle edge -> column
+    slot_clearance: float = 13.0  # slots closer than this to an obstacle edge are pushed out
+    column_clearance: float = 16.0  # an abreast slot this close to an obstacle edge -> column
     column_blend: float = 4.0  # metres over which the formation blends from abreast to column
+    particle_clearance: float = 10.0  # planner particles are projected out of this band
     k_obstacle: float = 3.0  # m/s of push at the obstacle edge
     k_agent: float = 1.0  # m/s of push between AUVs, linear below `spacing`
     agent_close: float = 8.0  # below this AUV distance a steep 1/d repulsion adds in
@@ -48,6 +63,28 @@ def _edge_distance(points: torch.Tensor, obstacles: torch.Tensor) -> torch.Tenso
     """``[..., P]`` distance of ``points`` ``[..., P, 2]`` to the nearest obstacle edge."""
     rel = points.unsqueeze(-2) - obstacles[:, :2]
     return (torch.hypot(rel[..., 0], rel[..., 1]) - obstacles[:, 2]).amin(-1)
+
+
+def clear_of_obstacles(points: torch.Tensor, obstacles: torch.Tensor, clearance: float,
+                       max_step: float = math.inf, iters: int = 3) -> torch.Tensor:
+    """``points`` ``[..., P, 2]`` moved radially out of the ``clearance`` band of every
+    obstacle edge, each point by at most ``max_step`` metres.
+
+    A few rounds of simultaneous radial pushes: away from one obstacle this is the exact
+    projection; in a gap narrower than ``2 * clearance`` the pushes of the two sides balance
+    on the centre line, the points of largest clearance.
+    """
+    if not obstacles.numel():
+        return points
+    out = points
+    for _ in range(iters):
+        rel = out.unsqueeze(-2) - obstacles[:, :2]  # [..., P, M, 2]
+        dist = torch.linalg.vector_norm(rel, dim=-1, keepdim=True).clamp_min(1e-6)
+        short = (obstacles[:, 2:3].T.unsqueeze(-1) + clearance - dist).clamp_min(0.0)
+        out = out + (short * rel / dist).sum(-2)
+    step = out - points
+    norm = torch.linalg.vector_norm(step, dim=-1, keepdim=True)
+    return points + step * (max_step / norm.clamp_min(1e-12)).clamp(max=1.0)
 
 
 def tracking_slots(target_pos, target_vel, n_agents: int, cfg: APFConfig, obstacles=None,
@@ -183,9 +220,11 @@ class FormationField:
 class ParticlePlanner(FormationField):
     """The sim2sim planning world: one massless particle per AUV, moved by the APF field.
 
-    No hydrodynamics: ``x <- x + dt * v_apf(x)``, with the speed capped at ``cfg.v_max``.
-    The particles' positions and velocities are the points that the real AUVs then reach
-    with the learned point-reaching policy.
+    No hydrodynamics: ``x <- x + dt * v_apf(x)``, with the speed capped at ``cfg.v_max``,
+    then projected out of the ``cfg.particle_clearance`` band around obstacles
+    (:func:`clear_of_obstacles`, a correction of at most ``v_max * dt`` per step, so a
+    particle that starts inside the band leaves it smoothly).  The particles' positions and velocities are the
+    points that the real AUVs then reach with the learned point-reaching policy.
     """
 
     def __init__(self, obstacles: torch.Tensor, cfg: APFConfig, dt: float, history: int = 1024):
@@ -203,5 +242,8 @@ class ParticlePlanner(FormationField):
     def advance(self, target_pos, target_vel) -> tuple[torch.Tensor, torch.Tensor]:
         """Move every particle one step; returns their positions and velocities."""
         v = self.velocity(self.pos, target_pos, target_vel)
-        self.pos = self.pos + self.dt * v
+        new = clear_of_obstacles(self.pos + self.dt * v, self.obstacles, self.cfg.particle_clearance,
+                                 max_step=self.cfg.v_max * self.dt)
+        v = (new - self.pos) / self.dt
+        self.pos = new
         return self.pos, v

@@ -35,14 +35,15 @@ from ..utils.locks import file_lock
 from .common import config_dict, env_from_config, expert_normaliser, run_dir, scenario_metadata
 
 __all__ = ["OfflineDatasetConfig", "DatasetStageConfig", "NoisyPolicy", "write_offline_dataset",
-           "offline_dataset_path", "run_dataset"]
+           "offline_dataset_path", "training_snapshots", "run_dataset"]
 
 
 @dataclass
 class OfflineDatasetConfig:
     """How many rollouts at which noise levels; where they go."""
 
-    episodes: int = 40  # 0: write no dataset (stage=madac)
+    episodes: int = 40  # in all, split evenly over the policies rolled out; 0: none (stage=madac)
+    snapshots: int = 3  # earlier policy snapshots (evenly spaced over training) beside the final one
     noise_levels: list[float] = field(default_factory=lambda: [0.0, 0.2, 0.5, 1.0])  # x half action range
     compression: str = "zstd"
     # also write to the scenario's shared <paths.data>/madac_scenario<id>_n<N>.mcap when absent
@@ -93,6 +94,18 @@ class NoisyPolicy(TensorDictModuleBase):
         return td
 
 
+def training_snapshots(run: Path, n: int) -> list[Path]:
+    """``n`` policy snapshots of a training run (``<run>/snapshots/episode<k>.pt``), evenly
+    spaced over training, the last one (= the final policy) excluded."""
+    snaps = sorted((Path(run) / "snapshots").glob("episode*.pt"))[:-1]
+    if n <= 0 or not snaps:
+        return []
+    if len(snaps) <= n:
+        return snaps
+    idx = torch.linspace(0, len(snaps) - 1, n).round().long().unique().tolist()
+    return [snaps[i] for i in idx]
+
+
 def _levels(episodes: int, levels: list[float]) -> torch.Tensor:
     if episodes < 1:
         raise ValueError(f"dataset episodes must be >= 1, got {episodes}")
@@ -105,23 +118,24 @@ def _levels(episodes: int, levels: list[float]) -> torch.Tensor:
 @torch.no_grad()
 def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig, expert_meta: dict | None = None,
                           *, out: Path | None = None, extra_checkpoints=(), overwrite: bool = False) -> Path:
-    """Roll out ``checkpoint`` (and ``extra_checkpoints``) at ``ds.noise_levels`` and write the
-    episodes to ``out`` (default ``<run dir>/offline_dataset.mcap``); with ``ds.publish`` also to
+    """Roll out ``checkpoint`` (and ``extra_checkpoints``), ``ds.episodes`` episodes split evenly
+    over them, each at the ``ds.noise_levels`` in turn, and write the episodes to ``out`` (default ``<run dir>/offline_dataset.mcap``); with ``ds.publish`` also to
     the scenario's shared file when it does not exist yet."""
     sources = [str(checkpoint), *map(str, extra_checkpoints)]
-    sigma = _levels(ds.episodes, ds.noise_levels)
+    per_source = -(-int(ds.episodes) // len(sources)) if ds.episodes > 0 else 0
+    sigma = _levels(per_source, ds.noise_levels)
     parts, rows, first = [], [], 0
     env = None
     for k, ck in enumerate(sources):
-        env = env_from_config(cfg, num_envs=ds.episodes, seed=cfg.seed + 20_000 + k)
+        env = env_from_config(cfg, num_envs=per_source, seed=cfg.seed + 20_000 + k)
         policy = NoisyPolicy(load_policy(ck, env), sigma, env._act_low, env._act_high, seed=cfg.seed + k)
         td = rollout_episodes(env, policy)
         ind = indicators_of_rollout(env, td)
         parts.append(rollout_to_transitions(td, first_episode=first))
-        for b in range(ds.episodes):
+        for b in range(per_source):
             rows.append({"episode": first + b, "checkpoint": ck, "noise": float(sigma[b]),
                          "return": float(ind["return"][b]), "terminated": bool(ind["terminated"][b])})
-        first += ds.episodes
+        first += per_source
     data = torch.cat(parts, 0)
     norm = expert_normaliser(expert_meta or {}, cfg.reward)
     for r in rows:
@@ -159,9 +173,14 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
 
 def _print_summary(rows: list[dict], out: Path) -> None:
     by_level: dict[float, list[dict]] = {}
+    by_source: dict[str, list[dict]] = {}
     for r in rows:
         by_level.setdefault(r["noise"], []).append(r)
+        by_source.setdefault(Path(r["checkpoint"]).name, []).append(r)
     stats = {}
+    for name, rs in by_source.items():
+        key = "normalised_return" if rs[0]["normalised_return"] is not None else "return"
+        stats[f"{name}: {key}"] = summarize({"x": torch.tensor([r[key] for r in rs])})["x"]
     for lv, rs in sorted(by_level.items()):
         key = "normalised_return" if rs[0]["normalised_return"] is not None else "return"
         stats[f"noise {lv:g}: {key}"] = summarize({"x": torch.tensor([r[key] for r in rs])})["x"]
@@ -180,5 +199,6 @@ def run_dataset(cfg: DictConfig) -> Path:
     expert_path = ck["extra"].get("expert_path")
     meta = dataset_info(expert_path).metadata if expert_path and Path(expert_path).exists() else None
     ds.publish = False
-    return write_offline_dataset(cfg, st.checkpoint, ds, meta, out=out, extra_checkpoints=list(st.checkpoints),
+    extra = [*st.checkpoints, *training_snapshots(Path(st.checkpoint).parent, ds.snapshots)]
+    return write_offline_dataset(cfg, st.checkpoint, ds, meta, out=out, extra_checkpoints=extra,
                                  overwrite=bool(st.overwrite))

@@ -20,7 +20,7 @@ from ..algos.madac import MADACConfig, train_madac
 from ..config import register_stage_schema
 from ..data import read_dataset
 from .common import env_from_config, expert_normaliser, resume_checkpoint, run_dir
-from .dataset import OfflineDatasetConfig, write_offline_dataset
+from .dataset import OfflineDatasetConfig, training_snapshots, write_offline_dataset
 
 __all__ = ["MADACStageConfig", "run_madac", "load_experts"]
 
@@ -76,5 +76,6 @@ def run_madac(cfg: DictConfig) -> dict:
           f"checkpoint: {out / 'checkpoint.pt'}")
     ds: OfflineDatasetConfig = OmegaConf.to_object(st.dataset)
     if ds.episodes > 0:
-        metrics["dataset"] = str(write_offline_dataset(cfg, out / "checkpoint.pt", ds, meta))
+        metrics["dataset"] = str(write_offline_dataset(cfg, out / "checkpoint.pt", ds, meta,
+                                                       extra_checkpoints=training_snapshots(out, ds.snapshots)))
     return metrics

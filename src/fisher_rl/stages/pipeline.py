@@ -27,7 +27,7 @@ from ..data import dataset_info
 from ..eval.report import build_report
 from ..utils.io import atomic_write_text, json_safe
 from .common import in_run_dir, run_dir
-from .dataset import OfflineDatasetConfig, write_offline_dataset
+from .dataset import OfflineDatasetConfig, training_snapshots, write_offline_dataset
 from .evaluate import EvaluateStageConfig, run_evaluate
 from .expert import ensure_expert_dataset
 from .madac import MADACStageConfig, run_madac
@@ -160,7 +160,8 @@ def run_pipeline(cfg: DictConfig) -> Path:
         print("  reused (complete)")
     else:
         with in_run_dir(d_ds):
-            write_offline_dataset(cfg, ck_madac, ds, expert_meta, out=ds_path, overwrite=True)
+            write_offline_dataset(cfg, ck_madac, ds, expert_meta, out=ds_path, overwrite=True,
+                                  extra_checkpoints=training_snapshots(d_madac, ds.snapshots))
         _mark_done(d_ds, {"key": k_ds})
     summary["steps"]["dataset"] = str(ds_path)
 

@@ -1,0 +1,222 @@
+"""experiments/: every sweep config composes (as `python -m fisher_rl -cd experiments -cn <name>`)
+and names its stage and sweep axes; the training-curve script's grouping and band maths."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from omegaconf import OmegaConf
+
+from fisher_rl.config import CONF_DIR, register_configs
+from fisher_rl.stages import STAGES  # noqa: F401  (stores the stage schemas)
+
+register_configs()
+
+EXP_DIR = CONF_DIR.parent / "experiments"
+SWEEPS = sorted(p.stem for p in EXP_DIR.glob("*.yaml"))
+
+
+def _compose(name: str, *overrides: str):
+    """What `python -m fisher_rl -cd experiments -cn <name>` composes: experiments/ is the primary
+    config dir and conf/ (the entry point's config_path) stays on the search path."""
+    with initialize_config_dir(config_dir=str(EXP_DIR), version_base=None):
+        return compose(config_name=name, return_hydra_config=True,
+                       overrides=[f"hydra.searchpath=[file://{CONF_DIR}]", *overrides])
+
+
+def _axes(cfg) -> dict[str, list[str]]:
+    """The sweep axes of a config: {key: [values]} as the basic sweeper expands them."""
+    parser = OverridesParser.create()
+    params = cfg.hydra.sweeper.params or {}
+    out = {}
+    for ov in parser.parse_overrides([f"{k}={v}" for k, v in params.items()]):
+        out[ov.key_or_group] = [str(v) for v in ov.sweep_string_iterator()] if ov.is_sweep_override() \
+            else [str(ov.value())]
+    return out
+
+
+# (stage of each method, the axes the issue asks for, root keys that must hold)
+EXPECTED = {
+    "fig3": ({"madac": "madac", "maidac": "madac", "gail": "gail"},
+             {"method": ["madac", "maidac", "gail"], "scenario": ["1", "2"], "seed": ["0"]}, {"n_experts": 10}),
+    "fig3_seeds": ({"madac": "madac", "gail": "gail"},
+                   {"method": ["madac", "gail"], "scenario": ["1"], "seed": ["1", "2"]}, {"n_experts": 10}),
+    "fig4": ({}, {"n_experts": ["1", "5", "10"], "seed": ["0"]}, {"scenario": "1"}),
+    "fig5": ({"maigdt": "maigdt", "cql": "cql"}, {"method": ["maigdt", "cql"], "seed": ["0", "1", "2"]},
+             {"scenario": "1"}),
+    "fig6_data": ({}, {"seed": ["0"]}, {"scenario": "2ccw", "n_experts": 10}),
+    "fig6": ({"maigdt": "maigdt", "cql": "cql"}, {"method": ["maigdt", "cql"], "seed": ["0"]}, {"scenario": "2"}),
+    "table2": ({"masac_cooperative": "masac", "masac_mixed": "masac", "masac_split": "masac", "fisher": "pipeline"},
+               {"method": ["masac_cooperative", "masac_mixed", "masac_split", "fisher"], "seed": ["0", "1", "2"]},
+               {"scenario": "4", "n_agents": 2}),
+    "table2_extension": ({"fisher": "pipeline"}, {"method": ["fisher"], "n_agents": ["3", "4"], "seed": ["0"]},
+                         {"scenario": "4"}),
+}
+
+
+def test_every_sweep_file_is_checked():
+    assert set(SWEEPS) == set(EXPECTED)
+
+
+@pytest.mark.parametrize("name", SWEEPS)
+def test_sweep_composes_with_its_stage_axes_and_own_sweep_dir(name):
+    methods, axes, root = EXPECTED[name]
+    cfg = _compose(name)
+    assert _axes(cfg) == axes
+    for k, v in root.items():
+        assert cfg[k] == v, k
+    sweep_dir = cfg.hydra.sweep.dir
+    assert sweep_dir.startswith(f"multirun/{name.split('_seeds')[0]}/20")  # multirun/<name>/<time>
+    assert "override_dirname" in OmegaConf.to_container(cfg.hydra.sweep)["subdir"]  # unresolved: per job
+    assert "paths.data" in cfg.hydra.job.config.override_dirname.exclude_keys
+    for method, stage in methods.items():  # every value of the method axis composes with its stage
+        c = _compose(name, f"method={method}")
+        assert c.stage.name == stage, (name, method)
+    if not methods:
+        assert cfg.stage.name == "madac" and cfg.discriminator == "centralized"
+
+
+def test_methods_set_what_they_name():
+    assert _compose("fig3", "method=maidac").discriminator == "decentralized"
+    assert _compose("fig3", "method=madac").discriminator == "centralized"
+    gail = _compose("fig3", "method=gail")
+    assert gail.discriminator is None and gail.stage.algo.episodes == _compose("fig3").stage.algo.episodes
+    for r in ("cooperative", "mixed", "split"):
+        assert _compose("table2", f"method=masac_{r}").reward == r
+    for m in ("maigdt", "cql"):
+        assert list(_compose("fig6", f"method={m}").stage.tasks) == ["2", "2ccw"]
+    fisher = _compose("table2")
+    work_dir = OmegaConf.to_container(fisher.stage)["work_dir"]
+    assert work_dir == "${hydra:runtime.output_dir}/pipeline"  # the evaluations stay inside the job
+    assert fisher.stage.madac.algo.episodes == _compose("table2", "method=masac").stage.algo.episodes
+
+
+def test_budgets_are_cpu_sized_and_overridable():
+    madac = _compose("fig4")
+    assert madac.stage.algo.episodes == 100 and madac.stage.algo.utd == 0.25
+    assert madac.stage.dataset.episodes == 0 and madac.stage.dataset.publish is False
+    assert _compose("fig5").stage.algo.updates == 2000
+    cql = _compose("fig5", "method=cql").stage.algo
+    assert (cql.hidden, cql.batch_size, cql.num_random, cql.updates) == (128, 128, 4, 3000)
+    assert _compose("fig4", "stage.algo.episodes=3").stage.algo.episodes == 3
+    assert _compose("fig3", "hydra.launcher.n_jobs=1").hydra.launcher.n_jobs == 1
+
+
+# --------------------------------------------------------------------------- plot_training.py
+def _load_script(name):
+    spec = importlib.util.spec_from_file_location(name, EXP_DIR / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _fake_job(root: Path, name: str, config: dict, overrides: list[str], metrics: dict) -> Path:
+    d = root / name
+    (d / ".hydra").mkdir(parents=True)
+    (d / ".hydra" / "config.yaml").write_text(yaml.safe_dump(config))
+    (d / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+    (d / "metrics.json").write_text(json.dumps(metrics))
+    return d
+
+
+def _stage1(seed, xs, ys, wall):
+    cfg = {"stage": {"name": "madac", "algo": {"discriminator": "centralized"}}, "scenario": "1", "seed": seed,
+           "n_agents": 2, "n_experts": 10, "reward": "mixed", "discriminator": None}
+    rows = [{"episodes": x, "frames": 100 * x, "normalised_return": y} for x, y in zip(xs, ys, strict=True)]
+    return cfg, [f"seed={seed}", "method=madac"], {"wall_s": wall, "history": {"evaluations": rows, "episodes": []}}
+
+
+def test_plot_groups_seeds_and_computes_bands(tmp_path):
+    pt = _load_script("plot_training")
+    _fake_job(tmp_path, "0_method=madac,seed=0", *_stage1(0, [10, 20, 30], [0.2, 0.4, 0.6], 120.0))
+    _fake_job(tmp_path, "1_method=madac,seed=1", *_stage1(1, [10, 20, 30], [0.4, 0.8, 1.0], 60.0))
+    jobs = pt.find_jobs([tmp_path])
+    assert len(jobs) == 2
+    pt.label_jobs(jobs)
+    assert {j.label for j in jobs} == {"madac"}  # only the seed differs: one group
+    series, dataset = pt.collect(jobs, 1, "episodes", "normalised_return", per_agent=False)
+    assert list(series) == [("1", None)] and dataset == {}
+    runs = series[("1", None)]["madac"]
+    grid, mean, std = pt.band(runs)
+    np.testing.assert_allclose(grid, [10, 20, 30])
+    np.testing.assert_allclose(mean, [0.3, 0.6, 0.8])  # (0.2+0.4)/2, (0.4+0.8)/2, (0.6+1.0)/2
+    np.testing.assert_allclose(std, [0.1, 0.2, 0.2])  # population std of two values: |a-b|/2
+    m, s, n = pt.final_values(runs)
+    assert (m, n) == (pytest.approx(0.8), 2) and s == pytest.approx(0.2)
+    assert sorted(j.wall_s for j in jobs) == [60.0, 120.0]
+    out = pt.plot(series, dataset, tmp_path / "fig.png", 1, "episodes", "normalised_return")
+    assert out.stat().st_size > 0
+    table = "\n".join(pt.final_table(series, dataset, 1))
+    assert "0.800 ± 0.200" in table
+
+
+def test_band_uses_the_common_range_and_interpolates():
+    pt = _load_script("plot_training")
+    runs = [(np.array([0.0, 10.0, 20.0]), np.array([0.0, 1.0, 2.0])), (np.array([5.0, 15.0]), np.array([1.0, 3.0]))]
+    grid, mean, std = pt.band(runs)
+    np.testing.assert_allclose(grid, [10.0])  # the first run's points inside [5, 15]
+    np.testing.assert_allclose(mean, [(1.0 + 2.0) / 2])  # run 2 interpolated at 10: 2.0
+    np.testing.assert_allclose(std, [0.5])
+
+
+def test_stage2_panels_per_auv_with_dataset_line_and_labels(tmp_path):
+    pt = _load_script("plot_training")
+    base = {"scenario": "1", "n_agents": 2, "n_experts": 10, "reward": "mixed"}
+    ev = {"normalised_return": 0.5, "normalised_return_agent0": 0.4, "normalised_return_agent1": 0.6}
+    mg = {"wall_s": 10.0, "dataset": {"1": {"normalised_return": 0.3, "normalised_return_agent0": 0.2,
+                                            "normalised_return_agent1": 0.4}},
+          "history": {"evaluations": [{"updates": 250, "1": ev}, {"updates": 500, "1": ev}]}}
+    cq = {"wall_s": 5.0, "dataset": {"1": {"normalised_return": 0.3}},
+          "history": {"evaluations": [{"updates": 250, "task": "1", **ev}, {"updates": 500, "task": "1", **ev}]}}
+    _fake_job(tmp_path, "0", {**base, "seed": 0, "stage": {"name": "maigdt", "tasks": None}}, ["method=maigdt"], mg)
+    _fake_job(tmp_path, "1", {**base, "seed": 0, "stage": {"name": "cql", "tasks": None}}, ["method=cql"], cq)
+    jobs = pt.find_jobs([tmp_path])
+    pt.label_jobs(jobs)
+    assert sorted(j.label for j in jobs) == ["cql", "maigdt"]
+    series, dataset = pt.collect(jobs, 2, "updates", "normalised_return", per_agent=True)
+    assert sorted(series) == [("1", 0), ("1", 1)]
+    assert dataset == {("1", 0): pytest.approx(0.2), ("1", 1): pytest.approx(0.4)}  # per AUV, not CQL's mean
+    assert set(series[("1", 1)]) == {"maigdt", "cql"}
+    np.testing.assert_allclose(series[("1", 1)]["cql"][0][1], [0.6, 0.6])
+
+
+def test_labels_name_the_settings_that_differ(tmp_path):
+    pt = _load_script("plot_training")
+    for n in (1, 5):
+        cfg, _, m = _stage1(0, [1, 2], [0.0, 1.0], 1.0)
+        _fake_job(tmp_path, f"job{n}", {**cfg, "n_experts": n}, [f"n_experts={n}", "seed=0", "stage.algo.episodes=2"], m)
+    jobs = pt.find_jobs([tmp_path])
+    pt.label_jobs(jobs)
+    assert sorted(j.label for j in jobs) == ["madac n_experts=1", "madac n_experts=5"]
+
+
+def test_evaluate_sweep_command_reads_the_job_config(tmp_path):
+    es = _load_script("evaluate_sweep")
+    job = tmp_path / "0_method=masac_split,seed=2"
+    (job / ".hydra").mkdir(parents=True)
+    (job / "checkpoint.pt").write_bytes(b"")
+    (job / ".hydra" / "config.yaml").write_text(yaml.safe_dump(
+        {"scenario": "4", "n_agents": 3, "seed": 2, "reward": "split", "paths": {"data": "./data"}}))
+    (job / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(["method=masac_split", "seed=2", "env.sensor_noise=0.1"]))
+    (job / ".hydra" / "hydra.yaml").write_text(yaml.safe_dump({"hydra": {"runtime": {"cwd": str(tmp_path)}}}))
+    (job / "evaluation" / ".hydra").mkdir(parents=True)  # an evaluation run is not a job to evaluate
+    (job / "evaluation" / ".hydra" / "config.yaml").write_text("{}")
+    assert es.find_jobs(tmp_path) == [job]
+    argv, cwd = es.evaluate_command(job, 10)
+    assert cwd == tmp_path
+    assert argv[1:4] == ["-m", "fisher_rl", "stage=evaluate"]
+    assert f"stage.policy='{(job / 'checkpoint.pt').resolve()}'" in argv  # quoted: the name holds , and =
+    for o in ("scenario='4'", "n_agents=3", "seed=2", "reward=split", "env.sensor_noise=0.1", "stage.episodes=10",
+              f"hydra.run.dir='{(job / 'evaluation').resolve()}'"):
+        assert o in argv
+    parsed = OverridesParser.create().parse_overrides([a for a in argv[3:]])
+    assert not any(o.is_sweep_override() for o in parsed)
