@@ -75,8 +75,10 @@ def test_sweep_composes_with_its_stage_axes_and_own_sweep_dir(name):
         assert cfg[k] == v, k
     sweep_dir = cfg.hydra.sweep.dir
     assert sweep_dir.startswith(f"multirun/{name.split('_seeds')[0]}/20")  # multirun/<name>/<time>
-    assert "override_dirname" in OmegaConf.to_container(cfg.hydra.sweep)["subdir"]  # unresolved: per job
-    assert "paths.data" in cfg.hydra.job.config.override_dirname.exclude_keys
+    subdir = OmegaConf.to_container(cfg.hydra.sweep)["subdir"]  # unresolved: it is resolved per job
+    assert subdir.startswith("${hydra.job.num}_${hydra.runtime.choices.method}_")  # unique, readable
+    for key in axes:  # every axis in the name, short (no override_dirname: budget overrides are long)
+        assert ("${hydra.runtime.choices.method}" if key == "method" else f"${{{key}}}") in subdir, key
     for method, stage in methods.items():  # every value of the method axis composes with its stage
         c = _compose(name, f"method={method}")
         assert c.stage.name == stage, (name, method)

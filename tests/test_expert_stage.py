@@ -60,8 +60,9 @@ def test_expert_stage_refuses_to_overwrite(tmp_path):
         STAGES["expert"](cfg)
 
 
-def test_ensure_generates_once_under_concurrency_and_checks_counts(tmp_path):
-    cfg = _cfg(tmp_path, "scenario=1", "n_experts=2")
+def test_ensure_generates_once_under_concurrency_and_checks_counts(tmp_path, monkeypatch):
+    cfg = _cfg(tmp_path, "scenario=1", "n_experts=1")
+    monkeypatch.setattr("fisher_rl.stages.expert.MIN_SHARED_EPISODES", 2)  # at least 2 even when 1 is asked
     calls = []
     import fisher_rl.stages.expert as expert
 
@@ -74,7 +75,7 @@ def test_ensure_generates_once_under_concurrency_and_checks_counts(tmp_path):
     expert.generate_expert_dataset = counting
     try:
         paths = []
-        threads = [threading.Thread(target=lambda: paths.append(ensure_expert_dataset(cfg, 2))) for _ in range(3)]
+        threads = [threading.Thread(target=lambda: paths.append(ensure_expert_dataset(cfg, 1))) for _ in range(3)]
         for t in threads:
             t.start()
         for t in threads:

@@ -82,6 +82,11 @@ def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwr
     return meta
 
 
+#: a shared expert file never holds fewer episodes, so the jobs of a sweep over
+#: ``n_experts=1,5,10`` can all use the file whichever of them makes it
+MIN_SHARED_EPISODES = 10
+
+
 def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
     """The scenario's expert file holding at least ``n_required`` episodes (made if missing)."""
     if n_required < 1:
@@ -89,7 +94,7 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
     path = expert_dataset_path(cfg)
     with file_lock(path):
         if not path.exists():
-            generate_expert_dataset(cfg, max(n_required, cfg.n_experts), path)
+            generate_expert_dataset(cfg, max(n_required, cfg.n_experts, MIN_SHARED_EPISODES), path)
     info = dataset_info(path)
     if info.n_episodes < n_required:
         raise DatasetError(

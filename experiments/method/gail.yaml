@@ -1,0 +1,14 @@
+# @package _global_
+# method=gail: the GAIL + PPO baseline of stage 1 (centralised discriminator), with as many
+# training episodes as method=madac.
+defaults:
+  - override /stage: gail
+
+discriminator: null          # only stage=madac reads it
+stage:
+  algo:
+    episodes: 100
+    eval_interval: 10
+    eval_episodes: 1
+    checkpoint_interval: 25
+    progress: false

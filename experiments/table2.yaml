@@ -1,0 +1,28 @@
+# Table 2: scenario 4, N = 2: MASAC trained on the cooperative, mixed and split rewards vs FISHER
+# (stage=pipeline: experts, MADAC and MAIGDT, each evaluated), seeds 0, 1, 2.
+#   python -m fisher_rl -cd experiments -cn table2 -m
+#   python experiments/evaluate_sweep.py multirun/table2/<time>          # stage=evaluate per MASAC job
+#   python -m fisher_rl stage=report path=multirun/table2/<time>          # -> <time>/report/report.md
+# Budgets: experiments/method/{masac,fisher}.yaml (MASAC and FISHER's MADAC: 100 episodes at 0.25
+# updates per frame; FISHER's MAIGDT: 2000 updates; 10 evaluation episodes).
+defaults:
+  - config
+  - method: fisher
+  - override hydra/launcher: joblib
+  - _self_
+
+scenario: "4"
+n_agents: 2
+
+hydra:
+  launcher:
+    n_jobs: 2
+  sweep:
+    dir: multirun/table2/${now:%Y-%m-%d_%H-%M-%S}
+    # the sweep axes only (all overrides of a job: <job>/.hydra/overrides.yaml); the override_dirname
+    # of budget overrides can pass the 255-character limit of a file name
+    subdir: ${hydra.job.num}_${hydra.runtime.choices.method}_n${n_agents}_seed${seed}
+  sweeper:
+    params:
+      method: masac_cooperative,masac_mixed,masac_split,fisher
+      seed: 0,1,2

@@ -1,0 +1,16 @@
+# Table 2, extension to larger swarms: FISHER (stage=pipeline) on scenario 4 with N = 3 and 4, seed 0
+# (add seeds with `-m seed=0,1,2`; MASAC baselines with `method=masac_cooperative,...,fisher`).
+#   python -m fisher_rl -cd experiments -cn table2_extension -m
+#   python -m fisher_rl stage=report path=multirun/table2_extension/<time> stage.group=true   # one table per N
+defaults:
+  - table2
+  - _self_
+
+hydra:
+  sweep:
+    dir: multirun/table2_extension/${now:%Y-%m-%d_%H-%M-%S}
+  sweeper:
+    params:
+      method: fisher
+      n_agents: 3,4
+      seed: 0
