@@ -3,8 +3,9 @@
 #   python -m fisher_rl -cd experiments -cn table2 -m
 #   python experiments/evaluate_sweep.py multirun/table2/<time>          # stage=evaluate per MASAC job
 #   python -m fisher_rl stage=report path=multirun/table2/<time>          # -> <time>/report/report.md
-# Budgets: experiments/method/{masac,fisher}.yaml (MASAC and FISHER's MADAC: 100 episodes at 0.25
-# updates per frame; FISHER's MAIGDT: 2000 updates; 10 evaluation episodes).
+# Budgets: experiments/method/{masac,fisher}.yaml, sized so the 12 jobs (2 at a time) take about
+# 2 h on 2 cores: MASAC 30 episodes, FISHER's MADAC 30 episodes (both 0.25 updates per frame),
+# FISHER's MAIGDT 800 updates; 10 evaluation episodes.
 defaults:
   - config
   - method: fisher

@@ -13,7 +13,7 @@ stage:
   work_dir: ${hydra:runtime.output_dir}/pipeline
   madac:
     algo:
-      episodes: 100
+      episodes: 30           # Table 2 budget (about 20 min a job on one core); see table2.yaml
       utd: 0.25
       warmup_steps: 1000
       eval_interval: 10
@@ -25,8 +25,8 @@ stage:
     noise_levels: [0.0, 0.2, 0.5, 1.0]
   maigdt:
     algo:
-      updates: 2000
-      warmup_steps: 200
+      updates: 800
+      warmup_steps: 100
       eval_interval: 250
       checkpoint_interval: 500
       progress: false

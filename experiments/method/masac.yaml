@@ -8,8 +8,9 @@ defaults:
 discriminator: null
 stage:
   algo:
-    episodes: 100
+    episodes: 30             # = FISHER's MADAC; Table 2: 12 jobs, 2 at a time, about 2 h on 2 cores
     utd: 0.25
+    alpha_init: 0.1          # as FISHER's MADAC step
     warmup_steps: 1000
     eval_interval: 10
     eval_episodes: 1
