@@ -53,7 +53,11 @@ class MADACConfig(SACConfig):
     disc_hidden: int = 256  # discriminator width (2 tanh layers)
     disc_depth: int = 2
     gp_weight: float = 1.0  # gradient-penalty factor (paper: 1.0)
-    use_spectral_norm: bool = True
+    # Off by default although the paper names it: with spectral norm on every layer D is
+    # 1-Lipschitz in the normalised inputs, its logits stay within +-0.2 and MADAC on scenario 1
+    # peaked at 0.79 and collapsed to 0.19 by episode 100; without it (GP 1 only) it reached 0.92
+    # by episode 40 (docs/results.md, Fig. 3). True restores the paper's setting.
+    use_spectral_norm: bool = False
     disc_updates: int = 1  # discriminator updates per SAC update
 
     def __post_init__(self) -> None:
