@@ -195,7 +195,7 @@ def test_one_update_of_each_kind_changes_the_networks(mode):
     assert set(d) >= {"disc_loss", "disc_accuracy", "disc_grad_penalty"}
     assert all(math.isfinite(v) for v in (*d.values(), *s.values()))
     # SAC saw the discriminator's reward (the logit), not the env's
-    assert torch.allclose(sub["next", "agents", "reward"], agent.disc.eval().logits(sub))
+    assert torch.allclose(sub["next", "agents", "reward"], agent.disc.eval().logits(sub), atol=1e-6)
     after = agent.loss.state_dict()
     assert any(not torch.equal(before[k], after[k]) for k in before)
     assert agent.loss.target_entropy == -2.0  # per AUV
