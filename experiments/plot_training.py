@@ -150,6 +150,9 @@ def _label_candidates(job: Job) -> dict[str, str]:
             "tasks": "+".join(map(str, tasks)) if tasks else "-"}
     if not job.method.startswith("masac"):
         cand["reward"] = str(cfg.get("reward"))
+    sn = ((cfg.get("stage") or {}).get("algo") or {}).get("use_spectral_norm")
+    if sn is not None and job.method in ("madac", "maidac"):
+        cand["spectral_norm"] = str(bool(sn)).lower()
     for o in job.overrides:
         key, _, val = o.lstrip("+~").partition("=")
         if "." not in key and "/" not in key and key not in _NOT_LABEL:
