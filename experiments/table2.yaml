@@ -4,7 +4,8 @@
 #   python experiments/evaluate_sweep.py multirun/table2/<time>          # stage=evaluate per MASAC job
 #   python -m fisher_rl stage=report path=multirun/table2/<time>          # -> <time>/report/report.md
 # Budgets: experiments/method/{masac,fisher}.yaml, sized so the 12 jobs (2 at a time) take about
-# 2 h on 2 cores: MASAC 30 episodes, FISHER's MADAC 30 episodes (both 0.25 updates per frame),
+# 2 h on 2 cores: MASAC and FISHER's MADAC 50,000 env frames each (0.25 updates per frame; a
+# frame budget, as early episodes end within a few hundred steps when the target is lost),
 # FISHER's MAIGDT 800 updates; 10 evaluation episodes.
 defaults:
   - config

@@ -99,6 +99,7 @@ def test_methods_set_what_they_name():
     work_dir = OmegaConf.to_container(fisher.stage)["work_dir"]
     assert work_dir == "${hydra:runtime.output_dir}/pipeline"  # the evaluations stay inside the job
     assert fisher.stage.madac.algo.episodes == _compose("table2", "method=masac").stage.algo.episodes
+    assert fisher.stage.madac.algo.total_frames == _compose("table2", "method=masac").stage.algo.total_frames == 50000
 
 
 def test_budgets_are_cpu_sized_and_overridable():

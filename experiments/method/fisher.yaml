@@ -13,7 +13,8 @@ stage:
   work_dir: ${hydra:runtime.output_dir}/pipeline
   madac:
     algo:
-      episodes: 30           # Table 2 budget (about 20 min a job on one core); see table2.yaml
+      episodes: 1000         # the budget is total_frames, as MASAC's (see table2.yaml)
+      total_frames: 50000
       utd: 0.25
       warmup_steps: 1000
       eval_interval: 10

@@ -8,7 +8,8 @@ defaults:
 discriminator: null
 stage:
   algo:
-    episodes: 30             # = FISHER's MADAC; Table 2: 12 jobs, 2 at a time, about 2 h on 2 cores
+    episodes: 1000           # the budget is total_frames (early episodes end quickly when the target is lost)
+    total_frames: 50000      # = FISHER's MADAC; Table 2: 12 jobs, 2 at a time, about 2 h on 2 cores
     utd: 0.25
     alpha_init: 0.1          # as FISHER's MADAC step
     warmup_steps: 1000
