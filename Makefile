@@ -26,7 +26,8 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(VPY) benchmarks/env_throughput.py --compile
 	$(VPY) benchmarks/dataset_io.py
-	@if [ -f benchmarks/train_throughput.py ]; then $(VPY) benchmarks/train_throughput.py; fi
+	$(VPY) benchmarks/train_throughput.py
+	$(VPY) benchmarks/maigdt_throughput.py
 
 lint: $(STAMP)
 	$(VPY) -m ruff check src tests benchmarks experiments
