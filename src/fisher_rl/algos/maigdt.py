@@ -70,7 +70,8 @@ class MAIGDTConfig:
     phi_embed: int = 32  # Φ width (it runs on K windows of K states per context)
     phi_layers: int = 1
     z_dim: int = 16
-    dropout: float = 0.1
+    dropout: float = 0.1  # in the decision transformer (kzl: 0.1)
+    phi_dropout: float = 0.0  # in Φ: it runs on K windows per context, dropout there cost ~40 % of an update
     share_params: bool = True  # one GDT for all (identical) AUVs
     obs_scale: float = 0.05  # fixed input scaling of observations (as MADAC's)
     lr: float = 1e-4
@@ -96,8 +97,9 @@ class MAIGDTConfig:
         for name in ("warmup_steps", "eval_interval", "checkpoint_interval", "grad_clip", "weight_decay"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if not 0 <= self.dropout < 1:
-            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        for name in ("dropout", "phi_dropout"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
         if self.embed % self.n_heads or self.phi_embed % self.n_heads:
             raise ValueError(f"embed ({self.embed}) and phi_embed ({self.phi_embed}) must be multiples of "
                              f"n_heads ({self.n_heads})")
@@ -217,16 +219,15 @@ class MAIGDTModel(nn.Module):
         low = torch.as_tensor(low, dtype=torch.float32)
         high = torch.as_tensor(high, dtype=torch.float32)
         self.act_dim = int(low.numel())
-        common = {"obs_dim": obs_dim, "context": cfg.context, "heads": cfg.n_heads, "z_dim": cfg.z_dim,
-                  "dropout": cfg.dropout}
+        common = {"obs_dim": obs_dim, "context": cfg.context, "heads": cfg.n_heads, "z_dim": cfg.z_dim}
         self.obs = Affine(torch.full((obs_dim,), float(cfg.obs_scale), device=device))
         self.act = action_normaliser(low.to(device), high.to(device))  # [low, high] -> [-1, 1]
         self.register_buffer("low", low.to(device).clone())
         self.register_buffer("high", high.to(device).clone())
         self.phi = _MultiAgent(_PhiNet, n_agents, cfg.share_params, device=device, width=cfg.phi_embed,
-                               layers=cfg.phi_layers, **common)
+                               layers=cfg.phi_layers, dropout=cfg.phi_dropout, **common)
         self.dt = _MultiAgent(_GDTNet, n_agents, cfg.share_params, device=device, width=cfg.embed,
-                              layers=cfg.n_layers, act_dim=self.act_dim, **common)
+                              layers=cfg.n_layers, act_dim=self.act_dim, dropout=cfg.dropout, **common)
 
     @property
     def context(self) -> int:
