@@ -27,7 +27,6 @@ bench: $(STAMP)
 	$(VPY) benchmarks/env_throughput.py --compile
 	$(VPY) benchmarks/dataset_io.py
 	$(VPY) benchmarks/train_throughput.py
-	$(VPY) benchmarks/maigdt_throughput.py
 
 lint: $(STAMP)
 	$(VPY) -m ruff check src tests benchmarks experiments

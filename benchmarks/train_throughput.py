@@ -99,7 +99,7 @@ class PlainMADAC:
         # SAC
         alpha = self.log_alpha.exp().detach()
         with torch.no_grad():
-            nobs, nab = b["next", *OBS_KEY], b["next", "agents", "absorbing"]
+            nobs, nab = b[("next", *OBS_KEY)], b["next", "agents", "absorbing"]
             na, nlogp = self._act(nobs)
             xn = self._x(nobs, nab, na)
             qn = torch.min(self.q_target[0](xn), self.q_target[1](xn)) - alpha * nlogp
@@ -137,6 +137,7 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=7)
     p.add_argument("--updates", type=int, default=30)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--no-maigdt", action="store_true", help="skip MAIGDT's sequences/s and inference time")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     obs = observation_size(a.agents, 2)
@@ -167,6 +168,17 @@ def main() -> None:
     for k, v in med.items():
         print(f"  {k:<42} {v:7.1f} updates/s   {v / base:5.2f}x plain")
     print(f"  ratio MADAC / plain (target >= 0.8): {med['MADAC (TorchRL SACLoss + discriminator)'] / base:.2f}")
+    if not a.no_maigdt:
+        import sys
+        from pathlib import Path
+
+        sys.path.insert(0, str(Path(__file__).parent))
+        from maigdt_throughput import maigdt_throughput
+
+        m = maigdt_throughput(n_agents=a.agents, threads=a.threads)
+        steps = ", ".join(f"{e} env(s) {ms:.1f} ms" for e, ms in m["step_ms"].items())
+        print(f"MAIGDT (default size, N={a.agents}): {m['sequences_per_s']:.0f} training sequences/s "
+              f"({m['update_ms']:.0f} ms per update); policy per env step: {steps}")
 
 
 if __name__ == "__main__":
