@@ -40,14 +40,16 @@ PIPELINE_VERSION = 1  # bump when a step's outputs change meaning: old artefacts
 
 def _madac_default() -> MADACStageConfig:
     # CPU-sized for `make run` (<= 15 min on 2 cores); the paper-sized runs live in experiments/
-    return MADACStageConfig(algo=MADACConfig(episodes=20, utd=0.25, alpha_init=0.1, eval_interval=5,
-                                             eval_episodes=2, checkpoint_interval=2, warmup_steps=1000),
+    # (the steps run one at a time, so each may use both cores)
+    return MADACStageConfig(algo=MADACConfig(episodes=40, utd=0.25, alpha_init=0.1, eval_interval=5,
+                                             eval_episodes=2, checkpoint_interval=5, warmup_steps=1000,
+                                             num_threads=2),
                             dataset=OfflineDatasetConfig(episodes=0))
 
 
 def _maigdt_default() -> MAIGDTStageConfig:
-    return MAIGDTStageConfig(algo=MAIGDTConfig(updates=600, warmup_steps=100, eval_interval=200,
-                                               checkpoint_interval=200, eval_episodes=2))
+    return MAIGDTStageConfig(algo=MAIGDTConfig(updates=800, warmup_steps=100, eval_interval=200,
+                                               checkpoint_interval=200, eval_episodes=2, num_threads=2))
 
 
 @dataclass
