@@ -54,14 +54,14 @@ class PlainMADAC:
     """SAC (twin centralised Q, shared per-AUV actor, learned alpha) + DAC discriminator in
     plain PyTorch: the baseline of the same sizes."""
 
-    def __init__(self, n, obs, hidden, lr=3e-4, gamma=0.99, tau=0.005):
+    def __init__(self, n, obs, hidden, lr=3e-4, gamma=0.99, tau=0.005, sn=False):
         self.n, self.obs, self.gamma, self.tau = n, obs, gamma, tau
         joint = n * (obs + 1 + 2)
         self.actor = _mlp(obs, 4, hidden)
         self.q = nn.ModuleList([_mlp(joint, 1, hidden) for _ in range(2)])
         self.q_target = nn.ModuleList([_mlp(joint, 1, hidden) for _ in range(2)])
         self.q_target.load_state_dict(self.q.state_dict())
-        self.disc = _mlp(joint, 1, hidden, act=nn.Tanh, sn=True)
+        self.disc = _mlp(joint, 1, hidden, act=nn.Tanh, sn=sn)  # as MADAC's use_spectral_norm
         self.log_alpha = torch.zeros((), requires_grad=True)
         self.opt_a = torch.optim.Adam(self.actor.parameters(), lr=lr)
         self.opt_q = torch.optim.Adam(self.q.parameters(), lr=lr)
@@ -137,14 +137,16 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=7)
     p.add_argument("--updates", type=int, default=30)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--spectral-norm", action="store_true", help="spectral norm in both discriminators")
     p.add_argument("--no-maigdt", action="store_true", help="skip MAIGDT's sequences/s and inference time")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     obs = observation_size(a.agents, 2)
     torch.manual_seed(0)
     pol, exp = _batch(a.batch, a.agents, obs), _batch(a.batch, a.agents, obs)
-    madac = MADAC(MADACConfig(hidden=a.hidden, disc_hidden=a.hidden, batch_size=a.batch), obs, a.agents, LOW, HIGH)
-    plain = PlainMADAC(a.agents, obs, a.hidden)
+    cfg = MADACConfig(hidden=a.hidden, disc_hidden=a.hidden, batch_size=a.batch, use_spectral_norm=a.spectral_norm)
+    madac = MADAC(cfg, obs, a.agents, LOW, HIGH)
+    plain = PlainMADAC(a.agents, obs, a.hidden, sn=a.spectral_norm)
 
     class _Buf:
         def sample(self):
@@ -163,7 +165,7 @@ def main() -> None:
             rates[k].append(_time(fn, a.updates))
     med = {k: statistics.median(v) for k, v in rates.items()}
     base = med["plain PyTorch SAC + discriminator"]
-    print(f"N={a.agents} batch={a.batch} hidden={a.hidden} threads={a.threads}, median of {a.rounds} interleaved "
+    print(f"N={a.agents} batch={a.batch} hidden={a.hidden} threads={a.threads} spectral_norm={a.spectral_norm}, median of {a.rounds} interleaved "
           f"rounds of {a.updates} updates")
     for k, v in med.items():
         print(f"  {k:<42} {v:7.1f} updates/s   {v / base:5.2f}x plain")
