@@ -58,7 +58,7 @@ class SACConfig:
     batch_size: int = 256
     gamma: float = 0.99
     tau: float = 0.005  # SoftUpdate of the target critics
-    alpha_init: float = 0.1  # SAC's usual 1.0 swamps rewards of order 1 (the discriminator's logit) early on
+    alpha_init: float = 0.1  # every run in docs/results.md used 0.1 (SAC's usual 1.0 is large next to rewards ~ 0.1-1)
     utd: float = 1.0  # gradient updates per collected frame
     warmup_steps: int = 1000  # uniform-random frames before learning starts
     frames_per_batch: int = 200  # frames collected between update phases (all envs together)
