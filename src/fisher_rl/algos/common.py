@@ -42,7 +42,8 @@ __all__ = [
     "OBS_KEY", "ACTION_KEY", "ABSORBING_KEY", "REWARD_KEY", "DONE_KEY", "TERMINATED_KEY", "VALUE_KEY",
     "Affine", "make_actor", "make_critic", "make_sac_loss", "expand_done_to_agents",
     "make_replay_buffer", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state",
-    "make_logger", "EpisodeLogger", "NonFiniteLossError", "check_finite",
+    "make_logger", "EpisodeLogger", "NonFiniteLossError", "check_finite", "due", "evaluate_and_log",
+    "progress_postfix",
 ]
 
 OBS_KEY = ("agents", "observation")
@@ -359,3 +360,40 @@ class EpisodeLogger:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+# --------------------------------------------------------------------------- loop helpers
+def due(counters: dict, key: str, interval: int) -> bool:
+    """Whether the episode count has reached ``counters[key]`` (then moved on by ``interval``
+    past it): the schedule of periodic evaluations and checkpoints, kept in the counters so a
+    resumed run keeps it."""
+    if not interval or counters["episodes"] < counters[key]:
+        return False
+    while counters[key] <= counters["episodes"]:
+        counters[key] += interval
+    return True
+
+
+def evaluate_and_log(policy, eval_env, normalise, counters: dict, history: dict, ep_log: EpisodeLogger) -> dict:
+    """One deterministic evaluation, appended to ``history["evaluations"]`` and logged."""
+    from ..eval.evaluate import evaluate_policy
+
+    ev = evaluate_policy(policy, eval_env, normalise)
+    history["evaluations"].append({"frames": counters["frames"], "episodes": counters["episodes"],
+                                   "updates": counters["updates"], **ev})
+    ep_log.log(ev, counters["frames"], prefix="eval/")
+    return ev
+
+
+def progress_postfix(ep_log: EpisodeLogger, counters: dict, last: Mapping[str, float], keys=()) -> dict:
+    """The progress bar's figures: episodes, recent (normalised) return and ``keys`` of ``last``
+    (``(name, short)`` pairs)."""
+    post = {"ep": counters["episodes"]}
+    for key, short in (("normalised_return", "norm_ret"), ("env_return", "ret")):
+        v = ep_log.recent(key)
+        if v is not None:
+            post[short] = f"{v:.2f}"
+    for key, short in keys:
+        if key in last:
+            post[short] = f"{last[key]:.2f}"
+    return post

@@ -40,7 +40,6 @@ from torchrl.objectives.multiagent import MAPPOLoss
 from torchrl.objectives.value import GAE
 
 from ..data import load_transitions
-from ..eval.evaluate import evaluate_policy
 from ..utils.io import atomic_write_text, json_safe
 from .common import (
     ACTION_KEY,
@@ -51,9 +50,12 @@ from .common import (
     Affine,
     EpisodeLogger,
     check_finite,
+    due,
+    evaluate_and_log,
     expand_done_to_agents,
     load_checkpoint,
     make_actor,
+    progress_postfix,
     save_checkpoint,
 )
 from .discriminator import DISCRIMINATOR_MODES, Discriminator, discriminator_loss
@@ -420,24 +422,11 @@ def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=No
             last["updates_per_s"] = (counters["updates"] - updates_at_start) / max(update_time, 1e-9)
             last["frames_per_s"] = (counters["frames"] - frames_at_start) / (time.perf_counter() - t_start)
             ep_log.log(last, counters["frames"], prefix="train/")
-            if eval_env is not None and cfg.eval_interval and counters["episodes"] >= counters["next_eval"]:
-                while counters["next_eval"] <= counters["episodes"]:
-                    counters["next_eval"] += cfg.eval_interval
-                ev = evaluate_policy(agent.actor, eval_env, normalise)
-                history["evaluations"].append({"frames": counters["frames"], "episodes": counters["episodes"],
-                                               "updates": counters["updates"], **ev})
-                ep_log.log(ev, counters["frames"], prefix="eval/")
-            if cfg.checkpoint_interval and counters["episodes"] >= counters["next_checkpoint"]:
-                while counters["next_checkpoint"] <= counters["episodes"]:
-                    counters["next_checkpoint"] += cfg.checkpoint_interval
+            if eval_env is not None and due(counters, "next_eval", cfg.eval_interval):
+                evaluate_and_log(agent.actor, eval_env, normalise, counters, history, ep_log)
+            if due(counters, "next_checkpoint", cfg.checkpoint_interval):
                 checkpoint()
-            post = {"ep": counters["episodes"]}
-            for key, short in (("normalised_return", "norm_ret"), ("env_return", "ret")):
-                v = ep_log.recent(key)
-                if v is not None:
-                    post[short] = f"{v:.2f}"
-            if "disc_accuracy" in last:
-                post["d_acc"] = f"{last['disc_accuracy']:.2f}"
+            post = progress_postfix(ep_log, counters, last, (("disc_accuracy", "d_acc"),))
             ep_log.advance(batch.numel(), post)
             if counters["episodes"] >= cfg.episodes or counters["frames"] >= frame_cap:
                 break

@@ -30,17 +30,19 @@ from tensordict import TensorDictBase
 from torch import nn
 from torchrl.collectors import Collector
 
-from ..eval.evaluate import evaluate_policy
 from ..utils.io import atomic_write_text, json_safe
 from .common import (
     REWARD_KEY,
     EpisodeLogger,
     check_finite,
+    due,
+    evaluate_and_log,
     load_checkpoint,
     make_actor,
     make_critic,
     make_replay_buffer,
     make_sac_loss,
+    progress_postfix,
     save_checkpoint,
 )
 from .registry import check_provenance, checkpoint_provenance, read_checkpoint
@@ -245,25 +247,11 @@ def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, o
                 update_time += time.perf_counter() - t0
                 if n_up:
                     ep_log.log(last, counters["frames"], prefix="train/")
-            if eval_env is not None and cfg.eval_interval and counters["episodes"] >= counters["next_eval"]:
-                while counters["next_eval"] <= counters["episodes"]:
-                    counters["next_eval"] += cfg.eval_interval
-                ev = evaluate_policy(agent.actor, eval_env, normalise)
-                history["evaluations"].append({"frames": counters["frames"], "episodes": counters["episodes"],
-                                               "updates": counters["updates"], **ev})
-                ep_log.log(ev, counters["frames"], prefix="eval/")
-            if cfg.checkpoint_interval and counters["episodes"] >= counters["next_checkpoint"]:
-                while counters["next_checkpoint"] <= counters["episodes"]:
-                    counters["next_checkpoint"] += cfg.checkpoint_interval
+            if eval_env is not None and due(counters, "next_eval", cfg.eval_interval):
+                evaluate_and_log(agent.actor, eval_env, normalise, counters, history, ep_log)
+            if due(counters, "next_checkpoint", cfg.checkpoint_interval):
                 checkpoint()
-            post = {"ep": counters["episodes"]}
-            for key, short in (("normalised_return", "norm_ret"), ("env_return", "ret")):
-                v = ep_log.recent(key)
-                if v is not None:
-                    post[short] = f"{v:.2f}"
-            for key, short in postfix_keys:
-                if key in last:
-                    post[short] = f"{last[key]:.2f}"
+            post = progress_postfix(ep_log, counters, last, postfix_keys)
             ep_log.advance(data.numel(), post)
             if counters["episodes"] >= cfg.episodes or counters["frames"] >= frame_cap:
                 break
