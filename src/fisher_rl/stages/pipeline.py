@@ -113,6 +113,21 @@ def _mark_done(d: Path, info: dict) -> None:
     atomic_write_text(d / "done.json", json.dumps(json_safe(info), indent=2))
 
 
+def _train_step(cfg: DictConfig, d: Path, key: str, stage: dict, schema, runner, count: str) -> None:
+    """Run a training stage in ``d`` unless complete there; continue from its checkpoint if a
+    previous attempt left one."""
+    if _done(d):
+        print("  reused (complete)")
+        return
+    ck = d / "checkpoint.pt"
+    if ck.is_file():
+        stage["resume"] = str(ck)
+        print(f"  continuing from {ck}")
+    with in_run_dir(d):
+        m = runner(_sub_cfg(cfg, schema, stage))
+    _mark_done(d, {"key": key, count: m[count], "wall_s": m["wall_s"]})
+
+
 def run_pipeline(cfg: DictConfig) -> Path:
     st = cfg.stage
     unknown = sorted(set(st.methods) - set(_METHODS))
@@ -140,15 +155,7 @@ def run_pipeline(cfg: DictConfig) -> Path:
     d_madac = work / f"madac-{k_madac}"
     ck_madac = d_madac / "checkpoint.pt"
     prog.start("madac", f"{madac_stage['algo']['episodes']} training episodes -> {d_madac}")
-    if _done(d_madac):
-        print("  reused (complete)")
-    else:
-        if ck_madac.is_file():
-            madac_stage["resume"] = str(ck_madac)
-            print(f"  continuing from {ck_madac}")
-        with in_run_dir(d_madac):
-            m = run_madac(_sub_cfg(cfg, MADACStageConfig, madac_stage))
-        _mark_done(d_madac, {"key": k_madac, "episodes": m["episodes"], "wall_s": m["wall_s"]})
+    _train_step(cfg, d_madac, k_madac, madac_stage, MADACStageConfig, run_madac, "episodes")
     summary["steps"]["madac"] = str(ck_madac)
 
     # 3. offline dataset
@@ -176,15 +183,7 @@ def run_pipeline(cfg: DictConfig) -> Path:
     d_mg = work / f"maigdt-{k_mg}"
     ck_mg = d_mg / "checkpoint.pt"
     prog.start("maigdt", f"{mg_stage['algo']['updates']} updates -> {d_mg}")
-    if _done(d_mg):
-        print("  reused (complete)")
-    else:
-        if ck_mg.is_file():
-            mg_stage["resume"] = str(ck_mg)
-            print(f"  continuing from {ck_mg}")
-        with in_run_dir(d_mg):
-            m = run_maigdt(_sub_cfg(cfg, MAIGDTStageConfig, mg_stage))
-        _mark_done(d_mg, {"key": k_mg, "updates": m["updates"], "wall_s": m["wall_s"]})
+    _train_step(cfg, d_mg, k_mg, mg_stage, MAIGDTStageConfig, run_maigdt, "updates")
     summary["steps"]["maigdt"] = str(ck_mg)
 
     # 5. evaluations
