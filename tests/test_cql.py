@@ -23,11 +23,13 @@ from fisher_rl.algos.cql import CQL, CQLConfig, dataset_returns, offline_transit
 from fisher_rl.algos.registry import checkpoint_provenance, load_policy
 from fisher_rl.config import CONF_DIR, RewardConfig, register_configs
 from fisher_rl.data import load_transitions, write_dataset
-from fisher_rl.experts.apf import APFConfig, velocity_to_command
+from fisher_rl.experts.apf import APFConfig
 from fisher_rl.experts.demos import ExpertPolicy
 from fisher_rl.experts.generate import expert_demonstrations, random_transitions
 from fisher_rl.experts.normalisation import normalisation_constants
 from fisher_rl.stages import STAGES
+
+from .helpers import ideal_tracker
 
 register_configs()
 torch.set_num_threads(1)
@@ -38,8 +40,6 @@ TINY = ["stage.algo.hidden=16", "stage.algo.depth=1", "stage.algo.batch_size=32"
         "stage.algo.progress=false", "stage.algo.log_interval=2"]
 
 
-def ideal_tracker(eta, nu, goal, goal_vel):
-    return velocity_to_command(goal_vel + 1.0 * (goal - eta[..., :2]), eta[..., 2], APF)
 
 
 def _tiny_agent(**kw):

@@ -11,7 +11,6 @@ import math
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 import fisher_rl
@@ -33,12 +32,10 @@ from fisher_rl.algos.discriminator import (
 )
 from fisher_rl.algos.madac import MADAC, MADACConfig
 from fisher_rl.config import CONF_DIR, register_configs
-from fisher_rl.data import write_dataset
-from fisher_rl.experts.apf import APFConfig, velocity_to_command
-from fisher_rl.experts.demos import ExpertPolicy
-from fisher_rl.experts.generate import expert_demonstrations, random_transitions
-from fisher_rl.experts.normalisation import normalisation_constants
+from fisher_rl.experts.apf import APFConfig
 from fisher_rl.stages import STAGES
+
+from .helpers import SHORT_SCENARIO, ideal_tracker, short_expert_file  # noqa: F401
 
 register_configs()
 torch.set_num_threads(1)
@@ -47,9 +44,6 @@ LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
 APF = APFConfig()
 
 
-def ideal_tracker(eta, nu, goal, goal_vel):
-    """Stand-in for the learned point-reaching policy (as in tests/test_experts.py)."""
-    return velocity_to_command(goal_vel + 1.0 * (goal - eta[..., :2]), eta[..., 2], APF)
 
 
 def _batch(b=16, n=2, obs=12, shift=0.0):
@@ -242,23 +236,11 @@ def test_checkpoint_round_trip(tmp_path):
 
 
 # --------------------------------------------------------------------------- stage smoke run
-SHORT_SCENARIO = {
-    "name": "short", "obstacles": [{"center": [30.0, 14.0], "radius": 4.0}],
-    "target": {"start": [0.0, 0.0], "heading_deg": 0.0, "speed": 1.2, "path": [{"kind": "line", "length": 100.0}]},
-    "max_steps": 60,
-}
 
 
 @pytest.fixture(scope="module")
 def expert_file(tmp_path_factory):
-    d = tmp_path_factory.mktemp("madac")
-    scen = d / "short.yaml"
-    OmegaConf.save(OmegaConf.create(SHORT_SCENARIO), scen)
-    env = fisher_rl.make_env(str(scen), num_envs=2, start_jitter=0.5)
-    td, summary = expert_demonstrations(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
-    rnd = random_transitions(fisher_rl.make_env(str(scen), num_envs=2, seed=3))
-    consts = normalisation_constants(td, rnd, env.scenario.obstacles, env.reward_cfg)
-    path = write_dataset(d / "experts.mcap", td, {"kind": "expert_demonstrations", "normalisation": consts})
+    scen, path, _, _ = short_expert_file(tmp_path_factory.mktemp("madac"))
     return scen, path
 
 

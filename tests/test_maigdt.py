@@ -12,7 +12,6 @@ import math
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 import fisher_rl
@@ -30,11 +29,10 @@ from fisher_rl.algos.registry import load_policy
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import load_sequences, write_dataset
 from fisher_rl.eval.evaluate import evaluate_policy
-from fisher_rl.experts.apf import APFConfig, velocity_to_command
-from fisher_rl.experts.demos import ExpertPolicy
-from fisher_rl.experts.generate import expert_demonstrations, random_transitions
-from fisher_rl.experts.normalisation import normalisation_constants
+from fisher_rl.experts.apf import APFConfig
 from fisher_rl.stages import STAGES
+
+from .helpers import SHORT_SCENARIO, ideal_tracker, short_expert_file  # noqa: F401
 
 register_configs()
 torch.set_num_threads(1)
@@ -44,8 +42,6 @@ APF = APFConfig()
 TINY = {"context": 4, "embed": 16, "n_layers": 2, "phi_embed": 16, "phi_layers": 2, "z_dim": 4, "dropout": 0.0}
 
 
-def ideal_tracker(eta, nu, goal, goal_vel):
-    return velocity_to_command(goal_vel + 1.0 * (goal - eta[..., :2]), eta[..., 2], APF)
 
 
 def _model(share=True, **kw):
@@ -186,24 +182,13 @@ def test_policy_runs_in_the_batched_env_and_reads_tracking_env_resets():
 
 
 # --------------------------------------------------------------------------- stage
-SHORT_SCENARIO = {
-    "name": "short", "obstacles": [{"center": [30.0, 14.0], "radius": 4.0}],
-    "target": {"start": [0.0, 0.0], "heading_deg": 0.0, "speed": 1.2, "path": [{"kind": "line", "length": 100.0}]},
-    "max_steps": 30,
-}
 
 
 @pytest.fixture(scope="module")
 def expert_file(tmp_path_factory):
     d = tmp_path_factory.mktemp("maigdt")
-    scen = d / "short.yaml"
-    OmegaConf.save(OmegaConf.create(SHORT_SCENARIO), scen)
-    env = fisher_rl.make_env(str(scen), num_envs=2, start_jitter=0.5)
-    td, _ = expert_demonstrations(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
-    rnd = random_transitions(fisher_rl.make_env(str(scen), num_envs=2, seed=3))
-    consts = normalisation_constants(td, rnd, env.scenario.obstacles, env.reward_cfg)
-    meta = {"kind": "expert_demonstrations", "normalisation": consts, "scenario": {"name": "short"}, "n_agents": 2}
-    path = write_dataset(d / "experts.mcap", td, meta, foxglove_every=0)
+    scen, path, td, meta = short_expert_file(d, max_steps=30, meta={"scenario": {"name": "short"}, "n_agents": 2},
+                                             foxglove_every=0)
     other = write_dataset(d / "other.mcap", td, {**meta, "scenario": {"name": "elsewhere"}}, foxglove_every=0)
     return scen, path, other, td
 
