@@ -23,7 +23,6 @@ from fisher_rl.algos.cql import CQL, CQLConfig, dataset_returns, offline_transit
 from fisher_rl.algos.registry import checkpoint_provenance, load_policy
 from fisher_rl.config import CONF_DIR, RewardConfig, register_configs
 from fisher_rl.data import load_transitions, write_dataset
-from fisher_rl.experts.apf import APFConfig
 from fisher_rl.experts.demos import ExpertPolicy
 from fisher_rl.experts.generate import expert_demonstrations, random_transitions
 from fisher_rl.experts.normalisation import normalisation_constants
@@ -35,7 +34,6 @@ register_configs()
 torch.set_num_threads(1)
 
 LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
-APF = APFConfig()
 TINY = ["stage.algo.hidden=16", "stage.algo.depth=1", "stage.algo.batch_size=32", "stage.algo.num_random=2",
         "stage.algo.progress=false", "stage.algo.log_interval=2"]
 

@@ -32,7 +32,6 @@ from fisher_rl.algos.discriminator import (
 )
 from fisher_rl.algos.madac import MADAC, MADACConfig
 from fisher_rl.config import CONF_DIR, register_configs
-from fisher_rl.experts.apf import APFConfig
 from fisher_rl.stages import STAGES
 
 from .helpers import SHORT_SCENARIO, ideal_tracker, short_expert_file  # noqa: F401
@@ -41,7 +40,6 @@ register_configs()
 torch.set_num_threads(1)
 
 LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
-APF = APFConfig()
 
 
 

@@ -29,7 +29,6 @@ from fisher_rl.algos.registry import load_policy
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import load_sequences, write_dataset
 from fisher_rl.eval.evaluate import evaluate_policy
-from fisher_rl.experts.apf import APFConfig
 from fisher_rl.stages import STAGES
 
 from .helpers import SHORT_SCENARIO, ideal_tracker, short_expert_file  # noqa: F401
@@ -38,7 +37,6 @@ register_configs()
 torch.set_num_threads(1)
 
 LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
-APF = APFConfig()
 TINY = {"context": 4, "embed": 16, "n_layers": 2, "phi_embed": 16, "phi_layers": 2, "z_dim": 4, "dropout": 0.0}
 
 
