@@ -43,7 +43,7 @@ __all__ = [
     "Affine", "make_actor", "make_critic", "make_sac_loss", "expand_done_to_agents",
     "make_replay_buffer", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state",
     "make_logger", "EpisodeLogger", "NonFiniteLossError", "check_finite", "due", "evaluate_and_log",
-    "progress_postfix",
+    "progress_postfix", "config_from",
 ]
 
 OBS_KEY = ("agents", "observation")
@@ -53,6 +53,19 @@ REWARD_KEY = ("agents", "reward")
 DONE_KEY = ("agents", "done")
 TERMINATED_KEY = ("agents", "terminated")
 VALUE_KEY = ("agents", "state_action_value")
+
+
+# --------------------------------------------------------------------------- configs
+def config_from(cls, cfg):
+    """``cfg`` (a ``cls``, a plain mapping or an OmegaConf node, structured or not) as a ``cls``."""
+    if isinstance(cfg, cls):
+        return cfg
+    if isinstance(cfg, Mapping) and not hasattr(cfg, "_metadata"):
+        return cls(**cfg)
+    from omegaconf import OmegaConf
+
+    obj = OmegaConf.to_object(cfg)
+    return obj if isinstance(obj, cls) else cls(**obj)
 
 
 # --------------------------------------------------------------------------- networks

@@ -45,6 +45,7 @@ from .common import (
     TERMINATED_KEY,
     VALUE_KEY,
     check_finite,
+    config_from,
     expand_done_to_agents,
     load_checkpoint,
     make_actor,
@@ -106,17 +107,6 @@ class CQLConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
             raise ValueError(f"gamma and tau must be in (0, 1], got {self.gamma}, {self.tau}")
-
-
-def _as_config(cfg) -> CQLConfig:
-    if isinstance(cfg, CQLConfig):
-        return cfg
-    if isinstance(cfg, Mapping) and not hasattr(cfg, "_metadata"):
-        return CQLConfig(**cfg)
-    from omegaconf import OmegaConf
-
-    obj = OmegaConf.to_object(cfg)
-    return obj if isinstance(obj, CQLConfig) else CQLConfig(**obj)
 
 
 # --------------------------------------------------------------------------- data
@@ -320,7 +310,7 @@ def train_cql(cfg, buffer, env, tasks: Mapping[str, tuple], *, seed: int = 0, ou
     evaluation.  ``out_dir`` receives ``checkpoint.pt`` and ``metrics.json``; ``resume`` is a CQL
     checkpoint to continue from (networks, optimisers, counters, RNG).
     """
-    cfg = _as_config(cfg)
+    cfg = config_from(CQLConfig, cfg)
     torch.set_num_threads(cfg.num_threads)
     torch.manual_seed(seed)
     t_start = time.perf_counter()

@@ -50,6 +50,7 @@ from .common import (
     Affine,
     EpisodeLogger,
     check_finite,
+    config_from,
     due,
     evaluate_and_log,
     expand_done_to_agents,
@@ -141,16 +142,6 @@ class GAILConfig:
                              f"({self.frames_per_batch})")
         if self.total_frames is not None and self.total_frames < 1:
             raise ValueError(f"total_frames must be >= 1 or null, got {self.total_frames}")
-
-
-def _as_config(cfg) -> GAILConfig:
-    if isinstance(cfg, GAILConfig):
-        return cfg
-    if isinstance(cfg, dict):
-        return GAILConfig(**cfg)
-    from omegaconf import OmegaConf
-
-    return GAILConfig(**OmegaConf.to_container(cfg, resolve=True))
 
 
 # --------------------------------------------------------------------------- reward scaling
@@ -355,7 +346,7 @@ def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=No
     algorithm or for another scenario / N / observation size; episodes in flight restart from
     a reset). Returns the trained :class:`GAIL` and a metrics dict.
     """
-    cfg = _as_config(cfg)
+    cfg = config_from(GAILConfig, cfg)
     torch.set_num_threads(cfg.num_threads)
     torch.manual_seed(seed)
     t_start = time.perf_counter()

@@ -26,14 +26,14 @@ import torch
 from tensordict import TensorDictBase
 
 from ..data import load_transitions
-from .common import OBS_KEY, REWARD_KEY, check_finite
+from .common import OBS_KEY, REWARD_KEY, check_finite, config_from
 from .discriminator import (
     DISCRIMINATOR_MODES,
     Discriminator,
     absorbing_transitions,
     discriminator_loss,
 )
-from .off_policy import MultiAgentSAC, SACConfig, config_from, train_off_policy
+from .off_policy import MultiAgentSAC, SACConfig, train_off_policy
 from .registry import register_policy_loader
 
 __all__ = ["MADACConfig", "MADAC", "train_madac", "select_expert_episodes"]

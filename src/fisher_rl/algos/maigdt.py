@@ -41,7 +41,7 @@ from torch import nn
 from torchrl.modules.models.multiagent import MultiAgentNetBase
 from torchrl.objectives import DTLoss
 
-from .common import ACTION_KEY, OBS_KEY, Affine, action_normaliser, check_finite
+from .common import ACTION_KEY, OBS_KEY, Affine, action_normaliser, check_finite, config_from
 from .registry import check_provenance, register_policy_loader
 
 __all__ = [
@@ -111,16 +111,6 @@ class MAIGDTConfig:
 
     def arch(self, n_agents: int, obs_dim: int) -> dict:
         return {**{k: getattr(self, k) for k in ARCH_KEYS}, "n_agents": int(n_agents), "obs_dim": int(obs_dim)}
-
-
-def as_config(cfg) -> MAIGDTConfig:
-    if isinstance(cfg, MAIGDTConfig):
-        return cfg
-    if isinstance(cfg, Mapping) and not hasattr(cfg, "_metadata"):
-        return MAIGDTConfig(**cfg)
-    from omegaconf import OmegaConf
-
-    return MAIGDTConfig(**OmegaConf.to_container(cfg, resolve=True))
 
 
 # --------------------------------------------------------------------------- networks
@@ -407,7 +397,7 @@ def model_from_state(state: Mapping, low, high, path="<checkpoint>", wanted_arch
         raise ValueError(f"{path}: MAIGDT checkpoint without its architecture ('arch') entry")
     if wanted_arch is not None:
         check_arch(path, arch, wanted_arch)
-    cfg = as_config({**extra.get("config", {}), **{k: arch[k] for k in ARCH_KEYS}})
+    cfg = config_from(MAIGDTConfig, {**extra.get("config", {}), **{k: arch[k] for k in ARCH_KEYS}})
     model = MAIGDTModel(cfg, arch["obs_dim"], arch["n_agents"], low, high, device=device)
     try:
         model.load_state_dict({k: v.to(device) for k, v in state["modules"]["model"].items()})
@@ -539,7 +529,7 @@ def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditi
 
     from ..utils.io import atomic_write_text, json_safe
 
-    cfg = as_config(cfg)
+    cfg = config_from(MAIGDTConfig, cfg)
     torch.set_num_threads(cfg.num_threads)
     torch.manual_seed(seed)
     t_start = time.perf_counter()

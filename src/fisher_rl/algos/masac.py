@@ -17,8 +17,15 @@ import torch
 from tensordict import TensorDictBase
 
 from ..envs.rewards import REWARD_SETTINGS
-from .common import ABSORBING_KEY, ACTION_KEY, OBS_KEY, REWARD_KEY, expand_done_to_agents
-from .off_policy import MultiAgentSAC, SACConfig, config_from, train_off_policy
+from .common import (
+    ABSORBING_KEY,
+    ACTION_KEY,
+    OBS_KEY,
+    REWARD_KEY,
+    config_from,
+    expand_done_to_agents,
+)
+from .off_policy import MultiAgentSAC, SACConfig, train_off_policy
 from .registry import register_policy_loader
 
 __all__ = ["MASACConfig", "MASAC", "train_masac", "env_transitions"]

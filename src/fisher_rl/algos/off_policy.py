@@ -47,7 +47,7 @@ from .common import (
 )
 from .registry import check_provenance, checkpoint_provenance, read_checkpoint
 
-__all__ = ["SACConfig", "MultiAgentSAC", "train_off_policy", "config_from"]
+__all__ = ["SACConfig", "MultiAgentSAC", "train_off_policy"]
 
 
 @dataclass
@@ -89,17 +89,6 @@ class SACConfig:
             raise ValueError(f"gamma and tau must be in (0, 1], got {self.gamma}, {self.tau}")
         if self.total_frames is not None and self.total_frames < 1:
             raise ValueError(f"total_frames must be >= 1 or null, got {self.total_frames}")
-
-
-def config_from(cls, cfg):
-    """``cfg`` (a ``cls``, a dict or an OmegaConf node) as a ``cls`` instance."""
-    if isinstance(cfg, cls):
-        return cfg
-    if isinstance(cfg, dict):
-        return cls(**cfg)
-    from omegaconf import OmegaConf
-
-    return cls(**OmegaConf.to_container(cfg, resolve=True))
 
 
 class MultiAgentSAC(nn.Module):
