@@ -21,6 +21,7 @@ from fisher_rl.algos.maigdt import (
     MAIGDTConfig,
     MAIGDTModel,
     MAIGDTPolicy,
+    banded_causal_mask,
     conditioning_trajectory,
     read_offline_datasets,
     sequence_batch,
@@ -71,34 +72,40 @@ def test_decision_transformer_is_causal_and_shapes(share):
         assert not torch.allclose(same[:, 0], same[:, 1])
 
 
-def test_phi_reversed_mask_sees_only_the_future():
-    m = _model()
+def test_banded_causal_mask_by_hand():
+    m = banded_causal_mask(4, 2)
+    allowed = [[1, 0, 0, 0], [1, 1, 0, 0], [0, 1, 1, 0], [0, 0, 1, 1]]
+    assert ((m == 0).int().tolist()) == allowed and bool(torch.isinf(m[m != 0]).all())
+
+
+@pytest.mark.parametrize("layers", [1, 2])
+def test_phi_reads_the_future_window_only(layers):
+    m = _model(phi_layers=layers)
     k = m.context
-    x = torch.randn(5, 2, 2 * k - 1, 12)  # one AUV-major sequence of 2K-1 states
-    net = m.phi._empty_net
-    with m.phi.params.to_module(net):
-        tok = net.tokens(x[:, :, :k])  # reversed order: token r is state k-1-r
-        assert tok.shape == (5, 2, k, 4)
-        for j in range(k):  # the token of state j sees states j..k-1 only
-            y = x[:, :, :k].clone()
-            y[:, :, :j] += 3.0  # the past of j
-            assert torch.allclose(net.tokens(y)[:, :, k - 1 - j], tok[:, :, k - 1 - j], atol=1e-5)
-            y = x[:, :, :k].clone()
-            y[:, :, k - 1] += 3.0  # the window's last state reaches every token
-            assert not torch.allclose(net.tokens(y)[:, :, k - 1 - j], tok[:, :, k - 1 - j])
-    # training layout: z_t reads states t..t+K-1 of the 2K-1 slice, nothing else
-    obs = x.transpose(1, 2)  # [B, 2K-1, N, obs]
-    zt = m.z(m.windows(obs))
-    assert zt.shape == (5, k, 2, 4)
+    seq = torch.randn(5, 2, 2 * k - 1, 12)  # [B, N, 2K-1, obs], time order
+    zt = m.z(seq)
+    assert zt.shape == (5, 2, k, 4)
+    reach = k if layers == 1 else 2 * k - 1  # one layer: exactly s_t .. s_{t+K-1}; deeper: further ahead
     for t in range(k):
-        y = obs.clone()
-        y[:, :t] += 3.0
-        y[:, t + k:] += 3.0
-        assert torch.allclose(m.z(m.windows(y))[:, t], zt[:, t], atol=1e-5)
-        y = obs.clone()
-        y[:, t + k - 1] += 3.0
-        assert not torch.allclose(m.z(m.windows(y))[:, t], zt[:, t])
+        y = seq.clone()
+        y[:, :, :t] += 3.0  # the past of t never reaches z_t
+        y[:, :, t + reach:] += 3.0
+        assert torch.allclose(m.z(y)[:, :, t], zt[:, :, t], atol=1e-5), t
+        for j in (t, min(t + k - 1, 2 * k - 2)):  # its own state and the window's last one do
+            y = seq.clone()
+            y[:, :, j] += 3.0
+            assert not torch.allclose(m.z(y)[:, :, t], zt[:, :, t]), (t, j)
+    obs = seq.transpose(1, 2)  # training layout [B, 2K-1, N, obs]
     assert m(obs, torch.rand(5, k, 2, 2)).shape == (5, k, 2, 2)
+    shifted = _model(phi_layers=layers, phi_offset=1)  # phi_offset=1: z_t from s_{t+1} .. on
+    longer, act = torch.randn(5, 2 * k, 2, 12), LOW + (HIGH - LOW) * torch.rand(5, k, 2, 2)
+    by_hand = shifted.predict(shifted.z(longer[:, 1:].transpose(1, 2)), longer[:, :k].transpose(1, 2),
+                              act.transpose(1, 2)).transpose(1, 2)
+    assert torch.allclose(shifted(longer, act), by_hand, atol=1e-6)
+    with pytest.raises(ValueError, match=r"expected 8 steps"):
+        shifted(obs, act)
+    with pytest.raises(ValueError, match=r"slices of 7 steps \(2K-1, K=4\)"):
+        m.z(seq[:, :, :k])
 
 
 # --------------------------------------------------------------------------- learning
@@ -134,8 +141,9 @@ def test_nan_guard_stops_before_the_step():
 
 
 # --------------------------------------------------------------------------- execution
-def test_policy_rolling_context_matches_hand_built_windows_and_resets_per_env():
-    m = _model()
+@pytest.mark.parametrize("offset", [0, 1])
+def test_policy_rolling_context_matches_hand_built_windows_and_resets_per_env(offset):
+    m = _model(phi_offset=offset)
     k = m.context
     expert = torch.randn(9, 2, 12)
     pol = MAIGDTPolicy(m, expert)
@@ -154,7 +162,8 @@ def test_policy_rolling_context_matches_hand_built_windows_and_resets_per_env():
         """Action of env at step i from its own history since its reset at `start`."""
         hist = range(max(start, i - k + 1), i + 1)
         t_of = {j: j - start for j in hist}
-        z = torch.stack([m.z(expert[(torch.arange(k) + t_of[j]).clamp(max=8)].transpose(0, 1)) for j in hist], 1)
+        first = t_of[hist[0]] + offset  # the context sits in the slice that starts at its first step
+        z = m.z(expert[(torch.arange(2 * k - 1) + first).clamp(max=8)].transpose(0, 1))[:, : len(hist)]
         s = obs[list(hist), env].transpose(0, 1)
         a = torch.stack([acts[j, env] if j < i else torch.zeros(2, 2) for j in hist], 1)
         return m.predict(z, s, a)[:, -1]

@@ -4,13 +4,17 @@ One GDT per AUV (``share_params=True``: the same weights for every AUV), each re
 observations and actions, trained offline by behaviour cloning of the dataset's actions; no reward
 is used anywhere.  Per AUV and step ``t`` of a context of ``K`` steps:
 
-* **Φ** (:class:`_PhiNet`), the anti-causal encoder that replaces return-to-go: it reads the window
-  of ``K`` states ``s_t .. s_{t+K-1}`` *reversed* (future first) under a causal mask over the
-  reversed order, so the token of ``s_{t+j}`` sees ``s_{t+j} .. s_{t+K-1}`` only; its output at
-  the token of ``s_t`` (the last one in reversed order, which sees the whole window) is
-  ``z_t`` (``z_dim``).  During training the windows come from the dataset slice itself (slices of
-  ``2K - 1`` steps: the ``K`` context steps plus ``K - 1`` steps of look-ahead for the last one);
-  at execution from the expert trajectory chosen to condition on.
+* **Φ** (:class:`_PhiNet`), the anti-causal encoder that replaces return-to-go: it reads the
+  ``2K - 1`` states of a training slice (the ``K`` context steps plus ``K - 1`` steps of
+  look-ahead for the last one) *reversed* (future first) under a banded causal mask over the
+  reversed order, so with one layer the token of ``s_t`` sees exactly ``s_t .. s_{t+K-1}``
+  (deeper layers see further ahead, never back); its outputs at the ``K`` context steps are
+  ``z_t`` (``z_dim``).  One pass over the slice replaces ``K`` passes over ``K``-step windows (the
+  same receptive field with one layer, about a tenth of the work).  The states come from the
+  dataset slice itself during training and from the expert trajectory chosen to condition on at
+  execution, laid out exactly as a training slice.  ``phi_offset=1`` shifts Φ's view one step
+  ahead (``s_{t+1} .. s_{t+K}``), so that ``z_t`` holds no copy of ``s_t`` and the action has to
+  come from the AUV's own state and where the conditioning trajectory goes next.
 * **the decision transformer** (:class:`_GDTNet`): tokens ``(z_t, s_t, a_t)`` for the ``K``
   context steps (``3K`` tokens), a learned per-step position embedding, a causal mask, and a
   ``tanh`` action head on the output of each ``s_t`` token (it has seen ``z_<=t, s_<=t, a_<t``).
@@ -22,8 +26,9 @@ nested keys; Φ trains end-to-end through it.
 
 :class:`MAIGDTPolicy` executes the model in a batched ``TrackingEnv``: per env it keeps the last
 ``K`` (z, s, a) of each AUV (a left-aligned window, so early steps see a prefix exactly as in a
-training window), restarts it where the env was reset, and conditions Φ on the expert
-observations ``t .. t+K-1`` (indices clamped at the trajectory's end).
+training window), restarts it where the env was reset, and recomputes the context's ``z`` from
+the expert observations of the slice the context sits in (``t - p .. t - p + 2K - 2`` at context
+position ``p``, indices clamped at the trajectory's end), just as in training.
 """
 
 from __future__ import annotations
@@ -46,7 +51,7 @@ from .registry import check_provenance, register_policy_loader
 
 __all__ = [
     "MAIGDTConfig", "MAIGDTModel", "MAIGDT", "MAIGDTPolicy", "ACTION_PRED_KEY", "ARCH_KEYS",
-    "causal_mask", "sequence_batch", "check_arch", "model_from_state", "policy_from_checkpoint",
+    "causal_mask", "banded_causal_mask", "sequence_batch", "check_arch", "model_from_state", "policy_from_checkpoint",
     "read_offline_datasets", "conditioning_trajectory", "episode_returns", "train_maigdt",
 ]
 
@@ -56,7 +61,8 @@ ACTION_PRED_KEY = ("agents", "action_pred")
 warnings.filterwarnings("ignore", message=".*batching rule for aten::_scaled_dot_product.*")
 
 #: the config fields that fix the networks' shapes (a checkpoint must match them all)
-ARCH_KEYS = ("context", "embed", "n_layers", "n_heads", "phi_embed", "phi_layers", "z_dim", "share_params")
+ARCH_KEYS = ("context", "embed", "n_layers", "n_heads", "phi_embed", "phi_layers", "z_dim", "share_params",
+             "phi_offset")
 
 
 @dataclass
@@ -67,11 +73,12 @@ class MAIGDTConfig:
     embed: int = 64  # decision-transformer width (kzl: 128)
     n_layers: int = 2  # (kzl: 3)
     n_heads: int = 1
-    phi_embed: int = 32  # Φ width (it runs on K windows of K states per context)
+    phi_embed: int = 32  # Φ width (one pass over the 2K-1 states of a slice)
     phi_layers: int = 1
     z_dim: int = 16
+    phi_offset: int = 0  # z_t reads s_{t+o} .. s_{t+o+K-1}: 0 includes s_t itself, 1 the strict future only
     dropout: float = 0.1  # in the decision transformer (kzl: 0.1)
-    phi_dropout: float = 0.0  # in Φ: it runs on K windows per context, dropout there cost ~40 % of an update
+    phi_dropout: float = 0.0  # in Φ
     share_params: bool = True  # one GDT for all (identical) AUVs
     obs_scale: float = 0.05  # fixed input scaling of observations (as MADAC's)
     lr: float = 1e-4
@@ -94,7 +101,7 @@ class MAIGDTConfig:
                      "batch_size", "updates", "eval_episodes", "log_interval"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("warmup_steps", "eval_interval", "checkpoint_interval", "grad_clip", "weight_decay"):
+        for name in ("phi_offset", "warmup_steps", "eval_interval", "checkpoint_interval", "grad_clip", "weight_decay"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         for name in ("dropout", "phi_dropout"):
@@ -106,8 +113,8 @@ class MAIGDTConfig:
 
     @property
     def slice_len(self) -> int:
-        """Steps per training slice: ``K`` context steps plus ``K - 1`` look-ahead for Φ."""
-        return 2 * self.context - 1
+        """Steps per training slice: ``K`` context steps plus ``K - 1 + phi_offset`` look-ahead for Φ."""
+        return 2 * self.context - 1 + self.phi_offset
 
     def arch(self, n_agents: int, obs_dim: int) -> dict:
         return {**{k: getattr(self, k) for k in ARCH_KEYS}, "n_agents": int(n_agents), "obs_dim": int(obs_dim)}
@@ -119,6 +126,13 @@ def causal_mask(n: int, device=None) -> torch.Tensor:
     return nn.Transformer.generate_square_subsequent_mask(n, device=device)
 
 
+def banded_causal_mask(n: int, width: int, device=None) -> torch.Tensor:
+    """``[n, n]`` float mask: token i attends to tokens ``i - width + 1 .. i`` only."""
+    i = torch.arange(n, device=device)
+    lag = i[:, None] - i[None, :]
+    return torch.zeros(n, n, device=device).masked_fill((lag < 0) | (lag >= width), float("-inf"))
+
+
 def _encoder(width: int, layers: int, heads: int, dropout: float, device) -> nn.TransformerEncoder:
     layer = nn.TransformerEncoderLayer(width, heads, 4 * width, dropout, activation="gelu", batch_first=True,
                                        norm_first=True, device=device)
@@ -126,28 +140,29 @@ def _encoder(width: int, layers: int, heads: int, dropout: float, device) -> nn.
 
 
 class _PhiNet(nn.Module):
-    """Φ for one AUV: a window ``[..., K, obs]`` in time order -> ``z`` ``[..., z_dim]``."""
+    """Φ for one AUV: a slice ``[..., 2K-1, obs]`` in time order -> ``z`` of its first ``K``
+    steps ``[..., K, z_dim]``."""
 
     def __init__(self, *, obs_dim, context, width, layers, heads, z_dim, dropout, device=None):
         super().__init__()
         self.context = context
         self.embed = nn.Linear(obs_dim, width, device=device)
-        self.pos = nn.Embedding(context, width, device=device)  # position in reversed order
+        self.pos = nn.Embedding(2 * context - 1, width, device=device)  # position in reversed order
         self.drop = nn.Dropout(dropout)
         self.encoder = _encoder(width, layers, heads, dropout, device)
         self.head = nn.Linear(width, z_dim, device=device)
 
-    def tokens(self, window: torch.Tensor) -> torch.Tensor:
-        """Per-token outputs ``[..., K, z_dim]`` in *reversed* order (index 0 = the window's last
-        state); token r sees reversed tokens <= r, i.e. the states from its own to the window's end."""
-        lead, k = window.shape[:-2], window.shape[-2]
-        x = window.flip(-2).reshape(-1, k, window.shape[-1])
-        h = self.drop(self.embed(x) + self.pos.weight[:k])
-        h = self.encoder(h, mask=causal_mask(k, x.device), is_causal=True)
-        return self.head(h).reshape(*lead, k, -1)
+    def tokens(self, seq: torch.Tensor) -> torch.Tensor:
+        """Per-token outputs ``[..., L, z_dim]`` in time order: the slice runs reversed through the
+        encoder with a banded causal mask, so the token of state ``t`` sees ``t .. t+K-1`` per layer."""
+        lead, n = seq.shape[:-2], seq.shape[-2]
+        x = seq.flip(-2).reshape(-1, n, seq.shape[-1])
+        h = self.drop(self.embed(x) + self.pos.weight[:n])
+        h = self.encoder(h, mask=banded_causal_mask(n, self.context, x.device))
+        return self.head(h).flip(-2).reshape(*lead, n, -1)
 
-    def forward(self, window: torch.Tensor) -> torch.Tensor:
-        return self.tokens(window)[..., -1, :]  # the token of the window's first state sees it all
+    def forward(self, seq: torch.Tensor) -> torch.Tensor:
+        return self.tokens(seq)[..., : self.context, :]
 
 
 class _GDTNet(nn.Module):
@@ -199,8 +214,9 @@ class _MultiAgent(MultiAgentNetBase):
 class MAIGDTModel(nn.Module):
     """Φ and the decision transformer of every AUV.
 
-    ``forward(obs [B, 2K-1, N, obs], action [B, K, N, 2]) -> predicted actions [B, K, N, 2]``
-    (training layout: the first ``K`` steps are the context, all ``2K - 1`` feed Φ's windows).
+    ``forward(obs [B, L, N, obs], action [B, K, N, 2]) -> predicted actions [B, K, N, 2]`` with
+    ``L = cfg.slice_len = 2K - 1 + phi_offset`` (training layout: the first ``K`` steps are the
+    context, the ``2K - 1`` from ``phi_offset`` on feed Φ).
     """
 
     def __init__(self, cfg: MAIGDTConfig, obs_dim: int, n_agents: int, low, high, device="cpu"):
@@ -223,32 +239,29 @@ class MAIGDTModel(nn.Module):
     def context(self) -> int:
         return self.cfg.context
 
-    def z(self, windows: torch.Tensor) -> torch.Tensor:
-        """``[..., N, K, obs]`` windows (time order) -> ``z`` ``[..., N, z_dim]``."""
-        return self.phi(self.obs(windows))
+    def z(self, seq: torch.Tensor) -> torch.Tensor:
+        """A slice ``[..., N, 2K-1, obs]`` (time order) -> ``z`` of its ``K`` context steps ``[..., N, K, z_dim]``."""
+        k = self.context
+        if seq.shape[-2] != 2 * k - 1:
+            raise ValueError(f"Φ reads slices of {2 * k - 1} steps (2K-1, K={k}) in dim -2, got shape {list(seq.shape)}")
+        return self.phi(self.obs(seq))
 
     def predict(self, z: torch.Tensor, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``z [..., N, K, z]``, ``obs [..., N, K, obs]``, ``action [..., N, K, 2]`` -> ``[..., N, K, 2]``."""
         u = self.dt(torch.cat((z, self.obs(obs), self.act(action)), dim=-1))
         return self.low + (u + 1.0) * 0.5 * (self.high - self.low)
 
-    def windows(self, obs: torch.Tensor) -> torch.Tensor:
-        """``obs [B, 2K-1, N, obs]`` -> Φ's window of every context step ``[B, K, N, K, obs]``."""
-        k = self.context
-        if obs.shape[-3] != 2 * k - 1:
-            raise ValueError(f"expected {2 * k - 1} steps (2K-1, K={k}) in dim -3, got shape {list(obs.shape)}")
-        return obs.unfold(-3, k, 1).movedim(-1, -2)  # [B, K, N, obs, K] -> [B, K, N, K, obs]
-
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        k = self.context
-        z = self.z(self.windows(obs))  # [B, K, N, z]
-        pred = self.predict(z.transpose(-2, -3), obs[..., :k, :, :].transpose(-2, -3), action.transpose(-2, -3))
-        return pred.transpose(-2, -3)
+        k, off, n = self.context, self.cfg.phi_offset, self.cfg.slice_len
+        if obs.shape[-3] != n:
+            raise ValueError(f"expected {n} steps (2K-1+phi_offset, K={k}) in dim -3, got shape {list(obs.shape)}")
+        z = self.z(obs[..., off:, :, :].transpose(-2, -3))  # [B, N, K, z]
+        return self.predict(z, obs[..., :k, :, :].transpose(-2, -3), action.transpose(-2, -3)).transpose(-2, -3)
 
 
 def sequence_batch(flat: TensorDictBase, slice_len: int, context: int) -> TensorDictBase:
     """A flat ``load_sequences`` sample ``[n * slice_len]`` -> ``TensorDict [n]`` with
-    ``("agents", "observation")`` ``[n, 2K-1, N, obs]`` and ``("agents", "action")`` ``[n, K, N, 2]``."""
+    ``("agents", "observation")`` ``[n, slice_len, N, obs]`` and ``("agents", "action")`` ``[n, K, N, 2]``."""
     seq = flat.reshape(-1, slice_len)
     obs = seq.get(OBS_KEY)
     act = seq.get(ACTION_KEY)[:, :context]
@@ -295,11 +308,13 @@ class MAIGDTPolicy(TensorDictModuleBase):
     """The env policy: ``("agents", "observation")`` -> ``("agents", "action")``, conditioned on
     ``expert_obs`` ``[T, N, obs]`` (one expert episode's observations).
 
-    Per env it keeps the last ``K`` steps of (z, s, a) for every AUV.  A step is a reset when
+    Per env it keeps the last ``K`` steps of (s, a) for every AUV.  A step is a reset when
     ``"is_init"`` is set (TorchRL's ``InitTracker``), else when ``"step_count"`` or the
     ``TrackingEnv``'s ``"time"`` is 0 (its value right after a reset); a batch of another size
-    also restarts every env.  At env step ``t`` (counted since the env's reset), Φ reads the
-    expert observations ``t .. t+K-1`` (clamped at ``T - 1``).  Always deterministic (the model
+    also restarts every env.  At env step ``t`` (counted since the env's reset) with the current
+    step at context position ``p``, Φ reads the expert observations ``t - p .. t - p + 2K - 2``
+    (clamped at ``T - 1``; shifted by ``phi_offset``): the training slice the context would have
+    come from.  Always deterministic (the model
     runs in eval mode); call :meth:`reset` to forget all contexts.
     """
 
@@ -325,7 +340,6 @@ class MAIGDTPolicy(TensorDictModuleBase):
         n = m.n_agents
         return {"s": torch.zeros(e, n, k, m.obs_dim, device=device),
                 "a": torch.zeros(e, n, k, m.act_dim, device=device),
-                "z": torch.zeros(e, n, k, m.cfg.z_dim, device=device),
                 "len": torch.zeros(e, dtype=torch.long, device=device),
                 "t": torch.zeros(e, dtype=torch.long, device=device)}
 
@@ -360,17 +374,17 @@ class MAIGDTPolicy(TensorDictModuleBase):
         t = st["t"].masked_fill(reset, 0)
         full = (length >= k).view(e, 1, 1, 1)
         ctx = {}
-        for name in ("s", "a", "z"):  # drop the contexts of reset envs, slide full ones left by one
+        for name in ("s", "a"):  # drop the contexts of reset envs, slide full ones left by one
             x = st[name].masked_fill(r4, 0.0)
             ctx[name] = torch.where(full, x.roll(-1, dims=2), x)
         pos = length.clamp(max=k - 1)
         rows = torch.arange(e, device=dev)
-        idx = (t.unsqueeze(1) + torch.arange(k, device=dev)).clamp(max=self.expert_obs.shape[0] - 1)
-        window = self.expert_obs.to(dev)[idx].transpose(1, 2)  # [E, K, N, obs] -> [E, N, K, obs]
-        ctx["z"][rows, :, pos] = m.z(window)
+        start = t - pos + m.cfg.phi_offset
+        idx = (start.unsqueeze(1) + torch.arange(2 * k - 1, device=dev)).clamp(max=self.expert_obs.shape[0] - 1)
+        z = m.z(self.expert_obs.to(dev)[idx].transpose(1, 2))  # [E, 2K-1, N, obs] -> [E, N, K, z]
         ctx["s"][rows, :, pos] = obs
         ctx["a"][rows, :, pos] = 0.0  # not yet known; the causal mask hides it from the prediction
-        pred = m.predict(ctx["z"], ctx["s"], ctx["a"])  # [E, N, K, 2]
+        pred = m.predict(z, ctx["s"], ctx["a"])  # [E, N, K, 2]
         action = pred[rows, :, pos]
         ctx["a"][rows, :, pos] = action
         st.update(ctx)
@@ -397,7 +411,7 @@ def model_from_state(state: Mapping, low, high, path="<checkpoint>", wanted_arch
         raise ValueError(f"{path}: MAIGDT checkpoint without its architecture ('arch') entry")
     if wanted_arch is not None:
         check_arch(path, arch, wanted_arch)
-    cfg = config_from(MAIGDTConfig, {**extra.get("config", {}), **{k: arch[k] for k in ARCH_KEYS}})
+    cfg = config_from(MAIGDTConfig, {**extra.get("config", {}), **{k: arch[k] for k in ARCH_KEYS if k in arch}})
     model = MAIGDTModel(cfg, arch["obs_dim"], arch["n_agents"], low, high, device=device)
     try:
         model.load_state_dict({k: v.to(device) for k, v in state["modules"]["model"].items()})
@@ -464,11 +478,11 @@ def read_offline_datasets(paths, cfg: MAIGDTConfig, n_agents: int, obs_dim: int)
         short = lengths < need
         if bool(short.all()):
             listed = ", ".join(f"{int(i)} ({int(n)} steps)" for i, n in zip(ids[:5], lengths[:5], strict=True))
-            raise ValueError(f"{path}: every episode is shorter than the {need} steps (2K-1, K={cfg.context}) a "
+            raise ValueError(f"{path}: every episode is shorter than the {need} steps (2K-1+phi_offset, K={cfg.context}) a "
                              f"MAIGDT training slice needs: episodes {listed}{' ...' if len(ids) > 5 else ''}")
         if bool(short.any()):
             listed = ", ".join(str(int(i)) for i in ids[short][:10])
-            warnings.warn(f"{path}: {int(short.sum())} episode(s) shorter than {need} steps (2K-1) are never "
+            warnings.warn(f"{path}: {int(short.sum())} episode(s) shorter than {need} steps (2K-1+phi_offset) are never "
                           f"sampled: {listed}", stacklevel=2)
         ep = td.get("episode").reshape(-1)
         _, inverse = torch.unique_consecutive(ep, return_inverse=True)
@@ -515,7 +529,7 @@ def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditi
                  dataset_scores: Mapping[str, Mapping[str, float]] | None = None, seed: int = 0, out_dir=None,
                  logger=None, provenance: Mapping | None = None, resume=None) -> tuple[MAIGDT, dict]:
     """Train MAIGDT on sequences from ``buffer`` (a :func:`~fisher_rl.data.load_sequences` buffer
-    with slices of ``2K - 1`` steps).
+    with slices of ``cfg.slice_len`` steps).
 
     Every ``eval_interval`` updates (and at the end) the current model runs in ``envs[task]``
     conditioned on ``conditions[task]`` for every task (:func:`evaluate_policy`, expert-normalised
