@@ -42,7 +42,7 @@ def maigdt_throughput(cfg: MAIGDTConfig | None = None, n_agents: int = 2, update
     out = {"sequences_per_s": b / update_s, "update_ms": 1e3 * update_s, "step_ms": {}}
     expert = 20.0 * torch.randn(200, n_agents, obs_dim)
     for e in envs:
-        pol = MAIGDTPolicy(agent.model, expert)
+        pol = MAIGDTPolicy(agent.policy_model, expert)
         td = TensorDict({OBS_KEY: 20.0 * torch.randn(e, n_agents, obs_dim), "time": torch.zeros(e, 1)}, [e])
         pol(td)  # the reset step
         td.set("time", torch.ones(e, 1))

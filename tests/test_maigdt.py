@@ -23,6 +23,7 @@ from fisher_rl.algos.maigdt import (
     MAIGDTPolicy,
     banded_causal_mask,
     conditioning_trajectory,
+    lr_factor,
     read_offline_datasets,
     sequence_batch,
 )
@@ -126,6 +127,42 @@ def test_loss_decreases_on_a_tiny_dataset():
     losses = [agent.update(sequence_batch(rb.sample(), cfg.slice_len, k), i)["loss"] for i in range(60)]
     assert all(math.isfinite(v) for v in losses)
     assert sum(losses[-5:]) / 5 < 0.4 * first
+
+
+def test_lr_factor_by_hand():
+    cfg = MAIGDTConfig(**TINY, updates=11, warmup_steps=2, lr_min_ratio=0.1)
+    f = lr_factor(cfg)
+    assert [f(0), f(1), f(2)] == [0.5, 1.0, 1.0]  # warm-up, then the cosine's top
+    assert f(6) == pytest.approx(0.55) and f(10) == pytest.approx(0.1) and f(50) == pytest.approx(0.1)
+    assert lr_factor(MAIGDTConfig(**TINY, updates=11, warmup_steps=2, lr_schedule="constant"))(10) == 1.0
+    with pytest.raises(ValueError, match="lr_schedule"):
+        MAIGDTConfig(lr_schedule="linear")
+
+
+def test_ema_weights_by_hand_run_the_policy_and_fill_the_checkpoint(tmp_path):
+    from fisher_rl.algos.common import save_checkpoint
+    from fisher_rl.algos.maigdt import model_from_state
+
+    torch.manual_seed(0)
+    cfg = MAIGDTConfig(**{**TINY, "ema_decay": 0.5, "lr": 1e-2, "warmup_steps": 0})
+    agent = MAIGDT(cfg, 12, 2, LOW, HIGH)
+    k = cfg.context
+    batch = TensorDict({"agents": TensorDict({"observation": torch.randn(4, 2 * k - 1, 2, 12),
+                                              "action": LOW + (HIGH - LOW) * torch.rand(4, k, 2, 2)}, [4])}, [4])
+    first = next(agent.model.parameters())
+    agent.update(batch, 0)
+    p1 = first.detach().clone()
+    agent.update(batch, 1)
+    d = min(0.5, 2 / 11)  # the ramped decay at the second average
+    ema = next(agent.policy_model.parameters())
+    assert torch.allclose(ema, d * p1 + (1 - d) * first.detach(), atol=1e-6)
+    assert not torch.allclose(ema, first)
+    pol = MAIGDTPolicy(agent.policy_model, torch.randn(9, 2, 12))
+    assert pol.model is agent.ema.module
+    path = save_checkpoint(tmp_path / "c.pt", agent.checkpoint_modules(), extra={"arch": cfg.arch(2, 12),
+                                                                                  "config": {}})
+    loaded = model_from_state(torch.load(path, weights_only=False), LOW, HIGH, path)
+    assert torch.equal(next(loaded.parameters()), ema)  # the loader takes the averaged weights
 
 
 def test_nan_guard_stops_before_the_step():

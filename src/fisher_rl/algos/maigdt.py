@@ -43,6 +43,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
+from torch.optim.swa_utils import AveragedModel
 from torchrl.modules.models.multiagent import MultiAgentNetBase
 from torchrl.objectives import DTLoss
 
@@ -52,13 +53,15 @@ from .registry import check_provenance, register_policy_loader
 __all__ = [
     "MAIGDTConfig", "MAIGDTModel", "MAIGDT", "MAIGDTPolicy", "ACTION_PRED_KEY", "ARCH_KEYS",
     "causal_mask", "banded_causal_mask", "sequence_batch", "check_arch", "model_from_state", "policy_from_checkpoint",
-    "read_offline_datasets", "conditioning_trajectory", "episode_returns", "train_maigdt",
+    "read_offline_datasets", "conditioning_trajectory", "lr_factor", "episode_returns", "train_maigdt",
 ]
 
 ACTION_PRED_KEY = ("agents", "action_pred")
 
 # vmap over per-AUV weights (share_params=False) has no batching rule for CPU flash attention yet
 warnings.filterwarnings("ignore", message=".*batching rule for aten::_scaled_dot_product.*")
+
+LR_SCHEDULES = ("constant", "cosine")
 
 #: the config fields that fix the networks' shapes (a checkpoint must match them all)
 ARCH_KEYS = ("context", "embed", "n_layers", "n_heads", "phi_embed", "phi_layers", "z_dim", "share_params",
@@ -84,6 +87,9 @@ class MAIGDTConfig:
     lr: float = 1e-4
     weight_decay: float = 1e-4
     warmup_steps: int = 1000  # linear learning-rate warm-up (updates)
+    lr_schedule: str = "cosine"  # after the warm-up: constant | cosine (down to lr_min_ratio x lr at the last update)
+    lr_min_ratio: float = 0.1
+    ema_decay: float = 0.999  # EMA of the weights that the policy and evaluations run (0: the raw weights)
     grad_clip: float = 0.25
     batch_size: int = 64  # sequences per update
     updates: int = 5000
@@ -104,9 +110,13 @@ class MAIGDTConfig:
         for name in ("phi_offset", "warmup_steps", "eval_interval", "checkpoint_interval", "grad_clip", "weight_decay"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("dropout", "phi_dropout"):
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        for name in ("dropout", "phi_dropout", "ema_decay"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
+        if not 0 <= self.lr_min_ratio <= 1:
+            raise ValueError(f"lr_min_ratio must be in [0, 1], got {self.lr_min_ratio}")
         if self.embed % self.n_heads or self.phi_embed % self.n_heads:
             raise ValueError(f"embed ({self.embed}) and phi_embed ({self.phi_embed}) must be multiples of "
                              f"n_heads ({self.n_heads})")
@@ -270,6 +280,32 @@ def sequence_batch(flat: TensorDictBase, slice_len: int, context: int) -> Tensor
 
 
 # --------------------------------------------------------------------------- training
+def lr_factor(cfg: MAIGDTConfig) -> Callable[[int], float]:
+    """Learning-rate factor of update ``i``: linear warm-up, then constant or cosine decay."""
+    warm = max(1, cfg.warmup_steps)
+
+    def factor(i: int) -> float:
+        if i < warm:
+            return (i + 1) / warm
+        if cfg.lr_schedule == "constant":
+            return 1.0
+        progress = min(1.0, (i - warm) / max(1, cfg.updates - 1 - warm))
+        return cfg.lr_min_ratio + (1.0 - cfg.lr_min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+    return factor
+
+
+def _ema_update(decay: float):
+    """``AveragedModel`` update with the EMA decay ramped up as ``min(decay, (1 + n) / (10 + n))``,
+    so that the first updates' weights do not linger in a short run."""
+
+    def update(averaged: list[torch.Tensor], current: list[torch.Tensor], n_averaged) -> None:
+        n = float(n_averaged)
+        torch._foreach_lerp_(averaged, current, 1.0 - min(decay, (1.0 + n) / (10.0 + n)))
+
+    return update
+
+
 class MAIGDT(nn.Module):
     """Model, ``DTLoss``, AdamW with linear warm-up, and one update step."""
 
@@ -282,11 +318,19 @@ class MAIGDT(nn.Module):
         self.loss.set_keys(action_target=ACTION_KEY, action_pred=ACTION_PRED_KEY)
         self.params = [p for p in self.model.parameters() if p.requires_grad]
         self.optimizer = torch.optim.AdamW(self.params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-        warm = max(1, cfg.warmup_steps)
-        self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda i: min(1.0, (i + 1) / warm))
+        self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lr_factor(cfg))
+        self.ema = None
+        if cfg.ema_decay > 0:  # torch's weight averaging with a warm-up-aware EMA
+            self.ema = AveragedModel(self.model, multi_avg_fn=_ema_update(cfg.ema_decay), use_buffers=True)
+
+    @property
+    def policy_model(self) -> MAIGDTModel:
+        """The weights the policy runs: the EMA copy when ``ema_decay > 0``, else the trained ones."""
+        return self.ema.module if self.ema is not None else self.model
 
     def checkpoint_modules(self) -> dict:
-        return {"model": self.model, "optimizer": self.optimizer, "scheduler": self.scheduler}
+        mods = {"model": self.model, "optimizer": self.optimizer, "scheduler": self.scheduler}
+        return {**mods, "ema": self.ema} if self.ema is not None else mods
 
     def update(self, batch: TensorDictBase, step: int = 0) -> dict[str, float]:
         """One AdamW step on a :func:`sequence_batch` ``batch``; returns ``loss``, ``grad_norm``, ``lr``."""
@@ -298,6 +342,8 @@ class MAIGDT(nn.Module):
         clip = self.cfg.grad_clip if self.cfg.grad_clip > 0 else math.inf
         gnorm = nn.utils.clip_grad_norm_(self.params, clip)
         self.optimizer.step()
+        if self.ema is not None:
+            self.ema.update_parameters(self.model)
         lr = self.optimizer.param_groups[0]["lr"]
         self.scheduler.step()
         return {"loss": float(loss.detach()), "grad_norm": float(gnorm), "lr": float(lr)}
@@ -413,8 +459,11 @@ def model_from_state(state: Mapping, low, high, path="<checkpoint>", wanted_arch
         check_arch(path, arch, wanted_arch)
     cfg = config_from(MAIGDTConfig, {**extra.get("config", {}), **{k: arch[k] for k in ARCH_KEYS if k in arch}})
     model = MAIGDTModel(cfg, arch["obs_dim"], arch["n_agents"], low, high, device=device)
+    weights = state["modules"]["model"]
+    if "ema" in state["modules"]:  # the averaged weights, as the policy ran them during training
+        weights = {k.removeprefix("module."): v for k, v in state["modules"]["ema"].items() if k != "n_averaged"}
     try:
-        model.load_state_dict({k: v.to(device) for k, v in state["modules"]["model"].items()})
+        model.load_state_dict({k: v.to(device) for k, v in weights.items()})
     except (RuntimeError, KeyError) as exc:
         raise ValueError(f"{path}: MAIGDT weights do not fit the architecture {arch} "
                          f"({str(exc).splitlines()[0]})") from None
@@ -559,7 +608,7 @@ def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditi
         state = torch.load(resume, map_location="cpu", weights_only=False)
         check_arch(resume, state["extra"].get("arch") or {}, extra["arch"])
         counters.update(load_checkpoint(resume, agent.checkpoint_modules())["counters"])
-    policies = {t: MAIGDTPolicy(agent.model, c, name=t) for t, c in conditions.items()}
+    policies = {t: MAIGDTPolicy(agent.policy_model, c, name=t) for t, c in conditions.items()}
     out_dir = Path(out_dir) if out_dir is not None else None
     history: dict[str, list] = {"train": [], "evaluations": []}
     last: dict[str, float] = {}
