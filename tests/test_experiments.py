@@ -106,7 +106,7 @@ def test_budgets_are_cpu_sized_and_overridable():
     madac = _compose("fig4")
     assert madac.stage.algo.episodes == 100 and madac.stage.algo.utd == 0.25
     assert madac.stage.dataset.episodes == 0 and madac.stage.dataset.publish is False
-    assert _compose("fig5").stage.algo.updates == 2000
+    assert _compose("fig5").stage.algo.updates == 5000  # the stage default
     cql = _compose("fig5", "method=cql").stage.algo
     assert (cql.hidden, cql.batch_size, cql.num_random, cql.updates) == (128, 128, 4, 3000)
     assert _compose("fig4", "stage.algo.episodes=3").stage.algo.episodes == 3
