@@ -22,11 +22,10 @@ from fisher_rl.algos.maigdt import (
     MAIGDTModel,
     MAIGDTPolicy,
     banded_causal_mask,
-    conditioning_trajectory,
     lr_factor,
-    read_offline_datasets,
     sequence_batch,
 )
+from fisher_rl.algos.maigdt_data import conditioning_trajectory, read_offline_datasets
 from fisher_rl.algos.registry import load_policy
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import load_sequences, write_dataset

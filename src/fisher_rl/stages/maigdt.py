@@ -21,10 +21,9 @@ from omegaconf import DictConfig, OmegaConf
 from ..algos.common import make_logger
 from ..algos.maigdt import (
     MAIGDTConfig,
-    conditioning_trajectory,
-    read_offline_datasets,
     train_maigdt,
 )
+from ..algos.maigdt_data import conditioning_trajectory, read_offline_datasets
 from ..algos.registry import checkpoint_provenance
 from ..config import register_stage_schema
 from ..data import load_sequences

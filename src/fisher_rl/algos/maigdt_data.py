@@ -1,0 +1,102 @@
+"""MAIGDT's data: the offline datasets it trains on and the expert episode it conditions on.
+
+Both are MCAP datasets read with :func:`fisher_rl.data.read_dataset`; this module checks them
+against the env (number of AUVs, observation layout, scenario) and the slice length a training
+sequence needs, with one-line errors naming the file.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+
+import torch
+from tensordict import TensorDictBase
+
+from .common import ACTION_KEY, OBS_KEY
+
+__all__ = ["DATA_KEYS", "episode_returns", "read_offline_datasets", "conditioning_trajectory"]
+
+DATA_KEYS = [OBS_KEY, ACTION_KEY, "episode", ("next", "agents", "reward")]
+
+
+def _episode_bounds(ep: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Ids and lengths of the contiguous episode runs of a flat ``"episode"`` column."""
+    ep = ep.reshape(-1)
+    change = torch.nonzero(ep[1:] != ep[:-1]).flatten() + 1
+    starts = torch.cat([torch.zeros(1, dtype=torch.long), change])
+    ends = torch.cat([change, torch.tensor([len(ep)])])
+    return ep[starts], ends - starts
+
+
+def episode_returns(td: TensorDictBase) -> torch.Tensor:
+    """``[n_episodes, N]`` env return of every AUV per episode of a flat TED dataset."""
+    ep = td.get("episode").reshape(-1)
+    _, inverse = torch.unique_consecutive(ep, return_inverse=True)
+    rew = td.get(("next", "agents", "reward")).squeeze(-1)  # [T, N]
+    out = torch.zeros(int(inverse.max()) + 1, rew.shape[-1], dtype=rew.dtype)
+    return out.index_add_(0, inverse, rew)
+
+
+def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int) -> tuple[TensorDictBase, list]:
+    """The union of the datasets at ``paths`` (observations, actions, episode ids renumbered so
+    that no two files share an id, rewards for the logs only) and one ``(path, meta, returns)``
+    per file.  Refuses a file whose episodes are all shorter than the ``2K - 1`` steps a training
+    slice needs, or whose per-step shapes are not ``[N, obs]``; warns about short episodes."""
+    from ..data import read_dataset
+
+    parts, infos, offset = [], [], 0
+    need = cfg.slice_len
+    for path in paths:
+        td, meta = read_dataset(path, keys=DATA_KEYS, with_metadata=True)
+        obs = td.get(OBS_KEY)
+        if tuple(obs.shape[1:]) != (n_agents, obs_dim):
+            raise ValueError(f"{path}: observations are {list(obs.shape[1:])} per step, the env's are "
+                             f"{[n_agents, obs_dim]} (another number of AUVs or observation layout)")
+        ids, lengths = _episode_bounds(td.get("episode"))
+        short = lengths < need
+        if bool(short.all()):
+            listed = ", ".join(f"{int(i)} ({int(n)} steps)" for i, n in zip(ids[:5], lengths[:5], strict=True))
+            raise ValueError(f"{path}: every episode is shorter than the {need} steps (2K-1+phi_offset, K={cfg.context}) a "
+                             f"MAIGDT training slice needs: episodes {listed}{' ...' if len(ids) > 5 else ''}")
+        if bool(short.any()):
+            listed = ", ".join(str(int(i)) for i in ids[short][:10])
+            warnings.warn(f"{path}: {int(short.sum())} episode(s) shorter than {need} steps (2K-1+phi_offset) are never "
+                          f"sampled: {listed}", stacklevel=2)
+        ep = td.get("episode").reshape(-1)
+        _, inverse = torch.unique_consecutive(ep, return_inverse=True)
+        td.set("episode", inverse + offset)
+        offset += int(inverse.max()) + 1
+        infos.append((str(path), meta, episode_returns(td)))
+        parts.append(td)
+    return torch.cat(parts, 0) if len(parts) > 1 else parts[0], infos
+
+
+def conditioning_trajectory(path, env, episode: int | None = None) -> tuple[torch.Tensor, dict]:
+    """The observations ``[T, N, obs]`` of one episode of the expert file ``path`` for ``env``
+    (``episode``: its index in file order; None: the episode with the highest mean return).
+
+    Refuses, with one line naming the file, an expert file recorded in another scenario (its
+    ``metadata["scenario"]["name"]``) or with another number of AUVs / observation layout."""
+    from ..data import read_dataset
+
+    td, meta = read_dataset(path, keys=DATA_KEYS, with_metadata=True)
+    scen = meta.get("scenario")
+    name = scen.get("name") if isinstance(scen, Mapping) else scen
+    if name is not None and str(name) != env.scenario.name:
+        raise ValueError(f"{path}: expert trajectory of scenario {name!r}, but the env's scenario is "
+                         f"{env.scenario.name!r}")
+    n = meta.get("n_agents")
+    obs = td.get(OBS_KEY)
+    if (n is not None and int(n) != env.n_agents) or tuple(obs.shape[1:]) != (env.n_agents, env.obs_dim):
+        raise ValueError(f"{path}: expert trajectory of {n if n is not None else obs.shape[1]} AUVs with "
+                         f"observations {list(obs.shape[1:])}, the env has {env.n_agents} AUVs with "
+                         f"{[env.n_agents, env.obs_dim]}")
+    ep = td.get("episode").reshape(-1)
+    ids, _ = _episode_bounds(ep)
+    if episode is None:
+        episode = int(episode_returns(td).mean(-1).argmax())
+    if not 0 <= episode < len(ids):
+        raise ValueError(f"{path}: condition_episode={episode} but the file holds {len(ids)} episodes")
+    _, inverse = torch.unique_consecutive(ep, return_inverse=True)
+    return obs[inverse == episode].clone(), meta
