@@ -30,7 +30,7 @@ from fisher_rl.algos.discriminator import (
     discriminator_loss,
     policy_reward,
 )
-from fisher_rl.algos.madac import MADAC, MADACConfig
+from fisher_rl.algos.madac import MADAC, MADACConfig, mean_abs_q
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.stages import STAGES
 
@@ -233,6 +233,100 @@ def test_checkpoint_round_trip(tmp_path):
     assert torch.allclose(agent.actor.get_dist(x.clone()).loc, other.actor.get_dist(x.clone()).loc)
 
 
+# --------------------------------------------------------------------------- behaviour cloning
+
+
+def _expert_batch(b=64, absorbing=0):
+    """Expert pairs whose action is a fixed smooth function of the observation (plus absorbing rows);
+    observations of the env's size (the actor scales them by ``obs_scale`` = 0.05)."""
+    obs = 20.0 * torch.randn(b, 2, 12)
+    act = torch.stack([1.2 + 1.1 * (obs[..., 0] / 20).tanh(), 0.9 * (obs[..., 1] / 20).tanh()], -1)
+    td = TensorDict({OBS_KEY: obs, ACTION_KEY: act, ABSORBING_KEY: torch.zeros(b, 2, 1)}, [b])
+    if absorbing:
+        junk = TensorDict({OBS_KEY: torch.zeros(absorbing, 2, 12), ACTION_KEY: LOW + 0 * torch.rand(absorbing, 2, 2),
+                           ABSORBING_KEY: torch.ones(absorbing, 2, 1)}, [absorbing])
+        td = torch.cat([td, junk])
+    return td
+
+
+def test_bc_loss_is_the_pre_tanh_gaussian_nll_by_hand_and_skips_absorbing_rows():
+    torch.manual_seed(0)
+    agent = _agent()
+    td = _expert_batch(8)
+    with torch.no_grad():
+        out = agent.actor[0](td.select(OBS_KEY))
+        loc, scale = out["agents", "loc"], out["agents", "scale"]
+        # the expert action is the actor's own mode: u = loc, so NLL = sum(log scale + log(2 pi) / 2)
+        td[ACTION_KEY] = (LOW + HIGH) / 2 + (HIGH - LOW) / 2 * torch.tanh(loc)
+        by_hand = (scale.log() + 0.5 * math.log(2 * math.pi)).sum(-1).mean()
+        assert agent.bc_loss(td) == pytest.approx(float(by_hand), abs=1e-4)
+        junk = TensorDict({OBS_KEY: torch.randn(5, 2, 12), ACTION_KEY: LOW.expand(5, 2, 2).clone(),
+                           ABSORBING_KEY: torch.ones(5, 2, 1)}, [5])
+        assert agent.bc_loss(torch.cat([td, junk])) == pytest.approx(float(by_hand), abs=1e-4)
+        # an action on the box's edge stays finite (atanh of a clamped value)
+        td[ACTION_KEY] = HIGH.expand(8, 2, 2).clone()
+        assert math.isfinite(float(agent.bc_loss(td)))
+
+
+def test_mean_abs_q_is_recovered_from_the_sac_outputs_by_hand():
+    # loss_actor = alpha * mean(log pi) - mean(Q) with mean(log pi) = -entropy: Q = -0.1 * 2 - 3 = -3.2
+    out = TensorDict({"alpha": torch.tensor(0.1), "entropy": torch.tensor(2.0), "loss_actor": torch.tensor(3.0)}, [])
+    assert float(mean_abs_q(out)) == pytest.approx(3.2)
+
+
+def test_bc_weight_decays_linearly_to_zero():
+    agent = _agent(bc_weight=2.0, bc_decay_updates=100)
+    for n, w in ((0, 2.0), (50, 1.0), (100, 0.0), (150, 0.0)):
+        agent.n_updates = n
+        assert agent.bc_weight_now() == pytest.approx(w)
+    constant = _agent(bc_weight=0.5)
+    constant.n_updates = 10_000
+    assert constant.bc_weight_now() == 0.5
+
+
+class _Sampler:
+    def __init__(self, td, b=32):
+        self.td, self.b = td, b
+
+    def sample(self):
+        return self.td[torch.randint(0, len(self.td), (self.b,))]
+
+
+def test_bc_pretraining_moves_only_the_actor_onto_the_expert():
+    torch.manual_seed(0)
+    agent = _agent(bc_pretrain_updates=300, lr=1e-3)
+    expert = _expert_batch(256, absorbing=32)
+    real = expert[:256]
+
+    def mode_error():
+        with torch.no_grad():
+            loc = agent.actor[0](real.select(OBS_KEY))["agents", "loc"]
+            mode = (LOW + HIGH) / 2 + (HIGH - LOW) / 2 * torch.tanh(loc)
+            return float((mode - real[ACTION_KEY]).abs().mean())
+
+    critic = {k: v.clone() for k, v in agent.loss.qvalue_network_params.flatten_keys().items()}
+    before, nll_before = mode_error(), float(agent.bc_loss(real).detach())
+    out = agent.pretrain(_Sampler(expert))
+    assert set(out) == {"bc_pretrain_loss"}
+    assert mode_error() < 0.3 * before and float(agent.bc_loss(real).detach()) < nll_before - 1.0
+    after = agent.loss.qvalue_network_params.flatten_keys()
+    assert all(torch.equal(critic[k], after[k]) for k in critic)
+    assert agent.n_updates == 0  # pretraining is not a SAC update: the BC decay starts after it
+
+
+def test_sac_update_carries_the_bc_term_while_its_weight_is_positive():
+    torch.manual_seed(0)
+    agent = _agent(bc_weight=1.0, bc_decay_updates=2)
+    batch, expert = _transitions(agent), _expert_batch(16)
+    first = agent.update(batch[:8], _Sampler(expert, 8))
+    assert first["bc_weight"] == pytest.approx(1.0) and math.isfinite(first["bc_loss"])
+    assert first["bc_q_scale"] >= 1.0
+    second = agent.update(batch[:8], _Sampler(expert, 8))
+    assert second["bc_weight"] == pytest.approx(0.5)
+    third = agent.update(batch[:8], _Sampler(expert, 8))
+    assert "bc_loss" not in third  # decayed to 0: plain MADAC
+
+
 # --------------------------------------------------------------------------- stage smoke run
 
 
@@ -279,21 +373,30 @@ def test_madac_config_validates():
         MADACConfig(discriminator="both")
     with pytest.raises(ValueError, match="batch_size"):
         MADACConfig(batch_size=0)
+    with pytest.raises(ValueError, match="bc_weight"):
+        MADACConfig(bc_weight=-1.0)
 
 
 def test_madac_stage_resumes_from_its_checkpoint(tmp_path, monkeypatch, expert_file):
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
+    pretrained = []
+    plain_pretrain = MADAC.pretrain
+    monkeypatch.setattr(MADAC, "pretrain", lambda self, expert: pretrained.append(1) or plain_pretrain(self, expert))
     common = [f"scenario='{scen}'", "n_experts=1", f"stage.expert_path='{path}'", "stage=madac",
               "stage.algo.hidden=16", "stage.algo.disc_hidden=16", "stage.algo.batch_size=16",
               "stage.algo.warmup_steps=60", "stage.algo.frames_per_batch=60", "stage.algo.utd=0.25",
-              "stage.algo.eval_interval=0", "stage.algo.progress=false", "stage.algo.logger=none"]
+              "stage.algo.eval_interval=0", "stage.algo.progress=false", "stage.algo.logger=none",
+              "stage.algo.bc_pretrain_updates=5", "stage.algo.bc_weight=0.5", "stage.algo.bc_decay_updates=40"]
     first = STAGES["madac"](_cfg(*common, "stage.algo.total_frames=120"))
     assert (first["frames"], first["updates"], first["episodes"]) == (120, 30, 2)
+    assert pretrained == [1] and first["last"]["bc_weight"] == pytest.approx(0.5 * (1 - 29 / 40))
     ck = tmp_path / "checkpoint.pt"
     saved = ck.rename(tmp_path / "first.pt")
     second = STAGES["madac"](_cfg(*common, "stage.algo.total_frames=180", f"stage.resume='{saved}'"))
-    # counters, buffer and networks continue: one more batch, no second warm-up
+    # counters, buffer and networks continue: one more batch, no second warm-up, no second BC pretraining
     assert (second["frames"], second["updates"], second["episodes"]) == (180, 45, 3)
+    # the BC weight's decay went on from update 30 (its last positive value: before update 40)
+    assert pretrained == [1] and second["last"]["bc_weight"] == pytest.approx(0.5 * (1 - 39 / 40))
     state = torch.load(ck, weights_only=False)
     assert len(state["buffer"]["data"]) == 180

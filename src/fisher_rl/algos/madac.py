@@ -11,7 +11,13 @@ DAC (Kostrikov et al. 2019) with SAC instead of TD3, CTDE for N AUVs:
 * the SAC reward of every sampled transition is relabelled with the current discriminator,
   ``log D - log(1 - D)``; the env reward is never used for learning, only logged per AUV
   (and expert-normalised with the dataset's constants) as the indicator;
-* DAC's absorbing state for terminated episodes (``discriminator.absorbing_transitions``).
+* DAC's absorbing state for terminated episodes (``discriminator.absorbing_transitions``);
+* optionally (off by default) behaviour cloning from the same expert pairs: ``bc_pretrain_updates``
+  steps of the actor alone before the first collection, and a BC term in the actor loss,
+  ``bc_weight`` x max(1, mean |Q|) x NLL (scaled with the Q values as TD3+BC does, so that it
+  is not drowned as |Q| grows; optionally decayed to 0 over ``bc_decay_updates``). It starts
+  and keeps the discriminator game near the expert where episodes are otherwise cut short
+  (scenario 4's obstacles: docs/madac.md).
 
 :func:`train_madac` runs :func:`~fisher_rl.algos.off_policy.train_off_policy`: one
 discriminator and ``utd`` SAC updates per collected frame.
@@ -26,7 +32,7 @@ import torch
 from tensordict import TensorDictBase
 
 from ..data import load_transitions
-from .common import OBS_KEY, REWARD_KEY, check_finite, config_from
+from .common import ABSORBING_KEY, ACTION_KEY, OBS_KEY, REWARD_KEY, check_finite, config_from
 from .discriminator import (
     DISCRIMINATOR_MODES,
     Discriminator,
@@ -36,7 +42,7 @@ from .discriminator import (
 from .off_policy import MultiAgentSAC, SACConfig, train_off_policy
 from .registry import register_policy_loader
 
-__all__ = ["MADACConfig", "MADAC", "train_madac", "select_expert_episodes"]
+__all__ = ["MADACConfig", "MADAC", "train_madac", "select_expert_episodes", "mean_abs_q"]
 
 
 @dataclass
@@ -59,6 +65,10 @@ class MADACConfig(SACConfig):
     # by episode 40 (docs/results.md, Fig. 3). True restores the paper's setting.
     use_spectral_norm: bool = False
     disc_updates: int = 1  # discriminator updates per SAC update
+    # behaviour cloning from the expert pairs (0: off, the paper's MADAC)
+    bc_pretrain_updates: int = 0  # actor-only BC steps before the first collection
+    bc_weight: float = 0.0  # weight of the BC NLL in SAC's actor loss, x max(1, mean |Q|) (TD3+BC's balance)
+    bc_decay_updates: int = 0  # linear decay of bc_weight to 0 over this many SAC updates (0: constant)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -66,9 +76,15 @@ class MADACConfig(SACConfig):
             raise ValueError(f"unknown discriminator {self.discriminator!r}; expected one of {DISCRIMINATOR_MODES}")
         if not self.disc_hidden > 0:
             raise ValueError(f"disc_hidden must be > 0, got {self.disc_hidden}")
-        for name in ("disc_updates", "gp_weight"):
+        for name in ("disc_updates", "gp_weight", "bc_pretrain_updates", "bc_weight", "bc_decay_updates"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+
+def mean_abs_q(sac_out: TensorDictBase) -> torch.Tensor:
+    """|mean min-Q| of the actor's actions in one ``SACLoss`` output, recovered from what it returns:
+    ``loss_actor = alpha * mean(log pi) - mean(min Q)`` and ``entropy = -mean(log pi)``."""
+    return (-sac_out["alpha"] * sac_out["entropy"] - sac_out["loss_actor"]).detach().abs()
 
 
 class MADAC(MultiAgentSAC):
@@ -84,6 +100,8 @@ class MADAC(MultiAgentSAC):
                                   use_spectral_norm=cfg.use_spectral_norm, device=device)
         self.optimizers["opt_discriminator"] = torch.optim.Adam(self.disc.parameters(),
                                                                 lr=cfg.lr_discriminator or cfg.lr)
+        self.register_buffer("_act_mid", ((low + high) / 2.0).to(device))
+        self.register_buffer("_act_half", ((high - low) / 2.0).to(device))
 
     @property
     def ALGO(self) -> str:  # noqa: N802 - the class attribute of MultiAgentSAC, per instance here
@@ -108,16 +126,72 @@ class MADAC(MultiAgentSAC):
         opt.step()
         return {f"disc_{k}": float(v.detach()) for k, v in out.items()}
 
-    def update_policy(self, batch: TensorDictBase) -> dict[str, float]:
-        """One SAC step on ``batch`` with its rewards relabelled by the discriminator."""
+    def bc_loss(self, expert: TensorDictBase) -> torch.Tensor:
+        """Negative log-likelihood of the expert actions under the actor, per AUV and step.
+
+        Computed in the Gaussian's pre-tanh space, ``u = atanh(a normalised)`` (clamped inside
+        ``(-1, 1)``, so saturated expert actions stay finite): the tanh Jacobian does not depend on
+        the parameters, so the gradient is that of the TanhNormal's NLL. Absorbing rows carry no
+        expert action and are left out.
+        """
+        dist = self.actor[0](expert.select(OBS_KEY))
+        loc, scale = dist.get(("agents", "loc")), dist.get(("agents", "scale"))
+        u = torch.atanh(((expert.get(ACTION_KEY) - self._act_mid) / self._act_half).clamp(-1 + 1e-4, 1 - 1e-4))
+        nll = -torch.distributions.Normal(loc, scale).log_prob(u).sum(-1)  # [B, N]
+        real = 1.0 - expert.get(ABSORBING_KEY).squeeze(-1)
+        return (nll * real).sum() / real.sum().clamp_min(1.0)
+
+    def bc_weight_now(self) -> float:
+        """``bc_weight`` after ``n_updates`` SAC updates (linear decay over ``bc_decay_updates``)."""
+        cfg = self.cfg
+        if cfg.bc_decay_updates == 0:
+            return cfg.bc_weight
+        return cfg.bc_weight * max(0.0, 1.0 - self.n_updates / cfg.bc_decay_updates)
+
+    def pretrain(self, expert) -> dict[str, float]:
+        """``bc_pretrain_updates`` actor-only BC steps on batches of the expert buffer."""
+        opt, out = self.optimizers["opt_actor"], {}
+        steps = range(self.cfg.bc_pretrain_updates)
+        if self.cfg.progress and self.cfg.bc_pretrain_updates:
+            from tqdm.auto import tqdm
+
+            steps = tqdm(steps, desc="BC pretraining", unit="update", dynamic_ncols=True, leave=False)
+        for step in steps:
+            loss = self.bc_loss(expert.sample())
+            check_finite({"BC pretraining loss": loss}, step)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if self.cfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(self.actor_params, self.cfg.grad_clip)
+            opt.step()
+            out = {"bc_pretrain_loss": float(loss.detach())}
+        return out
+
+    def update_policy(self, batch: TensorDictBase, expert: TensorDictBase | None = None) -> dict[str, float]:
+        """One SAC step on ``batch`` with its rewards relabelled by the discriminator (plus the
+        weighted BC term on the expert ``batch`` while ``bc_weight_now() > 0``)."""
         batch.set(("next", *REWARD_KEY), self.disc.reward(batch))
-        return self.sac_update(batch)
+        w = self.bc_weight_now() if expert is not None else 0.0
+        if w <= 0:
+            return self.sac_update(batch)
+        bc, logs = self.bc_loss(expert), {"bc_weight": w}
+
+        def bc_term(out):  # TD3+BC's balance: the BC term grows with the Q values it competes with
+            logs["bc_q_scale"] = q_scale = float(mean_abs_q(out).clamp_min(1.0))
+            return w * q_scale * bc
+
+        out = self.sac_update(batch, extra_actor_loss=bc_term)
+        return {**out, "bc_loss": float(bc.detach()), **logs}
 
     def update(self, batch: TensorDictBase, expert=None) -> dict[str, float]:
         out = {}
+        e_batch = None
         for _ in range(self.cfg.disc_updates):
-            out.update(self.update_discriminator(batch, expert.sample()))
-        out.update(self.update_policy(batch))
+            e_batch = expert.sample()
+            out.update(self.update_discriminator(batch, e_batch))
+        if e_batch is None and self.bc_weight_now() > 0:
+            e_batch = expert.sample()
+        out.update(self.update_policy(batch, e_batch))
         return out
 
 

@@ -131,6 +131,10 @@ class MultiAgentSAC(nn.Module):
         """Extra per-step per-AUV values ``{name: [T, N]}`` summed per episode in the log."""
         return {}
 
+    def pretrain(self, expert: Any = None) -> dict[str, float]:
+        """Updates before the first collection (e.g. behaviour cloning); none by default."""
+        return {}
+
     def provenance(self) -> dict:
         """What else the checkpoint records about this agent (e.g. the reward setting)."""
         return {}
@@ -140,15 +144,21 @@ class MultiAgentSAC(nn.Module):
         return {"loss": self.loss, **self.optimizers}
 
     # -- the shared SAC step
-    def sac_update(self, batch: TensorDictBase) -> dict[str, float]:
-        """One SAC step (critics, actor, alpha) and the target update, on ``batch`` as it is."""
+    def sac_update(self, batch: TensorDictBase,
+                   extra_actor_loss: Callable[[TensorDictBase], torch.Tensor] | None = None) -> dict[str, float]:
+        """One SAC step (critics, actor, alpha) and the target update, on ``batch`` as it is;
+        ``extra_actor_loss(sac_out)`` (a scalar of the actor's parameters only, given SACLoss's
+        output) joins the actor's loss."""
         self.n_updates += 1
         out = self.loss(batch)
-        check_finite({k: out[k] for k in ("loss_qvalue", "loss_actor", "loss_alpha")}, self.n_updates)
+        losses = {k: out[k] for k in ("loss_qvalue", "loss_actor", "loss_alpha")}
+        if extra_actor_loss is not None:
+            losses["extra actor loss"] = extra_actor_loss(out)
+        check_finite(losses, self.n_updates)
         opts = [self.optimizers[k] for k in ("opt_actor", "opt_critic", "opt_alpha")]
         for opt in opts:
             opt.zero_grad(set_to_none=True)
-        (out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]).backward()
+        sum(losses.values()).backward()
         if self.cfg.grad_clip > 0:
             nn.utils.clip_grad_norm_(self.critic_params, self.cfg.grad_clip)
             nn.utils.clip_grad_norm_(self.actor_params, self.cfg.grad_clip)
@@ -205,6 +215,8 @@ def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, o
     update_time = 0.0
     updates_at_start = counters["updates"]
     provenance = checkpoint_provenance(agent.ALGO, asdict(cfg), env, seed, **agent.provenance(), **(extra or {}))
+    if resume is None:  # a resumed run has done its pretraining already (it is in the checkpoint)
+        last.update(agent.pretrain(expert))
 
     def checkpoint(name="checkpoint.pt"):
         if out_dir is not None:
