@@ -23,7 +23,8 @@ from fisher_rl.data import (
     dataset_info,
     foxglove,
     iter_episodes,
-    mcap_io,
+    mcap_layout,
+    mcap_write,
     read_dataset,
     write_dataset,
 )
@@ -208,7 +209,7 @@ def test_hand_made_values_follow_documented_layout(tmp_path):
     assert np.frombuffer(m, "u1", n, 40 + n * 16).tolist() == [1, 0]
     assert len(m) == 40 + n * 17
     assert struct.unpack_from("<5q", messages[1].data) == (9, 2, 0, 1, 1)
-    assert messages[1].log_time == 2 * mcap_io.DEFAULT_STEP_NS
+    assert messages[1].log_time == 2 * mcap_layout.DEFAULT_STEP_NS
 
 
 # ----------------------------------------------------------------------------- MCAP compliance and metadata
@@ -220,7 +221,7 @@ def test_upstream_reader_reads_every_message(td, written):
     with open(written, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
         topics = [c.topic for _, c, _ in reader.iter_messages()]
-    assert topics.count(mcap_io.DATA_TOPIC) == info.n_messages
+    assert topics.count(mcap_layout.DATA_TOPIC) == info.n_messages
     assert topics.count(foxglove.TOPIC) == expected_scene
     assert topics.count(foxglove.OBSTACLES_TOPIC) == 1
     with open(written, "rb") as f:  # sequential read checks every chunk and the data-section CRC
@@ -354,7 +355,7 @@ def test_foxglove_channel_is_small_next_to_data(tmp_path):
 
 def test_killed_writer_leaves_nothing(td, tmp_path, monkeypatch):
     calls = {"n": 0}
-    real = mcap_io._encode
+    real = mcap_write._encode
 
     def dying(*args):
         calls["n"] += 1
@@ -362,7 +363,7 @@ def test_killed_writer_leaves_nothing(td, tmp_path, monkeypatch):
             raise KeyboardInterrupt("killed mid-write")
         return real(*args)
 
-    monkeypatch.setattr(mcap_io, "_encode", dying)
+    monkeypatch.setattr(mcap_write, "_encode", dying)
     with pytest.raises(KeyboardInterrupt):
         write_dataset(tmp_path / "k.mcap", td, META)
     assert calls["n"] == 3
@@ -371,13 +372,13 @@ def test_killed_writer_leaves_nothing(td, tmp_path, monkeypatch):
 
 def test_temp_file_is_in_same_directory_until_the_end(td, tmp_path, monkeypatch):
     seen = []
-    real = mcap_io._publish
+    real = mcap_write._publish
 
     def spy(tmp, path, overwrite):
         seen.append((tmp, tmp.exists(), path.exists()))
         real(tmp, path, overwrite)
 
-    monkeypatch.setattr(mcap_io, "_publish", spy)
+    monkeypatch.setattr(mcap_write, "_publish", spy)
     write_dataset(tmp_path / "s.mcap", td)
     ((tmp, tmp_existed, final_existed),) = seen
     assert tmp.parent == tmp_path and re.fullmatch(r"\.s\.mcap\.tmp-\d+", tmp.name)
@@ -457,9 +458,11 @@ def test_foreign_mcap_file(tmp_path):
 
 
 def test_newer_schema_version_is_refused(td, tmp_path, monkeypatch):
-    monkeypatch.setattr(mcap_io, "SCHEMA_VERSION", SCHEMA_VERSION + 1)
+    for module in (mcap_layout, mcap_write):  # the schema's and the file metadata's version
+        monkeypatch.setattr(module, "SCHEMA_VERSION", SCHEMA_VERSION + 1)
     path = write_dataset(tmp_path / "new.mcap", td)
-    monkeypatch.setattr(mcap_io, "SCHEMA_VERSION", SCHEMA_VERSION)
+    for module in (mcap_layout, mcap_write):
+        monkeypatch.setattr(module, "SCHEMA_VERSION", SCHEMA_VERSION)
     for call in (
         read_dataset,
         dataset_info,
@@ -502,9 +505,9 @@ def test_corrupted_byte_is_detected(written, tmp_path):
 def test_flipped_tensor_byte_fails_crc(td, tmp_path, monkeypatch, data_crc):
     """Uncompressed chunks: only a CRC can notice a changed float, with or without the data-section CRC."""
     if not data_crc:
-        real = mcap_io.Writer
+        real = mcap_write.Writer
         monkeypatch.setattr(
-            mcap_io, "Writer", lambda *a, **k: real(*a, **{**k, "enable_data_crcs": False})
+            mcap_write, "Writer", lambda *a, **k: real(*a, **{**k, "enable_data_crcs": False})
         )
     path = write_dataset(tmp_path / "n.mcap", td, compression="none", foxglove_every=0)
     monkeypatch.undo()

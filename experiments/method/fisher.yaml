@@ -21,15 +21,22 @@ stage:
       eval_episodes: 1
       checkpoint_interval: 25
       progress: false
+      num_threads: 1         # the sweeps run 2 jobs at a time on 2 cores (make run's pipeline uses 2)
+      # behaviour cloning from the 10 expert episodes (docs/madac.md): 2000 actor-only steps, then
+      # a BC term x mean|Q| in SAC's actor loss. Without it MADAC reached 0.15-0.49 on scenario 4
+      # in these 50,000 frames; with it 1.00 at episode 10.
+      bc_pretrain_updates: 2000
+      bc_weight: 0.4
   dataset:
     episodes: 40
     noise_levels: [0.0, 0.2, 0.5, 1.0]
   maigdt:
     algo:
-      updates: 800
-      warmup_steps: 100
-      eval_interval: 250
+      updates: 2000
+      warmup_steps: 200
+      eval_interval: 500
       checkpoint_interval: 500
+      num_threads: 1
       progress: false
   evaluate:
     episodes: 10             # as experiments/evaluate_sweep.py gives the MASAC baselines

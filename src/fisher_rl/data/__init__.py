@@ -4,17 +4,9 @@ See ``docs/dataset.md`` for the on-disk format.
 """
 
 from .buffers import load_sequences, load_transitions
-from .mcap_io import (
-    SCHEMA_VERSION,
-    DatasetError,
-    DatasetExistsError,
-    DatasetInfo,
-    DatasetNotFoundError,
-    dataset_info,
-    iter_episodes,
-    read_dataset,
-    write_dataset,
-)
+from .mcap_layout import SCHEMA_VERSION, DatasetError, DatasetExistsError, DatasetNotFoundError
+from .mcap_read import DatasetInfo, dataset_info, iter_episodes, read_dataset
+from .mcap_write import write_dataset
 
 __all__ = [
     "SCHEMA_VERSION",

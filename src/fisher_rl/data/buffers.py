@@ -13,7 +13,8 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyTensorStorage, RandomSampler, SliceSampler, TensorDictReplayBuffer
 
-from .mcap_io import DatasetError, read_dataset
+from .mcap_layout import DatasetError
+from .mcap_read import read_dataset
 
 
 def _load(source: str | os.PathLike | TensorDictBase) -> TensorDictBase:
