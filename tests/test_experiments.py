@@ -49,6 +49,8 @@ EXPECTED = {
              {"method": ["madac", "maidac", "gail"], "scenario": ["1", "2"], "seed": ["0"]}, {"n_experts": 10}),
     "fig3_seeds": ({"madac": "madac", "gail": "gail"},
                    {"method": ["madac", "gail"], "scenario": ["1"], "seed": ["1", "2"]}, {"n_experts": 10}),
+    "fig3_bc": ({"madac_bc": "madac"}, {"method": ["madac_bc"], "scenario": ["1"], "seed": ["0", "1", "2"]},
+                {"n_experts": 10}),
     "fig4": ({}, {"n_experts": ["1", "5", "10"], "seed": ["0"]}, {"scenario": "1"}),
     "fig5": ({"maigdt": "maigdt", "cql": "cql"}, {"method": ["maigdt", "cql"], "seed": ["0", "1", "2"]},
              {"scenario": "1"}),
@@ -93,6 +95,12 @@ def test_methods_set_what_they_name():
     assert gail.discriminator is None and gail.stage.algo.episodes == _compose("fig3").stage.algo.episodes
     for r in ("cooperative", "mixed", "split"):
         assert _compose("table2", f"method=masac_{r}").reward == r
+    paper, bc = _compose("fig3").stage.algo, _compose("fig3_bc").stage.algo
+    assert paper.bc_pretrain_updates == 0 and paper.bc_weight == 0  # the paper's MADAC: no BC
+    fisher_madac = _compose("table2").stage.madac.algo  # FISHER's stage 1 is method=madac_bc's
+    assert (bc.bc_pretrain_updates, bc.bc_weight) == (fisher_madac.bc_pretrain_updates, fisher_madac.bc_weight) \
+        == (2000, 0.4)
+    assert bc.episodes == paper.episodes and bc.utd == paper.utd
     for m in ("maigdt", "cql"):
         assert list(_compose("fig6", f"method={m}").stage.tasks) == ["2", "2ccw"]
     fisher = _compose("table2")
