@@ -3,10 +3,10 @@
 #   python -m fisher_rl -cd experiments -cn table2 -m
 #   python experiments/evaluate_sweep.py multirun/table2/<time>          # stage=evaluate per MASAC job
 #   python -m fisher_rl stage=report path=multirun/table2/<time>          # -> <time>/report/report.md
-# Budgets: experiments/method/{masac,fisher}.yaml, sized so the 12 jobs (2 at a time) take about
-# 2 h on 2 cores: MASAC and FISHER's MADAC 50,000 env frames each (0.25 updates per frame; a
-# frame budget, as early episodes end within a few hundred steps when the target is lost),
-# FISHER's MAIGDT 800 updates; 10 evaluation episodes.
+# Budgets: experiments/method/{masac,fisher}.yaml: MASAC and FISHER's MADAC 50,000 env frames each
+# (0.25 updates per frame; a frame budget, as early episodes end within a few hundred steps when
+# the target is lost; FISHER's MADAC with the BC warm start of docs/madac.md), FISHER's MAIGDT
+# 2000 updates; 10 evaluation episodes. Measured wall-clock per job: docs/results.md.
 defaults:
   - config
   - method: fisher

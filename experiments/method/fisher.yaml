@@ -19,7 +19,7 @@ stage:
       warmup_steps: 1000
       eval_interval: 10
       eval_episodes: 1
-      checkpoint_interval: 25
+      checkpoint_interval: 10   # a policy snapshot every 10 episodes: the dataset rolls out 3 of them
       progress: false
       num_threads: 1         # the sweeps run 2 jobs at a time on 2 cores (make run's pipeline uses 2)
       # behaviour cloning from the 10 expert episodes (docs/madac.md): 2000 actor-only steps, then
