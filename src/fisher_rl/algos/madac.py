@@ -32,7 +32,15 @@ import torch
 from tensordict import TensorDictBase
 
 from ..data import load_transitions
-from .common import ABSORBING_KEY, ACTION_KEY, OBS_KEY, REWARD_KEY, check_finite, config_from
+from .common import (
+    ABSORBING_KEY,
+    ACTION_KEY,
+    OBS_KEY,
+    REWARD_KEY,
+    action_normaliser,
+    check_finite,
+    config_from,
+)
 from .discriminator import (
     DISCRIMINATOR_MODES,
     Discriminator,
@@ -100,8 +108,7 @@ class MADAC(MultiAgentSAC):
                                   use_spectral_norm=cfg.use_spectral_norm, device=device)
         self.optimizers["opt_discriminator"] = torch.optim.Adam(self.disc.parameters(),
                                                                 lr=cfg.lr_discriminator or cfg.lr)
-        self.register_buffer("_act_mid", ((low + high) / 2.0).to(device))
-        self.register_buffer("_act_half", ((high - low) / 2.0).to(device))
+        self.action_to_unit = action_normaliser(low, high).to(device)  # [low, high] -> [-1, 1], for BC
 
     @property
     def ALGO(self) -> str:  # noqa: N802 - the class attribute of MultiAgentSAC, per instance here
@@ -136,7 +143,7 @@ class MADAC(MultiAgentSAC):
         """
         dist = self.actor[0](expert.select(OBS_KEY))
         loc, scale = dist.get(("agents", "loc")), dist.get(("agents", "scale"))
-        u = torch.atanh(((expert.get(ACTION_KEY) - self._act_mid) / self._act_half).clamp(-1 + 1e-4, 1 - 1e-4))
+        u = torch.atanh(self.action_to_unit(expert.get(ACTION_KEY)).clamp(-1 + 1e-4, 1 - 1e-4))
         nll = -torch.distributions.Normal(loc, scale).log_prob(u).sum(-1)  # [B, N]
         real = 1.0 - expert.get(ABSORBING_KEY).squeeze(-1)
         return (nll * real).sum() / real.sum().clamp_min(1.0)
