@@ -72,6 +72,31 @@ def test_decision_transformer_is_causal_and_shapes(share):
         assert not torch.allclose(same[:, 0], same[:, 1])
 
 
+@pytest.mark.parametrize("share", [True, False])
+def test_action_dropout_blanks_action_tokens_in_training_only(share):
+    k, b = 4, 64
+    z, s, a = torch.randn(b, 2, k, 4), torch.randn(b, 2, k, 12), LOW + (HIGH - LOW) * torch.rand(b, 2, k, 2)
+    a2 = LOW + (HIGH - LOW) * torch.rand(b, 2, k, 2)
+    plain, half, none = _model(share), _model(share, action_dropout=0.5), _model(share, action_dropout=1.0)
+    # same weights (same seed); in execution p < 1 blanks nothing: the p = 0 model's predictions
+    assert torch.allclose(half.predict(z, s, a), plain.predict(z, s, a))
+    # p = 1: no action token reaches any prediction, in training or execution
+    for mode in (none.eval, none.train):
+        mode()
+        assert torch.allclose(none.predict(z, s, a), none.predict(z, s, a2))
+    half.train()
+    torch.manual_seed(1)
+    p1 = half.predict(z, s, a)
+    torch.manual_seed(1)
+    p2 = half.predict(z, s, a2)
+    # in training, a blanked step's action does not matter: steps whose tokens before t are all
+    # blanked give the same prediction for a and a2; with p = 0.5 and 64 x 2 sequences some are
+    same = torch.isclose(p1, p2, atol=1e-6).all(-1)  # [B, N, K]
+    assert bool(same[..., 0].all())  # step 0 sees no action at all
+    frac = same[..., 1].float().mean()  # step 1 sees a_0 only: blanked with probability 0.5
+    assert 0.3 < float(frac) < 0.7, float(frac)
+
+
 def test_banded_causal_mask_by_hand():
     m = banded_causal_mask(4, 2)
     allowed = [[1, 0, 0, 0], [1, 1, 0, 0], [0, 1, 1, 0], [0, 0, 1, 1]]
@@ -134,6 +159,8 @@ def test_lr_factor_by_hand():
     assert [f(0), f(1), f(2)] == [0.5, 1.0, 1.0]  # warm-up, then the cosine's top
     assert f(6) == pytest.approx(0.55) and f(10) == pytest.approx(0.1) and f(50) == pytest.approx(0.1)
     assert lr_factor(MAIGDTConfig(**TINY, updates=11, warmup_steps=2, lr_schedule="constant"))(10) == 1.0
+    with pytest.raises(ValueError, match=r"action_dropout must be in \[0, 1\], got 1.5"):
+        MAIGDTConfig(action_dropout=1.5)
     with pytest.raises(ValueError, match="lr_schedule"):
         MAIGDTConfig(lr_schedule="linear")
 

@@ -18,6 +18,7 @@ algo:
   phi_layers: 1
   z_dim: 16
   dropout: 0.1
+  action_dropout: 0.0     # blank action tokens in training (copycat shortcut); 1.0: no action tokens at all
   share_params: true
   lr: 1.0e-4
   weight_decay: 1.0e-4

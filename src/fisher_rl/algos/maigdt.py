@@ -81,6 +81,9 @@ class MAIGDTConfig:
     z_dim: int = 16
     phi_offset: int = 0  # z_t reads s_{t+o} .. s_{t+o+K-1}: 0 includes s_t itself, 1 the strict future only
     dropout: float = 0.1  # in the decision transformer (kzl: 0.1)
+    # probability that an action token is blanked in training (its embedding zeroed, the position
+    # kept): against the copycat shortcut a_t ~ a_{t-1}; 1.0 blanks them in execution too
+    action_dropout: float = 0.0
     phi_dropout: float = 0.0  # in Φ
     share_params: bool = True  # one GDT for all (identical) AUVs
     obs_scale: float = 0.05  # fixed input scaling of observations (as MADAC's)
@@ -115,6 +118,8 @@ class MAIGDTConfig:
         for name in ("dropout", "phi_dropout", "ema_decay"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
+        if not 0 <= self.action_dropout <= 1:
+            raise ValueError(f"action_dropout must be in [0, 1], got {self.action_dropout}")
         if not 0 <= self.lr_min_ratio <= 1:
             raise ValueError(f"lr_min_ratio must be in [0, 1], got {self.lr_min_ratio}")
         if self.embed % self.n_heads or self.phi_embed % self.n_heads:
@@ -181,9 +186,11 @@ class _GDTNet(nn.Module):
 
     (No buffers in the per-AUV nets: TorchRL keeps a meta-device template of them.)"""
 
-    def __init__(self, *, obs_dim, context, width, layers, heads, z_dim, dropout, act_dim, device=None):
+    def __init__(self, *, obs_dim, context, width, layers, heads, z_dim, dropout, act_dim, action_dropout=0.0,
+                 device=None):
         super().__init__()
         self.sizes = (z_dim, obs_dim, act_dim)
+        self.action_dropout = float(action_dropout)
         self.embed_z = nn.Linear(z_dim, width, device=device)
         self.embed_s = nn.Linear(obs_dim, width, device=device)
         self.embed_a = nn.Linear(self.sizes[2], width, device=device)
@@ -197,7 +204,13 @@ class _GDTNet(nn.Module):
         lead, k = x.shape[:-2], x.shape[-2]
         z, s, a = x.reshape(-1, k, x.shape[-1]).split(self.sizes, dim=-1)
         pos = self.pos.weight[:k]
-        tok = torch.stack((self.embed_z(z) + pos, self.embed_s(s) + pos, self.embed_a(a) + pos), dim=2)  # [B,K,3,W]
+        ea = self.embed_a(a)
+        p = self.action_dropout
+        if p >= 1.0:
+            ea = torch.zeros_like(ea)
+        elif p > 0 and self.training:  # one Bernoulli per (sequence, step): the token is there or blank
+            ea = ea * (torch.rand(ea.shape[:-1] + (1,), device=ea.device) >= p).to(ea.dtype)
+        tok = torch.stack((self.embed_z(z) + pos, self.embed_s(s) + pos, ea + pos), dim=2)  # [B,K,3,W]
         h = self.drop(self.ln(tok.reshape(tok.shape[0], 3 * k, -1)))
         h = self.encoder(h, mask=causal_mask(3 * k, x.device), is_causal=True)
         return torch.tanh(self.head(h[:, 1::3])).reshape(*lead, k, -1)  # at the state tokens
@@ -243,7 +256,8 @@ class MAIGDTModel(nn.Module):
         self.phi = _MultiAgent(_PhiNet, n_agents, cfg.share_params, device=device, width=cfg.phi_embed,
                                layers=cfg.phi_layers, dropout=cfg.phi_dropout, **common)
         self.dt = _MultiAgent(_GDTNet, n_agents, cfg.share_params, device=device, width=cfg.embed,
-                              layers=cfg.n_layers, act_dim=self.act_dim, dropout=cfg.dropout, **common)
+                              layers=cfg.n_layers, act_dim=self.act_dim, dropout=cfg.dropout,
+                              action_dropout=cfg.action_dropout, **common)
 
     @property
     def context(self) -> int:
