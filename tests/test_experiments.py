@@ -231,3 +231,35 @@ def test_evaluate_sweep_command_reads_the_job_config(tmp_path):
         assert o in argv
     parsed = OverridesParser.create().parse_overrides([a for a in argv[3:]])
     assert not any(o.is_sweep_override() for o in parsed)
+
+
+# --------------------------------------------------------------------------- diagnose_maigdt.py
+def test_diagnose_maigdt_rows_and_their_invariants(tmp_path):
+    import torch
+
+    from fisher_rl.algos.maigdt import MAIGDTConfig, MAIGDTModel
+
+    from .helpers import short_expert_file
+
+    _, path, _, _ = short_expert_file(tmp_path)
+    mod = _load_script("diagnose_maigdt")
+    low, high = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
+    tiny = {"context": 4, "embed": 16, "n_layers": 1, "phi_embed": 16, "z_dim": 4, "dropout": 0.0}
+
+    def rows(**kw):
+        torch.manual_seed(0)
+        model = MAIGDTModel(MAIGDTConfig(**tiny, **kw), 12, 2, low, high).eval()
+        torch.manual_seed(1)  # the same slices for every model
+        lines = mod.diagnose(model, str(path), 2, 12, 16)
+        return {ln[:30].strip(): [float(x) for x in ln[30:].split()] for ln in lines[2:]}
+
+    plain, blind = rows(), rows(action_dropout=1.0)
+    assert list(plain) == ["as recorded", "z from another slice", "actions from another slice",
+                           "copy previous action", "mean action"]
+    for r in plain.values():  # all = the mean of surge and yaw (equal counts)
+        assert r[0] == pytest.approx((r[1] + r[2]) / 2, abs=2e-4)
+    # a model that never sees action tokens is blind to whose actions they are ...
+    assert blind["actions from another slice"] == blind["as recorded"]
+    # ... the references do not depend on the model
+    assert blind["copy previous action"] == plain["copy previous action"]
+    assert blind["mean action"] == plain["mean action"]

@@ -1,0 +1,82 @@
+"""What a trained MAIGDT's action predictions rely on: teacher-forced ablations on TED files.
+
+    python experiments/diagnose_maigdt.py <maigdt checkpoint.pt> <dataset.mcap> [<more.mcap> ...]
+        [--sequences 512] [--seed 0]
+
+For each file, ``--sequences`` training slices are sampled (as training samples them) and the
+policy weights of the checkpoint (the EMA copy when there is one) predict every context step's
+action; the mean squared error is reported in normalised action units ([-1, 1] per dimension),
+surge and yaw apart, for the inputs as they are and with one input swapped:
+
+* ``z from another slice``: z of a random other slice of the batch (how much z is used);
+* ``actions from another slice``: the action tokens of another slice (how much the prediction
+  leans on a_<t, the copycat shortcut a_t ~ a_{t-1});
+* the references ``copy previous action`` and ``mean action``.
+
+A model that has learned the task is far below ``mean action`` with its own inputs and gets much
+worse with another slice's z; one that copies gets much worse with another slice's actions.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+from fisher_rl.algos.common import ACTION_KEY, OBS_KEY
+from fisher_rl.algos.maigdt import model_from_state, sequence_batch
+from fisher_rl.algos.maigdt_data import read_offline_datasets
+from fisher_rl.data import load_sequences
+from fisher_rl.envs.tracking import make_env
+
+
+def _row(name: str, err: torch.Tensor) -> str:
+    return f"  {name:<28} {err.mean():8.4f} {err[..., 0].mean():8.4f} {err[..., 1].mean():8.4f}"
+
+
+def diagnose(model, path: str, n_agents: int, obs_dim: int, sequences: int) -> list[str]:
+    cfg = model.cfg
+    td, _ = read_offline_datasets([path], cfg, n_agents, obs_dim)
+    flat = load_sequences(td, cfg.slice_len, batch_size=sequences * cfg.slice_len).sample()
+    b = sequence_batch(flat, cfg.slice_len, cfg.context)
+    obs, act = b.get(OBS_KEY), b.get(ACTION_KEY)  # [B, L, N, obs], [B, K, N, 2]
+    k, off = cfg.context, cfg.phi_offset
+    perm = torch.roll(torch.arange(obs.shape[0]), 1)  # another slice for every slice
+    target = model.act(act)
+
+    def err(pred):  # [B, K, N, 2] in action units -> squared error in [-1, 1] units
+        return (model.act(pred) - target).pow(2)
+
+    with torch.no_grad():
+        z = model.z(obs[:, off:].transpose(1, 2))
+        s, a = obs[:, :k].transpose(1, 2), act.transpose(1, 2)
+        runs = {"as recorded": model.predict(z, s, a),
+                "z from another slice": model.predict(z[perm], s, a),
+                "actions from another slice": model.predict(z, s, a[perm])}
+    lines = [f"{path}: {obs.shape[0]} slices of {cfg.slice_len} steps; squared error (normalised units)",
+             f"  {'inputs':<28} {'all':>8} {'surge':>8} {'yaw':>8}"]
+    lines += [_row(name, err(p.transpose(1, 2))) for name, p in runs.items()]
+    prev = torch.cat([act[:, :1], act[:, :-1]], 1)
+    lines.append(_row("copy previous action", err(prev)))
+    lines.append(_row("mean action", err(act.mean((0, 1), keepdim=True).expand_as(act))))
+    return lines
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("checkpoint")
+    p.add_argument("datasets", nargs="+")
+    p.add_argument("--sequences", type=int, default=512)
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args()
+    torch.manual_seed(a.seed)
+    state = torch.load(a.checkpoint, map_location="cpu", weights_only=False)
+    extra, arch = state["extra"], state["extra"]["arch"]
+    env = make_env(extra["tasks"][0], num_envs=1, n_agents=arch["n_agents"])  # for its action box
+    model = model_from_state(state, env._act_low, env._act_high, path=a.checkpoint).eval()
+    for path in a.datasets:
+        print("\n".join(diagnose(model, path, arch["n_agents"], arch["obs_dim"], a.sequences)))
+
+
+if __name__ == "__main__":
+    main()
