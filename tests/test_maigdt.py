@@ -23,6 +23,7 @@ from fisher_rl.algos.maigdt import (
     MAIGDTPolicy,
     banded_causal_mask,
     lr_factor,
+    observation_stats,
     sequence_batch,
 )
 from fisher_rl.algos.maigdt_data import conditioning_trajectory, read_offline_datasets
@@ -306,6 +307,30 @@ def test_maigdt_stage_smoke_train_checkpoint_and_loader(tmp_path, monkeypatch, e
                             f"stage.resume='{tmp_path / 'checkpoint.pt'}'"))
     with pytest.raises(ValueError, match=r"checkpoint.pt: checkpoint of another MAIGDT architecture: embed=16"):
         STAGES["maigdt"](bad)
+
+
+def test_observation_stats_by_hand_and_dataset_normalisation(tmp_path, monkeypatch, expert_file):
+    obs = torch.tensor([[[1.0, 5.0], [3.0, 5.0]], [[5.0, 5.0], [7.0, 5.0]]])  # [T=2, N=2, 2]
+    mean, std = observation_stats(obs)
+    assert mean.tolist() == [4.0, 5.0]
+    assert std[0].item() == pytest.approx(math.sqrt(20 / 3)) and std[1].item() == pytest.approx(1e-3)  # floor
+    cfg = MAIGDTConfig(**TINY, obs_norm="dataset")
+    with pytest.raises(ValueError, match="obs_norm=dataset needs the training observations"):
+        MAIGDT(cfg, 2, 2, LOW, HIGH)
+    with pytest.raises(ValueError, match="obs_norm must be one of"):
+        MAIGDTConfig(obs_norm="minmax")
+    agent = MAIGDT(cfg, 2, 2, LOW, HIGH, obs_stats=(mean, std))
+    for model in (agent.model, agent.policy_model):  # the EMA copy has the same normalisation
+        x = model.obs(obs)
+        assert torch.allclose(x[..., 0].flatten(), (obs[..., 0].flatten() - 4.0) / std[0])
+    # through the stage: the stats of the training file reach the checkpoint and the loaded policy
+    scen, path, _, td = expert_file
+    monkeypatch.chdir(tmp_path)
+    STAGES["maigdt"](_cfg(*_stage_args(scen, path, "stage.algo.obs_norm=dataset")))
+    env = fisher_rl.make_env(str(scen), num_envs=1)
+    pol = load_policy(tmp_path / "checkpoint.pt", env)
+    mean, std = observation_stats(td.get(OBS_KEY))
+    assert torch.allclose(pol.model.obs.scale, 1.0 / std) and torch.allclose(pol.model.obs.shift, -mean / std)
 
 
 def test_multi_task_config_and_missing_default_dataset(tmp_path):

@@ -19,6 +19,7 @@ algo:
   z_dim: 16
   dropout: 0.1
   action_dropout: 0.0     # blank action tokens in training (copycat shortcut); 1.0: no action tokens at all
+  obs_norm: scale         # scale: s x obs_scale; dataset: per-feature mean / std of the training data
   share_params: true
   lr: 1.0e-4
   weight_decay: 1.0e-4

@@ -62,6 +62,7 @@ ACTION_PRED_KEY = ("agents", "action_pred")
 warnings.filterwarnings("ignore", message=".*batching rule for aten::_scaled_dot_product.*")
 
 LR_SCHEDULES = ("constant", "cosine")
+OBS_NORMS = ("scale", "dataset")
 
 #: the config fields that fix the networks' shapes (a checkpoint must match them all)
 ARCH_KEYS = ("context", "embed", "n_layers", "n_heads", "phi_embed", "phi_layers", "z_dim", "share_params",
@@ -86,7 +87,10 @@ class MAIGDTConfig:
     action_dropout: float = 0.0
     phi_dropout: float = 0.0  # in Φ
     share_params: bool = True  # one GDT for all (identical) AUVs
-    obs_scale: float = 0.05  # fixed input scaling of observations (as MADAC's)
+    obs_scale: float = 0.05  # fixed input scaling of observations (as MADAC's), with obs_norm=scale
+    # scale: s * obs_scale; dataset: (s - mean) / std per feature, from the training data (saved in
+    # the checkpoint), so that small features (relative velocities) are not scaled to ~0.03
+    obs_norm: str = "scale"
     lr: float = 1e-4
     weight_decay: float = 1e-4
     warmup_steps: int = 1000  # linear learning-rate warm-up (updates)
@@ -113,6 +117,8 @@ class MAIGDTConfig:
         for name in ("phi_offset", "warmup_steps", "eval_interval", "checkpoint_interval", "grad_clip", "weight_decay"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.obs_norm not in OBS_NORMS:
+            raise ValueError(f"obs_norm must be one of {OBS_NORMS}, got {self.obs_norm!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         for name in ("dropout", "phi_dropout", "ema_decay"):
@@ -242,14 +248,20 @@ class MAIGDTModel(nn.Module):
     context, the ``2K - 1`` from ``phi_offset`` on feed Φ).
     """
 
-    def __init__(self, cfg: MAIGDTConfig, obs_dim: int, n_agents: int, low, high, device="cpu"):
+    def __init__(self, cfg: MAIGDTConfig, obs_dim: int, n_agents: int, low, high, device="cpu",
+                 obs_stats: tuple[torch.Tensor, torch.Tensor] | None = None):
         super().__init__()
         self.cfg, self.obs_dim, self.n_agents = cfg, int(obs_dim), int(n_agents)
         low = torch.as_tensor(low, dtype=torch.float32)
         high = torch.as_tensor(high, dtype=torch.float32)
         self.act_dim = int(low.numel())
         common = {"obs_dim": obs_dim, "context": cfg.context, "heads": cfg.n_heads, "z_dim": cfg.z_dim}
-        self.obs = Affine(torch.full((obs_dim,), float(cfg.obs_scale), device=device))
+        if cfg.obs_norm == "dataset" and obs_stats is not None:
+            mean, std = (torch.as_tensor(t, dtype=torch.float32, device=device) for t in obs_stats)
+            self.obs = Affine(1.0 / std, -mean / std)
+        else:  # obs_norm=dataset without stats: placeholders that a checkpoint's state dict overwrites
+            scale = cfg.obs_scale if cfg.obs_norm == "scale" else 1.0
+            self.obs = Affine(torch.full((obs_dim,), float(scale), device=device))
         self.act = action_normaliser(low.to(device), high.to(device))  # [low, high] -> [-1, 1]
         self.register_buffer("low", low.to(device).clone())
         self.register_buffer("high", high.to(device).clone())
@@ -281,6 +293,13 @@ class MAIGDTModel(nn.Module):
             raise ValueError(f"expected {n} steps (2K-1+phi_offset, K={k}) in dim -3, got shape {list(obs.shape)}")
         z = self.z(obs[..., off:, :, :].transpose(-2, -3))  # [B, N, K, z]
         return self.predict(z, obs[..., :k, :, :].transpose(-2, -3), action.transpose(-2, -3)).transpose(-2, -3)
+
+
+def observation_stats(obs: torch.Tensor, min_std: float = 1e-3) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-feature mean and std of observations ``[..., obs]`` pooled over every step and AUV
+    (``obs_norm=dataset``); a feature that barely varies keeps std ``max(std, min_std)``."""
+    flat = obs.reshape(-1, obs.shape[-1]).double()
+    return flat.mean(0).float(), flat.std(0).clamp_min(min_std).float()
 
 
 def sequence_batch(flat: TensorDictBase, slice_len: int, context: int) -> TensorDictBase:
@@ -323,10 +342,13 @@ def _ema_update(decay: float):
 class MAIGDT(nn.Module):
     """Model, ``DTLoss``, AdamW with linear warm-up, and one update step."""
 
-    def __init__(self, cfg: MAIGDTConfig, obs_dim: int, n_agents: int, low, high, device="cpu"):
+    def __init__(self, cfg: MAIGDTConfig, obs_dim: int, n_agents: int, low, high, device="cpu", obs_stats=None):
         super().__init__()
         self.cfg = cfg
-        self.model = MAIGDTModel(cfg, obs_dim, n_agents, low, high, device=device)
+        if cfg.obs_norm == "dataset" and obs_stats is None:
+            raise ValueError("obs_norm=dataset needs the training observations' (mean, std): pass obs_stats")
+        # the normalisation is fixed before the EMA copy is made (AveragedModel also averages buffers)
+        self.model = MAIGDTModel(cfg, obs_dim, n_agents, low, high, device=device, obs_stats=obs_stats)
         self.module = TensorDictModule(self.model, in_keys=[OBS_KEY, ACTION_KEY], out_keys=[ACTION_PRED_KEY])
         self.loss = DTLoss(self.module, loss_function="l2")
         self.loss.set_keys(action_target=ACTION_KEY, action_pred=ACTION_PRED_KEY)
@@ -504,9 +526,11 @@ def policy_from_checkpoint(state: dict, env, path="<checkpoint>") -> MAIGDTPolic
 def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditions: Mapping[str, torch.Tensor],
                  envs: Mapping, normalisers: Mapping[str, Callable | None] | None = None,
                  dataset_scores: Mapping[str, Mapping[str, float]] | None = None, seed: int = 0, out_dir=None,
-                 logger=None, provenance: Mapping | None = None, resume=None) -> tuple[MAIGDT, dict]:
+                 logger=None, provenance: Mapping | None = None, resume=None,
+                 obs_stats: tuple[torch.Tensor, torch.Tensor] | None = None) -> tuple[MAIGDT, dict]:
     """Train MAIGDT on sequences from ``buffer`` (a :func:`~fisher_rl.data.load_sequences` buffer
-    with slices of ``cfg.slice_len`` steps).
+    with slices of ``cfg.slice_len`` steps); with ``obs_norm=dataset`` the observations are
+    standardised by ``obs_stats`` (default: :func:`observation_stats` of everything ``buffer`` holds).
 
     Every ``eval_interval`` updates (and at the end) the current model runs in ``envs[task]``
     conditioned on ``conditions[task]`` for every task (:func:`evaluate_policy`, expert-normalised
@@ -526,7 +550,9 @@ def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditi
     t_start = time.perf_counter()
     normalisers = dict(normalisers or {})
     dataset_scores = {k: dict(v) for k, v in (dataset_scores or {}).items()}
-    agent = MAIGDT(cfg, obs_dim, n_agents, low, high)
+    if cfg.obs_norm == "dataset" and obs_stats is None:
+        obs_stats = observation_stats(buffer[: len(buffer)].get(OBS_KEY))
+    agent = MAIGDT(cfg, obs_dim, n_agents, low, high, obs_stats=obs_stats)
     counters = {"updates": 0}
     extra = {**dict(provenance or {}), "arch": cfg.arch(n_agents, obs_dim),
              "condition": {envs[t].scenario.name: c.cpu() for t, c in conditions.items()}}
