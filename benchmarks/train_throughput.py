@@ -3,8 +3,8 @@
 One MADAC update = one discriminator step (BCE + gradient penalty, spectral norm) + one SAC
 step (twin centralised critics, actor, alpha, soft target update) through TorchRL's
 ``SACLoss``.  The baseline does the same arithmetic written directly in PyTorch (same layer
-sizes, same batch, Adam, the same discriminator), so the ratio is the cost of the TorchRL /
-tensordict plumbing.  Both run on the same synthetic batches, interleaved in rounds (A, B, A,
+sizes, same batch, Adam, the same gradient clipping, the same discriminator), so the ratio is
+the cost of the TorchRL / tensordict plumbing.  Both run on the same synthetic batches, interleaved in rounds (A, B, A,
 B, ...) so that a machine shared with other work slows both alike; the median round is reported.
 
     python benchmarks/train_throughput.py [--agents 2 --batch 256 --hidden 256 --rounds 7 --updates 30]
@@ -54,8 +54,8 @@ class PlainMADAC:
     """SAC (twin centralised Q, shared per-AUV actor, learned alpha) + DAC discriminator in
     plain PyTorch: the baseline of the same sizes."""
 
-    def __init__(self, n, obs, hidden, lr=3e-4, gamma=0.99, tau=0.005, sn=False):
-        self.n, self.obs, self.gamma, self.tau = n, obs, gamma, tau
+    def __init__(self, n, obs, hidden, lr=3e-4, gamma=0.99, tau=0.005, sn=False, grad_clip=10.0):
+        self.n, self.obs, self.gamma, self.tau, self.grad_clip = n, obs, gamma, tau, grad_clip
         joint = n * (obs + 1 + 2)
         self.actor = _mlp(obs, 4, hidden)
         self.q = nn.ModuleList([_mlp(joint, 1, hidden) for _ in range(2)])
@@ -115,6 +115,9 @@ class PlainMADAC:
         for o in (self.opt_a, self.opt_q, self.opt_al):
             o.zero_grad()
         (loss_q + loss_a + loss_al).backward()
+        if self.grad_clip > 0:  # as MultiAgentSAC.sac_update (SACConfig.grad_clip, default 10)
+            nn.utils.clip_grad_norm_(self.q.parameters(), self.grad_clip)
+            nn.utils.clip_grad_norm_(self.actor.parameters(), self.grad_clip)
         for o in (self.opt_a, self.opt_q, self.opt_al):
             o.step()
         with torch.no_grad():
@@ -146,7 +149,7 @@ def main() -> None:
     pol, exp = _batch(a.batch, a.agents, obs), _batch(a.batch, a.agents, obs)
     cfg = MADACConfig(hidden=a.hidden, disc_hidden=a.hidden, batch_size=a.batch, use_spectral_norm=a.spectral_norm)
     madac = MADAC(cfg, obs, a.agents, LOW, HIGH)
-    plain = PlainMADAC(a.agents, obs, a.hidden, sn=a.spectral_norm)
+    plain = PlainMADAC(a.agents, obs, a.hidden, sn=a.spectral_norm, grad_clip=cfg.grad_clip)
 
     class _Buf:
         def sample(self):

@@ -243,6 +243,34 @@ def test_noisy_policy_adds_per_env_noise_within_the_box():
     assert (a >= env._act_low).all() and (a <= env._act_high).all()  # huge noise: clipped
 
 
+def test_noisy_policy_correlated_noise_is_ar1_with_unit_marginal_and_restarts_at_reset():
+    from tensordict import TensorDict
+
+    lo, hi = torch.tensor([-100.0, -100.0]), torch.tensor([100.0, 100.0])  # wide box: no clipping
+
+    def zero(td):
+        td.set(("agents", "action"), torch.zeros(4096, 1, 2))
+        return td
+
+    zero.in_keys = [("agents", "observation")]
+    rho = 0.9
+    pol = NoisyPolicy(zero, torch.full((4096,), 0.01), lo, hi, seed=0, correlation=rho)  # 0.01 x half range 100: e_t
+    steps = []
+    for t in range(3):
+        td = TensorDict({"agents": {"observation": torch.zeros(4096, 1, 3)}, "time": torch.full((4096, 1), float(t))},
+                        [4096])
+        steps.append(pol(td)["agents", "action"])
+    e0, e1, e2 = (x.flatten() for x in steps)
+    assert abs(float(e1.std()) - 1.0) < 0.05 and abs(float(e2.std()) - 1.0) < 0.05  # marginal N(0, 1) kept
+    assert abs(float(torch.corrcoef(torch.stack((e0, e1)))[0, 1]) - rho) < 0.03  # lag-1 correlation rho
+    assert abs(float(torch.corrcoef(torch.stack((e0, e2)))[0, 1]) - rho**2) < 0.03
+    td = TensorDict({"agents": {"observation": torch.zeros(4096, 1, 3)}, "time": torch.zeros(4096, 1)}, [4096])
+    fresh = pol(td)["agents", "action"].flatten()  # time 0: a reset, fresh N(0, 1) noise
+    assert abs(float(torch.corrcoef(torch.stack((e2, fresh)))[0, 1])) < 0.05
+    with pytest.raises(ValueError, match="noise_correlation must be in"):
+        NoisyPolicy(zero, torch.ones(2), lo, hi, correlation=1.0)
+
+
 def test_madac_ends_with_an_offline_dataset_and_stage_dataset_remakes_it(tmp_path, monkeypatch, expert_file):  # noqa: F811
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)

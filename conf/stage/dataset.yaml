@@ -10,4 +10,5 @@ checkpoint: null
 out: null        # default: <paths.data>/madac_scenario<id>_n<N>.mcap
 rollout:
   episodes: 40
-  noise_levels: [0.0, 0.2, 0.5, 1.0]
+  noise_levels: [0.0, 0.2, 0.5, 1.0]   # x half the action range
+  noise_correlation: 0.0               # AR(1) coefficient of the noise per step (0: white)

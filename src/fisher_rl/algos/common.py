@@ -41,7 +41,7 @@ from ..utils.io import atomic_path
 __all__ = [
     "OBS_KEY", "ACTION_KEY", "ABSORBING_KEY", "REWARD_KEY", "DONE_KEY", "TERMINATED_KEY", "VALUE_KEY",
     "Affine", "make_actor", "make_critic", "make_sac_loss", "expand_done_to_agents",
-    "make_replay_buffer", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state",
+    "episode_start_mask", "make_replay_buffer", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state",
     "make_logger", "EpisodeLogger", "NonFiniteLossError", "check_finite", "due", "evaluate_and_log",
     "progress_postfix", "config_from",
 ]
@@ -182,6 +182,18 @@ def expand_done_to_agents(td: TensorDictBase, n_agents: int | None = None) -> Te
             continue
         nxt.set(("agents", name), flag.unsqueeze(-2).expand(*flag.shape[:-1], n, 1).clone())
     return td
+
+
+def episode_start_mask(td: TensorDictBase, e: int) -> torch.Tensor | None:
+    """``[e]`` True where the env of a batch of ``e`` has just been reset, read from ``"is_init"``
+    (TorchRL's ``InitTracker``), else ``"step_count"`` or the ``TrackingEnv``'s ``"time"`` being 0;
+    None when the tensordict holds none of them.  For policies that keep per-env state."""
+    for key in ("is_init", "step_count", "time"):
+        v = td.get(key, None)
+        if v is not None:
+            v = v.reshape(e, -1)[:, 0]
+            return v.bool() if key == "is_init" else v <= 0
+    return None
 
 
 # --------------------------------------------------------------------------- replay buffer

@@ -15,7 +15,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from .common import ACTION_KEY, OBS_KEY
+from .common import ACTION_KEY, OBS_KEY, episode_start_mask
 
 if TYPE_CHECKING:
     from .maigdt import MAIGDTModel
@@ -62,16 +62,6 @@ class MAIGDTPolicy(TensorDictModuleBase):
                 "len": torch.zeros(e, dtype=torch.long, device=device),
                 "t": torch.zeros(e, dtype=torch.long, device=device)}
 
-    @staticmethod
-    def reset_mask(td: TensorDictBase, e: int) -> torch.Tensor | None:
-        """``[e]`` True where the env has just been reset (None: the tensordict does not say)."""
-        for key in ("is_init", "step_count", "time"):
-            v = td.get(key, None)
-            if v is not None:
-                v = v.reshape(e, -1)[:, 0]
-                return v.bool() if key == "is_init" else v <= 0
-        return None
-
     @torch.no_grad()
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         m, k = self.model, self.model.context
@@ -79,7 +69,7 @@ class MAIGDTPolicy(TensorDictModuleBase):
         lead = obs.shape[:-2]
         obs = obs.reshape(-1, m.n_agents, m.obs_dim)
         e, dev = obs.shape[0], obs.device
-        reset = self.reset_mask(td, e)
+        reset = episode_start_mask(td, e)
         st = self.state
         if st is None or st["s"].shape[0] != e or st["s"].device != dev:
             st = self.state = self._alloc(e, dev)

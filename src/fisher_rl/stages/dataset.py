@@ -2,9 +2,14 @@
 
 The dataset must mix expert-level and sub-optimal episodes (the paper's Fig. 5 dataset mean sits
 well below the expert), so the policy of the checkpoint is rolled out at several action-noise
-levels in one batch: each env gets its own level ``sigma`` and acts ``clip(a_det + sigma * h * e)``
-with ``a_det`` the deterministic action, ``h`` the half-width of the action box and
-``e ~ N(0, 1)``.  ``stage.checkpoints`` may add earlier checkpoints (each rolled out the same
+levels in one batch: each env gets its own level ``sigma`` and acts ``clip(a_det + sigma * h * e_t)``
+with ``a_det`` the deterministic action, ``h`` the half-width of the action box and ``e_t`` unit
+Gaussian noise, white by default or AR(1) in time (``noise_correlation`` rho:
+``e_t = rho e_{t-1} + sqrt(1 - rho^2) eps_t``, the same marginal N(0, 1)).  White noise at 10 Hz
+is mostly filtered out by the vehicle's dynamics: it corrupts the action labels while the state
+trajectory barely departs from the noise-free one.  Correlated noise makes the sub-optimal
+episodes visibly sub-optimal in their states, which is what a future-state conditioned model
+(MAIGDT's z) can tell apart.  ``stage.checkpoints`` may add earlier checkpoints (each rolled out the same
 way), so snapshots along training also contribute.
 
 Writes one MCAP dataset (TED layout, as the expert files) with metadata: the source
@@ -24,7 +29,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from ..algos.common import ACTION_KEY
+from ..algos.common import ACTION_KEY, episode_start_mask
 from ..algos.registry import load_policy, read_checkpoint
 from ..config import register_stage_schema
 from ..data import dataset_info, write_dataset
@@ -45,6 +50,8 @@ class OfflineDatasetConfig:
     episodes: int = 40  # in all, split evenly over the policies rolled out; 0: none (stage=madac)
     snapshots: int = 3  # earlier policy snapshots (evenly spaced over training) beside the final one
     noise_levels: list[float] = field(default_factory=lambda: [0.0, 0.2, 0.5, 1.0])  # x half action range
+    # AR(1) coefficient of the noise from step to step (0: white); e.g. 0.95 ~ 2 s at dt 0.1 s
+    noise_correlation: float = 0.0
     compression: str = "zstd"
     # also write to the scenario's shared <paths.data>/madac_scenario<id>_n<N>.mcap when absent
     publish: bool = True
@@ -71,11 +78,17 @@ def offline_dataset_path(cfg: DictConfig) -> Path:
 
 class NoisyPolicy(TensorDictModuleBase):
     """``policy``'s deterministic action plus per-env Gaussian noise ``sigma[b] * half_range``,
-    clipped to the action box; ``sigma`` is ``[B]`` (one level per env)."""
+    clipped to the action box; ``sigma`` is ``[B]`` (one level per env).  ``correlation`` rho in
+    ``[0, 1)`` makes the unit noise AR(1) in time (restarted from N(0, 1) at each env's reset)."""
 
-    def __init__(self, policy, sigma: torch.Tensor, low: torch.Tensor, high: torch.Tensor, seed: int = 0):
+    def __init__(self, policy, sigma: torch.Tensor, low: torch.Tensor, high: torch.Tensor, seed: int = 0,
+                 correlation: float = 0.0):
         super().__init__()
+        if not 0.0 <= correlation < 1.0:
+            raise ValueError(f"noise_correlation must be in [0, 1), got {correlation}")
         self.policy = policy
+        self.rho = float(correlation)
+        self.unit_noise: torch.Tensor | None = None  # e_t of every env, AUV and action dim
         self.in_keys = list(policy.in_keys)
         self.out_keys = [ACTION_KEY]
         self.register_buffer("sigma", sigma.view(-1, 1, 1).float())
@@ -89,6 +102,13 @@ class NoisyPolicy(TensorDictModuleBase):
             self.policy(td)
         a = td.get(ACTION_KEY)
         noise = torch.randn(a.shape, generator=self.gen, device=a.device, dtype=a.dtype)
+        if self.rho > 0:
+            prev = self.unit_noise
+            if prev is not None and prev.shape == noise.shape:
+                start = episode_start_mask(td, a.shape[0]) if a.dim() > 2 else None
+                ar = self.rho * prev + (1.0 - self.rho**2) ** 0.5 * noise
+                noise = ar if start is None else torch.where(start.view(-1, *[1] * (a.dim() - 1)), noise, ar)
+            self.unit_noise = noise
         a = a + self.sigma.to(a.dtype) * (self.high - self.low) / 2.0 * noise
         td.set(ACTION_KEY, torch.maximum(torch.minimum(a, self.high), self.low))
         return td
@@ -128,7 +148,8 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     env = None
     for k, ck in enumerate(sources):
         env = env_from_config(cfg, num_envs=per_source, seed=cfg.seed + 20_000 + k)
-        policy = NoisyPolicy(load_policy(ck, env), sigma, env._act_low, env._act_high, seed=cfg.seed + k)
+        policy = NoisyPolicy(load_policy(ck, env), sigma, env._act_low, env._act_high, seed=cfg.seed + k,
+                             correlation=ds.noise_correlation)
         td = rollout_episodes(env, policy)
         ind = indicators_of_rollout(env, td)
         parts.append(rollout_to_transitions(td, first_episode=first))
@@ -151,6 +172,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
         "seed": cfg.seed,
         "reward": cfg.reward,
         "noise_levels": list(ds.noise_levels),
+        "noise_correlation": float(ds.noise_correlation),
         "episodes": rows,
         "normalisation": (expert_meta or {}).get("normalisation"),
         "config": config_dict(cfg),
