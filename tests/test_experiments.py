@@ -101,8 +101,11 @@ def test_methods_set_what_they_name():
     assert (bc.bc_pretrain_updates, bc.bc_weight) == (fisher_madac.bc_pretrain_updates, fisher_madac.bc_weight) \
         == (2000, 0.4)
     assert bc.episodes == paper.episodes and bc.utd == paper.utd
-    for m in ("maigdt", "cql"):
+    for m in ("maigdt", "maigdt_noact", "cql"):
         assert list(_compose("fig6", f"method={m}").stage.tasks) == ["2", "2ccw"]
+    noact, default = _compose("fig6", "method=maigdt_noact").stage.algo, _compose("fig6").stage.algo
+    assert (noact.action_dropout, noact.obs_norm, noact.updates) == (1.0, "dataset", 3000)
+    assert (default.action_dropout, default.obs_norm) == (0.0, "scale")  # the stage default is kept
     fisher = _compose("table2")
     work_dir = OmegaConf.to_container(fisher.stage)["work_dir"]
     assert work_dir == "${hydra:runtime.output_dir}/pipeline"  # the evaluations stay inside the job
