@@ -26,10 +26,15 @@ from fisher_rl.algos.maigdt import (
     observation_stats,
     sequence_batch,
 )
-from fisher_rl.algos.maigdt_data import conditioning_trajectory, read_offline_datasets
+from fisher_rl.algos.maigdt_data import (
+    conditioning_trajectory,
+    read_offline_datasets,
+    with_mirror_images,
+)
 from fisher_rl.algos.registry import load_policy
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import load_sequences, write_dataset
+from fisher_rl.envs.mirror import mirror_action, mirror_observation
 from fisher_rl.eval.evaluate import evaluate_policy
 from fisher_rl.stages import STAGES
 
@@ -331,6 +336,25 @@ def test_observation_stats_by_hand_and_dataset_normalisation(tmp_path, monkeypat
     pol = load_policy(tmp_path / "checkpoint.pt", env)
     mean, std = observation_stats(td.get(OBS_KEY))
     assert torch.allclose(pol.model.obs.scale, 1.0 / std) and torch.allclose(pol.model.obs.shift, -mean / std)
+
+
+def test_mirror_images_double_the_episodes_and_reach_training(tmp_path, monkeypatch, expert_file):
+    scen, path, _, td = expert_file
+    flat = td.select(*[k for k in (OBS_KEY, ACTION_KEY, "episode", ("next", "agents", "reward"))])
+    both = with_mirror_images(flat)
+    n = flat.shape[0]
+    assert both.shape[0] == 2 * n and torch.equal(both[:n].get(OBS_KEY), flat.get(OBS_KEY))
+    assert torch.equal(both[n:].get(OBS_KEY), mirror_observation(flat.get(OBS_KEY)))
+    assert torch.equal(both[n:].get(ACTION_KEY), mirror_action(flat.get(ACTION_KEY)))
+    ep, ep_image = flat.get("episode").unique(), both[n:].get("episode").unique()
+    assert len(ep_image) == len(ep) and int(ep_image.min()) > int(ep.max())  # new ids, none shared
+    # through the stage: the standardisation comes from the file and its mirror image together
+    monkeypatch.chdir(tmp_path)
+    STAGES["maigdt"](_cfg(*_stage_args(scen, path, "stage.algo.obs_norm=dataset", "stage.algo.mirror_augment=true")))
+    pol = load_policy(tmp_path / "checkpoint.pt", fisher_rl.make_env(str(scen), num_envs=1))
+    mean, std = observation_stats(both.get(OBS_KEY))
+    assert torch.allclose(pol.model.obs.shift, -mean / std, atol=1e-5)
+    assert torch.allclose(mean[1::2], torch.zeros_like(mean[1::2]), atol=1e-4)  # y entries average out
 
 
 def test_multi_task_config_and_missing_default_dataset(tmp_path):

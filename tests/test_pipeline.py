@@ -63,6 +63,13 @@ def test_step_keys_depend_on_settings_upstream_and_world():
     assert k != step_key("madac", {"lr": 1}, world={"scenario": "4"})
 
 
+def test_settings_added_later_leave_earlier_keys_unchanged_at_their_old_behaviour():
+    w = {"scenario": "4"}
+    old = step_key("madac", {"lr": 1, "dataset": {"episodes": 0}}, world=w)  # before noise_correlation
+    assert step_key("madac", {"lr": 1, "dataset": {"episodes": 0, "noise_correlation": 0.0}}, world=w) == old
+    assert step_key("madac", {"lr": 1, "dataset": {"episodes": 0, "noise_correlation": 0.9}}, world=w) != old
+
+
 def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     scen, root = world
     base = [f"scenario='{scen}'", *TINY]

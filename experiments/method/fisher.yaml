@@ -1,8 +1,9 @@
 # @package _global_
 # method=fisher: FISHER end to end (stage=pipeline: experts -> MADAC -> offline dataset -> MAIGDT
 # -> evaluation of experts, MADAC and MAIGDT -> report), with the experiments' budgets: MADAC as
-# method=madac, the dataset as `stage=dataset`'s defaults, MAIGDT as method=maigdt. The step
-# artefacts (checkpoints, metrics.json, evaluation.json) stay inside the job's directory, so that
+# method=madac with the BC warm start, the dataset with AR(1) action noise, MAIGDT as
+# method=maigdt_noact, trained on the dataset and the expert demonstrations. The step artefacts
+# (checkpoints, metrics.json, evaluation.json) stay inside the job's directory, so that
 # `stage=report path=<multirun dir>` finds the evaluations. Re-running a sweep into the same
 # hydra.sweep.dir reuses completed steps and continues a killed one from its checkpoint.
 defaults:
@@ -27,12 +28,20 @@ stage:
       # in these 50,000 frames; with it 1.00 at episode 10.
       bc_pretrain_updates: 2000
       bc_weight: 0.4
+  # Session 7: the dataset and MAIGDT settings of session 6's Fig. 5 / Fig. 6 runs (docs/maigdt.md):
+  # white noise up to 1.0 x half range drowned the yaw command; AR(1) noise at lower levels keeps
+  # the sub-optimal episodes informative. Sessions 2-6 ran noise [0, 0.2, 0.5, 1.0] white and the
+  # MAIGDT defaults (action tokens, 2000 updates), without the experts.
   dataset:
     episodes: 40
-    noise_levels: [0.0, 0.2, 0.5, 1.0]
+    noise_levels: [0.0, 0.1, 0.2, 0.4]
+    noise_correlation: 0.9
+  maigdt_with_experts: true  # the seed-0 stage-1 policy itself hits an obstacle; the experts keep 10 m
   maigdt:
     algo:
-      updates: 2000
+      updates: 3000
+      action_dropout: 1.0    # no action tokens: against the copycat shortcut a_t ~ a_{t-1}
+      obs_norm: dataset
       warmup_steps: 200
       eval_interval: 500
       checkpoint_interval: 500

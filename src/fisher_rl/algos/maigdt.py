@@ -102,6 +102,9 @@ class MAIGDTConfig:
     checkpoint_interval: int = 1000  # updates between checkpoints (0: only the final one)
     log_interval: int = 50  # updates between logged training losses
     condition_episode: int | None = None  # expert episode to condition on (None: best return)
+    # also train on every episode's mirror image about the x-axis (envs/mirror.py; our addition):
+    # the simulator is port/starboard symmetric, so a CW episode mirrored is a CCW one
+    mirror_augment: bool = False
     num_threads: int = 1
     logger: str = "csv"  # csv | tensorboard | none
     progress: bool = True  # tqdm bar

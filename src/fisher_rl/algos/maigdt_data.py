@@ -15,7 +15,7 @@ from tensordict import TensorDictBase
 
 from .common import ACTION_KEY, OBS_KEY
 
-__all__ = ["DATA_KEYS", "episode_returns", "read_offline_datasets", "conditioning_trajectory"]
+__all__ = ["DATA_KEYS", "episode_returns", "read_offline_datasets", "with_mirror_images", "conditioning_trajectory"]
 
 DATA_KEYS = [OBS_KEY, ACTION_KEY, "episode", ("next", "agents", "reward")]
 
@@ -70,6 +70,23 @@ def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int) -> tuple[Tens
         infos.append((str(path), meta, episode_returns(td)))
         parts.append(td)
     return torch.cat(parts, 0) if len(parts) > 1 else parts[0], infos
+
+
+def with_mirror_images(td: TensorDictBase) -> TensorDictBase:
+    """``td`` (flat, :data:`DATA_KEYS`) followed by the mirror image of every episode about the
+    x-axis (:mod:`fisher_rl.envs.mirror`: observations and actions mirrored, AUVs reversed), under
+    new episode ids: twice the episodes, each one valid in the mirrored world."""
+    from ..envs.mirror import mirror_action, mirror_observation
+
+    image = td.clone()
+    image.set(OBS_KEY, mirror_observation(td.get(OBS_KEY)))
+    image.set(ACTION_KEY, mirror_action(td.get(ACTION_KEY)))
+    reward = td.get(("next", "agents", "reward"), None)
+    if reward is not None:
+        image.set(("next", "agents", "reward"), reward.flip(-2))
+    ep = td.get("episode")
+    image.set("episode", ep + int(ep.max()) + 1)
+    return torch.cat([td, image], 0)
 
 
 def conditioning_trajectory(path, env, episode: int | None = None) -> tuple[torch.Tensor, dict]:

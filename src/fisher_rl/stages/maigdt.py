@@ -23,7 +23,7 @@ from ..algos.maigdt import (
     MAIGDTConfig,
     train_maigdt,
 )
-from ..algos.maigdt_data import conditioning_trajectory, read_offline_datasets
+from ..algos.maigdt_data import conditioning_trajectory, read_offline_datasets, with_mirror_images
 from ..algos.registry import checkpoint_provenance
 from ..config import register_stage_schema
 from ..data import load_sequences
@@ -137,7 +137,9 @@ def run_maigdt(cfg: DictConfig) -> dict:
         conditions[task], meta = conditioning_trajectory(path, envs[task], algo.condition_episode)
         normalisers[task] = _normaliser(meta, cfg.reward)
     td, infos = read_offline_datasets(data_paths, algo, main.n_agents, main.obs_dim)
-    scores = _dataset_scores(infos, tasks, envs, normalisers)
+    scores = _dataset_scores(infos, tasks, envs, normalisers)  # of the files as they are
+    if algo.mirror_augment:
+        td = with_mirror_images(td)
     buffer = load_sequences(td.select("agents", "episode").exclude(("agents", "reward")), algo.slice_len,
                             batch_size=algo.batch_size * algo.slice_len)
     del td

@@ -64,6 +64,9 @@ class PipelineConfig:
     maigdt: MAIGDTStageConfig = field(default_factory=_maigdt_default)
     evaluate: EvaluateStageConfig = field(default_factory=lambda: EvaluateStageConfig(episodes=4))
     methods: list[str] = field(default_factory=lambda: ["experts", "madac", "maigdt"])  # evaluated
+    # train MAIGDT on the expert demonstrations as well as on the stage-1 dataset (our addition:
+    # the paper's stage 2 reads the stage-1 rollouts only)
+    maigdt_with_experts: bool = False
 
 
 register_stage_schema("pipeline", PipelineConfig)
@@ -79,8 +82,24 @@ def _world(cfg: DictConfig) -> dict:
             "dynamics": OmegaConf.to_container(cfg.dynamics, resolve=True)}
 
 
+# Settings added after PIPELINE_VERSION 1, with the value that behaves as before they existed: left
+# out of a step's key while at that value, so that a new option does not orphan earlier artefacts.
+LATER_SETTINGS = {"noise_correlation": 0.0}
+
+
+def _without_later_defaults(x):
+    if isinstance(x, dict):
+        return {k: _without_later_defaults(v) for k, v in x.items()
+                if not (k in LATER_SETTINGS and v == LATER_SETTINGS[k])}
+    if isinstance(x, (list, tuple)):
+        return [_without_later_defaults(v) for v in x]
+    return x
+
+
 def step_key(name: str, settings, *upstream: str, world: dict) -> str:
-    """12 hex digits of the SHA-256 of the step's settings, world and upstream keys."""
+    """12 hex digits of the SHA-256 of the step's settings (less :data:`LATER_SETTINGS` at their
+    old behaviour), world and upstream keys."""
+    settings = _without_later_defaults(json_safe(settings))
     blob = json.dumps(json_safe({"step": name, "settings": settings, "upstream": upstream, "world": world}),
                       sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
@@ -176,13 +195,15 @@ def run_pipeline(cfg: DictConfig) -> Path:
 
     # 4. MAIGDT
     mg_stage = OmegaConf.to_container(st.maigdt, resolve=True)
-    mg_stage.update(tasks=None, dataset_paths=[str(ds_path)], expert_paths=[str(expert_path)], resume=None)
-    k_mg = step_key("maigdt", {k: v for k, v in mg_stage.items() if k not in ("resume", "dataset_paths",
-                                                                              "expert_paths")},
-                    k_ds, world=world)
+    mg_paths = [str(ds_path), *([str(expert_path)] if st.maigdt_with_experts else [])]
+    mg_stage.update(tasks=None, dataset_paths=mg_paths, expert_paths=[str(expert_path)], resume=None)
+    mg_settings = {k: v for k, v in mg_stage.items() if k not in ("resume", "dataset_paths", "expert_paths")}
+    if st.maigdt_with_experts:  # absent otherwise, so that the keys of earlier runs stay valid
+        mg_settings["with_experts"] = True
+    k_mg = step_key("maigdt", mg_settings, k_ds, world=world)
     d_mg = work / f"maigdt-{k_mg}"
     ck_mg = d_mg / "checkpoint.pt"
-    prog.start("maigdt", f"{mg_stage['algo']['updates']} updates -> {d_mg}")
+    prog.start("maigdt", f"{mg_stage['algo']['updates']} updates on {len(mg_paths)} file(s) -> {d_mg}")
     _train_step(cfg, d_mg, k_mg, mg_stage, MAIGDTStageConfig, run_maigdt, "updates")
     summary["steps"]["maigdt"] = str(ck_mg)
 
