@@ -28,6 +28,8 @@ from fisher_rl.algos.maigdt import (
 )
 from fisher_rl.algos.maigdt_data import (
     conditioning_trajectory,
+    episode_scores,
+    keep_best_episodes,
     read_offline_datasets,
     with_mirror_images,
 )
@@ -355,6 +357,56 @@ def test_mirror_images_double_the_episodes_and_reach_training(tmp_path, monkeypa
     mean, std = observation_stats(both.get(OBS_KEY))
     assert torch.allclose(pol.model.obs.shift, -mean / std, atol=1e-5)
     assert torch.allclose(mean[1::2], torch.zeros_like(mean[1::2]), atol=1e-4)  # y entries average out
+
+
+def test_episode_scores_and_keep_best_episodes_by_hand():
+    ep = torch.tensor([4, 4, 7, 7, 7, 9])  # 3 episodes of 2, 3 and 1 steps
+    x = torch.tensor([1.0, 3.0, 5.0, 6.0, 7.0, 0.0])
+    td = TensorDict({"episode": ep, "x": x}, [6])
+    scores = episode_scores(td, lambda t: t["x"].unsqueeze(-1).expand(-1, 2), chunk=4)  # chunks cross episodes
+    assert scores.tolist() == [2.0, 6.0, 0.0]
+    kept_td, kept = keep_best_episodes(td, scores, 0.5)  # ceil(1.5) = 2 episodes: 7, then 4
+    assert kept.tolist() == [True, True, False] and kept_td["episode"].tolist() == [4, 4, 7, 7, 7]
+    assert keep_best_episodes(td, scores, 1.0)[0].shape[0] == 6
+    with pytest.raises(ValueError, match=r"fraction of episodes to keep must be in \(0, 1\], got 0"):
+        keep_best_episodes(td, scores, 0)
+    with pytest.raises(ValueError, match=r"\[2\] episode scores for 3 episodes"):
+        keep_best_episodes(td, scores[:2], 0.5)
+
+
+def _madac_checkpoint(path, env):
+    """A MADAC checkpoint for ``env`` holding a (freshly initialised) discriminator."""
+    from fisher_rl.algos.common import save_checkpoint
+    from fisher_rl.algos.discriminator import Discriminator
+    from fisher_rl.algos.madac import MADACConfig
+    from fisher_rl.algos.registry import checkpoint_provenance
+
+    cfg = MADACConfig(disc_hidden=8)
+    torch.manual_seed(1)
+    disc = Discriminator(env.obs_dim, env.n_agents, env._act_low, env._act_high, hidden=8,
+                         obs_scale=cfg.obs_scale, use_spectral_norm=False)
+    save_checkpoint(path, {"discriminator": disc}, extra=checkpoint_provenance("madac", vars(cfg), env, 0))
+    return disc.eval()
+
+
+def test_rank_by_a_discriminator_keeps_the_best_episodes(tmp_path, monkeypatch, expert_file):
+    scen, path, _, td = expert_file
+    monkeypatch.chdir(tmp_path)
+    env = fisher_rl.make_env(str(scen), num_envs=1)
+    disc = _madac_checkpoint(tmp_path / "madac.pt", env)
+    m = STAGES["maigdt"](_cfg(*_stage_args(scen, path, f"stage.rank_by='{tmp_path / 'madac.pt'}'",
+                                           "stage.rank_keep=0.5")))
+    scores = episode_scores(td, disc.reward)  # the file's 2 episodes, scored by hand
+    sel = m["episode_selection"]
+    assert (sel["kept"], sel["episodes"]) == (1, 2)
+    assert sel["score_kept"] == pytest.approx(float(scores.max()), abs=1e-5)
+    assert sel["score_all"] == pytest.approx(float(scores.mean()), abs=1e-5)
+    assert json.loads((tmp_path / "metrics.json").read_text())["episode_selection"]["kept"] == 1
+    with pytest.raises(ValueError, match=r"stage.rank_keep=0.5 needs stage.rank_by"):
+        STAGES["maigdt"](_cfg(*_stage_args(scen, path, "stage.rank_keep=0.5")))
+    with pytest.raises(ValueError, match=r"checkpoint.pt: checkpoint of algorithm 'maigdt', expected madac or maidac"):
+        STAGES["maigdt"](_cfg(*_stage_args(scen, path, f"stage.rank_by='{tmp_path / 'checkpoint.pt'}'",
+                                           "stage.rank_keep=0.5")))
 
 
 def test_multi_task_config_and_missing_default_dataset(tmp_path):

@@ -4,6 +4,7 @@ continuing an interrupted step, and re-running only what a changed setting touch
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 import torch
@@ -11,6 +12,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from fisher_rl.config import CONF_DIR, register_configs
+from fisher_rl.data import read_dataset
 from fisher_rl.stages import STAGES
 from fisher_rl.stages.pipeline import step_key
 
@@ -108,3 +110,17 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
         assert after[s] == before[s], s
     for s in ("maigdt", "evaluate-maigdt"):
         assert len(after[s]) == 2, s
+
+    # ranking the dataset episodes by the pipeline's own discriminator, and the experts added
+    STAGES["pipeline"](_cfg(*base, "stage.maigdt.algo.updates=4", "stage.maigdt.rank_keep=0.5",
+                            "stage.maigdt_with_experts=true"))
+    (new,) = set(_dirs(work, "maigdt")) - set(after["maigdt"])
+    (madac,) = work.glob("madac-*")
+    metrics = json.loads((work / new / "metrics.json").read_text())
+    sel = metrics["episode_selection"]
+    assert sel["by"] == str(madac / "checkpoint.pt")
+    def episodes(f):
+        return len(read_dataset(f, keys=["episode"])["episode"].reshape(-1).unique_consecutive())
+
+    n = episodes(ds / "offline_dataset.mcap") + episodes(root / "data" / "experts_scenarioshort_n2.mcap")
+    assert sel["episodes"] == n and sel["kept"] == math.ceil(n / 2)

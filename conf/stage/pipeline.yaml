@@ -8,3 +8,4 @@ defaults:
 name: pipeline
 work_dir: null        # default: <paths.data>/pipeline (artefacts keyed by config hash)
 methods: [experts, madac, maigdt]
+maigdt_with_experts: false  # true: MAIGDT also trains on the expert demonstrations (our addition)

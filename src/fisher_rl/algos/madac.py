@@ -241,6 +241,21 @@ def train_madac(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=N
     return agent, metrics
 
 
+def discriminator_from_checkpoint(path, env) -> Discriminator:
+    """The trained discriminator of the MADAC / MAIDAC checkpoint ``path``, for ``env`` (checked
+    against it), in eval mode: what scores offline episodes for stage 2 without a reward."""
+    from .registry import check_provenance, read_checkpoint
+
+    state = read_checkpoint(path)
+    check_provenance(path, state["extra"], algo=("madac", "maidac"), env=env)
+    cfg = MADACConfig(**state["extra"]["config"])
+    disc = Discriminator(env.obs_dim, env.n_agents, env._act_low.cpu(), env._act_high.cpu(), mode=cfg.discriminator,
+                         hidden=cfg.disc_hidden, depth=cfg.disc_depth, obs_scale=cfg.obs_scale,
+                         use_spectral_norm=cfg.use_spectral_norm)
+    disc.load_state_dict(state["modules"]["discriminator"])
+    return disc.eval()
+
+
 @register_policy_loader("madac", "maidac")
 def policy_from_checkpoint(state: dict, env):
     """The trained actor of a MADAC / MAIDAC checkpoint, for ``env``."""

@@ -7,6 +7,7 @@ sequence needs, with one-line errors naming the file.
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Mapping
 
@@ -15,7 +16,8 @@ from tensordict import TensorDictBase
 
 from .common import ACTION_KEY, OBS_KEY
 
-__all__ = ["DATA_KEYS", "episode_returns", "read_offline_datasets", "with_mirror_images", "conditioning_trajectory"]
+__all__ = ["DATA_KEYS", "episode_returns", "read_offline_datasets", "with_mirror_images",
+           "episode_scores", "keep_best_episodes", "conditioning_trajectory"]
 
 DATA_KEYS = [OBS_KEY, ACTION_KEY, "episode", ("next", "agents", "reward")]
 
@@ -70,6 +72,34 @@ def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int) -> tuple[Tens
         infos.append((str(path), meta, episode_returns(td)))
         parts.append(td)
     return torch.cat(parts, 0) if len(parts) > 1 else parts[0], infos
+
+
+def episode_scores(td: TensorDictBase, score_fn, chunk: int = 65536) -> torch.Tensor:
+    """``[n_episodes]`` mean of ``score_fn(steps) -> [steps, ...]`` over each episode's steps
+    (and whatever other dims it returns), in episode order; ``score_fn`` runs on chunks."""
+    ep = td.get("episode").reshape(-1)
+    _, inverse = torch.unique_consecutive(ep, return_inverse=True)
+    with torch.no_grad():
+        per_step = torch.cat([score_fn(td[i:i + chunk]).reshape(min(chunk, len(ep) - i), -1).mean(-1)
+                              for i in range(0, len(ep), chunk)])
+    n = int(inverse.max()) + 1
+    total = torch.zeros(n, dtype=per_step.dtype).index_add_(0, inverse, per_step)
+    return total / torch.bincount(inverse, minlength=n).to(per_step.dtype)
+
+
+def keep_best_episodes(td: TensorDictBase, scores: torch.Tensor, fraction: float) -> tuple[TensorDictBase, torch.Tensor]:
+    """The steps of the ``ceil(fraction x n)`` episodes of ``td`` with the highest ``scores``
+    (``[n_episodes]``, episode order), and the boolean ``[n_episodes]`` mask of those kept."""
+    if not 0 < fraction <= 1:
+        raise ValueError(f"fraction of episodes to keep must be in (0, 1], got {fraction}")
+    ep = td.get("episode").reshape(-1)
+    _, inverse = torch.unique_consecutive(ep, return_inverse=True)
+    n = int(inverse.max()) + 1
+    if scores.shape != (n,):
+        raise ValueError(f"{list(scores.shape)} episode scores for {n} episodes")
+    kept = torch.zeros(n, dtype=torch.bool)
+    kept[scores.argsort(descending=True)[: math.ceil(fraction * n)]] = True
+    return td[kept[inverse]], kept
 
 
 def with_mirror_images(td: TensorDictBase) -> TensorDictBase:

@@ -12,6 +12,7 @@ task, conditioned on that task's expert trajectory (its expert file: ``stage.exp
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,11 +24,18 @@ from ..algos.maigdt import (
     MAIGDTConfig,
     train_maigdt,
 )
-from ..algos.maigdt_data import conditioning_trajectory, read_offline_datasets, with_mirror_images
+from ..algos.maigdt_data import (
+    conditioning_trajectory,
+    episode_scores,
+    keep_best_episodes,
+    read_offline_datasets,
+    with_mirror_images,
+)
 from ..algos.registry import checkpoint_provenance
 from ..config import register_stage_schema
 from ..data import load_sequences
 from ..experts.normalisation import normalise
+from ..utils.io import atomic_write_text, json_safe
 from .common import env_from_config, resume_checkpoint, run_dir
 
 __all__ = ["MAIGDTStageConfig", "run_maigdt", "default_dataset_path"]
@@ -43,6 +51,11 @@ class MAIGDTStageConfig:
     dataset_paths: list[str] | None = None  # default: <paths.data>/madac_scenario<task>_n<N>.mcap per task
     expert_paths: list[str] | None = None  # one per task; default: the tasks' shared expert files
     resume: str | None = None  # a checkpoint.pt to continue from
+    # reward-free data selection (our addition): a MADAC / MAIDAC checkpoint whose discriminator
+    # scores every dataset episode (mean policy reward log D - log(1 - D) over its steps), and
+    # the fraction of episodes kept, best first (1.0: all, no ranking)
+    rank_by: str | None = None
+    rank_keep: float = 1.0
 
 
 register_stage_schema("maigdt", MAIGDTStageConfig)
@@ -122,6 +135,32 @@ def _dataset_scores(infos, tasks, envs, normalisers) -> dict[str, dict[str, floa
     return out
 
 
+def _select_episodes(td, infos, st, env, normalise_fn) -> tuple:
+    """``td`` cut to the episodes that ``st.rank_by``'s discriminator ranks best, and a summary."""
+    from ..algos.madac import discriminator_from_checkpoint
+
+    if not 0 < st.rank_keep <= 1:
+        raise ValueError(f"stage.rank_keep must be in (0, 1], got {st.rank_keep}")
+    if st.rank_by is None:
+        if st.rank_keep < 1:
+            raise ValueError(f"stage.rank_keep={st.rank_keep} needs stage.rank_by=<a MADAC checkpoint> to rank with")
+        return td, None
+    disc = discriminator_from_checkpoint(st.rank_by, env)
+    scores = episode_scores(td, disc.reward)
+    td, kept = keep_best_episodes(td, scores, st.rank_keep)
+    returns = torch.cat([r for _, _, r in infos]).mean(-1)  # [episodes], the files' order = td's episode order
+    summary = {"by": str(st.rank_by), "keep": st.rank_keep, "kept": int(kept.sum()), "episodes": len(kept),
+               "score_kept": float(scores[kept].mean()), "score_all": float(scores.mean()),
+               "return_kept": float(returns[kept].mean()), "return_all": float(returns.mean())}
+    if normalise_fn is not None:
+        summary["normalised_return_kept"] = float(normalise_fn(summary["return_kept"]))
+        summary["normalised_return_all"] = float(normalise_fn(summary["return_all"]))
+    print(f"kept {summary['kept']} of {summary['episodes']} episodes, ranked by the discriminator of {st.rank_by}: "
+          f"mean score {summary['score_kept']:.2f} (all {summary['score_all']:.2f}); mean return "
+          f"{summary['return_kept']:.1f} (all {summary['return_all']:.1f})")
+    return td, summary
+
+
 def run_maigdt(cfg: DictConfig) -> dict:
     st = cfg.stage
     algo: MAIGDTConfig = OmegaConf.to_object(st.algo)
@@ -138,6 +177,7 @@ def run_maigdt(cfg: DictConfig) -> dict:
         normalisers[task] = _normaliser(meta, cfg.reward)
     td, infos = read_offline_datasets(data_paths, algo, main.n_agents, main.obs_dim)
     scores = _dataset_scores(infos, tasks, envs, normalisers)  # of the files as they are
+    td, selection = _select_episodes(td, infos, st, main, normalisers[tasks[0]])
     if algo.mirror_augment:
         td = with_mirror_images(td)
     buffer = load_sequences(td.select("agents", "episode").exclude(("agents", "reward")), algo.slice_len,
@@ -154,6 +194,9 @@ def run_maigdt(cfg: DictConfig) -> dict:
                                   main._act_high.cpu(), conditions=conditions, envs=envs, normalisers=normalisers,
                                   dataset_scores=scores, seed=cfg.seed, out_dir=out, logger=logger,
                                   provenance=prov, resume=resume_checkpoint(cfg))
+    if selection is not None:  # beside the training metrics, in the same file
+        metrics["episode_selection"] = selection
+        atomic_write_text(out / "metrics.json", json.dumps(json_safe(metrics), indent=2))
     rate = metrics["sequences_per_s"]
     final = "; ".join(f"{t}: normalised return {metrics['final'][t].get('normalised_return', float('nan')):.3f} "
                       f"(dataset {scores.get(t, {}).get('normalised_return', float('nan')):.3f})" for t in tasks)

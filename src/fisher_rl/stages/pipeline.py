@@ -84,7 +84,7 @@ def _world(cfg: DictConfig) -> dict:
 
 # Settings added after PIPELINE_VERSION 1, with the value that behaves as before they existed: left
 # out of a step's key while at that value, so that a new option does not orphan earlier artefacts.
-LATER_SETTINGS = {"noise_correlation": 0.0}
+LATER_SETTINGS = {"noise_correlation": 0.0, "mirror_augment": False, "rank_by": None, "rank_keep": 1.0}
 
 
 def _without_later_defaults(x):
@@ -197,7 +197,10 @@ def run_pipeline(cfg: DictConfig) -> Path:
     mg_stage = OmegaConf.to_container(st.maigdt, resolve=True)
     mg_paths = [str(ds_path), *([str(expert_path)] if st.maigdt_with_experts else [])]
     mg_stage.update(tasks=None, dataset_paths=mg_paths, expert_paths=[str(expert_path)], resume=None)
-    mg_settings = {k: v for k, v in mg_stage.items() if k not in ("resume", "dataset_paths", "expert_paths")}
+    if mg_stage.get("rank_keep", 1.0) < 1:  # rank the episodes with this pipeline's own discriminator
+        mg_stage["rank_by"] = str(ck_madac)
+    mg_settings = {k: v for k, v in mg_stage.items() if k not in ("resume", "dataset_paths", "expert_paths",
+                                                                  "rank_by")}
     if st.maigdt_with_experts:  # absent otherwise, so that the keys of earlier runs stay valid
         mg_settings["with_experts"] = True
     k_mg = step_key("maigdt", mg_settings, k_ds, world=world)
