@@ -6,7 +6,7 @@
 # Budgets: experiments/method/{masac,fisher}.yaml: MASAC and FISHER's MADAC 50,000 env frames each
 # (0.25 updates per frame; a frame budget, as early episodes end within a few hundred steps when
 # the target is lost; FISHER's MADAC with the BC warm start of docs/madac.md), FISHER's MAIGDT
-# 2000 updates; 10 evaluation episodes. Measured wall-clock per job: docs/results.md.
+# 3000 updates without action tokens, on the dataset and the experts (sessions 2-6: 2000, defaults); 10 evaluation episodes. Measured wall-clock per job: docs/results.md.
 defaults:
   - config
   - method: fisher

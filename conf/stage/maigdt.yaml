@@ -9,6 +9,8 @@ name: maigdt
 tasks: null            # scenario ids trained together; null = [scenario]
 dataset_paths: null    # null = <paths.data>/madac_scenario<task>_n<N>.mcap per task (stage=dataset)
 expert_paths: null     # null = the tasks' shared expert files (made if missing)
+rank_by: null          # a MADAC checkpoint: its discriminator ranks the dataset episodes (docs/maigdt.md)
+rank_keep: 1.0         # with rank_by: the fraction of episodes kept, best first
 algo:
   context: 20          # K
   embed: 64

@@ -48,8 +48,11 @@ def _madac_default() -> MADACStageConfig:
 
 
 def _maigdt_default() -> MAIGDTStageConfig:
+    # no action tokens and standardised observations: the settings that beat the dataset on
+    # scenarios 1, 2 and 4 (docs/maigdt.md; with action tokens the model copies its last action)
     return MAIGDTStageConfig(algo=MAIGDTConfig(updates=800, warmup_steps=100, eval_interval=200,
-                                               checkpoint_interval=200, eval_episodes=2, num_threads=2))
+                                               checkpoint_interval=200, eval_episodes=2, num_threads=2,
+                                               action_dropout=1.0, obs_norm="dataset"))
 
 
 @dataclass
@@ -59,8 +62,9 @@ class PipelineConfig:
     name: str = "pipeline"
     work_dir: str | None = None  # default: <paths.data>/pipeline
     madac: MADACStageConfig = field(default_factory=_madac_default)
+    # AR(1) action noise in time: white noise drowns the yaw command (docs/madac.md)
     dataset: OfflineDatasetConfig = field(default_factory=lambda: OfflineDatasetConfig(
-        episodes=24, noise_levels=[0.0, 0.1, 0.3, 0.6], publish=False))
+        episodes=24, noise_levels=[0.0, 0.1, 0.2, 0.4], noise_correlation=0.9, publish=False))
     maigdt: MAIGDTStageConfig = field(default_factory=_maigdt_default)
     evaluate: EvaluateStageConfig = field(default_factory=lambda: EvaluateStageConfig(episodes=4))
     methods: list[str] = field(default_factory=lambda: ["experts", "madac", "maigdt"])  # evaluated
