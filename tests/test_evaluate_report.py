@@ -17,7 +17,7 @@ import fisher_rl
 import fisher_rl.experts.demos as demos
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import read_dataset, write_dataset
-from fisher_rl.eval.report import build_report, format_cell, method_cells
+from fisher_rl.eval.report import build_report, find_evaluations, format_cell, method_cells
 from fisher_rl.experts.demos import ExpertPolicy
 from fisher_rl.experts.generate import expert_demonstrations, random_transitions
 from fisher_rl.experts.normalisation import normalisation_constants
@@ -229,6 +229,25 @@ def test_report_table_cells_are_mean_std_across_seeds(tmp_path, capsys):
     # seed 1: mean(13, 14) = 13.5; across seeds mean(12, 13.5) = 12.75, std 0.75
     assert cells["madac"]["min_distance_mean"] == pytest.approx((12.75, 0.75, 2))
     assert format_cell(cells["madac"]["min_distance_mean"], "min_distance_mean") == "12.75 ± 0.75 m"
+
+
+def test_walking_a_sweep_skips_evaluations_of_earlier_pipeline_configs(tmp_path, capsys):
+    """A job re-run with another recipe keeps its old step dirs; only those of the latest
+    pipeline.json (in the run dir above the work dir, or in the work dir) count."""
+    job = tmp_path / "sweep" / "0_fisher_seed0"
+    work = job / "pipeline"
+    old = _fake_eval(work / "evaluate-maigdt-aaaa", "maigdt", 0, min_distance_mean=30.0)
+    new = _fake_eval(work / "evaluate-maigdt-bbbb", "maigdt", 0, min_distance_mean=12.0)
+    other = _fake_eval(tmp_path / "sweep" / "1_masac" / "evaluation", "masac", 0, min_distance_mean=9.0)
+    assert find_evaluations(tmp_path / "sweep") == [old, new, other]  # no pipeline.json: all of them
+    (job / "pipeline.json").write_text(json.dumps({"steps": {"evaluate": [str(new.parent)]}}))
+    capsys.readouterr()
+    assert find_evaluations(tmp_path / "sweep") == [new, other]
+    assert "skipped 1 evaluation(s) of earlier pipeline configs" in capsys.readouterr().out
+    assert find_evaluations([old]) == [old]  # a file named directly is kept
+    (job / "pipeline.json").unlink()  # the work dir's own copy (make run's layout) works alike
+    (work / "pipeline.json").write_text(json.dumps({"steps": {"evaluate": [str(old.parent)]}}))
+    assert find_evaluations(tmp_path / "sweep") == [old, other]
 
 
 def test_report_refuses_mixed_scenarios_unless_grouped(tmp_path):

@@ -13,6 +13,7 @@ from omegaconf import OmegaConf
 
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import read_dataset
+from fisher_rl.eval.report import find_evaluations
 from fisher_rl.stages import STAGES
 from fisher_rl.stages.pipeline import step_key
 
@@ -110,6 +111,9 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
         assert after[s] == before[s], s
     for s in ("maigdt", "evaluate-maigdt"):
         assert len(after[s]) == 2, s
+    # walking the work dir finds only the latest run's evaluations (its pipeline.json lists them)
+    latest = json.loads((work / "pipeline.json").read_text())["steps"]["evaluate"]
+    assert [str(p.parent) for p in find_evaluations(work)] == sorted(latest)
 
     # ranking the dataset episodes by the pipeline's own discriminator, and the experts added
     STAGES["pipeline"](_cfg(*base, "stage.maigdt.algo.updates=4", "stage.maigdt.rank_keep=0.5",

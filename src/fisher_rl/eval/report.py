@@ -54,8 +54,36 @@ _STAGE_OF_X = {"episodes": "Stage 1 (online imitation)", "updates": "Stage 2 (of
 
 
 # --------------------------------------------------------------------------- reading
+def _latest_pipeline_evaluations(work: Path) -> set[Path] | None:
+    """The evaluation dirs of the latest ``stage=pipeline`` run over the work dir ``work``, from
+    its ``pipeline.json`` (in ``work`` or in the run dir above it); None if there is none."""
+    for f in (work / "pipeline.json", work.parent / "pipeline.json"):
+        if f.is_file():
+            try:
+                dirs = json.loads(f.read_text()).get("steps", {}).get("evaluate", [])
+            except (OSError, ValueError, AttributeError):
+                continue
+            listed = {Path(d).resolve() for d in dirs}
+            if any(d.parent == work.resolve() for d in listed):
+                return listed
+    return None
+
+
+def _superseded(hit: Path) -> bool:
+    """A pipeline evaluation that the latest pipeline run in its work dir no longer lists (a step
+    of an earlier config): walking a sweep directory skips it, so that two recipes never mix."""
+    d = hit.parent
+    if not d.name.startswith("evaluate-"):
+        return False
+    latest = _latest_pipeline_evaluations(d.parent)
+    return latest is not None and d.resolve() not in latest
+
+
 def find_evaluations(paths: Iterable) -> list[Path]:
-    """Every ``evaluation.json`` named by ``paths`` (files, or directories walked recursively)."""
+    """Every ``evaluation.json`` named by ``paths`` (files, or directories walked recursively).
+
+    Walking a directory skips the evaluations of earlier configs in a pipeline work dir (those
+    that the latest ``pipeline.json`` there does not list); files named directly are kept."""
     if isinstance(paths, (str, Path)):
         paths = [paths]
     found: list[Path] = []
@@ -66,7 +94,11 @@ def find_evaluations(paths: Iterable) -> list[Path]:
             hits = sorted(p.rglob("evaluation.json"))
             if not hits:
                 raise ValueError(f"{p}: no evaluation.json under this directory (run stage=evaluate first)")
-            found.extend(hits)
+            kept = [h for h in hits if not _superseded(h)]
+            if len(kept) < len(hits):
+                print(f"{p}: skipped {len(hits) - len(kept)} evaluation(s) of earlier pipeline configs "
+                      "(not in the latest pipeline.json of their work dir)")
+            found.extend(kept)
         else:
             raise FileNotFoundError(f"{p}: no such file or directory")
     return list(dict.fromkeys(found))

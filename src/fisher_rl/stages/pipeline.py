@@ -240,6 +240,8 @@ def run_pipeline(cfg: DictConfig) -> Path:
     latest = work / "report"
     build_report(eval_dirs, latest)
     summary["report"] = str(report)
-    atomic_write_text(run_dir() / "pipeline.json", json.dumps(json_safe(summary), indent=2))
+    text = json.dumps(json_safe(summary), indent=2)
+    atomic_write_text(run_dir() / "pipeline.json", text)
+    atomic_write_text(work / "pipeline.json", text)  # the latest run over this work dir (stage=report reads it)
     print(f"\nreport: {report}  (also {latest / 'report.md'})  in {time.perf_counter() - prog.t0:.0f} s")
     return report
