@@ -95,6 +95,13 @@ def mean_abs_q(sac_out: TensorDictBase) -> torch.Tensor:
     return (-sac_out["alpha"] * sac_out["entropy"] - sac_out["loss_actor"]).detach().abs()
 
 
+def make_discriminator(cfg: MADACConfig, obs_dim: int, n_agents: int, low, high, device="cpu") -> Discriminator:
+    """The discriminator that ``cfg`` describes (centralised or per AUV, its width and depth)."""
+    return Discriminator(obs_dim, n_agents, low, high, mode=cfg.discriminator, hidden=cfg.disc_hidden,
+                         depth=cfg.disc_depth, obs_scale=cfg.obs_scale, use_spectral_norm=cfg.use_spectral_norm,
+                         device=device)
+
+
 class MADAC(MultiAgentSAC):
     """Multi-agent SAC whose reward is the discriminator's, plus the discriminator."""
 
@@ -103,9 +110,7 @@ class MADAC(MultiAgentSAC):
         super().__init__(cfg, obs_dim, n_agents, low, high, device=device)
         low = torch.as_tensor(low, dtype=torch.float32)
         high = torch.as_tensor(high, dtype=torch.float32)
-        self.disc = Discriminator(obs_dim, n_agents, low, high, mode=cfg.discriminator, hidden=cfg.disc_hidden,
-                                  depth=cfg.disc_depth, obs_scale=cfg.obs_scale,
-                                  use_spectral_norm=cfg.use_spectral_norm, device=device)
+        self.disc = make_discriminator(cfg, obs_dim, n_agents, low, high, device=device)
         self.optimizers["opt_discriminator"] = torch.optim.Adam(self.disc.parameters(),
                                                                 lr=cfg.lr_discriminator or cfg.lr)
         self.action_to_unit = action_normaliser(low, high).to(device)  # [low, high] -> [-1, 1], for BC
@@ -249,9 +254,7 @@ def discriminator_from_checkpoint(path, env) -> Discriminator:
     state = read_checkpoint(path)
     check_provenance(path, state["extra"], algo=("madac", "maidac"), env=env)
     cfg = MADACConfig(**state["extra"]["config"])
-    disc = Discriminator(env.obs_dim, env.n_agents, env._act_low.cpu(), env._act_high.cpu(), mode=cfg.discriminator,
-                         hidden=cfg.disc_hidden, depth=cfg.disc_depth, obs_scale=cfg.obs_scale,
-                         use_spectral_norm=cfg.use_spectral_norm)
+    disc = make_discriminator(cfg, env.obs_dim, env.n_agents, env._act_low.cpu(), env._act_high.cpu())
     disc.load_state_dict(state["modules"]["discriminator"])
     return disc.eval()
 
