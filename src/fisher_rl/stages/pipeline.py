@@ -88,7 +88,8 @@ def _world(cfg: DictConfig) -> dict:
 
 # Settings added after PIPELINE_VERSION 1, with the value that behaves as before they existed: left
 # out of a step's key while at that value, so that a new option does not orphan earlier artefacts.
-LATER_SETTINGS = {"noise_correlation": 0.0, "mirror_augment": False, "rank_by": None, "rank_keep": 1.0}
+LATER_SETTINGS = {"noise_correlation": 0.0, "mirror_augment": False, "rank_by": None, "rank_keep": 1.0,
+                  "with_experts": False}
 
 
 def _without_later_defaults(x):
@@ -205,8 +206,7 @@ def run_pipeline(cfg: DictConfig) -> Path:
         mg_stage["rank_by"] = str(ck_madac)
     mg_settings = {k: v for k, v in mg_stage.items() if k not in ("resume", "dataset_paths", "expert_paths",
                                                                   "rank_by")}
-    if st.maigdt_with_experts:  # absent otherwise, so that the keys of earlier runs stay valid
-        mg_settings["with_experts"] = True
+    mg_settings["with_experts"] = st.maigdt_with_experts
     k_mg = step_key("maigdt", mg_settings, k_ds, world=world)
     d_mg = work / f"maigdt-{k_mg}"
     ck_mg = d_mg / "checkpoint.pt"
