@@ -12,7 +12,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from fisher_rl.config import CONF_DIR, register_configs
-from fisher_rl.data import read_dataset
+from fisher_rl.data import dataset_info, read_dataset
 from fisher_rl.eval.report import find_evaluations
 from fisher_rl.stages import STAGES
 from fisher_rl.stages.pipeline import step_key
@@ -128,3 +128,26 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
 
     n = episodes(ds / "offline_dataset.mcap") + episodes(root / "data" / "experts_scenarioshort_n2.mcap")
     assert sel["episodes"] == n and sel["kept"] == math.ceil(n / 2)
+
+    # DART rollouts of the expert: their own step, read by a new MAIGDT; nothing upstream re-runs
+    before = {s: _dirs(work, s) for s in ("madac", "dataset", "maigdt")}
+    STAGES["pipeline"](_cfg(*base, "stage.maigdt.algo.updates=4", "stage.expert_dart.episodes=2"))
+    assert _dirs(work, "madac") == before["madac"] and _dirs(work, "dataset") == before["dataset"]
+    (dart,) = work.glob("expert_dart-*")
+    info = dataset_info(dart / "expert_dart.mcap")
+    assert info.n_episodes == 2 and info.metadata["action_label"] == "clean" and info.metadata["algo"] == "experts"
+    assert [e["noise"] for e in info.metadata["episodes"]] == pytest.approx([0.3, 0.5])
+    assert len(_dirs(work, "maigdt")) == len(before["maigdt"]) + 1
+    steps = json.loads((work / "pipeline.json").read_text())["steps"]
+    assert steps["expert_dart"] == str(dart / "expert_dart.mcap")
+
+
+def test_new_dataset_options_leave_earlier_keys_unchanged():
+    w = {"scenario": "4"}
+    old = step_key("dataset", {"episodes": 40, "noise_levels": [0.0, 0.5]}, "k", world=w)
+    assert step_key("dataset", {"episodes": 40, "noise_levels": [0.0, 0.5], "action_label": "executed"}, "k",
+                    world=w) == old
+    assert step_key("dataset", {"episodes": 40, "noise_levels": [0.0, 0.5], "action_label": "clean"}, "k",
+                    world=w) != old
+    assert step_key("maigdt", {"updates": 3, "expert_dart": None}, "k", world=w) == step_key(
+        "maigdt", {"updates": 3}, "k", world=w)

@@ -311,3 +311,35 @@ def test_training_snapshots_are_evenly_spaced_and_exclude_the_final_policy(tmp_p
     assert names == ["episode00010.pt", "episode00030.pt", "episode00050.pt"]  # 60 = the final policy
     assert len(training_snapshots(tmp_path, 10)) == 5 and training_snapshots(tmp_path, 0) == []
     assert training_snapshots(tmp_path / "nowhere", 3) == []
+
+
+def test_expert_rollouts_with_clean_labels_are_dart(tmp_path, monkeypatch, expert_file):  # noqa: F811
+    """``action_label=clean`` keeps the states of the noisy rollout and records the noise-free
+    action there; with the same seed the two labels give the same states."""
+    from fisher_rl.stages.dataset import OfflineDatasetConfig, write_offline_dataset
+
+    scen, path = expert_file
+    monkeypatch.chdir(tmp_path)
+    cfg, meta = _cfg("stage=dataset", f"scenario='{scen}'"), dataset_info(path).metadata
+
+    def write(label):
+        ds = OfflineDatasetConfig(episodes=2, snapshots=0, noise_levels=[0.0, 0.5], noise_correlation=0.9,
+                                  action_label=label, publish=False)
+        out = write_offline_dataset(cfg, "experts", ds, meta, out=tmp_path / f"{label}.mcap")
+        return read_dataset(out), dataset_info(out).metadata
+
+    (ran, m_ran), (dart, m_dart) = write("executed"), write("clean")
+    assert m_dart["action_label"] == "clean" and m_ran["action_label"] == "executed"
+    assert m_dart["algo"] == "experts" and m_dart["checkpoints"] == ["experts"]
+    assert ("agents", "clean_action") not in dart.keys(True, True)
+    assert torch.equal(ran["agents", "observation"], dart["agents", "observation"])  # the same rollout
+    ep = ran["episode"]
+    a_ran, a_dart = ran["agents", "action"], dart["agents", "action"]
+    assert torch.equal(a_ran[ep == 0], a_dart[ep == 0])  # noise 0: executed = clean
+    diff = (a_ran[ep == 1] - a_dart[ep == 1]).abs().mean(0).mean(0)  # noise 0.5 x half range [1.2, 1.0]
+    assert (diff > 0.1).all() and (diff < 0.6).all()
+    low, high = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
+    assert (a_dart >= low).all() and (a_dart <= high).all()
+    with pytest.raises(ValueError, match="action_label must be one of"):
+        STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
+                               "stage.rollout.action_label=noisy"))

@@ -9,3 +9,12 @@ name: pipeline
 work_dir: null        # default: <paths.data>/pipeline (artefacts keyed by config hash)
 methods: [experts, madac, maigdt]
 maigdt_with_experts: false  # true: MAIGDT also trains on the expert demonstrations (our addition)
+# DART rollouts of the expert for MAIGDT (our addition; 0: off): its noise-free actions in the
+# states of noisy rollouts. Levels x half action range, AR(1) in time (docs/maigdt.md)
+expert_dart:
+  episodes: 0
+  snapshots: 0
+  noise_levels: [0.3, 0.5, 0.7]
+  noise_correlation: 0.95
+  action_label: clean
+  publish: false

@@ -10,7 +10,15 @@ is mostly filtered out by the vehicle's dynamics: it corrupts the action labels 
 trajectory barely departs from the noise-free one.  Correlated noise makes the sub-optimal
 episodes visibly sub-optimal in their states, which is what a future-state conditioned model
 (MAIGDT's z) can tell apart.  ``stage.checkpoints`` may add earlier checkpoints (each rolled out the same
-way), so snapshots along training also contribute.
+way), so snapshots along training also contribute.  ``stage.checkpoint=experts`` rolls out the
+sim2sim expert (APF planner + point-reaching policy) the same way.
+
+``action_label=clean`` records the noise-free action of the policy at each visited state
+instead of the executed, noisy one: DART (Laskey et al. 2017).  The states are those of the
+perturbed rollout, the labels say how the policy would have corrected them, which is what
+behaviour cloning (MAIGDT) needs against compounding errors.  Such transitions are not
+dynamics-consistent (``s'`` follows the noisy action), so they are for imitation only, not for
+CQL; the metadata says ``action_label``.
 
 Writes one MCAP dataset (TED layout, as the expert files) with metadata: the source
 checkpoints and algorithm, each episode's noise level and expert-normalised return, the
@@ -40,7 +48,11 @@ from ..utils.locks import file_lock
 from .common import config_dict, env_from_config, expert_normaliser, run_dir, scenario_metadata
 
 __all__ = ["OfflineDatasetConfig", "DatasetStageConfig", "NoisyPolicy", "write_offline_dataset",
-           "offline_dataset_path", "training_snapshots", "run_dataset"]
+           "offline_dataset_path", "training_snapshots", "run_dataset", "ACTION_LABELS", "CLEAN_ACTION_KEY"]
+
+ACTION_LABELS = ("executed", "clean")
+#: where :class:`NoisyPolicy` keeps the noise-free action beside the executed one
+CLEAN_ACTION_KEY = ("agents", "clean_action")
 
 
 @dataclass
@@ -52,6 +64,8 @@ class OfflineDatasetConfig:
     noise_levels: list[float] = field(default_factory=lambda: [0.0, 0.2, 0.5, 1.0])  # x half action range
     # AR(1) coefficient of the noise from step to step (0: white); e.g. 0.95 ~ 2 s at dt 0.1 s
     noise_correlation: float = 0.0
+    # executed: the noisy action the env ran; clean: the policy's noise-free action at that state (DART)
+    action_label: str = "executed"
     compression: str = "zstd"
     # also write to the scenario's shared <paths.data>/madac_scenario<id>_n<N>.mcap when absent
     publish: bool = True
@@ -79,7 +93,8 @@ def offline_dataset_path(cfg: DictConfig) -> Path:
 class NoisyPolicy(TensorDictModuleBase):
     """``policy``'s deterministic action plus per-env Gaussian noise ``sigma[b] * half_range``,
     clipped to the action box; ``sigma`` is ``[B]`` (one level per env).  ``correlation`` rho in
-    ``[0, 1)`` makes the unit noise AR(1) in time (restarted from N(0, 1) at each env's reset)."""
+    ``[0, 1)`` makes the unit noise AR(1) in time (restarted from N(0, 1) at each env's reset).
+    The noise-free action stays in the tensordict under :data:`CLEAN_ACTION_KEY`."""
 
     def __init__(self, policy, sigma: torch.Tensor, low: torch.Tensor, high: torch.Tensor, seed: int = 0,
                  correlation: float = 0.0):
@@ -90,7 +105,7 @@ class NoisyPolicy(TensorDictModuleBase):
         self.rho = float(correlation)
         self.unit_noise: torch.Tensor | None = None  # e_t of every env, AUV and action dim
         self.in_keys = list(policy.in_keys)
-        self.out_keys = [ACTION_KEY]
+        self.out_keys = [ACTION_KEY, CLEAN_ACTION_KEY]
         self.register_buffer("sigma", sigma.view(-1, 1, 1).float())
         self.register_buffer("low", low.float())
         self.register_buffer("high", high.float())
@@ -101,6 +116,7 @@ class NoisyPolicy(TensorDictModuleBase):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             self.policy(td)
         a = td.get(ACTION_KEY)
+        td.set(CLEAN_ACTION_KEY, a.clone())
         noise = torch.randn(a.shape, generator=self.gen, device=a.device, dtype=a.dtype)
         if self.rho > 0:
             prev = self.unit_noise
@@ -135,12 +151,29 @@ def _levels(episodes: int, levels: list[float]) -> torch.Tensor:
     return lv[torch.arange(episodes) % len(lv)]  # as even a mix as the count allows
 
 
+def _policy_for(source: str, env):
+    """The policy of a checkpoint, or the sim2sim expert for ``"experts"``."""
+    if source == "experts":
+        from ..experts.demos import ExpertPolicy
+
+        return ExpertPolicy.for_env(env)
+    return load_policy(source, env)
+
+
+def _check_dataset_config(ds) -> None:
+    if ds.action_label not in ACTION_LABELS:
+        raise ValueError(f"action_label must be one of {ACTION_LABELS}, got {ds.action_label!r}")
+    if not 0.0 <= ds.noise_correlation < 1.0:
+        raise ValueError(f"noise_correlation must be in [0, 1), got {ds.noise_correlation}")
+
+
 @torch.no_grad()
 def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig, expert_meta: dict | None = None,
                           *, out: Path | None = None, extra_checkpoints=(), overwrite: bool = False) -> Path:
     """Roll out ``checkpoint`` (and ``extra_checkpoints``), ``ds.episodes`` episodes split evenly
     over them, each at the ``ds.noise_levels`` in turn, and write the episodes to ``out`` (default ``<run dir>/offline_dataset.mcap``); with ``ds.publish`` also to
     the scenario's shared file when it does not exist yet."""
+    _check_dataset_config(ds)
     sources = [str(checkpoint), *map(str, extra_checkpoints)]
     per_source = -(-int(ds.episodes) // len(sources)) if ds.episodes > 0 else 0
     sigma = _levels(per_source, ds.noise_levels)
@@ -148,11 +181,14 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     env = None
     for k, ck in enumerate(sources):
         env = env_from_config(cfg, num_envs=per_source, seed=cfg.seed + 20_000 + k)
-        policy = NoisyPolicy(load_policy(ck, env), sigma, env._act_low, env._act_high, seed=cfg.seed + k,
+        policy = NoisyPolicy(_policy_for(ck, env), sigma, env._act_low, env._act_high, seed=cfg.seed + k,
                              correlation=ds.noise_correlation)
         td = rollout_episodes(env, policy)
         ind = indicators_of_rollout(env, td)
-        parts.append(rollout_to_transitions(td, first_episode=first))
+        steps = rollout_to_transitions(td, first_episode=first)
+        if ds.action_label == "clean":
+            steps.set(ACTION_KEY, steps.get(CLEAN_ACTION_KEY))
+        parts.append(steps.exclude(CLEAN_ACTION_KEY))
         for b in range(per_source):
             rows.append({"episode": first + b, "checkpoint": ck, "noise": float(sigma[b]),
                          "return": float(ind["return"][b]), "terminated": bool(ind["terminated"][b])})
@@ -161,7 +197,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     norm = expert_normaliser(expert_meta or {}, cfg.reward)
     for r in rows:
         r["normalised_return"] = None if norm is None else float(norm(r["return"]))
-    algo = read_checkpoint(sources[0])["extra"].get("algo")
+    algo = "experts" if sources[0] == "experts" else read_checkpoint(sources[0])["extra"].get("algo")
     meta = {
         "kind": "offline_dataset",
         "algo": algo,
@@ -173,6 +209,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
         "reward": cfg.reward,
         "noise_levels": list(ds.noise_levels),
         "noise_correlation": float(ds.noise_correlation),
+        "action_label": ds.action_label,
         "episodes": rows,
         "normalisation": (expert_meta or {}).get("normalisation"),
         "config": config_dict(cfg),
@@ -212,15 +249,22 @@ def _print_summary(rows: list[dict], out: Path) -> None:
 def run_dataset(cfg: DictConfig) -> Path:
     st = cfg.stage
     if not st.checkpoint:
-        raise ValueError("stage=dataset needs stage.checkpoint=<a stage-1 checkpoint.pt>")
+        raise ValueError("stage=dataset needs stage.checkpoint=<a stage-1 checkpoint.pt> or stage.checkpoint=experts")
     ds: OfflineDatasetConfig = OmegaConf.to_object(st.rollout)
+    _check_dataset_config(ds)
     out = Path(st.out) if st.out else offline_dataset_path(cfg)
     if out.exists() and not st.overwrite:
         raise FileExistsError(f"{out} exists; pass stage.overwrite=true to replace it")
+    ds.publish = False
+    if st.checkpoint == "experts":  # the sim2sim expert itself (its demonstrations file gives the constants)
+        from .expert import ensure_expert_dataset
+
+        meta = dataset_info(ensure_expert_dataset(cfg, cfg.n_experts)).metadata
+        return write_offline_dataset(cfg, "experts", ds, meta, out=out, extra_checkpoints=list(st.checkpoints),
+                                     overwrite=bool(st.overwrite))
     ck = read_checkpoint(st.checkpoint)
     expert_path = ck["extra"].get("expert_path")
     meta = dataset_info(expert_path).metadata if expert_path and Path(expert_path).exists() else None
-    ds.publish = False
     extra = [*st.checkpoints, *training_snapshots(Path(st.checkpoint).parent, ds.snapshots)]
     return write_offline_dataset(cfg, st.checkpoint, ds, meta, out=out, extra_checkpoints=extra,
                                  overwrite=bool(st.overwrite))

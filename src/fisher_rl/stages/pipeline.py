@@ -1,6 +1,9 @@
 """``stage=pipeline`` (the default job): FISHER end to end for one scenario and N.
 
 experts -> MADAC -> offline dataset -> MAIGDT -> evaluation (experts, MADAC, MAIGDT) -> report.
+Optionally (``stage.expert_dart.episodes > 0``, our addition) a step between the dataset and
+MAIGDT rolls out the sim2sim expert under AR(1) action noise and records its noise-free actions
+(DART, :mod:`~fisher_rl.stages.dataset`); MAIGDT then also trains on those corrections.
 
 Every step's artefact lives in ``<work_dir>/<step>-<key>/`` where ``key`` is a hash of the
 config that produced it (the step's own settings, the world it ran in and the keys of the
@@ -71,6 +74,12 @@ class PipelineConfig:
     # train MAIGDT on the expert demonstrations as well as on the stage-1 dataset (our addition:
     # the paper's stage 2 reads the stage-1 rollouts only)
     maigdt_with_experts: bool = False
+    # DART rollouts of the expert for MAIGDT (our addition; episodes 0: off): the expert's
+    # clean actions in the states of its noisy rollouts, i.e. how it recovers from the deviations
+    # that compound in closed loop (scenario 4's gap leaves 2 m between the centre line and d_safe)
+    expert_dart: OfflineDatasetConfig = field(default_factory=lambda: OfflineDatasetConfig(
+        episodes=0, snapshots=0, noise_levels=[0.3, 0.5, 0.7], noise_correlation=0.95, action_label="clean",
+        publish=False))
 
 
 register_stage_schema("pipeline", PipelineConfig)
@@ -89,7 +98,7 @@ def _world(cfg: DictConfig) -> dict:
 # Settings added after PIPELINE_VERSION 1, with the value that behaves as before they existed: left
 # out of a step's key while at that value, so that a new option does not orphan earlier artefacts.
 LATER_SETTINGS = {"noise_correlation": 0.0, "mirror_augment": False, "rank_by": None, "rank_keep": 1.0,
-                  "with_experts": False}
+                  "with_experts": False, "action_label": "executed", "expert_dart": None}
 
 
 def _without_later_defaults(x):
@@ -159,7 +168,9 @@ def run_pipeline(cfg: DictConfig) -> Path:
         raise ValueError(f"stage.methods: unknown method(s) {unknown}; expected some of {list(_METHODS)}")
     work = (Path(st.work_dir) if st.work_dir else Path(cfg.paths.data) / "pipeline").resolve()
     world = _world(cfg)
-    steps = ["experts", "madac", "dataset", "maigdt", *[f"evaluate {m}" for m in st.methods], "report"]
+    dart = st.expert_dart.episodes > 0
+    steps = ["experts", "madac", "dataset", *(["expert dart"] if dart else []), "maigdt",
+             *[f"evaluate {m}" for m in st.methods], "report"]
     prog = _Progress(steps)
     summary: dict = {"steps": {}}
 
@@ -198,15 +209,36 @@ def run_pipeline(cfg: DictConfig) -> Path:
         _mark_done(d_ds, {"key": k_ds})
     summary["steps"]["dataset"] = str(ds_path)
 
+    # 3b. DART rollouts of the expert (optional)
+    k_dart = dart_path = None
+    if dart:
+        dart_cfg = OmegaConf.to_object(st.expert_dart)
+        dart_cfg.publish = False
+        k_dart = step_key("expert_dart", OmegaConf.to_container(st.expert_dart, resolve=True), str(expert_path),
+                          world=world)
+        d_dart = work / f"expert_dart-{k_dart}"
+        dart_path = d_dart / "expert_dart.mcap"
+        prog.start("expert dart", f"{dart_cfg.episodes} expert rollouts at noise {list(dart_cfg.noise_levels)}, "
+                                  f"clean labels -> {dart_path}")
+        if _done(d_dart):
+            print("  reused (complete)")
+        else:
+            with in_run_dir(d_dart):
+                write_offline_dataset(cfg, "experts", dart_cfg, expert_meta, out=dart_path, overwrite=True)
+            _mark_done(d_dart, {"key": k_dart})
+        summary["steps"]["expert_dart"] = str(dart_path)
+
     # 4. MAIGDT
     mg_stage = OmegaConf.to_container(st.maigdt, resolve=True)
-    mg_paths = [str(ds_path), *([str(expert_path)] if st.maigdt_with_experts else [])]
+    mg_paths = [str(ds_path), *([str(expert_path)] if st.maigdt_with_experts else []),
+                *([str(dart_path)] if dart else [])]
     mg_stage.update(tasks=None, dataset_paths=mg_paths, expert_paths=[str(expert_path)], resume=None)
     if mg_stage.get("rank_keep", 1.0) < 1:  # rank the episodes with this pipeline's own discriminator
         mg_stage["rank_by"] = str(ck_madac)
     mg_settings = {k: v for k, v in mg_stage.items() if k not in ("resume", "dataset_paths", "expert_paths",
                                                                   "rank_by")}
     mg_settings["with_experts"] = st.maigdt_with_experts
+    mg_settings["expert_dart"] = k_dart
     k_mg = step_key("maigdt", mg_settings, k_ds, world=world)
     d_mg = work / f"maigdt-{k_mg}"
     ck_mg = d_mg / "checkpoint.pt"
