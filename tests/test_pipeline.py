@@ -55,6 +55,8 @@ def test_pipeline_is_the_default_stage():
     assert _cfg().stage.name == "pipeline"
     with pytest.raises(ValueError, match=r"stage.methods: unknown method\(s\) \['gail'\]"):
         STAGES["pipeline"](_cfg("stage.methods=[experts,gail]"))
+    with pytest.raises(ValueError, match="stage.expert_dart.episodes must be >= 0"):
+        STAGES["pipeline"](_cfg("stage.expert_dart.episodes=-1"))
 
 
 def test_step_keys_depend_on_settings_upstream_and_world():

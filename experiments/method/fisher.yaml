@@ -2,7 +2,8 @@
 # method=fisher: FISHER end to end (stage=pipeline: experts -> MADAC -> offline dataset -> MAIGDT
 # -> evaluation of experts, MADAC and MAIGDT -> report), with the experiments' budgets: MADAC as
 # method=madac with the BC warm start, the dataset with AR(1) action noise, MAIGDT as
-# method=maigdt_noact, trained on the dataset and the expert demonstrations. The step artefacts
+# method=maigdt_noact with one set of weights per AUV, trained on the dataset, the expert
+# demonstrations and 30 DART rollouts of the expert (session 8). The step artefacts
 # (checkpoints, metrics.json, evaluation.json) stay inside the job's directory, so that
 # `stage=report path=<multirun dir>` finds the evaluations. Re-running a sweep into the same
 # hydra.sweep.dir reuses completed steps and continues a killed one from its checkpoint.
@@ -37,11 +38,16 @@ stage:
     noise_levels: [0.0, 0.1, 0.2, 0.4]
     noise_correlation: 0.9
   maigdt_with_experts: true  # the seed-0 stage-1 policy itself hits an obstacle; the experts keep 10 m
+  # Session 8 (docs/results.md, Table 2): the expert's noise-free actions in the states of 30 rollouts
+  # under AR(1) noise 0.3 / 0.5 / 0.7 (DART), so that MAIGDT also sees how the expert recovers
+  expert_dart:
+    episodes: 30
   maigdt:
     algo:
       updates: 3000
       action_dropout: 1.0    # no action tokens: against the copycat shortcut a_t ~ a_{t-1}
       obs_norm: dataset
+      share_params: false    # one GDT per AUV (session 8): the two AUVs play different roles around the obstacle
       warmup_steps: 200
       eval_interval: 500
       checkpoint_interval: 500

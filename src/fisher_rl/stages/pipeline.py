@@ -168,6 +168,8 @@ def run_pipeline(cfg: DictConfig) -> Path:
         raise ValueError(f"stage.methods: unknown method(s) {unknown}; expected some of {list(_METHODS)}")
     work = (Path(st.work_dir) if st.work_dir else Path(cfg.paths.data) / "pipeline").resolve()
     world = _world(cfg)
+    if st.expert_dart.episodes < 0:
+        raise ValueError(f"stage.expert_dart.episodes must be >= 0 (0: no DART step), got {st.expert_dart.episodes}")
     dart = st.expert_dart.episodes > 0
     steps = ["experts", "madac", "dataset", *(["expert dart"] if dart else []), "maigdt",
              *[f"evaluate {m}" for m in st.methods], "report"]
