@@ -22,7 +22,7 @@ from fisher_rl.algos.common import ACTION_KEY, OBS_KEY, NonFiniteLossError, save
 from fisher_rl.algos.cql import CQL, CQLConfig, dataset_returns, offline_transitions
 from fisher_rl.algos.registry import checkpoint_provenance, load_policy
 from fisher_rl.config import CONF_DIR, RewardConfig, register_configs
-from fisher_rl.data import load_transitions, write_dataset
+from fisher_rl.data import load_transitions, read_dataset, write_dataset
 from fisher_rl.experts.demos import ExpertPolicy
 from fisher_rl.experts.generate import expert_demonstrations, random_transitions
 from fisher_rl.experts.normalisation import normalisation_constants
@@ -218,6 +218,16 @@ def test_missing_default_dataset_names_the_file_and_the_command(tmp_path, data_d
     shutil.copy(data_dir / "short.yaml", tmp_path / "other.yaml")
     cfg = _cfg("stage=cql", f"scenario='{tmp_path / 'other.yaml'}'", f"paths.data='{data_dir}'", *TINY)
     with pytest.raises(FileNotFoundError, match=r"madac_scenarioother_n2\.mcap.*stage=dataset"):
+        STAGES["cql"](cfg)
+
+
+def test_cql_refuses_dart_labelled_datasets(tmp_path, data_dir):
+    td = read_dataset(data_dir / "madac_scenarioshort_n2.mcap")
+    dart = write_dataset(tmp_path / "dart.mcap", td, {"kind": "offline_dataset", "action_label": "clean"},
+                         foxglove_every=0)
+    cfg = _cfg("stage=cql", f"scenario='{data_dir / 'short.yaml'}'", f"paths.data='{data_dir}'",
+               f"stage.dataset_paths=['{dart}']", *TINY)
+    with pytest.raises(ValueError, match=r"dart\.mcap: its actions are DART labels"):
         STAGES["cql"](cfg)
 
 
