@@ -12,7 +12,23 @@ from ..envs.scenarios import build_scenario
 from ..envs.tracking import TrackingEnv
 from ..sim.dynamics import FossenParams
 
-__all__ = ["env_from_config", "run_dir", "in_run_dir", "scenario_metadata", "config_dict", "resume_checkpoint", "expert_normaliser"]
+__all__ = ["env_from_config", "run_dir", "in_run_dir", "scenario_metadata", "config_dict", "resume_checkpoint",
+           "expert_normaliser", "EXPERTS", "policy_for"]
+
+#: the policy source that stands for the sim2sim expert (``stage.policy=experts``, ``stage.checkpoint=experts``)
+EXPERTS = "experts"
+
+
+def policy_for(source, env):
+    """The env policy of a checkpoint path (checked against ``env``), or the sim2sim expert for
+    :data:`EXPERTS`."""
+    if str(source) == EXPERTS:
+        from ..experts.demos import ExpertPolicy
+
+        return ExpertPolicy.for_env(env)
+    from ..algos.registry import load_policy
+
+    return load_policy(source, env)
 
 
 def env_from_config(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None,

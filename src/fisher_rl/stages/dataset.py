@@ -38,14 +38,22 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ..algos.common import ACTION_KEY, episode_start_mask
-from ..algos.registry import load_policy, read_checkpoint
+from ..algos.registry import read_checkpoint
 from ..config import register_stage_schema
 from ..data import dataset_info, write_dataset
 from ..eval.rollout import indicators_of_rollout, rollout_episodes, rollout_to_transitions
 from ..eval.tables import format_table, summarize
 from ..utils.io import json_safe
 from ..utils.locks import file_lock
-from .common import config_dict, env_from_config, expert_normaliser, run_dir, scenario_metadata
+from .common import (
+    EXPERTS,
+    config_dict,
+    env_from_config,
+    expert_normaliser,
+    policy_for,
+    run_dir,
+    scenario_metadata,
+)
 
 __all__ = ["OfflineDatasetConfig", "DatasetStageConfig", "NoisyPolicy", "write_offline_dataset",
            "offline_dataset_path", "training_snapshots", "run_dataset", "ACTION_LABELS", "CLEAN_ACTION_KEY"]
@@ -151,15 +159,6 @@ def _levels(episodes: int, levels: list[float]) -> torch.Tensor:
     return lv[torch.arange(episodes) % len(lv)]  # as even a mix as the count allows
 
 
-def _policy_for(source: str, env):
-    """The policy of a checkpoint, or the sim2sim expert for ``"experts"``."""
-    if source == "experts":
-        from ..experts.demos import ExpertPolicy
-
-        return ExpertPolicy.for_env(env)
-    return load_policy(source, env)
-
-
 def _check_dataset_config(ds) -> None:
     if ds.action_label not in ACTION_LABELS:
         raise ValueError(f"action_label must be one of {ACTION_LABELS}, got {ds.action_label!r}")
@@ -181,7 +180,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     env = None
     for k, ck in enumerate(sources):
         env = env_from_config(cfg, num_envs=per_source, seed=cfg.seed + 20_000 + k)
-        policy = NoisyPolicy(_policy_for(ck, env), sigma, env._act_low, env._act_high, seed=cfg.seed + k,
+        policy = NoisyPolicy(policy_for(ck, env), sigma, env._act_low, env._act_high, seed=cfg.seed + k,
                              correlation=ds.noise_correlation)
         td = rollout_episodes(env, policy)
         ind = indicators_of_rollout(env, td)
@@ -197,7 +196,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     norm = expert_normaliser(expert_meta or {}, cfg.reward)
     for r in rows:
         r["normalised_return"] = None if norm is None else float(norm(r["return"]))
-    algo = "experts" if sources[0] == "experts" else read_checkpoint(sources[0])["extra"].get("algo")
+    algo = EXPERTS if sources[0] == EXPERTS else read_checkpoint(sources[0])["extra"].get("algo")
     meta = {
         "kind": "offline_dataset",
         "algo": algo,
@@ -256,11 +255,11 @@ def run_dataset(cfg: DictConfig) -> Path:
     if out.exists() and not st.overwrite:
         raise FileExistsError(f"{out} exists; pass stage.overwrite=true to replace it")
     ds.publish = False
-    if st.checkpoint == "experts":  # the sim2sim expert itself (its demonstrations file gives the constants)
+    if st.checkpoint == EXPERTS:  # the sim2sim expert itself (its demonstrations file gives the constants)
         from .expert import ensure_expert_dataset
 
         meta = dataset_info(ensure_expert_dataset(cfg, cfg.n_experts)).metadata
-        return write_offline_dataset(cfg, "experts", ds, meta, out=out, extra_checkpoints=list(st.checkpoints),
+        return write_offline_dataset(cfg, EXPERTS, ds, meta, out=out, extra_checkpoints=list(st.checkpoints),
                                      overwrite=bool(st.overwrite))
     ck = read_checkpoint(st.checkpoint)
     expert_path = ck["extra"].get("expert_path")

@@ -32,7 +32,7 @@ from ..eval.plots import plot_rollout
 from ..eval.rollout import indicators_of_rollout, rollout_episodes, rollout_to_transitions
 from ..eval.tables import format_table, summarize
 from ..utils.io import atomic_write_text, json_safe
-from .common import config_dict, env_from_config, run_dir, scenario_metadata
+from .common import EXPERTS, config_dict, env_from_config, policy_for, run_dir, scenario_metadata
 
 __all__ = ["EvaluateStageConfig", "run_evaluate", "method_name", "EVALUATION_COLUMNS", "EVALUATION_KIND"]
 
@@ -116,16 +116,12 @@ def run_evaluate(cfg: DictConfig) -> dict:
         raise ValueError("stage=evaluate needs stage.policy=<checkpoint.pt> or stage.policy=experts")
     eval_seed = cfg.seed if st.eval_seed is None else int(st.eval_seed)
     env = env_from_config(cfg, num_envs=st.episodes, seed=eval_seed)
-    if st.policy == "experts":
-        from ..experts.demos import ExpertPolicy
-
-        policy = ExpertPolicy.for_env(env)
-        method, algo, checkpoint, train_seed, extra = "experts", "experts", None, cfg.seed, {}
+    if st.policy == EXPERTS:
+        policy = policy_for(EXPERTS, env)
+        method, algo, checkpoint, train_seed, extra = EXPERTS, EXPERTS, None, cfg.seed, {}
     else:
-        from ..algos.registry import load_policy
-
         path = Path(st.policy).expanduser().resolve()
-        policy = load_policy(path, env)  # refuses a non-checkpoint, another scenario / N / observation size
+        policy = policy_for(path, env)  # refuses a non-checkpoint, another scenario / N / observation size
         extra = _checkpoint_extra(path)
         algo, method, checkpoint = str(extra.get("algo")), method_name(extra), str(path)
         train_seed = extra.get("seed", cfg.seed)

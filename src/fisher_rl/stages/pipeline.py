@@ -29,7 +29,7 @@ from ..config import register_stage_schema
 from ..data import dataset_info
 from ..eval.report import build_report
 from ..utils.io import atomic_write_text, json_safe
-from .common import in_run_dir, run_dir
+from .common import EXPERTS, in_run_dir, run_dir
 from .dataset import OfflineDatasetConfig, training_snapshots, write_offline_dataset
 from .evaluate import EvaluateStageConfig, run_evaluate
 from .expert import ensure_expert_dataset
@@ -226,7 +226,7 @@ def run_pipeline(cfg: DictConfig) -> Path:
             print("  reused (complete)")
         else:
             with in_run_dir(d_dart):
-                write_offline_dataset(cfg, "experts", dart_cfg, expert_meta, out=dart_path, overwrite=True)
+                write_offline_dataset(cfg, EXPERTS, dart_cfg, expert_meta, out=dart_path, overwrite=True)
             _mark_done(d_dart, {"key": k_dart})
         summary["steps"]["expert_dart"] = str(dart_path)
 
