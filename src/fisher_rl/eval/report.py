@@ -69,13 +69,16 @@ def _latest_pipeline_evaluations(work: Path) -> set[Path] | None:
     return None
 
 
-def _superseded(hit: Path) -> bool:
+def _superseded(hit: Path, latest_of: dict) -> bool:
     """A pipeline evaluation that the latest pipeline run in its work dir no longer lists (a step
-    of an earlier config): walking a sweep directory skips it, so that two recipes never mix."""
+    of an earlier config): walking a sweep directory skips it, so that two recipes never mix.
+    ``latest_of`` caches each work dir's listing over one walk."""
     d = hit.parent
     if not d.name.startswith("evaluate-"):
         return False
-    latest = _latest_pipeline_evaluations(d.parent)
+    if d.parent not in latest_of:
+        latest_of[d.parent] = _latest_pipeline_evaluations(d.parent)
+    latest = latest_of[d.parent]
     return latest is not None and d.resolve() not in latest
 
 
@@ -94,7 +97,8 @@ def find_evaluations(paths: Iterable) -> list[Path]:
             hits = sorted(p.rglob("evaluation.json"))
             if not hits:
                 raise ValueError(f"{p}: no evaluation.json under this directory (run stage=evaluate first)")
-            kept = [h for h in hits if not _superseded(h)]
+            latest_of: dict = {}
+            kept = [h for h in hits if not _superseded(h, latest_of)]
             if len(kept) < len(hits):
                 print(f"{p}: skipped {len(hits) - len(kept)} evaluation(s) of earlier pipeline configs "
                       "(not in the latest pipeline.json of their work dir)")

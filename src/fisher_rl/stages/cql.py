@@ -91,7 +91,7 @@ def run_cql(cfg: DictConfig) -> dict:
         tasks[task] = (env_from_config(tcfg, num_envs=algo.eval_episodes, seed=cfg.seed + 1), norm)
     for task, path in datasets:
         tenv = tasks[task][0]  # the task's obstacles and reward setting
-        if dataset_info(path).metadata.get("action_label") == "clean":  # s' does not follow a
+        if dataset_info(path).metadata.get("action_label") == "clean":  # DART: s' follows another action
             raise ValueError(f"{path}: its actions are DART labels (action_label=clean), not the actions that "
                              f"produced the next states; CQL needs dynamics-consistent transitions")
         td = read_dataset(path)
