@@ -27,10 +27,13 @@ from fisher_rl.algos.maigdt import (
     sequence_batch,
 )
 from fisher_rl.algos.maigdt_data import (
+    UNSAFE_KEY,
     conditioning_trajectory,
+    drop_unsafe_steps,
     episode_scores,
     keep_best_episodes,
     read_offline_datasets,
+    unsafe_steps,
     with_mirror_images,
 )
 from fisher_rl.algos.registry import load_policy
@@ -436,3 +439,64 @@ def test_bad_inputs(tmp_path, expert_file):
     with pytest.warns(UserWarning, match=r"mixed.mcap: 1 episode\(s\) shorter than 7 steps.*: 99"):
         both, infos = read_offline_datasets([p2, path], MAIGDTConfig(context=4), 2, 12)
     assert len(infos) == 2 and both["episode"].unique().numel() == 3 + 2  # renumbered, never merged
+
+
+# --------------------------------------------------------------------------- safety curation
+def test_unsafe_steps_hand_computed():
+    ep = torch.tensor([0, 0, 0, 0, 0, 1, 1, 1])
+    clearance = torch.tensor([10.0, 10.0, 10.0, 7.0, 10.0, 10.0, 10.0, 7.0])
+    # lead 1: the step inside d_safe and the one before it, never across an episode boundary
+    # (step 4's next entry, step 7, belongs to episode 1)
+    assert unsafe_steps(ep, clearance, 8.0, 1).tolist() == [False, False, True, True, False, False, True, True]
+    assert unsafe_steps(ep, clearance, 8.0, 0).tolist() == [False, False, False, True, False, False, False, True]
+    assert not unsafe_steps(ep, torch.full((8,), 9.0), 8.0, 100).any()
+    assert unsafe_steps(ep, torch.full((8,), 8.0), 8.0, 0).sum() == 0  # d_safe itself is safe (as danger_time)
+
+
+def test_drop_unsafe_steps_splits_runs():
+    td = TensorDict({"episode": torch.tensor([0, 0, 0, 0, 0, 1, 1, 1]), "x": torch.arange(8.0),
+                     UNSAFE_KEY: torch.tensor([False, False, True, True, False, False, True, True])}, [8])
+    out, summary = drop_unsafe_steps(td)
+    assert out["x"].tolist() == [0.0, 1.0, 4.0, 5.0] and UNSAFE_KEY not in out.keys()
+    assert out["episode"].tolist() == [0, 0, 1, 2]  # a run after a dropped stretch is its own episode
+    assert summary == {"steps": 8, "steps_kept": 4, "episodes": 2, "episodes_touched": 2, "runs": 3}
+
+
+def _curation_file(tmp_path, name, label=None):
+    """4 + 6 steps of 2 AUVs; AUV 1 of episode 0 passes 2 m from the obstacle edge at step 3."""
+    t = 10
+    pos = torch.zeros(t, 2, 2)
+    pos[:, :, 0] = 50.0  # far from the obstacle at (0, 0), radius 5
+    pos[3, 1] = torch.tensor([7.0, 0.0])
+    td = TensorDict({"episode": torch.tensor([0] * 4 + [1] * 6), OBS_KEY: torch.randn(t, 2, 12),
+                     ACTION_KEY: torch.rand(t, 2, 2),
+                     "next": {"agents": {"reward": torch.zeros(t, 2, 1), "position": pos}}}, [t])
+    meta = {"scenario": {"name": "s", "obstacles": [[0.0, 0.0, 5.0]]}, "dt": 0.5,
+            **({"action_label": label} if label else {})}
+    return write_dataset(tmp_path / name, td, meta, foxglove_every=0)
+
+
+def test_read_offline_datasets_flags_unsafe_steps_of_executed_actions_only(tmp_path):
+    cfg = MAIGDTConfig(context=2)
+    executed, dart = _curation_file(tmp_path, "a.mcap"), _curation_file(tmp_path, "dart.mcap", "clean")
+    td, _ = read_offline_datasets([executed, dart], cfg, 2, 12, unsafe_lead_s=1.0)  # lead = 1.0 / 0.5 = 2 steps
+    assert td[UNSAFE_KEY].tolist() == [False, True, True, True] + [False] * 6 + [False] * 10
+    assert ("next", "agents", "position") not in td.keys(True)
+    assert UNSAFE_KEY not in read_offline_datasets([executed], cfg, 2, 12)[0].keys()
+    with pytest.raises(ValueError, match=r"unsafe_lead_s must be >= 0 seconds"):
+        read_offline_datasets([executed], cfg, 2, 12, unsafe_lead_s=-1.0)
+
+
+def test_maigdt_stage_records_its_safety_curation(tmp_path, monkeypatch, expert_file):
+    scen, path, _, td = expert_file
+    monkeypatch.chdir(tmp_path)
+    near = write_dataset(tmp_path / "near.mcap", td, {"scenario": {"name": "short", "obstacles": [[-10.0, 18.0, 4.0]]},
+                                                       "dt": 0.08}, foxglove_every=0)
+    metrics = STAGES["maigdt"](_cfg(*_stage_args(scen, near, "stage.unsafe_lead_s=0.4", f"stage.expert_paths=['{path}']")))
+    clearance = (td["next", "agents", "position"] - torch.tensor([-10.0, 18.0])).norm(dim=-1).amin(-1) - 4.0
+    _, ep = torch.unique_consecutive(td["episode"], return_inverse=True)
+    dropped = int(unsafe_steps(ep, clearance, 8.0, 5).sum())  # lead 0.4 s / 0.08 s = 5 steps
+    assert 0 < dropped < len(td)  # the AUVs pass inside d_safe of the obstacle
+    saved = json.loads((tmp_path / "metrics.json").read_text())["safety_curation"]
+    assert saved == metrics["safety_curation"]
+    assert (saved["steps"], saved["steps_kept"], saved["lead_s"]) == (len(td), len(td) - dropped, 0.4)

@@ -153,3 +153,7 @@ def test_new_dataset_options_leave_earlier_keys_unchanged():
                     world=w) != old
     assert step_key("maigdt", {"updates": 3, "expert_dart": None}, "k", world=w) == step_key(
         "maigdt", {"updates": 3}, "k", world=w)
+    assert step_key("maigdt", {"updates": 3, "unsafe_lead_s": None}, "k", world=w) == step_key(
+        "maigdt", {"updates": 3}, "k", world=w)
+    assert step_key("maigdt", {"updates": 3, "unsafe_lead_s": 5.0}, "k", world=w) != step_key(
+        "maigdt", {"updates": 3}, "k", world=w)

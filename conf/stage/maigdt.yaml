@@ -11,6 +11,7 @@ dataset_paths: null    # null = <paths.data>/madac_scenario<task>_n<N>.mcap per 
 expert_paths: null     # null = the tasks' shared expert files (made if missing)
 rank_by: null          # a MADAC checkpoint: its discriminator ranks the dataset episodes (docs/maigdt.md)
 rank_keep: 1.0         # with rank_by: the fraction of episodes kept, best first
+unsafe_lead_s: null    # drop executed-action steps from this many s before an AUV is within d_safe of an obstacle (docs/maigdt.md)
 algo:
   context: 20          # K
   embed: 64

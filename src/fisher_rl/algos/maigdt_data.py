@@ -14,12 +14,16 @@ from collections.abc import Mapping
 import torch
 from tensordict import TensorDictBase
 
+from ..envs.metrics import closest_obstacle_edge
 from .common import ACTION_KEY, OBS_KEY
 
-__all__ = ["DATA_KEYS", "episode_returns", "read_offline_datasets", "with_mirror_images",
-           "episode_scores", "keep_best_episodes", "conditioning_trajectory"]
+__all__ = ["DATA_KEYS", "UNSAFE_KEY", "episode_returns", "read_offline_datasets", "with_mirror_images",
+           "episode_scores", "keep_best_episodes", "unsafe_steps", "drop_unsafe_steps", "conditioning_trajectory"]
 
 DATA_KEYS = [OBS_KEY, ACTION_KEY, "episode", ("next", "agents", "reward")]
+POSITION_KEY = ("next", "agents", "position")
+#: per-step flag of :func:`read_offline_datasets` (``unsafe_lead_s``), consumed by :func:`drop_unsafe_steps`
+UNSAFE_KEY = "unsafe"
 
 
 def _episode_bounds(ep: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -40,17 +44,56 @@ def episode_returns(td: TensorDictBase) -> torch.Tensor:
     return out.index_add_(0, inverse, rew)
 
 
-def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int) -> tuple[TensorDictBase, list]:
+def unsafe_steps(episode: torch.Tensor, clearance: torch.Tensor, d_safe: float, lead: int) -> torch.Tensor:
+    """``[T]`` bool: the steps of a flat dataset (``episode`` ids ``[T]``, ``clearance`` ``[T]``:
+    the AUVs' distance to the nearest obstacle edge after the step) at which the team is inside
+    ``d_safe`` or will be within the next ``lead`` steps of the same episode."""
+    t = torch.arange(len(episode))
+    inside = clearance < d_safe
+    # the index of the next step inside d_safe at or after t (len(episode) when there is none)
+    nxt = torch.where(inside, t, torch.full_like(t, len(episode))).flip(0).cummin(0).values.flip(0)
+    same = episode[nxt.clamp(max=len(episode) - 1)] == episode
+    return (nxt - t <= lead) & (nxt < len(episode)) & same
+
+
+def drop_unsafe_steps(td: TensorDictBase) -> tuple[TensorDictBase, dict]:
+    """``td`` without its :data:`UNSAFE_KEY` steps, each remaining run of consecutive steps of an
+    episode under a new episode id (so that no training slice spans a removed stretch), and a
+    summary (steps and episodes before and after)."""
+    unsafe = td.get(UNSAFE_KEY).reshape(-1)
+    ep = td.get("episode").reshape(-1)
+    keep = ~unsafe
+    first = torch.ones_like(keep)
+    first[1:] = (ep[1:] != ep[:-1]) | unsafe[:-1]  # a run starts at an episode start or after a dropped step
+    run = torch.cumsum(first & keep, 0) - 1
+    out = td[keep].exclude(UNSAFE_KEY)
+    out.set("episode", run[keep].reshape(out.get("episode").shape).to(td.get("episode").dtype))
+    summary = {"steps": len(ep), "steps_kept": int(keep.sum()), "episodes": int(torch.unique(ep).numel()),
+               "episodes_touched": int(torch.unique(ep[unsafe]).numel()),
+               "runs": int(torch.unique(run[keep]).numel())}
+    return out, summary
+
+
+def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int, unsafe_lead_s: float | None = None,
+                          d_safe: float = 8.0) -> tuple[TensorDictBase, list]:
     """The union of the datasets at ``paths`` (observations, actions, episode ids renumbered so
     that no two files share an id, rewards for the logs only) and one ``(path, meta, returns)``
     per file.  Refuses a file whose episodes are all shorter than the ``2K - 1`` steps a training
-    slice needs, or whose per-step shapes are not ``[N, obs]``; warns about short episodes."""
+    slice needs, or whose per-step shapes are not ``[N, obs]``; warns about short episodes.
+
+    With ``unsafe_lead_s``, every step also carries :data:`UNSAFE_KEY` (:func:`unsafe_steps` with
+    the file's own obstacles and ``dt``, ``lead = unsafe_lead_s / dt``) for :func:`drop_unsafe_steps`:
+    in files of executed actions only, as a DART file (``action_label: clean``) labels even its
+    unsafe states with the expert's corrections, which are what it is there to teach."""
     from ..data import read_dataset
 
+    if unsafe_lead_s is not None and unsafe_lead_s < 0:
+        raise ValueError(f"unsafe_lead_s must be >= 0 seconds (None: keep every step), got {unsafe_lead_s}")
     parts, infos, offset = [], [], 0
     need = cfg.slice_len
+    keys = DATA_KEYS + ([POSITION_KEY] if unsafe_lead_s is not None else [])
     for path in paths:
-        td, meta = read_dataset(path, keys=DATA_KEYS, with_metadata=True)
+        td, meta = read_dataset(path, keys=keys, with_metadata=True)  # one-line DatasetError for a missing key
         obs = td.get(OBS_KEY)
         if tuple(obs.shape[1:]) != (n_agents, obs_dim):
             raise ValueError(f"{path}: observations are {list(obs.shape[1:])} per step, the env's are "
@@ -69,6 +112,16 @@ def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int) -> tuple[Tens
         _, inverse = torch.unique_consecutive(ep, return_inverse=True)
         td.set("episode", inverse + offset)
         offset += int(inverse.max()) + 1
+        if unsafe_lead_s is not None:
+            unsafe = torch.zeros(td.shape[0], dtype=torch.bool)
+            if meta.get("action_label", "executed") != "clean":
+                scen = meta.get("scenario")
+                obstacles = torch.tensor(scen.get("obstacles", []) if isinstance(scen, Mapping) else [],
+                                         dtype=torch.float32).reshape(-1, 3)
+                clearance = closest_obstacle_edge(td.get(POSITION_KEY).float(), obstacles)
+                unsafe = unsafe_steps(inverse, clearance, d_safe, round(unsafe_lead_s / float(meta.get("dt", 0.08))))
+            td.set(UNSAFE_KEY, unsafe)
+            td = td.exclude(POSITION_KEY)
         infos.append((str(path), meta, episode_returns(td)))
         parts.append(td)
     return torch.cat(parts, 0) if len(parts) > 1 else parts[0], infos

@@ -14,7 +14,7 @@ import torch
 
 from ..sim.sonar import SonarParams, passive_echo_margin
 
-__all__ = ["INDICATORS", "tracking_indicators", "algebraic_connectivity"]
+__all__ = ["INDICATORS", "tracking_indicators", "algebraic_connectivity", "closest_obstacle_edge"]
 
 INDICATORS = (
     "min_distance_mean", "min_distance_std", "consistency_mean", "consistency_std",
@@ -40,6 +40,15 @@ def algebraic_connectivity(pos: torch.Tensor, sonar: SonarParams = SonarParams()
     a = torch.where((a >= sonar.detection_threshold) & ~eye, a, torch.zeros_like(a))
     lap = torch.diag_embed(a.sum(-1)) - a
     return torch.linalg.eigvalsh(lap)[..., 1]
+
+
+def closest_obstacle_edge(auv_pos: torch.Tensor, obstacles: torch.Tensor) -> torch.Tensor:
+    """``[...]``: the distance from the AUVs ``[..., N, 2]`` to the nearest obstacle edge
+    (``obstacles`` ``[M, 3]``: x, y, radius), the smallest over AUVs and obstacles (+inf for none)."""
+    if not obstacles.numel():
+        return torch.full(auv_pos.shape[:-2], math.inf, dtype=auv_pos.dtype, device=auv_pos.device)
+    edge = torch.linalg.vector_norm(auv_pos.unsqueeze(-2) - obstacles[:, :2], dim=-1) - obstacles[:, 2]
+    return edge.flatten(-2).amin(-1)
 
 
 def tracking_indicators(
@@ -69,8 +78,7 @@ def tracking_indicators(
     md_mean, md_std = _masked_mean_std(d_t, valid)
     c_mean, c_std = _masked_mean_std(d_pair, valid)
     if obstacles.numel():
-        edge = torch.linalg.vector_norm(auv_pos.unsqueeze(-2) - obstacles[:, :2], dim=-1) - obstacles[:, 2]
-        closest = edge.flatten(-2).amin(-1)  # [..., T]
+        closest = closest_obstacle_edge(auv_pos, obstacles)  # [..., T]
         inf = torch.full_like(closest, math.inf)
         min_obs = torch.where(valid, closest, inf).amin(-1)
         danger = ((closest < d_safe) & valid).sum(-1).to(auv_pos.dtype) * dt

@@ -26,6 +26,7 @@ from ..algos.maigdt import (
 )
 from ..algos.maigdt_data import (
     conditioning_trajectory,
+    drop_unsafe_steps,
     episode_scores,
     keep_best_episodes,
     read_offline_datasets,
@@ -56,6 +57,11 @@ class MAIGDTStageConfig:
     # the fraction of episodes kept, best first (1.0: all, no ranking)
     rank_by: str | None = None
     rank_keep: float = 1.0
+    # safety curation (our addition): drop the steps of executed-action datasets from this many
+    # seconds before an AUV comes within d_safe of an obstacle edge until it is out again (the
+    # actions that led there are not to be imitated); the rest of each episode is kept as separate
+    # runs. DART files (action_label: clean) are kept whole. None: keep every step
+    unsafe_lead_s: float | None = None
 
 
 register_stage_schema("maigdt", MAIGDTStageConfig)
@@ -175,9 +181,18 @@ def run_maigdt(cfg: DictConfig) -> dict:
     for task, path in zip(tasks, _expert_paths(cfg, tasks), strict=True):
         conditions[task], meta = conditioning_trajectory(path, envs[task], algo.condition_episode)
         normalisers[task] = _normaliser(meta, cfg.reward)
-    td, infos = read_offline_datasets(data_paths, algo, main.n_agents, main.obs_dim)
+    td, infos = read_offline_datasets(data_paths, algo, main.n_agents, main.obs_dim, unsafe_lead_s=st.unsafe_lead_s,
+                                      d_safe=float(main.reward_cfg.d_safe))
     scores = _dataset_scores(infos, tasks, envs, normalisers)  # of the files as they are
     td, selection = _select_episodes(td, infos, st, main, normalisers[tasks[0]])
+    curation = None
+    if st.unsafe_lead_s is not None:
+        td, curation = drop_unsafe_steps(td)
+        curation["lead_s"] = st.unsafe_lead_s
+        print(f"safety curation: kept {curation['steps_kept']} of {curation['steps']} steps; "
+              f"{curation['episodes_touched']} of {curation['episodes']} episodes came within d_safe "
+              f"{main.reward_cfg.d_safe:g} m of an obstacle in the {st.unsafe_lead_s:g} s after a step; "
+              f"{curation['runs']} runs remain")
     if algo.mirror_augment:
         td = with_mirror_images(td)
     buffer = load_sequences(td.select("agents", "episode").exclude(("agents", "reward")), algo.slice_len,
@@ -194,8 +209,9 @@ def run_maigdt(cfg: DictConfig) -> dict:
                                   main._act_high.cpu(), conditions=conditions, envs=envs, normalisers=normalisers,
                                   dataset_scores=scores, seed=cfg.seed, out_dir=out, logger=logger,
                                   provenance=prov, resume=resume_checkpoint(cfg))
-    if selection is not None:  # beside the training metrics, in the same file
-        metrics["episode_selection"] = selection
+    if selection is not None or curation is not None:  # beside the training metrics, in the same file
+        metrics.update({k: v for k, v in (("episode_selection", selection), ("safety_curation", curation))
+                        if v is not None})
         atomic_write_text(out / "metrics.json", json.dumps(json_safe(metrics), indent=2))
     rate = metrics["sequences_per_s"]
     final = "; ".join(f"{t}: normalised return {metrics['final'][t].get('normalised_return', float('nan')):.3f} "

@@ -98,7 +98,8 @@ def _world(cfg: DictConfig) -> dict:
 # Settings added after PIPELINE_VERSION 1, with the value that behaves as before they existed: left
 # out of a step's key while at that value, so that a new option does not orphan earlier artefacts.
 LATER_SETTINGS = {"noise_correlation": 0.0, "mirror_augment": False, "rank_by": None, "rank_keep": 1.0,
-                  "with_experts": False, "action_label": "executed", "expert_dart": None}
+                  "with_experts": False, "action_label": "executed", "expert_dart": None,
+                  "unsafe_lead_s": None}
 
 
 def _without_later_defaults(x):
