@@ -22,6 +22,7 @@ from fisher_rl.algos.maigdt import (
     MAIGDTModel,
     MAIGDTPolicy,
     banded_causal_mask,
+    check_arch,
     lr_factor,
     observation_stats,
     sequence_batch,
@@ -500,3 +501,37 @@ def test_maigdt_stage_records_its_safety_curation(tmp_path, monkeypatch, expert_
     saved = json.loads((tmp_path / "metrics.json").read_text())["safety_curation"]
     assert saved == metrics["safety_curation"]
     assert (saved["steps"], saved["steps_kept"], saved["lead_s"]) == (len(td), len(td) - dropped, 0.4)
+
+
+# --------------------------------------------------------------------------- own velocity
+def test_own_velocity_state_in_data_condition_and_policy(tmp_path, monkeypatch, expert_file):
+    scen, path, _, td = expert_file
+    with pytest.raises(ValueError, match=r"mirror_augment .* cannot be combined with own_velocity"):
+        MAIGDTConfig(own_velocity=True, mirror_augment=True)
+    cfg = MAIGDTConfig(**TINY, own_velocity=True)
+    assert cfg.input_dim(12) == 15 and MAIGDTConfig().input_dim(12) == 12
+    data, _ = read_offline_datasets([path], cfg, 2, 12)
+    assert data[OBS_KEY].shape[1:] == (2, 15)  # eq. 10's 12 values, then [u, v, r]
+    assert torch.equal(data[OBS_KEY][..., :12], td[OBS_KEY]) and torch.equal(data[OBS_KEY][..., 12:], td["agents", "velocity"])
+    env = fisher_rl.make_env(str(scen), num_envs=2, seed=1)
+    cond, _ = conditioning_trajectory(path, env, own_velocity=True)
+    assert cond.shape[1:] == (2, 15)
+    # an older checkpoint's arch without the key was made at the default (False)
+    check_arch("old.pt", {"context": 4}, {"context": 4, "own_velocity": False})
+    with pytest.raises(ValueError, match=r"old.pt: .*own_velocity=False \(wanted True\)"):
+        check_arch("old.pt", {"context": 4}, {"context": 4, "own_velocity": True})
+    monkeypatch.chdir(tmp_path)
+    STAGES["maigdt"](_cfg(*_stage_args(scen, path, "stage.algo.own_velocity=true")))
+    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert ck["extra"]["arch"]["own_velocity"] is True and ck["extra"]["arch"]["obs_dim"] == 12
+    assert ck["extra"]["condition"]["short"].shape[-1] == 15
+    pol = load_policy(tmp_path / "checkpoint.pt", env)
+    assert pol.model.obs_dim == 15 and math.isfinite(evaluate_policy(pol, env)["return"])
+    # the policy reads the velocity beside the observation: another velocity, another action
+    obs = env.reset()
+    pol.reset()
+    a = pol(obs.clone())[ACTION_KEY]
+    pol.reset()
+    moved = obs.clone()
+    moved["agents", "velocity"] = moved["agents", "velocity"] + 1.0
+    assert not torch.allclose(pol(moved)[ACTION_KEY], a)

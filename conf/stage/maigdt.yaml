@@ -24,6 +24,7 @@ algo:
   action_dropout: 0.0     # blank action tokens in training (copycat shortcut); 1.0: no action tokens at all
   obs_norm: scale         # scale: s x obs_scale; dataset: per-feature mean / std of the training data
   mirror_augment: false   # also train on every episode's mirror image about the x-axis (envs/mirror.py)
+  own_velocity: false     # also feed each AUV its body velocity [u, v, r] (not in eq. 10's observation; docs/maigdt.md)
   share_params: true
   lr: 1.0e-4
   weight_decay: 1.0e-4

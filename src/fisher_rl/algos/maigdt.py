@@ -63,7 +63,9 @@ OBS_NORMS = ("scale", "dataset")
 
 #: the config fields that fix the networks' shapes (a checkpoint must match them all)
 ARCH_KEYS = ("context", "embed", "n_layers", "n_heads", "phi_embed", "phi_layers", "z_dim", "share_params",
-             "phi_offset")
+             "phi_offset", "own_velocity")
+#: the number of inputs ``own_velocity`` adds to each AUV's state: its body velocity [u, v, r]
+OWN_VELOCITY_DIM = 3
 
 
 @dataclass
@@ -105,6 +107,10 @@ class MAIGDTConfig:
     # also train on every episode's mirror image about the x-axis (envs/mirror.py; our addition):
     # the simulator is port/starboard symmetric, so a CW episode mirrored is a CCW one
     mirror_augment: bool = False
+    # also feed each AUV its own body velocity [u, v, r] (our addition): eq. 10's observation has
+    # none, so the model must infer its own yaw rate from consecutive observations, and the
+    # expert's yaw command depends on it (experiments/diagnose_maigdt.py: yaw is the worst-fit action)
+    own_velocity: bool = False
     num_threads: int = 1
     logger: str = "csv"  # csv | tensorboard | none
     progress: bool = True  # tqdm bar
@@ -128,6 +134,8 @@ class MAIGDTConfig:
             raise ValueError(f"action_dropout must be in [0, 1], got {self.action_dropout}")
         if not 0 <= self.lr_min_ratio <= 1:
             raise ValueError(f"lr_min_ratio must be in [0, 1], got {self.lr_min_ratio}")
+        if self.own_velocity and self.mirror_augment:
+            raise ValueError("mirror_augment mirrors eq. 10's observation only; it cannot be combined with own_velocity")
         if self.embed % self.n_heads or self.phi_embed % self.n_heads:
             raise ValueError(f"embed ({self.embed}) and phi_embed ({self.phi_embed}) must be multiples of "
                              f"n_heads ({self.n_heads})")
@@ -136,6 +144,10 @@ class MAIGDTConfig:
     def slice_len(self) -> int:
         """Steps per training slice: ``K`` context steps plus ``K - 1 + phi_offset`` look-ahead for Φ."""
         return 2 * self.context - 1 + self.phi_offset
+
+    def input_dim(self, obs_dim: int) -> int:
+        """The per-AUV state size the networks read: the env's observation (+ [u, v, r] with ``own_velocity``)."""
+        return int(obs_dim) + (OWN_VELOCITY_DIM if self.own_velocity else 0)
 
     def arch(self, n_agents: int, obs_dim: int) -> dict:
         return {**{k: getattr(self, k) for k in ARCH_KEYS}, "n_agents": int(n_agents), "obs_dim": int(obs_dim)}
@@ -251,7 +263,9 @@ class MAIGDTModel(nn.Module):
     def __init__(self, cfg: MAIGDTConfig, obs_dim: int, n_agents: int, low, high, device="cpu",
                  obs_stats: tuple[torch.Tensor, torch.Tensor] | None = None):
         super().__init__()
-        self.cfg, self.obs_dim, self.n_agents = cfg, int(obs_dim), int(n_agents)
+        # obs_dim: the env's observation; self.obs_dim: the state the networks read (cfg.input_dim)
+        self.cfg, self.env_obs_dim, self.n_agents = cfg, int(obs_dim), int(n_agents)
+        self.obs_dim = obs_dim = cfg.input_dim(obs_dim)
         low = torch.as_tensor(low, dtype=torch.float32)
         high = torch.as_tensor(high, dtype=torch.float32)
         self.act_dim = int(low.numel())
@@ -388,7 +402,11 @@ class MAIGDT(nn.Module):
 # --------------------------------------------------------------------------- checkpoints
 def check_arch(path, saved: Mapping, wanted: Mapping) -> None:
     """One-line ValueError when a checkpoint's network sizes differ from ``wanted``."""
-    diff = [f"{k}={saved.get(k)!r} (wanted {wanted[k]!r})" for k in wanted if saved.get(k) != wanted[k]]
+    # a setting added later is absent from older checkpoints: they were made at its default
+    def value(k):
+        return saved.get(k, getattr(MAIGDTConfig, k, None))
+
+    diff = [f"{k}={value(k)!r} (wanted {wanted[k]!r})" for k in wanted if value(k) != wanted[k]]
     if diff:
         raise ValueError(f"{path}: checkpoint of another MAIGDT architecture: {', '.join(diff)}")
 

@@ -15,7 +15,7 @@ import torch
 from tensordict import TensorDictBase
 
 from ..envs.metrics import closest_obstacle_edge
-from .common import ACTION_KEY, OBS_KEY
+from .common import ACTION_KEY, OBS_KEY, OWN_VELOCITY_KEY
 
 __all__ = ["DATA_KEYS", "UNSAFE_KEY", "episode_returns", "read_offline_datasets", "with_mirror_images",
            "episode_scores", "keep_best_episodes", "unsafe_steps", "drop_unsafe_steps", "conditioning_trajectory"]
@@ -91,13 +91,17 @@ def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int, unsafe_lead_s
         raise ValueError(f"unsafe_lead_s must be >= 0 seconds (None: keep every step), got {unsafe_lead_s}")
     parts, infos, offset = [], [], 0
     need = cfg.slice_len
-    keys = DATA_KEYS + ([POSITION_KEY] if unsafe_lead_s is not None else [])
+    own_velocity = bool(getattr(cfg, "own_velocity", False))
+    keys = DATA_KEYS + ([POSITION_KEY] if unsafe_lead_s is not None else []) + ([OWN_VELOCITY_KEY] if own_velocity else [])
     for path in paths:
         td, meta = read_dataset(path, keys=keys, with_metadata=True)  # one-line DatasetError for a missing key
         obs = td.get(OBS_KEY)
         if tuple(obs.shape[1:]) != (n_agents, obs_dim):
             raise ValueError(f"{path}: observations are {list(obs.shape[1:])} per step, the env's are "
                              f"{[n_agents, obs_dim]} (another number of AUVs or observation layout)")
+        if own_velocity:  # the networks' state: the observation and the body velocity (MAIGDTConfig.own_velocity)
+            td.set(OBS_KEY, torch.cat((obs, td.get(OWN_VELOCITY_KEY)), dim=-1))
+            td = td.exclude(OWN_VELOCITY_KEY)
         ids, lengths = _episode_bounds(td.get("episode"))
         short = lengths < need
         if bool(short.all()):
@@ -172,15 +176,17 @@ def with_mirror_images(td: TensorDictBase) -> TensorDictBase:
     return torch.cat([td, image], 0)
 
 
-def conditioning_trajectory(path, env, episode: int | None = None) -> tuple[torch.Tensor, dict]:
+def conditioning_trajectory(path, env, episode: int | None = None, own_velocity: bool = False
+                            ) -> tuple[torch.Tensor, dict]:
     """The observations ``[T, N, obs]`` of one episode of the expert file ``path`` for ``env``
-    (``episode``: its index in file order; None: the episode with the highest mean return).
+    (``episode``: its index in file order; None: the episode with the highest mean return),
+    followed by the body velocities ``[u, v, r]`` with ``own_velocity`` (``[T, N, obs + 3]``).
 
     Refuses, with one line naming the file, an expert file recorded in another scenario (its
     ``metadata["scenario"]["name"]``) or with another number of AUVs / observation layout."""
     from ..data import read_dataset
 
-    td, meta = read_dataset(path, keys=DATA_KEYS, with_metadata=True)
+    td, meta = read_dataset(path, keys=DATA_KEYS + ([OWN_VELOCITY_KEY] if own_velocity else []), with_metadata=True)
     scen = meta.get("scenario")
     name = scen.get("name") if isinstance(scen, Mapping) else scen
     if name is not None and str(name) != env.scenario.name:
@@ -199,4 +205,6 @@ def conditioning_trajectory(path, env, episode: int | None = None) -> tuple[torc
     if not 0 <= episode < len(ids):
         raise ValueError(f"{path}: condition_episode={episode} but the file holds {len(ids)} episodes")
     _, inverse = torch.unique_consecutive(ep, return_inverse=True)
+    if own_velocity:
+        obs = torch.cat((obs, td.get(OWN_VELOCITY_KEY)), dim=-1)
     return obs[inverse == episode].clone(), meta

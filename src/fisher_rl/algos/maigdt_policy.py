@@ -15,7 +15,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from .common import ACTION_KEY, OBS_KEY, episode_start_mask
+from .common import ACTION_KEY, OBS_KEY, OWN_VELOCITY_KEY, episode_start_mask
 
 if TYPE_CHECKING:
     from .maigdt import MAIGDTModel
@@ -67,7 +67,9 @@ class MAIGDTPolicy(TensorDictModuleBase):
         m, k = self.model, self.model.context
         obs = td.get(OBS_KEY)
         lead = obs.shape[:-2]
-        obs = obs.reshape(-1, m.n_agents, m.obs_dim)
+        obs = obs.reshape(-1, m.n_agents, m.env_obs_dim)
+        if m.cfg.own_velocity:
+            obs = torch.cat((obs, td.get(OWN_VELOCITY_KEY).reshape(-1, m.n_agents, m.obs_dim - m.env_obs_dim)), dim=-1)
         e, dev = obs.shape[0], obs.device
         reset = episode_start_mask(td, e)
         st = self.state

@@ -179,7 +179,7 @@ def run_maigdt(cfg: DictConfig) -> dict:
     main = envs[tasks[0]]
     conditions, normalisers = {}, {}
     for task, path in zip(tasks, _expert_paths(cfg, tasks), strict=True):
-        conditions[task], meta = conditioning_trajectory(path, envs[task], algo.condition_episode)
+        conditions[task], meta = conditioning_trajectory(path, envs[task], algo.condition_episode, algo.own_velocity)
         normalisers[task] = _normaliser(meta, cfg.reward)
     td, infos = read_offline_datasets(data_paths, algo, main.n_agents, main.obs_dim, unsafe_lead_s=st.unsafe_lead_s,
                                       d_safe=float(main.reward_cfg.d_safe))
