@@ -28,9 +28,9 @@ from fisher_rl.algos.maigdt import (
     sequence_batch,
 )
 from fisher_rl.algos.maigdt_data import (
-    UNSAFE_KEY,
+    DROP_KEY,
     conditioning_trajectory,
-    drop_unsafe_steps,
+    drop_flagged_steps,
     episode_scores,
     keep_best_episodes,
     read_offline_datasets,
@@ -454,11 +454,11 @@ def test_unsafe_steps_hand_computed():
     assert unsafe_steps(ep, torch.full((8,), 8.0), 8.0, 0).sum() == 0  # d_safe itself is safe (as danger_time)
 
 
-def test_drop_unsafe_steps_splits_runs():
+def test_drop_flagged_steps_splits_runs():
     td = TensorDict({"episode": torch.tensor([0, 0, 0, 0, 0, 1, 1, 1]), "x": torch.arange(8.0),
-                     UNSAFE_KEY: torch.tensor([False, False, True, True, False, False, True, True])}, [8])
-    out, summary = drop_unsafe_steps(td)
-    assert out["x"].tolist() == [0.0, 1.0, 4.0, 5.0] and UNSAFE_KEY not in out.keys()
+                     DROP_KEY: torch.tensor([False, False, True, True, False, False, True, True])}, [8])
+    out, summary = drop_flagged_steps(td)
+    assert out["x"].tolist() == [0.0, 1.0, 4.0, 5.0] and DROP_KEY not in out.keys()
     assert out["episode"].tolist() == [0, 0, 1, 2]  # a run after a dropped stretch is its own episode
     assert summary == {"steps": 8, "steps_kept": 4, "episodes": 2, "episodes_touched": 2, "runs": 3}
 
@@ -481,9 +481,9 @@ def test_read_offline_datasets_flags_unsafe_steps_of_executed_actions_only(tmp_p
     cfg = MAIGDTConfig(context=2)
     executed, dart = _curation_file(tmp_path, "a.mcap"), _curation_file(tmp_path, "dart.mcap", "clean")
     td, _ = read_offline_datasets([executed, dart], cfg, 2, 12, unsafe_lead_s=1.0)  # lead = 1.0 / 0.5 = 2 steps
-    assert td[UNSAFE_KEY].tolist() == [False, True, True, True] + [False] * 6 + [False] * 10
+    assert td[DROP_KEY].tolist() == [False, True, True, True] + [False] * 6 + [False] * 10
     assert ("next", "agents", "position") not in td.keys(True)
-    assert UNSAFE_KEY not in read_offline_datasets([executed], cfg, 2, 12)[0].keys()
+    assert DROP_KEY not in read_offline_datasets([executed], cfg, 2, 12)[0].keys()
     with pytest.raises(ValueError, match=r"unsafe_lead_s must be >= 0 seconds"):
         read_offline_datasets([executed], cfg, 2, 12, unsafe_lead_s=-1.0)
 
@@ -498,9 +498,9 @@ def test_maigdt_stage_records_its_safety_curation(tmp_path, monkeypatch, expert_
     _, ep = torch.unique_consecutive(td["episode"], return_inverse=True)
     dropped = int(unsafe_steps(ep, clearance, 8.0, 5).sum())  # lead 0.4 s / 0.08 s = 5 steps
     assert 0 < dropped < len(td)  # the AUVs pass inside d_safe of the obstacle
-    saved = json.loads((tmp_path / "metrics.json").read_text())["safety_curation"]
-    assert saved == metrics["safety_curation"]
-    assert (saved["steps"], saved["steps_kept"], saved["lead_s"]) == (len(td), len(td) - dropped, 0.4)
+    saved = json.loads((tmp_path / "metrics.json").read_text())["dropped_steps"]
+    assert saved == metrics["dropped_steps"]
+    assert (saved["steps"], saved["steps_kept"], saved["unsafe_lead_s"]) == (len(td), len(td) - dropped, 0.4)
 
 
 # --------------------------------------------------------------------------- own velocity

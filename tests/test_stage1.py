@@ -343,3 +343,60 @@ def test_expert_rollouts_with_clean_labels_are_dart(tmp_path, monkeypatch, exper
     with pytest.raises(ValueError, match="action_label must be one of"):
         STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
                                "stage.rollout.action_label=noisy"))
+
+
+def test_noisy_policy_bursts_perturb_burst_of_every_period_steps_at_a_phase_per_env():
+    from tensordict import TensorDict
+
+    lo, hi = torch.tensor([-100.0, -100.0]), torch.tensor([100.0, 100.0])
+
+    def zero(td):
+        td.set(("agents", "action"), torch.zeros(64, 1, 2))
+        return td
+
+    zero.in_keys = [("agents", "observation")]
+    pol = NoisyPolicy(zero, torch.full((64,), 0.01), lo, hi, seed=0, correlation=0.9, burst=2, period=5)
+    on, moved = [], []
+    for t in range(12):
+        if t == 10:  # every env resets: the pattern restarts at its phase
+            t = 0
+        td = TensorDict({"agents": {"observation": torch.zeros(64, 1, 3)}, "time": torch.full((64, 1), float(t))}, [64])
+        out = pol(td)
+        on.append(out["perturbed"].squeeze(-1))
+        moved.append(out["agents", "action"].abs().amax((-1, -2)) > 0)
+    on, moved = torch.stack(on, 1), torch.stack(moved, 1)  # [env, step]
+    assert torch.equal(on, moved)  # noise exactly in the flagged steps
+    assert (on[:, :10].sum(1) == 4).all()  # 2 of every 5 steps
+    assert torch.equal(on[:, :5], on[:, 5:10]) and torch.equal(on[:, 10:12], on[:, :2])  # periodic, restarted
+    assert len({tuple(r) for r in on[:, :5].int().tolist()}) > 1  # envs at different phases
+    with pytest.raises(ValueError, match=r"noise_burst \(5\) must be >= 0 and, when > 0, below noise_period \(5\)"):
+        NoisyPolicy(zero, torch.ones(2), lo, hi, burst=5, period=5)
+
+
+def test_burst_noise_dataset_records_recoveries_and_maigdt_skips_the_perturbed_steps(tmp_path, monkeypatch,
+                                                                                     expert_file):  # noqa: F811
+    from fisher_rl.algos.maigdt import MAIGDTConfig
+    from fisher_rl.algos.maigdt_data import DROP_KEY, read_offline_datasets
+    from fisher_rl.stages.dataset import OfflineDatasetConfig, write_offline_dataset
+
+    scen, path = expert_file
+    monkeypatch.chdir(tmp_path)
+    cfg, meta = _cfg("stage=dataset", f"scenario='{scen}'"), dataset_info(path).metadata
+
+    def write(label):
+        ds = OfflineDatasetConfig(episodes=2, snapshots=0, noise_levels=[0.5], noise_correlation=0.9,
+                                  action_label=label, noise_burst=3, noise_period=10, publish=False)
+        return write_offline_dataset(cfg, "experts", ds, meta, out=tmp_path / f"{label}.mcap")
+
+    ran_path, clean_path = write("executed"), write("clean")
+    ran, clean = read_dataset(ran_path), read_dataset(clean_path)
+    assert dataset_info(ran_path).metadata["noise_burst"] == 3
+    hit = ran["perturbed"].squeeze(-1)
+    assert 0 < int(hit.sum()) < len(hit)
+    same = (ran["agents", "action"] - clean["agents", "action"]).abs().amax((-1, -2)) == 0
+    assert bool(same[~hit].all()) and not bool(same[hit].all())  # between bursts: executed = clean
+    td, _ = read_offline_datasets([ran_path], MAIGDTConfig(context=2), 2, 12)
+    assert torch.equal(td[DROP_KEY], hit)
+    with pytest.raises(ValueError, match=r"noise_burst \(3\) must be >= 0 and, when > 0, below noise_period \(0\)"):
+        STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
+                               "stage.rollout.noise_burst=3"))

@@ -12,3 +12,5 @@ rollout:
   episodes: 40
   noise_levels: [0.0, 0.2, 0.5, 1.0]   # x half the action range
   noise_correlation: 0.0               # AR(1) coefficient of the noise per step (0: white)
+  noise_burst: 0                       # >0: noise only in this many steps of every noise_period (steps between: recoveries)
+  noise_period: 0

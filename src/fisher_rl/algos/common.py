@@ -39,7 +39,7 @@ from torchrl.objectives import SACLoss, SoftUpdate
 from ..utils.io import atomic_path
 
 __all__ = [
-    "OBS_KEY", "OWN_VELOCITY_KEY", "ACTION_KEY", "ABSORBING_KEY", "REWARD_KEY", "DONE_KEY", "TERMINATED_KEY", "VALUE_KEY",
+    "OBS_KEY", "OWN_VELOCITY_KEY", "PERTURBED_KEY", "ACTION_KEY", "ABSORBING_KEY", "REWARD_KEY", "DONE_KEY", "TERMINATED_KEY", "VALUE_KEY",
     "Affine", "make_actor", "make_critic", "make_sac_loss", "expand_done_to_agents",
     "episode_start_mask", "make_replay_buffer", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state",
     "make_logger", "EpisodeLogger", "NonFiniteLossError", "check_finite", "due", "evaluate_and_log",
@@ -48,6 +48,7 @@ __all__ = [
 
 OBS_KEY = ("agents", "observation")
 OWN_VELOCITY_KEY = ("agents", "velocity")  # body velocity [u, v, r] beside the observation (not part of eq. 10)
+PERTURBED_KEY = "perturbed"  # [.., 1] bool in burst-noise datasets: the step's action was perturbed
 ACTION_KEY = ("agents", "action")
 ABSORBING_KEY = ("agents", "absorbing")  # [B, N, 1] float: 1 in DAC's absorbing state
 REWARD_KEY = ("agents", "reward")

@@ -15,15 +15,16 @@ import torch
 from tensordict import TensorDictBase
 
 from ..envs.metrics import closest_obstacle_edge
-from .common import ACTION_KEY, OBS_KEY, OWN_VELOCITY_KEY
+from .common import ACTION_KEY, OBS_KEY, OWN_VELOCITY_KEY, PERTURBED_KEY
 
-__all__ = ["DATA_KEYS", "UNSAFE_KEY", "episode_returns", "read_offline_datasets", "with_mirror_images",
-           "episode_scores", "keep_best_episodes", "unsafe_steps", "drop_unsafe_steps", "conditioning_trajectory"]
+__all__ = ["DATA_KEYS", "DROP_KEY", "episode_returns", "read_offline_datasets", "with_mirror_images",
+           "episode_scores", "keep_best_episodes", "unsafe_steps", "drop_flagged_steps", "conditioning_trajectory"]
 
 DATA_KEYS = [OBS_KEY, ACTION_KEY, "episode", ("next", "agents", "reward")]
 POSITION_KEY = ("next", "agents", "position")
-#: per-step flag of :func:`read_offline_datasets` (``unsafe_lead_s``), consumed by :func:`drop_unsafe_steps`
-UNSAFE_KEY = "unsafe"
+#: per-step flag of :func:`read_offline_datasets`: a step not to imitate (unsafe with ``unsafe_lead_s``,
+#: or perturbed in a burst-noise file), consumed by :func:`drop_flagged_steps`
+DROP_KEY = "drop"
 
 
 def _episode_bounds(ep: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -56,17 +57,17 @@ def unsafe_steps(episode: torch.Tensor, clearance: torch.Tensor, d_safe: float, 
     return (nxt - t <= lead) & (nxt < len(episode)) & same
 
 
-def drop_unsafe_steps(td: TensorDictBase) -> tuple[TensorDictBase, dict]:
-    """``td`` without its :data:`UNSAFE_KEY` steps, each remaining run of consecutive steps of an
+def drop_flagged_steps(td: TensorDictBase) -> tuple[TensorDictBase, dict]:
+    """``td`` without its :data:`DROP_KEY` steps, each remaining run of consecutive steps of an
     episode under a new episode id (so that no training slice spans a removed stretch), and a
     summary (steps and episodes before and after)."""
-    unsafe = td.get(UNSAFE_KEY).reshape(-1)
+    unsafe = td.get(DROP_KEY).reshape(-1)
     ep = td.get("episode").reshape(-1)
     keep = ~unsafe
     first = torch.ones_like(keep)
     first[1:] = (ep[1:] != ep[:-1]) | unsafe[:-1]  # a run starts at an episode start or after a dropped step
     run = torch.cumsum(first & keep, 0) - 1
-    out = td[keep].exclude(UNSAFE_KEY)
+    out = td[keep].exclude(DROP_KEY)
     out.set("episode", run[keep].reshape(out.get("episode").shape).to(td.get("episode").dtype))
     summary = {"steps": len(ep), "steps_kept": int(keep.sum()), "episodes": int(torch.unique(ep).numel()),
                "episodes_touched": int(torch.unique(ep[unsafe]).numel()),
@@ -81,11 +82,13 @@ def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int, unsafe_lead_s
     per file.  Refuses a file whose episodes are all shorter than the ``2K - 1`` steps a training
     slice needs, or whose per-step shapes are not ``[N, obs]``; warns about short episodes.
 
-    With ``unsafe_lead_s``, every step also carries :data:`UNSAFE_KEY` (:func:`unsafe_steps` with
-    the file's own obstacles and ``dt``, ``lead = unsafe_lead_s / dt``) for :func:`drop_unsafe_steps`:
-    in files of executed actions only, as a DART file (``action_label: clean``) labels even its
-    unsafe states with the expert's corrections, which are what it is there to teach."""
-    from ..data import read_dataset
+    Every step carries :data:`DROP_KEY` (for :func:`drop_flagged_steps`) when any file has steps
+    not to imitate: with ``unsafe_lead_s``, the unsafe ones (:func:`unsafe_steps` with the file's
+    own obstacles and ``dt``, ``lead = unsafe_lead_s / dt``), in files of executed actions only,
+    as a DART file (``action_label: clean``) labels even its unsafe states with the expert's
+    corrections, which are what it is there to teach; and in burst-noise files (metadata
+    ``noise_burst > 0``) the perturbed steps, whose executed actions are the noise's."""
+    from ..data import dataset_info, read_dataset
 
     if unsafe_lead_s is not None and unsafe_lead_s < 0:
         raise ValueError(f"unsafe_lead_s must be >= 0 seconds (None: keep every step), got {unsafe_lead_s}")
@@ -94,7 +97,8 @@ def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int, unsafe_lead_s
     own_velocity = bool(getattr(cfg, "own_velocity", False))
     keys = DATA_KEYS + ([POSITION_KEY] if unsafe_lead_s is not None else []) + ([OWN_VELOCITY_KEY] if own_velocity else [])
     for path in paths:
-        td, meta = read_dataset(path, keys=keys, with_metadata=True)  # one-line DatasetError for a missing key
+        bursts = int(dataset_info(path).metadata.get("noise_burst", 0) or 0) > 0
+        td, meta = read_dataset(path, keys=keys + ([PERTURBED_KEY] if bursts else []), with_metadata=True)
         obs = td.get(OBS_KEY)
         if tuple(obs.shape[1:]) != (n_agents, obs_dim):
             raise ValueError(f"{path}: observations are {list(obs.shape[1:])} per step, the env's are "
@@ -116,19 +120,24 @@ def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int, unsafe_lead_s
         _, inverse = torch.unique_consecutive(ep, return_inverse=True)
         td.set("episode", inverse + offset)
         offset += int(inverse.max()) + 1
+        drop = td.get(PERTURBED_KEY).reshape(-1) if bursts else torch.zeros(td.shape[0], dtype=torch.bool)
+        td = td.exclude(PERTURBED_KEY)
         if unsafe_lead_s is not None:
-            unsafe = torch.zeros(td.shape[0], dtype=torch.bool)
             if meta.get("action_label", "executed") != "clean":
                 scen = meta.get("scenario")
                 obstacles = torch.tensor(scen.get("obstacles", []) if isinstance(scen, Mapping) else [],
                                          dtype=torch.float32).reshape(-1, 3)
                 clearance = closest_obstacle_edge(td.get(POSITION_KEY).float(), obstacles)
-                unsafe = unsafe_steps(inverse, clearance, d_safe, round(unsafe_lead_s / float(meta.get("dt", 0.08))))
-            td.set(UNSAFE_KEY, unsafe)
+                lead = round(unsafe_lead_s / float(meta.get("dt", 0.08)))
+                drop = drop | unsafe_steps(inverse, clearance, d_safe, lead)
             td = td.exclude(POSITION_KEY)
+        td.set(DROP_KEY, drop)
         infos.append((str(path), meta, episode_returns(td)))
         parts.append(td)
-    return torch.cat(parts, 0) if len(parts) > 1 else parts[0], infos
+    out = torch.cat(parts, 0) if len(parts) > 1 else parts[0]
+    if not bool(out.get(DROP_KEY).any()) and unsafe_lead_s is None:
+        out = out.exclude(DROP_KEY)  # nothing to drop: the union as it was
+    return out, infos
 
 
 def episode_scores(td: TensorDictBase, score_fn, chunk: int = 65536) -> torch.Tensor:

@@ -37,7 +37,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from ..algos.common import ACTION_KEY, episode_start_mask
+from ..algos.common import ACTION_KEY, PERTURBED_KEY, episode_start_mask
 from ..algos.registry import read_checkpoint
 from ..config import register_stage_schema
 from ..data import dataset_info, write_dataset
@@ -56,7 +56,8 @@ from .common import (
 )
 
 __all__ = ["OfflineDatasetConfig", "DatasetStageConfig", "NoisyPolicy", "write_offline_dataset",
-           "offline_dataset_path", "training_snapshots", "run_dataset", "ACTION_LABELS", "CLEAN_ACTION_KEY"]
+           "offline_dataset_path", "training_snapshots", "run_dataset", "ACTION_LABELS", "CLEAN_ACTION_KEY",
+           "PERTURBED_KEY"]
 
 ACTION_LABELS = ("executed", "clean")
 #: where :class:`NoisyPolicy` keeps the noise-free action beside the executed one
@@ -74,6 +75,11 @@ class OfflineDatasetConfig:
     noise_correlation: float = 0.0
     # executed: the noisy action the env ran; clean: the policy's noise-free action at that state (DART)
     action_label: str = "executed"
+    # bursts (our addition): noise only in `noise_burst` steps of every `noise_period` (at a random
+    # phase per env), recorded per step under "perturbed"; the steps between them show how the
+    # policy recovers, with executed = clean actions. 0: noise at every step
+    noise_burst: int = 0
+    noise_period: int = 0
     compression: str = "zstd"
     # also write to the scenario's shared <paths.data>/madac_scenario<id>_n<N>.mcap when absent
     publish: bool = True
@@ -102,18 +108,24 @@ class NoisyPolicy(TensorDictModuleBase):
     """``policy``'s deterministic action plus per-env Gaussian noise ``sigma[b] * half_range``,
     clipped to the action box; ``sigma`` is ``[B]`` (one level per env).  ``correlation`` rho in
     ``[0, 1)`` makes the unit noise AR(1) in time (restarted from N(0, 1) at each env's reset).
-    The noise-free action stays in the tensordict under :data:`CLEAN_ACTION_KEY`."""
+    The noise-free action stays in the tensordict under :data:`CLEAN_ACTION_KEY`.  With
+    ``burst > 0`` the noise is on only for ``burst`` steps of every ``period`` (each env at its own
+    random phase), and :data:`PERTURBED_KEY` says when."""
 
     def __init__(self, policy, sigma: torch.Tensor, low: torch.Tensor, high: torch.Tensor, seed: int = 0,
-                 correlation: float = 0.0):
+                 correlation: float = 0.0, burst: int = 0, period: int = 0):
         super().__init__()
         if not 0.0 <= correlation < 1.0:
             raise ValueError(f"noise_correlation must be in [0, 1), got {correlation}")
+        if burst < 0 or (burst > 0 and not period > burst):
+            raise ValueError(f"noise_burst ({burst}) must be >= 0 and, when > 0, below noise_period ({period})")
         self.policy = policy
         self.rho = float(correlation)
+        self.burst, self.period = int(burst), int(period)
         self.unit_noise: torch.Tensor | None = None  # e_t of every env, AUV and action dim
+        self.t: torch.Tensor | None = None  # steps since each env's episode start (bursts)
         self.in_keys = list(policy.in_keys)
-        self.out_keys = [ACTION_KEY, CLEAN_ACTION_KEY]
+        self.out_keys = [ACTION_KEY, CLEAN_ACTION_KEY, *([PERTURBED_KEY] if burst else [])]
         self.register_buffer("sigma", sigma.view(-1, 1, 1).float())
         self.register_buffer("low", low.float())
         self.register_buffer("high", high.float())
@@ -133,7 +145,20 @@ class NoisyPolicy(TensorDictModuleBase):
                 ar = self.rho * prev + (1.0 - self.rho**2) ** 0.5 * noise
                 noise = ar if start is None else torch.where(start.view(-1, *[1] * (a.dim() - 1)), noise, ar)
             self.unit_noise = noise
-        a = a + self.sigma.to(a.dtype) * (self.high - self.low) / 2.0 * noise
+        scale = self.sigma.to(a.dtype) * (self.high - self.low) / 2.0
+        if self.burst:
+            b = a.shape[0]
+            start = episode_start_mask(td, b)
+            if self.t is None or self.t.shape[0] != b:
+                self.phase = torch.randint(self.period, (b,), generator=self.gen, device=a.device)
+                self.t = torch.zeros(b, dtype=torch.long, device=a.device)
+            elif start is not None:
+                self.t = self.t.masked_fill(start, 0)
+            on = (self.t + self.phase) % self.period < self.burst  # [B]
+            self.t = self.t + 1
+            scale = scale * on.view(-1, *[1] * (a.dim() - 1)).to(a.dtype)
+            td.set(PERTURBED_KEY, on.unsqueeze(-1))
+        a = a + scale * noise
         td.set(ACTION_KEY, torch.maximum(torch.minimum(a, self.high), self.low))
         return td
 
@@ -164,6 +189,9 @@ def _check_dataset_config(ds) -> None:
         raise ValueError(f"action_label must be one of {ACTION_LABELS}, got {ds.action_label!r}")
     if not 0.0 <= ds.noise_correlation < 1.0:
         raise ValueError(f"noise_correlation must be in [0, 1), got {ds.noise_correlation}")
+    if ds.noise_burst < 0 or (ds.noise_burst > 0 and not ds.noise_period > ds.noise_burst):
+        raise ValueError(f"noise_burst ({ds.noise_burst}) must be >= 0 and, when > 0, below noise_period "
+                         f"({ds.noise_period})")
 
 
 @torch.no_grad()
@@ -181,7 +209,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     for k, ck in enumerate(sources):
         env = env_from_config(cfg, num_envs=per_source, seed=cfg.seed + 20_000 + k)
         policy = NoisyPolicy(policy_for(ck, env), sigma, env._act_low, env._act_high, seed=cfg.seed + k,
-                             correlation=ds.noise_correlation)
+                             correlation=ds.noise_correlation, burst=ds.noise_burst, period=ds.noise_period)
         td = rollout_episodes(env, policy)
         ind = indicators_of_rollout(env, td)
         steps = rollout_to_transitions(td, first_episode=first)
@@ -209,6 +237,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
         "noise_levels": list(ds.noise_levels),
         "noise_correlation": float(ds.noise_correlation),
         "action_label": ds.action_label,
+        **({"noise_burst": int(ds.noise_burst), "noise_period": int(ds.noise_period)} if ds.noise_burst else {}),
         "episodes": rows,
         "normalisation": (expert_meta or {}).get("normalisation"),
         "config": config_dict(cfg),

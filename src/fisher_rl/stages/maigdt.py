@@ -25,8 +25,9 @@ from ..algos.maigdt import (
     train_maigdt,
 )
 from ..algos.maigdt_data import (
+    DROP_KEY,
     conditioning_trajectory,
-    drop_unsafe_steps,
+    drop_flagged_steps,
     episode_scores,
     keep_best_episodes,
     read_offline_datasets,
@@ -185,14 +186,15 @@ def run_maigdt(cfg: DictConfig) -> dict:
                                       d_safe=float(main.reward_cfg.d_safe))
     scores = _dataset_scores(infos, tasks, envs, normalisers)  # of the files as they are
     td, selection = _select_episodes(td, infos, st, main, normalisers[tasks[0]])
-    curation = None
-    if st.unsafe_lead_s is not None:
-        td, curation = drop_unsafe_steps(td)
-        curation["lead_s"] = st.unsafe_lead_s
-        print(f"safety curation: kept {curation['steps_kept']} of {curation['steps']} steps; "
-              f"{curation['episodes_touched']} of {curation['episodes']} episodes came within d_safe "
-              f"{main.reward_cfg.d_safe:g} m of an obstacle in the {st.unsafe_lead_s:g} s after a step; "
-              f"{curation['runs']} runs remain")
+    dropped = None
+    if DROP_KEY in td.keys():  # unsafe steps (stage.unsafe_lead_s) and perturbed ones (burst-noise files)
+        td, dropped = drop_flagged_steps(td)
+        dropped["unsafe_lead_s"] = st.unsafe_lead_s
+        why = ("perturbed or, within " if st.unsafe_lead_s is not None else "perturbed") + (
+            f"{st.unsafe_lead_s:g} s, inside d_safe {main.reward_cfg.d_safe:g} m of an obstacle"
+            if st.unsafe_lead_s is not None else "")
+        print(f"not imitated: {dropped['steps'] - dropped['steps_kept']} of {dropped['steps']} steps ({why}), "
+              f"in {dropped['episodes_touched']} of {dropped['episodes']} episodes; {dropped['runs']} runs remain")
     if algo.mirror_augment:
         td = with_mirror_images(td)
     buffer = load_sequences(td.select("agents", "episode").exclude(("agents", "reward")), algo.slice_len,
@@ -209,8 +211,8 @@ def run_maigdt(cfg: DictConfig) -> dict:
                                   main._act_high.cpu(), conditions=conditions, envs=envs, normalisers=normalisers,
                                   dataset_scores=scores, seed=cfg.seed, out_dir=out, logger=logger,
                                   provenance=prov, resume=resume_checkpoint(cfg))
-    if selection is not None or curation is not None:  # beside the training metrics, in the same file
-        metrics.update({k: v for k, v in (("episode_selection", selection), ("safety_curation", curation))
+    if selection is not None or dropped is not None:  # beside the training metrics, in the same file
+        metrics.update({k: v for k, v in (("episode_selection", selection), ("dropped_steps", dropped))
                         if v is not None})
         atomic_write_text(out / "metrics.json", json.dumps(json_safe(metrics), indent=2))
     rate = metrics["sequences_per_s"]

@@ -99,7 +99,7 @@ def _world(cfg: DictConfig) -> dict:
 # out of a step's key while at that value, so that a new option does not orphan earlier artefacts.
 LATER_SETTINGS = {"noise_correlation": 0.0, "mirror_augment": False, "rank_by": None, "rank_keep": 1.0,
                   "with_experts": False, "action_label": "executed", "expert_dart": None,
-                  "unsafe_lead_s": None, "own_velocity": False}
+                  "unsafe_lead_s": None, "own_velocity": False, "noise_burst": 0, "noise_period": 0}
 
 
 def _without_later_defaults(x):
