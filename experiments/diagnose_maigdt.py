@@ -3,7 +3,8 @@
     python experiments/diagnose_maigdt.py <maigdt checkpoint.pt> <dataset.mcap> [<more.mcap> ...]
         [--sequences 512] [--seed 0]
 
-For each file, ``--sequences`` training slices are sampled (as training samples them) and the
+For each file, ``--sequences`` training slices are sampled (as training samples them, without the
+steps it does not imitate) and the
 policy weights of the checkpoint (the EMA copy when there is one) predict every context step's
 action; the mean squared error is reported in normalised action units ([-1, 1] per dimension),
 surge and yaw apart, for the inputs as they are and with one input swapped:
@@ -25,7 +26,7 @@ import torch
 
 from fisher_rl.algos.common import ACTION_KEY, OBS_KEY
 from fisher_rl.algos.maigdt import model_from_state, sequence_batch
-from fisher_rl.algos.maigdt_data import read_offline_datasets
+from fisher_rl.algos.maigdt_data import DROP_KEY, drop_flagged_steps, read_offline_datasets
 from fisher_rl.data import load_sequences
 from fisher_rl.envs.tracking import make_env
 
@@ -37,6 +38,8 @@ def _row(name: str, err: torch.Tensor) -> str:
 def diagnose(model, path: str, n_agents: int, obs_dim: int, sequences: int) -> list[str]:
     cfg = model.cfg
     td, _ = read_offline_datasets([path], cfg, n_agents, obs_dim)
+    if DROP_KEY in td.keys():  # as training samples them: without the perturbed steps of a burst file
+        td, _ = drop_flagged_steps(td)
     flat = load_sequences(td, cfg.slice_len, batch_size=sequences * cfg.slice_len).sample()
     b = sequence_batch(flat, cfg.slice_len, cfg.context)
     obs, act = b.get(OBS_KEY), b.get(ACTION_KEY)  # [B, L, N, obs], [B, K, N, 2]

@@ -3,7 +3,7 @@
 # -> evaluation of experts, MADAC and MAIGDT -> report), with the experiments' budgets: MADAC as
 # method=madac with the BC warm start, the dataset with AR(1) action noise, MAIGDT as
 # method=maigdt_noact with one set of weights per AUV, trained on the dataset, the expert
-# demonstrations and 30 DART rollouts of the expert (session 8). The step artefacts
+# demonstrations and 30 rollouts of the expert perturbed in bursts (session 9). The step artefacts
 # (checkpoints, metrics.json, evaluation.json) stay inside the job's directory, so that
 # `stage=report path=<multirun dir>` finds the evaluations. Re-running a sweep into the same
 # hydra.sweep.dir reuses completed steps and continues a killed one from its checkpoint.
@@ -38,10 +38,17 @@ stage:
     noise_levels: [0.0, 0.1, 0.2, 0.4]
     noise_correlation: 0.9
   maigdt_with_experts: true  # the seed-0 stage-1 policy itself hits an obstacle; the experts keep 10 m
-  # Session 8 (docs/results.md, Table 2): the expert's noise-free actions in the states of 30 rollouts
-  # under AR(1) noise 0.3 / 0.5 / 0.7 (DART), so that MAIGDT also sees how the expert recovers
+  # Session 9 (docs/results.md, Table 2): 30 rollouts of the expert perturbed in bursts, AR(1) noise
+  # 0.5 / 0.7 / 1.0 in 25 of every 100 steps; MAIGDT skips the perturbed steps and learns the
+  # expert's recoveries in between, from executed actions that the following states agree with.
+  # (Session 8: DART, the noise-free actions in the states of rollouts noisy at every step; Φ's z,
+  # read from those noisy states, contradicted the labels and they were barely fit.)
   expert_dart:
     episodes: 30
+    noise_levels: [0.5, 0.7, 1.0]
+    noise_burst: 25
+    noise_period: 100
+    action_label: executed
   maigdt:
     algo:
       updates: 3000

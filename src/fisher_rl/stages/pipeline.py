@@ -221,8 +221,10 @@ def run_pipeline(cfg: DictConfig) -> Path:
                           world=world)
         d_dart = work / f"expert_dart-{k_dart}"
         dart_path = d_dart / "expert_dart.mcap"
-        prog.start("expert dart", f"{dart_cfg.episodes} expert rollouts at noise {list(dart_cfg.noise_levels)}, "
-                                  f"clean labels -> {dart_path}")
+        bursts = (f" in bursts of {dart_cfg.noise_burst} of every {dart_cfg.noise_period} steps"
+                  if dart_cfg.noise_burst else "")
+        prog.start("expert dart", f"{dart_cfg.episodes} expert rollouts at noise {list(dart_cfg.noise_levels)}{bursts}, "
+                                  f"{dart_cfg.action_label} labels -> {dart_path}")
         if _done(d_dart):
             print("  reused (complete)")
         else:
