@@ -61,16 +61,16 @@ def drop_flagged_steps(td: TensorDictBase) -> tuple[TensorDictBase, dict]:
     """``td`` without its :data:`DROP_KEY` steps, each remaining run of consecutive steps of an
     episode under a new episode id (so that no training slice spans a removed stretch), and a
     summary (steps and episodes before and after)."""
-    unsafe = td.get(DROP_KEY).reshape(-1)
+    drop = td.get(DROP_KEY).reshape(-1)
     ep = td.get("episode").reshape(-1)
-    keep = ~unsafe
+    keep = ~drop
     first = torch.ones_like(keep)
-    first[1:] = (ep[1:] != ep[:-1]) | unsafe[:-1]  # a run starts at an episode start or after a dropped step
+    first[1:] = (ep[1:] != ep[:-1]) | drop[:-1]  # a run starts at an episode start or after a dropped step
     run = torch.cumsum(first & keep, 0) - 1
     out = td[keep].exclude(DROP_KEY)
     out.set("episode", run[keep].reshape(out.get("episode").shape).to(td.get("episode").dtype))
     summary = {"steps": len(ep), "steps_kept": int(keep.sum()), "episodes": int(torch.unique(ep).numel()),
-               "episodes_touched": int(torch.unique(ep[unsafe]).numel()),
+               "episodes_touched": int(torch.unique(ep[drop]).numel()),
                "runs": int(torch.unique(run[keep]).numel())}
     return out, summary
 
