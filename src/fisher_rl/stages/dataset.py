@@ -104,6 +104,11 @@ def offline_dataset_path(cfg: DictConfig) -> Path:
     return Path(cfg.paths.data) / f"madac_scenario{name}_n{cfg.n_agents}.mcap"
 
 
+def _check_bursts(burst: int, period: int) -> None:
+    if burst < 0 or (burst > 0 and not period > burst):
+        raise ValueError(f"noise_burst ({burst}) must be >= 0 and, when > 0, below noise_period ({period})")
+
+
 class NoisyPolicy(TensorDictModuleBase):
     """``policy``'s deterministic action plus per-env Gaussian noise ``sigma[b] * half_range``,
     clipped to the action box; ``sigma`` is ``[B]`` (one level per env).  ``correlation`` rho in
@@ -117,13 +122,13 @@ class NoisyPolicy(TensorDictModuleBase):
         super().__init__()
         if not 0.0 <= correlation < 1.0:
             raise ValueError(f"noise_correlation must be in [0, 1), got {correlation}")
-        if burst < 0 or (burst > 0 and not period > burst):
-            raise ValueError(f"noise_burst ({burst}) must be >= 0 and, when > 0, below noise_period ({period})")
+        _check_bursts(burst, period)
         self.policy = policy
         self.rho = float(correlation)
         self.burst, self.period = int(burst), int(period)
         self.unit_noise: torch.Tensor | None = None  # e_t of every env, AUV and action dim
         self.t: torch.Tensor | None = None  # steps since each env's episode start (bursts)
+        self.phase: torch.Tensor | None = None  # each env's offset into the burst period
         self.in_keys = list(policy.in_keys)
         self.out_keys = [ACTION_KEY, CLEAN_ACTION_KEY, *([PERTURBED_KEY] if burst else [])]
         self.register_buffer("sigma", sigma.view(-1, 1, 1).float())
@@ -189,9 +194,7 @@ def _check_dataset_config(ds) -> None:
         raise ValueError(f"action_label must be one of {ACTION_LABELS}, got {ds.action_label!r}")
     if not 0.0 <= ds.noise_correlation < 1.0:
         raise ValueError(f"noise_correlation must be in [0, 1), got {ds.noise_correlation}")
-    if ds.noise_burst < 0 or (ds.noise_burst > 0 and not ds.noise_period > ds.noise_burst):
-        raise ValueError(f"noise_burst ({ds.noise_burst}) must be >= 0 and, when > 0, below noise_period "
-                         f"({ds.noise_period})")
+    _check_bursts(ds.noise_burst, ds.noise_period)
 
 
 @torch.no_grad()

@@ -190,9 +190,8 @@ def run_maigdt(cfg: DictConfig) -> dict:
     if DROP_KEY in td.keys():  # unsafe steps (stage.unsafe_lead_s) and perturbed ones (burst-noise files)
         td, dropped = drop_flagged_steps(td)
         dropped["unsafe_lead_s"] = st.unsafe_lead_s
-        why = ("perturbed or, within " if st.unsafe_lead_s is not None else "perturbed") + (
-            f"{st.unsafe_lead_s:g} s, inside d_safe {main.reward_cfg.d_safe:g} m of an obstacle"
-            if st.unsafe_lead_s is not None else "")
+        why = "perturbed" if st.unsafe_lead_s is None else (
+            f"perturbed, or within {st.unsafe_lead_s:g} s of an AUV inside d_safe {main.reward_cfg.d_safe:g} m")
         print(f"not imitated: {dropped['steps'] - dropped['steps_kept']} of {dropped['steps']} steps ({why}), "
               f"in {dropped['episodes_touched']} of {dropped['episodes']} episodes; {dropped['runs']} runs remain")
     if algo.mirror_augment:
