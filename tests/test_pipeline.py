@@ -143,6 +143,28 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     steps = json.loads((work / "pipeline.json").read_text())["steps"]
     assert steps["expert_dart"] == str(dart / "expert_dart.mcap")
 
+    # DAgger-style refinement: the trained MAIGDT drives the expert in bursts, then MAIGDT continues
+    # from its checkpoint on its data and the take-overs; round 1 is reused, the refined one evaluated
+    before = {s: _dirs(work, s) for s in ("madac", "dataset", "expert_dart", "maigdt")}
+    STAGES["pipeline"](_cfg(*base, "stage.maigdt.algo.updates=4", "stage.expert_dart.episodes=2",
+                            "stage.takeover.episodes=2", "stage.takeover.noise_burst=5",
+                            "stage.takeover.noise_period=10", "stage.refine_updates=2"))
+    assert {s: _dirs(work, s) for s in before} == before
+    (to,) = work.glob("takeover-*")
+    info = dataset_info(to / "takeover.mcap")
+    assert info.n_episodes == 2 and info.metadata["driver"] == steps["maigdt"]
+    assert info.metadata["noise_burst"] == 5 and info.metadata["algo"] == "experts"
+    hit = read_dataset(to / "takeover.mcap", keys=["perturbed"])["perturbed"]
+    assert 0 < int(hit.sum()) < hit.numel()
+    (rf,) = work.glob("maigdt_refine-*")
+    assert json.loads((rf / "done.json").read_text())["updates"] == 6  # 4 + 2, continued
+    steps = json.loads((work / "pipeline.json").read_text())["steps"]
+    assert steps["maigdt_refine"] == str(rf / "checkpoint.pt") and steps["takeover"] == str(to / "takeover.mcap")
+    ev = max(work.glob("evaluate-maigdt-*"), key=lambda d: (d / "done.json").stat().st_mtime)
+    assert json.loads((ev / "evaluation.json").read_text())["checkpoint"] == str(rf / "checkpoint.pt")
+    with pytest.raises(ValueError, match="stage.takeover.episodes must be >= 0"):
+        STAGES["pipeline"](_cfg(*base, "stage.refine_updates=0", "stage.takeover.episodes=2"))
+
 
 def test_new_dataset_options_leave_earlier_keys_unchanged():
     w = {"scenario": "4"}

@@ -373,6 +373,34 @@ def test_noisy_policy_bursts_perturb_burst_of_every_period_steps_at_a_phase_per_
         NoisyPolicy(zero, torch.ones(2), lo, hi, burst=5, period=5)
 
 
+def test_noisy_policy_with_a_driver_runs_the_drivers_action_in_bursts_and_labels_the_policys():
+    from tensordict import TensorDict
+
+    lo, hi = torch.tensor([-100.0, -100.0]), torch.tensor([100.0, 100.0])
+    seen = []
+
+    def const(value, log=None):
+        def pol(td):
+            if log is not None:
+                log.append(td["time"][0].item())
+            td.set(("agents", "action"), torch.full((8, 1, 2), value))
+            return td
+        pol.in_keys = [("agents", "observation")]
+        return pol
+
+    pol = NoisyPolicy(const(1.0), torch.zeros(8), lo, hi, seed=0, burst=3, period=7, driver=const(-2.0, seen))
+    for t in range(14):
+        td = TensorDict({"agents": {"observation": torch.zeros(8, 1, 3)}, "time": torch.full((8, 1), float(t))}, [8])
+        out = pol(td)
+        on = out["perturbed"].view(8, 1, 1)
+        # noise level 0: the driver's action exactly in the flagged steps, the policy's elsewhere
+        assert torch.equal(out["agents", "action"], torch.where(on, -2.0, 1.0).expand(8, 1, 2))
+        assert torch.equal(out["agents", "clean_action"], torch.ones(8, 1, 2))  # the policy's label throughout
+    assert seen == [float(t) for t in range(14)]  # the driver saw every step, not only its own
+    with pytest.raises(ValueError, match="a driver acts in the burst steps only"):
+        NoisyPolicy(const(1.0), torch.zeros(8), lo, hi, driver=const(0.0))
+
+
 def test_burst_noise_dataset_records_recoveries_and_maigdt_skips_the_perturbed_steps(tmp_path, monkeypatch,
                                                                                      expert_file):  # noqa: F811
     from fisher_rl.algos.maigdt import MAIGDTConfig
@@ -397,6 +425,9 @@ def test_burst_noise_dataset_records_recoveries_and_maigdt_skips_the_perturbed_s
     assert bool(same[~hit].all()) and not bool(same[hit].all())  # between bursts: executed = clean
     td, _ = read_offline_datasets([ran_path], MAIGDTConfig(context=2), 2, 12)
     assert torch.equal(td[DROP_KEY], hit)
+    # with clean labels the perturbed steps are labelled with the expert's own actions: all kept
+    td, _ = read_offline_datasets([clean_path], MAIGDTConfig(context=2), 2, 12)
+    assert DROP_KEY not in td.keys() and td.shape[0] == len(hit)
     with pytest.raises(ValueError, match=r"noise_burst \(3\) must be >= 0 and, when > 0, below noise_period \(0\)"):
         STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
                                "stage.rollout.noise_burst=3"))

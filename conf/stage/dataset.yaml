@@ -8,6 +8,7 @@ defaults:
 name: dataset
 checkpoint: null
 out: null        # default: <paths.data>/madac_scenario<id>_n<N>.mcap
+driver: null     # a checkpoint that acts in the burst steps instead of the noisy policy (noise_burst > 0)
 rollout:
   episodes: 40
   noise_levels: [0.0, 0.2, 0.5, 1.0]   # x half the action range

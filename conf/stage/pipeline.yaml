@@ -18,3 +18,14 @@ expert_dart:
   noise_correlation: 0.95
   action_label: clean
   publish: false
+# DAgger-style refinement (our addition; episodes 0: off): the trained MAIGDT drives the expert's
+# rollouts in noise_burst of every noise_period steps, the expert takes over in between, and MAIGDT
+# continues from its checkpoint for refine_updates more updates with these take-overs
+takeover:
+  episodes: 0
+  snapshots: 0
+  noise_levels: [0.0]    # on the driver's action
+  noise_burst: 50
+  noise_period: 100
+  publish: false
+refine_updates: 1000

@@ -87,7 +87,8 @@ def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int, unsafe_lead_s
     own obstacles and ``dt``, ``lead = unsafe_lead_s / dt``), in files of executed actions only,
     as a DART file (``action_label: clean``) labels even its unsafe states with the expert's
     corrections, which are what it is there to teach; and in burst-noise files (metadata
-    ``noise_burst > 0``) the perturbed steps, whose executed actions are the noise's."""
+    ``noise_burst > 0``) of executed actions the perturbed steps, whose actions are the noise's
+    or a driver's (with clean labels they are the expert's, and kept)."""
     from ..data import dataset_info, read_dataset
 
     if unsafe_lead_s is not None and unsafe_lead_s < 0:
@@ -97,7 +98,8 @@ def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int, unsafe_lead_s
     own_velocity = bool(getattr(cfg, "own_velocity", False))
     keys = DATA_KEYS + ([POSITION_KEY] if unsafe_lead_s is not None else []) + ([OWN_VELOCITY_KEY] if own_velocity else [])
     for path in paths:
-        bursts = int(dataset_info(path).metadata.get("noise_burst", 0) or 0) > 0
+        info = dataset_info(path).metadata
+        bursts = int(info.get("noise_burst", 0) or 0) > 0 and info.get("action_label", "executed") != "clean"
         td, meta = read_dataset(path, keys=keys + ([PERTURBED_KEY] if bursts else []), with_metadata=True)
         obs = td.get(OBS_KEY)
         if tuple(obs.shape[1:]) != (n_agents, obs_dim):

@@ -92,6 +92,9 @@ class DatasetStageConfig:
     checkpoints: list[str] = field(default_factory=list)  # earlier snapshots, rolled out too
     out: str | None = None  # default: <paths.data>/madac_scenario<id>_n<N>.mcap
     overwrite: bool = False
+    # a checkpoint whose policy acts in the burst steps instead of the noisy one (rollout.noise_burst > 0),
+    # e.g. a trained MAIGDT rolled out with checkpoint=experts: the expert's take-overs from its states
+    driver: str | None = None
     rollout: OfflineDatasetConfig = field(default_factory=OfflineDatasetConfig)
 
 
@@ -115,21 +118,27 @@ class NoisyPolicy(TensorDictModuleBase):
     ``[0, 1)`` makes the unit noise AR(1) in time (restarted from N(0, 1) at each env's reset).
     The noise-free action stays in the tensordict under :data:`CLEAN_ACTION_KEY`.  With
     ``burst > 0`` the noise is on only for ``burst`` steps of every ``period`` (each env at its own
-    random phase), and :data:`PERTURBED_KEY` says when."""
+    random phase), and :data:`PERTURBED_KEY` says when.  With a ``driver`` (another policy, e.g. a
+    trained MAIGDT; bursts required) the driver's action, noisy at ``sigma``, is what runs in the
+    burst steps: ``policy`` takes over in between, from the states the driver led to, and its own
+    action is still the clean one at every step (DAgger's label)."""
 
     def __init__(self, policy, sigma: torch.Tensor, low: torch.Tensor, high: torch.Tensor, seed: int = 0,
-                 correlation: float = 0.0, burst: int = 0, period: int = 0):
+                 correlation: float = 0.0, burst: int = 0, period: int = 0, driver=None):
         super().__init__()
         if not 0.0 <= correlation < 1.0:
             raise ValueError(f"noise_correlation must be in [0, 1), got {correlation}")
         _check_bursts(burst, period)
+        if driver is not None and not burst:
+            raise ValueError("a driver acts in the burst steps only: set noise_burst > 0 (and noise_period)")
         self.policy = policy
+        self.driver = driver
         self.rho = float(correlation)
         self.burst, self.period = int(burst), int(period)
         self.unit_noise: torch.Tensor | None = None  # e_t of every env, AUV and action dim
         self.t: torch.Tensor | None = None  # steps since each env's episode start (bursts)
         self.phase: torch.Tensor | None = None  # each env's offset into the burst period
-        self.in_keys = list(policy.in_keys)
+        self.in_keys = list(dict.fromkeys([*policy.in_keys, *(driver.in_keys if driver is not None else [])]))
         self.out_keys = [ACTION_KEY, CLEAN_ACTION_KEY, *([PERTURBED_KEY] if burst else [])]
         self.register_buffer("sigma", sigma.view(-1, 1, 1).float())
         self.register_buffer("low", low.float())
@@ -139,6 +148,8 @@ class NoisyPolicy(TensorDictModuleBase):
     @torch.no_grad()
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         with set_exploration_type(ExplorationType.DETERMINISTIC):
+            if self.driver is not None:  # every step, so that a stateful driver (MAIGDT's context) sees them all
+                driven = self.driver(td).get(ACTION_KEY).clone()
             self.policy(td)
         a = td.get(ACTION_KEY)
         td.set(CLEAN_ACTION_KEY, a.clone())
@@ -161,7 +172,10 @@ class NoisyPolicy(TensorDictModuleBase):
                 self.t = self.t.masked_fill(start, 0)
             on = (self.t + self.phase) % self.period < self.burst  # [B]
             self.t = self.t + 1
-            scale = scale * on.view(-1, *[1] * (a.dim() - 1)).to(a.dtype)
+            on_ = on.view(-1, *[1] * (a.dim() - 1))
+            scale = scale * on_.to(a.dtype)
+            if self.driver is not None:
+                a = torch.where(on_, driven, a)
             td.set(PERTURBED_KEY, on.unsqueeze(-1))
         a = a + scale * noise
         td.set(ACTION_KEY, torch.maximum(torch.minimum(a, self.high), self.low))
@@ -199,11 +213,15 @@ def _check_dataset_config(ds) -> None:
 
 @torch.no_grad()
 def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig, expert_meta: dict | None = None,
-                          *, out: Path | None = None, extra_checkpoints=(), overwrite: bool = False) -> Path:
+                          *, out: Path | None = None, extra_checkpoints=(), overwrite: bool = False,
+                          driver: str | None = None) -> Path:
     """Roll out ``checkpoint`` (and ``extra_checkpoints``), ``ds.episodes`` episodes split evenly
     over them, each at the ``ds.noise_levels`` in turn, and write the episodes to ``out`` (default ``<run dir>/offline_dataset.mcap``); with ``ds.publish`` also to
-    the scenario's shared file when it does not exist yet."""
+    the scenario's shared file when it does not exist yet.  ``driver`` (a checkpoint) acts in the
+    burst steps instead of the noisy policy (:class:`NoisyPolicy`)."""
     _check_dataset_config(ds)
+    if driver is not None and not ds.noise_burst:
+        raise ValueError(f"driver {driver}: a driver acts in the burst steps only; set noise_burst > 0 and noise_period")
     sources = [str(checkpoint), *map(str, extra_checkpoints)]
     per_source = -(-int(ds.episodes) // len(sources)) if ds.episodes > 0 else 0
     sigma = _levels(per_source, ds.noise_levels)
@@ -212,7 +230,8 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     for k, ck in enumerate(sources):
         env = env_from_config(cfg, num_envs=per_source, seed=cfg.seed + 20_000 + k)
         policy = NoisyPolicy(policy_for(ck, env), sigma, env._act_low, env._act_high, seed=cfg.seed + k,
-                             correlation=ds.noise_correlation, burst=ds.noise_burst, period=ds.noise_period)
+                             correlation=ds.noise_correlation, burst=ds.noise_burst, period=ds.noise_period,
+                             driver=None if driver is None else policy_for(driver, env))
         td = rollout_episodes(env, policy)
         ind = indicators_of_rollout(env, td)
         steps = rollout_to_transitions(td, first_episode=first)
@@ -241,6 +260,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
         "noise_correlation": float(ds.noise_correlation),
         "action_label": ds.action_label,
         **({"noise_burst": int(ds.noise_burst), "noise_period": int(ds.noise_period)} if ds.noise_burst else {}),
+        **({"driver": str(driver)} if driver is not None else {}),
         "episodes": rows,
         "normalisation": (expert_meta or {}).get("normalisation"),
         "config": config_dict(cfg),
@@ -292,10 +312,10 @@ def run_dataset(cfg: DictConfig) -> Path:
 
         meta = dataset_info(ensure_expert_dataset(cfg, cfg.n_experts)).metadata
         return write_offline_dataset(cfg, EXPERTS, ds, meta, out=out, extra_checkpoints=list(st.checkpoints),
-                                     overwrite=bool(st.overwrite))
+                                     overwrite=bool(st.overwrite), driver=st.driver)
     ck = read_checkpoint(st.checkpoint)
     expert_path = ck["extra"].get("expert_path")
     meta = dataset_info(expert_path).metadata if expert_path and Path(expert_path).exists() else None
     extra = [*st.checkpoints, *training_snapshots(Path(st.checkpoint).parent, ds.snapshots)]
     return write_offline_dataset(cfg, st.checkpoint, ds, meta, out=out, extra_checkpoints=extra,
-                                 overwrite=bool(st.overwrite))
+                                 overwrite=bool(st.overwrite), driver=st.driver)

@@ -3,7 +3,10 @@
 experts -> MADAC -> offline dataset -> MAIGDT -> evaluation (experts, MADAC, MAIGDT) -> report.
 Optionally (``stage.expert_dart.episodes > 0``, our addition) a step between the dataset and
 MAIGDT rolls out the sim2sim expert under AR(1) action noise and records its noise-free actions
-(DART, :mod:`~fisher_rl.stages.dataset`); MAIGDT then also trains on those corrections.
+(DART, :mod:`~fisher_rl.stages.dataset`) or its recoveries between noise bursts; MAIGDT then also
+trains on those corrections.  With ``stage.takeover.episodes > 0`` (our addition, DAgger-style) the
+trained MAIGDT then drives the expert's rollouts in bursts, the expert takes over in between, and
+MAIGDT continues training on those take-overs for ``stage.refine_updates`` updates.
 
 Every step's artefact lives in ``<work_dir>/<step>-<key>/`` where ``key`` is a hash of the
 config that produced it (the step's own settings, the world it ran in and the keys of the
@@ -80,6 +83,13 @@ class PipelineConfig:
     expert_dart: OfflineDatasetConfig = field(default_factory=lambda: OfflineDatasetConfig(
         episodes=0, snapshots=0, noise_levels=[0.3, 0.5, 0.7], noise_correlation=0.95, action_label="clean",
         publish=False))
+    # DAgger-style refinement (our addition; episodes 0: off): the trained MAIGDT drives the expert's
+    # rollouts in bursts (noise_burst of every noise_period steps) and the expert takes over in
+    # between; MAIGDT then trains refine_updates more updates on its data plus these take-overs: the
+    # expert's corrections from the states MAIGDT's own closed loop reaches, which no demonstration shows
+    takeover: OfflineDatasetConfig = field(default_factory=lambda: OfflineDatasetConfig(
+        episodes=0, snapshots=0, noise_levels=[0.0], noise_burst=50, noise_period=100, publish=False))
+    refine_updates: int = 1000
 
 
 register_stage_schema("pipeline", PipelineConfig)
@@ -162,6 +172,41 @@ def _train_step(cfg: DictConfig, d: Path, key: str, stage: dict, schema, runner,
     _mark_done(d, {"key": key, count: m[count], "wall_s": m["wall_s"]})
 
 
+def _refine_maigdt(cfg, st, prog, summary, work, world, expert_path, expert_meta, mg_stage, mg_settings,
+                   ck_mg: Path, k_mg: str, k_ds: str) -> tuple[Path, str]:
+    """4b. The expert's take-overs from the states the trained MAIGDT drives it to (``stage.takeover``),
+    then MAIGDT continued from its checkpoint for ``stage.refine_updates`` more updates on its data
+    and the take-overs; returns the refined checkpoint and its key."""
+    to_cfg = OmegaConf.to_object(st.takeover)
+    to_cfg.publish = False
+    k_to = step_key("takeover", OmegaConf.to_container(st.takeover, resolve=True), str(expert_path), k_mg,
+                    world=world)
+    d_to = work / f"takeover-{k_to}"
+    to_path = d_to / "takeover.mcap"
+    prog.start("takeover", f"{to_cfg.episodes} expert rollouts, MAIGDT driving {to_cfg.noise_burst} of every "
+                           f"{to_cfg.noise_period} steps (noise {list(to_cfg.noise_levels)}), "
+                           f"{to_cfg.action_label} labels -> {to_path}")
+    if _done(d_to):
+        print("  reused (complete)")
+    else:
+        with in_run_dir(d_to):
+            write_offline_dataset(cfg, EXPERTS, to_cfg, expert_meta, out=to_path, overwrite=True, driver=str(ck_mg))
+        _mark_done(d_to, {"key": k_to})
+    summary["steps"]["takeover"] = str(to_path)
+
+    rf_stage = dict(mg_stage)
+    rf_stage["algo"] = {**mg_stage["algo"], "updates": int(mg_stage["algo"]["updates"]) + int(st.refine_updates)}
+    rf_stage["dataset_paths"] = [*mg_stage["dataset_paths"], str(to_path)]
+    rf_stage["resume"] = str(ck_mg)  # continued from the first round (or from its own checkpoint, if killed)
+    k_rf = step_key("maigdt_refine", {**mg_settings, "refine_updates": int(st.refine_updates)}, k_mg, k_to,
+                    world=world)
+    d_rf = work / f"maigdt_refine-{k_rf}"
+    prog.start("maigdt refine", f"{st.refine_updates} more updates from {ck_mg}, with the take-overs -> {d_rf}")
+    _train_step(cfg, d_rf, k_rf, rf_stage, MAIGDTStageConfig, run_maigdt, "updates")
+    summary["steps"]["maigdt_refine"] = str(d_rf / "checkpoint.pt")
+    return d_rf / "checkpoint.pt", k_rf
+
+
 def run_pipeline(cfg: DictConfig) -> Path:
     st = cfg.stage
     unknown = sorted(set(st.methods) - set(_METHODS))
@@ -172,8 +217,12 @@ def run_pipeline(cfg: DictConfig) -> Path:
     if st.expert_dart.episodes < 0:
         raise ValueError(f"stage.expert_dart.episodes must be >= 0 (0: no DART step), got {st.expert_dart.episodes}")
     dart = st.expert_dart.episodes > 0
+    if st.takeover.episodes < 0 or st.refine_updates < 1:
+        raise ValueError(f"stage.takeover.episodes must be >= 0 (0: no refinement) and stage.refine_updates >= 1, "
+                         f"got {st.takeover.episodes} and {st.refine_updates}")
+    refine = st.takeover.episodes > 0
     steps = ["experts", "madac", "dataset", *(["expert dart"] if dart else []), "maigdt",
-             *[f"evaluate {m}" for m in st.methods], "report"]
+             *(["takeover", "maigdt refine"] if refine else []), *[f"evaluate {m}" for m in st.methods], "report"]
     prog = _Progress(steps)
     summary: dict = {"steps": {}}
 
@@ -250,6 +299,9 @@ def run_pipeline(cfg: DictConfig) -> Path:
     prog.start("maigdt", f"{mg_stage['algo']['updates']} updates on {len(mg_paths)} file(s) -> {d_mg}")
     _train_step(cfg, d_mg, k_mg, mg_stage, MAIGDTStageConfig, run_maigdt, "updates")
     summary["steps"]["maigdt"] = str(ck_mg)
+    if refine:
+        ck_mg, k_mg = _refine_maigdt(cfg, st, prog, summary, work, world, expert_path, expert_meta, mg_stage,
+                                     mg_settings, ck_mg, k_mg, k_ds)
 
     # 5. evaluations
     policies = {"experts": "experts", "madac": str(ck_madac), "maigdt": str(ck_mg)}
