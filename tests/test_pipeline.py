@@ -159,9 +159,23 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     (rf,) = work.glob("maigdt_refine-*")
     assert json.loads((rf / "done.json").read_text())["updates"] == 6  # 4 + 2, continued
     steps = json.loads((work / "pipeline.json").read_text())["steps"]
-    assert steps["maigdt_refine"] == str(rf / "checkpoint.pt") and steps["takeover"] == str(to / "takeover.mcap")
+    assert steps["maigdt_refine"] == [str(rf / "checkpoint.pt")] and steps["takeover"] == [str(to / "takeover.mcap")]
     ev = max(work.glob("evaluate-maigdt-*"), key=lambda d: (d / "done.json").stat().st_mtime)
     assert json.loads((ev / "evaluation.json").read_text())["checkpoint"] == str(rf / "checkpoint.pt")
+    # a second round: driven by the first round's MAIGDT, trained on both rounds' take-overs, continued
+    STAGES["pipeline"](_cfg(*base, "stage.maigdt.algo.updates=4", "stage.expert_dart.episodes=2",
+                            "stage.takeover.episodes=2", "stage.takeover.noise_burst=5",
+                            "stage.takeover.noise_period=10", "stage.refine_updates=2", "stage.refine_rounds=2"))
+    assert {s: _dirs(work, s) for s in before} == before
+    (to2,) = set(work.glob("takeover-*")) - {to}
+    (rf2,) = set(work.glob("maigdt_refine-*")) - {rf}
+    assert dataset_info(to2 / "takeover.mcap").metadata["driver"] == str(rf / "checkpoint.pt")
+    assert json.loads((rf2 / "done.json").read_text())["updates"] == 8
+    steps = json.loads((work / "pipeline.json").read_text())["steps"]
+    assert steps["maigdt_refine"] == [str(rf / "checkpoint.pt"), str(rf2 / "checkpoint.pt")]
+    assert steps["takeover"] == [str(to / "takeover.mcap"), str(to2 / "takeover.mcap")]
+    prov = torch.load(rf2 / "checkpoint.pt", map_location="cpu", weights_only=False)["extra"]["datasets"]
+    assert prov[-2:] == [str(to / "takeover.mcap"), str(to2 / "takeover.mcap")]
     with pytest.raises(ValueError, match="stage.takeover.episodes must be >= 0"):
         STAGES["pipeline"](_cfg(*base, "stage.refine_updates=0", "stage.takeover.episodes=2"))
 

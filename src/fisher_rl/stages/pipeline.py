@@ -90,6 +90,7 @@ class PipelineConfig:
     takeover: OfflineDatasetConfig = field(default_factory=lambda: OfflineDatasetConfig(
         episodes=0, snapshots=0, noise_levels=[0.0], noise_burst=50, noise_period=100, publish=False))
     refine_updates: int = 1000
+    refine_rounds: int = 1  # DAgger's iterations: each round's take-overs are driven by the previous round's MAIGDT
 
 
 register_stage_schema("pipeline", PipelineConfig)
@@ -173,10 +174,11 @@ def _train_step(cfg: DictConfig, d: Path, key: str, stage: dict, schema, runner,
 
 
 def _refine_maigdt(cfg, st, prog, summary, work, world, expert_path, expert_meta, mg_stage, mg_settings,
-                   ck_mg: Path, k_mg: str, k_ds: str) -> tuple[Path, str]:
-    """4b. The expert's take-overs from the states the trained MAIGDT drives it to (``stage.takeover``),
-    then MAIGDT continued from its checkpoint for ``stage.refine_updates`` more updates on its data
-    and the take-overs; returns the refined checkpoint and its key."""
+                   ck_mg: Path, k_mg: str, takeovers: list[str], r: int) -> tuple[Path, str]:
+    """4b. Refinement round ``r``: the expert's take-overs from the states the latest MAIGDT
+    (``ck_mg``) drives it to (``stage.takeover``; appended to ``takeovers``), then that MAIGDT
+    continued for ``stage.refine_updates`` more updates on its data and every round's take-overs;
+    returns the refined checkpoint and its key."""
     to_cfg = OmegaConf.to_object(st.takeover)
     to_cfg.publish = False
     k_to = step_key("takeover", OmegaConf.to_container(st.takeover, resolve=True), str(expert_path), k_mg,
@@ -192,18 +194,21 @@ def _refine_maigdt(cfg, st, prog, summary, work, world, expert_path, expert_meta
         with in_run_dir(d_to):
             write_offline_dataset(cfg, EXPERTS, to_cfg, expert_meta, out=to_path, overwrite=True, driver=str(ck_mg))
         _mark_done(d_to, {"key": k_to})
-    summary["steps"]["takeover"] = str(to_path)
+    summary["steps"].setdefault("takeover", []).append(str(to_path))
+    takeovers.append(str(to_path))
 
     rf_stage = dict(mg_stage)
-    rf_stage["algo"] = {**mg_stage["algo"], "updates": int(mg_stage["algo"]["updates"]) + int(st.refine_updates)}
-    rf_stage["dataset_paths"] = [*mg_stage["dataset_paths"], str(to_path)]
+    rf_stage["algo"] = {**mg_stage["algo"],
+                        "updates": int(mg_stage["algo"]["updates"]) + (r + 1) * int(st.refine_updates)}
+    rf_stage["dataset_paths"] = [*mg_stage["dataset_paths"], *takeovers]
     rf_stage["resume"] = str(ck_mg)  # continued from the first round (or from its own checkpoint, if killed)
     k_rf = step_key("maigdt_refine", {**mg_settings, "refine_updates": int(st.refine_updates)}, k_mg, k_to,
                     world=world)
     d_rf = work / f"maigdt_refine-{k_rf}"
-    prog.start("maigdt refine", f"{st.refine_updates} more updates from {ck_mg}, with the take-overs -> {d_rf}")
+    prog.start("maigdt refine", f"round {r + 1}: {st.refine_updates} more updates from {ck_mg}, with "
+                                f"{len(takeovers)} take-over file(s) -> {d_rf}")
     _train_step(cfg, d_rf, k_rf, rf_stage, MAIGDTStageConfig, run_maigdt, "updates")
-    summary["steps"]["maigdt_refine"] = str(d_rf / "checkpoint.pt")
+    summary["steps"].setdefault("maigdt_refine", []).append(str(d_rf / "checkpoint.pt"))
     return d_rf / "checkpoint.pt", k_rf
 
 
@@ -217,12 +222,13 @@ def run_pipeline(cfg: DictConfig) -> Path:
     if st.expert_dart.episodes < 0:
         raise ValueError(f"stage.expert_dart.episodes must be >= 0 (0: no DART step), got {st.expert_dart.episodes}")
     dart = st.expert_dart.episodes > 0
-    if st.takeover.episodes < 0 or st.refine_updates < 1:
-        raise ValueError(f"stage.takeover.episodes must be >= 0 (0: no refinement) and stage.refine_updates >= 1, "
-                         f"got {st.takeover.episodes} and {st.refine_updates}")
-    refine = st.takeover.episodes > 0
+    if st.takeover.episodes < 0 or st.refine_updates < 1 or st.refine_rounds < 1:
+        raise ValueError(f"stage.takeover.episodes must be >= 0 (0: no refinement), stage.refine_updates and "
+                         f"stage.refine_rounds >= 1; got {st.takeover.episodes}, {st.refine_updates} and "
+                         f"{st.refine_rounds}")
+    rounds = st.refine_rounds if st.takeover.episodes > 0 else 0
     steps = ["experts", "madac", "dataset", *(["expert dart"] if dart else []), "maigdt",
-             *(["takeover", "maigdt refine"] if refine else []), *[f"evaluate {m}" for m in st.methods], "report"]
+             *(["takeover", "maigdt refine"] * rounds), *[f"evaluate {m}" for m in st.methods], "report"]
     prog = _Progress(steps)
     summary: dict = {"steps": {}}
 
@@ -299,9 +305,10 @@ def run_pipeline(cfg: DictConfig) -> Path:
     prog.start("maigdt", f"{mg_stage['algo']['updates']} updates on {len(mg_paths)} file(s) -> {d_mg}")
     _train_step(cfg, d_mg, k_mg, mg_stage, MAIGDTStageConfig, run_maigdt, "updates")
     summary["steps"]["maigdt"] = str(ck_mg)
-    if refine:
+    takeovers: list[str] = []  # DAgger's aggregate: every round trains on all the take-overs so far
+    for r in range(rounds):
         ck_mg, k_mg = _refine_maigdt(cfg, st, prog, summary, work, world, expert_path, expert_meta, mg_stage,
-                                     mg_settings, ck_mg, k_mg, k_ds)
+                                     mg_settings, ck_mg, k_mg, takeovers, r)
 
     # 5. evaluations
     policies = {"experts": "experts", "madac": str(ck_madac), "maigdt": str(ck_mg)}
