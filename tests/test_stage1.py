@@ -431,3 +431,11 @@ def test_burst_noise_dataset_records_recoveries_and_maigdt_skips_the_perturbed_s
     with pytest.raises(ValueError, match=r"noise_burst \(3\) must be >= 0 and, when > 0, below noise_period \(0\)"):
         STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
                                "stage.rollout.noise_burst=3"))
+    # a driver (here the expert itself) in the bursts: recorded in the metadata; refused without bursts
+    out = STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
+                                 "stage.driver=experts", "stage.rollout.episodes=2", "stage.rollout.noise_burst=3",
+                                 "stage.rollout.noise_period=10", f"stage.out={tmp_path / 'driven.mcap'}"))
+    assert dataset_info(out).metadata["driver"] == "experts"
+    with pytest.raises(ValueError, match="a driver acts in the burst steps only"):
+        STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
+                               "stage.driver=experts", f"stage.out={tmp_path / 'no.mcap'}"))
