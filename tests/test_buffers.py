@@ -116,3 +116,26 @@ def test_batch_size_must_be_multiple_of_slice_len():
 def test_missing_file_is_a_dataset_error(tmp_path):
     with pytest.raises(DatasetError, match="no such file"):
         load_transitions(tmp_path / "nope.mcap")
+
+
+def test_weighted_slices_stay_inside_episodes_and_follow_the_start_weights():
+    K = 8
+    td = make_td()
+    rb = load_sequences(td, slice_len=K, batch_size=4000 * K, start_weights=torch.ones(td.shape[0]))
+    slices = rb.sample().reshape(-1, K)
+    ep, steps = slices["episode"], slices["step_count"].squeeze(-1)
+    assert (ep == ep[:, :1]).all() and (steps.diff(dim=1) == 1).all()
+    # every possible start alike: an episode of n >= K steps is drawn in proportion to n - K + 1
+    starts = {i: n - K + 1 for i, n in zip(IDS, LENGTHS, strict=True) if n >= K}
+    total = sum(starts.values())
+    for i, n in starts.items():
+        assert (ep[:, 0] == i).float().mean().item() == pytest.approx(n / total, abs=0.03)
+    assert set(ep[:, 0].tolist()) == set(starts)  # episodes shorter than K: never
+    # a zero weight is never a start; one episode only
+    w = (td["episode"] == 7).double()
+    ep = load_sequences(td, slice_len=K, batch_size=100 * K, start_weights=w).sample()["episode"]
+    assert (ep == 7).all()
+    with pytest.raises(DatasetError, match="start_weights must be 127 finite values >= 0"):
+        load_sequences(td, slice_len=K, batch_size=K, start_weights=-torch.ones(td.shape[0]))
+    with pytest.raises(DatasetError, match="no step with start_weights > 0 can start a slice of 8 steps"):
+        load_sequences(td, slice_len=K, batch_size=K, start_weights=(td["episode"] == 1).double())

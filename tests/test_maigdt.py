@@ -535,3 +535,35 @@ def test_own_velocity_state_in_data_condition_and_policy(tmp_path, monkeypatch, 
     moved = obs.clone()
     moved["agents", "velocity"] = moved["agents", "velocity"] + 1.0
     assert not torch.allclose(pol(moved)[ACTION_KEY], a)
+
+
+def test_slice_start_weights_by_hand():
+    from fisher_rl.algos.maigdt_data import SOURCE_KEY, slice_start_weights
+
+    # file 0: episodes of 5 and 3 steps (3 + 1 starts of 3 steps); file 1: one of 10 steps (8 starts)
+    td = TensorDict({"episode": torch.tensor([0] * 5 + [1] * 3 + [2] * 10),
+                     SOURCE_KEY: torch.tensor([0] * 8 + [1] * 10)}, [18])
+    assert slice_start_weights(td, "episode", 3) is None
+    step = slice_start_weights(td, "step", 3)
+    assert step.tolist() == [1, 1, 1, 0, 0, 1, 0, 0] + [1] * 8 + [0, 0]
+    file = slice_start_weights(td, "file", 3)
+    assert torch.allclose(file, step * torch.tensor([0.25] * 8 + [0.125] * 10, dtype=torch.float64))
+    assert file[:8].sum() == pytest.approx(1.0) and file[8:].sum() == pytest.approx(1.0)  # each file alike
+    with pytest.raises(ValueError, match="sampling must be one of"):
+        MAIGDTConfig(sampling="trajectory")
+
+
+def test_read_offline_datasets_records_each_steps_file(tmp_path):
+    from fisher_rl.algos.maigdt_data import SOURCE_KEY
+
+    paths = [_curation_file(tmp_path, "a.mcap"), _curation_file(tmp_path, "b.mcap", "clean")]
+    td, _ = read_offline_datasets(paths, MAIGDTConfig(context=2), 2, 12)
+    assert td[SOURCE_KEY].tolist() == [0] * 10 + [1] * 10
+
+
+@pytest.mark.parametrize("sampling", ["step", "file"])
+def test_maigdt_stage_trains_with_weighted_slices(tmp_path, monkeypatch, expert_file, sampling):
+    scen, path, _, _ = expert_file
+    monkeypatch.chdir(tmp_path)
+    metrics = STAGES["maigdt"](_cfg(*_stage_args(scen, path, f"stage.algo.sampling={sampling}")))
+    assert metrics["updates"] == 6 and math.isfinite(metrics["last"]["loss"])

@@ -25,6 +25,7 @@ algo:
   obs_norm: scale         # scale: s x obs_scale; dataset: per-feature mean / std of the training data
   mirror_augment: false   # also train on every episode's mirror image about the x-axis (envs/mirror.py)
   own_velocity: false     # also feed each AUV its body velocity [u, v, r] (not in eq. 10's observation; docs/maigdt.md)
+  sampling: episode       # training slices: episode (uniform episodes/runs, SliceSampler) | step (every start alike) | file (each file alike)
   share_params: true
   lr: 1.0e-4
   weight_decay: 1.0e-4

@@ -29,4 +29,5 @@ takeover:
   noise_period: 100
   publish: false
 refine_updates: 1000
+refine_sampling: null  # stage.maigdt.algo.sampling in the refinement rounds (null: as round 1)
 refine_rounds: 1       # DAgger iterations: round r+1's take-overs are driven by round r's MAIGDT

@@ -59,6 +59,7 @@ ACTION_PRED_KEY = ("agents", "action_pred")
 warnings.filterwarnings("ignore", message=".*batching rule for aten::_scaled_dot_product.*")
 
 LR_SCHEDULES = ("constant", "cosine")
+SAMPLINGS = ("episode", "step", "file")
 OBS_NORMS = ("scale", "dataset")
 
 #: the config fields that fix the networks' shapes (a checkpoint must match them all)
@@ -111,6 +112,10 @@ class MAIGDTConfig:
     # none, so the model must infer its own yaw rate from consecutive observations, and the
     # expert's yaw command depends on it (experiments/diagnose_maigdt.py: yaw is the worst-fit action)
     own_velocity: bool = False
+    # how training slices are drawn (our addition): episode: an episode (or run) uniformly, then a
+    # start in it (TorchRL's SliceSampler); step: every possible start alike, so longer episodes
+    # weigh more; file: each dataset file alike, then every start in it alike
+    sampling: str = "episode"
     num_threads: int = 1
     logger: str = "csv"  # csv | tensorboard | none
     progress: bool = True  # tqdm bar
@@ -125,6 +130,8 @@ class MAIGDTConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.obs_norm not in OBS_NORMS:
             raise ValueError(f"obs_norm must be one of {OBS_NORMS}, got {self.obs_norm!r}")
+        if self.sampling not in SAMPLINGS:
+            raise ValueError(f"sampling must be one of {SAMPLINGS}, got {self.sampling!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         for name in ("dropout", "phi_dropout", "ema_decay"):

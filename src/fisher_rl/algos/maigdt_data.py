@@ -17,11 +17,13 @@ from tensordict import TensorDictBase
 from ..envs.metrics import closest_obstacle_edge
 from .common import ACTION_KEY, OBS_KEY, OWN_VELOCITY_KEY, PERTURBED_KEY
 
-__all__ = ["DATA_KEYS", "DROP_KEY", "episode_returns", "read_offline_datasets", "with_mirror_images",
+__all__ = ["DATA_KEYS", "DROP_KEY", "SOURCE_KEY", "slice_start_weights", "episode_returns", "read_offline_datasets", "with_mirror_images",
            "episode_scores", "keep_best_episodes", "unsafe_steps", "drop_flagged_steps", "conditioning_trajectory"]
 
 DATA_KEYS = [OBS_KEY, ACTION_KEY, "episode", ("next", "agents", "reward")]
 POSITION_KEY = ("next", "agents", "position")
+#: per-step index of the file a step of :func:`read_offline_datasets` came from (in ``paths`` order)
+SOURCE_KEY = "source"
 #: per-step flag of :func:`read_offline_datasets`: a step not to imitate (unsafe with ``unsafe_lead_s``,
 #: or perturbed in a burst-noise file), consumed by :func:`drop_flagged_steps`
 DROP_KEY = "drop"
@@ -134,12 +136,32 @@ def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int, unsafe_lead_s
                 drop = drop | unsafe_steps(inverse, clearance, d_safe, lead)
             td = td.exclude(POSITION_KEY)
         td.set(DROP_KEY, drop)
+        td.set(SOURCE_KEY, torch.full((td.shape[0],), len(infos), dtype=torch.long))
         infos.append((str(path), meta, episode_returns(td)))
         parts.append(td)
     out = torch.cat(parts, 0) if len(parts) > 1 else parts[0]
     if not bool(out.get(DROP_KEY).any()) and unsafe_lead_s is None:
         out = out.exclude(DROP_KEY)  # nothing to drop: the union as it was
     return out, infos
+
+
+def slice_start_weights(td: TensorDictBase, sampling: str, slice_len: int) -> torch.Tensor | None:
+    """Per-step start weights for :func:`~fisher_rl.data.load_sequences` (``MAIGDTConfig.sampling``):
+    None for ``episode`` (SliceSampler's uniform episodes); 1 at every possible start for ``step``;
+    for ``file``, 1 / (the possible starts of the step's file, :data:`SOURCE_KEY`), so that each
+    file is drawn equally often whatever its episodes' number and length."""
+    from ..data import slice_starts
+
+    if sampling == "episode":
+        return None
+    ok = slice_starts(td.get("episode"), slice_len).double()
+    if sampling == "step":
+        return ok
+    if sampling != "file":
+        raise ValueError(f"sampling must be one of episode, step, file; got {sampling!r}")
+    src = td.get(SOURCE_KEY).reshape(-1)
+    per_file = torch.zeros(int(src.max()) + 1, dtype=torch.float64).index_add_(0, src, ok)
+    return ok / per_file[src].clamp_min(1.0)
 
 
 def episode_scores(td: TensorDictBase, score_fn, chunk: int = 65536) -> torch.Tensor:

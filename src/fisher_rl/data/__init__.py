@@ -3,7 +3,7 @@
 See ``docs/dataset.md`` for the on-disk format.
 """
 
-from .buffers import load_sequences, load_transitions
+from .buffers import WeightedSliceSampler, load_sequences, load_transitions, slice_starts
 from .mcap_layout import SCHEMA_VERSION, DatasetError, DatasetExistsError, DatasetNotFoundError
 from .mcap_read import DatasetInfo, dataset_info, iter_episodes, read_dataset
 from .mcap_write import write_dataset
@@ -17,6 +17,8 @@ __all__ = [
     "dataset_info",
     "iter_episodes",
     "load_sequences",
+    "slice_starts",
+    "WeightedSliceSampler",
     "load_transitions",
     "read_dataset",
     "write_dataset",

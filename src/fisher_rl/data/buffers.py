@@ -12,9 +12,59 @@ import os
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyTensorStorage, RandomSampler, SliceSampler, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import Sampler
 
 from .mcap_layout import DatasetError
 from .mcap_read import read_dataset
+
+
+class WeightedSliceSampler(Sampler):
+    """Slices of ``slice_len`` consecutive storage steps whose start is drawn with fixed
+    probabilities ``start_weights`` (``[T]``, zero where no slice may start).
+
+    TorchRL's ``PrioritizedSliceSampler`` does this with sum trees from its C++ extension, which
+    this torchrl build cannot load against torch 2.13; the weights here never change, so an
+    inverse-CDF draw (``searchsorted`` on their cumulative sum) is all it takes."""
+
+    def __init__(self, start_weights: torch.Tensor, slice_len: int, generator: torch.Generator | None = None):
+        super().__init__()
+        w = torch.as_tensor(start_weights, dtype=torch.float64).reshape(-1)
+        self.slice_len = int(slice_len)
+        self._cdf = torch.cumsum(w / w.sum(), 0)
+        self._rng = generator
+
+    def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
+        if batch_size % self.slice_len:
+            raise ValueError(f"batch_size ({batch_size}) must be a multiple of slice_len ({self.slice_len})")
+        u = torch.rand(batch_size // self.slice_len, dtype=torch.float64, generator=self._rng) * self._cdf[-1]
+        starts = torch.searchsorted(self._cdf, u, right=True).clamp_max(len(self._cdf) - 1)
+        return (starts.unsqueeze(1) + torch.arange(self.slice_len)).reshape(-1), {}
+
+    def _empty(self):
+        pass
+
+    def dumps(self, path):
+        ...
+
+    def loads(self, path):
+        ...
+
+    def state_dict(self) -> dict:
+        return {"cdf": self._cdf, "slice_len": self.slice_len}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        self._cdf, self.slice_len = state_dict["cdf"], int(state_dict["slice_len"])
+
+
+def slice_starts(episode: torch.Tensor, slice_len: int) -> torch.Tensor:
+    """``[T]`` bool: the steps where a slice of ``slice_len`` steps fits before the end of its
+    episode (consecutive equal ``episode`` ids)."""
+    ep = episode.reshape(-1)
+    change = torch.nonzero(ep[1:] != ep[:-1]).flatten() + 1
+    bounds = torch.cat([torch.zeros(1, dtype=torch.long), change, torch.tensor([len(ep)])])
+    lengths = torch.diff(bounds)
+    pos = torch.arange(len(ep)) - torch.repeat_interleave(bounds[:-1], lengths)
+    return pos <= torch.repeat_interleave(lengths, lengths) - slice_len
 
 
 def _load(source: str | os.PathLike | TensorDictBase) -> TensorDictBase:
@@ -63,6 +113,8 @@ def load_sequences(
     slice_len: int,
     batch_size: int = 256,
     device: str | torch.device = "cpu",
+    *,
+    start_weights: torch.Tensor | None = None,
     **rb_kwargs,
 ) -> TensorDictReplayBuffer:
     """A buffer that samples ``batch_size // slice_len`` slices of ``slice_len`` consecutive steps.
@@ -73,6 +125,11 @@ def load_sequences(
     gives ``[n_slices, slice_len]``. As usual for TorchRL, the sampler marks the
     last step of each slice in ``("next", "truncated")`` and the first in
     ``"is_init"``.
+
+    ``SliceSampler`` draws an episode uniformly, then a start in it. With ``start_weights``
+    (``[T]``, >= 0, one per step) a slice starts at step ``t`` with probability proportional to
+    ``start_weights[t]`` instead (:class:`WeightedSliceSampler`); steps that cannot start a whole
+    slice inside their episode get weight 0. Its slices carry no truncated / is_init marks.
     """
     name = _name(source)
     if slice_len < 1 or batch_size % slice_len:
@@ -90,7 +147,15 @@ def load_sequences(
         raise DatasetError(
             f"{name}: every episode is shorter than slice_len={slice_len} (longest has {longest} steps)"
         )
-    sampler = SliceSampler(
-        slice_len=slice_len, traj_key="episode", strict_length=True, cache_values=True
-    )
-    return _filled(td, sampler, batch_size, device, **rb_kwargs)
+    if start_weights is None:
+        sampler = SliceSampler(
+            slice_len=slice_len, traj_key="episode", strict_length=True, cache_values=True
+        )
+        return _filled(td, sampler, batch_size, device, **rb_kwargs)
+    w = torch.as_tensor(start_weights, dtype=torch.float64).reshape(-1)
+    if w.shape[0] != len(ep) or not bool(torch.isfinite(w).all()) or bool((w < 0).any()):
+        raise DatasetError(f"{name}: start_weights must be {len(ep)} finite values >= 0, one per step")
+    w = torch.where(slice_starts(ep, slice_len), w, torch.zeros_like(w))
+    if not bool((w > 0).any()):
+        raise DatasetError(f"{name}: no step with start_weights > 0 can start a slice of {slice_len} steps")
+    return _filled(td, WeightedSliceSampler(w, slice_len), batch_size, device, **rb_kwargs)

@@ -31,6 +31,7 @@ from ..algos.maigdt_data import (
     episode_scores,
     keep_best_episodes,
     read_offline_datasets,
+    slice_start_weights,
     with_mirror_images,
 )
 from ..algos.registry import checkpoint_provenance
@@ -196,8 +197,9 @@ def run_maigdt(cfg: DictConfig) -> dict:
               f"in {dropped['episodes_touched']} of {dropped['episodes']} episodes; {dropped['runs']} runs remain")
     if algo.mirror_augment:
         td = with_mirror_images(td)
+    weights = slice_start_weights(td, algo.sampling, algo.slice_len)
     buffer = load_sequences(td.select("agents", "episode").exclude(("agents", "reward")), algo.slice_len,
-                            batch_size=algo.batch_size * algo.slice_len)
+                            batch_size=algo.batch_size * algo.slice_len, start_weights=weights)
     del td
     out = run_dir()
     out.mkdir(parents=True, exist_ok=True)

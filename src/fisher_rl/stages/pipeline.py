@@ -91,6 +91,10 @@ class PipelineConfig:
         episodes=0, snapshots=0, noise_levels=[0.0], noise_burst=50, noise_period=100, publish=False))
     refine_updates: int = 1000
     refine_rounds: int = 1  # DAgger's iterations: each round's take-overs are driven by the previous round's MAIGDT
+    # MAIGDTConfig.sampling in the refinement rounds (None: as the first round): with the default
+    # (episodes drawn uniformly) 30 long take-over episodes are a few % of the draws beside the
+    # ~20 runs that every burst episode splits into
+    refine_sampling: str | None = None
 
 
 register_stage_schema("pipeline", PipelineConfig)
@@ -110,7 +114,8 @@ def _world(cfg: DictConfig) -> dict:
 # out of a step's key while at that value, so that a new option does not orphan earlier artefacts.
 LATER_SETTINGS = {"noise_correlation": 0.0, "mirror_augment": False, "rank_by": None, "rank_keep": 1.0,
                   "with_experts": False, "action_label": "executed", "expert_dart": None,
-                  "unsafe_lead_s": None, "own_velocity": False, "noise_burst": 0, "noise_period": 0}
+                  "unsafe_lead_s": None, "own_velocity": False, "noise_burst": 0, "noise_period": 0,
+                  "sampling": "episode", "refine_sampling": None}
 
 
 def _without_later_defaults(x):
@@ -201,9 +206,11 @@ def _refine_maigdt(cfg, st, prog, summary, work, world, expert_path, expert_meta
     rf_stage["algo"] = {**mg_stage["algo"],
                         "updates": int(mg_stage["algo"]["updates"]) + (r + 1) * int(st.refine_updates)}
     rf_stage["dataset_paths"] = [*mg_stage["dataset_paths"], *takeovers]
+    if st.refine_sampling is not None:
+        rf_stage["algo"]["sampling"] = st.refine_sampling
     rf_stage["resume"] = str(ck_mg)  # continued from the first round (or from its own checkpoint, if killed)
-    k_rf = step_key("maigdt_refine", {**mg_settings, "refine_updates": int(st.refine_updates)}, k_mg, k_to,
-                    world=world)
+    k_rf = step_key("maigdt_refine", {**mg_settings, "refine_updates": int(st.refine_updates),
+                                      "refine_sampling": st.refine_sampling}, k_mg, k_to, world=world)
     d_rf = work / f"maigdt_refine-{k_rf}"
     prog.start("maigdt refine", f"round {r + 1}: {st.refine_updates} more updates from {ck_mg}, with "
                                 f"{len(takeovers)} take-over file(s) -> {d_rf}")
