@@ -111,6 +111,11 @@ def test_methods_set_what_they_name():
     assert work_dir == "${hydra:runtime.output_dir}/pipeline"  # the evaluations stay inside the job
     assert fisher.stage.madac.algo.episodes == _compose("table2", "method=masac").stage.algo.episodes
     assert fisher.stage.madac.algo.total_frames == _compose("table2", "method=masac").stage.algo.total_frames == 50000
+    assert fisher.stage.takeover.episodes == 0  # method=fisher: no take-over refinement
+    dagger = _compose("table2", "method=fisher_dagger").stage
+    assert (dagger.takeover.episodes, dagger.takeover.noise_burst, dagger.takeover.noise_period) == (30, 150, 200)
+    assert (dagger.takeover.action_label, dagger.refine_updates, dagger.refine_rounds) == ("clean", 1000, 2)
+    assert OmegaConf.to_container(dagger.maigdt) == OmegaConf.to_container(fisher.stage.maigdt)  # fisher's, then refined
 
 
 def test_budgets_are_cpu_sized_and_overridable():

@@ -3,8 +3,7 @@
 # -> evaluation of experts, MADAC and MAIGDT -> report), with the experiments' budgets: MADAC as
 # method=madac with the BC warm start, the dataset with AR(1) action noise, MAIGDT as
 # method=maigdt_noact with one set of weights per AUV, trained on the dataset, the expert
-# demonstrations and 30 rollouts of the expert perturbed in bursts (session 9), then refined on
-# the expert's take-overs from its own rollouts in 2 DAgger rounds (session 10). The step artefacts
+# demonstrations and 30 rollouts of the expert perturbed in bursts (session 9). The step artefacts
 # (checkpoints, metrics.json, evaluation.json) stay inside the job's directory, so that
 # `stage=report path=<multirun dir>` finds the evaluations. Re-running a sweep into the same
 # hydra.sweep.dir reuses completed steps and continues a killed one from its checkpoint.
@@ -50,18 +49,6 @@ stage:
     noise_burst: 25
     noise_period: 100
     action_label: executed
-  # Session 10 (docs/results.md, Table 2): DAgger-style refinement, 2 rounds. The trained MAIGDT
-  # drives 150 of every 200 steps of 30 expert rollouts and the expert takes over in between; every
-  # step is labelled with the expert's action (clean), and MAIGDT continues for 1000 more updates
-  # on its data plus all the rounds' take-overs. (Session 9's recipe stopped after `maigdt`.)
-  takeover:
-    episodes: 30
-    noise_levels: [0.0]
-    noise_burst: 150
-    noise_period: 200
-    action_label: clean
-  refine_updates: 1000
-  refine_rounds: 2
   maigdt:
     algo:
       updates: 3000
