@@ -57,6 +57,8 @@ def test_pipeline_is_the_default_stage():
         STAGES["pipeline"](_cfg("stage.methods=[experts,gail]"))
     with pytest.raises(ValueError, match="stage.expert_dart.episodes must be >= 0"):
         STAGES["pipeline"](_cfg("stage.expert_dart.episodes=-1"))
+    with pytest.raises(ValueError, match="stage.refine_sampling must be null or one of"):
+        STAGES["pipeline"](_cfg("stage.refine_sampling=trajectory"))
 
 
 def test_step_keys_depend_on_settings_upstream_and_world():

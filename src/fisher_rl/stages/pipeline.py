@@ -27,7 +27,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from ..algos.madac import MADACConfig
-from ..algos.maigdt import MAIGDTConfig
+from ..algos.maigdt import SAMPLINGS, MAIGDTConfig
 from ..config import register_stage_schema
 from ..data import dataset_info
 from ..eval.report import build_report
@@ -233,6 +233,8 @@ def run_pipeline(cfg: DictConfig) -> Path:
         raise ValueError(f"stage.takeover.episodes must be >= 0 (0: no refinement), stage.refine_updates and "
                          f"stage.refine_rounds >= 1; got {st.takeover.episodes}, {st.refine_updates} and "
                          f"{st.refine_rounds}")
+    if st.refine_sampling is not None and st.refine_sampling not in SAMPLINGS:
+        raise ValueError(f"stage.refine_sampling must be null or one of {SAMPLINGS}, got {st.refine_sampling!r}")
     rounds = st.refine_rounds if st.takeover.episodes > 0 else 0
     steps = ["experts", "madac", "dataset", *(["expert dart"] if dart else []), "maigdt",
              *(["takeover", "maigdt refine"] * rounds), *[f"evaluate {m}" for m in st.methods], "report"]
