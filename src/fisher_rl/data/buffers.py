@@ -56,12 +56,17 @@ class WeightedSliceSampler(Sampler):
         self._cdf, self.slice_len = state_dict["cdf"], int(state_dict["slice_len"])
 
 
+def _episode_bounds(ep: torch.Tensor) -> torch.Tensor:
+    """``[n_episodes + 1]`` start indices of the runs of equal ids in ``ep``, then ``len(ep)``."""
+    change = torch.nonzero(ep[1:] != ep[:-1]).flatten() + 1
+    return torch.cat([torch.zeros(1, dtype=torch.long), change, torch.tensor([len(ep)])])
+
+
 def slice_starts(episode: torch.Tensor, slice_len: int) -> torch.Tensor:
     """``[T]`` bool: the steps where a slice of ``slice_len`` steps fits before the end of its
     episode (consecutive equal ``episode`` ids)."""
     ep = episode.reshape(-1)
-    change = torch.nonzero(ep[1:] != ep[:-1]).flatten() + 1
-    bounds = torch.cat([torch.zeros(1, dtype=torch.long), change, torch.tensor([len(ep)])])
+    bounds = _episode_bounds(ep)
     lengths = torch.diff(bounds)
     pos = torch.arange(len(ep)) - torch.repeat_interleave(bounds[:-1], lengths)
     return pos <= torch.repeat_interleave(lengths, lengths) - slice_len
@@ -140,9 +145,7 @@ def load_sequences(
     ep = td.get("episode").reshape(-1) if "episode" in td.keys() else None
     if ep is None:
         raise DatasetError(f"{name}: dataset has no 'episode' key, which slice sampling needs")
-    change = torch.nonzero(ep[1:] != ep[:-1]).flatten() + 1
-    bounds = torch.cat([torch.zeros(1, dtype=torch.long), change, torch.tensor([len(ep)])])
-    longest = int(torch.diff(bounds).max())
+    longest = int(torch.diff(_episode_bounds(ep)).max())
     if longest < slice_len:
         raise DatasetError(
             f"{name}: every episode is shorter than slice_len={slice_len} (longest has {longest} steps)"

@@ -107,6 +107,11 @@ def offline_dataset_path(cfg: DictConfig) -> Path:
     return Path(cfg.paths.data) / f"madac_scenario{name}_n{cfg.n_agents}.mcap"
 
 
+def _check_driver(driver, burst: int) -> None:
+    if driver is not None and not burst:
+        raise ValueError(f"driver {driver}: a driver acts in the burst steps only; set noise_burst > 0 and noise_period")
+
+
 def _check_bursts(burst: int, period: int) -> None:
     if burst < 0 or (burst > 0 and not period > burst):
         raise ValueError(f"noise_burst ({burst}) must be >= 0 and, when > 0, below noise_period ({period})")
@@ -129,8 +134,7 @@ class NoisyPolicy(TensorDictModuleBase):
         if not 0.0 <= correlation < 1.0:
             raise ValueError(f"noise_correlation must be in [0, 1), got {correlation}")
         _check_bursts(burst, period)
-        if driver is not None and not burst:
-            raise ValueError("a driver acts in the burst steps only: set noise_burst > 0 (and noise_period)")
+        _check_driver(driver, burst)
         self.policy = policy
         self.driver = driver
         self.rho = float(correlation)
@@ -220,8 +224,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     the scenario's shared file when it does not exist yet.  ``driver`` (a checkpoint) acts in the
     burst steps instead of the noisy policy (:class:`NoisyPolicy`)."""
     _check_dataset_config(ds)
-    if driver is not None and not ds.noise_burst:
-        raise ValueError(f"driver {driver}: a driver acts in the burst steps only; set noise_burst > 0 and noise_period")
+    _check_driver(driver, ds.noise_burst)
     sources = [str(checkpoint), *map(str, extra_checkpoints)]
     per_source = -(-int(ds.episodes) // len(sources)) if ds.episodes > 0 else 0
     sigma = _levels(per_source, ds.noise_levels)
