@@ -158,3 +158,32 @@ def test_normalisation_constants_put_expert_at_one_and_random_at_zero():
     per_ep = torch.zeros(len(ids)).index_add_(0, inv, own)
     assert torch.allclose(per_ep, episode_returns(exp_td, env.scenario.obstacles, env.reward_cfg,
                                                   env.reward_cfg.setting), rtol=1e-4)
+
+
+def test_expert_reanchors_a_far_particle_at_the_auv_and_keeps_a_near_one():
+    from tensordict import TensorDict
+
+    obst = torch.tensor([[0.0, 0.0, 8.0]])
+    pol = ExpertPolicy(obst, ideal_tracker, 0.1, CFG, reanchor_m=2.0)
+    td = TensorDict({"agents": {"position": torch.tensor([[[30.0, 0.0], [0.0, 30.0]]]), "heading": torch.zeros(1, 2, 1),
+                                "velocity": torch.zeros(1, 2, 3)},
+                     "target": {"position": torch.tensor([[40.0, 0.0]]), "velocity": torch.tensor([[1.0, 0.0]])},
+                     "time": torch.zeros(1, 1)}, [1])
+    pol(td)  # reset: particles at the AUVs
+    td["time"] = torch.ones(1, 1)
+    pol.planner.pos = torch.tensor([[[35.0, 0.0], [0.0, 31.0]]])  # AUV 0 5 m from its particle, AUV 1 1 m
+    pol(td)
+    step = CFG.v_max * 0.1 + 1e-5
+    assert (pol.planner.pos[0, 0] - torch.tensor([30.0, 0.0])).norm() <= step  # re-planned from the AUV
+    assert (pol.planner.pos[0, 1] - torch.tensor([0.0, 31.0])).norm() <= step  # kept its own particle
+    with pytest.raises(ValueError, match="reanchor_m must be >= 0 metres"):
+        ExpertPolicy(obst, ideal_tracker, 0.1, CFG, reanchor_m=-1.0)
+
+
+def test_expert_options_are_refused_for_a_checkpoint(tmp_path):
+    from fisher_rl.stages.common import policy_for
+
+    env = fisher_rl.make_env("1", num_envs=1)
+    assert isinstance(policy_for("experts", env, reanchor_m=2.0), ExpertPolicy)
+    with pytest.raises(ValueError, match="expert options \\['reanchor_m'\\] apply to the sim2sim expert only"):
+        policy_for(tmp_path / "checkpoint.pt", env, reanchor_m=2.0)

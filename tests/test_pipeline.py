@@ -195,7 +195,7 @@ def test_new_dataset_options_leave_earlier_keys_unchanged():
         "maigdt", {"updates": 3}, "k", world=w)
     assert step_key("maigdt", {"updates": 3, "unsafe_lead_s": 5.0}, "k", world=w) != step_key(
         "maigdt", {"updates": 3}, "k", world=w)
-    for name, default in (("sampling", "episode"), ("refine_sampling", None)):
+    for name, default in (("sampling", "episode"), ("refine_sampling", None), ("expert_reanchor_m", None)):
         assert step_key("maigdt", {"updates": 3, name: default}, "k", world=w) == step_key(
             "maigdt", {"updates": 3}, "k", world=w)
         assert step_key("maigdt", {"updates": 3, name: "file"}, "k", world=w) != step_key(

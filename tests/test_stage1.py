@@ -436,6 +436,10 @@ def test_burst_noise_dataset_records_recoveries_and_maigdt_skips_the_perturbed_s
                                  "stage.driver=experts", "stage.rollout.episodes=2", "stage.rollout.noise_burst=3",
                                  "stage.rollout.noise_period=10", f"stage.out={tmp_path / 'driven.mcap'}"))
     assert dataset_info(out).metadata["driver"] == "experts"
+    out = STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
+                                 "stage.rollout.episodes=1", "stage.rollout.expert_reanchor_m=2.0",
+                                 f"stage.out={tmp_path / 'reanchored.mcap'}"))
+    assert dataset_info(out).metadata["expert_reanchor_m"] == 2.0
     with pytest.raises(ValueError, match="a driver acts in the burst steps only"):
         STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
                                "stage.driver=experts", f"stage.out={tmp_path / 'no.mcap'}"))

@@ -15,3 +15,4 @@ rollout:
   noise_correlation: 0.0               # AR(1) coefficient of the noise per step (0: white)
   noise_burst: 0                       # >0: noise only in this many steps of every noise_period (steps between: recoveries)
   noise_period: 0
+  expert_reanchor_m: null               # checkpoint=experts: re-plan from an AUV this far (m) from its APF particle

@@ -32,18 +32,26 @@ class ExpertPolicy(TensorDictModuleBase):
                ("target", "position"), ("target", "velocity"), "time"]
     out_keys = [("agents", "action")]
 
-    def __init__(self, obstacles: torch.Tensor, tracker: Tracker, dt: float, cfg: APFConfig | None = None):
+    def __init__(self, obstacles: torch.Tensor, tracker: Tracker, dt: float, cfg: APFConfig | None = None,
+                 reanchor_m: float | None = None):
         super().__init__()
+        if reanchor_m is not None and reanchor_m < 0:
+            raise ValueError(f"reanchor_m must be >= 0 metres (None: never), got {reanchor_m}")
         self.planner = ParticlePlanner(obstacles, cfg or APFConfig(), dt)
         self.tracker, self.dt = tracker, dt
+        # re-plan from where the AUV is once it is this far from its particle (None: never). The
+        # particle otherwise moves on its own, so a displaced AUV would be steered straight at it,
+        # across the obstacle band the particle itself keeps out of
+        self.reanchor_m = reanchor_m
         self.goal_position: torch.Tensor | None = None  # the last APF points, for inspection
 
     @classmethod
-    def for_env(cls, env, tracker: Tracker | None = None, **apf_overrides) -> ExpertPolicy:
+    def for_env(cls, env, tracker: Tracker | None = None, reanchor_m: float | None = None,
+                **apf_overrides) -> ExpertPolicy:
         if tracker is None:
             tracker = load_waypoint_tracker(device=env.device)
         cfg = APFConfig(omega_max=env.cfg.omega_max, **{"v_max": 0.9 * env.cfg.v_max, **apf_overrides})
-        return cls(env.scenario.obstacles, tracker, env.dt, cfg)
+        return cls(env.scenario.obstacles, tracker, env.dt, cfg, reanchor_m=reanchor_m)
 
     @torch.no_grad()
     def forward(self, td: TensorDictBase) -> TensorDictBase:
@@ -52,6 +60,9 @@ class ExpertPolicy(TensorDictModuleBase):
         fresh = td.get("time").squeeze(-1) <= 0
         tgt, tgt_vel = td.get(("target", "position")), td.get(("target", "velocity"))
         self.planner.reset_where(fresh, pos, tgt, tgt_vel)
+        if self.reanchor_m is not None:
+            far = (self.planner.pos - pos).norm(dim=-1, keepdim=True) > self.reanchor_m  # [B, N, 1]
+            self.planner.pos = torch.where(far, pos, self.planner.pos)
         goal, goal_vel = self.planner.advance(tgt, tgt_vel)
         self.goal_position = goal
         td.set(("agents", "action"), self.tracker(eta, td.get(("agents", "velocity")), goal, goal_vel))

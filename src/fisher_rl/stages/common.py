@@ -19,13 +19,15 @@ __all__ = ["env_from_config", "run_dir", "in_run_dir", "scenario_metadata", "con
 EXPERTS = "experts"
 
 
-def policy_for(source, env):
+def policy_for(source, env, **expert_options):
     """The env policy of a checkpoint path (checked against ``env``), or the sim2sim expert for
-    :data:`EXPERTS`."""
+    :data:`EXPERTS` (``expert_options`` go to ``ExpertPolicy.for_env``, e.g. ``reanchor_m``)."""
     if str(source) == EXPERTS:
         from ..experts.demos import ExpertPolicy
 
-        return ExpertPolicy.for_env(env)
+        return ExpertPolicy.for_env(env, **expert_options)
+    if expert_options:
+        raise ValueError(f"{source}: expert options {sorted(expert_options)} apply to the sim2sim expert only")
     from ..algos.registry import load_policy
 
     return load_policy(source, env)

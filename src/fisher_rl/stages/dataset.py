@@ -80,6 +80,9 @@ class OfflineDatasetConfig:
     # policy recovers, with executed = clean actions. 0: noise at every step
     noise_burst: int = 0
     noise_period: int = 0
+    # the sim2sim expert re-plans from where an AUV is once it is this far (m) from its APF particle
+    # (None: never; ExpertPolicy.reanchor_m): its labels at displaced states then respect the obstacles
+    expert_reanchor_m: float | None = None
     compression: str = "zstd"
     # also write to the scenario's shared <paths.data>/madac_scenario<id>_n<N>.mcap when absent
     publish: bool = True
@@ -232,7 +235,8 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     env = None
     for k, ck in enumerate(sources):
         env = env_from_config(cfg, num_envs=per_source, seed=cfg.seed + 20_000 + k)
-        policy = NoisyPolicy(policy_for(ck, env), sigma, env._act_low, env._act_high, seed=cfg.seed + k,
+        opts = {"reanchor_m": ds.expert_reanchor_m} if ds.expert_reanchor_m is not None else {}
+        policy = NoisyPolicy(policy_for(ck, env, **opts), sigma, env._act_low, env._act_high, seed=cfg.seed + k,
                              correlation=ds.noise_correlation, burst=ds.noise_burst, period=ds.noise_period,
                              driver=None if driver is None else policy_for(driver, env))
         td = rollout_episodes(env, policy)
@@ -264,6 +268,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
         "action_label": ds.action_label,
         **({"noise_burst": int(ds.noise_burst), "noise_period": int(ds.noise_period)} if ds.noise_burst else {}),
         **({"driver": str(driver)} if driver is not None else {}),
+        **({"expert_reanchor_m": float(ds.expert_reanchor_m)} if ds.expert_reanchor_m is not None else {}),
         "episodes": rows,
         "normalisation": (expert_meta or {}).get("normalisation"),
         "config": config_dict(cfg),

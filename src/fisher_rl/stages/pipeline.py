@@ -115,7 +115,7 @@ def _world(cfg: DictConfig) -> dict:
 LATER_SETTINGS = {"noise_correlation": 0.0, "mirror_augment": False, "rank_by": None, "rank_keep": 1.0,
                   "with_experts": False, "action_label": "executed", "expert_dart": None,
                   "unsafe_lead_s": None, "own_velocity": False, "noise_burst": 0, "noise_period": 0,
-                  "sampling": "episode", "refine_sampling": None}
+                  "sampling": "episode", "refine_sampling": None, "expert_reanchor_m": None}
 
 
 def _without_later_defaults(x):
