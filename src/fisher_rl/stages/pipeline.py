@@ -163,6 +163,32 @@ def _mark_done(d: Path, info: dict) -> None:
     atomic_write_text(d / "done.json", json.dumps(json_safe(info), indent=2))
 
 
+@dataclass
+class _Run:
+    """What the steps of one pipeline run share: the job's config, the work directory the steps
+    live in, the world they run in (part of every key), the progress display, the summary being
+    built, and the expert demonstrations once they are there."""
+
+    cfg: DictConfig
+    work: Path
+    world: dict
+    prog: _Progress
+    summary: dict = field(default_factory=lambda: {"steps": {}})
+    expert_path: Path | None = None
+    expert_meta: dict | None = None
+
+
+def _rollout_step(d: Path, key: str, write) -> None:
+    """Run ``write()`` (a dataset step's rollouts) in ``d`` unless complete there; a killed one
+    starts again (its file is only renamed into place when complete)."""
+    if _done(d):
+        print("  reused (complete)")
+        return
+    with in_run_dir(d):
+        write()
+    _mark_done(d, {"key": key})
+
+
 def _train_step(cfg: DictConfig, d: Path, key: str, stage: dict, schema, runner, count: str) -> None:
     """Run a training stage in ``d`` unless complete there; continue from its checkpoint if a
     previous attempt left one."""
@@ -178,28 +204,25 @@ def _train_step(cfg: DictConfig, d: Path, key: str, stage: dict, schema, runner,
     _mark_done(d, {"key": key, count: m[count], "wall_s": m["wall_s"]})
 
 
-def _refine_maigdt(cfg, st, prog, summary, work, world, expert_path, expert_meta, mg_stage, mg_settings,
-                   ck_mg: Path, k_mg: str, takeovers: list[str], r: int) -> tuple[Path, str]:
+def _refine_maigdt(run: _Run, mg_stage: dict, mg_settings: dict, ck_mg: Path, k_mg: str,
+                   takeovers: list[str], r: int) -> tuple[Path, str]:
     """4b. Refinement round ``r``: the expert's take-overs from the states the latest MAIGDT
     (``ck_mg``) drives it to (``stage.takeover``; appended to ``takeovers``), then that MAIGDT
     continued for ``stage.refine_updates`` more updates on its data and every round's take-overs;
     returns the refined checkpoint and its key."""
+    st = run.cfg.stage
     to_cfg = OmegaConf.to_object(st.takeover)
     to_cfg.publish = False
-    k_to = step_key("takeover", OmegaConf.to_container(st.takeover, resolve=True), str(expert_path), k_mg,
-                    world=world)
-    d_to = work / f"takeover-{k_to}"
+    k_to = step_key("takeover", OmegaConf.to_container(st.takeover, resolve=True), str(run.expert_path), k_mg,
+                    world=run.world)
+    d_to = run.work / f"takeover-{k_to}"
     to_path = d_to / "takeover.mcap"
-    prog.start("takeover", f"{to_cfg.episodes} expert rollouts, MAIGDT driving {to_cfg.noise_burst} of every "
+    run.prog.start("takeover", f"{to_cfg.episodes} expert rollouts, MAIGDT driving {to_cfg.noise_burst} of every "
                            f"{to_cfg.noise_period} steps (noise {list(to_cfg.noise_levels)}), "
                            f"{to_cfg.action_label} labels -> {to_path}")
-    if _done(d_to):
-        print("  reused (complete)")
-    else:
-        with in_run_dir(d_to):
-            write_offline_dataset(cfg, EXPERTS, to_cfg, expert_meta, out=to_path, overwrite=True, driver=str(ck_mg))
-        _mark_done(d_to, {"key": k_to})
-    summary["steps"].setdefault("takeover", []).append(str(to_path))
+    _rollout_step(d_to, k_to, lambda: write_offline_dataset(run.cfg, EXPERTS, to_cfg, run.expert_meta, out=to_path,
+                                                            overwrite=True, driver=str(ck_mg)))
+    run.summary["steps"].setdefault("takeover", []).append(str(to_path))
     takeovers.append(str(to_path))
 
     rf_stage = dict(mg_stage)
@@ -210,12 +233,12 @@ def _refine_maigdt(cfg, st, prog, summary, work, world, expert_path, expert_meta
         rf_stage["algo"]["sampling"] = st.refine_sampling
     rf_stage["resume"] = str(ck_mg)  # continued from the first round (or from its own checkpoint, if killed)
     k_rf = step_key("maigdt_refine", {**mg_settings, "refine_updates": int(st.refine_updates),
-                                      "refine_sampling": st.refine_sampling}, k_mg, k_to, world=world)
-    d_rf = work / f"maigdt_refine-{k_rf}"
-    prog.start("maigdt refine", f"round {r + 1}: {st.refine_updates} more updates from {ck_mg}, with "
+                                      "refine_sampling": st.refine_sampling}, k_mg, k_to, world=run.world)
+    d_rf = run.work / f"maigdt_refine-{k_rf}"
+    run.prog.start("maigdt refine", f"round {r + 1}: {st.refine_updates} more updates from {ck_mg}, with "
                                 f"{len(takeovers)} take-over file(s) -> {d_rf}")
-    _train_step(cfg, d_rf, k_rf, rf_stage, MAIGDTStageConfig, run_maigdt, "updates")
-    summary["steps"].setdefault("maigdt_refine", []).append(str(d_rf / "checkpoint.pt"))
+    _train_step(run.cfg, d_rf, k_rf, rf_stage, MAIGDTStageConfig, run_maigdt, "updates")
+    run.summary["steps"].setdefault("maigdt_refine", []).append(str(d_rf / "checkpoint.pt"))
     return d_rf / "checkpoint.pt", k_rf
 
 
@@ -239,12 +262,13 @@ def run_pipeline(cfg: DictConfig) -> Path:
     steps = ["experts", "madac", "dataset", *(["expert dart"] if dart else []), "maigdt",
              *(["takeover", "maigdt refine"] * rounds), *[f"evaluate {m}" for m in st.methods], "report"]
     prog = _Progress(steps)
-    summary: dict = {"steps": {}}
+    run = _Run(cfg, work, world, prog)
+    summary = run.summary
 
     # 1. experts (shared file in paths.data, made once under a lock)
     prog.start("experts", f"{cfg.n_experts} sim2sim demonstrations")
-    expert_path = ensure_expert_dataset(cfg, cfg.n_experts)
-    expert_meta = dataset_info(expert_path).metadata
+    expert_path = run.expert_path = ensure_expert_dataset(cfg, cfg.n_experts)
+    expert_meta = run.expert_meta = dataset_info(expert_path).metadata
     summary["steps"]["experts"] = str(expert_path)
     print(f"  {expert_path}")
 
@@ -267,13 +291,9 @@ def run_pipeline(cfg: DictConfig) -> Path:
     d_ds = work / f"dataset-{k_ds}"
     ds_path = d_ds / "offline_dataset.mcap"
     prog.start("dataset", f"{ds.episodes} rollouts at noise {list(ds.noise_levels)} -> {ds_path}")
-    if _done(d_ds):
-        print("  reused (complete)")
-    else:
-        with in_run_dir(d_ds):
-            write_offline_dataset(cfg, ck_madac, ds, expert_meta, out=ds_path, overwrite=True,
-                                  extra_checkpoints=training_snapshots(d_madac, ds.snapshots))
-        _mark_done(d_ds, {"key": k_ds})
+    _rollout_step(d_ds, k_ds, lambda: write_offline_dataset(
+        cfg, ck_madac, ds, expert_meta, out=ds_path, overwrite=True,
+        extra_checkpoints=training_snapshots(d_madac, ds.snapshots)))
     summary["steps"]["dataset"] = str(ds_path)
 
     # 3b. DART rollouts of the expert (optional)
@@ -289,12 +309,8 @@ def run_pipeline(cfg: DictConfig) -> Path:
                   if dart_cfg.noise_burst else "")
         prog.start("expert dart", f"{dart_cfg.episodes} expert rollouts at noise {list(dart_cfg.noise_levels)}{bursts}, "
                                   f"{dart_cfg.action_label} labels -> {dart_path}")
-        if _done(d_dart):
-            print("  reused (complete)")
-        else:
-            with in_run_dir(d_dart):
-                write_offline_dataset(cfg, EXPERTS, dart_cfg, expert_meta, out=dart_path, overwrite=True)
-            _mark_done(d_dart, {"key": k_dart})
+        _rollout_step(d_dart, k_dart, lambda: write_offline_dataset(cfg, EXPERTS, dart_cfg, expert_meta,
+                                                                    out=dart_path, overwrite=True))
         summary["steps"]["expert_dart"] = str(dart_path)
 
     # 4. MAIGDT
@@ -316,8 +332,7 @@ def run_pipeline(cfg: DictConfig) -> Path:
     summary["steps"]["maigdt"] = str(ck_mg)
     takeovers: list[str] = []  # DAgger's aggregate: every round trains on all the take-overs so far
     for r in range(rounds):
-        ck_mg, k_mg = _refine_maigdt(cfg, st, prog, summary, work, world, expert_path, expert_meta, mg_stage,
-                                     mg_settings, ck_mg, k_mg, takeovers, r)
+        ck_mg, k_mg = _refine_maigdt(run, mg_stage, mg_settings, ck_mg, k_mg, takeovers, r)
 
     # 5. evaluations
     policies = {"experts": "experts", "madac": str(ck_madac), "maigdt": str(ck_mg)}
