@@ -48,7 +48,7 @@ def test_rollout_stage_writes_indicators_and_plot(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("override, message", [
-    ("scenario=9", "unknown scenario '9'; available: 1, 2, 2ccw, 3, 4"),
+    ("scenario=9", "unknown scenario '9'; available: 1, 2, 2ccw, 3, 4, 4r8"),
     ("n_agents=1", "n_agents must be an integer >= 2"),
     ("reward=greedy", "unknown reward setting 'greedy'"),
     ("stage.episodes=0", "stage.episodes must be >= 1"),
@@ -66,7 +66,7 @@ def test_cli_prints_one_error_line_and_exits_2(tmp_path):
     )
     assert out.returncode == 2
     assert out.stderr.strip().splitlines()[-1] == (
-        "error: unknown scenario '9'; available: 1, 2, 2ccw, 3, 4 (or a path to a scenario YAML file)"
+        "error: unknown scenario '9'; available: 1, 2, 2ccw, 3, 4, 4r8 (or a path to a scenario YAML file)"
     )
 
 

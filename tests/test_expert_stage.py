@@ -100,3 +100,22 @@ def test_corrupt_expert_file_is_a_clear_error(tmp_path):
 def test_inspect_needs_a_path(tmp_path):
     with pytest.raises(ValueError, match="stage=inspect needs path="):
         STAGES["inspect"](_cfg(tmp_path, "stage=inspect"))
+
+
+def test_an_expert_file_from_another_geometry_of_the_scenario_is_refused(tmp_path):
+    """Scenario files can change (scenario 4's radius did, in session 11): a shared expert file
+    recorded in the old geometry must not be reused silently under the same name."""
+    from omegaconf import OmegaConf
+
+    from .helpers import SHORT_SCENARIO
+
+    scen = tmp_path / "short.yaml"
+    OmegaConf.save(OmegaConf.create({**SHORT_SCENARIO, "max_steps": 20}), scen)
+    cfg = _cfg(tmp_path, f"scenario={scen}", "n_experts=1")
+    path = ensure_expert_dataset(cfg, 1)
+    assert ensure_expert_dataset(cfg, 1) == path  # same geometry: reused
+    moved = {**SHORT_SCENARIO, "max_steps": 20, "obstacles": [{"center": [30.0, 14.0], "radius": 5.0}]}
+    OmegaConf.save(OmegaConf.create(moved), scen)
+    with pytest.raises(DatasetError, match=r"short_n2\.mcap: recorded in another geometry .*4\.0\).*stage.overwrite=true"):
+        ensure_expert_dataset(cfg, 1)
+    assert dataset_info(path).metadata["scenario"]["obstacles"] == [[30.0, 14.0, 4.0]]  # left as it was

@@ -131,7 +131,7 @@ def test_expert_policy_demonstrations_meet_the_quality_bar():
     env = fisher_rl.make_env("4", num_envs=3, start_jitter=1.0, speed_jitter=0.05)
     td, summary = expert_demonstrations(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
     assert summary["danger_time"][0] == 0.0
-    assert summary["min_obstacle_distance"][0] > 9.9
+    assert summary["min_obstacle_distance"][0] > 10.6  # the gap leaves 10.8 m (18 - 7.2) on its centre line
     assert abs(summary["min_distance_mean"][0] - 12.0) < 1.5
     assert abs(summary["consistency_mean"][0] - 16.0) < 2.0
     # TED layout: flat over steps, contiguous episode ids, step counters restart per episode
@@ -187,3 +187,18 @@ def test_expert_options_are_refused_for_a_checkpoint(tmp_path):
     assert isinstance(policy_for("experts", env, reanchor_m=2.0), ExpertPolicy)
     with pytest.raises(ValueError, match="expert options \\['reanchor_m'\\] apply to the sim2sim expert only"):
         policy_for(tmp_path / "checkpoint.pt", env, reanchor_m=2.0)
+
+
+def test_scenario_4_gap_leaves_the_journal_experts_clearance():
+    """Scenario 4's target turns about the upper disc at radius 18 and passes between both discs:
+    its own edge clearance is 18 - 7.2 = 10.8 m (the journal's expert score), and 10.0 m in the
+    radius-8 reading kept as scenario 4r8."""
+    for name, radius in (("4", 7.2), ("4r8", 8.0)):
+        env = fisher_rl.make_env(name, num_envs=1)
+        obst = env.scenario.obstacles
+        assert obst[:, 2].tolist() == pytest.approx([radius, radius])
+        track = env.scenario.path
+        pos, _ = track.pose_at(torch.linspace(0.0, float(track.length), 4000))
+        edge = (torch.linalg.norm(pos.unsqueeze(-2) - obst[:, :2], dim=-1) - obst[:, 2]).amin(-1)
+        assert float(edge.min()) == pytest.approx(18.0 - radius, abs=0.01)
+        assert float(edge[(pos[:, 0].abs() < 0.5) & (pos[:, 1].abs() < 0.5)].min()) == pytest.approx(18.0 - radius, abs=0.01)

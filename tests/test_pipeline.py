@@ -70,6 +70,20 @@ def test_step_keys_depend_on_settings_upstream_and_world():
     assert k != step_key("madac", {"lr": 1}, world={"scenario": "4"})
 
 
+def test_the_world_holds_the_scenario_geometry_not_only_its_name(world):
+    """Editing a scenario file under the same name (scenario 4's radius, session 11) must not
+    reuse the artefacts trained in the old geometry."""
+    from fisher_rl.stages.pipeline import _world
+
+    scen, _ = world
+    before = _world(_cfg(f"scenario={scen}"))
+    assert before == _world(_cfg(f"scenario={scen}"))
+    OmegaConf.save(OmegaConf.create({**SHORT_SCENARIO, "obstacles": [{"center": [30.0, 14.0], "radius": 5.0}]}), scen)
+    after = _world(_cfg(f"scenario={scen}"))
+    assert after["scenario"] == before["scenario"] and after != before
+    assert step_key("madac", {}, world=after) != step_key("madac", {}, world=before)
+
+
 def test_settings_added_later_leave_earlier_keys_unchanged_at_their_old_behaviour():
     w = {"scenario": "4"}
     old = step_key("madac", {"lr": 1, "dataset": {"episodes": 0}}, world=w)  # before noise_correlation

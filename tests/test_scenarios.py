@@ -20,7 +20,7 @@ from fisher_rl.sim.sonar import detection_radius
 
 DT = 0.08
 R_C = detection_radius()
-SHIPPED = ["1", "2", "2ccw", "3", "4"]
+SHIPPED = ["1", "2", "2ccw", "3", "4", "4r8"]
 
 
 def test_available_scenarios():
@@ -188,7 +188,7 @@ def test_explicit_max_steps(scenario_dict):
 
 # --------------------------------------------------------------------------- errors
 def test_unknown_id_lists_available():
-    with pytest.raises(ValueError, match=r"unknown scenario 'nope'; available: 1, 2, 2ccw, 3, 4"):
+    with pytest.raises(ValueError, match=r"unknown scenario 'nope'; available: 1, 2, 2ccw, 3, 4, 4r8"):
         load_scenario_config("nope")
     with pytest.raises(ValueError, match=r"unknown scenario '7'"):
         build_scenario(7, 2, DT)

@@ -80,14 +80,20 @@ def run_dir() -> Path:
         return Path.cwd()
 
 
-def scenario_metadata(env: TrackingEnv, cfg: DictConfig) -> dict:
-    """What a dataset must carry about the world it was recorded in."""
+def scenario_config_dict(scenario) -> dict:
+    """The resolved scenario config (geometry, target path, starts) of an id or path, as plain data:
+    what artefacts made in that scenario are keyed and checked by."""
     from ..envs.scenarios import load_scenario_config
 
+    return OmegaConf.to_container(OmegaConf.structured(load_scenario_config(scenario)))
+
+
+def scenario_metadata(env: TrackingEnv, cfg: DictConfig) -> dict:
+    """What a dataset must carry about the world it was recorded in."""
     return {
         "name": env.scenario.name,
         "obstacles": env.scenario.obstacles.cpu().tolist(),
-        "config": OmegaConf.to_container(OmegaConf.structured(load_scenario_config(cfg.scenario))),
+        "config": scenario_config_dict(cfg.scenario),
     }
 
 

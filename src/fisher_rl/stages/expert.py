@@ -20,7 +20,7 @@ from ..experts.generate import expert_demonstrations, random_transitions
 from ..experts.normalisation import normalisation_constants
 from ..utils.io import json_safe
 from ..utils.locks import file_lock
-from .common import config_dict, env_from_config, scenario_metadata
+from .common import config_dict, env_from_config, scenario_config_dict, scenario_metadata
 
 __all__ = ["ExpertStageConfig", "run_expert", "expert_dataset_path", "ensure_expert_dataset"]
 
@@ -96,6 +96,14 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
         if not path.exists():
             generate_expert_dataset(cfg, max(n_required, cfg.n_experts, MIN_SHARED_EPISODES), path)
     info = dataset_info(path)
+    recorded = (info.metadata.get("scenario") or {}).get("config")
+    if recorded is not None and recorded != scenario_config_dict(cfg.scenario):
+        raise DatasetError(
+            f"{path}: recorded in another geometry of scenario {cfg.scenario} (obstacles "
+            f"{[(o['center'], o['radius']) for o in recorded['obstacles']]}) than conf/scenarios now gives; "
+            f"regenerate with `python -m fisher_rl stage=expert scenario={cfg.scenario} n_agents={cfg.n_agents} "
+            f"stage.overwrite=true` (or move it aside)"
+        )
     if info.n_episodes < n_required:
         raise DatasetError(
             f"{path}: holds {info.n_episodes} expert episodes but n_experts={n_required} were requested; "
