@@ -91,13 +91,14 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
     """The scenario's expert file holding at least ``n_required`` episodes (made if missing)."""
     if n_required < 1:
         raise ValueError(f"n_experts must be >= 1, got {n_required}")
+    geometry = scenario_config_dict(cfg.scenario)  # an unknown scenario fails here, before any lock file
     path = expert_dataset_path(cfg)
     with file_lock(path):
         if not path.exists():
             generate_expert_dataset(cfg, max(n_required, cfg.n_experts, MIN_SHARED_EPISODES), path)
     info = dataset_info(path)
     recorded = (info.metadata.get("scenario") or {}).get("config")
-    if recorded is not None and recorded != scenario_config_dict(cfg.scenario):
+    if recorded is not None and recorded != geometry:
         raise DatasetError(
             f"{path}: recorded in another geometry of scenario {cfg.scenario} (obstacles "
             f"{[(o['center'], o['radius']) for o in recorded['obstacles']]}) than conf/scenarios now gives; "
