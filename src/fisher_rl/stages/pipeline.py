@@ -219,8 +219,8 @@ def _refine_maigdt(run: _Run, mg_stage: dict, mg_settings: dict, ck_mg: Path, k_
     d_to = run.work / f"takeover-{k_to}"
     to_path = d_to / "takeover.mcap"
     run.prog.start("takeover", f"{to_cfg.episodes} expert rollouts, MAIGDT driving {to_cfg.noise_burst} of every "
-                           f"{to_cfg.noise_period} steps (noise {list(to_cfg.noise_levels)}), "
-                           f"{to_cfg.action_label} labels -> {to_path}")
+                               f"{to_cfg.noise_period} steps (noise {list(to_cfg.noise_levels)}), "
+                               f"{to_cfg.action_label} labels -> {to_path}")
     _rollout_step(d_to, k_to, lambda: write_offline_dataset(run.cfg, EXPERTS, to_cfg, run.expert_meta, out=to_path,
                                                             overwrite=True, driver=str(ck_mg)))
     run.summary["steps"].setdefault("takeover", []).append(str(to_path))
@@ -237,7 +237,7 @@ def _refine_maigdt(run: _Run, mg_stage: dict, mg_settings: dict, ck_mg: Path, k_
                                       "refine_sampling": st.refine_sampling}, k_mg, k_to, world=run.world)
     d_rf = run.work / f"maigdt_refine-{k_rf}"
     run.prog.start("maigdt refine", f"round {r + 1}: {st.refine_updates} more updates from {ck_mg}, with "
-                                f"{len(takeovers)} take-over file(s) -> {d_rf}")
+                                    f"{len(takeovers)} take-over file(s) -> {d_rf}")
     _train_step(run.cfg, d_rf, k_rf, rf_stage, MAIGDTStageConfig, run_maigdt, "updates")
     run.summary["steps"].setdefault("maigdt_refine", []).append(str(d_rf / "checkpoint.pt"))
     return d_rf / "checkpoint.pt", k_rf
