@@ -11,7 +11,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 import fisher_rl
-from fisher_rl.algos.common import NonFiniteLossError, check_finite
+from fisher_rl.algos.common import EpisodeLogger, NonFiniteLossError, check_finite
 from fisher_rl.algos.madac import MADACConfig, train_madac
 from fisher_rl.algos.masac import MASAC, MASACConfig, env_transitions, train_masac
 from fisher_rl.algos.registry import load_policy, read_checkpoint
@@ -159,6 +159,29 @@ def test_resume_true_finds_the_latest_matching_run_and_fails_clearly_without_one
     with pytest.raises(FileNotFoundError, match="stage.resume=nowhere.pt: no such checkpoint"):
         resume_checkpoint(_cfg("stage=madac", "stage.resume=nowhere.pt"))
     assert resume_checkpoint(_cfg("stage=madac")) is None
+
+
+# --------------------------------------------------------------------------- episode rows
+def test_episode_logger_sums_per_auv_until_done_and_continues_a_resumed_run():
+    """Two envs, two AUVs, three steps: env 0 ends at step 1 and again at step 2, env 1 never."""
+    from types import SimpleNamespace
+
+    env = SimpleNamespace(num_envs=2, max_steps=100)
+    cfg = SimpleNamespace(total_frames=150, episodes=5, progress=False)
+    earlier = [{"episode": 1}, {"episode": 2}]
+    log = EpisodeLogger.for_run(env, 2, cfg, {"episodes": 2, "frames": 40}, {"episodes": earlier},
+                                normalise=lambda r: r / 10)
+    assert log.episodes == 2 and log.rows is earlier  # rows go on into the run's history
+    reward = torch.tensor([[[1.0, 3.0], [2.0, 4.0], [5.0, 5.0]],
+                           [[1.0, 1.0], [1.0, 1.0], [1.0, 1.0]]])  # [env, T, N]
+    done = torch.tensor([[False, True, True], [False, False, False]])
+    rows = log.update({"env_return": reward}, done, frames=46)
+    assert [r["episode"] for r in rows] == [3, 4]
+    assert rows[0] == {"length": 2.0, "env_return_agent0": 3.0, "env_return_agent1": 7.0, "env_return": 5.0,
+                       "normalised_return": 0.5, "episode": 3}
+    assert rows[1]["length"] == 1.0 and rows[1]["env_return"] == 5.0
+    assert log.length.tolist() == [0.0, 3.0] and log.sums["env_return"][1].tolist() == [3.0, 3.0]
+    assert len(earlier) == 4 and log.recent("env_return") == 5.0
 
 
 # --------------------------------------------------------------------------- NaN guard

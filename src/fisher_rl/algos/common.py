@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import math
 import random
 from collections.abc import Mapping
 from pathlib import Path
@@ -329,6 +330,21 @@ class EpisodeLogger:
             from tqdm.auto import tqdm
 
             self.bar = tqdm(total=total, unit=unit, dynamic_ncols=True)
+
+    @classmethod
+    def for_run(cls, env, n_agents: int, cfg, counters: Mapping[str, int], history: Mapping[str, list],
+                logger=None, normalise=None) -> EpisodeLogger:
+        """The logger of an online training loop, continuing a (possibly resumed) run: its bar's total
+        is ``cfg.total_frames`` or ``cfg.episodes`` full episodes, whichever is smaller, and the episode
+        count, rows and bar position come from the run's ``counters`` and ``history``."""
+        frame_cap = cfg.total_frames if cfg.total_frames is not None else math.inf
+        log = cls(env.num_envs, n_agents, logger=logger, normalise=normalise, progress=cfg.progress,
+                  total=int(min(frame_cap, cfg.episodes * env.max_steps)))
+        log.episodes = counters["episodes"]
+        log.rows = history["episodes"]
+        if log.bar is not None:
+            log.bar.update(counters["frames"])
+        return log
 
     def update(self, signals: Mapping[str, torch.Tensor], done: torch.Tensor, frames: int) -> list[dict]:
         """``signals``: ``{name: [num_envs, T, N]}`` per-step values; ``done`` ``[num_envs, T]``.

@@ -377,12 +377,7 @@ def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=No
     collector = Collector(env, agent.actor, frames_per_batch=cfg.frames_per_batch, total_frames=-1,
                           auto_register_policy_transforms=False)
     frame_cap = cfg.total_frames if cfg.total_frames is not None else math.inf
-    ep_log = EpisodeLogger(env.num_envs, n_agents, logger=logger, normalise=normalise, progress=cfg.progress,
-                           total=int(min(frame_cap, cfg.episodes * env.max_steps)))
-    ep_log.episodes = counters["episodes"]
-    ep_log.rows = history["episodes"]
-    if ep_log.bar is not None:
-        ep_log.bar.update(counters["frames"])
+    ep_log = EpisodeLogger.for_run(env, n_agents, cfg, counters, history, logger=logger, normalise=normalise)
     last: dict[str, float] = {}
     update_time = 0.0
     updates_at_start, frames_at_start = counters["updates"], counters["frames"]

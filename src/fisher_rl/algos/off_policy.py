@@ -205,12 +205,7 @@ def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, o
     collector = Collector(env, agent.actor, frames_per_batch=cfg.frames_per_batch, total_frames=-1,
                           init_random_frames=warmup or None, auto_register_policy_transforms=False)
     frame_cap = cfg.total_frames if cfg.total_frames is not None else math.inf
-    ep_log = EpisodeLogger(env.num_envs, n_agents, logger=logger, normalise=normalise, progress=cfg.progress,
-                           total=int(min(frame_cap, cfg.episodes * env.max_steps)))
-    ep_log.episodes = counters["episodes"]
-    ep_log.rows = history["episodes"]
-    if ep_log.bar is not None:
-        ep_log.bar.update(counters["frames"])
+    ep_log = EpisodeLogger.for_run(env, n_agents, cfg, counters, history, logger=logger, normalise=normalise)
     last: dict[str, float] = {}
     update_time = 0.0
     updates_at_start = counters["updates"]
