@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 import fisher_rl
 from fisher_rl.data import write_dataset
 from fisher_rl.experts.apf import APFConfig, velocity_to_command
-from fisher_rl.experts.demos import ExpertPolicy
+from fisher_rl.experts.demos import EXPERT_VERSION, ExpertPolicy
 from fisher_rl.experts.generate import expert_demonstrations, random_transitions
 from fisher_rl.experts.normalisation import normalisation_constants
 
@@ -37,5 +37,5 @@ def short_expert_file(d: Path, *, max_steps: int = 60, meta: dict | None = None,
     td, _ = expert_demonstrations(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
     rnd = random_transitions(fisher_rl.make_env(str(scen), num_envs=2, seed=3))
     consts = normalisation_constants(td, rnd, env.scenario.obstacles, env.reward_cfg)
-    meta = {"kind": "expert_demonstrations", "normalisation": consts, **(meta or {})}
+    meta = {"kind": "expert_demonstrations", "expert_version": EXPERT_VERSION, "normalisation": consts, **(meta or {})}
     return scen, write_dataset(Path(d) / "experts.mcap", td, meta, **write_kw), td, meta

@@ -23,7 +23,7 @@ from fisher_rl.algos.cql import CQL, CQLConfig, dataset_returns, offline_transit
 from fisher_rl.algos.registry import checkpoint_provenance, load_policy
 from fisher_rl.config import CONF_DIR, RewardConfig, register_configs
 from fisher_rl.data import load_transitions, read_dataset, write_dataset
-from fisher_rl.experts.demos import ExpertPolicy
+from fisher_rl.experts.demos import EXPERT_VERSION, ExpertPolicy
 from fisher_rl.experts.generate import expert_demonstrations, random_transitions
 from fisher_rl.experts.normalisation import normalisation_constants
 from fisher_rl.stages import STAGES
@@ -194,7 +194,8 @@ def data_dir(tmp_path_factory):
         td, _ = expert_demonstrations(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
         rnd = random_transitions(fisher_rl.make_env(str(scen), num_envs=2, seed=3))
         consts = normalisation_constants(td, rnd, env.scenario.obstacles, env.reward_cfg)
-        write_dataset(d / f"experts_scenario{name}_n2.mcap", td, {"normalisation": consts}, foxglove_every=0)
+        write_dataset(d / f"experts_scenario{name}_n2.mcap", td, {"normalisation": consts, "expert_version": EXPERT_VERSION},
+                      foxglove_every=0)
         write_dataset(d / f"madac_scenario{name}_n2.mcap", td, {"kind": "stand-in"}, foxglove_every=0)
     return d
 

@@ -119,3 +119,27 @@ def test_an_expert_file_from_another_geometry_of_the_scenario_is_refused(tmp_pat
     with pytest.raises(DatasetError, match=r"short_n2\.mcap: recorded in another geometry .*4\.0\).*stage.overwrite=true"):
         ensure_expert_dataset(cfg, 1)
     assert dataset_info(path).metadata["scenario"]["obstacles"] == [[30.0, 14.0, 4.0]]  # left as it was
+
+
+def test_an_expert_file_made_by_another_expert_version_is_refused(tmp_path, monkeypatch):
+    """A change to the planner changes the demonstrations (session 12's feed-forward fix): files
+    made before it are refused by name, with the command that remakes them, and left as they are."""
+    from omegaconf import OmegaConf
+
+    import fisher_rl.stages.expert as expert_stage
+    from fisher_rl.experts.demos import EXPERT_VERSION
+
+    from .helpers import SHORT_SCENARIO
+
+    scen = tmp_path / "short.yaml"
+    OmegaConf.save(OmegaConf.create({**SHORT_SCENARIO, "max_steps": 20}), scen)
+    cfg = _cfg(tmp_path, f"scenario={scen}", "n_experts=1")
+    monkeypatch.setattr(expert_stage, "EXPERT_VERSION", EXPERT_VERSION - 1)
+    path = ensure_expert_dataset(cfg, 1)
+    assert dataset_info(path).metadata["expert_version"] == EXPERT_VERSION - 1
+    monkeypatch.setattr(expert_stage, "EXPERT_VERSION", EXPERT_VERSION)
+    before = path.read_bytes()
+    with pytest.raises(DatasetError, match=rf"short_n2\.mcap: made by expert version {EXPERT_VERSION - 1}, but this "
+                                           rf"code makes version {EXPERT_VERSION} .*stage.overwrite=true"):
+        ensure_expert_dataset(cfg, 1)
+    assert path.read_bytes() == before

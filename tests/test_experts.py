@@ -11,6 +11,7 @@ import fisher_rl
 from fisher_rl.eval.rollout import indicators_of_rollout, rollout_episodes
 from fisher_rl.experts.apf import (
     APFConfig,
+    FormationField,
     ParticlePlanner,
     apf_velocity,
     clear_of_obstacles,
@@ -81,6 +82,57 @@ def test_particle_planner_remembers_the_track_and_resets_per_env():
     before = plan.pos.clone()
     plan.reset_where(torch.tensor([True, False]), torch.full((2, 2, 2), 3.0), tgt, vel)
     assert torch.all(plan.pos[0] == 3.0) and torch.equal(plan.pos[1], before[1])
+
+
+def test_feedforward_is_the_slots_motion_from_the_target_alone():
+    """The column blend reads the AUVs' own distance to an obstacle, so the slots move when the
+    AUVs do. That part is not feed-forward: with the target held still, moving the AUVs leaves
+    only attraction and repulsion (session 12: differenced, it made the particles flip at v_max)."""
+    obst = torch.tensor([[-20.0, -30.0, 8.0]])  # > 16 m from every slot, 14 m from AUV 1: half column
+    field = FormationField(obst, CFG, dt=0.1, history=512)
+    tgt, still = torch.tensor([[10.0, 0.0]]), torch.zeros(1, 2)  # a target at rest: the track is one point
+    field.reset_where(torch.ones(1, dtype=torch.bool), tgt, still)
+    pos = torch.tensor([[[0.0, 8.0], [-20.0, -8.0]]])
+    first = field.velocity(pos, tgt, still)
+    column = field.column_points(still, 2)  # as the call saw it: the track is not recorded again until the next
+    slots_before = tracking_slots(tgt, still, 2, CFG, obst, column, pos)
+    assert torch.allclose(first, apf_velocity(pos, tgt, still, obst, CFG, slots=slots_before,
+                                              feedforward=torch.zeros(1, 2, 2)))  # a fresh start
+    moved = pos + torch.tensor([0.0, 1.0])  # 1 m further from the obstacle: a quarter less column
+    slots_after = tracking_slots(tgt, still, 2, CFG, obst, column, moved)
+    assert (slots_after - slots_before).norm(dim=-1).max() > 0.5  # the AUVs' step moved the slots
+    v = field.velocity(moved, tgt, still)
+    assert torch.allclose(v, apf_velocity(moved, tgt, still, obst, CFG, slots=slots_after,
+                                          feedforward=torch.zeros(1, 2, 2)), atol=1e-5)
+    # the target sets off: the feed-forward is the slots' motion, both taken at the AUVs' current positions
+    vel = torch.tensor([[1.2, 0.0]])
+    tgt2 = tgt + 0.1 * vel
+    col1 = field.column_points(still, 2)
+    v2 = field.velocity(moved, tgt2, vel)
+    col2 = field.column_points(vel, 2)
+    ff = (tracking_slots(tgt2, vel, 2, CFG, obst, col2, moved) - tracking_slots(tgt, still, 2, CFG, obst, col1, moved)) / 0.1
+    assert torch.allclose(v2, apf_velocity(moved, tgt2, vel, obst, CFG, slots=tracking_slots(
+        tgt2, vel, 2, CFG, obst, col2, moved), feedforward=ff), atol=1e-4)
+
+
+def test_a_four_auv_column_leaves_scenario_4_without_chattering_particles():
+    """As the column of four leaves scenario 4's obstacles (t > 136 s), the blend back to abreast
+    used to make every particle reverse at v_max each step (goal velocities flipping by ~4 m/s,
+    and the demonstrations' actions with them)."""
+    env = fisher_rl.make_env("4", num_envs=1, n_agents=4)
+    policy = ExpertPolicy.for_env(env, tracker=ideal_tracker)
+    goal_vel = []
+    tracker = policy.tracker
+
+    def recording_tracker(eta, nu, goal, gv):
+        goal_vel.append(gv)
+        return tracker(eta, nu, goal, gv)
+
+    policy.tracker = recording_tracker
+    ind = indicators_of_rollout(env, rollout_episodes(env, policy))
+    jumps = torch.stack(goal_vel).diff(dim=0).norm(dim=-1)  # [T-1, B, N] m/s per step
+    assert float(jumps[-300:].max()) < 1.5, float(jumps[-300:].max())  # 4.3 before
+    assert torch.all(ind["danger_time"] == 0) and torch.all(ind["terminated"] == 0)
 
 
 def test_clear_of_obstacles_projects_out_of_the_band_and_centres_in_gaps():

@@ -82,6 +82,10 @@ def test_the_world_holds_the_scenario_geometry_not_only_its_name(world):
     after = _world(_cfg(f"scenario={scen}"))
     assert after["scenario"] == before["scenario"] and after != before
     assert step_key("madac", {}, world=after) != step_key("madac", {}, world=before)
+    # and the experts by the version of the code that makes them (they changed in session 12)
+    from fisher_rl.experts.demos import EXPERT_VERSION
+
+    assert before["expert_version"] == EXPERT_VERSION
 
 
 def test_settings_added_later_leave_earlier_keys_unchanged_at_their_old_behaviour():

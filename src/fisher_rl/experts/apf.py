@@ -176,7 +176,9 @@ class FormationField:
         self.obstacles, self.cfg, self.dt, self.history = obstacles, cfg, dt, history
         self.track: torch.Tensor | None = None  # [B, H, 2] ring buffer of target positions
         self.ptr = 0
-        self.slots: torch.Tensor | None = None  # last slots, for their velocity feed-forward
+        # the previous step's target position, velocity and column points: the feed-forward is the
+        # slots' motion between that step and this one, at the current positions
+        self.previous: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
         self.fresh: torch.Tensor | None = None  # [B] envs whose episode just started
 
     def reset_where(self, mask: torch.Tensor, target_pos, target_vel) -> None:
@@ -185,7 +187,7 @@ class FormationField:
         b, h = target_pos.shape[0], self.history
         if self.track is None or self.track.shape[0] != b:
             self.track = target_pos.new_zeros(b, h, 2)
-            self.ptr, self.slots = 0, None
+            self.ptr, self.previous = 0, None
             mask = torch.ones(b, dtype=torch.bool, device=target_pos.device)
         self.fresh = mask.clone() if self.fresh is None or self.fresh.shape != mask.shape else (self.fresh | mask)
         if bool(mask.any()):
@@ -205,15 +207,27 @@ class FormationField:
         return torch.gather(self.track, 1, idx.unsqueeze(-1).expand(-1, -1, 2))
 
     def velocity(self, pos, target_pos, target_vel) -> torch.Tensor:
-        """Record the target and return the desired world velocity ``[B, N, 2]`` at ``pos``."""
+        """Record the target and return the desired world velocity ``[B, N, 2]`` at ``pos``.
+
+        The feed-forward is how far the slots moved because the *target* moved: both slot sets
+        are taken at the current ``pos``. The slots also depend on ``pos`` (the column blend
+        reads how close the AUVs are to an obstacle: about 12 m of slot per metre of AUV for
+        the last AUV of a column of four), and differencing that part fed each step back into
+        the next with a gain of about 12: the particles flipped at ``v_max`` every step
+        (scenario 4, N = 3 and 4, as the column left the obstacles; session 12).
+        """
         self.ptr = (self.ptr + 1) % self.history
         self.track[:, self.ptr] = target_pos
         n = pos.shape[-2]
         column = self.column_points(target_vel, n)
         slots = tracking_slots(target_pos, target_vel, n, self.cfg, self.obstacles, column, pos)
-        ff = target_vel.unsqueeze(-2) if self.slots is None else (slots - self.slots) / self.dt
+        if self.previous is None:
+            ff = target_vel.unsqueeze(-2).expand_as(slots)
+        else:
+            before = tracking_slots(*self.previous[:2], n, self.cfg, self.obstacles, self.previous[2], pos)
+            ff = (slots - before) / self.dt
         ff = torch.where(self.fresh.view(-1, 1, 1), target_vel.unsqueeze(-2), ff)
-        self.slots, self.fresh = slots, torch.zeros_like(self.fresh)
+        self.previous, self.fresh = (target_pos.clone(), target_vel.clone(), column), torch.zeros_like(self.fresh)
         return apf_velocity(pos, target_pos, target_vel, self.obstacles, self.cfg, slots=slots, feedforward=ff)
 
 

@@ -15,7 +15,14 @@ from tensordict.nn import TensorDictModuleBase
 
 from .apf import APFConfig, ParticlePlanner
 
-__all__ = ["ExpertPolicy", "load_waypoint_tracker"]
+__all__ = ["EXPERT_VERSION", "ExpertPolicy", "load_waypoint_tracker"]
+
+#: the version of the demonstrations this code makes, recorded in every expert file (a file
+#: without it is version 1) and part of every pipeline step's key; bumped whenever a change
+#: alters them. 2: the APF feed-forward no longer differences the slots' dependence on the
+#: particles' own positions (session 12: before, the particles of N = 3 and 4 chattered at
+#: v_max as the column left scenario 4's obstacles)
+EXPERT_VERSION = 2
 
 #: ``tracker(eta [B, N, 3], nu [B, N, 3], goal_pos [B, N, 2], goal_vel [B, N, 2]) -> action [B, N, 2]``
 Tracker = Callable[[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]

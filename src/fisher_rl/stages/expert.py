@@ -16,6 +16,7 @@ from omegaconf import DictConfig
 from ..config import register_stage_schema
 from ..data import DatasetError, dataset_info, write_dataset
 from ..eval.tables import format_table
+from ..experts.demos import EXPERT_VERSION
 from ..experts.generate import expert_demonstrations, random_transitions
 from ..experts.normalisation import normalisation_constants
 from ..utils.io import json_safe
@@ -69,6 +70,7 @@ def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwr
     consts = normalisation_constants(td, rnd, env.scenario.obstacles, env.reward_cfg)
     meta = {
         "kind": "expert_demonstrations",
+        "expert_version": EXPERT_VERSION,
         "scenario": scenario_metadata(env, cfg),
         "n_agents": env.n_agents,
         "dt": env.dt,
@@ -104,6 +106,13 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
             f"{[(o['center'], o['radius']) for o in recorded['obstacles']]}) than conf/scenarios now gives; "
             f"regenerate with `python -m fisher_rl stage=expert scenario={cfg.scenario} n_agents={cfg.n_agents} "
             f"stage.overwrite=true` (or move it aside)"
+        )
+    version = info.metadata.get("expert_version", 1)
+    if version != EXPERT_VERSION:
+        raise DatasetError(
+            f"{path}: made by expert version {version}, but this code makes version {EXPERT_VERSION} "
+            f"(experts/demos.py EXPERT_VERSION); regenerate with `python -m fisher_rl stage=expert "
+            f"scenario={cfg.scenario} n_agents={cfg.n_agents} stage.overwrite=true` (or move it aside)"
         )
     if info.n_episodes < n_required:
         raise DatasetError(

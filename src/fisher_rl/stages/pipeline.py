@@ -31,6 +31,7 @@ from ..algos.maigdt import SAMPLINGS, MAIGDTConfig
 from ..config import register_stage_schema
 from ..data import dataset_info
 from ..eval.report import build_report
+from ..experts.demos import EXPERT_VERSION
 from ..utils.io import atomic_write_text, json_safe
 from .common import EXPERTS, in_run_dir, run_dir, scenario_config_dict
 from .dataset import OfflineDatasetConfig, training_snapshots, write_offline_dataset
@@ -104,7 +105,7 @@ _METHODS = ("experts", "madac", "maigdt")
 
 def _world(cfg: DictConfig) -> dict:
     """What every step's artefact depends on (the scenario by its geometry, not only its id)."""
-    return {"version": PIPELINE_VERSION, "scenario": str(cfg.scenario),
+    return {"version": PIPELINE_VERSION, "expert_version": EXPERT_VERSION, "scenario": str(cfg.scenario),
             "scenario_config": scenario_config_dict(cfg.scenario), "n_agents": cfg.n_agents,
             "seed": cfg.seed, "reward": cfg.reward, "n_experts": cfg.n_experts,
             "env": OmegaConf.to_container(cfg.env, resolve=True),
