@@ -32,6 +32,22 @@ def ideal_tracker(eta, nu, goal, goal_vel):
     return velocity_to_command(goal_vel + 1.0 * (goal - eta[..., :2]), eta[..., 2], CFG)
 
 
+def rollout_recording_goals(env, policy):
+    """Roll ``policy`` (an ExpertPolicy) out and return its indicators and the stacked goal points
+    and goal velocities that its planner handed the tracker, ``[T, B, N, 2]`` each."""
+    goals, goal_vels = [], []
+    tracker = policy.tracker
+
+    def recording_tracker(eta, nu, goal, goal_vel):
+        goals.append(goal)
+        goal_vels.append(goal_vel)
+        return tracker(eta, nu, goal, goal_vel)
+
+    policy.tracker = recording_tracker
+    ind = indicators_of_rollout(env, rollout_episodes(env, policy))
+    return ind, torch.stack(goals), torch.stack(goal_vels)
+
+
 def test_slots_stand_abreast_behind_the_target():
     ang = slot_angles(2, CFG)
     half = math.asin(8.0 / 12.0)  # chord 16 on radius 12
@@ -120,17 +136,8 @@ def test_a_four_auv_column_leaves_scenario_4_without_chattering_particles():
     used to make every particle reverse at v_max each step (goal velocities flipping by ~4 m/s,
     and the demonstrations' actions with them)."""
     env = fisher_rl.make_env("4", num_envs=1, n_agents=4)
-    policy = ExpertPolicy.for_env(env, tracker=ideal_tracker)
-    goal_vel = []
-    tracker = policy.tracker
-
-    def recording_tracker(eta, nu, goal, gv):
-        goal_vel.append(gv)
-        return tracker(eta, nu, goal, gv)
-
-    policy.tracker = recording_tracker
-    ind = indicators_of_rollout(env, rollout_episodes(env, policy))
-    jumps = torch.stack(goal_vel).diff(dim=0).norm(dim=-1)  # [T-1, B, N] m/s per step
+    ind, _, goal_vel = rollout_recording_goals(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
+    jumps = goal_vel.diff(dim=0).norm(dim=-1)  # [T-1, B, N] m/s per step
     assert float(jumps[-300:].max()) < 1.5, float(jumps[-300:].max())  # 4.3 before
     assert torch.all(ind["danger_time"] == 0) and torch.all(ind["terminated"] == 0)
 
@@ -154,18 +161,9 @@ def test_expert_plan_keeps_ten_metres_from_obstacles_through_a_gap():
     """Scenario 3 leaves through the 20 m gap between its obstacles, whose centre line is the
     only place 10 m from both edges: the planned points keep >= 10 m all the way."""
     env = fisher_rl.make_env("3", num_envs=1, start_jitter=1.0, speed_jitter=0.05)
-    policy = ExpertPolicy.for_env(env, tracker=ideal_tracker)
-    goals = []
-    tracker = policy.tracker
-
-    def recording_tracker(eta, nu, goal, goal_vel):
-        goals.append(goal)
-        return tracker(eta, nu, goal, goal_vel)
-
-    policy.tracker = recording_tracker
-    ind = indicators_of_rollout(env, rollout_episodes(env, policy))
+    ind, goals, _ = rollout_recording_goals(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
     obst = env.scenario.obstacles
-    goal_edge = torch.linalg.norm(torch.stack(goals).unsqueeze(-2) - obst[:, :2], dim=-1) - obst[:, 2]
+    goal_edge = torch.linalg.norm(goals.unsqueeze(-2) - obst[:, :2], dim=-1) - obst[:, 2]
     assert goal_edge.min() > 10.0 - 1e-3
     assert torch.all(ind["danger_time"] == 0) and torch.all(ind["terminated"] == 0)
     assert torch.all(ind["min_obstacle_distance"] > 9.9)  # the tracker's cm-level cross-track error
