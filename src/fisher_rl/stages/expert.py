@@ -99,26 +99,24 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
         if not path.exists():
             generate_expert_dataset(cfg, max(n_required, cfg.n_experts, MIN_SHARED_EPISODES), path)
     info = dataset_info(path)
+    remake = f"python -m fisher_rl stage=expert scenario={cfg.scenario} n_agents={cfg.n_agents}"
     recorded = (info.metadata.get("scenario") or {}).get("config")
     if recorded is not None and recorded != geometry:
         raise DatasetError(
             f"{path}: recorded in another geometry of scenario {cfg.scenario} (obstacles "
             f"{[(o['center'], o['radius']) for o in recorded['obstacles']]}) than conf/scenarios now gives; "
-            f"regenerate with `python -m fisher_rl stage=expert scenario={cfg.scenario} n_agents={cfg.n_agents} "
-            f"stage.overwrite=true` (or move it aside)"
+            f"regenerate with `{remake} stage.overwrite=true` (or move it aside)"
         )
     version = info.metadata.get("expert_version", 1)
     if version != EXPERT_VERSION:
         raise DatasetError(
             f"{path}: made by expert version {version}, but this code makes version {EXPERT_VERSION} "
-            f"(experts/demos.py EXPERT_VERSION); regenerate with `python -m fisher_rl stage=expert "
-            f"scenario={cfg.scenario} n_agents={cfg.n_agents} stage.overwrite=true` (or move it aside)"
+            f"(experts/demos.py EXPERT_VERSION); regenerate with `{remake} stage.overwrite=true` (or move it aside)"
         )
     if info.n_episodes < n_required:
         raise DatasetError(
             f"{path}: holds {info.n_episodes} expert episodes but n_experts={n_required} were requested; "
-            f"regenerate with `python -m fisher_rl stage=expert scenario={cfg.scenario} "
-            f"n_agents={cfg.n_agents} n_experts={n_required} stage.overwrite=true`"
+            f"regenerate with `{remake} n_experts={n_required} stage.overwrite=true`"
         )
     return path
 
