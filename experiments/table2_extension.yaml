@@ -1,5 +1,5 @@
-# Table 2, extension to larger swarms: FISHER (stage=pipeline) on scenario 4 with N = 3 and 4, seed 0
-# (add seeds with `-m seed=0,1,2`; MASAC baselines with `method=masac_cooperative,...,fisher`).
+# Table 2, extension to larger swarms: FISHER (method=fisher_dagger, as table2.yaml) on scenario 4 with N = 3 and 4, seed 0
+# (add seeds with `-m seed=0,1,2`; MASAC baselines with `method=fisher_dagger,masac_cooperative,...`).
 #   python -m fisher_rl -cd experiments -cn table2_extension -m
 #   python -m fisher_rl stage=report path=multirun/table2_extension/<time> stage.group=true   # one table per N
 defaults:
@@ -11,6 +11,6 @@ hydra:
     dir: multirun/table2_extension/${now:%Y-%m-%d_%H-%M-%S}
   sweeper:
     params:
-      method: fisher
+      method: fisher_dagger
       n_agents: 3,4
       seed: 0

@@ -56,10 +56,11 @@ EXPECTED = {
              {"scenario": "1"}),
     "fig6_data": ({}, {"seed": ["0"]}, {"scenario": "2ccw", "n_experts": 10}),
     "fig6": ({"maigdt": "maigdt", "cql": "cql"}, {"method": ["maigdt", "cql"], "seed": ["0"]}, {"scenario": "2"}),
-    "table2": ({"masac_cooperative": "masac", "masac_mixed": "masac", "masac_split": "masac", "fisher": "pipeline"},
-               {"method": ["masac_cooperative", "masac_mixed", "masac_split", "fisher"], "seed": ["0", "1", "2"]},
+    "table2": ({"fisher_dagger": "pipeline", "masac_cooperative": "masac", "masac_mixed": "masac", "masac_split": "masac",
+                "fisher": "pipeline"},
+               {"method": ["fisher_dagger", "masac_cooperative", "masac_mixed", "masac_split"], "seed": ["0", "1", "2"]},
                {"scenario": "4", "n_agents": 2}),
-    "table2_extension": ({"fisher": "pipeline"}, {"method": ["fisher"], "n_agents": ["3", "4"], "seed": ["0"]},
+    "table2_extension": ({"fisher_dagger": "pipeline"}, {"method": ["fisher_dagger"], "n_agents": ["3", "4"], "seed": ["0"]},
                          {"scenario": "4"}),
 }
 
@@ -97,7 +98,7 @@ def test_methods_set_what_they_name():
         assert _compose("table2", f"method=masac_{r}").reward == r
     paper, bc = _compose("fig3").stage.algo, _compose("fig3_bc").stage.algo
     assert paper.bc_pretrain_updates == 0 and paper.bc_weight == 0  # the paper's MADAC: no BC
-    fisher_madac = _compose("table2").stage.madac.algo  # FISHER's stage 1 is method=madac_bc's
+    fisher_madac = _compose("table2", "method=fisher").stage.madac.algo  # FISHER's stage 1 is method=madac_bc's
     assert (bc.bc_pretrain_updates, bc.bc_weight) == (fisher_madac.bc_pretrain_updates, fisher_madac.bc_weight) \
         == (2000, 0.4)
     assert bc.episodes == paper.episodes and bc.utd == paper.utd
@@ -106,13 +107,13 @@ def test_methods_set_what_they_name():
     noact, default = _compose("fig6", "method=maigdt_noact").stage.algo, _compose("fig6").stage.algo
     assert (noact.action_dropout, noact.obs_norm, noact.updates) == (1.0, "dataset", 3000)
     assert (default.action_dropout, default.obs_norm) == (0.0, "scale")  # the stage default is kept
-    fisher = _compose("table2")
+    fisher = _compose("table2", "method=fisher")
     work_dir = OmegaConf.to_container(fisher.stage)["work_dir"]
     assert work_dir == "${hydra:runtime.output_dir}/pipeline"  # the evaluations stay inside the job
     assert fisher.stage.madac.algo.episodes == _compose("table2", "method=masac").stage.algo.episodes
     assert fisher.stage.madac.algo.total_frames == _compose("table2", "method=masac").stage.algo.total_frames == 50000
     assert fisher.stage.takeover.episodes == 0  # method=fisher: no take-over refinement
-    dagger = _compose("table2", "method=fisher_dagger").stage
+    dagger = _compose("table2").stage  # the sweep's FISHER
     assert (dagger.takeover.episodes, dagger.takeover.noise_burst, dagger.takeover.noise_period) == (30, 150, 200)
     assert (dagger.takeover.action_label, dagger.refine_updates, dagger.refine_rounds) == ("clean", 1000, 2)
     assert OmegaConf.to_container(dagger.maigdt) == OmegaConf.to_container(fisher.stage.maigdt)  # fisher's, then refined

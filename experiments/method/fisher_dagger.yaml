@@ -5,9 +5,10 @@
 # expert takes over in between; every step is labelled with the expert's action (clean), and
 # MAIGDT continues for 1000 more updates on its data plus all the rounds' take-overs. It halves
 # Table 2's mean danger time on 3 seeds (session 10, in the radius-8 geometry now called scenario
-# 4r8), but adds ~16 min to each FISHER job, which takes the 12-job Table 2 sweep past 2 hours on
-# 2 cores; so `method=fisher` stays without it.
-#   python -m fisher_rl -cd experiments -cn table2 -m method=fisher_dagger seed=0,1,2
+# 4r8) and keeps it at 0 in all 3 seeds on the version-2 expert, where method=fisher fails one
+# (session 12); so it is the FISHER of experiments/table2.yaml since session 13. It adds the two
+# refinement rounds (~10-16 min) to each FISHER job.
+#   python -m fisher_rl -cd experiments -cn table2 -m method=fisher seed=0,1,2   # without it
 defaults:
   - fisher
   - _self_
