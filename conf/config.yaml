@@ -12,6 +12,7 @@ reward: mixed          # cooperative | mixed | split (eq. 15)
 seed: 0
 device: cpu
 n_experts: 10
+expert_seed: 0         # seed of the shared expert demonstrations (not the training seed: every job shares them)
 discriminator: null    # stage=madac: centralized (MADAC) | decentralized (MAIDAC)
 resume: false          # true: continue the latest run with the same overrides
 

@@ -143,3 +143,32 @@ def test_an_expert_file_made_by_another_expert_version_is_refused(tmp_path, monk
                                            rf"code makes version {EXPERT_VERSION} .*stage.overwrite=true"):
         ensure_expert_dataset(cfg, 1)
     assert path.read_bytes() == before
+
+
+def test_the_shared_expert_file_does_not_depend_on_the_training_seed_of_the_job_that_makes_it(tmp_path):
+    """A sweep's jobs share one expert file, made by whichever takes the lock first (session 13: in
+    Table 2 the seed-1 job did, and its seed drew the demonstrations for all three seeds). The file
+    is seeded by ``expert_seed`` alone; a file made with another expert seed is refused."""
+    from omegaconf import OmegaConf
+
+    from .helpers import SHORT_SCENARIO
+
+    scen = tmp_path / "short.yaml"
+    OmegaConf.save(OmegaConf.create({**SHORT_SCENARIO, "max_steps": 20}), scen)
+    made = {}
+    for seed in (0, 1):
+        d = tmp_path / f"job{seed}"
+        path = ensure_expert_dataset(_cfg(d, f"scenario={scen}", "n_experts=2", f"seed={seed}"), 2)
+        made[seed] = read_dataset(path)
+        assert dataset_info(path).metadata["expert_seed"] == 0
+    for key in made[0].keys(True, True):
+        assert torch.equal(made[0].get(key), made[1].get(key)), key
+    other = _cfg(tmp_path / "other", f"scenario={scen}", "n_experts=2", "expert_seed=5")
+    path = ensure_expert_dataset(other, 2)
+    starts = [td["agents", "position"][td["step_count"].squeeze(-1) == 0] for td in (made[0], read_dataset(path))]
+    assert not torch.allclose(*starts)  # another expert seed, other start disturbances
+    before = path.read_bytes()
+    with pytest.raises(DatasetError, match=r"short_n2\.mcap: made with expert_seed=5, but expert_seed=0 was asked; "
+                                           r"regenerate with `.* expert_seed=0 stage.overwrite=true`"):
+        ensure_expert_dataset(_cfg(tmp_path / "other", f"scenario={scen}", "n_experts=2"), 2)
+    assert path.read_bytes() == before  # left as it was

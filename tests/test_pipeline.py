@@ -86,6 +86,9 @@ def test_the_world_holds_the_scenario_geometry_not_only_its_name(world):
     from fisher_rl.experts.demos import EXPERT_VERSION
 
     assert before["expert_version"] == EXPERT_VERSION
+    # and by the expert file's seed, which is not the training seed (session 13)
+    assert before["expert_seed"] == 0 and _world(_cfg(f"scenario={scen}", "seed=3"))["expert_seed"] == 0
+    assert _world(_cfg(f"scenario={scen}", "expert_seed=1"))["expert_seed"] == 1
 
 
 def test_settings_added_later_leave_earlier_keys_unchanged_at_their_old_behaviour():

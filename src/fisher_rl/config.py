@@ -148,6 +148,9 @@ class Config:
     seed: int = 0
     device: str = "cpu"
     n_experts: int = 10
+    # the seed of the shared expert demonstrations (their start disturbances), the same for every
+    # training seed: a sweep's jobs share one expert file, whichever of them makes it
+    expert_seed: int = 0
     # MADAC's discriminator: centralized (MADAC) | decentralized (MAIDAC); None: stage.algo's
     discriminator: str | None = None
     # continue the latest run of this stage with the same overrides from its last checkpoint

@@ -57,16 +57,21 @@ def _stage_defaults(cfg: DictConfig):
 
 
 def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwrite: bool = False) -> dict:
-    """Run ``n_episodes`` expert episodes as one batch and write them to ``path``."""
+    """Run ``n_episodes`` expert episodes as one batch and write them to ``path``.
+
+    Seeded by ``cfg.expert_seed``, not the training seed: the file is shared by every job of a
+    sweep, so its content must not depend on which job makes it (session 13: the seed of whichever
+    Table 2 job took the lock first chose the demonstrations, and with them FISHER's result)."""
     if n_episodes < 1:
         raise ValueError(f"n_experts must be >= 1, got {n_episodes}")
     st = _stage_defaults(cfg)
-    env = env_from_config(cfg, num_envs=n_episodes, start_jitter=st.start_jitter,
+    seed = int(cfg.expert_seed)
+    env = env_from_config(cfg, num_envs=n_episodes, seed=seed, start_jitter=st.start_jitter,
                           heading_jitter_deg=st.heading_jitter_deg, speed_jitter=st.speed_jitter,
                           sensor_noise=st.sensor_noise)
     td, summary = expert_demonstrations(env)
-    rnd_env = env_from_config(cfg, num_envs=max(1, st.random_episodes), seed=cfg.seed + 10_000)
-    rnd = random_transitions(rnd_env, seed=cfg.seed)
+    rnd_env = env_from_config(cfg, num_envs=max(1, st.random_episodes), seed=seed + 10_000)
+    rnd = random_transitions(rnd_env, seed=seed)
     consts = normalisation_constants(td, rnd, env.scenario.obstacles, env.reward_cfg)
     meta = {
         "kind": "expert_demonstrations",
@@ -74,7 +79,8 @@ def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwr
         "scenario": scenario_metadata(env, cfg),
         "n_agents": env.n_agents,
         "dt": env.dt,
-        "seed": cfg.seed,
+        "seed": seed,
+        "expert_seed": seed,
         "normalisation": consts,
         "indicators": {k: v for k, v in summary.items() if k not in ("returns", "agent_returns")},
         "returns": summary["returns"],
@@ -87,6 +93,12 @@ def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwr
 #: a shared expert file never holds fewer episodes, so the jobs of a sweep over
 #: ``n_experts=1,5,10`` can all use the file whichever of them makes it
 MIN_SHARED_EPISODES = 10
+
+
+def expert_seed_of(metadata: dict) -> int:
+    """The expert seed an expert file was made with (before session 13 files recorded the
+    training seed of the job that made them, as ``seed``)."""
+    return int(metadata.get("expert_seed", metadata.get("seed", 0)))
 
 
 def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
@@ -106,6 +118,12 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
             f"{path}: recorded in another geometry of scenario {cfg.scenario} (obstacles "
             f"{[(o['center'], o['radius']) for o in recorded['obstacles']]}) than conf/scenarios now gives; "
             f"regenerate with `{remake} stage.overwrite=true` (or move it aside)"
+        )
+    made_with = expert_seed_of(info.metadata)
+    if made_with != cfg.expert_seed:
+        raise DatasetError(
+            f"{path}: made with expert_seed={made_with}, but expert_seed={cfg.expert_seed} was asked; regenerate "
+            f"with `{remake} expert_seed={cfg.expert_seed} stage.overwrite=true` (or move it aside)"
         )
     version = info.metadata.get("expert_version", 1)
     if version != EXPERT_VERSION:

@@ -109,7 +109,10 @@ def _world(cfg: DictConfig) -> dict:
             "scenario_config": scenario_config_dict(cfg.scenario), "n_agents": cfg.n_agents,
             "seed": cfg.seed, "reward": cfg.reward, "n_experts": cfg.n_experts,
             "env": OmegaConf.to_container(cfg.env, resolve=True),
-            "dynamics": OmegaConf.to_container(cfg.dynamics, resolve=True)}
+            "dynamics": OmegaConf.to_container(cfg.dynamics, resolve=True),
+            # the shared expert file's seed (session 13; before, the file was seeded by the job that made
+            # it, so an old key may stand for either file: every key changed with it)
+            "expert_seed": int(cfg.expert_seed)}
 
 
 # Settings added after PIPELINE_VERSION 1, with the value that behaves as before they existed: left
