@@ -160,7 +160,7 @@ def test_the_shared_expert_file_does_not_depend_on_the_training_seed_of_the_job_
         d = tmp_path / f"job{seed}"
         path = ensure_expert_dataset(_cfg(d, f"scenario={scen}", "n_experts=2", f"seed={seed}"), 2)
         made[seed] = read_dataset(path)
-        assert dataset_info(path).metadata["expert_seed"] == 0
+        assert dataset_info(path).metadata["seed"] == 0  # the expert seed, not the job's
     for key in made[0].keys(True, True):
         assert torch.equal(made[0].get(key), made[1].get(key)), key
     other = _cfg(tmp_path / "other", f"scenario={scen}", "n_experts=2", "expert_seed=5")

@@ -79,8 +79,7 @@ def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwr
         "scenario": scenario_metadata(env, cfg),
         "n_agents": env.n_agents,
         "dt": env.dt,
-        "seed": seed,
-        "expert_seed": seed,
+        "seed": seed,  # the expert seed
         "normalisation": consts,
         "indicators": {k: v for k, v in summary.items() if k not in ("returns", "agent_returns")},
         "returns": summary["returns"],
@@ -93,12 +92,6 @@ def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwr
 #: a shared expert file never holds fewer episodes, so the jobs of a sweep over
 #: ``n_experts=1,5,10`` can all use the file whichever of them makes it
 MIN_SHARED_EPISODES = 10
-
-
-def expert_seed_of(metadata: dict) -> int:
-    """The expert seed an expert file was made with (before session 13 files recorded the
-    training seed of the job that made them, as ``seed``)."""
-    return int(metadata.get("expert_seed", metadata.get("seed", 0)))
 
 
 def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
@@ -119,7 +112,7 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
             f"{[(o['center'], o['radius']) for o in recorded['obstacles']]}) than conf/scenarios now gives; "
             f"regenerate with `{remake} stage.overwrite=true` (or move it aside)"
         )
-    made_with = expert_seed_of(info.metadata)
+    made_with = int(info.metadata.get("seed", 0))  # before session 13: the seed of the job that made it
     if made_with != cfg.expert_seed:
         raise DatasetError(
             f"{path}: made with expert_seed={made_with}, but expert_seed={cfg.expert_seed} was asked; regenerate "
