@@ -15,6 +15,8 @@ from fisher_rl.experts.apf import (
     ParticlePlanner,
     apf_velocity,
     clear_of_obstacles,
+    column_lags,
+    column_ranks,
     slot_angles,
     tracking_slots,
     velocity_to_command,
@@ -65,6 +67,29 @@ def test_slots_form_a_column_next_to_obstacles():
     slots = tracking_slots(tgt, vel, 2, CFG, obst)
     # column on the (straight) track: 12 m and 28 m behind, on y = 0
     assert torch.allclose(slots[0], torch.tensor([[-2.0, 0.0], [-18.0, 0.0]]), atol=1e-4)
+
+
+def test_the_column_is_led_by_the_middle_slots_then_alternately_outwards():
+    assert column_ranks(2, CFG).tolist() == [0, 1]  # N = 2: the same column either way
+    assert column_ranks(3, CFG).tolist() == [1, 0, 2]  # the middle AUV stays right behind the target
+    assert column_ranks(4, CFG).tolist() == [2, 0, 1, 3]
+    assert column_ranks(4, APFConfig(column_order="index")).tolist() == [0, 1, 2, 3]
+    assert column_lags(3, CFG, torch.zeros(1)).tolist() == [28.0, 12.0, 44.0]
+    obst = torch.tensor([[8.0, 28.0, 8.0]])  # 8 m from AUV 0's abreast slot: full column
+    slots = tracking_slots(torch.tensor([[10.0, 0.0]]), torch.tensor([[1.2, 0.0]]), 3, CFG, obst)
+    assert torch.allclose(slots[0], torch.tensor([[-18.0, 0.0], [-2.0, 0.0], [-34.0, 0.0]]), atol=1e-4)
+    with pytest.raises(ValueError, match="column_order must be"):
+        APFConfig(column_order="outside_in")
+
+
+def test_three_auvs_form_their_column_in_scenario_4_without_passing_closer_than_7_m():
+    """With the column in index order the third AUV crossed behind the second at 4.7 m while the
+    column formed (t ~ 27 s; session 13); led by the middle AUV the closest pass is 7.7 m."""
+    env = fisher_rl.make_env("4", num_envs=1, n_agents=3)
+    td = rollout_episodes(env, ExpertPolicy.for_env(env))
+    pos = td["agents", "position"][0]  # [T, N, 2]
+    pair = torch.cdist(pos, pos) + torch.eye(3) * 1e9
+    assert float(pair.amin()) > 7.0, float(pair.amin())
 
 
 def test_apf_field_repels_from_obstacles_and_caps_speed():

@@ -50,6 +50,15 @@ class APFConfig:
     v_max: float = 2.4
     k_heading: float = 2.0  # 1/s, heading-error gain when turning a velocity into [v, omega]
     omega_max: float = 1.0
+    #: who leads the column: "centre_out" (the AUVs of the middle slots first, then alternately
+    #: outwards, so the two sides close in from opposite flanks, version 3) or "index" (AUV 0 first,
+    #: then in index order; version 2: for N = 3 the right-hand AUV crossed behind the middle one
+    #: and passed it at 4.7 m, scenario 4, session 13). For N = 2 both give the same column
+    column_order: str = "centre_out"
+
+    def __post_init__(self):
+        if self.column_order not in ("centre_out", "index"):
+            raise ValueError(f"column_order must be 'centre_out' or 'index', got {self.column_order!r}")
 
 
 def slot_angles(n_agents: int, cfg: APFConfig, device=None) -> torch.Tensor:
@@ -119,9 +128,20 @@ def tracking_slots(target_pos, target_vel, n_agents: int, cfg: APFConfig, obstac
     return slots
 
 
+def column_ranks(n_agents: int, cfg: APFConfig, device=None) -> torch.Tensor:
+    """``[N]`` place of each AUV in the column (0: right behind the target), see
+    :attr:`APFConfig.column_order`; centre-out ties go to the lower index (N = 4: 1, 2, 0, 3)."""
+    idx = torch.arange(n_agents, device=device)
+    if cfg.column_order == "index":
+        return idx
+    off = (2 * idx - (n_agents - 1)).abs()  # twice the distance from the middle slot
+    return torch.argsort(torch.argsort(off * n_agents + idx))
+
+
 def column_lags(n_agents: int, cfg: APFConfig, like: torch.Tensor) -> torch.Tensor:
     """``[N]`` distance behind the target of each AUV in column formation."""
-    return cfg.slot_distance + cfg.spacing * torch.arange(n_agents, device=like.device, dtype=like.dtype)
+    rank = column_ranks(n_agents, cfg, like.device).to(like.dtype)
+    return cfg.slot_distance + cfg.spacing * rank
 
 
 def apf_velocity(pos, target_pos, target_vel, obstacles, cfg: APFConfig, slots=None,

@@ -21,8 +21,10 @@ __all__ = ["EXPERT_VERSION", "ExpertPolicy", "load_waypoint_tracker"]
 #: without it is version 1) and part of every pipeline step's key; bumped whenever a change
 #: alters them. 2: the APF feed-forward no longer differences the slots' dependence on the
 #: particles' own positions (session 12: before, the particles of N = 3 and 4 chattered at
-#: v_max as the column left scenario 4's obstacles)
-EXPERT_VERSION = 2
+#: v_max as the column left scenario 4's obstacles). 3: the column is led by the middle slots'
+#: AUVs, then alternately outwards (``APFConfig.column_order``; before, N = 3's third AUV crossed
+#: behind the second one at 4.7 m, session 13; N = 2's demonstrations are unchanged)
+EXPERT_VERSION = 3
 
 #: ``tracker(eta [B, N, 3], nu [B, N, 3], goal_pos [B, N, 2], goal_vel [B, N, 2]) -> action [B, N, 2]``
 Tracker = Callable[[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
