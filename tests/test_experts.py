@@ -69,27 +69,47 @@ def test_slots_form_a_column_next_to_obstacles():
     assert torch.allclose(slots[0], torch.tensor([[-2.0, 0.0], [-18.0, 0.0]]), atol=1e-4)
 
 
-def test_the_column_is_led_by_the_middle_slots_then_alternately_outwards():
-    assert column_ranks(2, CFG).tolist() == [0, 1]  # N = 2: the same column either way
-    assert column_ranks(3, CFG).tolist() == [1, 0, 2]  # the middle AUV stays right behind the target
-    assert column_ranks(4, CFG).tolist() == [2, 0, 1, 3]
+def test_the_column_keeps_the_abreast_slots_order_along_the_track():
+    assert column_ranks(2, CFG).tolist() == [0, 1]  # N = 2: the same column in every order
+    assert column_ranks(3, CFG).tolist() == [0, 2, 1]  # the flank slots are 1.3 m ahead of the target
+    assert column_ranks(4, CFG).tolist() == [0, 2, 3, 1]  # flanks 7 m ahead, the middle 8.9 m behind
+    assert column_ranks(4, APFConfig(column_order="centre_out")).tolist() == [2, 0, 1, 3]
     assert column_ranks(4, APFConfig(column_order="index")).tolist() == [0, 1, 2, 3]
-    assert column_lags(3, CFG, torch.zeros(1)).tolist() == [28.0, 12.0, 44.0]
+    assert column_lags(3, CFG, torch.zeros(1)).tolist() == [12.0, 44.0, 28.0]
     obst = torch.tensor([[8.0, 28.0, 8.0]])  # 8 m from AUV 0's abreast slot: full column
     slots = tracking_slots(torch.tensor([[10.0, 0.0]]), torch.tensor([[1.2, 0.0]]), 3, CFG, obst)
-    assert torch.allclose(slots[0], torch.tensor([[-18.0, 0.0], [-2.0, 0.0], [-34.0, 0.0]]), atol=1e-4)
-    with pytest.raises(ValueError, match="column_order must be"):
-        APFConfig(column_order="outside_in")
+    assert torch.allclose(slots[0], torch.tensor([[-2.0, 0.0], [-34.0, 0.0], [-18.0, 0.0]]), atol=1e-4)
+    for bad, match in (({"column_order": "outside_in"}, "column_order must be one of"),
+                       ({"merge_distance": -1.0}, "merge_distance must be >= 0"),
+                       ({"merge_from_place": -1}, "merge_from_place must be >= 0")):
+        with pytest.raises(ValueError, match=match):
+            APFConfig(**bad)
 
 
-def test_three_auvs_form_their_column_in_scenario_4_without_passing_closer_than_7_m():
-    """With the column in index order the third AUV crossed behind the second at 4.7 m while the
-    column formed (t ~ 27 s; session 13); led by the middle AUV the closest pass is 7.7 m."""
-    env = fisher_rl.make_env("4", num_envs=1, n_agents=3)
+def test_rear_auvs_fall_back_beside_the_column_before_closing_in():
+    """N = 4 in full column (places: AUV 0, 3, 1, 2 at 12, 28, 44, 60 m behind the target at
+    x = 10 on y = 0). AUV 1's abreast slot is at (1.06, 8): 8 m ahead of its column point it
+    closes half of its 8 m sideways; AUV 2, 20 m ahead, none; places 0 and 1 go straight there."""
+    tgt, vel = torch.tensor([[10.0, 0.0]]), torch.tensor([[1.2, 0.0]])
+    obst = torch.tensor([[16.96, 23.78, 8.0]])  # 6 m from AUV 0's abreast slot's edge: full column
+    pos = torch.tensor([[[-2.0, 0.0], [-26.0, 5.0], [-30.0, -8.0], [-18.0, 0.0]]])
+    slots = tracking_slots(tgt, vel, 4, CFG, obst, agent_pos=pos)
+    want = torch.tensor([[-2.0, 0.0], [-34.0, 4.0], [-50.0, -8.0], [-18.0, 0.0]])
+    assert torch.allclose(slots[0], want, atol=1e-3), slots
+    off = tracking_slots(tgt, vel, 4, APFConfig(merge_distance=0.0), obst, agent_pos=pos)
+    assert torch.allclose(off[0, :, 1], torch.zeros(4), atol=1e-4)  # straight onto the track
+
+
+@pytest.mark.parametrize(("n_agents", "closest"), [(3, 9.0), (4, 7.5)])
+def test_the_column_forms_in_scenario_4_without_close_passes(n_agents, closest):
+    """While the column formed, N = 3's third AUV crossed behind the second at 4.7 m (index order,
+    session 13), N = 4's flank AUVs fell back past the middle ones at 6.0 m (centre-out order) and
+    its two rear AUVs met at 6.6 m closing in at once (session 15); now 9.2-9.5 m and 8.0-9.2 m."""
+    env = fisher_rl.make_env("4", num_envs=1, n_agents=n_agents)
     td = rollout_episodes(env, ExpertPolicy.for_env(env))
     pos = td["agents", "position"][0]  # [T, N, 2]
-    pair = torch.cdist(pos, pos) + torch.eye(3) * 1e9
-    assert float(pair.amin()) > 7.0, float(pair.amin())
+    pair = torch.cdist(pos, pos) + torch.eye(n_agents) * 1e9
+    assert float(pair.amin()) > closest, float(pair.amin())
 
 
 def test_apf_field_repels_from_obstacles_and_caps_speed():

@@ -21,6 +21,9 @@ __all__ = ["APFConfig", "slot_angles", "tracking_slots", "apf_velocity", "veloci
            "clear_of_obstacles"]
 
 
+COLUMN_ORDERS = ("along_track", "centre_out", "index")
+
+
 @dataclass
 class APFConfig:
     """Gains and distances of the field (metres, seconds; obstacle distances to the disc's edge).
@@ -50,15 +53,31 @@ class APFConfig:
     v_max: float = 2.4
     k_heading: float = 2.0  # 1/s, heading-error gain when turning a velocity into [v, omega]
     omega_max: float = 1.0
-    #: who leads the column: "centre_out" (the AUVs of the middle slots first, then alternately
-    #: outwards, so the two sides close in from opposite flanks, version 3) or "index" (AUV 0 first,
-    #: then in index order; version 2: for N = 3 the right-hand AUV crossed behind the middle one
-    #: and passed it at 4.7 m, scenario 4, session 13). For N = 2 both give the same column
-    column_order: str = "centre_out"
+    #: the order of the column: "along_track" (version 4: the AUV whose abreast slot is furthest
+    #: ahead first, mirrored slots by index, so no AUV has to fall back past another one on its own
+    #: side; AUVs from the front, N = 3: 0, 2, 1; N = 4: 0, 3, 1, 2), "centre_out" (version 3: the middle slots' AUVs
+    #: first, then alternately outwards; N = 4's flank AUVs fell back past the middle ones at
+    #: 6.0 m) or "index" (version 2: AUV 0 first; N = 3's third AUV crossed behind the second at
+    #: 4.7 m, scenario 4, session 13). N = 2 gets the same column from all three
+    column_order: str = "along_track"
+    #: AUVs from column place ``merge_from_place`` on (0: right behind the target) close in
+    #: sideways only once they are less than ``merge_distance`` metres ahead of their column
+    #: point (0 m: off; version 4). An AUV falls back no faster than the target swims, so two that
+    #: close in from opposite sides at once met before either had fallen back (N = 4's two
+    #: rearmost AUVs at 6.6 m, session 15). Places 0 and 1 close in at once, as in versions <= 3,
+    #: which leaves N = 2's demonstrations (and Table 2) unchanged; holding place 1 too gives
+    #: N = 4 about 9.2 m instead of 8.0-9.2 m, but changes N = 2
+    merge_distance: float = 16.0
+    merge_from_place: int = 2
 
     def __post_init__(self):
-        if self.column_order not in ("centre_out", "index"):
-            raise ValueError(f"column_order must be 'centre_out' or 'index', got {self.column_order!r}")
+        if self.column_order not in COLUMN_ORDERS:
+            raise ValueError(f"column_order must be one of {', '.join(map(repr, COLUMN_ORDERS))}, "
+                             f"got {self.column_order!r}")
+        if self.merge_distance < 0.0:
+            raise ValueError(f"merge_distance must be >= 0 m (0: off), got {self.merge_distance}")
+        if self.merge_from_place < 0:
+            raise ValueError(f"merge_from_place must be >= 0, got {self.merge_from_place}")
 
 
 def slot_angles(n_agents: int, cfg: APFConfig, device=None) -> torch.Tensor:
@@ -119,7 +138,7 @@ def tracking_slots(target_pos, target_vel, n_agents: int, cfg: APFConfig, obstac
         near = slots if agent_pos is None else torch.cat((slots, agent_pos), dim=-2)
         tight = _edge_distance(near, obstacles).amin(-1, keepdim=True)  # [B, 1]
         w = ((cfg.column_clearance - tight) / cfg.column_blend).clamp(0.0, 1.0).unsqueeze(-1)
-        slots = slots + w * (column - slots)
+        slots = slots + w * _merge_step(column - slots, h, n_agents, cfg, column, agent_pos)
         rel = slots.unsqueeze(-2) - obstacles[:, :2]  # [B, N, M, 2]
         dist = torch.linalg.vector_norm(rel, dim=-1, keepdim=True).clamp_min(1e-6)
         safe = obstacles[:, 2:3].T.unsqueeze(-1) + cfg.slot_clearance
@@ -128,12 +147,33 @@ def tracking_slots(target_pos, target_vel, n_agents: int, cfg: APFConfig, obstac
     return slots
 
 
+def _merge_step(step, heading, n_agents: int, cfg: APFConfig, column, agent_pos) -> torch.Tensor:
+    """``step`` ``[B, N, 2]`` (abreast slot -> column point) with the sideways part of the AUVs
+    from column place ``cfg.merge_from_place`` on held back while they are still more than
+    ``cfg.merge_distance`` ahead of their column point along the target's heading: they drop back
+    beside the column first, then close in.  (AUVs can only fall back at about the target's
+    speed, so two that close in from opposite sides at once meet before either has fallen back.)"""
+    if agent_pos is None or cfg.merge_distance <= 0.0 or n_agents <= cfg.merge_from_place:
+        return step
+    u = torch.cat((torch.cos(heading), torch.sin(heading)), -1).unsqueeze(-2)  # [B, 1, 2]
+    along = (step * u).sum(-1, keepdim=True) * u
+    ahead = ((agent_pos - column) * u).sum(-1)  # [B, N] metres still to fall back
+    gate = (1.0 - ahead / cfg.merge_distance).clamp(0.0, 1.0)
+    held = column_ranks(n_agents, cfg, step.device) >= cfg.merge_from_place
+    gate = torch.where(held, gate, torch.ones_like(gate)).unsqueeze(-1)
+    return along + gate * (step - along)
+
+
 def column_ranks(n_agents: int, cfg: APFConfig, device=None) -> torch.Tensor:
     """``[N]`` place of each AUV in the column (0: right behind the target), see
-    :attr:`APFConfig.column_order`; centre-out ties go to the lower index (N = 4: 1, 2, 0, 3)."""
+    :attr:`APFConfig.column_order`; ties go to the lower index."""
     idx = torch.arange(n_agents, device=device)
     if cfg.column_order == "index":
         return idx
+    if cfg.column_order == "along_track":  # the slot furthest ahead first; ties to the lower index
+        behind = -torch.cos(slot_angles(n_agents, cfg, device))  # along-track lag / slot_distance
+        behind = torch.round(behind * 1e4)  # exact ties for mirrored slots
+        return torch.argsort(torch.argsort(behind * n_agents + idx))
     off = (2 * idx - (n_agents - 1)).abs()  # twice the distance from the middle slot
     return torch.argsort(torch.argsort(off * n_agents + idx))
 

@@ -23,8 +23,11 @@ __all__ = ["EXPERT_VERSION", "ExpertPolicy", "load_waypoint_tracker"]
 #: particles' own positions (session 12: before, the particles of N = 3 and 4 chattered at
 #: v_max as the column left scenario 4's obstacles). 3: the column is led by the middle slots'
 #: AUVs, then alternately outwards (``APFConfig.column_order``; before, N = 3's third AUV crossed
-#: behind the second one at 4.7 m, session 13; N = 2's demonstrations are unchanged)
-EXPERT_VERSION = 3
+#: behind the second one at 4.7 m, session 13; N = 2's demonstrations are unchanged). 4: the column
+#: keeps the abreast slots' order along the track, and its rear AUVs fall back before closing in
+#: (``column_order="along_track"``, ``merge_distance``; N = 4's closest pass 8.0-9.2 m, was
+#: 6.0-6.3 m; N = 3's 9.2-9.5 m, was 7.7 m; N = 2 unchanged, session 15)
+EXPERT_VERSION = 4
 
 #: ``tracker(eta [B, N, 3], nu [B, N, 3], goal_pos [B, N, 2], goal_vel [B, N, 2]) -> action [B, N, 2]``
 Tracker = Callable[[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
