@@ -47,6 +47,39 @@ _COMPRESSION = {
 # ----------------------------------------------------------------------------- writing
 
 
+def git_commit(start: Path) -> str:
+    """The commit checked out in the repository holding ``start`` (read from its files, no
+    process spawned; a git worktree's or submodule's ``.git`` file is followed); 'unknown'."""
+    for root in (start, *start.parents):
+        dot = root / ".git"
+        if not dot.exists():
+            continue
+        try:
+            gitdir = dot
+            if dot.is_file():  # "gitdir: <path>" of a worktree or submodule
+                text = dot.read_text().strip()
+                if not text.startswith("gitdir: "):
+                    return "unknown"
+                gitdir = (root / text[len("gitdir: "):]).resolve()
+            common = gitdir  # a worktree keeps its HEAD here and the refs in the main repository
+            if (gitdir / "commondir").is_file():
+                common = (gitdir / (gitdir / "commondir").read_text().strip()).resolve()
+            head = (gitdir / "HEAD").read_text().strip()
+            if not head.startswith("ref: "):
+                return head
+            ref = head[len("ref: "):]
+            for where in (gitdir, common):
+                if (where / ref).is_file():
+                    return (where / ref).read_text().strip()
+            for line in (common / "packed-refs").read_text().splitlines():
+                if line.endswith(" " + ref):
+                    return line.split()[0]
+        except OSError:
+            pass
+        return "unknown"
+    return "unknown"
+
+
 @functools.lru_cache(maxsize=1)
 def _provenance() -> tuple[str, str]:
     """(fisher_rl version, git commit) without spawning processes; 'unknown' when not found."""
@@ -57,23 +90,7 @@ def _provenance() -> tuple[str, str]:
         here = Path(next(iter(fisher_rl.__path__))).resolve()
     except Exception:
         return "unknown", "unknown"
-    for root in (here, *here.parents):
-        git = root / ".git"
-        if git.is_dir():
-            try:
-                head = (git / "HEAD").read_text().strip()
-                if not head.startswith("ref: "):
-                    return version, head
-                ref = head[5:]
-                if (git / ref).is_file():
-                    return version, (git / ref).read_text().strip()
-                for line in (git / "packed-refs").read_text().splitlines():
-                    if line.endswith(" " + ref):
-                        return version, line.split()[0]
-            except OSError:
-                pass
-            break
-    return version, "unknown"
+    return version, git_commit(here)
 
 
 def _episode_runs(td: TensorDictBase, path: Path) -> tuple[list[int], list[int], list[int]]:
