@@ -60,7 +60,8 @@ EXPECTED = {
                 "fisher": "pipeline"},
                {"method": ["fisher_dagger", "masac_cooperative", "masac_mixed", "masac_split"], "seed": ["0", "1", "2"]},
                {"scenario": "4", "n_agents": 2}),
-    "table2_extension": ({"fisher_dagger": "pipeline"}, {"method": ["fisher_dagger"], "n_agents": ["3", "4"], "seed": ["0"]},
+    "table2_extension": ({"fisher_dagger6": "pipeline", "fisher_dagger": "pipeline"},
+                         {"method": ["fisher_dagger6"], "n_agents": ["3", "4"], "seed": ["0"]},
                          {"scenario": "4"}),
 }
 
@@ -96,6 +97,9 @@ def test_methods_set_what_they_name():
     assert gail.discriminator is None and gail.stage.algo.episodes == _compose("fig3").stage.algo.episodes
     for r in ("cooperative", "mixed", "split"):
         assert _compose("table2", f"method=masac_{r}").reward == r
+    dagger, dagger6 = _compose("table2").stage, _compose("table2_extension", "method=fisher_dagger6").stage
+    assert (dagger.refine_rounds, dagger6.refine_rounds) == (2, 6)  # the extension's FISHER: 6 DAgger rounds
+    assert OmegaConf.to_container(dagger6.takeover) == OmegaConf.to_container(dagger.takeover)
     paper, bc = _compose("fig3").stage.algo, _compose("fig3_bc").stage.algo
     assert paper.bc_pretrain_updates == 0 and paper.bc_weight == 0  # the paper's MADAC: no BC
     fisher_madac = _compose("table2", "method=fisher").stage.madac.algo  # FISHER's stage 1 is method=madac_bc's
