@@ -54,11 +54,11 @@ class APFConfig:
     k_heading: float = 2.0  # 1/s, heading-error gain when turning a velocity into [v, omega]
     omega_max: float = 1.0
     #: the order of the column: "along_track" (version 4: the AUV whose abreast slot is furthest
-    #: ahead first, mirrored slots by index, so no AUV has to fall back past another one on its own
-    #: side; AUVs from the front, N = 3: 0, 2, 1; N = 4: 0, 3, 1, 2), "centre_out" (version 3: the middle slots' AUVs
-    #: first, then alternately outwards; N = 4's flank AUVs fell back past the middle ones at
-    #: 6.0 m) or "index" (version 2: AUV 0 first; N = 3's third AUV crossed behind the second at
-    #: 4.7 m, scenario 4, session 13). N = 2 gets the same column from all three
+    #: ahead first, mirrored slots by index, so no AUV has to fall back past another one on its
+    #: own side; AUVs from the front, N = 3: 0, 2, 1; N = 4: 0, 3, 1, 2), "centre_out" (version 3:
+    #: the middle slots' AUVs first, then alternately outwards; N = 4's flank AUVs fell back past
+    #: the middle ones at 6.0 m) or "index" (version 2: AUV 0 first; N = 3's third AUV crossed
+    #: behind the second at 4.7 m, scenario 4, session 13). N = 2 gets the same column from all three
     column_order: str = "along_track"
     #: AUVs from column place ``merge_from_place`` on (0: right behind the target) close in
     #: sideways only once they are less than ``merge_distance`` metres ahead of their column
