@@ -27,6 +27,7 @@ import torch
 from fisher_rl.algos.common import ACTION_KEY, OBS_KEY
 from fisher_rl.algos.maigdt import model_from_state, sequence_batch
 from fisher_rl.algos.maigdt_data import DROP_KEY, drop_flagged_steps, read_offline_datasets
+from fisher_rl.algos.registry import read_checkpoint
 from fisher_rl.data import load_sequences
 from fisher_rl.envs.tracking import make_env
 
@@ -73,7 +74,7 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
     torch.manual_seed(a.seed)
-    state = torch.load(a.checkpoint, map_location="cpu", weights_only=False)
+    state = read_checkpoint(a.checkpoint)
     extra, arch = state["extra"], state["extra"]["arch"]
     env = make_env(extra["tasks"][0], num_envs=1, n_agents=arch["n_agents"])  # for its action box
     model = model_from_state(state, env._act_low, env._act_high, path=a.checkpoint).eval()

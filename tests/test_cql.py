@@ -20,7 +20,7 @@ from tensordict import TensorDict
 import fisher_rl
 from fisher_rl.algos.common import ACTION_KEY, OBS_KEY, NonFiniteLossError, save_checkpoint
 from fisher_rl.algos.cql import CQL, CQLConfig, dataset_returns, offline_transitions
-from fisher_rl.algos.registry import checkpoint_provenance, load_policy
+from fisher_rl.algos.registry import checkpoint_provenance, load_policy, read_checkpoint
 from fisher_rl.config import CONF_DIR, RewardConfig, register_configs
 from fisher_rl.data import load_transitions, read_dataset, write_dataset
 from fisher_rl.experts.demos import EXPERT_VERSION, ExpertPolicy
@@ -253,7 +253,7 @@ def test_cql_stage_multi_task_smoke_train_and_policy(tmp_path, monkeypatch, data
     assert json.loads((tmp_path / "metrics.json").read_text())["updates"] == 6
     assert list((tmp_path / "cql").rglob("*normalised_return*.csv"))
     ck = tmp_path / "checkpoint.pt"
-    state = torch.load(ck, weights_only=False)
+    state = read_checkpoint(ck)
     assert state["extra"]["algo"] == "cql" and state["extra"]["tasks"] == [str(a), str(b)]
     assert state["counters"]["updates"] == 6 and state["extra"]["reward"] == "split"
     # the registered loader gives a policy that runs in the env

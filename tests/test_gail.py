@@ -26,7 +26,7 @@ from fisher_rl.algos.gail import (
     ReturnScaler,
     train_gail,
 )
-from fisher_rl.algos.registry import checkpoint_provenance, load_policy
+from fisher_rl.algos.registry import checkpoint_provenance, load_policy, read_checkpoint
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import read_dataset
 from fisher_rl.stages import STAGES
@@ -213,7 +213,7 @@ def test_gail_stage_trains_via_hydra(tmp_path, monkeypatch, expert_file):
     assert {"env_return_agent0", "env_return_agent1", "normalised_return", "disc_return"} <= set(rows[0])
     assert len(metrics["history"]["evaluations"]) == 3
     assert json.loads((tmp_path / "metrics.json").read_text())["updates"] == 24
-    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    ck = read_checkpoint(tmp_path / "checkpoint.pt")
     assert ck["extra"]["algo"] == "gail" and ck["extra"]["config"]["gp_weight"] == 10.0
     assert ck["extra"]["scenario"] == "short" and ck["counters"]["iterations"] == 3
     scalars = tmp_path / "gail" / "scalars"
@@ -237,13 +237,13 @@ def test_gail_resumes_from_its_checkpoint(tmp_path, monkeypatch, expert_file):
     first = STAGES["gail"](_cfg(*common, "stage.algo.total_frames=120"))
     assert (first["frames"], first["iterations"], first["updates"]) == (120, 2, 16)
     saved = (tmp_path / "checkpoint.pt").rename(tmp_path / "first.pt")
-    ck1 = torch.load(saved, weights_only=False)
+    ck1 = read_checkpoint(saved)
     second = STAGES["gail"](_cfg(*common, "stage.algo.total_frames=180", f"stage.resume='{saved}'"))
     # counters, history and networks continue: one more iteration, no second D warm-up
     assert (second["frames"], second["iterations"], second["updates"], second["episodes"]) == (180, 3, 24, 3)
     assert second["disc_updates"] == first["disc_updates"] + 2
     assert [r["episode"] for r in second["history"]["episodes"]] == [1, 2, 3]
-    ck2 = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    ck2 = read_checkpoint(tmp_path / "checkpoint.pt")
     assert float(ck2["modules"]["reward_scaler"]["count"]) > float(ck1["modules"]["reward_scaler"]["count"])
     assert ck2["counters"]["updates"] == 24
 

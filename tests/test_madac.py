@@ -31,6 +31,7 @@ from fisher_rl.algos.discriminator import (
     policy_reward,
 )
 from fisher_rl.algos.madac import MADAC, MADACConfig, mean_abs_q
+from fisher_rl.algos.registry import read_checkpoint
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.stages import STAGES
 
@@ -362,7 +363,7 @@ def test_madac_stage_smoke_train(tmp_path, monkeypatch, expert_file, mode):
     assert len(metrics["history"]["evaluations"]) == 3
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["updates"] == 90
-    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    ck = read_checkpoint(tmp_path / "checkpoint.pt")
     assert ck["counters"]["frames"] == 180 and ck["extra"]["config"]["discriminator"] == mode
     csv = tmp_path / "madac" / "scalars"
     assert (csv / "train" / "normalised_return.csv").exists() or list(csv.rglob("*normalised_return*"))
@@ -398,5 +399,5 @@ def test_madac_stage_resumes_from_its_checkpoint(tmp_path, monkeypatch, expert_f
     assert (second["frames"], second["updates"], second["episodes"]) == (180, 45, 3)
     # the BC weight's decay went on from update 30 (its last positive value: before update 40)
     assert pretrained == [1] and second["last"]["bc_weight"] == pytest.approx(0.5 * (1 - 39 / 40))
-    state = torch.load(ck, weights_only=False)
+    state = read_checkpoint(ck)
     assert len(state["buffer"]["data"]) == 180

@@ -37,7 +37,7 @@ from fisher_rl.algos.maigdt_data import (
     unsafe_steps,
     with_mirror_images,
 )
-from fisher_rl.algos.registry import load_policy
+from fisher_rl.algos.registry import load_policy, read_checkpoint
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import load_sequences, write_dataset
 from fisher_rl.envs.mirror import mirror_action, mirror_observation
@@ -199,7 +199,7 @@ def test_ema_weights_by_hand_run_the_policy_and_fill_the_checkpoint(tmp_path):
     assert pol.model is agent.ema.module
     path = save_checkpoint(tmp_path / "c.pt", agent.checkpoint_modules(), extra={"arch": cfg.arch(2, 12),
                                                                                   "config": {}})
-    loaded = model_from_state(torch.load(path, weights_only=False), LOW, HIGH, path)
+    loaded = model_from_state(read_checkpoint(path), LOW, HIGH, path)
     assert torch.equal(next(loaded.parameters()), ema)  # the loader takes the averaged weights
 
 
@@ -310,7 +310,7 @@ def test_maigdt_stage_smoke_train_checkpoint_and_loader(tmp_path, monkeypatch, e
     assert isinstance(pol, MAIGDTPolicy)
     ev = evaluate_policy(pol, env)
     assert math.isfinite(ev["return"])
-    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    ck = read_checkpoint(tmp_path / "checkpoint.pt")
     assert ck["counters"]["updates"] == 6 and ck["extra"]["algo"] == "maigdt"
     assert ck["extra"]["arch"]["context"] == 4 and "short" in ck["extra"]["condition"]
     # resume with other sizes: one line naming the checkpoint and the size
@@ -522,7 +522,7 @@ def test_own_velocity_state_in_data_condition_and_policy(tmp_path, monkeypatch, 
         check_arch("old.pt", {"context": 4}, {"context": 4, "own_velocity": True})
     monkeypatch.chdir(tmp_path)
     STAGES["maigdt"](_cfg(*_stage_args(scen, path, "stage.algo.own_velocity=true")))
-    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    ck = read_checkpoint(tmp_path / "checkpoint.pt")
     assert ck["extra"]["arch"]["own_velocity"] is True and ck["extra"]["arch"]["obs_dim"] == 12
     assert ck["extra"]["condition"]["short"].shape[-1] == 15
     pol = load_policy(tmp_path / "checkpoint.pt", env)

@@ -11,6 +11,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from fisher_rl.algos.registry import read_checkpoint
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import dataset_info, read_dataset
 from fisher_rl.eval.report import find_evaluations
@@ -197,7 +198,7 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     steps = json.loads((work / "pipeline.json").read_text())["steps"]
     assert steps["maigdt_refine"] == [str(rf / "checkpoint.pt"), str(rf2 / "checkpoint.pt")]
     assert steps["takeover"] == [str(to / "takeover.mcap"), str(to2 / "takeover.mcap")]
-    prov = torch.load(rf2 / "checkpoint.pt", map_location="cpu", weights_only=False)["extra"]["datasets"]
+    prov = read_checkpoint(rf2 / "checkpoint.pt")["extra"]["datasets"]
     assert prov[-2:] == [str(to / "takeover.mcap"), str(to2 / "takeover.mcap")]
     with pytest.raises(ValueError, match="stage.takeover.episodes must be >= 0"):
         STAGES["pipeline"](_cfg(*base, "stage.refine_updates=0", "stage.takeover.episodes=2"))

@@ -113,6 +113,8 @@ class EnvConfig:
     start_jitter: float = 0.0  # uniform +- (m) on each AUV start coordinate
     heading_jitter_deg: float = 0.0  # uniform +- on each AUV start heading
     speed_jitter: float = 0.0  # relative uniform +- on the target speed, per episode
+    layout_scale_jitter: float = 0.0  # relative uniform +- on the team's start layout (spread about the target)
+    layout_rotation_deg: float = 0.0  # uniform +- rotation of the team's start layout about the target
     k_u: float = 2.0  # surge gain (1/s) of the velocity controller
     k_r: float = 4.0  # yaw-rate gain (1/s)
     max_surge_force: float | None = None

@@ -37,7 +37,7 @@ from torchrl.data import (
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import SACLoss, SoftUpdate
 
-from ..utils.io import atomic_path
+from ..utils.torch_files import load_state, save_state
 
 __all__ = [
     "OBS_KEY", "OWN_VELOCITY_KEY", "PERTURBED_KEY", "ACTION_KEY", "ABSORBING_KEY", "REWARD_KEY", "DONE_KEY", "TERMINATED_KEY", "VALUE_KEY",
@@ -210,7 +210,9 @@ def make_replay_buffer(size: int, batch_size: int, device="cpu") -> TensorDictRe
 def rng_state(env=None) -> dict:
     """The global torch / numpy / random states, plus ``env.rng`` when given."""
     state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
-    if env is not None and getattr(env, "rng", None) is not None:
+    if env is not None and hasattr(env, "rng_states"):
+        state.update(env.rng_states())
+    elif env is not None and getattr(env, "rng", None) is not None:
         state["env"] = env.rng.get_state()
     return state
 
@@ -219,7 +221,9 @@ def set_rng_state(state: Mapping, env=None) -> None:
     torch.set_rng_state(state["torch"])
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])
-    if env is not None and "env" in state:
+    if env is not None and hasattr(env, "set_rng_states"):
+        env.set_rng_states(state)
+    elif env is not None and "env" in state:
         env.rng.set_state(state["env"])
 
 
@@ -246,7 +250,8 @@ def _load_buffer_state(buffer: TensorDictReplayBuffer, state: dict) -> None:
 def save_checkpoint(path, modules: Mapping[str, Any], buffer: TensorDictReplayBuffer | None = None,
                     counters: Mapping[str, Any] | None = None, env=None, extra: Mapping | None = None) -> Path:
     """Write ``{name: obj.state_dict()}`` for every module / optimiser in ``modules``, the
-    replay buffer, ``counters`` and the RNG states to ``path`` (temp file + ``os.replace``)."""
+    replay buffer, ``counters`` and the RNG states to ``path`` (temp file + ``os.replace``), as
+    tensors and plain data only (:mod:`fisher_rl.utils.torch_files`)."""
     state = {
         "modules": {k: v.state_dict() for k, v in modules.items()},
         "buffer": None if buffer is None else _buffer_state(buffer),
@@ -254,16 +259,14 @@ def save_checkpoint(path, modules: Mapping[str, Any], buffer: TensorDictReplayBu
         "rng": rng_state(env),
         "extra": dict(extra or {}),
     }
-    with atomic_path(path) as tmp:
-        torch.save(state, tmp)
-    return Path(path)
+    return save_state(path, state)
 
 
 def load_checkpoint(path, modules: Mapping[str, Any], buffer: TensorDictReplayBuffer | None = None, env=None,
                     restore_rng: bool = True) -> dict:
     """Restore what :func:`save_checkpoint` wrote into ``modules`` (same names) and ``buffer``;
     returns ``{"counters": ..., "extra": ...}``."""
-    state = torch.load(path, map_location="cpu", weights_only=False)
+    state = load_state(path, what="checkpoint")
     missing = set(modules) - set(state["modules"])
     if missing:
         raise KeyError(f"{path}: checkpoint has no state for {sorted(missing)}")

@@ -45,7 +45,7 @@ from torchrl.objectives import DTLoss
 
 from .common import ACTION_KEY, OBS_KEY, Affine, action_normaliser, check_finite, config_from
 from .maigdt_policy import MAIGDTPolicy
-from .registry import check_provenance, register_policy_loader
+from .registry import check_provenance, read_checkpoint, register_policy_loader
 
 __all__ = [
     "MAIGDTConfig", "MAIGDTModel", "MAIGDT", "MAIGDTPolicy", "ACTION_PRED_KEY", "ARCH_KEYS",
@@ -493,7 +493,7 @@ def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditi
     if resume is not None:
         from .common import load_checkpoint
 
-        state = torch.load(resume, map_location="cpu", weights_only=False)
+        state = read_checkpoint(resume)
         check_arch(resume, state["extra"].get("arch") or {}, extra["arch"])
         counters.update(load_checkpoint(resume, agent.checkpoint_modules())["counters"])
     policies = {t: MAIGDTPolicy(agent.policy_model, c, name=t) for t, c in conditions.items()}

@@ -12,7 +12,7 @@ An algorithm module registers itself with :func:`register_policy_loader`::
     @register_policy_loader("madac", "maidac")
     def policy_from_checkpoint(state: dict, env) -> TensorDictModuleBase: ...
 
-``state`` is the dict :func:`torch.load` returns for the file (``state["modules"]``,
+``state`` is the dict :func:`read_checkpoint` returns for the file (``state["modules"]``,
 ``state["extra"]``); the loader returns a policy that reads the env's tensordict and writes
 ``("agents", "action")`` (deterministic under ``ExplorationType.DETERMINISTIC``).
 """
@@ -24,7 +24,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-import torch
+from ..utils.torch_files import load_state
 
 __all__ = [
     "register_policy_loader", "checkpoint_provenance", "read_checkpoint", "check_provenance", "load_policy",
@@ -69,15 +69,12 @@ def checkpoint_provenance(algo: str, config: Mapping | None, env, seed: int, **m
     }
 
 
-def read_checkpoint(path) -> dict:
-    """``torch.load`` of a checkpoint, with a one-line error for a missing or unreadable file."""
+def read_checkpoint(path, mmap: bool = False) -> dict:
+    """A checkpoint or policy file, read with ``weights_only=True``
+    (:func:`~fisher_rl.utils.torch_files.load_state`), with a one-line error for a missing,
+    unreadable or unsafe file; ``mmap=True`` maps the tensors instead of reading them."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such checkpoint")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # truncated, not a torch file, ...
-        raise ValueError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+    state = load_state(path, what="checkpoint", mmap=mmap)
     if not isinstance(state, dict) or "modules" not in state or "extra" not in state:
         raise ValueError(f"{path}: not a fisher_rl checkpoint (no 'modules'/'extra' entries)")
     return state

@@ -157,10 +157,25 @@ class TrackingEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         self.rng = torch.Generator(device=self.device)
+        # the team's start layout draws from a stream of its own, so switching it on changes no
+        # other draw (start jitter, target speed, sensor noise keep their values)
+        self.layout_rng = torch.Generator(device=self.device)
         if seed is None:
             self.rng.seed()
+            self.layout_rng.seed()
         else:
             self.rng.manual_seed(int(seed))
+            self.layout_rng.manual_seed(_layout_seed(int(seed)))
+
+    def rng_states(self) -> dict[str, torch.Tensor]:
+        """The env's random streams (what a checkpoint saves to resume exactly)."""
+        return {"env": self.rng.get_state(), "env_layout": self.layout_rng.get_state()}
+
+    def set_rng_states(self, states) -> None:
+        if "env" in states:
+            self.rng.set_state(states["env"])
+        if "env_layout" in states:
+            self.layout_rng.set_state(states["env_layout"])
 
     # ------------------------------------------------------------------ dynamics
     def _start_state(self):
@@ -168,11 +183,27 @@ class TrackingEnv(EnvBase):
         jitter settings, so one setting never shifts another's stream."""
         b, n, cfg, scen = self.num_envs, self.n_agents, self.cfg, self.scenario
         u = 2.0 * torch.rand((b, n * 3 + 1), generator=self.rng, device=self.device) - 1.0
-        pos = scen.auv_starts().to(self.device) + cfg.start_jitter * u[:, : 2 * n].view(b, n, 2)
+        pos = self._layout(scen.auv_starts().to(self.device)) + cfg.start_jitter * u[:, : 2 * n].view(b, n, 2)
         psi = scen.auv_heading + math.radians(cfg.heading_jitter_deg) * u[:, 2 * n : 3 * n]
         eta = torch.cat((pos, wrap_angle(psi).unsqueeze(-1)), dim=-1)
         speed = scen.target_speed * (1.0 + cfg.speed_jitter * u[:, -1])
         return eta, speed
+
+    def _layout(self, starts: torch.Tensor) -> torch.Tensor:
+        """``[B, N, 2]`` start positions: the nominal layout ``starts`` ``[N, 2]``, scaled by
+        ``1 + layout_scale_jitter * u`` and turned by ``layout_rotation_deg * u'`` about the
+        target's start, one draw per episode (the whole team moves together)."""
+        b, cfg = self.num_envs, self.cfg
+        u = 2.0 * torch.rand((b, 2), generator=self.layout_rng, device=self.device) - 1.0
+        if cfg.layout_scale_jitter == 0 and cfg.layout_rotation_deg == 0:
+            return starts.expand(b, *starts.shape)
+        centre = self.scenario.target_start.to(self.device)
+        scale = (1.0 + cfg.layout_scale_jitter * u[:, 0]).view(b, 1, 1)
+        ang = math.radians(cfg.layout_rotation_deg) * u[:, 1]
+        c, s = torch.cos(ang).view(b, 1), torch.sin(ang).view(b, 1)
+        d = starts - centre  # [N, 2]
+        rot = torch.stack((c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]), dim=-1)  # [B, N, 2]
+        return centre + scale * rot
 
     def _noise(self):
         if self.cfg.sensor_noise <= 0:
@@ -183,7 +214,8 @@ class TrackingEnv(EnvBase):
     @property
     def _deterministic_start(self) -> bool:
         c = self.cfg
-        return c.start_jitter == 0 and c.heading_jitter_deg == 0 and c.speed_jitter == 0 and c.sensor_noise == 0
+        return (c.start_jitter == 0 and c.heading_jitter_deg == 0 and c.speed_jitter == 0 and c.sensor_noise == 0
+                and c.layout_scale_jitter == 0 and c.layout_rotation_deg == 0)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         b = self.num_envs
@@ -289,13 +321,20 @@ def _validate_env_cfg(cfg: EnvConfig) -> None:
     if cfg.n_obstacles_observed < 0:
         raise ValueError(f"env.n_obstacles_observed must be >= 0, got {cfg.n_obstacles_observed}")
     for name in ("collision_distance", "lost_target_timeout", "sensor_noise", "start_jitter",
-                 "heading_jitter_deg", "speed_jitter"):
+                 "heading_jitter_deg", "speed_jitter", "layout_scale_jitter", "layout_rotation_deg"):
         if getattr(cfg, name) < 0:
             raise ValueError(f"env.{name} must be >= 0, got {getattr(cfg, name)}")
     if cfg.speed_jitter >= 1:
         raise ValueError(f"env.speed_jitter must be < 1, got {cfg.speed_jitter}")
+    if cfg.layout_scale_jitter >= 1:
+        raise ValueError(f"env.layout_scale_jitter must be < 1, got {cfg.layout_scale_jitter}")
     if cfg.reward.team_aggregate not in ("min", "max"):
         raise ValueError(f"unknown reward team_aggregate {cfg.reward.team_aggregate!r}; expected 'min' or 'max'")
+
+
+def _layout_seed(seed: int) -> int:
+    """The seed of the layout stream, a fixed function of the env's seed (never equal to it)."""
+    return (seed * 0x9E3779B1 + 0x7F4A7C15) % (1 << 63)
 
 
 _ENV_FIELDS = {f.name for f in fields(EnvConfig)}

@@ -92,11 +92,9 @@ def _normalisation(cfg: DictConfig):
 
 def _checkpoint_extra(path: Path) -> dict:
     """A checkpoint's ``extra`` without reading its replay buffer (memory-mapped load)."""
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
-    except RuntimeError:  # not the zip format: mmap unsupported
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    return dict(state["extra"])
+    from ..algos.registry import read_checkpoint
+
+    return dict(read_checkpoint(path, mmap=True)["extra"])
 
 
 def _csv_text(rows: list[dict], columns: list[str]) -> str:

@@ -1,0 +1,110 @@
+"""Evaluations during training, on the validation suite, and the choice of the policy a run keeps.
+
+:class:`Validation` runs a training run's policies on its validation envs (one per task, built
+from a ``validation`` suite), scores each evaluation by the mean expert-normalised return over its
+episodes (the env return where no normaliser exists; averaged over tasks), and keeps the policy
+that the run will publish:
+
+* ``select="best"`` (the default): the policy of the best-scoring evaluation, saved as
+  ``best_policy.pt`` whenever the score improves;
+* ``select="last"``: the policy at the end of training.
+
+:meth:`Validation.finish` writes the chosen one as ``policy.pt`` with a ``selection`` record (rule,
+score, when it was taken, the suite) in its provenance. The running best lives in the loop's
+``counters`` (``best_score``, ``best_frames``, ``best_episodes``, ``best_updates``), so a resumed
+run keeps choosing among all its evaluations.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+from ..utils.io import atomic_path
+
+__all__ = ["SELECTIONS", "Validation", "BEST_POLICY", "POLICY_FILE", "check_select"]
+
+SELECTIONS = ("best", "last")
+BEST_POLICY = "best_policy.pt"
+POLICY_FILE = "policy.pt"
+
+
+def check_select(select: str) -> None:
+    if select not in SELECTIONS:
+        raise ValueError(f"select must be one of {list(SELECTIONS)}, got {select!r}")
+
+
+class Validation:
+    """The validation evaluations of one training run (see the module docstring).
+
+    ``envs``: ``{task: env}`` built from the validation suite; ``normalisers``: ``{task: fn}``;
+    ``suite``: the suite's record (:meth:`~fisher_rl.eval.suites.Suite.record`).
+    """
+
+    def __init__(self, envs: Mapping, normalisers: Mapping[str, Callable | None], suite: Mapping, select: str = "best"):
+        check_select(select)
+        self.envs, self.normalisers, self.suite, self.select = dict(envs), dict(normalisers), dict(suite), select
+
+    @staticmethod
+    def init_counters(counters: dict) -> dict:
+        counters.setdefault("best_score", -math.inf)
+        for k in ("best_frames", "best_episodes", "best_updates"):
+            counters.setdefault(k, -1)
+        return counters
+
+    def evaluate(self, policies: Mapping) -> dict[str, dict]:
+        """``{task: indicators}`` of one deterministic evaluation per task (``policies[task]``)."""
+        from .evaluate import evaluate_policy
+
+        out = {}
+        for task, env in self.envs.items():
+            pol = policies[task]
+            if hasattr(pol, "reset"):
+                pol.reset()
+            out[task] = evaluate_policy(pol, env, self.normalisers.get(task))
+            if hasattr(pol, "reset"):
+                pol.reset()
+        return out
+
+    @staticmethod
+    def score(results: Mapping[str, Mapping]) -> float:
+        """Mean over tasks of the normalised return (else the env return)."""
+        vals = [r.get("normalised_return", r.get("return")) for r in results.values()]
+        vals = [float(v) for v in vals if v is not None and math.isfinite(float(v))]
+        return sum(vals) / len(vals) if vals else -math.inf
+
+    def consider(self, results: Mapping[str, Mapping], counters: dict, out_dir, save_policy: Callable[[Path, dict], None]
+                 ) -> bool:
+        """Update the running best with one evaluation; with ``select="best"`` save the policy when
+        it improves (``save_policy(path, selection_record)``). Returns whether it improved."""
+        self.init_counters(counters)
+        s = self.score(results)
+        if not s > counters["best_score"]:
+            return False
+        counters["best_score"] = s
+        for k in ("frames", "episodes", "updates"):
+            counters[f"best_{k}"] = int(counters.get(k, -1))
+        if self.select == "best" and out_dir is not None:
+            save_policy(Path(out_dir) / BEST_POLICY, self.record(counters))
+        return True
+
+    def record(self, counters: Mapping, rule: str | None = None) -> dict:
+        rule = rule or self.select
+        at = ({k: int(counters.get(f"best_{k}", -1)) for k in ("frames", "episodes", "updates")} if rule == "best"
+              else {k: int(counters.get(k, -1)) for k in ("frames", "episodes", "updates")})
+        score = counters.get("best_score") if rule == "best" else None
+        return {"rule": rule, "metric": "normalised_return", "score": score, "at": at, "suite": self.suite}
+
+    def finish(self, counters: Mapping, out_dir, save_policy: Callable[[Path, dict], None]) -> dict:
+        """Write ``policy.pt``: the best policy (if one was saved) or the last; returns its record."""
+        out_dir = Path(out_dir)
+        best = out_dir / BEST_POLICY
+        if self.select == "best" and best.is_file() and math.isfinite(counters.get("best_score", -math.inf)):
+            with atomic_path(out_dir / POLICY_FILE) as tmp:
+                shutil.copyfile(best, tmp)
+            return self.record(counters, "best")
+        rec = self.record(counters, "last")
+        save_policy(out_dir / POLICY_FILE, rec)
+        return rec
