@@ -14,6 +14,7 @@ device: cpu
 n_experts: 10
 expert_seed: 0         # seed of the shared expert demonstrations (not the training seed: every job shares them)
 discriminator: null    # stage=madac: centralized (MADAC) | decentralized (MAIDAC)
+validation_suite: validation   # conf/suites/<name>.yaml: what training evaluates on (never a test suite)
 resume: false          # true: continue the latest run with the same overrides
 
 hydra:

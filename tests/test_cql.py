@@ -242,11 +242,14 @@ def test_cql_stage_multi_task_smoke_train_and_policy(tmp_path, monkeypatch, data
     assert metrics["updates"] == 6 and metrics["updates_per_s"] > 0
     assert all(math.isfinite(v) for v in metrics["last"].values())
     evs = metrics["history"]["evaluations"]
-    assert [(e["updates"], e["task"]) for e in evs] == [(3, str(a)), (3, str(b)), (6, str(a)), (6, str(b))]
+    assert [e["updates"] for e in evs] == [3, 6] and all({str(a), str(b)} <= set(e) for e in evs)
     six = {"min_distance_mean", "min_distance_std", "consistency_mean", "consistency_std",
            "min_obstacle_distance", "danger_time"}
     assert six | {"normalised_return", "normalised_return_agent0", "normalised_return_agent1",
-                  "dataset_normalised_return"} <= set(evs[0])
+                  "dataset_normalised_return"} <= set(evs[0][str(a)])
+    # the score the run selects by: the mean over tasks of the normalised return
+    assert evs[0]["score"] == pytest.approx((evs[0][str(a)]["normalised_return"]
+                                             + evs[0][str(b)]["normalised_return"]) / 2)
     # the dataset's own score is the expert file's in the split setting: its normalised return is 1
     assert metrics["dataset"][str(a)]["normalised_return"] == pytest.approx(1.0, abs=1e-3)
     assert metrics["dataset"][str(a)]["steps"] == 120
@@ -274,7 +277,9 @@ def test_cql_stage_resumes_and_refuses_other_checkpoints(tmp_path, monkeypatch, 
     assert first["updates"] == 4
     saved = (tmp_path / "checkpoint.pt").rename(tmp_path / "first.pt")
     second = STAGES["cql"](_cfg(*common, "stage.algo.updates=6", f"stage.resume='{saved}'"))
-    assert second["updates"] == 6 and [r["updates"] for r in second["history"]["train"]] == [6]
+    # the history continues the first run's (it is in the checkpoint)
+    assert second["updates"] == 6
+    assert [r["updates"] for r in second["history"]["train"]] == [r["updates"] for r in first["history"]["train"]] + [6]
     # a MADAC checkpoint is refused before any training
     env = fisher_rl.make_env(str(scen))
     other = save_checkpoint(tmp_path / "madac.pt", {}, extra=checkpoint_provenance("madac", {}, env, 0))

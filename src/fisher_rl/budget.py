@@ -56,9 +56,14 @@ class Budget:
 
     @classmethod
     def merged(cls, records: Iterable[Mapping | None]) -> Budget:
+        """The union of several budgets. A part met twice (say, a run's final policy and one of its
+        earlier snapshots) counts once, at its latest state (the most updates, frames, seconds)."""
         out = cls()
         for r in records:
-            out.parts.update(cls.from_record(r).parts)
+            for pid, part in cls.from_record(r).parts.items():
+                old = out.parts.get(pid)
+                if old is None or _progress(part) >= _progress(old):
+                    out.parts[pid] = part
         return out
 
     def set_part(self, part_id: str, step: str, **counts) -> Budget:
@@ -81,6 +86,10 @@ class Budget:
     def record(self) -> dict:
         """The stored form: the parts and their total."""
         return {"total": self.total, "parts": {k: dict(v) for k, v in sorted(self.parts.items())}}
+
+
+def _progress(part: Mapping) -> tuple:
+    return tuple(float(part.get(k, 0) or 0) for k in ("updates", "env_frames", "wall_s"))
 
 
 def uses_expert_queries(record: Mapping | None) -> bool:

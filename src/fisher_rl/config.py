@@ -155,6 +155,8 @@ class Config:
     expert_seed: int = 0
     # MADAC's discriminator: centralized (MADAC) | decentralized (MAIDAC); None: stage.algo's
     discriminator: str | None = None
+    # the suite (conf/suites/<name>.yaml, purpose validation) of every evaluation during training
+    validation_suite: str = "validation"
     # continue the latest run of this stage with the same overrides from its last checkpoint
     resume: bool = False
     path: str | None = None  # a file argument of stages such as stage=inspect

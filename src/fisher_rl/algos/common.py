@@ -43,7 +43,7 @@ __all__ = [
     "OBS_KEY", "OWN_VELOCITY_KEY", "PERTURBED_KEY", "ACTION_KEY", "ABSORBING_KEY", "REWARD_KEY", "DONE_KEY", "TERMINATED_KEY", "VALUE_KEY",
     "Affine", "make_actor", "make_critic", "make_sac_loss", "expand_done_to_agents",
     "episode_start_mask", "make_replay_buffer", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state",
-    "make_logger", "EpisodeLogger", "NonFiniteLossError", "check_finite", "due", "evaluate_and_log",
+    "make_logger", "EpisodeLogger", "NonFiniteLossError", "check_finite", "due", "validate_and_log",
     "progress_postfix", "config_from",
 ]
 
@@ -420,15 +420,35 @@ def due(counters: dict, key: str, interval: int) -> bool:
     return True
 
 
-def evaluate_and_log(policy, eval_env, normalise, counters: dict, history: dict, ep_log: EpisodeLogger) -> dict:
-    """One deterministic evaluation, appended to ``history["evaluations"]`` and logged."""
-    from ..eval.evaluate import evaluate_policy
+def validate_and_log(validation, policies, counters: dict, history: dict, ep_log: EpisodeLogger | None = None,
+                     out_dir=None, save_policy=None, *, nested: bool = False, logger=None) -> dict:
+    """One validation evaluation (:class:`~fisher_rl.eval.validation.Validation`) of ``policies``
+    (``{task: policy}``), the running best updated (``save_policy(path, record)`` saves the policy
+    when it improves), the row appended to ``history["evaluations"]`` and logged (``eval/...``).
 
-    ev = evaluate_policy(policy, eval_env, normalise)
-    history["evaluations"].append({"frames": counters["frames"], "episodes": counters["episodes"],
-                                   "updates": counters["updates"], **ev})
-    ep_log.log(ev, counters["frames"], prefix="eval/")
-    return ev
+    A row holds the counters, ``score``, ``best`` (whether it improved) and the indicators: flat
+    for one task, under each task's name with ``nested=True``."""
+    results = validation.evaluate(policies)
+    improved = validation.consider(results, counters, out_dir, save_policy) if save_policy is not None else False
+    row: dict = {k: counters[k] for k in ("frames", "episodes", "updates") if k in counters}
+    if nested or len(results) != 1:
+        row.update(results)
+    else:
+        row.update(next(iter(results.values())))
+    row["score"] = validation.score(results)
+    row["best"] = bool(improved)
+    history["evaluations"].append(row)
+    step = counters.get("frames", counters.get("updates", 0))
+    flat = {k: v for k, v in row.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    for task, ev in results.items():
+        if nested or len(results) != 1:
+            flat.update({f"{task}/{k}": v for k, v in ev.items()})
+    if ep_log is not None:
+        ep_log.log(flat, step, prefix="eval/")
+    elif logger is not None:
+        for k, v in flat.items():
+            logger.log_scalar(f"eval/{k}", float(v), step=step)
+    return row
 
 
 def progress_postfix(ep_log: EpisodeLogger, counters: dict, last: Mapping[str, float], keys=()) -> dict:

@@ -23,6 +23,7 @@ import json
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -34,7 +35,7 @@ from torchrl.modules.distributions.utils import rsample_and_log_prob
 from torchrl.objectives import CQLLoss, SoftUpdate
 
 from ..envs.rewards import reward_of_positions
-from ..eval.evaluate import evaluate_policy
+from ..eval.validation import check_select
 from ..utils.io import atomic_write_text, json_safe
 from .common import (
     ABSORBING_KEY,
@@ -89,8 +90,9 @@ class CQLConfig:
     share_actor_params: bool = True  # one policy for all (identical) AUVs
     obs_scale: float = 0.05  # fixed input scaling of observations (m, m/s, dB -> ~[-1, 1])
     grad_clip: float = 10.0  # 0: none
-    eval_interval: int = 5000  # updates between deterministic evaluations (0: only the final one)
-    eval_episodes: int = 1  # episodes per task and evaluation (one batched env each)
+    eval_interval: int = 5000  # updates between validation evaluations (0: only the final one)
+    eval_episodes: int | None = None  # validation episodes per task and evaluation (None: the suite's)
+    select: str = "best"  # the policy the run keeps (policy.pt): best on validation | last
     checkpoint_interval: int = 10_000  # updates between checkpoints (0: only the final one)
     log_interval: int = 100  # updates between logged training losses
     num_threads: int = 1
@@ -99,7 +101,7 @@ class CQLConfig:
 
     def __post_init__(self) -> None:
         for name in ("updates", "batch_size", "hidden", "lr_actor", "lr_critic", "lr_alpha", "num_random",
-                     "temperature", "alpha_init", "eval_episodes", "log_interval"):
+                     "temperature", "alpha_init", "log_interval"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("depth", "min_q_weight", "bc_updates", "grad_clip", "eval_interval", "checkpoint_interval"):
@@ -107,6 +109,9 @@ class CQLConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
             raise ValueError(f"gamma and tau must be in (0, 1], got {self.gamma}, {self.tau}")
+        if self.eval_episodes is not None and self.eval_episodes < 1:
+            raise ValueError(f"eval_episodes must be > 0 or null (the suite's), got {self.eval_episodes}")
+        check_select(self.select)
 
 
 # --------------------------------------------------------------------------- data
@@ -298,53 +303,82 @@ class CQL(nn.Module):
 
 
 # --------------------------------------------------------------------------- training loop
-def train_cql(cfg, buffer, env, tasks: Mapping[str, tuple], *, seed: int = 0, out_dir=None,
-              dataset_scores: Mapping[str, Mapping[str, float]] | None = None, logger=None, resume=None,
-              extra: Mapping | None = None) -> tuple[CQL, dict]:
+def train_cql(cfg, buffer, env, tasks: Mapping[str, tuple] | None = None, *, validation=None, seed: int = 0,
+              out_dir=None, dataset_scores: Mapping[str, Mapping[str, float]] | None = None, logger=None,
+              resume=None, extra: Mapping | None = None, budget_counts: Mapping | None = None,
+              upstream_budgets=()) -> tuple[CQL, dict]:
     """Train CQL for ``cfg.updates`` updates on batches of ``buffer`` (rows of
     :func:`offline_transitions`).
 
-    ``env`` gives the sizes, action bounds and provenance; ``tasks`` maps a task name to
-    ``(eval_env, normalise)`` (``eval_env`` ``None``: not evaluated; ``normalise(ret) -> float``
-    or ``None``); ``dataset_scores[task]`` (the dataset's own returns) are logged beside each
-    evaluation.  ``out_dir`` receives ``checkpoint.pt`` and ``metrics.json``; ``resume`` is a CQL
-    checkpoint to continue from (networks, optimisers, counters, RNG).
+    ``env`` gives the sizes, action bounds and provenance. Every ``eval_interval`` updates and
+    at the end the actor runs on ``validation`` (a :class:`~fisher_rl.eval.validation.Validation`,
+    one env per task; or ``tasks``: ``{task: (eval_env, normalise)}``, wrapped as one), with
+    ``dataset_scores[task]`` (the dataset's own returns) logged beside; the run keeps its best or
+    last policy (``cfg.select``) as ``policy.pt``.  ``out_dir`` receives ``checkpoint.pt``,
+    ``policy.pt`` and ``metrics.json``; ``resume`` is a CQL checkpoint to continue from
+    (networks, optimisers, counters, history, RNG).
     """
+    from ..budget import Budget, new_part_id
+    from ..eval.validation import Validation
+    from .common import validate_and_log
+    from .off_policy import validation_curve
+    from .registry import save_policy_file
+
     cfg = config_from(CQLConfig, cfg)
     torch.set_num_threads(cfg.num_threads)
     torch.manual_seed(seed)
     t_start = time.perf_counter()
+    if validation is None and tasks:
+        live = {t: v for t, v in tasks.items() if v[0] is not None}
+        validation = Validation({t: e for t, (e, _) in live.items()}, {t: n for t, (_, n) in live.items()},
+                                {"name": "custom", "purpose": "validation"}, cfg.select) if live else None
+    task_names = list(validation.envs) if validation is not None else list(tasks or [])
     agent = CQL(cfg, env.obs_dim, env.n_agents, env._act_low, env._act_high, device=env.device)
-    counters = {"updates": 0}
-    provenance = checkpoint_provenance("cql", asdict(cfg), env, seed, tasks=list(tasks), **dict(extra or {}))
+    counters = {"updates": 0, "wall_s": 0.0}
+    Validation.init_counters(counters)
+    history: dict[str, list] = {"train": [], "evaluations": []}
+    part_id = new_part_id("cql")
     if resume is not None:
         state = read_checkpoint(resume)
         check_provenance(resume, state["extra"], algo="cql", env=env)
         counters.update(load_checkpoint(resume, agent.checkpoint_modules(), env=env)["counters"])
+        history = state["extra"].get("history", history)
+        part_id = state["extra"].get("part_id", part_id)
+        if validation is not None and out_dir is not None:
+            validation.adopt_best(Path(resume).parent, out_dir)
+    provenance = checkpoint_provenance("cql", asdict(cfg), env, seed, tasks=task_names, part_id=part_id,
+                                       **dict(extra or {}))
+    wall_before = float(counters["wall_s"])
     dataset_scores = dict(dataset_scores or {})
-    history: dict[str, list] = {"train": [], "evaluations": []}
     last: dict[str, float] = {}
     update_time = 0.0
     updates_at_start = counters["updates"]
 
+    def budget() -> dict:
+        counters["wall_s"] = wall_before + time.perf_counter() - t_start
+        b = Budget.merged(upstream_budgets)
+        b.set_part(part_id, "cql", updates=counters["updates"], wall_s=round(counters["wall_s"], 1),
+                   threads=torch.get_num_threads(), **dict(budget_counts or {}))
+        return b.record()
+
+    def save_policy(path, selection):
+        save_policy_file(path, {"actor": agent.actor}, {**provenance, "selection": selection, "budget": budget(),
+                                                        "validation_curve": validation_curve(history)})
+
     def checkpoint():
         if out_dir is not None:
             save_checkpoint(out_dir / "checkpoint.pt", agent.checkpoint_modules(), None, counters, env=env,
-                            extra=provenance)
+                            extra={**provenance, "history": history, "budget": budget()})
 
     def evaluate():
-        u = counters["updates"]
-        for name, (eval_env, normalise) in tasks.items():
-            if eval_env is None:
-                continue
-            ev = evaluate_policy(agent.actor, eval_env, normalise)
-            ev.update({f"dataset_{k}": v for k, v in dataset_scores.get(name, {}).items()})
-            history["evaluations"].append({"updates": u, "task": name, **ev})
-            if logger is not None:
-                for k, v in ev.items():
-                    logger.log_scalar(f"eval/{name}/{k}", float(v), step=u)
-            if "normalised_return" in ev:
-                last_eval[name] = ev["normalised_return"]
+        if validation is None:
+            return
+        row = validate_and_log(validation, {t: agent.actor for t in validation.envs}, counters, history,
+                               out_dir=out_dir, save_policy=save_policy, nested=True, logger=logger)
+        for name in validation.envs:
+            row[name].update({f"dataset_{k}": v for k, v in dataset_scores.get(name, {}).items()})
+            if "normalised_return" in row[name]:
+                last_eval[name] = row[name]["normalised_return"]
 
     last_eval: dict[str, float] = {}
     bar = None
@@ -378,13 +412,18 @@ def train_cql(cfg, buffer, env, tasks: Mapping[str, tuple], *, seed: int = 0, ou
     finally:
         if bar is not None:
             bar.close()
-    evaluate()  # the final policy, always
+    evs = history["evaluations"]
+    if not (evs and evs[-1].get("updates") == counters["updates"]):
+        evaluate()  # the final policy, always
     checkpoint()
+    selection = None
+    if out_dir is not None:
+        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy)
     n_upd = counters["updates"] - updates_at_start
     metrics = {
         "updates": counters["updates"], "wall_s": time.perf_counter() - t_start, "update_s": update_time,
         "updates_per_s": n_upd / update_time if update_time > 0 else None,
-        "last": last, "dataset": dataset_scores, "history": history,
+        "last": last, "dataset": dataset_scores, "history": history, "budget": budget(), "selection": selection,
     }
     if out_dir is not None:
         atomic_write_text(out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2))

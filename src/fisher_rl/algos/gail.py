@@ -39,7 +39,9 @@ from torchrl.modules import MultiAgentMLP
 from torchrl.objectives.multiagent import MAPPOLoss
 from torchrl.objectives.value import GAE
 
+from ..budget import Budget, new_part_id
 from ..data import load_transitions
+from ..eval.validation import Validation, check_select
 from ..utils.io import atomic_write_text, json_safe
 from .common import (
     ACTION_KEY,
@@ -52,19 +54,22 @@ from .common import (
     check_finite,
     config_from,
     due,
-    evaluate_and_log,
     expand_done_to_agents,
     load_checkpoint,
     make_actor,
     progress_postfix,
     save_checkpoint,
+    validate_and_log,
 )
 from .discriminator import DISCRIMINATOR_MODES, Discriminator, discriminator_loss
+from .off_policy import _evaluated_now, validation_curve
 from .registry import (
     check_provenance,
     checkpoint_provenance,
+    load_actor_weights,
     read_checkpoint,
     register_policy_loader,
+    save_policy_file,
 )
 
 __all__ = ["GAILConfig", "GAIL", "ReturnScaler", "train_gail", "policy_from_checkpoint",
@@ -112,8 +117,9 @@ class GAILConfig:
     # loop
     episodes: int = 200  # training episodes (all envs together)
     total_frames: int | None = None  # an extra cap on collected frames (smoke runs)
-    eval_interval: int = 10  # episodes between deterministic evaluations (0: none)
-    eval_episodes: int = 1
+    eval_interval: int = 10  # episodes between validation evaluations (0: none)
+    eval_episodes: int | None = None  # validation episodes per evaluation (None: the suite's)
+    select: str = "best"  # the policy the run keeps (policy.pt): best on validation | last
     checkpoint_interval: int = 50  # episodes between checkpoints (0: only the final one)
     share_actor_params: bool = True  # one policy for all (identical) AUVs
     share_critic_params: bool = True  # one joint value copied to every AUV (they share D's score)
@@ -142,6 +148,9 @@ class GAILConfig:
                              f"({self.frames_per_batch})")
         if self.total_frames is not None and self.total_frames < 1:
             raise ValueError(f"total_frames must be >= 1 or null, got {self.total_frames}")
+        if self.eval_episodes is not None and self.eval_episodes < 1:
+            raise ValueError(f"eval_episodes must be >= 1 or null (the suite's), got {self.eval_episodes}")
+        check_select(self.select)
 
 
 # --------------------------------------------------------------------------- reward scaling
@@ -334,14 +343,16 @@ def _select_expert_episodes(td: TensorDictBase, n: int) -> TensorDictBase:
 
 # --------------------------------------------------------------------------- loop
 def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=None, n_experts: int | None = None,
-               normalise: Callable | None = None, eval_env=None, logger=None, resume=None) -> tuple[GAIL, dict]:
+               normalise: Callable | None = None, eval_env=None, validation=None, logger=None,
+               resume=None) -> tuple[GAIL, dict]:
     """Train GAIL + PPO on ``env`` (a ``TrackingEnv``) from expert transitions ``expert_td``.
 
     Per iteration: collect ``frames_per_batch`` frames with the stochastic actor, log them per
     episode, train the discriminator on them against expert samples, relabel their rewards,
     GAE, PPO. ``normalise(ret)`` maps a mean-over-AUVs env return to its expert-normalised
     value; ``out_dir`` receives ``checkpoint.pt`` (every ``checkpoint_interval`` episodes and
-    at the end) and ``metrics.json``; ``resume`` a checkpoint to continue from (networks,
+    at the end), ``best_policy.pt`` / ``policy.pt`` (the policy kept by ``select`` on ``validation``,
+    or on a plain ``eval_env``) and ``metrics.json``; ``resume`` a checkpoint to continue from (networks,
     optimisers, reward statistics, counters, history, RNG; refused when written by another
     algorithm or for another scenario / N / observation size; episodes in flight restart from
     a reset). Returns the trained :class:`GAIL` and a metrics dict.
@@ -359,21 +370,31 @@ def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=No
     if tuple(e_obs.shape[1:]) != (n_agents, obs_dim):
         raise ValueError(f"expert observations have shape {list(e_obs.shape[1:])} per step, the env's are "
                          f"{[n_agents, obs_dim]}: the expert file is for another N or observation layout")
+    if validation is None and eval_env is not None:
+        validation = Validation.of_env(eval_env, normalise, cfg.select)
     agent = GAIL(cfg, obs_dim, n_agents, env._act_low, env._act_high, device=env.device)
     expert_rb = load_transitions(expert_td.select(OBS_KEY, ACTION_KEY), batch_size=cfg.disc_batch_size,
                                  device=env.device)
     out_dir = Path(out_dir) if out_dir is not None else None
     counters = {"frames": 0, "iterations": 0, "updates": 0, "disc_updates": 0, "episodes": 0,
-                "next_eval": cfg.eval_interval, "next_checkpoint": cfg.checkpoint_interval}
+                "next_eval": cfg.eval_interval, "next_checkpoint": cfg.checkpoint_interval, "wall_s": 0.0}
+    Validation.init_counters(counters)
     history: dict[str, list] = {"episodes": [], "evaluations": []}
-    provenance = checkpoint_provenance(GAIL.ALGO, asdict(cfg), env, seed)
+    part_id = new_part_id(GAIL.ALGO)
     if resume is not None:
-        check_provenance(resume, read_checkpoint(resume)["extra"], algo=GAIL.ALGO, env=env)
+        saved_extra = read_checkpoint(resume)["extra"]
+        check_provenance(resume, saved_extra, algo=GAIL.ALGO, env=env)
         state = load_checkpoint(resume, agent.checkpoint_modules(), env=env)
         counters.update(state["counters"])
         history = state["extra"].get("history", history)
+        part_id = saved_extra.get("part_id", part_id)
         agent.n_updates, agent.n_disc_updates = counters["updates"], counters["disc_updates"]
         agent.reward_scaler.reset()
+        if validation is not None and out_dir is not None:
+            validation.adopt_best(Path(resume).parent, out_dir)
+    provenance = checkpoint_provenance(GAIL.ALGO, asdict(cfg), env, seed, part_id=part_id)
+    wall_before = float(counters["wall_s"])
+    n_read = int(torch.unique(expert_td.get("episode")).numel()) if "episode" in expert_td.keys() else (n_experts or 0)
     collector = Collector(env, agent.actor, frames_per_batch=cfg.frames_per_batch, total_frames=-1,
                           auto_register_policy_transforms=False)
     frame_cap = cfg.total_frames if cfg.total_frames is not None else math.inf
@@ -382,10 +403,24 @@ def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=No
     update_time = 0.0
     updates_at_start, frames_at_start = counters["updates"], counters["frames"]
 
+    def budget() -> dict:
+        counters["wall_s"] = wall_before + time.perf_counter() - t_start
+        return Budget().set_part(part_id, GAIL.ALGO, env_frames=counters["frames"], updates=counters["updates"],
+                                 expert_episodes=n_read, expert_frames=int(expert_td.numel()),
+                                 wall_s=round(counters["wall_s"], 1), threads=torch.get_num_threads()).record()
+
+    def save_policy(path, selection):
+        save_policy_file(path, {"actor": agent.actor}, {**provenance, "selection": selection, "budget": budget(),
+                                                        "validation_curve": validation_curve(history)})
+
     def checkpoint(name="checkpoint.pt"):
         if out_dir is not None:
             save_checkpoint(out_dir / name, agent.checkpoint_modules(), None, counters, env=env,
-                            extra={**provenance, "history": history})
+                            extra={**provenance, "history": history, "budget": budget()})
+
+    def validate():
+        validate_and_log(validation, {t: agent.actor for t in validation.envs}, counters, history, ep_log, out_dir,
+                         save_policy)
 
     try:
         for batch in collector:
@@ -408,8 +443,8 @@ def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=No
             last["updates_per_s"] = (counters["updates"] - updates_at_start) / max(update_time, 1e-9)
             last["frames_per_s"] = (counters["frames"] - frames_at_start) / (time.perf_counter() - t_start)
             ep_log.log(last, counters["frames"], prefix="train/")
-            if eval_env is not None and due(counters, "next_eval", cfg.eval_interval):
-                evaluate_and_log(agent.actor, eval_env, normalise, counters, history, ep_log)
+            if validation is not None and due(counters, "next_eval", cfg.eval_interval):
+                validate()
             if due(counters, "next_checkpoint", cfg.checkpoint_interval):
                 checkpoint()
             post = progress_postfix(ep_log, counters, last, (("disc_accuracy", "d_acc"),))
@@ -419,7 +454,12 @@ def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=No
     finally:
         collector.shutdown()
         ep_log.close()
+    if validation is not None and not _evaluated_now(history, counters):
+        validate()  # the final policy is a candidate too
     checkpoint()
+    selection = None
+    if out_dir is not None:
+        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy)
     n_upd = counters["updates"] - updates_at_start
     wall = time.perf_counter() - t_start
     metrics = {
@@ -429,6 +469,7 @@ def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=No
         "updates_per_s": n_upd / update_time if update_time > 0 else None,
         "frames_per_s": (counters["frames"] - frames_at_start) / wall if wall > 0 else None,
         "last": last, "history": history, "resumed_from": None if resume is None else str(resume),
+        "budget": budget(), "selection": selection,
     }
     if out_dir is not None:
         atomic_write_text(out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2))
@@ -441,5 +482,5 @@ def policy_from_checkpoint(state: dict, env):
     ``ExplorationType.DETERMINISTIC``: the TanhNormal's mode)."""
     cfg = GAILConfig(**state["extra"]["config"])
     agent = GAIL(cfg, env.obs_dim, env.n_agents, env._act_low, env._act_high, device=env.device)
-    agent.loss.load_state_dict(state["modules"]["loss"])
+    load_actor_weights(agent, state["modules"])
     return agent.actor.eval()

@@ -48,7 +48,7 @@ from .discriminator import (
     discriminator_loss,
 )
 from .off_policy import MultiAgentSAC, SACConfig, train_off_policy
-from .registry import register_policy_loader
+from .registry import load_actor_weights, register_policy_loader
 
 __all__ = ["MADACConfig", "MADAC", "train_madac", "select_expert_episodes", "mean_abs_q"]
 
@@ -219,7 +219,7 @@ def select_expert_episodes(td: TensorDictBase, n: int) -> TensorDictBase:
 
 
 def train_madac(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=None, n_experts: int | None = None,
-                normalise: Callable | None = None, eval_env=None, logger=None, resume=None,
+                normalise: Callable | None = None, eval_env=None, validation=None, logger=None, resume=None,
                 extra: dict | None = None) -> tuple[MADAC, dict]:
     """Train MADAC on ``env`` (a ``TrackingEnv``) from expert transitions ``expert_td``.
 
@@ -239,10 +239,13 @@ def train_madac(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=N
                          f"{[n_agents, obs_dim]}: the expert file is for another N or observation layout")
     agent = MADAC(cfg, obs_dim, n_agents, env._act_low, env._act_high, device=env.device)
     expert_rb = load_transitions(agent.transitions(expert_td), batch_size=cfg.batch_size, device=env.device)
+    n_read = int(torch.unique(expert_td.get("episode")).numel()) if "episode" in expert_td.keys() else None
     metrics = train_off_policy(agent, env, expert=expert_rb, seed=seed, out_dir=out_dir, normalise=normalise,
-                               eval_env=eval_env, logger=logger, resume=resume,
+                               eval_env=eval_env, validation=validation, logger=logger, resume=resume,
                                extra={"n_experts": n_experts, **(extra or {})},
-                               postfix_keys=(("disc_accuracy", "d_acc"),))
+                               postfix_keys=(("disc_accuracy", "d_acc"),),
+                               budget_counts={"expert_episodes": n_read if n_read is not None else (n_experts or 0),
+                                              "expert_frames": int(expert_td.numel())})
     return agent, metrics
 
 
@@ -264,5 +267,5 @@ def policy_from_checkpoint(state: dict, env):
     """The trained actor of a MADAC / MAIDAC checkpoint, for ``env``."""
     cfg = MADACConfig(**state["extra"]["config"])
     agent = MADAC(cfg, env.obs_dim, env.n_agents, env._act_low, env._act_high, device=env.device)
-    agent.loss.load_state_dict(state["modules"]["loss"])
+    load_actor_weights(agent, state["modules"])
     return agent.actor

@@ -100,8 +100,9 @@ class MAIGDTConfig:
     grad_clip: float = 0.25
     batch_size: int = 64  # sequences per update
     updates: int = 5000
-    eval_interval: int = 250  # updates between evaluations (0: only at the end)
-    eval_episodes: int = 4  # batched episodes per task and evaluation
+    eval_interval: int = 250  # updates between validation evaluations (0: only at the end)
+    eval_episodes: int | None = None  # validation episodes per task and evaluation (None: the suite's)
+    select: str = "best"  # the policy the run keeps (policy.pt): best on validation | last
     checkpoint_interval: int = 1000  # updates between checkpoints (0: only the final one)
     log_interval: int = 50  # updates between logged training losses
     condition_episode: int | None = None  # expert episode to condition on (None: best return)
@@ -122,7 +123,7 @@ class MAIGDTConfig:
 
     def __post_init__(self) -> None:
         for name in ("context", "embed", "n_layers", "n_heads", "phi_embed", "phi_layers", "z_dim", "lr",
-                     "batch_size", "updates", "eval_episodes", "log_interval"):
+                     "batch_size", "updates", "log_interval"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("phi_offset", "warmup_steps", "eval_interval", "checkpoint_interval", "grad_clip", "weight_decay"):
@@ -146,6 +147,10 @@ class MAIGDTConfig:
         if self.embed % self.n_heads or self.phi_embed % self.n_heads:
             raise ValueError(f"embed ({self.embed}) and phi_embed ({self.phi_embed}) must be multiples of "
                              f"n_heads ({self.n_heads})")
+        if self.eval_episodes is not None and self.eval_episodes < 1:
+            raise ValueError(f"eval_episodes must be > 0 or null (the suite's), got {self.eval_episodes}")
+        if self.select not in ("best", "last"):
+            raise ValueError(f"select must be one of ['best', 'last'], got {self.select!r}")
 
     @property
     def slice_len(self) -> int:
@@ -458,47 +463,67 @@ def policy_from_checkpoint(state: dict, env, path="<checkpoint>") -> MAIGDTPolic
 
 # --------------------------------------------------------------------------- loop
 def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditions: Mapping[str, torch.Tensor],
-                 envs: Mapping, normalisers: Mapping[str, Callable | None] | None = None,
-                 dataset_scores: Mapping[str, Mapping[str, float]] | None = None, seed: int = 0, out_dir=None,
-                 logger=None, provenance: Mapping | None = None, resume=None,
-                 obs_stats: tuple[torch.Tensor, torch.Tensor] | None = None) -> tuple[MAIGDT, dict]:
+                 envs: Mapping | None = None, normalisers: Mapping[str, Callable | None] | None = None,
+                 validation=None, dataset_scores: Mapping[str, Mapping[str, float]] | None = None, seed: int = 0,
+                 out_dir=None, logger=None, provenance: Mapping | None = None, resume=None,
+                 obs_stats: tuple[torch.Tensor, torch.Tensor] | None = None, budget_counts: Mapping | None = None,
+                 upstream_budgets=()) -> tuple[MAIGDT, dict]:
     """Train MAIGDT on sequences from ``buffer`` (a :func:`~fisher_rl.data.load_sequences` buffer
     with slices of ``cfg.slice_len`` steps); with ``obs_norm=dataset`` the observations are
     standardised by ``obs_stats`` (default: :func:`observation_stats` of everything ``buffer`` holds).
 
-    Every ``eval_interval`` updates (and at the end) the current model runs in ``envs[task]``
-    conditioned on ``conditions[task]`` for every task (:func:`evaluate_policy`, expert-normalised
-    with ``normalisers[task]``); rows go to ``logger`` (``eval/<task>/...``), the history and
-    ``metrics.json`` with ``dataset_scores[task]`` (the dataset's own normalised returns) beside
-    them.  ``out_dir`` receives ``checkpoint.pt`` (periodic and final; ``provenance`` is its
-    ``extra``, completed with ``condition``).  No reward is used for learning.
+    Every ``eval_interval`` updates (and at the end) the current model runs on ``validation`` (a
+    :class:`~fisher_rl.eval.validation.Validation`; or plain ``envs[task]`` with ``normalisers``,
+    wrapped as one) conditioned on ``conditions[task]`` for every task; rows go to ``logger``
+    (``eval/<task>/...``), the history and ``metrics.json`` with ``dataset_scores[task]`` (the
+    dataset's own normalised returns) beside them.  The run keeps its best or last policy
+    (``cfg.select``) as ``policy.pt``.  ``out_dir`` receives ``checkpoint.pt`` (periodic and
+    final; ``provenance`` is its ``extra``, completed with ``condition``).  No reward is used for
+    learning.
     """
     import json
     import time
 
+    from ..budget import Budget, new_part_id
+    from ..eval.validation import Validation
     from ..utils.io import atomic_write_text, json_safe
+    from .common import validate_and_log
+    from .off_policy import validation_curve
+    from .registry import save_policy_file
 
     cfg = config_from(MAIGDTConfig, cfg)
     torch.set_num_threads(cfg.num_threads)
     torch.manual_seed(seed)
     t_start = time.perf_counter()
     normalisers = dict(normalisers or {})
+    if validation is None and envs:
+        validation = Validation(dict(envs), normalisers, {"name": "custom", "purpose": "validation"}, cfg.select)
     dataset_scores = {k: dict(v) for k, v in (dataset_scores or {}).items()}
     if cfg.obs_norm == "dataset" and obs_stats is None:
         obs_stats = observation_stats(buffer[: len(buffer)].get(OBS_KEY))
     agent = MAIGDT(cfg, obs_dim, n_agents, low, high, obs_stats=obs_stats)
-    counters = {"updates": 0}
+    counters = {"updates": 0, "wall_s": 0.0}
+    Validation.init_counters(counters)
+    scen_names = {t: (validation.envs[t].scenario.name if validation is not None and t in validation.envs else t)
+                  for t in conditions}
     extra = {**dict(provenance or {}), "arch": cfg.arch(n_agents, obs_dim),
-             "condition": {envs[t].scenario.name: c.cpu() for t, c in conditions.items()}}
+             "condition": {scen_names[t]: c.cpu() for t, c in conditions.items()}}
+    history: dict[str, list] = {"train": [], "evaluations": []}
+    part_id = new_part_id("maigdt")
     if resume is not None:
         from .common import load_checkpoint
 
         state = read_checkpoint(resume)
         check_arch(resume, state["extra"].get("arch") or {}, extra["arch"])
         counters.update(load_checkpoint(resume, agent.checkpoint_modules())["counters"])
+        history = state["extra"].get("history", history)
+        part_id = state["extra"].get("part_id", part_id)
+        if validation is not None and out_dir is not None:
+            validation.adopt_best(Path(resume).parent, out_dir)
+    extra["part_id"] = part_id
+    wall_before = float(counters["wall_s"])
     policies = {t: MAIGDTPolicy(agent.policy_model, c, name=t) for t, c in conditions.items()}
     out_dir = Path(out_dir) if out_dir is not None else None
-    history: dict[str, list] = {"train": [], "evaluations": []}
     last: dict[str, float] = {}
     bar = None
     if cfg.progress:
@@ -506,27 +531,32 @@ def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditi
 
         bar = tqdm(total=cfg.updates, initial=counters["updates"], unit="update", dynamic_ncols=True)
 
+    def budget() -> dict:
+        counters["wall_s"] = wall_before + time.perf_counter() - t_start
+        b = Budget.merged(upstream_budgets)
+        b.set_part(part_id, "maigdt", updates=counters["updates"], wall_s=round(counters["wall_s"], 1),
+                   threads=torch.get_num_threads(), **dict(budget_counts or {}))
+        return b.record()
+
+    def save_policy(path, selection):
+        save_policy_file(path, {"model": agent.policy_model},
+                         {**extra, "selection": selection, "budget": budget(),
+                          "validation_curve": validation_curve(history)})
+
     def checkpoint():
         if out_dir is not None:
             from .common import save_checkpoint
 
-            save_checkpoint(out_dir / "checkpoint.pt", agent.checkpoint_modules(), None, counters, extra=extra)
+            save_checkpoint(out_dir / "checkpoint.pt", agent.checkpoint_modules(), None, counters,
+                            extra={**extra, "history": history, "budget": budget()})
 
     def evaluate():
-        step = counters["updates"]
-        row = {"updates": step}
-        for task, pol in policies.items():
-            from ..eval.evaluate import evaluate_policy
-
-            pol.reset()
-            ev = evaluate_policy(pol, envs[task], normalisers.get(task))
-            pol.reset()
-            ev.update({f"dataset_{k}": v for k, v in dataset_scores.get(task, {}).items()})
-            row[task] = ev
-            if logger is not None:
-                for k, v in ev.items():
-                    logger.log_scalar(f"eval/{task}/{k}", float(v), step=step)
-        history["evaluations"].append(row)
+        if validation is None:
+            return {}
+        row = validate_and_log(validation, policies, counters, history, out_dir=out_dir, save_policy=save_policy,
+                               nested=True, logger=logger)
+        for task in validation.envs:
+            row[task].update({f"dataset_{k}": v for k, v in dataset_scores.get(task, {}).items()})
         agent.model.train()
         return row
 
@@ -548,7 +578,8 @@ def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditi
             post = {"loss": f"{last['loss']:.4f}"}
             if cfg.eval_interval and step % cfg.eval_interval == 0 and step < cfg.updates:
                 row = evaluate()
-                post.update({f"{t}_nret": f"{row[t].get('normalised_return', float('nan')):.2f}" for t in policies})
+                post.update({f"{t}_nret": f"{row[t].get('normalised_return', float('nan')):.2f}"
+                             for t in policies if t in row})
             if cfg.checkpoint_interval and step % cfg.checkpoint_interval == 0:
                 checkpoint()
             if bar is not None:
@@ -557,14 +588,19 @@ def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditi
     finally:
         if bar is not None:
             bar.close()
-    final = evaluate()
+    evs = history["evaluations"]
+    final = evs[-1] if evs and evs[-1].get("updates") == counters["updates"] else evaluate()
     checkpoint()
+    selection = None
+    if out_dir is not None:
+        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy)
     n_upd = counters["updates"] - updates_at_start
     metrics = {
         "updates": counters["updates"], "wall_s": time.perf_counter() - t_start, "update_s": update_time,
         "updates_per_s": n_upd / update_time if update_time > 0 else None,
         "sequences_per_s": n_upd * cfg.batch_size / update_time if update_time > 0 else None,
-        "last": last, "final": final, "dataset": dataset_scores, "history": history,
+        "last": last, "final": final, "dataset": dataset_scores, "history": history, "budget": budget(),
+        "selection": selection,
     }
     if out_dir is not None:
         atomic_write_text(out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2))

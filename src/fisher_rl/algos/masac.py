@@ -26,7 +26,7 @@ from .common import (
     expand_done_to_agents,
 )
 from .off_policy import MultiAgentSAC, SACConfig, train_off_policy
-from .registry import register_policy_loader
+from .registry import load_actor_weights, register_policy_loader
 
 __all__ = ["MASACConfig", "MASAC", "train_masac", "env_transitions"]
 
@@ -75,7 +75,7 @@ class MASAC(MultiAgentSAC):
 
 
 def train_masac(cfg, env, *, seed: int = 0, out_dir=None, normalise: Callable | None = None, eval_env=None,
-                logger=None, resume=None, extra: dict | None = None) -> tuple[MASAC, dict]:
+                validation=None, logger=None, resume=None, extra: dict | None = None) -> tuple[MASAC, dict]:
     """Train MASAC on ``env``'s own reward (its ``reward_cfg.setting``); see
     :func:`~fisher_rl.algos.off_policy.train_off_policy` for the loop and the outputs."""
     cfg = config_from(MASACConfig, cfg)
@@ -84,7 +84,7 @@ def train_masac(cfg, env, *, seed: int = 0, out_dir=None, normalise: Callable | 
     agent = MASAC(cfg, env.obs_dim, env.n_agents, env._act_low, env._act_high, device=env.device,
                   reward_setting=env.reward_cfg.setting)
     metrics = train_off_policy(agent, env, seed=seed, out_dir=out_dir, normalise=normalise, eval_env=eval_env,
-                               logger=logger, resume=resume, extra=extra)
+                               validation=validation, logger=logger, resume=resume, extra=extra)
     return agent, metrics
 
 
@@ -94,5 +94,5 @@ def policy_from_checkpoint(state: dict, env):
     extra = state["extra"]
     agent = MASAC(MASACConfig(**extra["config"]), env.obs_dim, env.n_agents, env._act_low, env._act_high,
                   device=env.device, reward_setting=extra.get("reward", "mixed"))
-    agent.loss.load_state_dict(state["modules"]["loss"])
+    load_actor_weights(agent, state["modules"])
     return agent.actor

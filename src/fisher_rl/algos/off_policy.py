@@ -30,13 +30,14 @@ from tensordict import TensorDictBase
 from torch import nn
 from torchrl.collectors import Collector
 
+from ..budget import Budget, new_part_id
+from ..eval.validation import Validation, check_select
 from ..utils.io import atomic_write_text, json_safe
 from .common import (
     REWARD_KEY,
     EpisodeLogger,
     check_finite,
     due,
-    evaluate_and_log,
     load_checkpoint,
     make_actor,
     make_critic,
@@ -44,8 +45,9 @@ from .common import (
     make_sac_loss,
     progress_postfix,
     save_checkpoint,
+    validate_and_log,
 )
-from .registry import check_provenance, checkpoint_provenance, read_checkpoint
+from .registry import check_provenance, checkpoint_provenance, read_checkpoint, save_policy_file
 
 __all__ = ["SACConfig", "MultiAgentSAC", "train_off_policy"]
 
@@ -67,8 +69,9 @@ class SACConfig:
     buffer_size: int = 1_000_000
     episodes: int = 200  # training episodes (all envs together)
     total_frames: int | None = None  # an extra cap on collected frames (smoke runs)
-    eval_interval: int = 10  # episodes between deterministic evaluations (0: none)
-    eval_episodes: int = 1
+    eval_interval: int = 10  # episodes between validation evaluations (0: none)
+    eval_episodes: int | None = None  # validation episodes per evaluation (None: the suite's)
+    select: str = "best"  # the policy the run keeps (policy.pt): best on validation | last
     checkpoint_interval: int = 50  # episodes between checkpoints (0: only the final one)
     share_actor_params: bool = True  # one policy for all (identical) AUVs
     share_critic_params: bool | None = None  # None: the algorithm's default
@@ -89,6 +92,9 @@ class SACConfig:
             raise ValueError(f"gamma and tau must be in (0, 1], got {self.gamma}, {self.tau}")
         if self.total_frames is not None and self.total_frames < 1:
             raise ValueError(f"total_frames must be >= 1 or null, got {self.total_frames}")
+        if self.eval_episodes is not None and self.eval_episodes < 1:
+            raise ValueError(f"eval_episodes must be >= 1 or null (the suite's), got {self.eval_episodes}")
+        check_select(self.select)
 
 
 class MultiAgentSAC(nn.Module):
@@ -169,35 +175,49 @@ class MultiAgentSAC(nn.Module):
 
 
 def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, out_dir=None,
-                     normalise: Callable | None = None, eval_env=None, logger=None, resume=None,
-                     extra: dict | None = None, postfix_keys=()) -> dict:
+                     normalise: Callable | None = None, validation: Validation | None = None, eval_env=None,
+                     logger=None, resume=None, extra: dict | None = None, postfix_keys=(),
+                     budget_counts: dict | None = None, upstream_budgets=()) -> dict:
     """Collect with ``agent.actor`` on ``env`` and update ``agent`` off-policy.
 
     Frames are joint steps of one env; after ``warmup_steps`` uniform-random frames every
-    collected frame earns ``utd`` updates.  ``out_dir`` receives ``checkpoint.pt`` (every
-    ``checkpoint_interval`` episodes and at the end), a policy-only snapshot of each checkpoint
-    (``snapshots/episode<k>.pt``) and ``metrics.json``; ``resume`` is a
-    checkpoint to continue from (refused when written by another algorithm or for another
-    scenario / N / observation size).  A resume is exact when the checkpoint was taken at a
-    moment when no episode was in flight (one env, ``frames_per_batch`` a multiple of the
-    episode length); otherwise the episodes in flight restart from a reset.
+    collected frame earns ``utd`` updates.  Every ``eval_interval`` episodes and at the end the
+    actor runs on ``validation`` (or on a plain ``eval_env``, wrapped as one); the run keeps its
+    best (``select="best"``) or last policy as ``policy.pt``.  ``out_dir`` receives
+    ``checkpoint.pt`` (every ``checkpoint_interval`` episodes and at the end), a policy-only
+    snapshot of each checkpoint (``snapshots/episode<k>.pt``), ``best_policy.pt``, ``policy.pt``
+    and ``metrics.json``; ``resume`` is a checkpoint to continue from (refused when written by
+    another algorithm or for another scenario / N / observation size).  A resume is exact when
+    the checkpoint was taken at a moment when no episode was in flight (one env,
+    ``frames_per_batch`` a multiple of the episode length); otherwise the episodes in flight
+    restart from a reset.  ``budget_counts`` (expert episodes and frames read) and
+    ``upstream_budgets`` go into the run's budget (:mod:`fisher_rl.budget`).
     """
     cfg: SACConfig = agent.cfg
     t_start = time.perf_counter()
     n_agents = env.n_agents
     if cfg.frames_per_batch % env.num_envs:
         raise ValueError(f"frames_per_batch ({cfg.frames_per_batch}) must be a multiple of num_envs ({env.num_envs})")
+    if validation is None and eval_env is not None:
+        validation = Validation.of_env(eval_env, normalise, cfg.select)
     buffer = make_replay_buffer(cfg.buffer_size, cfg.batch_size, env.device)
     out_dir = Path(out_dir) if out_dir is not None else None
     counters = {"frames": 0, "updates": 0, "episodes": 0, "next_eval": cfg.eval_interval,
-                "next_checkpoint": cfg.checkpoint_interval, "update_debt": 0.0}
+                "next_checkpoint": cfg.checkpoint_interval, "update_debt": 0.0, "wall_s": 0.0}
+    Validation.init_counters(counters)
     history: dict[str, list] = {"episodes": [], "evaluations": []}
+    part_id = new_part_id(agent.ALGO)
     if resume is not None:
-        check_provenance(resume, read_checkpoint(resume)["extra"], algo=agent.ALGO, env=env)
+        saved_extra = read_checkpoint(resume)["extra"]
+        check_provenance(resume, saved_extra, algo=agent.ALGO, env=env)
         state = load_checkpoint(resume, agent.checkpoint_modules(), buffer, env=env)
         counters.update(state["counters"])
         history = state["extra"].get("history", history)
+        part_id = saved_extra.get("part_id", part_id)
         agent.n_updates = counters["updates"]
+        if validation is not None and out_dir is not None:
+            validation.adopt_best(Path(resume).parent, out_dir)
+    wall_before = float(counters["wall_s"])
     # warm-up rounds up to whole batches; none again after a resume past it
     warmup = 0 if counters["frames"] >= cfg.warmup_steps else \
         int(math.ceil((cfg.warmup_steps - counters["frames"]) / cfg.frames_per_batch)) * cfg.frames_per_batch
@@ -209,17 +229,34 @@ def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, o
     last: dict[str, float] = {}
     update_time = 0.0
     updates_at_start = counters["updates"]
-    provenance = checkpoint_provenance(agent.ALGO, asdict(cfg), env, seed, **agent.provenance(), **(extra or {}))
+    provenance = checkpoint_provenance(agent.ALGO, asdict(cfg), env, seed, **agent.provenance(), **(extra or {}),
+                                       part_id=part_id)
     if resume is None:  # a resumed run has done its pretraining already (it is in the checkpoint)
         last.update(agent.pretrain(expert))
+
+    def budget() -> dict:
+        counters["wall_s"] = wall_before + time.perf_counter() - t_start
+        b = Budget.merged(upstream_budgets)
+        b.set_part(part_id, agent.ALGO, env_frames=counters["frames"], updates=counters["updates"],
+                   wall_s=round(counters["wall_s"], 1), threads=torch.get_num_threads(), **(budget_counts or {}))
+        return b.record()
+
+    def save_policy(path, selection):
+        save_policy_file(path, {"actor": agent.actor},
+                         {**provenance, "selection": selection, "budget": budget(),
+                          "validation_curve": validation_curve(history)})
 
     def checkpoint(name="checkpoint.pt"):
         if out_dir is not None:
             save_checkpoint(out_dir / name, agent.checkpoint_modules(), buffer, counters, env=env,
-                            extra={**provenance, "history": history})
+                            extra={**provenance, "history": history, "budget": budget()})
             # a small policy-only snapshot per checkpoint: the offline dataset rolls these out
-            save_checkpoint(out_dir / "snapshots" / f"episode{counters['episodes']:05d}.pt",
-                            {"loss": agent.loss}, None, counters, extra=provenance)
+            save_policy_file(out_dir / "snapshots" / f"episode{counters['episodes']:05d}.pt", {"actor": agent.actor},
+                             {**provenance, "counters": dict(counters), "budget": budget()})
+
+    def validate():
+        validate_and_log(validation, {name: agent.actor for name in validation.envs}, counters, history, ep_log,
+                         out_dir, save_policy)
 
     try:
         for data in collector:
@@ -243,8 +280,8 @@ def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, o
                 update_time += time.perf_counter() - t0
                 if n_up:
                     ep_log.log(last, counters["frames"], prefix="train/")
-            if eval_env is not None and due(counters, "next_eval", cfg.eval_interval):
-                evaluate_and_log(agent.actor, eval_env, normalise, counters, history, ep_log)
+            if validation is not None and due(counters, "next_eval", cfg.eval_interval):
+                validate()
             if due(counters, "next_checkpoint", cfg.checkpoint_interval):
                 checkpoint()
             post = progress_postfix(ep_log, counters, last, postfix_keys)
@@ -254,14 +291,31 @@ def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, o
     finally:
         collector.shutdown()
         ep_log.close()
+    if validation is not None and not _evaluated_now(history, counters):
+        validate()  # the final policy is a candidate too
     checkpoint()
+    selection = None
+    if out_dir is not None:
+        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy)
     n_upd = counters["updates"] - updates_at_start
     metrics = {
         "algo": agent.ALGO, "frames": counters["frames"], "updates": counters["updates"],
         "episodes": counters["episodes"], "wall_s": time.perf_counter() - t_start, "update_s": update_time,
         "updates_per_s": n_upd / update_time if update_time > 0 else None,
         "last": last, "history": history, "resumed_from": None if resume is None else str(resume),
+        "budget": budget(), "selection": selection,
     }
     if out_dir is not None:
         atomic_write_text(out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2))
     return metrics
+
+
+def _evaluated_now(history: dict, counters: dict) -> bool:
+    evs = history.get("evaluations") or []
+    return bool(evs) and evs[-1].get("frames") == counters["frames"] and evs[-1].get("updates") == counters["updates"]
+
+
+def validation_curve(history: dict) -> list[dict]:
+    """The validation evaluations of a run, reduced to what a registry keeps: when, and the score."""
+    keep = ("frames", "episodes", "updates", "normalised_return", "return", "danger_time", "score")
+    return [{k: r[k] for k in keep if k in r} for r in history.get("evaluations") or []]

@@ -28,8 +28,11 @@ from ..utils.torch_files import load_state
 
 __all__ = [
     "register_policy_loader", "checkpoint_provenance", "read_checkpoint", "check_provenance", "load_policy",
-    "POLICY_LOADERS", "ALGO_MODULES",
+    "save_policy_file", "load_actor_weights", "POLICY_LOADERS", "ALGO_MODULES", "POLICY_KIND",
 ]
+
+#: the ``kind`` of a policy-only file (:func:`save_policy_file`)
+POLICY_KIND = "fisher_rl.policy"
 
 #: algo name -> loader; filled by the algorithm modules when they are imported.
 POLICY_LOADERS: dict[str, Callable[[dict, Any], Any]] = {}
@@ -69,6 +72,17 @@ def checkpoint_provenance(algo: str, config: Mapping | None, env, seed: int, **m
     }
 
 
+def save_policy_file(path, modules: Mapping[str, Any], extra: Mapping) -> Path:
+    """A policy-only file: the weights the policy runs (``modules``, e.g. ``{"actor": actor}``) and
+    the provenance ``extra``, no optimiser, buffer or RNG state. :func:`load_policy` reads it like
+    a checkpoint; this is what a results registry keeps."""
+    from ..utils.torch_files import save_state
+
+    state = {"kind": POLICY_KIND, "modules": {k: m.state_dict() for k, m in modules.items()}, "extra": dict(extra),
+             "counters": {}, "buffer": None, "rng": None}
+    return save_state(path, state)
+
+
 def read_checkpoint(path, mmap: bool = False) -> dict:
     """A checkpoint or policy file, read with ``weights_only=True``
     (:func:`~fisher_rl.utils.torch_files.load_state`), with a one-line error for a missing,
@@ -92,6 +106,14 @@ def check_provenance(path, extra: Mapping, *, algo: str | tuple[str, ...] | None
         for key, value in want.items():
             if key in extra and extra[key] != value:
                 raise ValueError(f"{path}: checkpoint {key} is {extra[key]!r} but the env's is {value!r}")
+
+
+def load_actor_weights(agent, modules: Mapping) -> None:
+    """Load a SAC-style agent's actor from a checkpoint (its whole ``loss``) or a policy file (``actor``)."""
+    if "actor" in modules:
+        agent.actor.load_state_dict(modules["actor"])
+    else:
+        agent.loss.load_state_dict(modules["loss"])
 
 
 def load_policy(path, env):

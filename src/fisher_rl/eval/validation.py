@@ -47,6 +47,25 @@ class Validation:
         check_select(select)
         self.envs, self.normalisers, self.suite, self.select = dict(envs), dict(normalisers), dict(suite), select
 
+    @classmethod
+    def of_env(cls, env, normalise: Callable | None = None, select: str = "best") -> Validation:
+        """Validation on a plain env (its ``num_envs`` episodes), for callers without a suite."""
+        suite = {"name": "custom", "purpose": "validation", "episodes": int(env.num_envs), "seed": None}
+        return cls({env.scenario.name: env}, {env.scenario.name: normalise}, suite, select)
+
+    @classmethod
+    def none(cls, select: str = "best") -> Validation:
+        """No validation envs: :meth:`finish` then keeps the last policy."""
+        return cls({}, {}, {}, select)
+
+    def adopt_best(self, previous_dir, out_dir) -> None:
+        """A run resumed from another directory brings its best policy so far along."""
+        src, dst = Path(previous_dir) / BEST_POLICY, Path(out_dir) / BEST_POLICY
+        if src.is_file() and src.resolve() != dst.resolve() and not dst.exists():
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_path(dst) as tmp:
+                shutil.copyfile(src, tmp)
+
     @staticmethod
     def init_counters(counters: dict) -> dict:
         counters.setdefault("best_score", -math.inf)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -13,7 +14,7 @@ from ..envs.tracking import TrackingEnv
 from ..sim.dynamics import FossenParams
 
 __all__ = ["env_from_config", "run_dir", "in_run_dir", "scenario_metadata", "config_dict", "resume_checkpoint",
-           "expert_normaliser", "EXPERTS", "policy_for"]
+           "expert_normaliser", "EXPERTS", "policy_for", "training_stage", "suite_env", "validation_for"]
 
 #: the policy source that stands for the sim2sim expert (``stage.policy=experts``, ``stage.checkpoint=experts``)
 EXPERTS = "experts"
@@ -49,6 +50,48 @@ def env_from_config(cfg: DictConfig, num_envs: int | None = None, seed: int | No
         scen, n_agents=cfg.n_agents, num_envs=num_envs or cfg.num_envs, cfg=env_cfg,
         dynamics=dyn, seed=cfg.seed if seed is None else seed, device=cfg.device,
     )
+
+
+def training_stage(fn):
+    """Mark ``fn(cfg)`` as a stage that trains or makes training data: it refuses training seeds
+    that could meet an evaluation suite's, and runs inside
+    :func:`~fisher_rl.eval.suites.training_guard`, so no test suite can be read from it."""
+    from ..eval.suites import check_training_seed, training_guard
+
+    @functools.wraps(fn)
+    def run(cfg: DictConfig):
+        check_training_seed("seed", cfg.seed)
+        check_training_seed("expert_seed", cfg.expert_seed)
+        with training_guard():
+            return fn(cfg)
+
+    run.trains = True
+    return run
+
+
+def suite_env(cfg: DictConfig, suite, episodes: int | None = None) -> TrackingEnv:
+    """The env of a suite's episodes for ``cfg``'s scenario: ``episodes`` (default: the suite's)
+    envs seeded with the suite's seed, with its perturbations."""
+    return env_from_config(cfg, num_envs=episodes or suite.episodes, seed=suite.seed, **suite.env_options())
+
+
+def validation_for(cfg: DictConfig, normalisers: dict, *, episodes: int | None = None, select: str = "best",
+                   task_cfgs: dict | None = None):
+    """The :class:`~fisher_rl.eval.validation.Validation` of a training run: one env per task (default:
+    the run's scenario) built from the validation suite ``cfg.validation_suite``."""
+    from ..eval.suites import load_suite
+    from ..eval.validation import Validation
+
+    task_cfgs = task_cfgs or {str(cfg.scenario): cfg}
+    envs, suite = {}, None
+    for task, tcfg in task_cfgs.items():
+        name = build_scenario(tcfg.scenario, tcfg.n_agents, float(tcfg.env.dt)).name
+        suite = load_suite(cfg.validation_suite, name, purpose="validation")
+        envs[task] = suite_env(tcfg, suite, episodes)
+    record = suite.record() if suite is not None else {}
+    if episodes:
+        record["episodes"] = int(episodes)
+    return Validation(envs, normalisers, record, select)
 
 
 _RUN_DIR_OVERRIDE: list[Path] = []

@@ -25,7 +25,7 @@ from ..algos.common import OBS_KEY, make_logger
 from ..algos.cql import CQLConfig, dataset_returns, normaliser, offline_transitions, train_cql
 from ..config import register_stage_schema
 from ..data import dataset_info, load_transitions, read_dataset
-from .common import env_from_config, resume_checkpoint, run_dir
+from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
 
 __all__ = ["CQLStageConfig", "run_cql", "default_dataset_path"]
 
@@ -75,6 +75,7 @@ def _datasets(cfg: DictConfig) -> list[tuple[str, Path]]:
     return list(zip(tasks or [str(cfg.scenario)] * len(paths), paths, strict=True))
 
 
+@training_stage
 def run_cql(cfg: DictConfig) -> dict:
     from .expert import ensure_expert_dataset
 
@@ -88,9 +89,9 @@ def run_cql(cfg: DictConfig) -> dict:
         tcfg = _task_cfg(cfg, task)
         meta = dataset_info(ensure_expert_dataset(tcfg, 1)).metadata
         norm = normaliser(meta.get("normalisation"), cfg.reward)
-        tasks[task] = (env_from_config(tcfg, num_envs=algo.eval_episodes, seed=cfg.seed + 1), norm)
+        tasks[task] = (tcfg, norm)
     for task, path in datasets:
-        tenv = tasks[task][0]  # the task's obstacles and reward setting
+        tenv = env_from_config(tasks[task][0])  # the task's obstacles and reward setting
         if dataset_info(path).metadata.get("action_label") == "clean":  # DART: s' follows another action
             raise ValueError(f"{path}: its actions are DART labels (action_label=clean), not the actions that "
                              f"produced the next states; CQL needs dynamics-consistent transitions")
@@ -123,12 +124,16 @@ def run_cql(cfg: DictConfig) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     logger = make_logger(out, "cql", algo.logger)
     extra = {"reward": cfg.reward, "dataset_paths": [str(p) for _, p in datasets]}
-    agent, metrics = train_cql(algo, buffer, env, tasks, seed=cfg.seed, out_dir=out, dataset_scores=dataset_scores,
-                               logger=logger, resume=resume_checkpoint(cfg), extra=extra)
+    validation = validation_for(cfg, {t: n for t, (_, n) in tasks.items()}, episodes=algo.eval_episodes,
+                                select=algo.select, task_cfgs={t: c for t, (c, _) in tasks.items()})
+    upstream = [dataset_info(p).metadata.get("budget") for _, p in datasets]
+    budget_counts = {"dataset_frames": int(sum(s["steps"] for s in scores.values()))}
+    agent, metrics = train_cql(algo, buffer, env, validation=validation, seed=cfg.seed, out_dir=out,
+                               dataset_scores=dataset_scores, logger=logger, resume=resume_checkpoint(cfg),
+                               extra=extra, budget_counts=budget_counts, upstream_budgets=upstream)
     rate = metrics["updates_per_s"]
-    finals = {}
-    for ev in metrics["history"]["evaluations"]:
-        finals[ev["task"]] = ev.get("normalised_return", ev.get("return"))
+    final = metrics["history"]["evaluations"][-1] if metrics["history"]["evaluations"] else {}
+    finals = {t: final[t].get("normalised_return", final[t].get("return")) for t in tasks if t in final}
     print(f"CQL: {metrics['updates']} updates ({'-' if rate is None else f'{rate:.1f}'} updates/s) in "
           f"{metrics['wall_s']:.1f} s; final normalised return "
           + ", ".join(f"{t}: {v:.3f}" for t, v in finals.items() if v is not None) + f"; checkpoint: {out / 'checkpoint.pt'}")

@@ -28,6 +28,7 @@ normalisation constants copied from the expert file, and the scenario.  ``stage=
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +40,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ..algos.common import ACTION_KEY, PERTURBED_KEY, episode_start_mask
 from ..algos.registry import read_checkpoint
+from ..budget import Budget, new_part_id
 from ..config import register_stage_schema
 from ..data import dataset_info, write_dataset
 from ..eval.rollout import indicators_of_rollout, rollout_episodes, rollout_to_transitions
@@ -53,6 +55,7 @@ from .common import (
     policy_for,
     run_dir,
     scenario_metadata,
+    training_stage,
 )
 
 __all__ = ["OfflineDatasetConfig", "DatasetStageConfig", "NoisyPolicy", "write_offline_dataset",
@@ -228,6 +231,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     burst steps instead of the noisy policy (:class:`NoisyPolicy`)."""
     _check_dataset_config(ds)
     _check_driver(driver, ds.noise_burst)
+    t_start = time.perf_counter()
     sources = [str(checkpoint), *map(str, extra_checkpoints)]
     per_source = -(-int(ds.episodes) // len(sources)) if ds.episodes > 0 else 0
     sigma = _levels(per_source, ds.noise_levels)
@@ -245,9 +249,11 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
         if ds.action_label == "clean":
             steps.set(ACTION_KEY, steps.get(CLEAN_ACTION_KEY))
         parts.append(steps.exclude(CLEAN_ACTION_KEY))
+        lengths = td.get("valid").sum(-1).tolist()
         for b in range(per_source):
             rows.append({"episode": first + b, "checkpoint": ck, "noise": float(sigma[b]),
-                         "return": float(ind["return"][b]), "terminated": bool(ind["terminated"][b])})
+                         "return": float(ind["return"][b]), "terminated": bool(ind["terminated"][b]),
+                         "steps": int(lengths[b])})
         first += per_source
     data = torch.cat(parts, 0)
     norm = expert_normaliser(expert_meta or {}, cfg.reward)
@@ -271,6 +277,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
         **({"expert_reanchor_m": float(ds.expert_reanchor_m)} if ds.expert_reanchor_m is not None else {}),
         "episodes": rows,
         "normalisation": (expert_meta or {}).get("normalisation"),
+        "budget": _dataset_budget(sources, driver, rows, time.perf_counter() - t_start),
         "config": config_dict(cfg),
     }
     if out is None:  # the run's own artefact, rewritten like its checkpoint.pt
@@ -289,6 +296,23 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     return out
 
 
+def _dataset_budget(sources: list[str], driver: str | None, rows: list[dict], wall_s: float) -> dict:
+    """The dataset's budget: the budgets of the policies it rolled out (and of the driver) and
+    its own part. Episodes of the expert run unperturbed are demonstrations; in every other
+    expert episode (noise, a driver) the expert labels states it did not reach on its own."""
+    upstream = [read_checkpoint(s)["extra"].get("budget") for s in {*sources, *([driver] if driver else [])}
+                if s != EXPERTS]
+    expert_rows = [r for r in rows if r["checkpoint"] == EXPERTS]
+    queried = [r for r in expert_rows if r["noise"] > 0 or driver is not None]
+    demos = [r for r in expert_rows if not (r["noise"] > 0 or driver is not None)]
+    b = Budget.merged(upstream)
+    b.set_part(new_part_id("dataset"), "dataset", env_frames=sum(r["steps"] for r in rows),
+               expert_episodes=len(demos), expert_frames=sum(r["steps"] for r in demos),
+               expert_labels=sum(r["steps"] for r in queried), wall_s=round(wall_s, 1),
+               threads=torch.get_num_threads())
+    return b.record()
+
+
 def _print_summary(rows: list[dict], out: Path) -> None:
     by_level: dict[float, list[dict]] = {}
     by_source: dict[str, list[dict]] = {}
@@ -305,6 +329,7 @@ def _print_summary(rows: list[dict], out: Path) -> None:
     print(format_table(stats, f"offline dataset: {len(rows)} episodes -> {out}"))
 
 
+@training_stage
 def run_dataset(cfg: DictConfig) -> Path:
     st = cfg.stage
     if not st.checkpoint:

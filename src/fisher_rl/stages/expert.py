@@ -21,7 +21,13 @@ from ..experts.generate import expert_demonstrations, random_transitions
 from ..experts.normalisation import normalisation_constants
 from ..utils.io import json_safe
 from ..utils.locks import file_lock
-from .common import config_dict, env_from_config, scenario_config_dict, scenario_metadata
+from .common import (
+    config_dict,
+    env_from_config,
+    scenario_config_dict,
+    scenario_metadata,
+    training_stage,
+)
 
 __all__ = ["ExpertStageConfig", "run_expert", "expert_dataset_path", "ensure_expert_dataset"]
 
@@ -132,6 +138,7 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
     return path
 
 
+@training_stage
 def run_expert(cfg: DictConfig) -> dict:
     st = cfg.stage
     path = expert_dataset_path(cfg)

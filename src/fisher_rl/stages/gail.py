@@ -16,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from ..algos.common import make_logger
 from ..algos.gail import GAILConfig, train_gail
 from ..config import register_stage_schema
-from .common import env_from_config, resume_checkpoint, run_dir
+from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
 from .madac import load_experts
 
 __all__ = ["GAILStageConfig", "run_gail"]
@@ -35,18 +35,20 @@ class GAILStageConfig:
 register_stage_schema("gail", GAILStageConfig)
 
 
+@training_stage
 def run_gail(cfg: DictConfig) -> dict:
     st = cfg.stage
     algo: GAILConfig = OmegaConf.to_object(st.algo)
     resume = resume_checkpoint(cfg)
     expert_td, _, norm, _ = load_experts(cfg)
     env = env_from_config(cfg)
-    eval_env = env_from_config(cfg, num_envs=algo.eval_episodes, seed=cfg.seed + 1) if algo.eval_interval else None
+    validation = validation_for(cfg, {str(cfg.scenario): norm}, episodes=algo.eval_episodes, select=algo.select) \
+        if algo.eval_interval else None
     out = run_dir()
     out.mkdir(parents=True, exist_ok=True)
     logger = make_logger(out, "gail", algo.logger)
     _, metrics = train_gail(algo, env, expert_td, seed=cfg.seed, out_dir=out, n_experts=cfg.n_experts,
-                            normalise=norm, eval_env=eval_env, logger=logger, resume=resume)
+                            normalise=norm, validation=validation, logger=logger, resume=resume)
     rate = metrics["updates_per_s"]
     print(f"GAIL+PPO: {metrics['episodes']} episodes, {metrics['frames']} frames, {metrics['iterations']} "
           f"iterations, {metrics['updates']} PPO updates ({'-' if rate is None else f'{rate:.1f}'} updates/s, "

@@ -19,7 +19,14 @@ from ..algos.common import make_logger
 from ..algos.madac import MADACConfig, train_madac
 from ..config import register_stage_schema
 from ..data import read_dataset
-from .common import env_from_config, expert_normaliser, resume_checkpoint, run_dir
+from .common import (
+    env_from_config,
+    expert_normaliser,
+    resume_checkpoint,
+    run_dir,
+    training_stage,
+    validation_for,
+)
 from .dataset import OfflineDatasetConfig, training_snapshots, write_offline_dataset
 
 __all__ = ["MADACStageConfig", "run_madac", "load_experts"]
@@ -53,6 +60,7 @@ def load_experts(cfg: DictConfig):
     return expert_td, meta, expert_normaliser(meta, cfg.reward), path
 
 
+@training_stage
 def run_madac(cfg: DictConfig) -> dict:
     st = cfg.stage
     algo: MADACConfig = OmegaConf.to_object(st.algo)
@@ -62,12 +70,13 @@ def run_madac(cfg: DictConfig) -> dict:
     resume = resume_checkpoint(cfg)
     expert_td, meta, norm, expert_path = load_experts(cfg)
     env = env_from_config(cfg)
-    eval_env = env_from_config(cfg, num_envs=algo.eval_episodes, seed=cfg.seed + 1) if algo.eval_interval else None
+    validation = validation_for(cfg, {str(cfg.scenario): norm}, episodes=algo.eval_episodes, select=algo.select) \
+        if algo.eval_interval else None
     out = run_dir()
     out.mkdir(parents=True, exist_ok=True)
     logger = make_logger(out, "madac", algo.logger)
     agent, metrics = train_madac(algo, env, expert_td, seed=cfg.seed, out_dir=out, n_experts=cfg.n_experts,
-                                 normalise=norm, eval_env=eval_env, logger=logger, resume=resume,
+                                 normalise=norm, validation=validation, logger=logger, resume=resume,
                                  extra={"expert_path": str(expert_path), "reward": cfg.reward})
     mode = "MADAC" if algo.discriminator == "centralized" else "MAIDAC"
     rate = metrics["updates_per_s"]

@@ -39,7 +39,7 @@ from ..config import register_stage_schema
 from ..data import load_sequences
 from ..experts.normalisation import normalise
 from ..utils.io import atomic_write_text, json_safe
-from .common import env_from_config, resume_checkpoint, run_dir
+from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
 
 __all__ = ["MAIGDTStageConfig", "run_maigdt", "default_dataset_path"]
 
@@ -169,6 +169,21 @@ def _select_episodes(td, infos, st, env, normalise_fn) -> tuple:
     return td, summary
 
 
+def _budget_counts(td, infos, conditions) -> dict[str, int]:
+    """What MAIGDT reads: the offline steps it trains on; expert episodes and steps: the
+    conditioning trajectory of each task and any expert demonstration file among its data."""
+    from ..data import dataset_info
+
+    episodes = len(conditions)
+    frames = sum(int(c.shape[0]) for c in conditions.values())
+    for path, meta, returns in infos:
+        if meta.get("kind") == "expert_demonstrations":
+            episodes += len(returns)
+            frames += int(dataset_info(path).n_steps)
+    return {"dataset_frames": int(td.numel()), "expert_episodes": episodes, "expert_frames": frames}
+
+
+@training_stage
 def run_maigdt(cfg: DictConfig) -> dict:
     st = cfg.stage
     algo: MAIGDTConfig = OmegaConf.to_object(st.algo)
@@ -177,7 +192,7 @@ def run_maigdt(cfg: DictConfig) -> dict:
     if len(set(tasks)) != len(tasks):
         raise ValueError(f"stage.tasks lists a scenario twice: {tasks}")
     data_paths = _dataset_paths(cfg, tasks)
-    envs = {t: env_from_config(_task_cfg(cfg, t), num_envs=algo.eval_episodes, seed=cfg.seed + 1) for t in tasks}
+    envs = {t: env_from_config(_task_cfg(cfg, t)) for t in tasks}  # sizes, checks, scenario names
     main = envs[tasks[0]]
     conditions, normalisers = {}, {}
     for task, path in zip(tasks, _expert_paths(cfg, tasks), strict=True):
@@ -195,6 +210,7 @@ def run_maigdt(cfg: DictConfig) -> dict:
             f"perturbed, or within {st.unsafe_lead_s:g} s of an AUV inside d_safe {main.reward_cfg.d_safe:g} m")
         print(f"not imitated: {dropped['steps'] - dropped['steps_kept']} of {dropped['steps']} steps ({why}), "
               f"in {dropped['episodes_touched']} of {dropped['episodes']} episodes; {dropped['runs']} runs remain")
+    budget_counts = _budget_counts(td, infos, conditions)
     if algo.mirror_augment:
         td = with_mirror_images(td)
     weights = slice_start_weights(td, algo.sampling, algo.slice_len)
@@ -208,10 +224,13 @@ def run_maigdt(cfg: DictConfig) -> dict:
                                  tasks=tasks, datasets=[str(p) for p in data_paths])
     if len(tasks) > 1:  # loadable for each task's env (the loader checks its conditioning trajectory)
         prov.pop("scenario")
+    validation = validation_for(cfg, normalisers, episodes=algo.eval_episodes, select=algo.select,
+                                task_cfgs={t: _task_cfg(cfg, t) for t in tasks})
     agent, metrics = train_maigdt(algo, buffer, main.n_agents, main.obs_dim, main._act_low.cpu(),
-                                  main._act_high.cpu(), conditions=conditions, envs=envs, normalisers=normalisers,
+                                  main._act_high.cpu(), conditions=conditions, validation=validation,
                                   dataset_scores=scores, seed=cfg.seed, out_dir=out, logger=logger,
-                                  provenance=prov, resume=resume_checkpoint(cfg))
+                                  provenance=prov, resume=resume_checkpoint(cfg), budget_counts=budget_counts,
+                                  upstream_budgets=[meta.get("budget") for _, meta, _ in infos])
     if selection is not None or dropped is not None:  # beside the training metrics, in the same file
         metrics.update({k: v for k, v in (("episode_selection", selection), ("dropped_steps", dropped))
                         if v is not None})

@@ -15,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from ..algos.common import make_logger
 from ..algos.masac import MASACConfig, train_masac
 from ..config import register_stage_schema
-from .common import env_from_config, resume_checkpoint, run_dir
+from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
 from .madac import load_experts
 
 __all__ = ["MASACStageConfig", "run_masac"]
@@ -32,15 +32,17 @@ class MASACStageConfig:
 register_stage_schema("masac", MASACStageConfig)
 
 
+@training_stage
 def run_masac(cfg: DictConfig) -> dict:
     algo: MASACConfig = OmegaConf.to_object(cfg.stage.algo)
     resume = resume_checkpoint(cfg)
     _, _, norm, expert_path = load_experts(cfg)
     env = env_from_config(cfg)
-    eval_env = env_from_config(cfg, num_envs=algo.eval_episodes, seed=cfg.seed + 1) if algo.eval_interval else None
+    validation = validation_for(cfg, {str(cfg.scenario): norm}, episodes=algo.eval_episodes, select=algo.select) \
+        if algo.eval_interval else None
     out = run_dir()
     out.mkdir(parents=True, exist_ok=True)
-    _, metrics = train_masac(algo, env, seed=cfg.seed, out_dir=out, normalise=norm, eval_env=eval_env,
+    _, metrics = train_masac(algo, env, seed=cfg.seed, out_dir=out, normalise=norm, validation=validation,
                              logger=make_logger(out, "masac", algo.logger), resume=resume,
                              extra={"expert_path": str(expert_path)})
     rate = metrics["updates_per_s"]

@@ -13,8 +13,10 @@ import json
 from dataclasses import dataclass, field
 from typing import Optional
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 
+from ..budget import Budget, new_part_id
 from ..config import EnvConfig, register_stage_schema
 from ..experts.waypoint_policy import (
     HELD_OUT_SEED,
@@ -27,7 +29,7 @@ from ..experts.waypoint_policy import (
 )
 from ..sim.dynamics import FossenParams
 from ..utils.io import atomic_write_text
-from .common import run_dir
+from .common import run_dir, training_stage
 
 __all__ = ["WaypointStageConfig", "run_waypoint"]
 
@@ -48,6 +50,7 @@ class WaypointStageConfig:
 register_stage_schema("waypoint", WaypointStageConfig)
 
 
+@training_stage
 def run_waypoint(cfg: DictConfig) -> dict:
     st = cfg.stage
     if st.eval_paths < 1:
@@ -77,6 +80,9 @@ def run_waypoint(cfg: DictConfig) -> dict:
     )
     weights = save_policy(out / "waypoint.pt", actor, meta)
     summary = {k: v for k, v in meta.items() if k not in ("train", "env", "dynamics", "obs_scale")}
+    summary["budget"] = Budget().set_part(new_part_id("waypoint"), "waypoint", env_frames=int(metrics["frames"]),
+                                          updates=int(metrics["updates"]), wall_s=round(metrics["wall_s"], 1),
+                                          threads=torch.get_num_threads()).record()
     summary["weights"] = str(weights)
     if st.ship:
         shipped = save_policy(st.ship_path or SHIPPED_WEIGHTS, actor, meta)
