@@ -105,7 +105,9 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     report = STAGES["pipeline"](_cfg(*base))
     work = root / "data" / "pipeline"
     text = report.read_text()
-    assert "| indicator | experts | madac | maigdt |" in text and "Danger time" in text
+    # FISHER's final policy (MAIGDT) first, its stage 1, the experts as the reference
+    assert "| indicator | fisher | madac | experts |" in text and "Danger time" in text
+    assert "### IQM [95 % CI] over all runs" in text and "### P(fisher better than …) [95 % CI]" in text
     for step in ("madac", "dataset", "maigdt", "evaluate-experts", "evaluate-madac", "evaluate-maigdt"):
         (d,) = work.glob(f"{step}-*")
         assert (d / "done.json").is_file(), step
@@ -113,7 +115,17 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     assert (ds / "offline_dataset.mcap").is_file()
     (ev,) = work.glob("evaluate-maigdt-*")
     rows = json.loads((ev / "evaluation.json").read_text())
-    assert rows["method"] == "maigdt"
+    assert rows["method"] == "fisher" and rows["suite"]["name"] == "test" and rows["suite"]["purpose"] == "test"
+    assert rows["checkpoint"].endswith("policy.pt")
+    # the budget of the final policy: MADAC's part, the dataset's and MAIGDT's own, summed
+    steps_of = sorted(p["step"] for p in rows["budget"]["parts"].values())
+    assert steps_of == ["dataset", "madac", "maigdt"] and not rows["online_expert_queries"]
+    tot = rows["budget"]["total"]
+    parts = rows["budget"]["parts"].values()
+    assert tot["env_frames"] == sum(p["env_frames"] for p in parts) > 0
+    assert tot["updates"] == sum(p["updates"] for p in parts) and tot["expert_labels"] == 0
+    (mad,) = [p for p in parts if p["step"] == "madac"]
+    assert mad["expert_episodes"] == 2 and mad["env_frames"] == 120
     assert (root / "data" / "experts_scenarioshort_n2.mcap").is_file()
     capsys.readouterr()
 
@@ -176,7 +188,7 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     assert {s: _dirs(work, s) for s in before} == before
     (to,) = work.glob("takeover-*")
     info = dataset_info(to / "takeover.mcap")
-    assert info.n_episodes == 2 and info.metadata["driver"] == steps["maigdt"]
+    assert info.n_episodes == 2 and info.metadata["driver"] == steps["maigdt"].replace("checkpoint.pt", "policy.pt")
     assert info.metadata["noise_burst"] == 5 and info.metadata["algo"] == "experts"
     hit = read_dataset(to / "takeover.mcap", keys=["perturbed"])["perturbed"]
     assert 0 < int(hit.sum()) < hit.numel()
@@ -185,7 +197,11 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     steps = json.loads((work / "pipeline.json").read_text())["steps"]
     assert steps["maigdt_refine"] == [str(rf / "checkpoint.pt")] and steps["takeover"] == [str(to / "takeover.mcap")]
     ev = max(work.glob("evaluate-maigdt-*"), key=lambda d: (d / "done.json").stat().st_mtime)
-    assert json.loads((ev / "evaluation.json").read_text())["checkpoint"] == str(rf / "checkpoint.pt")
+    refined = json.loads((ev / "evaluation.json").read_text())
+    assert refined["checkpoint"] == str(rf / "policy.pt")
+    # the take-overs and DART rollouts are online expert labels: the column is marked, not offline
+    assert refined["online_expert_queries"] and refined["budget"]["total"]["expert_labels"] > 0
+    assert {"takeover", "dataset"} <= {p["step"] for p in refined["budget"]["parts"].values()}
     # a second round: driven by the first round's MAIGDT, trained on both rounds' take-overs, continued
     STAGES["pipeline"](_cfg(*base, "stage.maigdt.algo.updates=4", "stage.expert_dart.episodes=2",
                             "stage.takeover.episodes=2", "stage.takeover.noise_burst=5",
@@ -193,7 +209,7 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     assert {s: _dirs(work, s) for s in before} == before
     (to2,) = set(work.glob("takeover-*")) - {to}
     (rf2,) = set(work.glob("maigdt_refine-*")) - {rf}
-    assert dataset_info(to2 / "takeover.mcap").metadata["driver"] == str(rf / "checkpoint.pt")
+    assert dataset_info(to2 / "takeover.mcap").metadata["driver"] == str(rf / "policy.pt")
     assert json.loads((rf2 / "done.json").read_text())["updates"] == 8
     steps = json.loads((work / "pipeline.json").read_text())["steps"]
     assert steps["maigdt_refine"] == [str(rf / "checkpoint.pt"), str(rf2 / "checkpoint.pt")]

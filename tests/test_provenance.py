@@ -1,29 +1,52 @@
-"""The git commit that dataset files record as their provenance."""
+"""The git commit that every artefact records as its provenance (``git rev-parse``)."""
 
-from fisher_rl.data.mcap_write import git_commit
+import shutil
+import subprocess
+
+import pytest
+
+from fisher_rl.utils.provenance import code_commit, git_commit
+
+needs_git = pytest.mark.skipif(shutil.which("git") is None, reason="git is not installed")
 
 
+def _git(cwd, *args):
+    env = {"GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t",
+           "HOME": str(cwd), "PATH": "/usr/bin:/bin:/usr/local/bin"}
+    return subprocess.run(["git", *args], cwd=cwd, env=env, check=True, capture_output=True, text=True).stdout.strip()
+
+
+@needs_git
 def test_provenance_reads_the_commit_of_a_repository_a_worktree_and_a_detached_head(tmp_path):
-    main, sha, other = tmp_path / "main", "a" * 40, "b" * 40
-    (main / ".git" / "refs" / "heads").mkdir(parents=True)
-    (main / ".git" / "HEAD").write_text("ref: refs/heads/main\n")
-    (main / ".git" / "refs" / "heads" / "main").write_text(sha + "\n")
+    main = tmp_path / "main"
     (main / "src" / "pkg").mkdir(parents=True)
-    assert git_commit(main / "src" / "pkg") == sha
-    # `git worktree add ../wt`: a .git file pointing at <main>/.git/worktrees/wt, refs shared
-    wt, meta = tmp_path / "wt", main / ".git" / "worktrees" / "wt"
-    meta.mkdir(parents=True)
-    (wt / "src").mkdir(parents=True)
-    (wt / ".git").write_text(f"gitdir: {meta}\n")
-    (meta / "commondir").write_text("../..\n")
-    (meta / "HEAD").write_text("ref: refs/heads/main\n")
-    assert git_commit(wt / "src") == sha
-    (meta / "HEAD").write_text(other + "\n")  # detached
-    assert git_commit(wt / "src") == other
-    (main / ".git" / "refs" / "heads" / "main").unlink()  # after `git gc`: packed refs only
-    (main / ".git" / "packed-refs").write_text(f"# pack-refs with: peeled\n{sha} refs/heads/main\n")
-    assert git_commit(main / "src") == sha
+    _git(main, "init", "-q", "-b", "main")
+    (main / "a.txt").write_text("a")
+    _git(main, "add", "a.txt")
+    _git(main, "commit", "-q", "-m", "one")
+    first = _git(main, "rev-parse", "HEAD")
+    assert len(first) == 40 and git_commit(main / "src" / "pkg") == first
+    (main / "a.txt").write_text("b")
+    _git(main, "commit", "-q", "-am", "two")
+    second = _git(main, "rev-parse", "HEAD")
+    _git(main, "worktree", "add", "-q", str(tmp_path / "wt"), first)  # a worktree at the first commit, detached
+    assert git_commit(tmp_path / "wt") == first
+    assert git_commit(main) == second
+    _git(main, "gc", "-q")  # packed refs
+    assert git_commit(main) == second
+
+
+def test_provenance_outside_a_repository_or_without_git_is_unknown(tmp_path, monkeypatch):
     broken = tmp_path / "broken"
     broken.mkdir()
     (broken / ".git").write_text("not a gitdir line\n")
     assert git_commit(broken) == "unknown"
+    assert git_commit(tmp_path / "no such dir") == "unknown"
+    monkeypatch.setenv("PATH", str(tmp_path))  # no git on the PATH
+    assert git_commit(tmp_path) == "unknown"
+
+
+@needs_git
+def test_the_package_knows_its_own_commit():
+    sha = code_commit()
+    assert sha == "unknown" or len(sha) == 40

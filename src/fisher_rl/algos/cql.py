@@ -418,7 +418,8 @@ def train_cql(cfg, buffer, env, tasks: Mapping[str, tuple] | None = None, *, val
     checkpoint()
     selection = None
     if out_dir is not None:
-        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy)
+        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy,
+            {"budget": budget(), "validation_curve": validation_curve(history)})
     n_upd = counters["updates"] - updates_at_start
     metrics = {
         "updates": counters["updates"], "wall_s": time.perf_counter() - t_start, "update_s": update_time,

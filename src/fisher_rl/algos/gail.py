@@ -459,7 +459,8 @@ def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=No
     checkpoint()
     selection = None
     if out_dir is not None:
-        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy)
+        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy,
+            {"budget": budget(), "validation_curve": validation_curve(history)})
     n_upd = counters["updates"] - updates_at_start
     wall = time.perf_counter() - t_start
     metrics = {

@@ -296,7 +296,8 @@ def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, o
     checkpoint()
     selection = None
     if out_dir is not None:
-        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy)
+        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy,
+            {"budget": budget(), "validation_curve": validation_curve(history)})
     n_upd = counters["updates"] - updates_at_start
     metrics = {
         "algo": agent.ALGO, "frames": counters["frames"], "updates": counters["updates"],

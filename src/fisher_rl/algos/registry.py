@@ -19,7 +19,9 @@ An algorithm module registers itself with :func:`register_policy_loader`::
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -28,7 +30,7 @@ from ..utils.torch_files import load_state
 
 __all__ = [
     "register_policy_loader", "checkpoint_provenance", "read_checkpoint", "check_provenance", "load_policy",
-    "save_policy_file", "load_actor_weights", "POLICY_LOADERS", "ALGO_MODULES", "POLICY_KIND",
+    "save_policy_file", "load_actor_weights", "config_hash", "POLICY_LOADERS", "ALGO_MODULES", "POLICY_KIND",
 ]
 
 #: the ``kind`` of a policy-only file (:func:`save_policy_file`)
@@ -59,9 +61,25 @@ def register_policy_loader(*names: str):
     return deco
 
 
+#: the provenance fields a training recipe is identified by (:func:`config_hash`)
+HASHED_FIELDS = ("algo", "config", "seed", "scenario", "n_agents", "obs_dim", "reward", "tasks")
+
+
+def config_hash(extra: Mapping) -> str:
+    """12 hex digits identifying the recipe a checkpoint was trained with: the SHA-256 of its
+    :data:`HASHED_FIELDS` (machine paths, dates and run ids left out)."""
+    from ..utils.io import json_safe
+
+    blob = json.dumps(json_safe({k: extra.get(k) for k in HASHED_FIELDS}), sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
 def checkpoint_provenance(algo: str, config: Mapping | None, env, seed: int, **more) -> dict:
-    """The ``extra`` every checkpoint carries (what :func:`check_provenance` compares)."""
-    return {
+    """The ``extra`` every checkpoint carries (what :func:`check_provenance` compares), with the
+    recipe's :func:`config_hash`, the code's git commit and the creation time."""
+    from ..utils.provenance import code_commit, utc_now
+
+    extra = {
         "algo": algo,
         "config": dict(config or {}),
         "seed": int(seed),
@@ -70,6 +88,8 @@ def checkpoint_provenance(algo: str, config: Mapping | None, env, seed: int, **m
         "obs_dim": int(env.obs_dim),
         **more,
     }
+    extra.update(config_hash=config_hash(extra), git_commit=code_commit(), created_utc=utc_now())
+    return extra
 
 
 def save_policy_file(path, modules: Mapping[str, Any], extra: Mapping) -> Path:

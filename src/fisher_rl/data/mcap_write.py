@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime
-import functools
 import json
 import os
 import sys
@@ -18,6 +17,7 @@ import torch
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 from tensordict import TensorDictBase
 
+from ..utils.provenance import code_commit, code_version
 from . import foxglove
 from .mcap_layout import (
     DATA_TOPIC,
@@ -47,50 +47,9 @@ _COMPRESSION = {
 # ----------------------------------------------------------------------------- writing
 
 
-def git_commit(start: Path) -> str:
-    """The commit checked out in the repository holding ``start`` (read from its files, no
-    process spawned; a git worktree's or submodule's ``.git`` file is followed); 'unknown'."""
-    for root in (start, *start.parents):
-        dot = root / ".git"
-        if not dot.exists():
-            continue
-        try:
-            gitdir = dot
-            if dot.is_file():  # "gitdir: <path>" of a worktree or submodule
-                text = dot.read_text().strip()
-                if not text.startswith("gitdir: "):
-                    return "unknown"
-                gitdir = (root / text[len("gitdir: "):]).resolve()
-            common = gitdir  # a worktree keeps its HEAD here and the refs in the main repository
-            if (gitdir / "commondir").is_file():
-                common = (gitdir / (gitdir / "commondir").read_text().strip()).resolve()
-            head = (gitdir / "HEAD").read_text().strip()
-            if not head.startswith("ref: "):
-                return head
-            ref = head[len("ref: "):]
-            for where in (gitdir, common):
-                if (where / ref).is_file():
-                    return (where / ref).read_text().strip()
-            for line in (common / "packed-refs").read_text().splitlines():
-                if line.endswith(" " + ref):
-                    return line.split()[0]
-        except OSError:
-            pass
-        return "unknown"
-    return "unknown"
-
-
-@functools.lru_cache(maxsize=1)
 def _provenance() -> tuple[str, str]:
-    """(fisher_rl version, git commit) without spawning processes; 'unknown' when not found."""
-    try:
-        import fisher_rl
-
-        version = str(getattr(fisher_rl, "__version__", "unknown"))
-        here = Path(next(iter(fisher_rl.__path__))).resolve()
-    except Exception:
-        return "unknown", "unknown"
-    return version, git_commit(here)
+    """(fisher_rl version, git commit); 'unknown' when not found."""
+    return code_version(), code_commit()
 
 
 def _episode_runs(td: TensorDictBase, path: Path) -> tuple[list[int], list[int], list[int]]:

@@ -11,15 +11,29 @@ import numpy as np
 from ..envs.render import AUV_COLORS, draw_trajectories
 from ..utils.io import atomic_path
 
-__all__ = ["plot_rollout", "plot_trajectory_panels", "plot_curves"]
+__all__ = ["plot_rollout", "plot_trajectory_panels", "plot_curves", "plot_intervals"]
+
+
+def _panel_size(xy: list[np.ndarray], width: float, pad: float = 6.0) -> tuple[float, float]:
+    """(width, height) in inches of an equal-aspect panel that fits the points ``xy`` (each ``[..., 2]``)."""
+    pts = np.concatenate([np.asarray(a, dtype=float).reshape(-1, 2) for a in xy if np.size(a)], 0)
+    span = np.ptp(pts, axis=0) + 2 * pad
+    aspect = float(span[1] / max(span[0], 1e-6))
+    return width, float(np.clip(width * aspect, 0.35 * width, 1.6 * width)) + 0.6  # + the title
+
+
+def _obstacle_points(obstacles) -> np.ndarray:
+    ob = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+    return np.concatenate([ob[:, :2] - ob[:, 2:], ob[:, :2] + ob[:, 2:]], 0) if len(ob) else np.zeros((0, 2))
 
 
 def plot_rollout(env, td, path: Path, env_index: int = 0, title: str | None = None) -> Path:
-    """Save the first episode of env ``env_index`` of a rollout as a PNG."""
+    """Save the first episode of env ``env_index`` of a rollout as a PNG, sized to the trajectories."""
     valid = td.get("valid")[env_index]
     auv = td.get(("next", "agents", "position"))[env_index][valid].cpu().numpy()
     tgt = td.get(("next", "target", "position"))[env_index][valid].cpu().numpy()
-    fig, ax = plt.subplots(figsize=(7, 6), dpi=110)
+    fig, ax = plt.subplots(figsize=_panel_size([auv, tgt, _obstacle_points(env.scenario.obstacles.cpu())], 8.0),
+                           dpi=110)
     try:
         draw_trajectories(ax, tgt, auv, env.scenario.obstacles.cpu().numpy(), env.reward_cfg.d_safe,
                           title=title, path_xy=env.scenario.path.sample().cpu().numpy())
@@ -46,7 +60,10 @@ def plot_trajectory_panels(panels: list[dict], path: Path, title: str | None = N
     ``auv_xy`` ``[T, N, 2]``, ``obstacles`` ``[K, 3]``, ``d_safe`` and optionally ``path_xy``."""
     ncols = min(len(panels), 3)
     nrows = math.ceil(len(panels) / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(5.5 * ncols, 5.0 * nrows), dpi=100, squeeze=False)
+    w, h = _panel_size([a for p in panels for a in (p["target_xy"], p["auv_xy"], _obstacle_points(p.get("obstacles", [])))],
+                       5.5)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(w * ncols, h * nrows + (0.5 if title else 0)), dpi=100,
+                             squeeze=False)
     for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
     for ax, p in zip(axes.flat, panels, strict=False):
@@ -84,4 +101,35 @@ def plot_curves(series: dict[str, list[tuple[np.ndarray, np.ndarray]]], path: Pa
     ax.legend(loc="best", fontsize=8)
     if title:
         ax.set_title(title, fontsize=10)
+    return _save(fig, path)
+
+
+def plot_intervals(cells: dict[str, dict[str, tuple[float, float, float] | None]], rows: list[tuple[str, str]],
+                   path: Path, title: str | None = None) -> Path:
+    """rliable-style interval plot: one panel per indicator (``rows``: ``(key, label)``), one line
+    per method, the IQM as a tick and its 95 % interval as a bar."""
+    methods = list(cells)
+    ncols = min(len(rows), 4)
+    nrows = math.ceil(len(rows) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols, 0.45 * len(methods) * nrows + 1.2 * nrows),
+                             dpi=100, squeeze=False)
+    for ax in axes.flat[len(rows):]:
+        ax.set_visible(False)
+    for ax, (key, label) in zip(axes.flat, rows, strict=False):
+        for i, m in enumerate(methods):
+            c = cells[m].get(key)
+            if c is None or not all(np.isfinite(c)):
+                continue
+            col = AUV_COLORS[i % len(AUV_COLORS)]
+            ax.barh(i, c[2] - c[1], left=c[1], height=0.6, color=col, alpha=0.5)
+            ax.plot([c[0], c[0]], [i - 0.3, i + 0.3], color="k", lw=1.5)
+        ax.set_yticks(range(len(methods)))
+        ax.set_yticklabels(methods if ax in axes[:, 0] else [""] * len(methods), fontsize=8)
+        ax.set_ylim(-0.6, len(methods) - 0.4)
+        ax.invert_yaxis()
+        ax.set_title(label, fontsize=9)
+        ax.grid(axis="x", alpha=0.3)
+        ax.tick_params(axis="x", labelsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
     return _save(fig, path)

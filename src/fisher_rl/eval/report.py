@@ -1,16 +1,22 @@
-"""The evaluation report: the paper's Table 2 over a sweep, Fig. 7 trajectories, training curves.
+"""The evaluation report: the paper's Table 2, IQM intervals, probabilities of improvement, budgets.
 
-:func:`build_report` reads ``evaluation.json`` files (written by ``stage=evaluate``), groups them
-by (scenario, N), and writes ``report.md``, ``report.json`` and PNG figures into ``out_dir``:
+:func:`build_report` reads evaluations (a run directory's ``evaluation.json`` or a results
+registry's ``evaluation_<suite>.json``, :mod:`fisher_rl.eval.results`), groups them by
+(scenario, N, suite), and writes ``report.md``, ``report.json`` and PNG figures into ``out_dir``.
+Per group:
 
-* a table per group: rows are the six indicators and lambda, columns the methods; a cell is the
-  mean ± std **across training seeds** of each seed's mean over its evaluation episodes
-  (population std, so one seed shows ± 0.00; several evaluations of one seed are averaged first);
-* ``trajectories_<group>.png``: one panel per method, the first episode of its first seed, read
-  from the evaluation's MCAP file (obstacles, d_safe circles, target path, AUV paths);
-* ``curves_<group>_<x>.png``: ``normalised_return`` of the training runs (the checkpoint's
-  directory's ``metrics.json``) against episodes (stage 1) or updates (stage 2), mean ± std
-  bands across seeds.
+* **Table 2**: rows are the six indicators and lambda, columns the methods; a cell is the mean ±
+  std **across training seeds** of each seed's mean over its episodes (population std);
+* **IQM with 95 % intervals** of every indicator and of the normalised return over all
+  (seed x episode) runs (:mod:`fisher_rl.eval.statistics`), and ``intervals_<group>.png``;
+* **probability of improvement** of the reference method (``fisher``, else ``maigdt``) over each
+  other method, per indicator with a direction;
+* **budget**: what each column cost (:mod:`fisher_rl.budget`); a method that queried the expert
+  online carries a † everywhere;
+* ``trajectories_<group>.png``: one panel per method, its first seed's first episode (from the
+  entry itself, or the evaluation's MCAP file);
+* ``curves_<group>_<x>.png``: the validation curves of the training runs (from the entries, or the
+  run directory's ``metrics.json``), mean ± std bands across seeds.
 """
 
 from __future__ import annotations
@@ -29,23 +35,41 @@ matplotlib.use("Agg")
 
 import numpy as np  # noqa: E402
 
+from ..budget import Budget  # noqa: E402
 from ..envs.metrics import INDICATORS  # noqa: E402
 from ..utils.io import atomic_write_text, json_safe  # noqa: E402
+from .results import ENTRY_PREFIX, check_entry  # noqa: E402
+from .statistics import iqm_interval, probability_of_improvement  # noqa: E402
 from .tables import LABELS  # noqa: E402
 
 __all__ = ["find_evaluations", "load_evaluation", "group_evaluations", "method_cells", "format_cell",
-           "build_report", "TABLE_ROWS", "METHOD_ORDER"]
+           "interval_cells", "improvement_cells", "build_report", "TABLE_ROWS", "METHOD_ORDER", "HIGHER_IS_BETTER"]
 
 EVALUATION_KIND = "fisher_rl.evaluation"
 
 #: rows of Table 2 (+ the journal's algebraic connectivity).
 TABLE_ROWS = (*INDICATORS, "algebraic_connectivity")
 
-#: column order: baselines first, FISHER's stages last (unknown names follow alphabetically).
-METHOD_ORDER = ("experts", "masac_cooperative", "masac_mixed", "masac_split", "masac", "gail", "madac", "maidac",
-                "cql", "maigdt")
+#: column order: the paper's FISHER first, then its stage 1, the baselines, the references last
+#: (unknown names, e.g. variants ``fisher_<variant>``, follow FISHER alphabetically).
+METHOD_ORDER = ("fisher", "maigdt", "madac", "maidac", "cql", "gail", "masac_cooperative", "masac_mixed", "masac_split",
+                "masac", "experts", "pursuit")
 
-ROW_LABELS = {**{k: v[0] for k, v in LABELS.items()}, "algebraic_connectivity": "λ (algebraic connectivity)"}
+#: the rows of the interval table: the normalised return, then Table 2's
+INTERVAL_ROWS = ("normalised_return", *TABLE_ROWS)
+
+#: which way is better, for the probability of improvement (the target distances have no direction)
+HIGHER_IS_BETTER = {"normalised_return": True, "min_obstacle_distance": True, "algebraic_connectivity": True,
+                    "danger_time": False, "min_distance_std": False, "consistency_std": False}
+
+#: the budget table's columns
+_BUDGET_COLUMNS = (("env_frames", "env frames"), ("expert_episodes", "expert demos (episodes)"),
+                   ("expert_frames", "expert demo frames"), ("expert_labels", "online expert labels"),
+                   ("dataset_frames", "offline frames"), ("updates", "updates"), ("wall_s", "wall-clock"),
+                   ("threads", "threads"))
+
+ROW_LABELS = {**{k: v[0] for k, v in LABELS.items()}, "algebraic_connectivity": "λ (algebraic connectivity)",
+              "normalised_return": "expert-normalised return"}
 
 #: x axes of training curves, in order of preference, and the training stage they belong to.
 _CURVE_X = (("episodes", "episodes"), ("episode", "episodes"), ("updates", "updates"), ("update", "updates"),
@@ -94,9 +118,10 @@ def find_evaluations(paths: Iterable) -> list[Path]:
         if p.is_file():
             found.append(p)
         elif p.is_dir():
-            hits = sorted(p.rglob("evaluation.json"))
+            hits = sorted({*p.rglob("evaluation.json"), *p.rglob(f"{ENTRY_PREFIX}_*.json")})
             if not hits:
-                raise ValueError(f"{p}: no evaluation.json under this directory (run stage=evaluate first)")
+                raise ValueError(f"{p}: no evaluation.json or registry entry under this directory "
+                                 "(run stage=evaluate first)")
             latest_of: dict = {}
             kept = [h for h in hits if not _superseded(h, latest_of)]
             if len(kept) < len(hits):
@@ -120,24 +145,33 @@ def load_evaluation(path) -> dict:
     missing = [k for k in ("method", "scenario", "n_agents", "summary") if k not in ev]
     if missing:
         raise ValueError(f"{path}: evaluation.json lacks {', '.join(missing)}")
+    if not isinstance(ev.get("suite"), dict):
+        raise ValueError(f"{path}: an evaluation made before evaluation suites (on the unperturbed env, every "
+                         "episode the same); re-evaluate its policy with stage=evaluate stage.suite=test")
+    check_entry(path, ev)
     ev["_path"] = path
     return ev
 
 
-def group_evaluations(evals: list[dict], group: bool = False) -> dict[tuple[str, int], list[dict]]:
-    """``{(scenario, n_agents): [evaluations]}``; refuses several groups unless ``group``."""
-    groups: dict[tuple[str, int], list[dict]] = defaultdict(list)
+def group_evaluations(evals: list[dict], group: bool = False) -> dict[tuple[str, int, str], list[dict]]:
+    """``{(scenario, n_agents, suite): [evaluations]}``; refuses several groups unless ``group``."""
+    groups: dict[tuple[str, int, str], list[dict]] = defaultdict(list)
     for ev in evals:
-        groups[(str(ev["scenario"]), int(ev["n_agents"]))].append(ev)
+        groups[(str(ev["scenario"]), int(ev["n_agents"]), str(ev["suite"].get("name")))].append(ev)
     if len(groups) > 1 and not group:
-        what = ", ".join(f"scenario {s} N={n} ({len(v)} file(s))" for (s, n), v in sorted(groups.items()))
-        raise ValueError(f"evaluations of different scenarios or agent counts: {what}; "
-                         f"pass stage.group=true for one table per (scenario, N)")
+        what = ", ".join(f"scenario {s} N={n} suite {u} ({len(v)} file(s), e.g. {v[0]['_path']})"
+                         for (s, n, u), v in sorted(groups.items()))
+        raise ValueError(f"evaluations of different scenarios, agent counts or suites: {what}; "
+                         f"pass stage.group=true for one table per (scenario, N, suite)")
     return dict(sorted(groups.items()))
 
 
 def _method_key(name: str):
-    return (METHOD_ORDER.index(name), "") if name in METHOD_ORDER else (len(METHOD_ORDER), name)
+    if name in METHOD_ORDER:
+        return METHOD_ORDER.index(name), ""
+    if name.startswith("fisher_"):  # a variant of FISHER: right after it
+        return METHOD_ORDER.index("fisher"), name
+    return len(METHOD_ORDER), name
 
 
 def _by_method(evals: list[dict]) -> dict[str, list[dict]]:
@@ -180,6 +214,46 @@ def method_cells(evals: list[dict], rows=TABLE_ROWS) -> dict[str, dict[str, tupl
     return cells
 
 
+def _runs(evs: list[dict], key: str) -> list[list[float]]:
+    """One list per training seed: that seed's per-episode values of ``key`` (``null``: not finite)."""
+    per_seed: dict = defaultdict(list)
+    for ev in evs:
+        for row in ev.get("rows") or []:
+            v = row.get(key)
+            per_seed[ev.get("seed")].append(float("nan") if v is None else float(v))
+    return list(per_seed.values())
+
+
+def interval_cells(evals: list[dict], rows=INTERVAL_ROWS) -> dict[str, dict[str, tuple[float, float, float] | None]]:
+    """``{method: {row: (IQM, low, high) or None}}`` over every (seed x episode) run."""
+    return {m: {k: iqm_interval(_runs(evs, k)) for k in rows} for m, evs in _by_method(evals).items()}
+
+
+def reference_method(methods) -> str | None:
+    """The method the others are compared with: ``fisher``, else ``maigdt``."""
+    return next((m for m in ("fisher", "maigdt") if m in methods), None)
+
+
+def improvement_cells(evals: list[dict], reference: str) -> dict[str, dict[str, tuple[float, float, float] | None]]:
+    """``{other method: {row: P(reference better), low, high}}`` for the rows with a direction."""
+    by = _by_method(evals)
+    ref = by[reference]
+    return {m: {k: probability_of_improvement(_runs(ref, k), _runs(evs, k), higher=up)
+                for k, up in HIGHER_IS_BETTER.items()}
+            for m, evs in by.items() if m != reference}
+
+
+def _budgets(evals: list[dict]) -> dict[str, dict]:
+    """Per method: the mean over its seeds of each budget total, and whether it queried the expert."""
+    out = {}
+    for m, evs in _by_method(evals).items():
+        totals = [Budget.from_record(e.get("budget")).total for e in evs]
+        out[m] = {k: float(np.mean([t[k] for t in totals])) for k, _ in _BUDGET_COLUMNS}
+        out[m]["online"] = any(e.get("online_expert_queries") for e in evs)
+        out[m]["reference"] = all(e.get("algo") in ("experts", "pursuit") for e in evs)
+    return out
+
+
 def format_cell(cell: tuple[float, float, int] | None, key: str) -> str:
     if cell is None:
         return "∞ (no obstacle)" if key == "min_obstacle_distance" else "—"
@@ -193,9 +267,15 @@ def _slug(text: str) -> str:
 
 # --------------------------------------------------------------------------- figures
 def _first_episode(ev: dict):
-    """The first episode of an evaluation's MCAP file as a plot panel (None when absent)."""
+    """The first episode of an evaluation as a plot panel: from the entry's own ``trajectory``,
+    else from its MCAP file (None when neither is there)."""
     from ..data import DatasetError, read_dataset
 
+    tr = ev.get("trajectory")
+    if isinstance(tr, dict) and tr.get("auvs"):
+        return {"target_xy": np.asarray(tr["target"], dtype=float), "auv_xy": np.asarray(tr["auvs"], dtype=float),
+                "obstacles": tr.get("obstacles", []), "d_safe": float(tr.get("d_safe", ev.get("d_safe", 8.0))),
+                "path_xy": tr.get("path")}
     name = ev.get("dataset")
     if not name:
         return None
@@ -219,20 +299,29 @@ def _first_episode(ev: dict):
     }
 
 
-def _curve(metrics: dict):
-    """``(x kind, x, y)`` of a training run's ``normalised_return`` (evaluations preferred)."""
-    hist = metrics.get("history") or {}
-    for part in ("evaluations", "episodes", "updates"):
-        rows = [r for r in hist.get(part) or [] if isinstance(r, dict)
-                and isinstance(r.get("normalised_return"), (int, float)) and math.isfinite(r["normalised_return"])]
-        if len(rows) < 1:
+def _curve_of_rows(rows: list) -> tuple | None:
+    """``(x kind, x, y)`` of evaluation rows: their ``score`` (the validation score), else ``normalised_return``."""
+    for ykey in ("score", "normalised_return"):
+        ok = [r for r in rows if isinstance(r, dict) and isinstance(r.get(ykey), (int, float))
+              and not isinstance(r.get(ykey), bool) and math.isfinite(r[ykey])]
+        if not ok:
             continue
         for xkey, kind in _CURVE_X:
-            if all(isinstance(r.get(xkey), (int, float)) for r in rows):
-                x = np.asarray([r[xkey] for r in rows], dtype=float)
-                y = np.asarray([r["normalised_return"] for r in rows], dtype=float)
+            if all(isinstance(r.get(xkey), (int, float)) and r.get(xkey, -1) >= 0 for r in ok):
+                x = np.asarray([r[xkey] for r in ok], dtype=float)
+                y = np.asarray([r[ykey] for r in ok], dtype=float)
                 order = np.argsort(x, kind="stable")
                 return kind, x[order], y[order]
+    return None
+
+
+def _curve(metrics: dict):
+    """``(x kind, x, y)`` of a training run's validation curve (evaluations preferred to episodes)."""
+    hist = metrics.get("history") or {}
+    for part in ("evaluations", "episodes", "updates"):
+        c = _curve_of_rows(hist.get(part) or [])
+        if c is not None:
+            return c
     return None
 
 
@@ -242,6 +331,13 @@ def _training_curves(evals: list[dict]) -> dict[str, dict[str, list]]:
     seen = set()
     for method, evs in _by_method(evals).items():
         for ev in evs:
+            if ev.get("validation_curve"):  # the entry's own copy (a registry holds no metrics.json)
+                key = (method, ev.get("seed"), ev.get("config_hash"))
+                curve = _curve_of_rows(ev["validation_curve"])
+                if key not in seen and curve is not None:
+                    seen.add(key)
+                    out[curve[0]][method].append(curve[1:])
+                continue
             ck = ev.get("checkpoint")
             if not ck:
                 continue
@@ -260,12 +356,58 @@ def _training_curves(evals: list[dict]) -> dict[str, dict[str, list]]:
 
 
 # --------------------------------------------------------------------------- the report
-def _table_md(cells: dict) -> list[str]:
+def _names(methods, budgets: dict) -> dict[str, str]:
+    """Column names: a † marks a method that queried the expert online."""
+    return {m: f"{m} †" if budgets.get(m, {}).get("online") else m for m in methods}
+
+
+def _table_md(cells: dict, names: dict) -> list[str]:
     methods = list(cells)
-    lines = ["| indicator | " + " | ".join(methods) + " |", "| --- |" + " --- |" * len(methods)]
+    lines = ["| indicator | " + " | ".join(names[m] for m in methods) + " |", "| --- |" + " --- |" * len(methods)]
     for key in TABLE_ROWS:
         lines.append(f"| {ROW_LABELS.get(key, key)} | "
                      + " | ".join(format_cell(cells[m][key], key) for m in methods) + " |")
+    return lines
+
+
+def _interval_md(cells: dict, names: dict) -> list[str]:
+    methods = list(cells)
+    lines = ["| indicator | " + " | ".join(names[m] for m in methods) + " |", "| --- |" + " --- |" * len(methods)]
+    for key in INTERVAL_ROWS:
+        unit = LABELS.get(key, (key, ""))[1]
+        row = []
+        for m in methods:
+            c = cells[m].get(key)
+            row.append("∞ (no obstacle)" if c is None and key == "min_obstacle_distance" else
+                       "—" if c is None else f"{c[0]:.2f} [{c[1]:.2f}, {c[2]:.2f}] {unit}".rstrip())
+        lines.append(f"| {ROW_LABELS.get(key, key)} | " + " | ".join(row) + " |")
+    return lines
+
+
+def _improvement_md(cells: dict, reference: str, names: dict) -> list[str]:
+    keys = list(HIGHER_IS_BETTER)
+    lines = ["| against | " + " | ".join(f"{ROW_LABELS.get(k, k)} ({'higher' if HIGHER_IS_BETTER[k] else 'lower'})"
+                                         for k in keys) + " |", "| --- |" + " --- |" * len(keys)]
+    for m, row in cells.items():
+        vals = ["—" if row[k] is None else f"{row[k][0]:.2f} [{row[k][1]:.2f}, {row[k][2]:.2f}]" for k in keys]
+        lines.append(f"| {names[m]} | " + " | ".join(vals) + " |")
+    return lines
+
+
+def _fmt_count(key: str, v: float) -> str:
+    if key == "wall_s":
+        return "—" if not v else f"{int(v // 3600)} h {int(v % 3600 // 60):02d} min" if v >= 3600 else f"{v / 60:.1f} min"
+    return f"{v:,.0f}"
+
+
+def _budget_md(budgets: dict, names: dict) -> list[str]:
+    lines = ["| method | " + " | ".join(lbl for _, lbl in _BUDGET_COLUMNS) + " |",
+             "| --- |" + " --- |" * len(_BUDGET_COLUMNS)]
+    for m, b in budgets.items():
+        if b["reference"]:
+            lines.append(f"| {names[m]} | " + " | ".join(["—"] * len(_BUDGET_COLUMNS)) + " |")
+            continue
+        lines.append(f"| {names[m]} | " + " | ".join(_fmt_count(k, b[k]) for k, _ in _BUDGET_COLUMNS) + " |")
     return lines
 
 
@@ -276,8 +418,8 @@ def _runs_md(evals: list[dict], root: Path) -> list[str]:
         eps = sorted({e.get("n_episodes", len(e.get("rows", []))) for e in evs})
         rewards = sorted({str(e.get("reward", "?")) for e in evs})
         files = ", ".join(f"`{_rel(e['_path'], root)}`" for e in evs)
-        lines.append(f"| {method} | {', '.join(map(str, seeds))} | {', '.join(map(str, eps))} | "
-                     f"{', '.join(rewards)} | {files} |")
+        lines.append(f"| {method} | {', '.join('—' if s is None else str(s) for s in seeds)} | "
+                     f"{', '.join(map(str, eps))} | {', '.join(rewards)} | {files} |")
     return lines
 
 
@@ -288,10 +430,17 @@ def _rel(path: Path, root: Path) -> str:
         return str(path)
 
 
+def _suite_line(evs: list[dict]) -> str:
+    s = evs[0]["suite"]
+    pert = ", ".join(f"{k} {v:g}" for k, v in (s.get("perturbation") or {}).items())
+    return (f"Suite `{s.get('name')}` ({s.get('purpose')}): {s.get('episodes')} episodes per evaluation, seed "
+            f"{s.get('seed')}; per episode: {pert or 'no perturbation'}.")
+
+
 def build_report(paths, out_dir, group: bool = False) -> Path:
     """Write ``report.md`` (+ ``report.json`` and PNG figures) into ``out_dir`` from the
     evaluations under ``paths``; returns the path of ``report.md``."""
-    from .plots import plot_curves, plot_trajectory_panels
+    from .plots import plot_curves, plot_intervals, plot_trajectory_panels
 
     files = find_evaluations(paths)
     if not files:
@@ -302,42 +451,70 @@ def build_report(paths, out_dir, group: bool = False) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     root = Path(os.path.commonpath([str(f.resolve().parent) for f in files]))
     md = ["# FISHER evaluation report", "",
-          f"{len(evals)} evaluation(s) under `{root}`. Each cell is the mean ± std across training seeds "
-          "of each seed's mean over its evaluation episodes (population std: a single seed shows ± 0.00; "
-          "repeated evaluations of one seed are averaged first). Distances to obstacles are from the "
-          "disc's edge; danger time counts seconds with an AUV closer than d_safe to one.", ""]
+          f"{len(evals)} evaluation(s) under `{root}`.", "",
+          "* **Table 2** (the paper's layout): each cell is the mean ± std across training seeds of each seed's "
+          "mean over its evaluation episodes (population std: a single seed shows ± 0.00).",
+          "* **IQM [95 % CI]**: the interquartile mean over every (seed × episode) run, with a 95 % percentile "
+          "interval from 2,000 bootstrap resamples stratified by training seed (fixed random state).",
+          "* **P(reference better)**: the probability that a run of the reference method beats a run of the "
+          "other one (ties count half), with its 95 % interval.",
+          "* **Budget**: means over seeds; † marks a method that queried the expert online (its stage 2 is not "
+          "offline).",
+          "", "Distances to obstacles are from the disc's edge; danger time counts seconds with an AUV closer "
+          "than d_safe to one.", ""]
     summary: dict = {"groups": []}
-    for (scen, n), evs in groups.items():
-        tag = f"scenario{_slug(scen)}_n{n}"
+    for (scen, n, suite), evs in groups.items():
+        tag = f"scenario{_slug(scen)}_n{n}_{_slug(suite)}"
         cells = method_cells(evs)
-        md += [f"## Scenario {scen}, N = {n}", "", *_table_md(cells), "", "Runs:", "", *_runs_md(evs, root), ""]
+        intervals = interval_cells(evs)
+        budgets = _budgets(evs)
+        names = _names(cells, budgets)
+        ref = reference_method(cells)
+        poi = improvement_cells(evs, ref) if ref is not None and len(cells) > 1 else {}
+        md += [f"## Scenario {scen}, N = {n}, suite {suite}", "", _suite_line(evs), "",
+               "### Table 2 (mean ± std across seeds)", "", *_table_md(cells, names), "",
+               "### IQM [95 % CI] over all runs", "", *_interval_md(intervals, names), ""]
+        figures = []
+        png = plot_intervals(intervals, [(k, ROW_LABELS.get(k, k)) for k in INTERVAL_ROWS],
+                             out_dir / f"intervals_{tag}.png",
+                             title=f"Scenario {scen}, N = {n}, suite {suite}: IQM and 95 % interval")
+        figures.append(png.name)
+        md += [f"![IQM intervals]({png.name})", ""]
+        if poi:
+            md += [f"### P({ref} better than …) [95 % CI]", "", *_improvement_md(poi, ref, names), ""]
+        md += ["### Budget", "", *_budget_md(budgets, names), "", "Runs:", "", *_runs_md(evs, root), ""]
         panels = []
         for method, mevs in _by_method(evs).items():
             for ev in mevs:  # first seed whose trajectories are readable
                 panel = _first_episode(ev)
                 if panel is not None:
-                    panel["title"] = f"{method} (seed {ev.get('seed')})"
+                    panel["title"] = f"{method}" + ("" if ev.get("seed") is None else f" (seed {ev.get('seed')})")
                     panels.append(panel)
                     break
-        figures = []
         if panels:
             png = plot_trajectory_panels(panels, out_dir / f"trajectories_{tag}.png",
-                                         title=f"Scenario {scen}, N = {n}: first evaluation episode")
+                                         title=f"Scenario {scen}, N = {n}: first episode of suite {suite}")
             figures.append(png.name)
             md += ["### Trajectories", "", f"![trajectories, scenario {scen}, N = {n}]({png.name})", ""]
         curves = _training_curves(evs)
         if curves:
-            md += ["### Training curves", ""]
+            md += ["### Validation curves", ""]
             for kind in sorted(curves, key=lambda k: ("episodes", "updates", "frames").index(k)):
                 stage = _STAGE_OF_X[kind]
                 png = plot_curves(curves[kind], out_dir / f"curves_{tag}_{kind}.png", xlabel=kind,
+                                  ylabel="validation score (normalised return)",
                                   title=f"{stage}: scenario {scen}, N = {n} (mean ± std across seeds)")
                 figures.append(png.name)
                 md += [f"{stage}:", "", f"![{stage}]({png.name})", ""]
         summary["groups"].append({
-            "scenario": scen, "n_agents": n, "figures": figures,
+            "scenario": scen, "n_agents": n, "suite": suite, "figures": figures, "reference": ref,
             "methods": {m: {k: (None if c is None else {"mean": c[0], "std": c[1], "n_seeds": c[2]})
                             for k, c in row.items()} for m, row in cells.items()},
+            "iqm": {m: {k: (None if c is None else {"iqm": c[0], "low": c[1], "high": c[2]}) for k, c in row.items()}
+                    for m, row in intervals.items()},
+            "probability_of_improvement": {m: {k: (None if c is None else {"p": c[0], "low": c[1], "high": c[2]})
+                                               for k, c in row.items()} for m, row in poi.items()},
+            "budget": budgets,
             "evaluations": [_rel(e["_path"], root) for e in evs],
         })
     report = out_dir / "report.md"

@@ -116,14 +116,23 @@ class Validation:
         score = counters.get("best_score") if rule == "best" else None
         return {"rule": rule, "metric": "normalised_return", "score": score, "at": at, "suite": self.suite}
 
-    def finish(self, counters: Mapping, out_dir, save_policy: Callable[[Path, dict], None]) -> dict:
-        """Write ``policy.pt``: the best policy (if one was saved) or the last; returns its record."""
+    def finish(self, counters: Mapping, out_dir, save_policy: Callable[[Path, dict], None],
+               final_extra: Mapping | None = None) -> dict:
+        """Write ``policy.pt``: the best policy (if one was saved) or the last; returns its record.
+
+        ``final_extra`` (e.g. the run's final budget and validation curve) replaces those entries
+        of the best policy's provenance: the policy is chosen after the whole run, so the whole
+        run is what it cost."""
+        from ..utils.torch_files import load_state, save_state
+
         out_dir = Path(out_dir)
         best = out_dir / BEST_POLICY
         if self.select == "best" and best.is_file() and math.isfinite(counters.get("best_score", -math.inf)):
-            with atomic_path(out_dir / POLICY_FILE) as tmp:
-                shutil.copyfile(best, tmp)
-            return self.record(counters, "best")
+            rec = self.record(counters, "best")
+            state = load_state(best, what="policy file")
+            state["extra"] = {**state["extra"], **dict(final_extra or {}), "selection": rec}
+            save_state(out_dir / POLICY_FILE, state)
+            return rec
         rec = self.record(counters, "last")
         save_policy(out_dir / POLICY_FILE, rec)
         return rec

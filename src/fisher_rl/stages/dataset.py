@@ -224,11 +224,12 @@ def _check_dataset_config(ds) -> None:
 @torch.no_grad()
 def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig, expert_meta: dict | None = None,
                           *, out: Path | None = None, extra_checkpoints=(), overwrite: bool = False,
-                          driver: str | None = None) -> Path:
+                          driver: str | None = None, step: str = "dataset") -> Path:
     """Roll out ``checkpoint`` (and ``extra_checkpoints``), ``ds.episodes`` episodes split evenly
     over them, each at the ``ds.noise_levels`` in turn, and write the episodes to ``out`` (default ``<run dir>/offline_dataset.mcap``); with ``ds.publish`` also to
     the scenario's shared file when it does not exist yet.  ``driver`` (a checkpoint) acts in the
-    burst steps instead of the noisy policy (:class:`NoisyPolicy`)."""
+    burst steps instead of the noisy policy (:class:`NoisyPolicy`); ``step`` names the dataset's
+    part of the budget."""
     _check_dataset_config(ds)
     _check_driver(driver, ds.noise_burst)
     t_start = time.perf_counter()
@@ -277,7 +278,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
         **({"expert_reanchor_m": float(ds.expert_reanchor_m)} if ds.expert_reanchor_m is not None else {}),
         "episodes": rows,
         "normalisation": (expert_meta or {}).get("normalisation"),
-        "budget": _dataset_budget(sources, driver, rows, time.perf_counter() - t_start),
+        "budget": _dataset_budget(sources, driver, rows, time.perf_counter() - t_start, step),
         "config": config_dict(cfg),
     }
     if out is None:  # the run's own artefact, rewritten like its checkpoint.pt
@@ -296,7 +297,8 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     return out
 
 
-def _dataset_budget(sources: list[str], driver: str | None, rows: list[dict], wall_s: float) -> dict:
+def _dataset_budget(sources: list[str], driver: str | None, rows: list[dict], wall_s: float,
+                    step: str = "dataset") -> dict:
     """The dataset's budget: the budgets of the policies it rolled out (and of the driver) and
     its own part. Episodes of the expert run unperturbed are demonstrations; in every other
     expert episode (noise, a driver) the expert labels states it did not reach on its own."""
@@ -306,7 +308,7 @@ def _dataset_budget(sources: list[str], driver: str | None, rows: list[dict], wa
     queried = [r for r in expert_rows if r["noise"] > 0 or driver is not None]
     demos = [r for r in expert_rows if not (r["noise"] > 0 or driver is not None)]
     b = Budget.merged(upstream)
-    b.set_part(new_part_id("dataset"), "dataset", env_frames=sum(r["steps"] for r in rows),
+    b.set_part(new_part_id(step), step, env_frames=sum(r["steps"] for r in rows),
                expert_episodes=len(demos), expert_frames=sum(r["steps"] for r in demos),
                expert_labels=sum(r["steps"] for r in queried), wall_s=round(wall_s, 1),
                threads=torch.get_num_threads())

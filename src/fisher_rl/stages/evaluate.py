@@ -1,15 +1,20 @@
-"""``stage=evaluate``: a trained policy (or the sim2sim experts) for E deterministic episodes.
+"""``stage=evaluate``: a trained policy (or a reference) on the episodes of an evaluation suite.
 
-``stage.policy`` is a ``checkpoint.pt`` (any algorithm :func:`~fisher_rl.algos.registry.load_policy`
-knows; refused with one line when it was trained for another scenario, N or observation size)
-or ``experts``.  The E episodes run as one batch (E envs in one :class:`TrackingEnv`).  Writes
-into the run directory:
+``stage.policy`` is a ``checkpoint.pt`` or ``policy.pt`` (any algorithm
+:func:`~fisher_rl.algos.registry.load_policy` knows; refused with one line when it was trained for
+another scenario, N or observation size, or when it holds anything but tensors and plain data),
+``experts`` (the sim2sim expert) or ``pursuit`` (the hand-written pursuit policy on privileged
+world state). ``stage.suite`` (default ``test``) names the suite (``conf/suites``): its episodes run
+as one batch, deterministic actions. Writes into the run directory:
 
 * ``evaluation.csv``: one row per episode (six indicators, lambda, return, terminated, length);
-* ``evaluation.json``: the same rows, mean ± std of each, and the provenance (method, seeds,
-  scenario, N, reward setting, checkpoint path) that ``stage=report`` groups by;
+* ``evaluation.json``: the same rows, mean ± std of each, the suite, the policy's budget and
+  provenance (method, seeds, scenario, N, reward setting, config hash, commits, dates);
 * ``evaluation.mcap``: the trajectories (TED transitions, :mod:`fisher_rl.data` format);
 * ``trajectory.png`` (``stage.plot``): the first episode.
+
+With ``stage.registry=results/<experiment>`` the evaluation also goes into the results registry
+(:mod:`fisher_rl.eval.results`), with the policy file beside it.
 """
 
 from __future__ import annotations
@@ -24,20 +29,33 @@ import torch
 from omegaconf import DictConfig
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from ..budget import Budget, uses_expert_queries
 from ..config import register_stage_schema
 from ..data import DatasetError, dataset_info, write_dataset
 from ..envs.metrics import INDICATORS
 from ..eval.evaluate import per_agent_returns
 from ..eval.plots import plot_rollout
+from ..eval.results import TRAJECTORY_STRIDE, file_sha256, publish
 from ..eval.rollout import indicators_of_rollout, rollout_episodes, rollout_to_transitions
+from ..eval.suites import load_suite
 from ..eval.tables import format_table, summarize
 from ..utils.io import atomic_write_text, json_safe
-from .common import EXPERTS, config_dict, env_from_config, policy_for, run_dir, scenario_metadata
+from ..utils.provenance import code_commit, utc_now
+from .common import EXPERTS, config_dict, policy_for, run_dir, scenario_metadata, suite_env
 
-__all__ = ["EvaluateStageConfig", "run_evaluate", "method_name", "EVALUATION_COLUMNS", "EVALUATION_KIND"]
+__all__ = ["EvaluateStageConfig", "run_evaluate", "method_name", "EVALUATION_COLUMNS", "EVALUATION_KIND",
+           "EVALUATION_VERSION", "PURSUIT", "REFERENCES"]
 
 #: ``evaluation.json``'s ``kind`` (what ``stage=report`` looks for).
 EVALUATION_KIND = "fisher_rl.evaluation"
+
+#: 2: evaluations on a suite, with budget and provenance (version 1: the unperturbed env, no suite)
+EVALUATION_VERSION = 2
+
+#: the policy source that stands for the hand-written pursuit policy (privileged world state)
+PURSUIT = "pursuit"
+#: the policies that are references, not learners (no training seed, no budget)
+REFERENCES = (EXPERTS, PURSUIT)
 
 #: per-episode columns of ``evaluation.csv`` (after ``episode``), in order.
 EVALUATION_COLUMNS = (*INDICATORS, "algebraic_connectivity", "return", "terminated", "episode_length")
@@ -45,13 +63,16 @@ EVALUATION_COLUMNS = (*INDICATORS, "algebraic_connectivity", "return", "terminat
 
 @dataclass
 class EvaluateStageConfig:
-    """``stage=evaluate stage.policy=<checkpoint.pt | experts>``."""
+    """``stage=evaluate stage.policy=<checkpoint.pt | policy.pt | experts | pursuit> stage.suite=<suite>``."""
 
     name: str = "evaluate"
-    policy: str = "experts"  # a checkpoint path, or "experts" (the sim2sim expert)
-    episodes: int = 10  # E, run as one batch of E envs
+    policy: str = "experts"  # a checkpoint or policy file, "experts" or "pursuit"
+    suite: str = "test"  # conf/suites/<name>.yaml (or a suite YAML path)
+    episodes: int | None = None  # None: the suite's
     label: str | None = None  # method name in the report (default: from the checkpoint)
-    eval_seed: int | None = None  # seed of the evaluation env (default: the root `seed`)
+    registry: str | None = None  # results/<experiment>: also publish the evaluation there (eval/results.py)
+    run: str | None = None  # the entry's run folder in the registry (default: <method>_seed<k>)
+    replace_policy: bool = False  # the registry's policy.pt of this run may be replaced (its run was made again)
     plot: bool = True  # trajectory.png of the first episode
     foxglove_every: int = 10  # Foxglove scene stride in evaluation.mcap (0: none)
     compression: str = "zstd"
@@ -77,17 +98,15 @@ def method_name(extra: dict) -> str:
 
 
 def _normalisation(cfg: DictConfig):
-    """The expert file's return constants for ``cfg.reward`` when that file exists (else None)."""
-    from .expert import expert_dataset_path
+    """The expert file's return constants for ``cfg.reward`` (the shared file, made if missing:
+    the constants training normalised with)."""
+    from .expert import ensure_expert_dataset
 
-    path = expert_dataset_path(cfg)
-    if not path.exists():
-        return None
     try:
-        consts = (dataset_info(path).metadata.get("normalisation") or {}).get(cfg.reward)
+        path = ensure_expert_dataset(cfg, 1)
+        return (dataset_info(path).metadata.get("normalisation") or {}).get(cfg.reward)
     except DatasetError:
         return None
-    return consts
 
 
 def _checkpoint_extra(path: Path) -> dict:
@@ -106,25 +125,45 @@ def _csv_text(rows: list[dict], columns: list[str]) -> str:
     return buf.getvalue()
 
 
+def _first_trajectory(env, td) -> dict:
+    """The first episode, every :data:`TRAJECTORY_STRIDE`-th step (what a registry entry draws)."""
+    valid = td.get("valid")[0]
+    auv = td.get(("next", "agents", "position"))[0][valid][::TRAJECTORY_STRIDE]
+    tgt = td.get(("next", "target", "position"))[0][valid][::TRAJECTORY_STRIDE]
+    return {"stride": TRAJECTORY_STRIDE, "dt": float(env.dt), "target": tgt.round(decimals=2).tolist(),
+            "auvs": auv.round(decimals=2).tolist(), "obstacles": env.scenario.obstacles.cpu().tolist(),
+            "d_safe": float(env.reward_cfg.d_safe),
+            "path": env.scenario.path.sample(200).round(decimals=2).tolist()}
+
+
+def _policy(st, env, cfg):
+    """(policy, provenance fields, checkpoint extra, file path) of ``stage.policy``."""
+    if st.policy == EXPERTS:
+        return policy_for(EXPERTS, env), {"method": EXPERTS, "algo": EXPERTS, "seed": None}, {}, None
+    if st.policy == PURSUIT:
+        from ..experts.pursuit import PursuitPolicy
+
+        return PursuitPolicy.for_env(env), {"method": PURSUIT, "algo": PURSUIT, "seed": None}, {}, None
+    path = Path(st.policy).expanduser().resolve()
+    policy = policy_for(path, env)  # refuses a non-checkpoint, another scenario / N / observation size
+    extra = _checkpoint_extra(path)
+    return policy, {"method": method_name(extra), "algo": str(extra.get("algo")), "seed": extra.get("seed")}, extra, path
+
+
 def run_evaluate(cfg: DictConfig) -> dict:
     st = cfg.stage
-    if st.episodes < 1:
-        raise ValueError(f"stage.episodes must be >= 1, got {st.episodes}")
+    if st.episodes is not None and st.episodes < 1:
+        raise ValueError(f"stage.episodes must be >= 1 or null (the suite's), got {st.episodes}")
     if not st.policy:
-        raise ValueError("stage=evaluate needs stage.policy=<checkpoint.pt> or stage.policy=experts")
-    eval_seed = cfg.seed if st.eval_seed is None else int(st.eval_seed)
-    env = env_from_config(cfg, num_envs=st.episodes, seed=eval_seed)
-    if st.policy == EXPERTS:
-        policy = policy_for(EXPERTS, env)
-        method, algo, checkpoint, train_seed, extra = EXPERTS, EXPERTS, None, cfg.seed, {}
-    else:
-        path = Path(st.policy).expanduser().resolve()
-        policy = policy_for(path, env)  # refuses a non-checkpoint, another scenario / N / observation size
-        extra = _checkpoint_extra(path)
-        algo, method, checkpoint = str(extra.get("algo")), method_name(extra), str(path)
-        train_seed = extra.get("seed", cfg.seed)
-    if st.label:
-        method = str(st.label)
+        raise ValueError("stage=evaluate needs stage.policy=<checkpoint.pt | policy.pt>, experts or pursuit")
+    from ..envs.scenarios import build_scenario
+
+    scen_name = build_scenario(cfg.scenario, cfg.n_agents, float(cfg.env.dt)).name
+    suite = load_suite(st.suite, scen_name)
+    env = suite_env(cfg, suite, st.episodes)
+    episodes = env.num_envs
+    policy, who, extra, path = _policy(st, env, cfg)
+    method = str(st.label) if st.label else who["method"]
 
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = rollout_episodes(env, policy)
@@ -138,17 +177,26 @@ def run_evaluate(cfg: DictConfig) -> dict:
         denom = consts["expert"] - consts["random"]
         ind["normalised_return"] = (ind["return"].double() - consts["random"]) / denom
         columns.append("normalised_return")
-    rows = [{"episode": e, **{c: float(ind[c][e]) for c in columns}} for e in range(st.episodes)]
+    rows = [{"episode": e, **{c: float(ind[c][e]) for c in columns}} for e in range(episodes)]
     summary = summarize({c: ind[c] for c in columns})
 
     out = run_dir()
     out.mkdir(parents=True, exist_ok=True)
+    budget = extra.get("budget") or Budget().record()
     provenance = {
-        "method": method, "algo": algo, "label": st.label, "policy": st.policy, "checkpoint": checkpoint,
-        "seed": int(train_seed) if train_seed is not None else None, "eval_seed": eval_seed,
+        "method": method, "algo": who["algo"], "label": st.label, "policy": st.policy,
+        "checkpoint": None if path is None else str(path),
+        "seed": None if who["seed"] is None else int(who["seed"]),
         "scenario": env.scenario.name, "n_agents": int(env.n_agents), "reward": str(cfg.reward),
         "obs_dim": int(env.obs_dim), "dt": float(env.dt), "d_safe": float(env.reward_cfg.d_safe),
-        "n_episodes": int(st.episodes),
+        "n_episodes": int(episodes), "suite": {**suite.record(), "episodes": int(episodes)},
+    }
+    record = {
+        "budget": budget, "online_expert_queries": uses_expert_queries(budget),
+        "config_hash": extra.get("config_hash"), "train_commit": extra.get("git_commit"),
+        "trained_utc": extra.get("created_utc"), "selection": extra.get("selection"),
+        "policy_sha256": None if path is None else file_sha256(path),
+        "git_commit": code_commit(), "evaluated_utc": utc_now(),
     }
     meta = {
         "kind": "evaluation",
@@ -163,20 +211,28 @@ def run_evaluate(cfg: DictConfig) -> dict:
                          compression=st.compression, foxglove_every=st.foxglove_every, overwrite=True)
     report = json_safe({  # what is written (strict JSON: an infinite distance is null)
         "kind": EVALUATION_KIND,
-        "version": 1,
+        "version": EVALUATION_VERSION,
         **provenance,
+        **record,
+        "normalisation": consts,
         "dataset": mcap.name,
         "columns": columns,
         "summary": {k: {"mean": m, "std": s} for k, (m, s) in summary.items()},
         "rows": rows,
+        "trajectory": _first_trajectory(env, td),
+        "validation_curve": extra.get("validation_curve") or [],
         "config": config_dict(cfg),
     })
     atomic_write_text(out / "evaluation.csv", _csv_text(rows, columns))
     atomic_write_text(out / "evaluation.json", json.dumps(report, indent=2))
-    title = (f"{method}, scenario {env.scenario.name}, N = {env.n_agents}, {st.episodes} episode(s), "
+    title = (f"{method}, scenario {env.scenario.name}, N = {env.n_agents}, suite {suite.name} ({episodes} episodes), "
              f"reward = {cfg.reward} (mean ± std over episodes)")
     print(format_table(summary, title))
     if st.plot:
         plot_rollout(env, td, out / "trajectory.png", title=f"Scenario {env.scenario.name}: {method}")
     print(f"evaluation: {out / 'evaluation.json'}")
+    if st.registry:
+        entry = publish(st.registry, {k: v for k, v in report.items() if k not in ("dataset", "config")}, path,
+                        run=st.run, replace_policy=bool(st.replace_policy))
+        print(f"registry entry: {entry}")
     return report

@@ -31,6 +31,8 @@ from ..algos.maigdt import SAMPLINGS, MAIGDTConfig
 from ..config import register_stage_schema
 from ..data import dataset_info
 from ..eval.report import build_report
+from ..eval.results import publish
+from ..eval.validation import POLICY_FILE
 from ..experts.demos import EXPERT_VERSION
 from ..utils.io import atomic_write_text, json_safe
 from .common import EXPERTS, in_run_dir, run_dir, scenario_config_dict
@@ -42,7 +44,8 @@ from .maigdt import MAIGDTStageConfig, run_maigdt
 
 __all__ = ["PipelineConfig", "run_pipeline", "step_key"]
 
-PIPELINE_VERSION = 1  # bump when a step's outputs change meaning: old artefacts are not reused
+PIPELINE_VERSION = 2  # bump when a step's outputs change meaning: old artefacts are not reused
+# 2: evaluations on the validation / test suites, policy.pt selected on validation, budgets
 
 
 def _madac_default() -> MADACStageConfig:
@@ -73,8 +76,10 @@ class PipelineConfig:
     dataset: OfflineDatasetConfig = field(default_factory=lambda: OfflineDatasetConfig(
         episodes=24, noise_levels=[0.0, 0.1, 0.2, 0.4], noise_correlation=0.9, publish=False))
     maigdt: MAIGDTStageConfig = field(default_factory=_maigdt_default)
-    evaluate: EvaluateStageConfig = field(default_factory=lambda: EvaluateStageConfig(episodes=4))
+    evaluate: EvaluateStageConfig = field(default_factory=EvaluateStageConfig)  # on the test suite
     methods: list[str] = field(default_factory=lambda: ["experts", "madac", "maigdt"])  # evaluated
+    label: str = "fisher"  # the final (MAIGDT) policy's method name in evaluations and the registry
+    registry: str | None = None  # results/<experiment>: publish the evaluations there (eval/results.py)
     # train MAIGDT on the expert demonstrations as well as on the stage-1 dataset (our addition:
     # the paper's stage 2 reads the stage-1 rollouts only)
     maigdt_with_experts: bool = False
@@ -226,7 +231,8 @@ def _refine_maigdt(run: _Run, mg_stage: dict, mg_settings: dict, ck_mg: Path, k_
                                f"{to_cfg.noise_period} steps (noise {list(to_cfg.noise_levels)}), "
                                f"{to_cfg.action_label} labels -> {to_path}")
     _rollout_step(d_to, k_to, lambda: write_offline_dataset(run.cfg, EXPERTS, to_cfg, run.expert_meta, out=to_path,
-                                                            overwrite=True, driver=str(ck_mg)))
+                                                            overwrite=True, driver=str(ck_mg.parent / POLICY_FILE),
+                                                            step="takeover"))
     run.summary["steps"].setdefault("takeover", []).append(str(to_path))
     takeovers.append(str(to_path))
 
@@ -284,7 +290,7 @@ def run_pipeline(cfg: DictConfig) -> Path:
     k_madac = step_key("madac", {k: v for k, v in madac_stage.items() if k not in ("resume", "expert_path")},
                        world=world)
     d_madac = work / f"madac-{k_madac}"
-    ck_madac = d_madac / "checkpoint.pt"
+    ck_madac = d_madac / POLICY_FILE  # the policy the run kept (best on validation, or its last)
     prog.start("madac", f"{madac_stage['algo']['episodes']} training episodes -> {d_madac}")
     _train_step(cfg, d_madac, k_madac, madac_stage, MADACStageConfig, run_madac, "episodes")
     summary["steps"]["madac"] = str(ck_madac)
@@ -315,7 +321,7 @@ def run_pipeline(cfg: DictConfig) -> Path:
         prog.start("expert dart", f"{dart_cfg.episodes} expert rollouts at noise {list(dart_cfg.noise_levels)}{bursts}, "
                                   f"{dart_cfg.action_label} labels -> {dart_path}")
         _rollout_step(d_dart, k_dart, lambda: write_offline_dataset(cfg, EXPERTS, dart_cfg, expert_meta,
-                                                                    out=dart_path, overwrite=True))
+                                                                    out=dart_path, overwrite=True, step="expert_dart"))
         summary["steps"]["expert_dart"] = str(dart_path)
 
     # 4. MAIGDT
@@ -324,14 +330,14 @@ def run_pipeline(cfg: DictConfig) -> Path:
                 *([str(dart_path)] if dart else [])]
     mg_stage.update(tasks=None, dataset_paths=mg_paths, expert_paths=[str(expert_path)], resume=None)
     if mg_stage.get("rank_keep", 1.0) < 1:  # rank the episodes with this pipeline's own discriminator
-        mg_stage["rank_by"] = str(ck_madac)
+        mg_stage["rank_by"] = str(d_madac / "checkpoint.pt")  # its discriminator
     mg_settings = {k: v for k, v in mg_stage.items() if k not in ("resume", "dataset_paths", "expert_paths",
                                                                   "rank_by")}
     mg_settings["with_experts"] = st.maigdt_with_experts
     mg_settings["expert_dart"] = k_dart
     k_mg = step_key("maigdt", mg_settings, k_ds, world=world)
     d_mg = work / f"maigdt-{k_mg}"
-    ck_mg = d_mg / "checkpoint.pt"
+    ck_mg = d_mg / "checkpoint.pt"  # the refinement rounds continue its training
     prog.start("maigdt", f"{mg_stage['algo']['updates']} updates on {len(mg_paths)} file(s) -> {d_mg}")
     _train_step(cfg, d_mg, k_mg, mg_stage, MAIGDTStageConfig, run_maigdt, "updates")
     summary["steps"]["maigdt"] = str(ck_mg)
@@ -339,13 +345,14 @@ def run_pipeline(cfg: DictConfig) -> Path:
     for r in range(rounds):
         ck_mg, k_mg = _refine_maigdt(run, mg_stage, mg_settings, ck_mg, k_mg, takeovers, r)
 
-    # 5. evaluations
-    policies = {"experts": "experts", "madac": str(ck_madac), "maigdt": str(ck_mg)}
+    # 5. evaluations (on the test suite: no step above read it)
+    policies = {"experts": "experts", "madac": str(ck_madac), "maigdt": str(ck_mg.parent / POLICY_FILE)}
     upstream = {"experts": str(expert_path), "madac": k_madac, "maigdt": k_mg}
+    labels = {"experts": "experts", "madac": "madac", "maigdt": st.label}
     eval_dirs = []
     for method in st.methods:
         ev_stage = OmegaConf.to_container(st.evaluate, resolve=True)
-        ev_stage.update(policy=policies[method], label=ev_stage.get("label") or method)
+        ev_stage.update(policy=policies[method], label=ev_stage.get("label") or labels[method], registry=None)
         k_ev = step_key("evaluate", ev_stage, upstream[method], world=world)
         d_ev = work / f"evaluate-{method}-{k_ev}"
         prog.start(f"evaluate {method}", f"{ev_stage['episodes']} episodes -> {d_ev}")
@@ -355,6 +362,11 @@ def run_pipeline(cfg: DictConfig) -> Path:
             with in_run_dir(d_ev):
                 run_evaluate(_sub_cfg(cfg, EvaluateStageConfig, ev_stage))
             _mark_done(d_ev, {"key": k_ev})
+        if st.registry:  # published from the step's evaluation (also when the step was reused)
+            report = json.loads((d_ev / "evaluation.json").read_text())
+            pol = None if method == "experts" else Path(policies[method])
+            entry = publish(st.registry, {k: v for k, v in report.items() if k not in ("dataset", "config")}, pol)
+            print(f"  registry entry: {entry}")
         eval_dirs.append(d_ev)
     summary["steps"]["evaluate"] = [str(d) for d in eval_dirs]
 

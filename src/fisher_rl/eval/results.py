@@ -1,0 +1,114 @@
+"""The committed results registry: one small JSON per (experiment, method, training seed, suite).
+
+Layout, under ``results/<experiment>/``::
+
+    <run>/policy.pt                 the policy-only file the entries were measured on (no optimiser,
+                                    buffer or RNG state; absent for the experts and the pursuit policy)
+    <run>/evaluation_<suite>.json   what ``stage=evaluate`` measured on that suite
+
+``<run>`` is ``<method>_seed<k>`` (``experts``, ``pursuit`` for the references). An entry has the
+shape of a run directory's ``evaluation.json`` (``rows``: one per episode with the indicator
+columns; ``summary``), plus ``suite``, ``budget``, ``config_hash``, ``train_commit``,
+``git_commit`` (of the evaluating code), ``trained_utc``, ``evaluated_utc``, ``policy_sha256``,
+the first episode's trajectory (every :data:`TRAJECTORY_STRIDE`-th step) and the run's
+validation curve, so ``stage=report`` rebuilds tables and figures from the registry alone.
+
+:func:`check_entry` refuses an entry whose policy file beside it is not the one it measured (its
+SHA-256, config hash or training commit differ).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+from ..utils.io import atomic_path, atomic_write_text
+
+__all__ = ["ENTRY_PREFIX", "TRAJECTORY_STRIDE", "MAX_REGISTRY_BYTES", "MAX_FILE_BYTES", "entry_name", "run_name",
+           "file_sha256", "publish", "check_entry", "registry_size"]
+
+ENTRY_PREFIX = "evaluation"
+TRAJECTORY_STRIDE = 5
+#: a registry (all of ``results/``) and any one file in it stay below these
+MAX_REGISTRY_BYTES = 80 * 1024 * 1024
+MAX_FILE_BYTES = 5 * 1024 * 1024
+
+
+def entry_name(suite: str) -> str:
+    return f"{ENTRY_PREFIX}_{suite}.json"
+
+
+def run_name(method: str, seed) -> str:
+    return method if seed is None else f"{method}_seed{seed}"
+
+
+def file_sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def publish(registry, report: dict, policy_path: Path | None, *, run: str | None = None,
+            replace_policy: bool = False) -> Path:
+    """Write ``report`` (an evaluation) as ``<registry>/<run>/evaluation_<suite>.json``, with the
+    evaluated policy file copied beside it as ``policy.pt``; returns the entry's path.
+
+    A ``policy.pt`` already there that is another file is kept and refused, unless
+    ``replace_policy`` (its run was made again): then the run's other entries, measured on the
+    old policy, are removed with it."""
+    registry = Path(registry)
+    run = run or run_name(report["method"], report.get("seed") if policy_path is not None else None)
+    d = registry / run
+    d.mkdir(parents=True, exist_ok=True)
+    if policy_path is not None:
+        dst = d / "policy.pt"
+        sha = report["policy_sha256"]
+        if dst.exists() and dst.resolve() != Path(policy_path).resolve() and file_sha256(dst) != sha:
+            if not replace_policy:
+                raise FileExistsError(f"{dst} holds another policy (sha256 {file_sha256(dst)[:12]}, this one "
+                                      f"{sha[:12]}); pass stage.replace_policy=true if its run was made again")
+            for old in d.glob(f"{ENTRY_PREFIX}_*.json"):
+                old.unlink()
+        if not dst.exists() or file_sha256(dst) != sha:
+            with atomic_path(dst) as tmp:
+                shutil.copyfile(policy_path, tmp)
+        if dst.stat().st_size > MAX_FILE_BYTES:
+            raise ValueError(f"{dst}: {dst.stat().st_size / 1e6:.1f} MB, over the registry's {MAX_FILE_BYTES / 1e6:.0f} MB "
+                             "per file (policy files hold the policy's weights only)")
+    entry = d / entry_name(report["suite"]["name"])
+    atomic_write_text(entry, json.dumps({**report, "experiment": registry.name, "run": run}, indent=1))
+    return entry
+
+
+def check_entry(entry_path, entry: dict) -> None:
+    """Refuse an entry whose ``policy.pt`` beside it is not the file it measured."""
+    policy = Path(entry_path).parent / "policy.pt"
+    if not policy.is_file() or entry.get("policy_sha256") is None:
+        return
+    sha = file_sha256(policy)
+    if sha != entry["policy_sha256"]:
+        raise ValueError(f"{entry_path}: measured a policy with sha256 {entry['policy_sha256'][:12]}, but {policy} "
+                         f"is {sha[:12]}: re-evaluate it (stage=evaluate stage.policy={policy})")
+    from ..algos.registry import read_checkpoint
+
+    prov = read_checkpoint(policy, mmap=True)["extra"]
+    for key, pkey in (("config_hash", "config_hash"), ("train_commit", "git_commit")):
+        if entry.get(key) != prov.get(pkey):
+            raise ValueError(f"{entry_path}: {key} is {entry.get(key)!r} but its policy file {policy} records "
+                             f"{prov.get(pkey)!r}")
+
+
+def registry_size(root) -> tuple[int, list[tuple[Path, int]]]:
+    """Total bytes under ``root`` and the files over :data:`MAX_FILE_BYTES`."""
+    total, big = 0, []
+    for f in Path(root).rglob("*"):
+        if f.is_file():
+            n = f.stat().st_size
+            total += n
+            if n > MAX_FILE_BYTES:
+                big.append((f, n))
+    return total, big
