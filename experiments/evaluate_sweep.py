@@ -1,14 +1,17 @@
-"""Evaluate every trained job of a sweep: ``stage=evaluate`` on each job's ``checkpoint.pt``.
+"""Evaluate every trained job of a sweep: ``stage=evaluate`` on each job's kept policy.
 
-    python experiments/evaluate_sweep.py <multirun dir> [--episodes 10] [--force] [--dry-run]
-        [--report] [-- <extra overrides, e.g. env.start_jitter=1.0>]
+    python experiments/evaluate_sweep.py <multirun dir> [--suite test] [--episodes N] [--registry DIR]
+        [--force] [--dry-run] [--report] [-- <extra overrides>]
 
 For every job directory below the sweep directory (one holding ``.hydra/config.yaml`` and a
 ``checkpoint.pt``), runs, one after the other,
 
-    python -m fisher_rl stage=evaluate stage.policy=<job>/checkpoint.pt scenario=.. n_agents=..
-        seed=.. reward=.. paths.data=.. [the job's env.* / dynamics overrides]
-        hydra.run.dir=<job>/evaluation
+    python -m fisher_rl stage=evaluate stage.policy=<job>/policy.pt stage.suite=<suite> scenario=..
+        n_agents=.. seed=.. reward=.. paths.data=.. [the job's env.* / dynamics overrides]
+        [stage.registry=<DIR>] hydra.run.dir=<job>/evaluation
+
+(``policy.pt``: the policy the run kept, best on validation by default; ``checkpoint.pt`` for a
+job made before runs kept one),
 
 with the job's settings read from its ``.hydra/config.yaml`` and from the directory the sweep was
 launched from (``hydra.runtime.cwd``, so that a relative ``paths.data`` means the same). Jobs
@@ -50,7 +53,8 @@ def find_jobs(sweep: Path) -> list[Path]:
     return jobs
 
 
-def evaluate_command(job: Path, episodes: int | None = None, extra: list[str] = ()) -> tuple[list[str], Path]:
+def evaluate_command(job: Path, episodes: int | None = None, extra: list[str] = (), suite: str = "test",
+                     registry: Path | None = None) -> tuple[list[str], Path]:
     """``(argv, cwd)`` of the ``stage=evaluate`` run of one job."""
     cfg = yaml.safe_load((job / ".hydra" / "config.yaml").read_text()) or {}
     hydra_file = job / ".hydra" / "hydra.yaml"
@@ -61,13 +65,15 @@ def evaluate_command(job: Path, episodes: int | None = None, extra: list[str] = 
     ov_file = job / ".hydra" / "overrides.yaml"
     overrides = [str(o) for o in (yaml.safe_load(ov_file.read_text()) or [])] if ov_file.is_file() else []
     env_overrides = [o for o in overrides if o.lstrip("+~").startswith(_ENV_PREFIXES)]
+    policy = job / "policy.pt" if (job / "policy.pt").is_file() else job / "checkpoint.pt"
     argv = [sys.executable, "-m", "fisher_rl", "stage=evaluate",
-            f"stage.policy={quote((job / 'checkpoint.pt').resolve())}",
+            f"stage.policy={quote(policy.resolve())}", f"stage.suite={suite}",
             f"scenario={quote(cfg.get('scenario', '1'))}", f"n_agents={int(cfg.get('n_agents', 2))}",
             f"seed={int(cfg.get('seed', 0))}", f"reward={cfg.get('reward', 'mixed')}",
             f"paths.data={quote((cfg.get('paths') or {}).get('data', './data'))}",
             *env_overrides,
             *([f"stage.episodes={episodes}"] if episodes else []),
+            *([f"stage.registry={quote(Path(registry).resolve())}"] if registry else []),
             f"hydra.run.dir={quote((job / 'evaluation').resolve())}",
             *extra]
     return argv, cwd
@@ -81,7 +87,9 @@ def main(argv=None) -> int:
         argv, extra = argv[:i], argv[i + 1:]
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("sweep", type=Path, help="a multirun directory (or a parent of several)")
-    ap.add_argument("--episodes", type=int, default=10, help="evaluation episodes per checkpoint (10)")
+    ap.add_argument("--suite", default="test", help="the evaluation suite (conf/suites; default test)")
+    ap.add_argument("--episodes", type=int, default=None, help="episodes per policy (default: the suite's)")
+    ap.add_argument("--registry", type=Path, default=None, help="also publish into this results registry")
     ap.add_argument("--force", action="store_true", help="re-evaluate jobs that already have evaluation.json")
     ap.add_argument("--dry-run", action="store_true", help="print the commands only")
     ap.add_argument("--report", action="store_true", help="then run stage=report path=<sweep>")
@@ -98,7 +106,7 @@ def main(argv=None) -> int:
         if (job / "evaluation" / "evaluation.json").is_file() and not args.force:
             print(f"[{k}/{len(jobs)}] {job.name}: already evaluated (--force re-evaluates)")
             continue
-        cmd, cwd = evaluate_command(job, args.episodes, extra)
+        cmd, cwd = evaluate_command(job, args.episodes, extra, args.suite, args.registry)
         print(f"[{k}/{len(jobs)}] {job.name}\n  (cd {cwd} && python {' '.join(cmd[1:])})", flush=True)
         if args.dry_run:
             continue

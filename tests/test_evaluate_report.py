@@ -1,5 +1,6 @@
-"""stage=evaluate (experts and a tiny MADAC checkpoint, bad checkpoints) and stage=report
-(Table 2 cells across seeds, refusal of mixed sweeps, grouping, figures)."""
+"""stage=evaluate on the suites (experts and a tiny MADAC checkpoint, bad checkpoints), the results
+registry, and stage=report (Table 2 cells across seeds, IQM intervals, probability of improvement,
+budgets, refusal of mixed sweeps, grouping, figures, a report from the registry alone)."""
 
 from __future__ import annotations
 
@@ -15,9 +16,13 @@ from omegaconf import OmegaConf
 
 import fisher_rl
 import fisher_rl.experts.demos as demos
+from fisher_rl.algos.registry import read_checkpoint
+from fisher_rl.budget import Budget
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import read_dataset, write_dataset
 from fisher_rl.eval.report import build_report, find_evaluations, format_cell, method_cells
+from fisher_rl.eval.results import file_sha256
+from fisher_rl.eval.suites import SUITE_SEED_MIN, load_suite
 from fisher_rl.experts.demos import ExpertPolicy
 from fisher_rl.experts.generate import expert_demonstrations, random_transitions
 from fisher_rl.experts.normalisation import normalisation_constants
@@ -60,7 +65,7 @@ def expert_eval(tmp_path_factory):
     mp.setattr(demos, "load_waypoint_tracker", lambda path=None, device="cpu": ideal_tracker)
     mp.chdir(d)
     try:
-        report = STAGES["evaluate"](_cfg("stage=evaluate", "scenario=1", "stage.episodes=2", "stage.plot=true",
+        report = STAGES["evaluate"](_cfg("stage=evaluate", "scenario=1", "stage.episodes=3", "stage.plot=true",
                                          f"paths.data={d}", "seed=3"))
     finally:
         mp.undo()
@@ -70,13 +75,23 @@ def expert_eval(tmp_path_factory):
 def test_evaluate_experts_writes_csv_json_and_mcap(expert_eval, capsys):
     d, report = expert_eval
     rows = _read_csv(d / "evaluation.csv")
-    assert len(rows) == 2 and [r["episode"] for r in rows] == ["0", "1"]
+    assert len(rows) == 3 and [r["episode"] for r in rows] == ["0", "1", "2"]
     assert set(EVALUATION_COLUMNS) <= set(rows[0])
     ev = json.loads((d / "evaluation.json").read_text())
     assert ev == json.loads(json.dumps(report))  # what the stage returned is what it wrote
-    assert (ev["method"], ev["algo"], ev["checkpoint"], ev["seed"]) == ("experts", "experts", None, 3)
-    assert (ev["scenario"], ev["n_agents"], ev["n_episodes"]) == ("1", 2, 2)
-    assert len(ev["rows"]) == 2
+    # the experts are a reference: no training seed, no budget
+    assert (ev["method"], ev["algo"], ev["checkpoint"], ev["seed"]) == ("experts", "experts", None, None)
+    assert (ev["scenario"], ev["n_agents"], ev["n_episodes"]) == ("1", 2, 3)
+    assert len(ev["rows"]) == 3
+    # the test suite by default: its seed for scenario 1's family, its perturbations
+    suite = load_suite("test", "1")
+    assert ev["suite"] == {**suite.record(), "episodes": 3} and ev["suite"]["seed"] >= SUITE_SEED_MIN
+    assert ev["budget"]["total"]["env_frames"] == 0 and ev["online_expert_queries"] is False
+    assert len(ev["git_commit"]) == 40 and ev["evaluated_utc"].endswith("Z")
+    # the suite's perturbations make the episodes differ
+    assert len({round(float(r["return"]), 6) for r in rows}) == 3
+    assert len({round(float(r["min_distance_mean"]), 6) for r in rows}) == 3
+    assert len(ev["trajectory"]["auvs"][0]) == 2 and ev["trajectory"]["stride"] == 5
     for key in EVALUATION_COLUMNS:
         vals = [float(r[key]) for r in rows]
         if all(math.isinf(v) for v in vals):  # no obstacle in scenario 1: inf in CSV, null in JSON
@@ -89,7 +104,7 @@ def test_evaluate_experts_writes_csv_json_and_mcap(expert_eval, capsys):
     assert ev["summary"]["danger_time"]["mean"] == 0.0
     assert abs(ev["summary"]["min_distance_mean"]["mean"] - 12.0) < 2.0
     td, meta = read_dataset(d / ev["dataset"], with_metadata=True)
-    assert torch.unique_consecutive(td["episode"]).tolist() == [0, 1]
+    assert torch.unique_consecutive(td["episode"]).tolist() == [0, 1, 2]
     assert meta["kind"] == "evaluation" and meta["scenario"]["obstacles"] == [] and meta["n_agents"] == 2
     assert len(meta["target_path"]) == 200
     # the recorded states give back the same indicators
@@ -144,9 +159,13 @@ def test_evaluate_a_madac_checkpoint(tmp_path, monkeypatch, madac_run):
     assert math.isfinite(ev["summary"]["min_obstacle_distance"]["mean"])
     td = read_dataset(tmp_path / "evaluation.mcap")
     assert td["agents", "action"].shape[1:] == (2, 2)
-    # deterministic policy, deterministic env: both episodes are the same
+    # a deterministic policy on the suite's perturbed episodes: they differ
     r0, r1 = ev["rows"]
-    assert r0["return"] == pytest.approx(r1["return"])
+    assert r0["return"] != pytest.approx(r1["return"])
+    # the training run's budget and provenance come along
+    assert ev["budget"]["total"]["env_frames"] == 120 and ev["budget"]["total"]["expert_episodes"] == 2
+    assert ev["config_hash"] == read_checkpoint(ck)["extra"]["config_hash"] and len(ev["config_hash"]) == 12
+    assert ev["policy_sha256"] == file_sha256(ck)
     # stage.label overrides the method name
     monkeypatch.chdir(tmp_path.parent)
     (tmp_path.parent / "labelled").mkdir()
@@ -170,6 +189,8 @@ def test_evaluate_refuses_mismatched_or_foreign_checkpoints(tmp_path, monkeypatc
         STAGES["evaluate"](_cfg(*common, f"stage.policy='{tmp_path / 'missing.pt'}'"))
     with pytest.raises(ValueError, match="stage.episodes must be >= 1"):
         STAGES["evaluate"](_cfg(*common, "stage.episodes=0"))
+    with pytest.raises(ValueError, match=r"unknown evaluation suite 'tset'; available: .*test.*validation"):
+        STAGES["evaluate"](_cfg(*common, f"stage.policy='{ck}'", "stage.suite=tset"))
     assert not (tmp_path / "evaluation.json").exists()
 
 
@@ -190,15 +211,27 @@ def test_cli_prints_one_line_error(tmp_path, monkeypatch, capsys):
 
 
 # --------------------------------------------------------------------------- report
-def _fake_eval(d, method, seed, scenario="4", n_agents=2, **means):
-    """A hand-made evaluation.json: the summary means the report averages across seeds."""
+SUITE = {"name": "test", "purpose": "test", "family": "4", "episodes": 2, "seed": 1_200_000_004, "perturbation": {}}
+
+
+def _fake_eval(d, method, seed, scenario="4", n_agents=2, suite=SUITE, budget=None, online=False, **values):
+    """A hand-made evaluation.json: ``values[k]`` is a list of per-episode values (or one value for
+    every episode); the summary holds their means, as stage=evaluate writes it."""
     d.mkdir(parents=True)
-    summary = {k: {"mean": v, "std": 0.1} for k, v in means.items()}
-    ev = {"kind": "fisher_rl.evaluation", "version": 1, "method": method, "algo": method, "seed": seed,
-          "scenario": scenario, "n_agents": n_agents, "reward": "mixed", "n_episodes": 10, "checkpoint": None,
-          "summary": summary, "rows": []}
+    values = {k: v if isinstance(v, list) else [v, v] for k, v in values.items()}
+    n = max((len(v) for v in values.values()), default=2)
+    rows = [{"episode": e, **{k: v[e] for k, v in values.items()}} for e in range(n)]
+    summary = {k: {"mean": None if any(x is None for x in v) else sum(v) / len(v), "std": 0.1}
+               for k, v in values.items()}
+    ev = {"kind": "fisher_rl.evaluation", "version": 2, "method": method, "algo": method, "seed": seed,
+          "scenario": scenario, "n_agents": n_agents, "reward": "mixed", "n_episodes": n, "checkpoint": None,
+          "suite": suite, "budget": budget, "online_expert_queries": online, "summary": summary, "rows": rows}
     (d / "evaluation.json").write_text(json.dumps(ev))
     return d / "evaluation.json"
+
+
+def _budget(**counts):
+    return Budget().set_part("p1", "madac", **counts).record()
 
 
 def test_report_table_cells_are_mean_std_across_seeds(tmp_path, capsys):
@@ -207,28 +240,58 @@ def test_report_table_cells_are_mean_std_across_seeds(tmp_path, capsys):
                algebraic_connectivity=97.0)
     _fake_eval(sweep / "1_seed=1", "madac", 1, min_distance_mean=13.0, danger_time=2.0, min_obstacle_distance=None,
                algebraic_connectivity=99.0)
-    _fake_eval(sweep / "2_experts", "experts", 0, min_distance_mean=11.5, danger_time=0.0)
+    _fake_eval(sweep / "2_experts", "experts", None, min_distance_mean=11.5, danger_time=0.0)
     report = STAGES["report"](_cfg("stage=report", f"path={sweep}"))
     assert report == sweep / "report" / "report.md"
     text = report.read_text()
     lines = text.splitlines()
-    assert "| indicator | experts | madac |" in lines
+    assert "| indicator | madac | experts |" in lines
     # by hand: mean(12, 13) = 12.5, population std = 0.5; danger time mean 1, std 1
-    assert "| E(min-distance) | 11.50 ± 0.00 m | 12.50 ± 0.50 m |" in lines
-    assert "| Danger time | 0.00 ± 0.00 s | 1.00 ± 1.00 s |" in lines
+    assert "| E(min-distance) | 12.50 ± 0.50 m | 11.50 ± 0.00 m |" in lines
+    assert "| Danger time | 1.00 ± 1.00 s | 0.00 ± 0.00 s |" in lines
     assert "| Min(obstacle distance) | ∞ (no obstacle) | ∞ (no obstacle) |" in lines
-    assert "| λ (algebraic connectivity) | — | 98.00 ± 1.00 |" in lines
-    assert sum(ln.startswith("| E(consistency)") for ln in lines) == 1
+    assert "| λ (algebraic connectivity) | 98.00 ± 1.00 | — |" in lines
+    assert sum(ln.startswith("| E(consistency)") for ln in lines) == 2  # Table 2 and the IQM table
     assert "12.50 ± 0.50 m" in capsys.readouterr().out
     data = json.loads((sweep / "report" / "report.json").read_text())
     assert data["groups"][0]["methods"]["madac"]["min_distance_mean"] == {"mean": 12.5, "std": 0.5, "n_seeds": 2}
-    assert not list((sweep / "report").glob("*.png"))  # no trajectories, no training runs
+    # IQM over the 4 runs (12, 12, 13, 13) is 12.5; its interval lies within the runs' range
+    iqm = data["groups"][0]["iqm"]["madac"]["min_distance_mean"]
+    assert iqm["iqm"] == pytest.approx(12.5) and 12.0 <= iqm["low"] <= 12.5 <= iqm["high"] <= 13.0
+    assert {p.name for p in (sweep / "report").glob("*.png")} == {"intervals_scenario4_n2_test.png"}
     # a repeated evaluation of one seed counts once (averaged)
     _fake_eval(sweep / "3_seed=1_again", "madac", 1, min_distance_mean=14.0)
     cells = method_cells([json.loads(p.read_text()) | {"_path": p} for p in sorted(sweep.rglob("evaluation.json"))])
     # seed 1: mean(13, 14) = 13.5; across seeds mean(12, 13.5) = 12.75, std 0.75
     assert cells["madac"]["min_distance_mean"] == pytest.approx((12.75, 0.75, 2))
     assert format_cell(cells["madac"]["min_distance_mean"], "min_distance_mean") == "12.75 ± 0.75 m"
+
+
+def test_report_probability_of_improvement_and_budgets_by_hand(tmp_path):
+    sweep = tmp_path / "sweep"
+    # FISHER beats MASAC on every pair of runs in return, and ties it in danger time
+    _fake_eval(sweep / "f0", "fisher", 0, normalised_return=[0.9, 1.0], danger_time=0.0,
+               budget=_budget(env_frames=1000, updates=50, expert_episodes=10, wall_s=120.0))
+    _fake_eval(sweep / "f1", "fisher", 1, normalised_return=[0.8, 0.95], danger_time=0.0,
+               budget=_budget(env_frames=3000, updates=150, expert_episodes=10, wall_s=360.0))
+    _fake_eval(sweep / "m0", "masac_mixed", 0, normalised_return=[0.1, 0.3], danger_time=[0.0, 4.0])
+    # a variant that queried the expert online is marked
+    _fake_eval(sweep / "d0", "fisher_dagger", 0, normalised_return=[1.0, 1.0], danger_time=0.0, online=True,
+               budget=_budget(env_frames=10, expert_labels=500))
+    text = build_report(sweep, tmp_path / "r").read_text()
+    data = json.loads((tmp_path / "r" / "report.json").read_text())["groups"][0]
+    assert data["reference"] == "fisher"
+    poi = data["probability_of_improvement"]
+    assert poi["masac_mixed"]["normalised_return"]["p"] == pytest.approx(1.0)
+    # danger time, lower is better: (0 vs 0) ties half, (0 vs 4) wins -> 3 of 4 pairs count 1, ... = 0.75
+    assert poi["masac_mixed"]["danger_time"]["p"] == pytest.approx(0.75)
+    # fisher's 1.0 ties both of the variant's 1.0s (half each), every other pair loses: 1 / 8
+    assert poi["fisher_dagger"]["normalised_return"]["p"] == pytest.approx(0.125)
+    assert "| indicator | fisher | fisher_dagger † | masac_mixed |" in text
+    budget_rows = [ln for ln in text.splitlines() if ln.startswith("| fisher |") and "min" in ln]
+    # means over the two seeds: 2,000 frames, 10 demos, 100 updates, 4.0 min
+    assert budget_rows == ["| fisher | 2,000 | 10 | 0 | 0 | 0 | 100 | 4.0 min | 0 |"]
+    assert "| fisher_dagger † | 10 | 0 | 0 | 500 |" in text
 
 
 def test_walking_a_sweep_skips_evaluations_of_earlier_pipeline_configs(tmp_path, capsys):
@@ -250,19 +313,21 @@ def test_walking_a_sweep_skips_evaluations_of_earlier_pipeline_configs(tmp_path,
     assert find_evaluations(tmp_path / "sweep") == [old, other]
 
 
-def test_report_refuses_mixed_scenarios_unless_grouped(tmp_path):
+def test_report_refuses_mixed_scenarios_and_suites_unless_grouped(tmp_path):
     sweep = tmp_path / "sweep"
     _fake_eval(sweep / "a", "madac", 0, min_distance_mean=12.0)
     _fake_eval(sweep / "b", "madac", 0, scenario="1", min_distance_mean=14.0)
     _fake_eval(sweep / "c", "madac", 0, n_agents=3, min_distance_mean=15.0)
-    with pytest.raises(ValueError, match=r"different scenarios or agent counts: .*stage.group=true"):
+    _fake_eval(sweep / "d", "madac", 0, suite={**SUITE, "name": "test_hard"}, min_distance_mean=16.0)
+    with pytest.raises(ValueError, match=r"different scenarios, agent counts or suites: .*stage.group=true"):
         STAGES["report"](_cfg("stage=report", f"path={sweep}"))
     out = tmp_path / "elsewhere"
     report = STAGES["report"](_cfg("stage=report", f"path={sweep}", "stage.group=true", f"stage.out={out}"))
     text = report.read_text()
     assert report.parent == out
     assert [ln for ln in text.splitlines() if ln.startswith("## ")] == \
-        ["## Scenario 1, N = 2", "## Scenario 4, N = 2", "## Scenario 4, N = 3"]
+        ["## Scenario 1, N = 2, suite test", "## Scenario 4, N = 2, suite test", "## Scenario 4, N = 2, suite test_hard",
+         "## Scenario 4, N = 3, suite test"]
     assert "| E(min-distance) | 14.00 ± 0.00 m |" in text and "| E(min-distance) | 15.00 ± 0.00 m |" in text
     with pytest.raises(ValueError, match="no evaluation.json"):
         build_report(tmp_path / "elsewhere", tmp_path / "r2")
@@ -271,6 +336,13 @@ def test_report_refuses_mixed_scenarios_unless_grouped(tmp_path):
     bad.write_text("{not json")
     with pytest.raises(ValueError, match="not a readable evaluation.json"):
         build_report(bad.parent, tmp_path / "r3")
+    # an evaluation of the deterministic env, before suites: refused, with what to do
+    old = tmp_path / "old" / "evaluation.json"
+    old.parent.mkdir()
+    old.write_text(json.dumps({"kind": "fisher_rl.evaluation", "version": 1, "method": "madac", "scenario": "4",
+                               "n_agents": 2, "summary": {}}))
+    with pytest.raises(ValueError, match=r"old/evaluation.json: an evaluation made before evaluation suites"):
+        build_report(old.parent, tmp_path / "r4")
 
 
 def test_report_over_real_evaluations_draws_trajectories_and_curves(tmp_path, expert_eval, madac_run, monkeypatch):
@@ -284,9 +356,10 @@ def test_report_over_real_evaluations_draws_trajectories_and_curves(tmp_path, ex
     report = build_report([d / "evaluation.json", ev_dir], tmp_path / "report", group=True)
     text = report.read_text()
     pngs = {p.name for p in (tmp_path / "report").glob("*.png")}
-    assert {"trajectories_scenario1_n2.png", "trajectories_scenarioshort_n2.png"} <= pngs
-    assert "curves_scenarioshort_n2_episodes.png" in pngs  # stage 1 curve from the run's metrics.json
-    assert "Stage 1 (online imitation)" in text and "![trajectories, scenario 1, N = 2]" in text
+    assert {"trajectories_scenario1_n2_test.png", "trajectories_scenarioshort_n2_test.png"} <= pngs
+    # stage 1 curve from the run's metrics.json (its training episodes: it ran no validation)
+    assert "curves_scenarioshort_n2_test_episodes.png" in pngs and "Stage 1 (online imitation)" in text
+    assert "![trajectories, scenario 1, N = 2]" in text
     assert all((tmp_path / "report" / p).stat().st_size > 5_000 for p in pngs)
 
 

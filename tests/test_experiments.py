@@ -239,6 +239,12 @@ def test_evaluate_sweep_command_reads_the_job_config(tmp_path):
     assert cwd == tmp_path
     assert argv[1:4] == ["-m", "fisher_rl", "stage=evaluate"]
     assert f"stage.policy='{(job / 'checkpoint.pt').resolve()}'" in argv  # quoted: the name holds , and =
+    assert "stage.suite=test" in argv
+    (job / "policy.pt").write_bytes(b"")  # the policy the run kept, when it has one
+    argv2, _ = es.evaluate_command(job, None, suite="validation", registry=tmp_path / "results" / "x")
+    assert f"stage.policy='{(job / 'policy.pt').resolve()}'" in argv2 and "stage.suite=validation" in argv2
+    assert f"stage.registry='{(tmp_path / 'results' / 'x').resolve()}'" in argv2
+    assert not any(a.startswith("stage.episodes") for a in argv2)
     for o in ("scenario='4'", "n_agents=3", "seed=2", "reward=split", "env.sensor_noise=0.1", "stage.episodes=10",
               f"hydra.run.dir='{(job / 'evaluation').resolve()}'"):
         assert o in argv

@@ -13,6 +13,5 @@ stage:
     batch_size: 128
     num_random: 4
     eval_interval: 250       # as method=maigdt, so the curves share their x points
-    eval_episodes: 1
     checkpoint_interval: 1000
     progress: false

@@ -20,7 +20,6 @@ stage:
       utd: 0.25
       warmup_steps: 1000
       eval_interval: 10
-      eval_episodes: 1
       checkpoint_interval: 10   # a policy snapshot every 10 episodes: the dataset rolls out 3 of them
       progress: false
       num_threads: 1         # the sweeps run 2 jobs at a time on 2 cores (make run's pipeline uses 2)
@@ -60,5 +59,3 @@ stage:
       checkpoint_interval: 500
       num_threads: 1
       progress: false
-  evaluate:
-    episodes: 10             # as experiments/evaluate_sweep.py gives the MASAC baselines

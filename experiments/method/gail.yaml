@@ -9,6 +9,5 @@ stage:
   algo:
     episodes: 100
     eval_interval: 10
-    eval_episodes: 1
     checkpoint_interval: 25
     progress: false

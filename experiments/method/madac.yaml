@@ -12,7 +12,6 @@ stage:
     utd: 0.25
     warmup_steps: 1000
     eval_interval: 10        # episodes between deterministic evaluations (the curves' points)
-    eval_episodes: 1         # the env is deterministic: more episodes repeat the same one
     checkpoint_interval: 25
     progress: false          # parallel jobs: no interleaved tqdm bars (rows are in madac/scalars/)
   dataset:                   # stage 2's dataset comes from `stage=dataset` on one chosen checkpoint:

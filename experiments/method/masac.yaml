@@ -14,6 +14,5 @@ stage:
     alpha_init: 0.1          # as FISHER's MADAC step
     warmup_steps: 1000
     eval_interval: 10
-    eval_episodes: 1
     checkpoint_interval: 25
     progress: false

@@ -50,7 +50,7 @@ SEED_STRIDE = 10_000
 TRAINING_SEED_LIMIT = 1_000_000
 
 
-class SuiteAccessError(PermissionError):
+class SuiteAccessError(ValueError):
     """A training stage asked for a test suite."""
 
 

@@ -52,8 +52,7 @@ def _madac_default() -> MADACStageConfig:
     # CPU-sized for `make run` (<= 15 min on 2 cores); the paper-sized runs live in experiments/
     # (the steps run one at a time, so each may use both cores)
     return MADACStageConfig(algo=MADACConfig(episodes=40, utd=0.25, alpha_init=0.1, eval_interval=5,
-                                             eval_episodes=2, checkpoint_interval=5, warmup_steps=1000,
-                                             num_threads=2),
+                                             checkpoint_interval=5, warmup_steps=1000, num_threads=2),
                             dataset=OfflineDatasetConfig(episodes=0))
 
 
@@ -61,7 +60,7 @@ def _maigdt_default() -> MAIGDTStageConfig:
     # no action tokens and standardised observations: the settings that beat the dataset on
     # scenarios 1, 2 and 4 (docs/maigdt.md; with action tokens the model copies its last action)
     return MAIGDTStageConfig(algo=MAIGDTConfig(updates=800, warmup_steps=100, eval_interval=200,
-                                               checkpoint_interval=200, eval_episodes=2, num_threads=2,
+                                               checkpoint_interval=200, num_threads=2,
                                                action_dropout=1.0, obs_norm="dataset"))
 
 
