@@ -161,8 +161,8 @@ def test_a_few_updates_change_the_networks_and_nan_is_refused():
     actor0 = [p.clone() for p in agent.actor.parameters()]
     critic0 = agent.loss.qvalue_network_params.clone()
     target0 = agent.loss.target_qvalue_network_params.clone()
-    for step in range(3):  # the first one by behaviour cloning
-        m = agent.update(rb.sample(), step)
+    for _ in range(3):  # the first one by behaviour cloning
+        m = agent.update(rb.sample())
         assert all(math.isfinite(v) for v in m.values())
     assert any(not torch.equal(a, b) for a, b in zip(actor0, agent.actor.parameters(), strict=True))
     assert not (critic0 == agent.loss.qvalue_network_params).all()
@@ -170,8 +170,9 @@ def test_a_few_updates_change_the_networks_and_nan_is_refused():
     assert float(agent.loss.log_alpha.detach()) != 0.0 and agent.loss.target_entropy == -2.0
     bad = rb.sample()
     bad["next", "agents", "reward"][0] = float("nan")
+    agent.n_updates = 7
     with pytest.raises(NonFiniteLossError, match="update 7"):
-        agent.update(bad, 7)
+        agent.update(bad)
 
 
 # --------------------------------------------------------------------------- the stage

@@ -112,7 +112,10 @@ def test_reward_is_divided_by_the_running_std_of_the_discounted_return():
     sc(torch.tensor([2.0]).view(1, 1, 1, 1), torch.tensor([False]).view(1, 1, 1))
     assert float(sc.ret) == pytest.approx(2.5)
     assert float(sc.count) == pytest.approx(c0 + 4)
-    assert "ret" not in sc.state_dict()  # episodes in flight are not saved
+    # the episodes in flight are saved, so a resumed run continues them
+    other = type(sc)(0.5)
+    other.load_state_dict(sc.state_dict())
+    assert torch.equal(other.ret, sc.ret) and float(other.count) == float(sc.count)
 
 
 # --------------------------------------------------------------------------- updates

@@ -307,7 +307,8 @@ def test_bc_pretraining_moves_only_the_actor_onto_the_expert():
 
     critic = {k: v.clone() for k, v in agent.loss.qvalue_network_params.flatten_keys().items()}
     before, nll_before = mode_error(), float(agent.bc_loss(real).detach())
-    out = agent.pretrain(_Sampler(expert))
+    agent.expert = _Sampler(expert)
+    out = agent.pretrain()
     assert set(out) == {"bc_pretrain_loss"}
     assert mode_error() < 0.3 * before and float(agent.bc_loss(real).detach()) < nll_before - 1.0
     after = agent.loss.qvalue_network_params.flatten_keys()
@@ -383,7 +384,7 @@ def test_madac_stage_resumes_from_its_checkpoint(tmp_path, monkeypatch, expert_f
     monkeypatch.chdir(tmp_path)
     pretrained = []
     plain_pretrain = MADAC.pretrain
-    monkeypatch.setattr(MADAC, "pretrain", lambda self, expert: pretrained.append(1) or plain_pretrain(self, expert))
+    monkeypatch.setattr(MADAC, "pretrain", lambda self: pretrained.append(1) or plain_pretrain(self))
     common = [f"scenario='{scen}'", "n_experts=1", f"stage.expert_path='{path}'", "stage=madac",
               "stage.algo.hidden=16", "stage.algo.disc_hidden=16", "stage.algo.batch_size=16",
               "stage.algo.warmup_steps=60", "stage.algo.frames_per_batch=60", "stage.algo.utd=0.25",

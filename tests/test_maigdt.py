@@ -160,7 +160,7 @@ def test_loss_decreases_on_a_tiny_dataset():
     batch = sequence_batch(rb.sample(), cfg.slice_len, k)
     assert batch[OBS_KEY].shape == (8, 2 * k - 1, 2, 12) and batch[ACTION_KEY].shape == (8, k, 2, 2)
     first = agent.loss(batch)["loss"].item()
-    losses = [agent.update(sequence_batch(rb.sample(), cfg.slice_len, k), i)["loss"] for i in range(60)]
+    losses = [agent.update(sequence_batch(rb.sample(), cfg.slice_len, k))["loss"] for _ in range(60)]
     assert all(math.isfinite(v) for v in losses)
     assert sum(losses[-5:]) / 5 < 0.4 * first
 
@@ -188,9 +188,9 @@ def test_ema_weights_by_hand_run_the_policy_and_fill_the_checkpoint(tmp_path):
     batch = TensorDict({"agents": TensorDict({"observation": torch.randn(4, 2 * k - 1, 2, 12),
                                               "action": LOW + (HIGH - LOW) * torch.rand(4, k, 2, 2)}, [4])}, [4])
     first = next(agent.model.parameters())
-    agent.update(batch, 0)
+    agent.update(batch)
     p1 = first.detach().clone()
-    agent.update(batch, 1)
+    agent.update(batch)
     d = min(0.5, 2 / 11)  # the ramped decay at the second average
     ema = next(agent.policy_model.parameters())
     assert torch.allclose(ema, d * p1 + (1 - d) * first.detach(), atol=1e-6)
@@ -210,8 +210,9 @@ def test_nan_guard_stops_before_the_step():
     obs = torch.full((2, 2 * k - 1, 2, 12), float("nan"))
     batch = TensorDict({"agents": TensorDict({"observation": obs, "action": torch.zeros(2, k, 2, 2)}, [2])}, [2])
     before = [p.clone() for p in agent.model.parameters()]
+    agent.n_updates = 7
     with pytest.raises(FloatingPointError, match="update 7: loss_action"):
-        agent.update(batch, 7)
+        agent.update(batch)
     assert all(torch.equal(a, b) for a, b in zip(before, agent.model.parameters(), strict=True))
 
 

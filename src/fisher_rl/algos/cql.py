@@ -19,11 +19,8 @@ AUV, recomputed from the recorded positions for the run's reward setting
 
 from __future__ import annotations
 
-import json
-import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -36,7 +33,7 @@ from torchrl.objectives import CQLLoss, SoftUpdate
 
 from ..envs.rewards import reward_of_positions
 from ..eval.validation import check_select
-from ..utils.io import atomic_write_text, json_safe
+from ..train.learner import Learner
 from .common import (
     ABSORBING_KEY,
     ACTION_KEY,
@@ -48,15 +45,10 @@ from .common import (
     check_finite,
     config_from,
     expand_done_to_agents,
-    load_checkpoint,
     make_actor,
     make_critic,
-    save_checkpoint,
 )
 from .registry import (
-    check_provenance,
-    checkpoint_provenance,
-    read_checkpoint,
     register_policy_loader,
 )
 
@@ -245,7 +237,7 @@ class MultiAgentCQLLoss(CQLLoss):
 
 
 # --------------------------------------------------------------------------- agent
-class CQL(nn.Module):
+class CQL(Learner):
     """Networks, loss and optimisers of multi-agent CQL, and its update step."""
 
     ALGO = "cql"
@@ -276,14 +268,23 @@ class CQL(nn.Module):
             "opt_critic": torch.optim.Adam(self.critic_params, lr=cfg.lr_critic),
             "opt_alpha": torch.optim.Adam([self.loss.log_alpha], lr=cfg.lr_alpha),
         }
+        self.NESTED_EVALUATIONS = True  # one row per evaluation, each task's indicators under its name
+        self.dataset_scores: dict = {}
+
+    def after_validation(self, row: dict) -> None:
+        for task, score in self.dataset_scores.items():
+            if task in row:
+                row[task].update({f"dataset_{k}": v for k, v in score.items()})
 
     def checkpoint_modules(self) -> dict:
         """What a checkpoint stores (``loss`` holds actor, critics, targets and log alpha)."""
         return {"actor": self.actor, "loss": self.loss, **self.optimizers}
 
-    def update(self, batch: TensorDictBase, step: int) -> dict[str, float]:
-        """One gradient step of actor, critics and alpha on ``batch``; ``step`` counts updates
-        (the first ``bc_updates`` train the actor by behaviour cloning)."""
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        """One gradient step of actor, critics and alpha on ``batch`` (the first ``bc_updates``
+        train the actor by behaviour cloning)."""
+        step = self.n_updates
+        self.n_updates += 1
         out = self.loss(batch)
         actor_key = "loss_actor_bc" if step < self.cfg.bc_updates else "loss_actor"
         losses = {"loss_qvalue": out["loss_qvalue"], "loss_cql": out["loss_cql"], actor_key: out[actor_key],
@@ -308,127 +309,35 @@ def train_cql(cfg, buffer, env, tasks: Mapping[str, tuple] | None = None, *, val
               resume=None, extra: Mapping | None = None, budget_counts: Mapping | None = None,
               upstream_budgets=()) -> tuple[CQL, dict]:
     """Train CQL for ``cfg.updates`` updates on batches of ``buffer`` (rows of
-    :func:`offline_transitions`).
+    :func:`offline_transitions`) with the :class:`~fisher_rl.train.trainer.Trainer`.
 
     ``env`` gives the sizes, action bounds and provenance. Every ``eval_interval`` updates and
     at the end the actor runs on ``validation`` (a :class:`~fisher_rl.eval.validation.Validation`,
     one env per task; or ``tasks``: ``{task: (eval_env, normalise)}``, wrapped as one), with
-    ``dataset_scores[task]`` (the dataset's own returns) logged beside; the run keeps its best or
+    ``dataset_scores[task]`` (the dataset's own returns) beside; the run keeps its best or
     last policy (``cfg.select``) as ``policy.pt``.  ``out_dir`` receives ``checkpoint.pt``,
-    ``policy.pt`` and ``metrics.json``; ``resume`` is a CQL checkpoint to continue from
-    (networks, optimisers, counters, history, RNG).
+    ``policy.pt`` and ``metrics.json``; ``resume`` is a CQL checkpoint to continue from.
     """
-    from ..budget import Budget, new_part_id
     from ..eval.validation import Validation
-    from .common import validate_and_log
-    from .off_policy import validation_curve
-    from .registry import save_policy_file
+    from ..train.sources import OfflineSource
+    from ..train.trainer import Trainer
 
     cfg = config_from(CQLConfig, cfg)
     torch.set_num_threads(cfg.num_threads)
     torch.manual_seed(seed)
-    t_start = time.perf_counter()
     if validation is None and tasks:
         live = {t: v for t, v in tasks.items() if v[0] is not None}
         validation = Validation({t: e for t, (e, _) in live.items()}, {t: n for t, (_, n) in live.items()},
                                 {"name": "custom", "purpose": "validation"}, cfg.select) if live else None
     task_names = list(validation.envs) if validation is not None else list(tasks or [])
     agent = CQL(cfg, env.obs_dim, env.n_agents, env._act_low, env._act_high, device=env.device)
-    counters = {"updates": 0, "wall_s": 0.0}
-    Validation.init_counters(counters)
-    history: dict[str, list] = {"train": [], "evaluations": []}
-    part_id = new_part_id("cql")
-    if resume is not None:
-        state = read_checkpoint(resume)
-        check_provenance(resume, state["extra"], algo="cql", env=env)
-        counters.update(load_checkpoint(resume, agent.checkpoint_modules(), env=env)["counters"])
-        history = state["extra"].get("history", history)
-        part_id = state["extra"].get("part_id", part_id)
-        if validation is not None and out_dir is not None:
-            validation.adopt_best(Path(resume).parent, out_dir)
-    provenance = checkpoint_provenance("cql", asdict(cfg), env, seed, tasks=task_names, part_id=part_id,
-                                       **dict(extra or {}))
-    wall_before = float(counters["wall_s"])
-    dataset_scores = dict(dataset_scores or {})
-    last: dict[str, float] = {}
-    update_time = 0.0
-    updates_at_start = counters["updates"]
-
-    def budget() -> dict:
-        counters["wall_s"] = wall_before + time.perf_counter() - t_start
-        b = Budget.merged(upstream_budgets)
-        b.set_part(part_id, "cql", updates=counters["updates"], wall_s=round(counters["wall_s"], 1),
-                   threads=torch.get_num_threads(), **dict(budget_counts or {}))
-        return b.record()
-
-    def save_policy(path, selection):
-        save_policy_file(path, {"actor": agent.actor}, {**provenance, "selection": selection, "budget": budget(),
-                                                        "validation_curve": validation_curve(history)})
-
-    def checkpoint():
-        if out_dir is not None:
-            save_checkpoint(out_dir / "checkpoint.pt", agent.checkpoint_modules(), None, counters, env=env,
-                            extra={**provenance, "history": history, "budget": budget()})
-
-    def evaluate():
-        if validation is None:
-            return
-        row = validate_and_log(validation, {t: agent.actor for t in validation.envs}, counters, history,
-                               out_dir=out_dir, save_policy=save_policy, nested=True, logger=logger)
-        for name in validation.envs:
-            row[name].update({f"dataset_{k}": v for k, v in dataset_scores.get(name, {}).items()})
-            if "normalised_return" in row[name]:
-                last_eval[name] = row[name]["normalised_return"]
-
-    last_eval: dict[str, float] = {}
-    bar = None
-    if cfg.progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=cfg.updates, initial=counters["updates"], unit="update", dynamic_ncols=True)
-    try:
-        while counters["updates"] < cfg.updates:
-            batch = buffer.sample()
-            t0 = time.perf_counter()
-            last = agent.update(batch, counters["updates"])
-            update_time += time.perf_counter() - t0
-            counters["updates"] += 1
-            u = counters["updates"]
-            if u % cfg.log_interval == 0 or u == cfg.updates:
-                history["train"].append({"updates": u, **last})
-                if logger is not None:
-                    for k, v in last.items():
-                        logger.log_scalar(f"train/{k}", v, step=u)
-            if cfg.eval_interval and u % cfg.eval_interval == 0 and u < cfg.updates:
-                evaluate()
-            if cfg.checkpoint_interval and u % cfg.checkpoint_interval == 0:
-                checkpoint()
-            if bar is not None:
-                bar.update(1)
-                if u % 10 == 0 or u == cfg.updates:
-                    post = {"q": f"{last['loss_qvalue']:.3g}", "cql": f"{last['loss_cql']:.3g}"}
-                    post.update({f"norm_{k}": f"{v:.2f}" for k, v in last_eval.items()})
-                    bar.set_postfix(post, refresh=False)
-    finally:
-        if bar is not None:
-            bar.close()
-    evs = history["evaluations"]
-    if not (evs and evs[-1].get("updates") == counters["updates"]):
-        evaluate()  # the final policy, always
-    checkpoint()
-    selection = None
-    if out_dir is not None:
-        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy,
-            {"budget": budget(), "validation_curve": validation_curve(history)})
-    n_upd = counters["updates"] - updates_at_start
-    metrics = {
-        "updates": counters["updates"], "wall_s": time.perf_counter() - t_start, "update_s": update_time,
-        "updates_per_s": n_upd / update_time if update_time > 0 else None,
-        "last": last, "dataset": dataset_scores, "history": history, "budget": budget(), "selection": selection,
-    }
-    if out_dir is not None:
-        atomic_write_text(out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2))
-    return agent, metrics
+    agent.dataset_scores = dict(dataset_scores or {})
+    trainer = Trainer(agent, OfflineSource(buffer), cfg, env, validation=validation, out_dir=out_dir, seed=seed,
+                      logger=logger, resume=resume, extra={"tasks": task_names, **dict(extra or {})},
+                      budget_counts=budget_counts, upstream_budgets=upstream_budgets,
+                      postfix_keys=(("loss_qvalue", "q"), ("loss_cql", "cql")),
+                      metrics_extra=lambda: {"dataset": agent.dataset_scores})
+    return agent, trainer.run()
 
 
 @register_policy_loader("cql")

@@ -23,26 +23,20 @@ envs together) per PPO iteration.
 
 from __future__ import annotations
 
-import json
-import math
-import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.collectors import Collector
 from torchrl.modules import MultiAgentMLP
 from torchrl.objectives.multiagent import MAPPOLoss
 from torchrl.objectives.value import GAE
 
-from ..budget import Budget, new_part_id
 from ..data import load_transitions
 from ..eval.validation import Validation, check_select
-from ..utils.io import atomic_write_text, json_safe
+from ..train.learner import Learner
 from .common import (
     ACTION_KEY,
     DONE_KEY,
@@ -50,26 +44,15 @@ from .common import (
     REWARD_KEY,
     TERMINATED_KEY,
     Affine,
-    EpisodeLogger,
     check_finite,
     config_from,
-    due,
     expand_done_to_agents,
-    load_checkpoint,
     make_actor,
-    progress_postfix,
-    save_checkpoint,
-    validate_and_log,
 )
 from .discriminator import DISCRIMINATOR_MODES, Discriminator, discriminator_loss
-from .off_policy import _evaluated_now, validation_curve
 from .registry import (
-    check_provenance,
-    checkpoint_provenance,
     load_actor_weights,
-    read_checkpoint,
     register_policy_loader,
-    save_policy_file,
 )
 
 __all__ = ["GAILConfig", "GAIL", "ReturnScaler", "train_gail", "policy_from_checkpoint",
@@ -170,8 +153,14 @@ class ReturnScaler(nn.Module):
         self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
         self.register_buffer("mean", torch.zeros((), dtype=torch.float64))
         self.register_buffer("var", torch.ones((), dtype=torch.float64))
-        # the returns of the episodes in flight: not saved (they restart from a reset on resume)
-        self.register_buffer("ret", torch.zeros(0), persistent=False)
+        # the discounted returns of the episodes in flight [num_envs, N] (saved: a resume continues them)
+        self.register_buffer("ret", torch.zeros(0))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        ret = state_dict.get(prefix + "ret")
+        if ret is not None:  # sized by the first rollout
+            self.ret = torch.zeros_like(ret)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
@@ -225,7 +214,7 @@ def make_value_critic(obs_dim: int, n_agents: int, *, hidden: int = 64, depth: i
     return TensorDictModule(net, in_keys=[OBS_KEY], out_keys=[STATE_VALUE_KEY])
 
 
-class GAIL(nn.Module):
+class GAIL(Learner):
     """Networks, losses and optimisers of GAIL + PPO, and its two update phases."""
 
     ALGO = "gail"
@@ -261,12 +250,34 @@ class GAIL(nn.Module):
             "opt_discriminator": torch.optim.Adam(self.disc.parameters(), lr=cfg.lr_discriminator),
         }
         self.n_updates = 0  # PPO gradient steps
-        self.n_disc_updates = 0
+        self.register_buffer("iterations", torch.zeros((), dtype=torch.long))  # PPO iterations done
+        self.register_buffer("disc_steps", torch.zeros((), dtype=torch.long))  # discriminator steps done
+        self.last_disc_reward = None
 
     def checkpoint_modules(self) -> dict:
-        """What a checkpoint stores (``loss`` holds actor and critic)."""
+        """What a checkpoint stores (``loss`` holds actor and critic; ``progress`` the step counts)."""
         return {"loss": self.loss, "discriminator": self.disc, "reward_scaler": self.reward_scaler,
-                **self.optimizers}
+                "progress": _Buffers(self, ("iterations", "disc_steps")), **self.optimizers}
+
+    @property
+    def n_disc_updates(self) -> int:
+        return int(self.disc_steps)
+
+    def update(self, data: TensorDictBase) -> dict[str, float]:
+        """One GAIL iteration on a collected rollout ``data`` ``[num_envs, T]``: the discriminator
+        against expert samples (``self.expert``), the rewards relabelled, GAE, PPO."""
+        epochs = self.cfg.disc_warmup_epochs if int(self.iterations) < self.cfg.disc_warmup_iterations \
+            else self.cfg.disc_epochs
+        out = self.update_discriminator(data.reshape(-1), self.expert, epochs)
+        self.last_disc_reward = self.relabel(data).squeeze(-1)
+        out.update(self.update_policy(data))
+        self.iterations += 1
+        out["reward_std"] = float(self.reward_scaler.std)
+        return out
+
+    def step_signals(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
+        """The discriminator's (unscaled) reward of the last rollout, summed per episode in the log."""
+        return {"disc_return": self.last_disc_reward}
 
     # -- discriminator
     def update_discriminator(self, policy: TensorDictBase, expert, epochs: int) -> dict[str, float]:
@@ -279,7 +290,7 @@ class GAIL(nn.Module):
         for _ in range(epochs):
             for idx in torch.randperm(n, device=policy.device)[: n - n % bs].split(bs):
                 exp = expert.sample() if hasattr(expert, "sample") else expert
-                self.n_disc_updates += 1
+                self.disc_steps += 1
                 out = discriminator_loss(self.disc, exp, policy[idx], self.cfg.gp_weight)
                 check_finite({"discriminator loss": out["loss"]}, self.n_disc_updates)
                 opt.zero_grad(set_to_none=True)
@@ -335,146 +346,68 @@ class GAIL(nn.Module):
         return {k: float(out[k].detach().float().mean()) for k in keys if k in out.keys()}
 
 
-def _select_expert_episodes(td: TensorDictBase, n: int) -> TensorDictBase:
-    from .madac import select_expert_episodes
+class _Buffers(nn.Module):
+    """A checkpoint entry for some buffers of a module (their state_dict, loaded back in place)."""
 
-    return select_expert_episodes(td, n)
+    def __init__(self, owner: nn.Module, names):
+        super().__init__()
+        self._owner, self._names = [owner], tuple(names)
+
+    def state_dict(self, *args, **kwargs):
+        return {n: getattr(self._owner[0], n).clone() for n in self._names}
+
+    def load_state_dict(self, state, strict: bool = True):
+        for n in self._names:
+            getattr(self._owner[0], n).copy_(state[n])
 
 
-# --------------------------------------------------------------------------- loop
+# --------------------------------------------------------------------------- training
 def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=None, n_experts: int | None = None,
                normalise: Callable | None = None, eval_env=None, validation=None, logger=None,
                resume=None) -> tuple[GAIL, dict]:
-    """Train GAIL + PPO on ``env`` (a ``TrackingEnv``) from expert transitions ``expert_td``.
+    """Train GAIL + PPO on ``env`` (``num_envs`` batched envs) from expert transitions ``expert_td``,
+    with the :class:`~fisher_rl.train.trainer.Trainer` and an on-policy source.
 
-    Per iteration: collect ``frames_per_batch`` frames with the stochastic actor, log them per
-    episode, train the discriminator on them against expert samples, relabel their rewards,
-    GAE, PPO. ``normalise(ret)`` maps a mean-over-AUVs env return to its expert-normalised
-    value; ``out_dir`` receives ``checkpoint.pt`` (every ``checkpoint_interval`` episodes and
-    at the end), ``best_policy.pt`` / ``policy.pt`` (the policy kept by ``select`` on ``validation``,
-    or on a plain ``eval_env``) and ``metrics.json``; ``resume`` a checkpoint to continue from (networks,
-    optimisers, reward statistics, counters, history, RNG; refused when written by another
-    algorithm or for another scenario / N / observation size; episodes in flight restart from
-    a reset). Returns the trained :class:`GAIL` and a metrics dict.
+    Per iteration: collect ``frames_per_batch`` frames with the stochastic actor, train the
+    discriminator on them against expert samples, relabel their rewards, GAE, PPO; the episodes
+    are logged with their env and discriminator returns. ``normalise(ret)`` maps a mean-over-AUVs
+    env return to its expert-normalised value; ``out_dir`` receives ``checkpoint.pt`` (every
+    ``checkpoint_interval`` episodes and at the end; it resumes exactly), ``best_policy.pt`` /
+    ``policy.pt`` (the policy kept by ``select`` on ``validation``, or on a plain ``eval_env``) and
+    ``metrics.json``; ``resume`` a checkpoint to continue from (refused when written by another
+    algorithm or for another scenario / N / observation size). Returns the agent and the metrics.
     """
+    from ..train.episodes import base_env, training_env
+    from ..train.sources import OnPolicySource
+    from ..train.trainer import Trainer
+    from .madac import select_expert_episodes
+    from .off_policy import _tensor_normaliser
+
     cfg = config_from(GAILConfig, cfg)
     torch.set_num_threads(cfg.num_threads)
     torch.manual_seed(seed)
-    t_start = time.perf_counter()
-    n_agents, obs_dim = env.n_agents, env.obs_dim
-    if cfg.frames_per_batch % env.num_envs:
-        raise ValueError(f"frames_per_batch ({cfg.frames_per_batch}) must be a multiple of num_envs ({env.num_envs})")
+    tenv = env if hasattr(env, "base_env") else training_env(env)
+    n_agents, obs_dim = base_env(tenv).n_agents, base_env(tenv).obs_dim
     if n_experts is not None:
-        expert_td = _select_expert_episodes(expert_td, n_experts)
+        expert_td = select_expert_episodes(expert_td, n_experts)
     e_obs = expert_td.get(OBS_KEY)
     if tuple(e_obs.shape[1:]) != (n_agents, obs_dim):
         raise ValueError(f"expert observations have shape {list(e_obs.shape[1:])} per step, the env's are "
                          f"{[n_agents, obs_dim]}: the expert file is for another N or observation layout")
     if validation is None and eval_env is not None:
         validation = Validation.of_env(eval_env, normalise, cfg.select)
-    agent = GAIL(cfg, obs_dim, n_agents, env._act_low, env._act_high, device=env.device)
-    expert_rb = load_transitions(expert_td.select(OBS_KEY, ACTION_KEY), batch_size=cfg.disc_batch_size,
-                                 device=env.device)
-    out_dir = Path(out_dir) if out_dir is not None else None
-    counters = {"frames": 0, "iterations": 0, "updates": 0, "disc_updates": 0, "episodes": 0,
-                "next_eval": cfg.eval_interval, "next_checkpoint": cfg.checkpoint_interval, "wall_s": 0.0}
-    Validation.init_counters(counters)
-    history: dict[str, list] = {"episodes": [], "evaluations": []}
-    part_id = new_part_id(GAIL.ALGO)
-    if resume is not None:
-        saved_extra = read_checkpoint(resume)["extra"]
-        check_provenance(resume, saved_extra, algo=GAIL.ALGO, env=env)
-        state = load_checkpoint(resume, agent.checkpoint_modules(), env=env)
-        counters.update(state["counters"])
-        history = state["extra"].get("history", history)
-        part_id = saved_extra.get("part_id", part_id)
-        agent.n_updates, agent.n_disc_updates = counters["updates"], counters["disc_updates"]
-        agent.reward_scaler.reset()
-        if validation is not None and out_dir is not None:
-            validation.adopt_best(Path(resume).parent, out_dir)
-    provenance = checkpoint_provenance(GAIL.ALGO, asdict(cfg), env, seed, part_id=part_id)
-    wall_before = float(counters["wall_s"])
+    base = base_env(tenv)
+    agent = GAIL(cfg, obs_dim, n_agents, base._act_low, base._act_high, device=base.device)
+    agent.expert = load_transitions(expert_td.select(OBS_KEY, ACTION_KEY), batch_size=cfg.disc_batch_size,
+                                    device=base.device)
     n_read = int(torch.unique(expert_td.get("episode")).numel()) if "episode" in expert_td.keys() else (n_experts or 0)
-    collector = Collector(env, agent.actor, frames_per_batch=cfg.frames_per_batch, total_frames=-1,
-                          auto_register_policy_transforms=False)
-    frame_cap = cfg.total_frames if cfg.total_frames is not None else math.inf
-    ep_log = EpisodeLogger.for_run(env, n_agents, cfg, counters, history, logger=logger, normalise=normalise)
-    last: dict[str, float] = {}
-    update_time = 0.0
-    updates_at_start, frames_at_start = counters["updates"], counters["frames"]
-
-    def budget() -> dict:
-        counters["wall_s"] = wall_before + time.perf_counter() - t_start
-        return Budget().set_part(part_id, GAIL.ALGO, env_frames=counters["frames"], updates=counters["updates"],
-                                 expert_episodes=n_read, expert_frames=int(expert_td.numel()),
-                                 wall_s=round(counters["wall_s"], 1), threads=torch.get_num_threads()).record()
-
-    def save_policy(path, selection):
-        save_policy_file(path, {"actor": agent.actor}, {**provenance, "selection": selection, "budget": budget(),
-                                                        "validation_curve": validation_curve(history)})
-
-    def checkpoint(name="checkpoint.pt"):
-        if out_dir is not None:
-            save_checkpoint(out_dir / name, agent.checkpoint_modules(), None, counters, env=env,
-                            extra={**provenance, "history": history, "budget": budget()})
-
-    def validate():
-        validate_and_log(validation, {t: agent.actor for t in validation.envs}, counters, history, ep_log, out_dir,
-                         save_policy)
-
-    try:
-        for batch in collector:
-            counters["frames"] += batch.numel()
-            # a shallow selection: what we add (advantages, ...) stays out of the collector's buffer
-            data = batch.select(*_ROLLOUT_KEYS, strict=False)
-            env_rew = data.get(("next", *REWARD_KEY)).squeeze(-1).clone()
-            t0 = time.perf_counter()
-            epochs = cfg.disc_warmup_epochs if counters["iterations"] < cfg.disc_warmup_iterations else cfg.disc_epochs
-            last.update(agent.update_discriminator(data.reshape(-1), expert_rb, epochs))
-            raw = agent.relabel(data)
-            last.update(agent.update_policy(data))
-            update_time += time.perf_counter() - t0
-            counters["iterations"] += 1
-            counters["updates"], counters["disc_updates"] = agent.n_updates, agent.n_disc_updates
-            ep_log.update({"env_return": env_rew, "disc_return": raw.squeeze(-1)},
-                          data.get(("next", "done")).squeeze(-1), counters["frames"])
-            counters["episodes"] = ep_log.episodes
-            last["reward_std"] = float(agent.reward_scaler.std)
-            last["updates_per_s"] = (counters["updates"] - updates_at_start) / max(update_time, 1e-9)
-            last["frames_per_s"] = (counters["frames"] - frames_at_start) / (time.perf_counter() - t_start)
-            ep_log.log(last, counters["frames"], prefix="train/")
-            if validation is not None and due(counters, "next_eval", cfg.eval_interval):
-                validate()
-            if due(counters, "next_checkpoint", cfg.checkpoint_interval):
-                checkpoint()
-            post = progress_postfix(ep_log, counters, last, (("disc_accuracy", "d_acc"),))
-            ep_log.advance(batch.numel(), post)
-            if counters["episodes"] >= cfg.episodes or counters["frames"] >= frame_cap:
-                break
-    finally:
-        collector.shutdown()
-        ep_log.close()
-    if validation is not None and not _evaluated_now(history, counters):
-        validate()  # the final policy is a candidate too
-    checkpoint()
-    selection = None
-    if out_dir is not None:
-        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy,
-            {"budget": budget(), "validation_curve": validation_curve(history)})
-    n_upd = counters["updates"] - updates_at_start
-    wall = time.perf_counter() - t_start
-    metrics = {
-        "algo": GAIL.ALGO, "frames": counters["frames"], "iterations": counters["iterations"],
-        "updates": counters["updates"], "disc_updates": counters["disc_updates"], "episodes": counters["episodes"],
-        "wall_s": wall, "update_s": update_time,
-        "updates_per_s": n_upd / update_time if update_time > 0 else None,
-        "frames_per_s": (counters["frames"] - frames_at_start) / wall if wall > 0 else None,
-        "last": last, "history": history, "resumed_from": None if resume is None else str(resume),
-        "budget": budget(), "selection": selection,
-    }
-    if out_dir is not None:
-        atomic_write_text(out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2))
-    return agent, metrics
+    source = OnPolicySource(tenv, agent.actor, cfg.frames_per_batch, keys=_ROLLOUT_KEYS,
+                            step_signals=agent.step_signals, normalise=_tensor_normaliser(normalise))
+    trainer = Trainer(agent, source, cfg, base, validation=validation, out_dir=out_dir, seed=seed, logger=logger,
+                      resume=resume, budget_counts={"expert_episodes": n_read, "expert_frames": int(expert_td.numel())},
+                      postfix_keys=(("disc_accuracy", "d_acc"),),
+                      metrics_extra=lambda: {"disc_updates": agent.n_disc_updates})
+    return agent, trainer.run()
 
 
 @register_policy_loader("gail")

@@ -160,8 +160,9 @@ class MADAC(MultiAgentSAC):
             return cfg.bc_weight
         return cfg.bc_weight * max(0.0, 1.0 - self.n_updates / cfg.bc_decay_updates)
 
-    def pretrain(self, expert) -> dict[str, float]:
-        """``bc_pretrain_updates`` actor-only BC steps on batches of the expert buffer."""
+    def pretrain(self) -> dict[str, float]:
+        """``bc_pretrain_updates`` actor-only BC steps on batches of the expert buffer (``self.expert``)."""
+        expert = self.expert
         opt, out = self.optimizers["opt_actor"], {}
         steps = range(self.cfg.bc_pretrain_updates)
         if self.cfg.progress and self.cfg.bc_pretrain_updates:

@@ -33,7 +33,6 @@ import math
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -43,6 +42,7 @@ from torch.optim.swa_utils import AveragedModel
 from torchrl.modules.models.multiagent import MultiAgentNetBase
 from torchrl.objectives import DTLoss
 
+from ..train.learner import Learner
 from .common import ACTION_KEY, OBS_KEY, Affine, action_normaliser, check_finite, config_from
 from .maigdt_policy import MAIGDTPolicy
 from .registry import check_provenance, read_checkpoint, register_policy_loader
@@ -365,8 +365,10 @@ def _ema_update(decay: float):
     return update
 
 
-class MAIGDT(nn.Module):
+class MAIGDT(Learner):
     """Model, ``DTLoss``, AdamW with linear warm-up, and one update step."""
+
+    ALGO = "maigdt"
 
     def __init__(self, cfg: MAIGDTConfig, obs_dim: int, n_agents: int, low, high, device="cpu", obs_stats=None):
         super().__init__()
@@ -384,6 +386,22 @@ class MAIGDT(nn.Module):
         self.ema = None
         if cfg.ema_decay > 0:  # torch's weight averaging with a warm-up-aware EMA
             self.ema = AveragedModel(self.model, multi_avg_fn=_ema_update(cfg.ema_decay), use_buffers=True)
+        self.conditions: dict[str, torch.Tensor] = {}  # per task: the expert trajectory to condition on
+        self.dataset_scores: dict = {}
+
+    NESTED_EVALUATIONS = True
+
+    def policy_modules(self) -> dict:
+        return {"model": self.policy_model}
+
+    def validation_policies(self, tasks) -> dict:
+        return {t: MAIGDTPolicy(self.policy_model, self.conditions[t], name=t) for t in tasks}
+
+    def after_validation(self, row: dict) -> None:
+        for task, score in self.dataset_scores.items():
+            if task in row:
+                row[task].update({f"dataset_{k}": v for k, v in score.items()})
+        self.model.train()
 
     @property
     def policy_model(self) -> MAIGDTModel:
@@ -394,8 +412,10 @@ class MAIGDT(nn.Module):
         mods = {"model": self.model, "optimizer": self.optimizer, "scheduler": self.scheduler}
         return {**mods, "ema": self.ema} if self.ema is not None else mods
 
-    def update(self, batch: TensorDictBase, step: int = 0) -> dict[str, float]:
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
         """One AdamW step on a :func:`sequence_batch` ``batch``; returns ``loss``, ``grad_norm``, ``lr``."""
+        step = self.n_updates
+        self.n_updates += 1
         self.model.train()
         loss = self.loss(batch)["loss"]
         check_finite({"loss_action": loss}, step)
@@ -467,10 +487,11 @@ def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditi
                  validation=None, dataset_scores: Mapping[str, Mapping[str, float]] | None = None, seed: int = 0,
                  out_dir=None, logger=None, provenance: Mapping | None = None, resume=None,
                  obs_stats: tuple[torch.Tensor, torch.Tensor] | None = None, budget_counts: Mapping | None = None,
-                 upstream_budgets=()) -> tuple[MAIGDT, dict]:
+                 upstream_budgets=(), env=None) -> tuple[MAIGDT, dict]:
     """Train MAIGDT on sequences from ``buffer`` (a :func:`~fisher_rl.data.load_sequences` buffer
-    with slices of ``cfg.slice_len`` steps); with ``obs_norm=dataset`` the observations are
-    standardised by ``obs_stats`` (default: :func:`observation_stats` of everything ``buffer`` holds).
+    with slices of ``cfg.slice_len`` steps) with the :class:`~fisher_rl.train.trainer.Trainer`; with
+    ``obs_norm=dataset`` the observations are standardised by ``obs_stats`` (default:
+    :func:`observation_stats` of everything ``buffer`` holds).
 
     Every ``eval_interval`` updates (and at the end) the current model runs on ``validation`` (a
     :class:`~fisher_rl.eval.validation.Validation`; or plain ``envs[task]`` with ``normalisers``,
@@ -481,128 +502,43 @@ def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditi
     final; ``provenance`` is its ``extra``, completed with ``condition``).  No reward is used for
     learning.
     """
-    import json
-    import time
-
-    from ..budget import Budget, new_part_id
     from ..eval.validation import Validation
-    from ..utils.io import atomic_write_text, json_safe
-    from .common import validate_and_log
-    from .off_policy import validation_curve
-    from .registry import save_policy_file
+    from ..train.sources import OfflineSource
+    from ..train.trainer import Trainer
 
     cfg = config_from(MAIGDTConfig, cfg)
     torch.set_num_threads(cfg.num_threads)
     torch.manual_seed(seed)
-    t_start = time.perf_counter()
     normalisers = dict(normalisers or {})
     if validation is None and envs:
         validation = Validation(dict(envs), normalisers, {"name": "custom", "purpose": "validation"}, cfg.select)
-    dataset_scores = {k: dict(v) for k, v in (dataset_scores or {}).items()}
     if cfg.obs_norm == "dataset" and obs_stats is None:
         obs_stats = observation_stats(buffer[: len(buffer)].get(OBS_KEY))
     agent = MAIGDT(cfg, obs_dim, n_agents, low, high, obs_stats=obs_stats)
-    counters = {"updates": 0, "wall_s": 0.0}
-    Validation.init_counters(counters)
+    agent.conditions = dict(conditions)
+    agent.dataset_scores = {k: dict(v) for k, v in (dataset_scores or {}).items()}
+    env = env if env is not None else next(iter(validation.envs.values())) if validation is not None else None
+    if env is None:
+        raise ValueError("train_maigdt needs an env (or validation envs) for its sizes and provenance")
     scen_names = {t: (validation.envs[t].scenario.name if validation is not None and t in validation.envs else t)
                   for t in conditions}
-    extra = {**dict(provenance or {}), "arch": cfg.arch(n_agents, obs_dim),
+    prov = dict(provenance or {})
+    for k in ("algo", "config", "seed", "n_agents", "obs_dim"):
+        prov.pop(k, None)  # the trainer records them
+    multi_task = "scenario" not in prov and provenance is not None
+    prov.pop("scenario", None)
+    extra = {**prov, "arch": cfg.arch(n_agents, obs_dim),
              "condition": {scen_names[t]: c.cpu() for t, c in conditions.items()}}
-    history: dict[str, list] = {"train": [], "evaluations": []}
-    part_id = new_part_id("maigdt")
     if resume is not None:
-        from .common import load_checkpoint
-
-        state = read_checkpoint(resume)
-        check_arch(resume, state["extra"].get("arch") or {}, extra["arch"])
-        counters.update(load_checkpoint(resume, agent.checkpoint_modules())["counters"])
-        history = state["extra"].get("history", history)
-        part_id = state["extra"].get("part_id", part_id)
-        if validation is not None and out_dir is not None:
-            validation.adopt_best(Path(resume).parent, out_dir)
-    extra["part_id"] = part_id
-    wall_before = float(counters["wall_s"])
-    policies = {t: MAIGDTPolicy(agent.policy_model, c, name=t) for t, c in conditions.items()}
-    out_dir = Path(out_dir) if out_dir is not None else None
-    last: dict[str, float] = {}
-    bar = None
-    if cfg.progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=cfg.updates, initial=counters["updates"], unit="update", dynamic_ncols=True)
-
-    def budget() -> dict:
-        counters["wall_s"] = wall_before + time.perf_counter() - t_start
-        b = Budget.merged(upstream_budgets)
-        b.set_part(part_id, "maigdt", updates=counters["updates"], wall_s=round(counters["wall_s"], 1),
-                   threads=torch.get_num_threads(), **dict(budget_counts or {}))
-        return b.record()
-
-    def save_policy(path, selection):
-        save_policy_file(path, {"model": agent.policy_model},
-                         {**extra, "selection": selection, "budget": budget(),
-                          "validation_curve": validation_curve(history)})
-
-    def checkpoint():
-        if out_dir is not None:
-            from .common import save_checkpoint
-
-            save_checkpoint(out_dir / "checkpoint.pt", agent.checkpoint_modules(), None, counters,
-                            extra={**extra, "history": history, "budget": budget()})
-
-    def evaluate():
-        if validation is None:
-            return {}
-        row = validate_and_log(validation, policies, counters, history, out_dir=out_dir, save_policy=save_policy,
-                               nested=True, logger=logger)
-        for task in validation.envs:
-            row[task].update({f"dataset_{k}": v for k, v in dataset_scores.get(task, {}).items()})
-        agent.model.train()
-        return row
-
-    update_time = 0.0
-    updates_at_start = counters["updates"]
-    try:
-        while counters["updates"] < cfg.updates:
-            t0 = time.perf_counter()
-            batch = sequence_batch(buffer.sample(), cfg.slice_len, cfg.context)
-            last = agent.update(batch, counters["updates"])
-            update_time += time.perf_counter() - t0
-            counters["updates"] += 1
-            step = counters["updates"]
-            if step % cfg.log_interval == 0 or step == cfg.updates:
-                history["train"].append({"updates": step, **last})
-                if logger is not None:
-                    for k, v in last.items():
-                        logger.log_scalar(f"train/{k}", v, step=step)
-            post = {"loss": f"{last['loss']:.4f}"}
-            if cfg.eval_interval and step % cfg.eval_interval == 0 and step < cfg.updates:
-                row = evaluate()
-                post.update({f"{t}_nret": f"{row[t].get('normalised_return', float('nan')):.2f}"
-                             for t in policies if t in row})
-            if cfg.checkpoint_interval and step % cfg.checkpoint_interval == 0:
-                checkpoint()
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(post, refresh=False)
-    finally:
-        if bar is not None:
-            bar.close()
-    evs = history["evaluations"]
-    final = evs[-1] if evs and evs[-1].get("updates") == counters["updates"] else evaluate()
-    checkpoint()
-    selection = None
-    if out_dir is not None:
-        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy,
-            {"budget": budget(), "validation_curve": validation_curve(history)})
-    n_upd = counters["updates"] - updates_at_start
-    metrics = {
-        "updates": counters["updates"], "wall_s": time.perf_counter() - t_start, "update_s": update_time,
-        "updates_per_s": n_upd / update_time if update_time > 0 else None,
-        "sequences_per_s": n_upd * cfg.batch_size / update_time if update_time > 0 else None,
-        "last": last, "final": final, "dataset": dataset_scores, "history": history, "budget": budget(),
-        "selection": selection,
-    }
-    if out_dir is not None:
-        atomic_write_text(out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2))
-    return agent, metrics
+        check_arch(resume, read_checkpoint(resume)["extra"].get("arch") or {}, extra["arch"])
+    trainer = Trainer(agent, OfflineSource(buffer, lambda b: sequence_batch(b, cfg.slice_len, cfg.context)), cfg,
+                      env, validation=validation, out_dir=out_dir, seed=seed, logger=logger, resume=resume, extra=extra,
+                      budget_counts=budget_counts, upstream_budgets=upstream_budgets, postfix_keys=(("loss", "loss"),),
+                      metrics_extra=lambda: {"dataset": agent.dataset_scores,
+                                             "final": trainer.history["evaluations"][-1]
+                                             if trainer.history["evaluations"] else {},
+                                             "sequences_per_s": (trainer.counters["updates"] * cfg.batch_size
+                                                                 / trainer.update_time) if trainer.update_time else None})
+    if multi_task:  # loadable for each task's env (the loader checks its conditioning trajectory)
+        trainer.scenario_free = True
+    return agent, trainer.run()

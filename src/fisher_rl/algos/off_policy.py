@@ -17,37 +17,22 @@ checkpoints), :meth:`~MultiAgentSAC.transitions` (env batch -> buffer rows),
 
 from __future__ import annotations
 
-import json
-import math
-import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from torch import nn
-from torchrl.collectors import Collector
 
-from ..budget import Budget, new_part_id
 from ..eval.validation import Validation, check_select
-from ..utils.io import atomic_write_text, json_safe
+from ..train.learner import Learner
 from .common import (
-    REWARD_KEY,
-    EpisodeLogger,
     check_finite,
-    due,
-    load_checkpoint,
     make_actor,
     make_critic,
-    make_replay_buffer,
     make_sac_loss,
-    progress_postfix,
-    save_checkpoint,
-    validate_and_log,
 )
-from .registry import check_provenance, checkpoint_provenance, read_checkpoint, save_policy_file
 
 __all__ = ["SACConfig", "MultiAgentSAC", "train_off_policy"]
 
@@ -97,7 +82,7 @@ class SACConfig:
         check_select(self.select)
 
 
-class MultiAgentSAC(nn.Module):
+class MultiAgentSAC(Learner):
     """Per-AUV tanh-Gaussian actors + centralised twin critics + ``SACLoss`` (CTDE)."""
 
     ALGO = "sac"
@@ -137,8 +122,8 @@ class MultiAgentSAC(nn.Module):
         """Extra per-step per-AUV values ``{name: [T, N]}`` summed per episode in the log."""
         return {}
 
-    def pretrain(self, expert: Any = None) -> dict[str, float]:
-        """Updates before the first collection (e.g. behaviour cloning); none by default."""
+    def pretrain(self) -> dict[str, float]:
+        """Updates before the first collection (e.g. behaviour cloning, on ``self.expert``); none by default."""
         return {}
 
     def provenance(self) -> dict:
@@ -178,145 +163,39 @@ def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, o
                      normalise: Callable | None = None, validation: Validation | None = None, eval_env=None,
                      logger=None, resume=None, extra: dict | None = None, postfix_keys=(),
                      budget_counts: dict | None = None, upstream_budgets=()) -> dict:
-    """Collect with ``agent.actor`` on ``env`` and update ``agent`` off-policy.
+    """Train ``agent`` off-policy on ``env`` (``num_envs`` batched envs) with the
+    :class:`~fisher_rl.train.trainer.Trainer` and an :class:`~fisher_rl.train.sources.OffPolicySource`.
 
-    Frames are joint steps of one env; after ``warmup_steps`` uniform-random frames every
-    collected frame earns ``utd`` updates.  Every ``eval_interval`` episodes and at the end the
-    actor runs on ``validation`` (or on a plain ``eval_env``, wrapped as one); the run keeps its
-    best (``select="best"``) or last policy as ``policy.pt``.  ``out_dir`` receives
-    ``checkpoint.pt`` (every ``checkpoint_interval`` episodes and at the end), a policy-only
+    Every ``eval_interval`` episodes and at the end the actor runs on ``validation`` (or on a
+    plain ``eval_env``, wrapped as one); the run keeps its best (``select="best"``) or last policy
+    as ``policy.pt``.  ``out_dir`` receives ``checkpoint.pt`` (every ``checkpoint_interval``
+    episodes and at the end; it resumes exactly, episodes in flight included), a policy-only
     snapshot of each checkpoint (``snapshots/episode<k>.pt``), ``best_policy.pt``, ``policy.pt``
     and ``metrics.json``; ``resume`` is a checkpoint to continue from (refused when written by
-    another algorithm or for another scenario / N / observation size).  A resume is exact when
-    the checkpoint was taken at a moment when no episode was in flight (one env,
-    ``frames_per_batch`` a multiple of the episode length); otherwise the episodes in flight
-    restart from a reset.  ``budget_counts`` (expert episodes and frames read) and
-    ``upstream_budgets`` go into the run's budget (:mod:`fisher_rl.budget`).
+    another algorithm or for another scenario / N / observation size).  ``budget_counts``
+    (expert episodes and frames read) and ``upstream_budgets`` go into the run's budget.
     """
+    from ..train.episodes import base_env, training_env
+    from ..train.sources import OffPolicySource
+    from ..train.trainer import Trainer
+
     cfg: SACConfig = agent.cfg
-    t_start = time.perf_counter()
-    n_agents = env.n_agents
-    if cfg.frames_per_batch % env.num_envs:
-        raise ValueError(f"frames_per_batch ({cfg.frames_per_batch}) must be a multiple of num_envs ({env.num_envs})")
     if validation is None and eval_env is not None:
         validation = Validation.of_env(eval_env, normalise, cfg.select)
-    buffer = make_replay_buffer(cfg.buffer_size, cfg.batch_size, env.device)
-    out_dir = Path(out_dir) if out_dir is not None else None
-    counters = {"frames": 0, "updates": 0, "episodes": 0, "next_eval": cfg.eval_interval,
-                "next_checkpoint": cfg.checkpoint_interval, "update_debt": 0.0, "wall_s": 0.0}
-    Validation.init_counters(counters)
-    history: dict[str, list] = {"episodes": [], "evaluations": []}
-    part_id = new_part_id(agent.ALGO)
-    if resume is not None:
-        saved_extra = read_checkpoint(resume)["extra"]
-        check_provenance(resume, saved_extra, algo=agent.ALGO, env=env)
-        state = load_checkpoint(resume, agent.checkpoint_modules(), buffer, env=env)
-        counters.update(state["counters"])
-        history = state["extra"].get("history", history)
-        part_id = saved_extra.get("part_id", part_id)
-        agent.n_updates = counters["updates"]
-        if validation is not None and out_dir is not None:
-            validation.adopt_best(Path(resume).parent, out_dir)
-    wall_before = float(counters["wall_s"])
-    # warm-up rounds up to whole batches; none again after a resume past it
-    warmup = 0 if counters["frames"] >= cfg.warmup_steps else \
-        int(math.ceil((cfg.warmup_steps - counters["frames"]) / cfg.frames_per_batch)) * cfg.frames_per_batch
-    learn_from = counters["frames"] + warmup  # absolute frame count at which updates start
-    collector = Collector(env, agent.actor, frames_per_batch=cfg.frames_per_batch, total_frames=-1,
-                          init_random_frames=warmup or None, auto_register_policy_transforms=False)
-    frame_cap = cfg.total_frames if cfg.total_frames is not None else math.inf
-    ep_log = EpisodeLogger.for_run(env, n_agents, cfg, counters, history, logger=logger, normalise=normalise)
-    last: dict[str, float] = {}
-    update_time = 0.0
-    updates_at_start = counters["updates"]
-    provenance = checkpoint_provenance(agent.ALGO, asdict(cfg), env, seed, **agent.provenance(), **(extra or {}),
-                                       part_id=part_id)
-    if resume is None:  # a resumed run has done its pretraining already (it is in the checkpoint)
-        last.update(agent.pretrain(expert))
-
-    def budget() -> dict:
-        counters["wall_s"] = wall_before + time.perf_counter() - t_start
-        b = Budget.merged(upstream_budgets)
-        b.set_part(part_id, agent.ALGO, env_frames=counters["frames"], updates=counters["updates"],
-                   wall_s=round(counters["wall_s"], 1), threads=torch.get_num_threads(), **(budget_counts or {}))
-        return b.record()
-
-    def save_policy(path, selection):
-        save_policy_file(path, {"actor": agent.actor},
-                         {**provenance, "selection": selection, "budget": budget(),
-                          "validation_curve": validation_curve(history)})
-
-    def checkpoint(name="checkpoint.pt"):
-        if out_dir is not None:
-            save_checkpoint(out_dir / name, agent.checkpoint_modules(), buffer, counters, env=env,
-                            extra={**provenance, "history": history, "budget": budget()})
-            # a small policy-only snapshot per checkpoint: the offline dataset rolls these out
-            save_policy_file(out_dir / "snapshots" / f"episode{counters['episodes']:05d}.pt", {"actor": agent.actor},
-                             {**provenance, "counters": dict(counters), "budget": budget()})
-
-    def validate():
-        validate_and_log(validation, {name: agent.actor for name in validation.envs}, counters, history, ep_log,
-                         out_dir, save_policy)
-
-    try:
-        for data in collector:
-            counters["frames"] += data.numel()
-            flat = data.reshape(-1)
-            signals = {"env_return": data.get(("next", *REWARD_KEY)).squeeze(-1)}
-            with torch.no_grad():
-                for k, v in agent.step_signals(flat).items():
-                    signals[k] = v.reshape(*data.shape, n_agents)
-            ep_log.update(signals, data.get(("next", "done")).squeeze(-1), counters["frames"])
-            counters["episodes"] = ep_log.episodes
-            buffer.extend(agent.transitions(flat))
-            if counters["frames"] >= learn_from:
-                counters["update_debt"] += cfg.utd * data.numel()
-                n_up = int(counters["update_debt"])
-                counters["update_debt"] -= n_up
-                t0 = time.perf_counter()
-                for _ in range(n_up):
-                    last.update(agent.update(buffer.sample(), expert))
-                    counters["updates"] += 1
-                update_time += time.perf_counter() - t0
-                if n_up:
-                    ep_log.log(last, counters["frames"], prefix="train/")
-            if validation is not None and due(counters, "next_eval", cfg.eval_interval):
-                validate()
-            if due(counters, "next_checkpoint", cfg.checkpoint_interval):
-                checkpoint()
-            post = progress_postfix(ep_log, counters, last, postfix_keys)
-            ep_log.advance(data.numel(), post)
-            if counters["episodes"] >= cfg.episodes or counters["frames"] >= frame_cap:
-                break
-    finally:
-        collector.shutdown()
-        ep_log.close()
-    if validation is not None and not _evaluated_now(history, counters):
-        validate()  # the final policy is a candidate too
-    checkpoint()
-    selection = None
-    if out_dir is not None:
-        selection = (validation or Validation.none(cfg.select)).finish(counters, out_dir, save_policy,
-            {"budget": budget(), "validation_curve": validation_curve(history)})
-    n_upd = counters["updates"] - updates_at_start
-    metrics = {
-        "algo": agent.ALGO, "frames": counters["frames"], "updates": counters["updates"],
-        "episodes": counters["episodes"], "wall_s": time.perf_counter() - t_start, "update_s": update_time,
-        "updates_per_s": n_upd / update_time if update_time > 0 else None,
-        "last": last, "history": history, "resumed_from": None if resume is None else str(resume),
-        "budget": budget(), "selection": selection,
-    }
-    if out_dir is not None:
-        atomic_write_text(out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2))
-    return metrics
+    tenv = env if hasattr(env, "base_env") else training_env(env)
+    agent.expert = expert
+    source = OffPolicySource(tenv, agent.actor, agent.transitions, cfg, expert=expert,
+                             step_signals=agent.step_signals, normalise=_tensor_normaliser(normalise))
+    trainer = Trainer(agent, source, cfg, base_env(tenv), validation=validation, out_dir=out_dir, seed=seed,
+                      logger=logger, resume=resume, extra=extra, budget_counts=budget_counts,
+                      upstream_budgets=upstream_budgets, snapshot_every_checkpoint=True, postfix_keys=postfix_keys)
+    return trainer.run()
 
 
-def _evaluated_now(history: dict, counters: dict) -> bool:
-    evs = history.get("evaluations") or []
-    return bool(evs) and evs[-1].get("frames") == counters["frames"] and evs[-1].get("updates") == counters["updates"]
-
-
-def validation_curve(history: dict) -> list[dict]:
-    """The validation evaluations of a run, reduced to what a registry keeps: when, and the score."""
-    keep = ("frames", "episodes", "updates", "normalised_return", "return", "danger_time", "score")
-    return [{k: r[k] for k in keep if k in r} for r in history.get("evaluations") or []]
+def _tensor_normaliser(normalise: Callable | None) -> Callable | None:
+    """``normalise`` (return -> normalised return, on floats) applied to a tensor of returns."""
+    if normalise is None:
+        return None
+    probe = normalise(0.0), normalise(1.0)  # affine: (ret - random) / (expert - random)
+    a, b = probe[1] - probe[0], probe[0]
+    return lambda ret: ret * a + b

@@ -167,6 +167,26 @@ class TrackingEnv(EnvBase):
             self.rng.manual_seed(int(seed))
             self.layout_rng.manual_seed(_layout_seed(int(seed)))
 
+    _STATE = ("_eta", "_nu", "_s", "_speed", "_lost", "_steps", "_tgt", "_tgt_vel", "_obs")
+
+    def simulation_state(self) -> dict:
+        """Everything the envs are in (episodes in flight included) and their random streams: what
+        a training checkpoint saves so that a resumed run continues every episode where it was."""
+        state = {k: getattr(self, k).clone() for k in self._STATE}
+        state["start_cache"] = None if self._start_cache is None else [t.clone() for t in self._start_cache]
+        return {**state, **self.rng_states()}
+
+    def load_simulation_state(self, state) -> None:
+        for k in self._STATE:
+            v = state[k]
+            if v.shape != getattr(self, k).shape:
+                raise ValueError(f"env state {k} has shape {list(v.shape)}, this env's is "
+                                 f"{list(getattr(self, k).shape)} (another num_envs or number of AUVs)")
+            setattr(self, k, v.to(self.device).clone())
+        cache = state.get("start_cache")
+        self._start_cache = None if cache is None else tuple(t.to(self.device) for t in cache)
+        self.set_rng_states(state)
+
     def rng_states(self) -> dict[str, torch.Tensor]:
         """The env's random streams (what a checkpoint saves to resume exactly)."""
         return {"env": self.rng.get_state(), "env_layout": self.layout_rng.get_state()}

@@ -230,7 +230,7 @@ def run_maigdt(cfg: DictConfig) -> dict:
                                   main._act_high.cpu(), conditions=conditions, validation=validation,
                                   dataset_scores=scores, seed=cfg.seed, out_dir=out, logger=logger,
                                   provenance=prov, resume=resume_checkpoint(cfg), budget_counts=budget_counts,
-                                  upstream_budgets=[meta.get("budget") for _, meta, _ in infos])
+                                  upstream_budgets=[meta.get("budget") for _, meta, _ in infos], env=main)
     if selection is not None or dropped is not None:  # beside the training metrics, in the same file
         metrics.update({k: v for k, v in (("episode_selection", selection), ("dropped_steps", dropped))
                         if v is not None})

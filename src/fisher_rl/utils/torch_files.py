@@ -32,8 +32,8 @@ class UnsafeFileError(ValueError):
 
 def to_plain(obj: Any) -> Any:
     """``obj`` with every TensorDict, numpy array and numpy scalar turned into plain data."""
-    if isinstance(obj, TensorDictBase):
-        return {_TD: True, "data": to_plain(obj.to_dict()), "batch_size": list(obj.batch_size)}
+    if isinstance(obj, TensorDictBase):  # nested tensordicts keep their own batch sizes
+        return {_TD: True, "data": {k: to_plain(v) for k, v in obj.items()}, "batch_size": list(obj.batch_size)}
     if isinstance(obj, np.ndarray):
         return {_ND: torch.from_numpy(np.ascontiguousarray(obj)).clone(), "dtype": str(obj.dtype)}
     if isinstance(obj, np.generic):
