@@ -11,7 +11,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 import fisher_rl
-from fisher_rl.algos.common import EpisodeLogger, NonFiniteLossError, check_finite
+from fisher_rl.algos.common import NonFiniteLossError, check_finite
 from fisher_rl.algos.madac import MADACConfig, train_madac
 from fisher_rl.algos.masac import MASAC, MASACConfig, env_transitions, train_masac
 from fisher_rl.algos.registry import load_policy, read_checkpoint
@@ -162,26 +162,45 @@ def test_resume_true_finds_the_latest_matching_run_and_fails_clearly_without_one
 
 
 # --------------------------------------------------------------------------- episode rows
-def test_episode_logger_sums_per_auv_until_done_and_continues_a_resumed_run():
+def test_episode_rows_sum_per_auv_until_done_and_carry_the_episodes_in_flight():
     """Two envs, two AUVs, three steps: env 0 ends at step 1 and again at step 2, env 1 never."""
-    from types import SimpleNamespace
+    from fisher_rl.train.episodes import EpisodeStats, segment_sums
 
-    env = SimpleNamespace(num_envs=2, max_steps=100)
-    cfg = SimpleNamespace(total_frames=150, episodes=5, progress=False)
-    earlier = [{"episode": 1}, {"episode": 2}]
-    log = EpisodeLogger.for_run(env, 2, cfg, {"episodes": 2, "frames": 40}, {"episodes": earlier},
-                                normalise=lambda r: r / 10)
-    assert log.episodes == 2 and log.rows is earlier  # rows go on into the run's history
-    reward = torch.tensor([[[1.0, 3.0], [2.0, 4.0], [5.0, 5.0]],
-                           [[1.0, 1.0], [1.0, 1.0], [1.0, 1.0]]])  # [env, T, N]
+    sig = torch.tensor([[[1.0, 3.0], [2.0, 4.0], [5.0, 5.0]],
+                        [[1.0, 1.0], [1.0, 1.0], [1.0, 1.0]]])  # [env, T, N]
     done = torch.tensor([[False, True, True], [False, False, False]])
-    rows = log.update({"env_return": reward}, done, frames=46)
-    assert [r["episode"] for r in rows] == [3, 4]
-    assert rows[0] == {"length": 2.0, "env_return_agent0": 3.0, "env_return_agent1": 7.0, "env_return": 5.0,
-                       "normalised_return": 0.5, "episode": 3}
-    assert rows[1]["length"] == 1.0 and rows[1]["env_return"] == 5.0
-    assert log.length.tolist() == [0.0, 3.0] and log.sums["env_return"][1].tolist() == [3.0, 3.0]
-    assert len(earlier) == 4 and log.recent("env_return") == 5.0
+    sums, carry = segment_sums(sig, done, torch.tensor([[10.0, 0.0], [2.0, 2.0]]))
+    # env 0: the episode in flight had 10 / 0, then 1+2 -> 13 / 7 at its end; the next one 5 / 5
+    assert sums[0, 1].tolist() == [13.0, 7.0] and sums[0, 2].tolist() == [5.0, 5.0]
+    assert sums[1, 2].tolist() == [5.0, 5.0] and carry.tolist() == [[0.0, 0.0], [5.0, 5.0]]
+    # the rows: what RewardSum and StepCounter recorded at each done, the signal's sums beside
+    from tensordict import TensorDict
+
+    ep_reward = torch.tensor([[[1.0, 3.0], [3.0, 7.0], [5.0, 5.0]], [[1.0, 1.0], [2.0, 2.0], [3.0, 3.0]]])
+    batch = TensorDict({"next": {"done": done.unsqueeze(-1), "step_count": torch.tensor([[1, 2, 1], [1, 2, 3]]).unsqueeze(-1),
+                                 "agents": TensorDict({"episode_reward": ep_reward.unsqueeze(-1)}, [2, 3, 2])}},
+                       [2, 3])
+    stats = EpisodeStats(normalise=lambda r: r / 10)
+    rows = stats.rows(batch, {"disc_return": sig})
+    assert rows[0] == {"length": 2.0, "disc_return": 5.0, "disc_return_agent0": 3.0, "disc_return_agent1": 7.0,
+                       "env_return": 5.0, "env_return_agent0": 3.0, "env_return_agent1": 7.0,
+                       "normalised_return": 0.5}
+    assert rows[1]["length"] == 1.0 and rows[1]["env_return"] == 5.0 and len(rows) == 2
+    assert stats.state_dict()["disc_return"].tolist() == [[0.0, 0.0], [3.0, 3.0]]
+
+
+def test_reward_sum_restarts_per_env_on_partial_resets():
+    from fisher_rl.train.episodes import EPISODE_REWARD_KEY, training_env
+
+    env = training_env(fisher_rl.make_env("1", num_envs=3, seed=2, start_jitter=1.0))
+    td = env.rollout(30, break_when_any_done=False)
+    rew = td["next", "agents", "reward"]
+    assert torch.allclose(td.get(("next", *EPISODE_REWARD_KEY)), rew.cumsum(1), atol=1e-4)
+    # a reset of env 1 only: its sum and step count restart, the others go on
+    cur = td[:, -1]["next"].clone()
+    cur.set("_reset", torch.tensor([[False], [True], [False]]))
+    out = env.reset(cur)
+    assert out["agents", "episode_reward"][1].abs().sum() == 0 and out["step_count"].squeeze(-1).tolist() == [30, 0, 30]
 
 
 # --------------------------------------------------------------------------- NaN guard

@@ -10,13 +10,12 @@
   plus its ``SoftUpdate``; :func:`expand_done_to_agents` copies the root done flags ``[B, 1]``
   to ``("next", "agents", ...)`` ``[B, N, 1]``, which the loss reads.
 * :func:`make_replay_buffer`, :func:`save_checkpoint` / :func:`load_checkpoint` (networks,
-  optimisers, buffer, counters and every RNG state, written atomically) and
-  :class:`EpisodeLogger` (per-episode rows into a TorchRL CSV/TensorBoard logger + tqdm bar).
+  optimisers, buffer, counters and every RNG state, written atomically); :func:`make_logger` (a TorchRL CSV/TensorBoard logger) and
+  :func:`validate_and_log` (one validation evaluation into the run's history).
 """
 
 from __future__ import annotations
 
-import math
 import random
 from collections.abc import Mapping
 from pathlib import Path
@@ -43,8 +42,7 @@ __all__ = [
     "OBS_KEY", "OWN_VELOCITY_KEY", "PERTURBED_KEY", "ACTION_KEY", "ABSORBING_KEY", "REWARD_KEY", "DONE_KEY", "TERMINATED_KEY", "VALUE_KEY",
     "Affine", "make_actor", "make_critic", "make_sac_loss", "expand_done_to_agents",
     "episode_start_mask", "make_replay_buffer", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state",
-    "make_logger", "EpisodeLogger", "NonFiniteLossError", "check_finite", "due", "validate_and_log",
-    "progress_postfix", "config_from",
+    "make_logger", "NonFiniteLossError", "check_finite", "validate_and_log", "config_from",
 ]
 
 OBS_KEY = ("agents", "observation")
@@ -312,116 +310,9 @@ def make_logger(run_dir, exp_name: str, backend: str = "csv"):
     raise ValueError(f"unknown logger {backend!r}; expected csv, tensorboard or none")
 
 
-class EpisodeLogger:
-    """Per-env running sums of the env reward (per AUV) and of any other per-AUV signal;
-    one row per finished episode, logged at ``step=frames`` and shown on a tqdm bar.
-
-    ``normalise(ret) -> float`` turns a mean-over-AUVs env return into its expert-normalised
-    value (expert = 1, random = 0).
-    """
-
-    def __init__(self, num_envs: int, n_agents: int, logger=None, normalise=None, progress: bool = False,
-                 total: int | None = None, unit: str = "frame", window: int = 20):
-        self.sums: dict[str, torch.Tensor] = {}
-        self.length = torch.zeros(num_envs)
-        self.n_agents, self.num_envs = n_agents, num_envs
-        self.logger, self.normalise, self.window = logger, normalise, window
-        self.episodes = 0
-        self.rows: list[dict] = []
-        self.bar = None
-        if progress:
-            from tqdm.auto import tqdm
-
-            self.bar = tqdm(total=total, unit=unit, dynamic_ncols=True)
-
-    @classmethod
-    def for_run(cls, env, n_agents: int, cfg, counters: Mapping[str, int], history: Mapping[str, list],
-                logger=None, normalise=None) -> EpisodeLogger:
-        """The logger of an online training loop, continuing a (possibly resumed) run: its bar's total
-        is ``cfg.total_frames`` or ``cfg.episodes`` full episodes, whichever is smaller, and the episode
-        count, rows and bar position come from the run's ``counters`` and ``history``."""
-        frame_cap = cfg.total_frames if cfg.total_frames is not None else math.inf
-        log = cls(env.num_envs, n_agents, logger=logger, normalise=normalise, progress=cfg.progress,
-                  total=int(min(frame_cap, cfg.episodes * env.max_steps)))
-        log.episodes = counters["episodes"]
-        log.rows = history["episodes"]
-        if log.bar is not None:
-            log.bar.update(counters["frames"])
-        return log
-
-    def update(self, signals: Mapping[str, torch.Tensor], done: torch.Tensor, frames: int) -> list[dict]:
-        """``signals``: ``{name: [num_envs, T, N]}`` per-step values; ``done`` ``[num_envs, T]``.
-        Returns the rows of the episodes that ended in this batch."""
-        rows = []
-        done = done.reshape(self.num_envs, -1).cpu()
-        sig = {k: v.detach().reshape(self.num_envs, done.shape[1], -1).float().cpu() for k, v in signals.items()}
-        for k, v in sig.items():
-            if k not in self.sums:
-                self.sums[k] = torch.zeros(self.num_envs, v.shape[-1])
-        for t in range(done.shape[1]):  # a loop over time steps only
-            for k, v in sig.items():
-                self.sums[k] += v[:, t]
-            self.length += 1
-            d = done[:, t]
-            if bool(d.any()):
-                for e in d.nonzero().flatten().tolist():
-                    rows.append(self._row(e))
-                for k in self.sums:
-                    self.sums[k][d] = 0.0
-                self.length[d] = 0
-        for row in rows:
-            self.episodes += 1
-            row["episode"] = self.episodes
-            self.rows.append(row)
-            if self.logger is not None:
-                for k, v in row.items():
-                    self.logger.log_scalar(f"train/{k}", v, step=frames)
-        return rows
-
-    def _row(self, e: int) -> dict:
-        row: dict[str, float] = {"length": float(self.length[e])}
-        for k, s in self.sums.items():
-            for i in range(s.shape[-1]):
-                row[f"{k}_agent{i}"] = float(s[e, i])
-            row[k] = float(s[e].mean())
-        if self.normalise is not None and "env_return" in row:
-            row["normalised_return"] = float(self.normalise(row["env_return"]))
-        return row
-
-    def recent(self, key: str) -> float | None:
-        vals = [r[key] for r in self.rows[-self.window:] if key in r]
-        return sum(vals) / len(vals) if vals else None
-
-    def log(self, values: Mapping[str, float], frames: int, prefix: str = "") -> None:
-        if self.logger is not None:
-            for k, v in values.items():
-                self.logger.log_scalar(f"{prefix}{k}", float(v), step=frames)
-
-    def advance(self, n: int, postfix: Mapping[str, Any] | None = None) -> None:
-        if self.bar is not None:
-            self.bar.update(n)
-            if postfix:
-                self.bar.set_postfix(postfix, refresh=False)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
 # --------------------------------------------------------------------------- loop helpers
-def due(counters: dict, key: str, interval: int) -> bool:
-    """Whether the episode count has reached ``counters[key]`` (then moved on by ``interval``
-    past it): the schedule of periodic evaluations and checkpoints, kept in the counters so a
-    resumed run keeps it."""
-    if not interval or counters["episodes"] < counters[key]:
-        return False
-    while counters[key] <= counters["episodes"]:
-        counters[key] += interval
-    return True
-
-
-def validate_and_log(validation, policies, counters: dict, history: dict, ep_log: EpisodeLogger | None = None,
-                     out_dir=None, save_policy=None, *, nested: bool = False, logger=None) -> dict:
+def validate_and_log(validation, policies, counters: dict, history: dict, out_dir=None, save_policy=None, *,
+                     nested: bool = False, logger=None) -> dict:
     """One validation evaluation (:class:`~fisher_rl.eval.validation.Validation`) of ``policies``
     (``{task: policy}``), the running best updated (``save_policy(path, record)`` saves the policy
     when it improves), the row appended to ``history["evaluations"]`` and logged (``eval/...``).
@@ -438,28 +329,12 @@ def validate_and_log(validation, policies, counters: dict, history: dict, ep_log
     row["score"] = validation.score(results)
     row["best"] = bool(improved)
     history["evaluations"].append(row)
-    step = counters.get("frames", counters.get("updates", 0))
+    step = counters.get("frames") or counters.get("updates", 0)
     flat = {k: v for k, v in row.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
     for task, ev in results.items():
         if nested or len(results) != 1:
             flat.update({f"{task}/{k}": v for k, v in ev.items()})
-    if ep_log is not None:
-        ep_log.log(flat, step, prefix="eval/")
-    elif logger is not None:
+    if logger is not None:
         for k, v in flat.items():
             logger.log_scalar(f"eval/{k}", float(v), step=step)
     return row
-
-
-def progress_postfix(ep_log: EpisodeLogger, counters: dict, last: Mapping[str, float], keys=()) -> dict:
-    """The progress bar's figures: episodes, recent (normalised) return and ``keys`` of ``last``
-    (``(name, short)`` pairs)."""
-    post = {"ep": counters["episodes"]}
-    for key, short in (("normalised_return", "norm_ret"), ("env_return", "ret")):
-        v = ep_log.recent(key)
-        if v is not None:
-            post[short] = f"{v:.2f}"
-    for key, short in keys:
-        if key in last:
-            post[short] = f"{last[key]:.2f}"
-    return post

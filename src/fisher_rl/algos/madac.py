@@ -180,21 +180,23 @@ class MADAC(MultiAgentSAC):
             out = {"bc_pretrain_loss": float(loss.detach())}
         return out
 
-    def update_policy(self, batch: TensorDictBase, expert: TensorDictBase | None = None) -> dict[str, float]:
+    def update_policy(self, batch: TensorDictBase, expert: TensorDictBase | None = None) -> dict:
         """One SAC step on ``batch`` with its rewards relabelled by the discriminator (plus the
         weighted BC term on the expert ``batch`` while ``bc_weight_now() > 0``)."""
         batch.set(("next", *REWARD_KEY), self.disc.reward(batch))
         w = self.bc_weight_now() if expert is not None else 0.0
         if w <= 0:
             return self.sac_update(batch)
-        bc, logs = self.bc_loss(expert), {"bc_weight": w}
+        out = self.sac_update(batch, expert, w)
+        return {**out, "bc_weight": w}
 
-        def bc_term(out):  # TD3+BC's balance: the BC term grows with the Q values it competes with
-            logs["bc_q_scale"] = q_scale = float(mean_abs_q(out).clamp_min(1.0))
-            return w * q_scale * bc
-
-        out = self.sac_update(batch, extra_actor_loss=bc_term)
-        return {**out, "bc_loss": float(bc.detach()), **logs}
+    def extra_actor_loss(self, sac_out, expert, weight):
+        """TD3+BC's balance: the BC term grows with the Q values it competes with."""
+        if expert is None:
+            return None
+        bc = self.bc_loss(expert)
+        q_scale = mean_abs_q(sac_out).clamp_min(1.0)
+        return weight * q_scale * bc, {"bc_loss": bc.detach(), "bc_q_scale": q_scale}
 
     def update(self, batch: TensorDictBase, expert=None) -> dict[str, float]:
         out = {}

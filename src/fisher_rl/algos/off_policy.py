@@ -63,6 +63,7 @@ class SACConfig:
     obs_scale: float = 0.05  # fixed input scaling of observations (m, m/s, dB -> ~[-1, 1])
     grad_clip: float = 10.0
     num_threads: int = 1
+    compile: bool = False  # torch.compile the SAC step (loss, backward, optimiser steps; the first takes ~1 min)
     logger: str = "csv"  # csv | tensorboard | none
     progress: bool = True  # tqdm bar
 
@@ -107,6 +108,8 @@ class MultiAgentSAC(Learner):
             "opt_critic": torch.optim.Adam(self.critic_params, lr=cfg.lr),
             "opt_alpha": torch.optim.Adam([self.loss.log_alpha], lr=cfg.lr),
         }
+        self._sac_optimizers = [self.optimizers[k] for k in ("opt_actor", "opt_critic", "opt_alpha")]
+        self._step_fns = None
         self.n_updates = 0
 
     # -- what an algorithm defines
@@ -135,28 +138,62 @@ class MultiAgentSAC(Learner):
         return {"loss": self.loss, **self.optimizers}
 
     # -- the shared SAC step
-    def sac_update(self, batch: TensorDictBase,
-                   extra_actor_loss: Callable[[TensorDictBase], torch.Tensor] | None = None) -> dict[str, float]:
-        """One SAC step (critics, actor, alpha) and the target update, on ``batch`` as it is;
-        ``extra_actor_loss(sac_out)`` (a scalar of the actor's parameters only, given SACLoss's
-        output) joins the actor's loss."""
-        self.n_updates += 1
+    def extra_actor_loss(self, sac_out: TensorDictBase, expert: TensorDictBase | None,
+                         weight: torch.Tensor) -> tuple[torch.Tensor, dict] | None:
+        """A term of the actor's parameters only to add to SAC's actor loss, given SACLoss's output
+        (e.g. MADAC's behaviour cloning), with its logs; None: none."""
+        return None
+
+    def _forward_backward(self, batch: TensorDictBase, expert: TensorDictBase | None, weight: torch.Tensor):
+        """SACLoss on ``batch``, the extra actor term, and the backward pass: the first half of a
+        SAC step (``torch.compile``d as one graph with ``cfg.compile``)."""
         out = self.loss(batch)
-        losses = {k: out[k] for k in ("loss_qvalue", "loss_actor", "loss_alpha")}
-        if extra_actor_loss is not None:
-            losses["extra actor loss"] = extra_actor_loss(out)
-        check_finite(losses, self.n_updates)
-        opts = [self.optimizers[k] for k in ("opt_actor", "opt_critic", "opt_alpha")]
-        for opt in opts:
-            opt.zero_grad(set_to_none=True)
-        sum(losses.values()).backward()
+        logs = {k: out[k].detach() for k in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy")}
+        total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
+        extra = self.extra_actor_loss(out, expert, weight)
+        if extra is not None:
+            term, more = extra
+            total = total + term
+            logs["extra_actor_loss"] = term.detach()
+            logs.update(more)
+        for opt in self._sac_optimizers:
+            opt.zero_grad(set_to_none=False)
+        total.backward()
+        return logs
+
+    def _optimizer_step(self) -> None:
+        """Gradient clipping, the three Adam steps and the target update: the second half."""
         if self.cfg.grad_clip > 0:
             nn.utils.clip_grad_norm_(self.critic_params, self.cfg.grad_clip)
             nn.utils.clip_grad_norm_(self.actor_params, self.cfg.grad_clip)
-        for opt in opts:
+        for opt in self._sac_optimizers:
             opt.step()
         self.target_updater.step()
-        return {k: float(out[k].detach()) for k in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy")}
+
+    def _compiled(self):
+        if self._step_fns is None:
+            if getattr(self.cfg, "compile", False):
+                self._step_fns = (torch.compile(self._forward_backward), torch.compile(self._optimizer_step))
+            else:
+                self._step_fns = (self._forward_backward, self._optimizer_step)
+        return self._step_fns
+
+    def sac_update(self, batch: TensorDictBase, expert: TensorDictBase | None = None,
+                   weight: float | torch.Tensor = 0.0) -> dict[str, torch.Tensor]:
+        """One SAC step (critics, actor, alpha) and the target update, on ``batch`` as it is.
+
+        The loss, its backward pass and the optimiser steps are two functions that ``cfg.compile``
+        hands to ``torch.compile``; between them the NaN guard checks every loss once, so no
+        optimiser ever steps on a non-finite one. Returns the losses as detached tensors (a host
+        round-trip only when they are logged)."""
+        self.n_updates += 1
+        forward_backward, optimizer_step = self._compiled()
+        w = torch.as_tensor(weight, dtype=torch.float32, device=self.absorbing_action.device)
+        logs = forward_backward(batch, expert, w)
+        check_finite({k: v for k, v in logs.items() if k.startswith("loss") or k == "extra_actor_loss"},
+                     self.n_updates)
+        optimizer_step()
+        return logs
 
 
 def train_off_policy(agent: MultiAgentSAC, env, *, expert=None, seed: int = 0, out_dir=None,

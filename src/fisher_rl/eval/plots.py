@@ -116,6 +116,7 @@ def plot_intervals(cells: dict[str, dict[str, tuple[float, float, float] | None]
     for ax in axes.flat[len(rows):]:
         ax.set_visible(False)
     for ax, (key, label) in zip(axes.flat, rows, strict=False):
+        drawn = 0
         for i, m in enumerate(methods):
             c = cells[m].get(key)
             if c is None or not all(np.isfinite(c)):
@@ -123,6 +124,12 @@ def plot_intervals(cells: dict[str, dict[str, tuple[float, float, float] | None]
             col = AUV_COLORS[i % len(AUV_COLORS)]
             ax.barh(i, c[2] - c[1], left=c[1], height=0.6, color=col, alpha=0.5)
             ax.plot([c[0], c[0]], [i - 0.3, i + 0.3], color="k", lw=1.5)
+            drawn += 1
+        if not drawn:
+            ax.text(0.5, 0.5, "no finite values\n(no obstacle)" if key == "min_obstacle_distance" else "no values",
+                    ha="center", va="center", transform=ax.transAxes, fontsize=8, color="0.4")
+            ax.set_xticks([])
+        ax.margins(x=0.08)
         ax.set_yticks(range(len(methods)))
         ax.set_yticklabels(methods if ax in axes[:, 0] else [""] * len(methods), fontsize=8)
         ax.set_ylim(-0.6, len(methods) - 0.4)

@@ -9,6 +9,9 @@ that the run will publish:
   ``best_policy.pt`` whenever the score improves;
 * ``select="last"``: the policy at the end of training.
 
+Every evaluation runs the same episodes: the envs' random streams are set back to where they
+were when the run started before each one, so scores differ only because the policy does.
+
 :meth:`Validation.finish` writes the chosen one as ``policy.pt`` with a ``selection`` record (rule,
 score, when it was taken, the suite) in its provenance. The running best lives in the loop's
 ``counters`` (``best_score``, ``best_frames``, ``best_episodes``, ``best_updates``), so a resumed
@@ -46,6 +49,8 @@ class Validation:
     def __init__(self, envs: Mapping, normalisers: Mapping[str, Callable | None], suite: Mapping, select: str = "best"):
         check_select(select)
         self.envs, self.normalisers, self.suite, self.select = dict(envs), dict(normalisers), dict(suite), select
+        # every evaluation runs the same episodes: each env's random streams as they are now
+        self._streams = {t: e.rng_states() for t, e in self.envs.items() if hasattr(e, "rng_states")}
 
     @classmethod
     def of_env(cls, env, normalise: Callable | None = None, select: str = "best") -> Validation:
@@ -79,6 +84,8 @@ class Validation:
 
         out = {}
         for task, env in self.envs.items():
+            if task in self._streams:
+                env.set_rng_states(self._streams[task])
             pol = policies[task]
             if hasattr(pol, "reset"):
                 pol.reset()

@@ -1,0 +1,134 @@
+"""The one trainer: every learner resumes exactly (killed mid-episode with several envs), and a new
+learner needs only its update and a config."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import fisher_rl
+from fisher_rl.algos.cql import CQLConfig, offline_transitions, train_cql
+from fisher_rl.algos.gail import GAILConfig, train_gail
+from fisher_rl.algos.madac import MADACConfig, train_madac
+from fisher_rl.algos.maigdt import MAIGDTConfig, train_maigdt
+from fisher_rl.algos.masac import MASACConfig, train_masac
+from fisher_rl.algos.registry import read_checkpoint
+from fisher_rl.data import load_sequences, load_transitions, read_dataset
+
+from .helpers import short_expert_file
+
+torch.set_num_threads(1)
+
+
+class _Killer:
+    """A logger that raises once a step counter reaches ``at``: the process killed mid-run."""
+
+    def __init__(self, at):
+        self.at = at
+
+    def log_scalar(self, name, value, step=None):
+        if step is not None and step >= self.at:
+            raise KeyboardInterrupt("killed")
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory):
+    d = tmp_path_factory.mktemp("trainer")
+    scen, path, td, _ = short_expert_file(d, meta={"scenario": {"name": "short"}, "n_agents": 2}, foxglove_every=0)
+    return scen, path, td
+
+
+SAC = dict(hidden=16, batch_size=16, warmup_steps=42, frames_per_batch=14, utd=0.25, progress=False, logger="none",
+           episodes=6, checkpoint_interval=1, eval_interval=2)
+
+
+def _online(kind, scen, experts):
+    """A training call with 2 envs of 60-step episodes, batches of 7 steps per env: the checkpoints
+    fall mid-episode."""
+    def env(seed=0):
+        return fisher_rl.make_env(str(scen), num_envs=2, seed=seed, start_jitter=0.5)
+
+    def run(out, logger=None, resume=None):
+        kw = dict(seed=3, out_dir=out, eval_env=env(9), logger=logger, resume=resume)
+        if kind in ("madac", "maidac"):
+            cfg = MADACConfig(**SAC, disc_hidden=16, discriminator="centralized" if kind == "madac" else "decentralized")
+            return train_madac(cfg, env(), experts, n_experts=2, **kw)
+        if kind == "masac":
+            return train_masac(MASACConfig(**SAC), env(), **kw)
+        cfg = GAILConfig(hidden=16, disc_hidden=16, frames_per_batch=14, num_minibatches=2, ppo_epochs=2,
+                         disc_batch_size=7, disc_warmup_iterations=1, progress=False, logger="none", episodes=6,
+                         checkpoint_interval=1, eval_interval=2)
+        return train_gail(cfg, env(), experts, n_experts=2, **kw)
+    return run
+
+
+def _offline(kind, scen, experts):
+    env = fisher_rl.make_env(str(scen))
+
+    def run(out, logger=None, resume=None):
+        torch.manual_seed(0)
+        val = fisher_rl.make_env(str(scen), num_envs=2, seed=9)
+        if kind == "cql":
+            rows = offline_transitions(experts, env.reward_cfg, env.scenario.obstacles)
+            cfg = CQLConfig(hidden=16, depth=1, batch_size=16, num_random=2, updates=8, eval_interval=3,
+                            checkpoint_interval=2, log_interval=1, progress=False, logger="none")
+            return train_cql(cfg, load_transitions(rows, batch_size=16), env, {"short": (val, None)}, seed=3,
+                             out_dir=out, logger=logger, resume=resume)
+        cfg = MAIGDTConfig(context=4, embed=16, phi_embed=16, z_dim=4, batch_size=4, updates=8, eval_interval=3,
+                           checkpoint_interval=2, log_interval=1, warmup_steps=2, progress=False, logger="none")
+        data = load_sequences(experts.select("agents", "episode").exclude(("agents", "reward")), cfg.slice_len,
+                              batch_size=cfg.batch_size * cfg.slice_len)
+        cond = experts.get(("agents", "observation"))[: 2 * cfg.context]
+        return train_maigdt(cfg, data, 2, env.obs_dim, env._act_low, env._act_high, conditions={"short": cond},
+                            envs={"short": val}, seed=3, out_dir=out, logger=logger, resume=resume, env=env)
+    return run
+
+
+def _state(out):
+    ck = read_checkpoint(out / "checkpoint.pt")
+    return {k: v for k, v in ck["modules"].items()}, ck["counters"]
+
+
+def _equal(a, b) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_equal(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b, strict=True))
+    if torch.is_tensor(a):
+        return torch.equal(a, b)
+    return a == b
+
+
+@pytest.mark.parametrize("kind", ["madac", "maidac", "masac", "gail", "cql", "maigdt"])
+def test_every_learner_resumes_exactly_after_a_kill(tmp_path, short, kind):
+    scen, path, td = short
+    experts = read_dataset(path)
+    run = _online(kind, scen, experts) if kind in ("madac", "maidac", "masac", "gail") else _offline(kind, scen, td)
+    whole, crash = tmp_path / "whole", tmp_path / "crash"
+    whole.mkdir(), crash.mkdir()
+    a = run(whole)
+    ma = a[1] if isinstance(a, tuple) else a
+    online = kind not in ("cql", "maigdt")
+    with pytest.raises(KeyboardInterrupt):
+        run(crash, logger=_Killer(at=250 if online else 6))
+    saved = read_checkpoint(crash / "checkpoint.pt")
+    if online:  # killed with episodes in flight: the envs' steps differ from the episodes' starts
+        assert 0 < saved["counters"]["episodes"] < ma["episodes"]
+        steps = saved["source"]["carrier"].get("step_count").flatten().tolist()
+        assert any(0 < s < 60 for s in steps), steps
+    else:
+        assert 0 < saved["counters"]["updates"] < ma["updates"]
+    b = run(crash, resume=crash / "checkpoint.pt")
+    mb = b[1] if isinstance(b, tuple) else b
+    for key in ("frames", "updates", "episodes"):
+        assert mb[key] == ma[key], key
+    sa, ca = _state(whole)
+    sb, cb = _state(crash)
+    assert _equal(sa, sb), "parameters and optimiser states differ"
+    assert {k: v for k, v in ca.items() if k != "wall_s"} == {k: v for k, v in cb.items() if k != "wall_s"}
+    assert mb["last"] == ma["last"]
+    for part in ("episodes", "evaluations", "train"):
+        assert mb["history"][part] == ma["history"][part], part
+    assert mb["selection"] == ma["selection"]
+    # the kept policy is the same file content
+    assert _equal(read_checkpoint(whole / "policy.pt")["modules"], read_checkpoint(crash / "policy.pt")["modules"])
