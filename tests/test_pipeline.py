@@ -219,6 +219,11 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     with pytest.raises(ValueError, match="stage.takeover.episodes must be >= 0"):
         STAGES["pipeline"](_cfg(*base, "stage.refine_updates=0", "stage.takeover.episodes=2"))
 
+    # another training seed over the same work dir (a seed sweep): its report is built from its
+    # own evaluations, not from those the previous run's pipeline.json lists
+    again = STAGES["pipeline"](_cfg(*base, "seed=1")).read_text()
+    assert "| indicator | fisher | madac | experts |" in again
+
 
 def test_new_dataset_options_leave_earlier_keys_unchanged():
     w = {"scenario": "4"}

@@ -285,9 +285,12 @@ class NonFiniteLossError(FloatingPointError):
 def check_finite(losses: Mapping[str, torch.Tensor], step: int) -> None:
     """Raise :class:`NonFiniteLossError` naming the update ``step`` and the first loss in
     ``losses`` (``{name: scalar tensor}``) that is not finite.  Call before ``backward()`` so
-    no optimiser ever steps on a NaN."""
-    for name, value in losses.items():
-        v = value.detach() if torch.is_tensor(value) else torch.as_tensor(value)
+    no optimiser ever steps on a NaN. The check is one host round-trip per call, whatever the
+    number of losses: the only one in an update of the trainer's loop."""
+    values = [value.detach() if torch.is_tensor(value) else torch.as_tensor(value) for value in losses.values()]
+    if not values or bool(torch.stack([torch.isfinite(v).all() for v in values]).all()):
+        return
+    for name, v in zip(losses, values, strict=True):
         if not bool(torch.isfinite(v).all()):
             raise NonFiniteLossError(f"update {step}: {name} is {float(v.float().mean())} (not finite); "
                                      "stopped, the last checkpoint is kept")

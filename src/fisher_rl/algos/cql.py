@@ -300,7 +300,7 @@ class CQL(Learner):
             opt.step()
         self.target_updater.step()
         keys = ("loss_qvalue", "loss_cql", "loss_actor", "loss_actor_bc", "loss_alpha", "alpha", "entropy")
-        return {k: float(out[k].detach()) for k in keys}
+        return {k: out[k].detach() for k in keys}  # tensors: no host round-trip until logged
 
 
 # --------------------------------------------------------------------------- training loop

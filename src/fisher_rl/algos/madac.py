@@ -129,14 +129,14 @@ class MADAC(MultiAgentSAC):
     def step_signals(self, flat: TensorDictBase) -> dict[str, torch.Tensor]:
         return {"disc_return": self.disc.reward(flat).squeeze(-1)}
 
-    def update_discriminator(self, policy: TensorDictBase, expert: TensorDictBase) -> dict[str, float]:
+    def update_discriminator(self, policy: TensorDictBase, expert: TensorDictBase) -> dict[str, torch.Tensor]:
         out = discriminator_loss(self.disc, expert, policy, self.cfg.gp_weight)
         check_finite({"discriminator loss": out["loss"]}, self.n_updates)
         opt = self.optimizers["opt_discriminator"]
         opt.zero_grad(set_to_none=True)
         out["loss"].backward()
         opt.step()
-        return {f"disc_{k}": float(v.detach()) for k, v in out.items()}
+        return {f"disc_{k}": v.detach() for k, v in out.items()}  # tensors: no host round-trip until logged
 
     def bc_loss(self, expert: TensorDictBase) -> torch.Tensor:
         """Negative log-likelihood of the expert actions under the actor, per AUV and step.

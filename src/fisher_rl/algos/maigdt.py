@@ -428,7 +428,7 @@ class MAIGDT(Learner):
             self.ema.update_parameters(self.model)
         lr = self.optimizer.param_groups[0]["lr"]
         self.scheduler.step()
-        return {"loss": float(loss.detach()), "grad_norm": float(gnorm), "lr": float(lr)}
+        return {"loss": loss.detach(), "grad_norm": gnorm.detach(), "lr": float(lr)}  # no host round-trip until logged
 
 
 # --------------------------------------------------------------------------- checkpoints

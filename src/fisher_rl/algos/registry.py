@@ -39,15 +39,9 @@ POLICY_KIND = "fisher_rl.policy"
 #: algo name -> loader; filled by the algorithm modules when they are imported.
 POLICY_LOADERS: dict[str, Callable[[dict, Any], Any]] = {}
 
-#: algo name -> module that registers its loader (imported lazily by :func:`load_policy`).
-ALGO_MODULES = {
-    "madac": "fisher_rl.algos.madac",
-    "maidac": "fisher_rl.algos.madac",
-    "masac": "fisher_rl.algos.masac",
-    "gail": "fisher_rl.algos.gail",
-    "maigdt": "fisher_rl.algos.maigdt",
-    "cql": "fisher_rl.algos.cql",
-}
+#: algo name -> the module whose import registers its loader; filled by
+#: :func:`~fisher_rl.stages.registry.register_stage` (``algos=``) when the stages are imported.
+ALGO_MODULES: dict[str, str] = {}
 
 
 def register_policy_loader(*names: str):
@@ -142,8 +136,12 @@ def load_policy(path, env):
     extra = state["extra"]
     algo = extra.get("algo")
     if algo not in ALGO_MODULES:
+        importlib.import_module("fisher_rl.stages")  # registers every learner, plugins included
+    if algo not in ALGO_MODULES:
         raise ValueError(f"{path}: checkpoint names no known algorithm (algo={algo!r}; known: {sorted(ALGO_MODULES)})")
     check_provenance(path, extra, env=env)
     if algo not in POLICY_LOADERS:
         importlib.import_module(ALGO_MODULES[algo])
+    if algo not in POLICY_LOADERS:
+        raise ValueError(f"{path}: algorithm {algo!r} registers no policy loader (module {ALGO_MODULES[algo]})")
     return POLICY_LOADERS[algo](state, env)

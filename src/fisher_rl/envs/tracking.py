@@ -281,14 +281,15 @@ class TrackingEnv(EnvBase):
             agents["reward"] = reward.unsqueeze(-1)
         return TensorDict._new_unsafe(
             source={
-                "agents": TensorDict._new_unsafe(source=agents, batch_size=(b, n), device=dev),
+                # _new_unsafe keeps batch_size as given: a torch.Size, or numel()/reshape() fail later
+                "agents": TensorDict._new_unsafe(source=agents, batch_size=torch.Size((b, n)), device=dev),
                 "target": TensorDict._new_unsafe(
-                    source={"position": self._tgt, "velocity": self._tgt_vel}, batch_size=(b,), device=dev
+                    source={"position": self._tgt, "velocity": self._tgt_vel}, batch_size=torch.Size((b,)), device=dev
                 ),
                 "time": (self._steps * self.dt).unsqueeze(-1),
                 "done": done, "terminated": terminated, "truncated": truncated,
             },
-            batch_size=(b,), device=dev,
+            batch_size=torch.Size((b,)), device=dev,
         )
 
     def _check_action(self, action: torch.Tensor) -> torch.Tensor:

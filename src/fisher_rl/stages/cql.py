@@ -23,9 +23,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..algos.common import OBS_KEY, make_logger
 from ..algos.cql import CQLConfig, dataset_returns, normaliser, offline_transitions, train_cql
-from ..config import register_stage_schema
 from ..data import dataset_info, load_transitions, read_dataset
 from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
+from .registry import register_stage
 
 __all__ = ["CQLStageConfig", "run_cql", "default_dataset_path"]
 
@@ -40,9 +40,6 @@ class CQLStageConfig:
     dataset_paths: list[str] | None = None
     tasks: list[str] | None = None  # scenario ids trained together and evaluated on; default: [scenario]
     resume: str | None = None  # a CQL checkpoint.pt to continue from
-
-
-register_stage_schema("cql", CQLStageConfig)
 
 
 def default_dataset_path(cfg: DictConfig) -> Path:
@@ -75,6 +72,7 @@ def _datasets(cfg: DictConfig) -> list[tuple[str, Path]]:
     return list(zip(tasks or [str(cfg.scenario)] * len(paths), paths, strict=True))
 
 
+@register_stage("cql", CQLStageConfig, algos=("cql",))
 @training_stage
 def run_cql(cfg: DictConfig) -> dict:
     from .expert import ensure_expert_dataset

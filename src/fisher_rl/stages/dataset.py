@@ -41,7 +41,6 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from ..algos.common import ACTION_KEY, PERTURBED_KEY, episode_start_mask
 from ..algos.registry import read_checkpoint
 from ..budget import Budget, new_part_id
-from ..config import register_stage_schema
 from ..data import dataset_info, write_dataset
 from ..eval.rollout import indicators_of_rollout, rollout_episodes, rollout_to_transitions
 from ..eval.tables import format_table, summarize
@@ -57,6 +56,7 @@ from .common import (
     scenario_metadata,
     training_stage,
 )
+from .registry import register_stage
 
 __all__ = ["OfflineDatasetConfig", "DatasetStageConfig", "NoisyPolicy", "write_offline_dataset",
            "offline_dataset_path", "training_snapshots", "run_dataset", "ACTION_LABELS", "CLEAN_ACTION_KEY",
@@ -104,9 +104,6 @@ class DatasetStageConfig:
     rollout: OfflineDatasetConfig = field(default_factory=OfflineDatasetConfig)
 
 
-register_stage_schema("dataset", DatasetStageConfig)
-
-
 def offline_dataset_path(cfg: DictConfig) -> Path:
     """The scenario's shared stage-1 dataset, where stage 2 looks by default."""
     name = Path(str(cfg.scenario)).stem
@@ -132,7 +129,15 @@ class NoisyPolicy(TensorDictModuleBase):
     random phase), and :data:`PERTURBED_KEY` says when.  With a ``driver`` (another policy, e.g. a
     trained MAIGDT; bursts required) the driver's action, noisy at ``sigma``, is what runs in the
     burst steps: ``policy`` takes over in between, from the states the driver led to, and its own
-    action is still the clean one at every step (DAgger's label)."""
+    action is still the clean one at every step (DAgger's label).
+
+    It is a TensorDict module on the base of TorchRL's exploration modules rather than
+    ``OrnsteinUhlenbeckProcessModule`` itself: that module adds one scalar-sigma process to the
+    action, starts it at ``x0`` (not at the stationary N(0, 1)), draws from the global random
+    stream and anneals sigma, where a dataset needs one noise level per env, the noise-free label
+    beside the executed action, bursts, and its own seeded generator (the dataset's episodes are a
+    function of ``seed`` alone). With ``correlation`` rho it is the same process: OU with
+    ``theta * dt = 1 - rho`` and ``sigma * sqrt(dt) = sqrt(1 - rho^2)``, sampled at the env's steps."""
 
     def __init__(self, policy, sigma: torch.Tensor, low: torch.Tensor, high: torch.Tensor, seed: int = 0,
                  correlation: float = 0.0, burst: int = 0, period: int = 0, driver=None):
@@ -331,6 +336,7 @@ def _print_summary(rows: list[dict], out: Path) -> None:
     print(format_table(stats, f"offline dataset: {len(rows)} episodes -> {out}"))
 
 
+@register_stage("dataset", DatasetStageConfig)
 @training_stage
 def run_dataset(cfg: DictConfig) -> Path:
     st = cfg.stage

@@ -30,7 +30,6 @@ from omegaconf import DictConfig
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from ..budget import Budget, uses_expert_queries
-from ..config import register_stage_schema
 from ..data import DatasetError, dataset_info, write_dataset
 from ..envs.metrics import INDICATORS
 from ..eval.evaluate import per_agent_returns
@@ -42,6 +41,7 @@ from ..eval.tables import format_table, summarize
 from ..utils.io import atomic_write_text, json_safe
 from ..utils.provenance import code_commit, utc_now
 from .common import EXPERTS, config_dict, policy_for, run_dir, scenario_metadata, suite_env
+from .registry import register_stage
 
 __all__ = ["EvaluateStageConfig", "run_evaluate", "method_name", "EVALUATION_COLUMNS", "EVALUATION_KIND",
            "EVALUATION_VERSION", "PURSUIT", "REFERENCES"]
@@ -76,9 +76,6 @@ class EvaluateStageConfig:
     plot: bool = True  # trajectory.png of the first episode
     foxglove_every: int = 10  # Foxglove scene stride in evaluation.mcap (0: none)
     compression: str = "zstd"
-
-
-register_stage_schema("evaluate", EvaluateStageConfig)
 
 
 def method_name(extra: dict) -> str:
@@ -150,6 +147,7 @@ def _policy(st, env, cfg):
     return policy, {"method": method_name(extra), "algo": str(extra.get("algo")), "seed": extra.get("seed")}, extra, path
 
 
+@register_stage("evaluate", EvaluateStageConfig)
 def run_evaluate(cfg: DictConfig) -> dict:
     st = cfg.stage
     if st.episodes is not None and st.episodes < 1:

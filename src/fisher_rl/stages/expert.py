@@ -13,7 +13,6 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig
 
-from ..config import register_stage_schema
 from ..data import DatasetError, dataset_info, write_dataset
 from ..eval.tables import format_table
 from ..experts.demos import EXPERT_VERSION
@@ -28,6 +27,7 @@ from .common import (
     scenario_metadata,
     training_stage,
 )
+from .registry import register_stage
 
 __all__ = ["ExpertStageConfig", "run_expert", "expert_dataset_path", "ensure_expert_dataset"]
 
@@ -45,9 +45,6 @@ class ExpertStageConfig:
     compression: str = "zstd"
     overwrite: bool = False
     path: str | None = None  # default: <paths.data>/experts_scenario<id>_n<N>.mcap
-
-
-register_stage_schema("expert", ExpertStageConfig)
 
 
 def expert_dataset_path(cfg: DictConfig) -> Path:
@@ -138,6 +135,7 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
     return path
 
 
+@register_stage("expert", ExpertStageConfig)
 @training_stage
 def run_expert(cfg: DictConfig) -> dict:
     st = cfg.stage

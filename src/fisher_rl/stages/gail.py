@@ -15,9 +15,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..algos.common import make_logger
 from ..algos.gail import GAILConfig, train_gail
-from ..config import register_stage_schema
 from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
 from .madac import load_experts
+from .registry import register_stage
 
 __all__ = ["GAILStageConfig", "run_gail"]
 
@@ -32,9 +32,7 @@ class GAILStageConfig:
     resume: str | None = None  # a GAIL checkpoint.pt to continue from
 
 
-register_stage_schema("gail", GAILStageConfig)
-
-
+@register_stage("gail", GAILStageConfig, algos=("gail",))
 @training_stage
 def run_gail(cfg: DictConfig) -> dict:
     st = cfg.stage

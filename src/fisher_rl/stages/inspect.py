@@ -7,10 +7,10 @@ from dataclasses import dataclass
 import torch
 from omegaconf import DictConfig
 
-from ..config import register_stage_schema
 from ..data import dataset_info, read_dataset
 from ..eval.episodes import dataset_indicators
 from ..eval.tables import format_table, summarize
+from .registry import register_stage
 
 __all__ = ["InspectStageConfig", "run_inspect"]
 
@@ -21,9 +21,7 @@ class InspectStageConfig:
     recover: bool = False  # read the complete episodes of a damaged file
 
 
-register_stage_schema("inspect", InspectStageConfig)
-
-
+@register_stage("inspect", InspectStageConfig)
 def run_inspect(cfg: DictConfig) -> dict:
     if not cfg.path:
         raise ValueError("stage=inspect needs path=<dataset file>")

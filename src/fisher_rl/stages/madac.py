@@ -17,7 +17,6 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..algos.common import make_logger
 from ..algos.madac import MADACConfig, train_madac
-from ..config import register_stage_schema
 from ..data import read_dataset
 from .common import (
     env_from_config,
@@ -28,6 +27,7 @@ from .common import (
     validation_for,
 )
 from .dataset import OfflineDatasetConfig, training_snapshots, write_offline_dataset
+from .registry import register_stage
 
 __all__ = ["MADACStageConfig", "run_madac", "load_experts"]
 
@@ -41,9 +41,6 @@ class MADACStageConfig:
     expert_path: str | None = None  # default: the scenario's shared expert file (made if missing)
     resume: str | None = None  # a checkpoint.pt to continue from (or top-level resume=true)
     dataset: OfflineDatasetConfig = field(default_factory=OfflineDatasetConfig)
-
-
-register_stage_schema("madac", MADACStageConfig)
 
 
 def load_experts(cfg: DictConfig):
@@ -60,6 +57,7 @@ def load_experts(cfg: DictConfig):
     return expert_td, meta, expert_normaliser(meta, cfg.reward), path
 
 
+@register_stage("madac", MADACStageConfig, algos=("madac", "maidac"))
 @training_stage
 def run_madac(cfg: DictConfig) -> dict:
     st = cfg.stage

@@ -35,11 +35,11 @@ from ..algos.maigdt_data import (
     with_mirror_images,
 )
 from ..algos.registry import checkpoint_provenance
-from ..config import register_stage_schema
 from ..data import load_sequences
 from ..experts.normalisation import normalise
 from ..utils.io import atomic_write_text, json_safe
 from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
+from .registry import register_stage
 
 __all__ = ["MAIGDTStageConfig", "run_maigdt", "default_dataset_path"]
 
@@ -64,9 +64,6 @@ class MAIGDTStageConfig:
     # actions that led there are not to be imitated); the rest of each episode is kept as separate
     # runs. DART files (action_label: clean) are kept whole. None: keep every step
     unsafe_lead_s: float | None = None
-
-
-register_stage_schema("maigdt", MAIGDTStageConfig)
 
 
 def _task_cfg(cfg: DictConfig, task: str) -> DictConfig:
@@ -183,6 +180,7 @@ def _budget_counts(td, infos, conditions) -> dict[str, int]:
     return {"dataset_frames": int(td.numel()), "expert_episodes": episodes, "expert_frames": frames}
 
 
+@register_stage("maigdt", MAIGDTStageConfig, algos=("maigdt",))
 @training_stage
 def run_maigdt(cfg: DictConfig) -> dict:
     st = cfg.stage

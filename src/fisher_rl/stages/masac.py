@@ -14,9 +14,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..algos.common import make_logger
 from ..algos.masac import MASACConfig, train_masac
-from ..config import register_stage_schema
 from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
 from .madac import load_experts
+from .registry import register_stage
 
 __all__ = ["MASACStageConfig", "run_masac"]
 
@@ -29,9 +29,7 @@ class MASACStageConfig:
     resume: str | None = None
 
 
-register_stage_schema("masac", MASACStageConfig)
-
-
+@register_stage("masac", MASACStageConfig, algos=("masac",))
 @training_stage
 def run_masac(cfg: DictConfig) -> dict:
     algo: MASACConfig = OmegaConf.to_object(cfg.stage.algo)

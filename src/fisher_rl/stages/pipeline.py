@@ -28,7 +28,6 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..algos.madac import MADACConfig
 from ..algos.maigdt import SAMPLINGS, MAIGDTConfig
-from ..config import register_stage_schema
 from ..data import dataset_info
 from ..eval.report import build_report
 from ..eval.results import publish
@@ -41,6 +40,7 @@ from .evaluate import EvaluateStageConfig, run_evaluate
 from .expert import ensure_expert_dataset
 from .madac import MADACStageConfig, run_madac
 from .maigdt import MAIGDTStageConfig, run_maigdt
+from .registry import register_stage
 
 __all__ = ["PipelineConfig", "run_pipeline", "step_key"]
 
@@ -101,8 +101,6 @@ class PipelineConfig:
     # ~20 runs that every burst episode splits into
     refine_sampling: str | None = None
 
-
-register_stage_schema("pipeline", PipelineConfig)
 
 _METHODS = ("experts", "madac", "maigdt")
 
@@ -252,6 +250,7 @@ def _refine_maigdt(run: _Run, mg_stage: dict, mg_settings: dict, ck_mg: Path, k_
     return d_rf / "checkpoint.pt", k_rf
 
 
+@register_stage("pipeline", PipelineConfig)
 def run_pipeline(cfg: DictConfig) -> Path:
     st = cfg.stage
     unknown = sorted(set(st.methods) - set(_METHODS))
@@ -372,9 +371,12 @@ def run_pipeline(cfg: DictConfig) -> Path:
     # 6. report
     prog.start("report", "Table 2 layout, trajectories, training curves")
     out = run_dir() / "report"
-    report = build_report(eval_dirs, out)
+    # this run's evaluation files by name: walking their work dir would keep only the evaluations
+    # of the work dir's previous pipeline.json (another seed of the same sweep, say)
+    eval_files = [d / "evaluation.json" for d in eval_dirs]
+    report = build_report(eval_files, out)
     latest = work / "report"
-    build_report(eval_dirs, latest)
+    build_report(eval_files, latest)
     summary["report"] = str(report)
     text = json.dumps(json_safe(summary), indent=2)
     atomic_write_text(run_dir() / "pipeline.json", text)

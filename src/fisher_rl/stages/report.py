@@ -9,8 +9,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from ..config import register_stage_schema
 from ..eval.report import build_report
+from .registry import register_stage
 
 __all__ = ["ReportStageConfig", "run_report"]
 
@@ -22,9 +22,7 @@ class ReportStageConfig:
     group: bool = False  # one table per (scenario, N) instead of refusing a mixed sweep
 
 
-register_stage_schema("report", ReportStageConfig)
-
-
+@register_stage("report", ReportStageConfig)
 def run_report(cfg: DictConfig) -> Path:
     if not cfg.path:
         raise ValueError("stage=report needs path=<sweep dir holding evaluation.json files>")

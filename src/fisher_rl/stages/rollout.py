@@ -7,13 +7,13 @@ from dataclasses import dataclass
 
 from omegaconf import DictConfig
 
-from ..config import register_stage_schema
 from ..eval.plots import plot_rollout
 from ..eval.rollout import indicators_of_rollout, rollout_episodes
 from ..eval.tables import format_table, summarize
 from ..experts.pursuit import PursuitPolicy
 from ..utils.io import atomic_write_text, json_safe
 from .common import env_from_config, run_dir
+from .registry import register_stage
 
 __all__ = ["RolloutStageConfig", "run_rollout"]
 
@@ -30,9 +30,7 @@ class RolloutStageConfig:
     gain: float = 0.8  # the pursuit policy's position gain (1/s)
 
 
-register_stage_schema("rollout", RolloutStageConfig)
-
-
+@register_stage("rollout", RolloutStageConfig)
 def run_rollout(cfg: DictConfig) -> dict:
     st = cfg.stage
     if st.episodes < 1:

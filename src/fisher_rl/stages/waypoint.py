@@ -17,7 +17,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from ..budget import Budget, new_part_id
-from ..config import EnvConfig, register_stage_schema
+from ..config import EnvConfig
 from ..experts.waypoint_policy import (
     HELD_OUT_SEED,
     SHIPPED_WEIGHTS,
@@ -30,6 +30,7 @@ from ..experts.waypoint_policy import (
 from ..sim.dynamics import FossenParams
 from ..utils.io import atomic_write_text
 from .common import run_dir, training_stage
+from .registry import register_stage
 
 __all__ = ["WaypointStageConfig", "run_waypoint"]
 
@@ -47,9 +48,7 @@ class WaypointStageConfig:
     progress: bool = True  # tqdm bar
 
 
-register_stage_schema("waypoint", WaypointStageConfig)
-
-
+@register_stage("waypoint", WaypointStageConfig)
 @training_stage
 def run_waypoint(cfg: DictConfig) -> dict:
     st = cfg.stage

@@ -28,7 +28,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, is_dataclass
+from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -52,10 +52,26 @@ from ..eval.validation import Validation
 from ..utils.io import atomic_write_text, json_safe
 from ..utils.torch_files import save_state
 
-__all__ = ["Trainer", "HOOKS", "validation_curve", "CHECKPOINT"]
+__all__ = ["Trainer", "LoopConfig", "HOOKS", "validation_curve", "CHECKPOINT"]
 
 HOOKS = ("batch_process", "post_optim", "post_steps", "post_steps_log")
 CHECKPOINT = "checkpoint.pt"
+
+
+@dataclass
+class LoopConfig:
+    """The keys the :class:`Trainer` reads from a learner's config, with their defaults: a new
+    learner's config can extend this one (the built-in ones spell them out with their own defaults)."""
+
+    episodes: int = 10**9  # online budget, in episodes ...
+    total_frames: int | None = None  # ... or in env frames (whichever ends first)
+    updates: int = 0  # offline budget, in gradient updates
+    eval_interval: int = 0  # validation every this many episodes (online) or updates (offline); 0: at the end only
+    select: str = "best"  # policy.pt: the best validation policy, or the last one
+    checkpoint_interval: int = 0  # checkpoint.pt every this many episodes / updates; 0: at the end only
+    log_interval: int = 1
+    progress: bool = False
+    num_threads: int = 1
 
 
 def validation_curve(history: dict) -> list[dict]:
@@ -246,12 +262,13 @@ class Trainer:
             and evs[-1].get("frames", 0) == self.counters.get("frames", 0)
 
     def _log_train(self) -> None:
-        row = {k: _as_float(v) for k, v in self.last.items()}
         c = self.counters
         if self.unit == "updates":
             interval = getattr(self.cfg, "log_interval", 1) or 1
             if c["updates"] % interval and not self._finished():
                 return
+        row = {k: _as_float(v) for k, v in self.last.items()}  # the losses' host round-trip, when logged
+        if self.unit == "updates":
             self.history["train"].append({"updates": c["updates"], **row})
         step = c["frames"] if self.unit == "episodes" else c["updates"]
         if self.logger is not None:

@@ -1,0 +1,84 @@
+"""The stage registry: every stage and learner is registered by its own module, and a new learner
+(``tests/example_learner.py``) needs one module and no loop of its own."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict.nn import set_interaction_type
+from torchrl.envs.utils import ExplorationType
+
+from fisher_rl.algos.registry import ALGO_MODULES, POLICY_LOADERS, load_policy, read_checkpoint
+from fisher_rl.config import CONF_DIR, register_configs
+from fisher_rl.stages import LEARNERS, STAGES
+from fisher_rl.stages.common import env_from_config
+from fisher_rl.stages.registry import register_stage
+
+from . import example_learner
+
+register_configs()
+
+
+def _cfg(*overrides):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def test_every_shipped_stage_and_learner_is_registered():
+    assert {"pipeline", "rollout", "waypoint", "expert", "inspect", "madac", "gail", "masac", "dataset", "evaluate",
+            "report", "cql", "maigdt"} <= set(STAGES)
+    assert LEARNERS["madac"] == ("madac", "maidac") and LEARNERS["masac"] == ("masac",)
+    # each checkpoint algorithm is read back through the module of the stage that trains it
+    assert ALGO_MODULES["maidac"] == "fisher_rl.stages.madac" and ALGO_MODULES["cql"] == "fisher_rl.stages.cql"
+    assert all(getattr(STAGES[s], "trains", False) for s in LEARNERS)
+
+
+def test_a_second_module_cannot_take_a_registered_stage_name():
+    def run_madac(cfg):  # same name, another module
+        return None
+
+    run_madac.__module__ = "someone_else"
+    with pytest.raises(ValueError, match="stage 'madac' is registered twice"):
+        register_stage("madac")(run_madac)
+    assert STAGES["madac"].__module__ == "fisher_rl.stages.madac"
+
+
+def test_the_example_learner_trains_on_the_one_trainer_and_its_policy_loads(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert LEARNERS["reinforce"] == ("reinforce",) and "reinforce" in POLICY_LOADERS
+    # its schema is its config: no YAML file, and Hydra still checks the keys' types
+    cfg = _cfg("stage=reinforce", "num_envs=2", "stage.algo.total_frames=120")
+    assert cfg.stage.algo.frames_per_batch == 40 and not (CONF_DIR / "stage" / "reinforce.yaml").exists()
+    metrics = STAGES["reinforce"](cfg)
+    # 120 frames in batches of 40 from 2 batched envs: 3 collector iterations, one update each
+    assert metrics["frames"] == 120 and metrics["iterations"] == 3 and metrics["updates"] == 3
+    assert metrics["algo"] == "reinforce" and torch.isfinite(torch.tensor(metrics["last"]["loss"]))
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved["budget"]["total"]["env_frames"] == 120 and saved["budget"]["total"]["updates"] == 3
+    # the trainer wrote the checkpoint and the policy file; the registry reads the policy back
+    ck = read_checkpoint(tmp_path / "checkpoint.pt")
+    assert ck["extra"]["algo"] == "reinforce" and set(ck["modules"]) == {"actor", "optim"}
+    env = env_from_config(cfg, num_envs=3)
+    policy = load_policy(tmp_path / "policy.pt", env)
+    with torch.no_grad(), set_interaction_type(ExplorationType.DETERMINISTIC):
+        action = policy(env.reset())["agents", "action"]
+    assert action.shape == (3, 2, 2)
+    assert bool((action >= env._act_low).all() and (action <= env._act_high).all())
+    # the trained weights are the learner's, not a fresh init
+    trained = example_learner.Reinforce(example_learner.ReinforceConfig(), env).actor
+    trained.load_state_dict(ck["modules"]["actor"])
+    for a, b in zip(policy.parameters(), trained.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_an_unknown_stage_lists_the_registered_ones(tmp_path):
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "fisher_rl", "stage=rollout", "stage.name=nosuch"], cwd=tmp_path,
+                         capture_output=True, text=True)
+    assert out.returncode != 0 and "unknown stage 'nosuch'" in out.stderr + out.stdout
+    assert "madac" in out.stderr + out.stdout
