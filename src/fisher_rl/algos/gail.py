@@ -380,7 +380,7 @@ def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=No
     from ..train.episodes import base_env, training_env
     from ..train.sources import OnPolicySource
     from ..train.trainer import Trainer
-    from .madac import select_expert_episodes
+    from .madac import expert_for_env
     from .off_policy import _tensor_normaliser
 
     cfg = config_from(GAILConfig, cfg)
@@ -388,12 +388,7 @@ def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=No
     torch.manual_seed(seed)
     tenv = env if hasattr(env, "base_env") else training_env(env)
     n_agents, obs_dim = base_env(tenv).n_agents, base_env(tenv).obs_dim
-    if n_experts is not None:
-        expert_td = select_expert_episodes(expert_td, n_experts)
-    e_obs = expert_td.get(OBS_KEY)
-    if tuple(e_obs.shape[1:]) != (n_agents, obs_dim):
-        raise ValueError(f"expert observations have shape {list(e_obs.shape[1:])} per step, the env's are "
-                         f"{[n_agents, obs_dim]}: the expert file is for another N or observation layout")
+    expert_td = expert_for_env(expert_td, n_agents, obs_dim, n_experts)
     if validation is None and eval_env is not None:
         validation = Validation.of_env(eval_env, normalise, cfg.select)
     base = base_env(tenv)

@@ -50,7 +50,7 @@ from .discriminator import (
 from .off_policy import MultiAgentSAC, SACConfig, train_off_policy
 from .registry import load_actor_weights, register_policy_loader
 
-__all__ = ["MADACConfig", "MADAC", "train_madac", "select_expert_episodes", "mean_abs_q"]
+__all__ = ["MADACConfig", "MADAC", "train_madac", "select_expert_episodes", "expert_for_env", "mean_abs_q"]
 
 
 @dataclass
@@ -210,6 +210,18 @@ class MADAC(MultiAgentSAC):
         return out
 
 
+def expert_for_env(expert_td: TensorDictBase, n_agents: int, obs_dim: int, n_experts: int | None) -> TensorDictBase:
+    """The first ``n_experts`` episodes of ``expert_td`` (all for None), refused with one line when
+    their observations are not the env's ``[n_agents, obs_dim]`` (another N or observation layout)."""
+    if n_experts is not None:
+        expert_td = select_expert_episodes(expert_td, n_experts)
+    e_obs = expert_td.get(OBS_KEY)
+    if tuple(e_obs.shape[1:]) != (n_agents, obs_dim):
+        raise ValueError(f"expert observations have shape {list(e_obs.shape[1:])} per step, the env's are "
+                         f"{[n_agents, obs_dim]}: the expert file is for another N or observation layout")
+    return expert_td
+
+
 def select_expert_episodes(td: TensorDictBase, n: int) -> TensorDictBase:
     """The steps of the first ``n`` episodes (by id) of a flat TED dataset."""
     if n < 1:
@@ -234,12 +246,7 @@ def train_madac(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=N
     torch.set_num_threads(cfg.num_threads)
     torch.manual_seed(seed)
     n_agents, obs_dim = env.n_agents, env.obs_dim
-    if n_experts is not None:
-        expert_td = select_expert_episodes(expert_td, n_experts)
-    e_obs = expert_td.get(OBS_KEY)
-    if tuple(e_obs.shape[1:]) != (n_agents, obs_dim):
-        raise ValueError(f"expert observations have shape {list(e_obs.shape[1:])} per step, the env's are "
-                         f"{[n_agents, obs_dim]}: the expert file is for another N or observation layout")
+    expert_td = expert_for_env(expert_td, n_agents, obs_dim, n_experts)
     agent = MADAC(cfg, obs_dim, n_agents, env._act_low, env._act_high, device=env.device)
     expert_rb = load_transitions(agent.transitions(expert_td), batch_size=cfg.batch_size, device=env.device)
     n_read = int(torch.unique(expert_td.get("episode")).numel()) if "episode" in expert_td.keys() else None
