@@ -332,7 +332,7 @@ def main() -> None:
         steps = ", ".join(f"{e} env(s) {ms:.1f} ms" for e, ms in m["step_ms"].items())
         print(f"MAIGDT (default size, N={a.agents}): {m['sequences_per_s']:.0f} training sequences/s "
               f"({m['update_ms']:.0f} ms per update); policy per env step: {steps}")
-    print(json.dumps({k: round(v, 4) for k, v in ratios.items()}))
+    print(json.dumps({k: float(f"{v:.4g}") for k, v in ratios.items()}))
 
 
 if __name__ == "__main__":
