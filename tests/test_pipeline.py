@@ -16,7 +16,7 @@ from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import dataset_info, read_dataset
 from fisher_rl.eval.report import find_evaluations
 from fisher_rl.stages import STAGES
-from fisher_rl.stages.pipeline import step_key
+from fisher_rl.stages.pipeline import _world, step_key
 
 from .test_madac import SHORT_SCENARIO
 
@@ -74,7 +74,6 @@ def test_step_keys_depend_on_settings_upstream_and_world():
 def test_the_world_holds_the_scenario_geometry_not_only_its_name(world):
     """Editing a scenario file under the same name (scenario 4's radius, session 11) must not
     reuse the artefacts trained in the old geometry."""
-    from fisher_rl.stages.pipeline import _world
 
     scen, _ = world
     before = _world(_cfg(f"scenario={scen}"))
@@ -97,6 +96,15 @@ def test_settings_added_later_leave_earlier_keys_unchanged_at_their_old_behaviou
     old = step_key("madac", {"lr": 1, "dataset": {"episodes": 0}}, world=w)  # before noise_correlation
     assert step_key("madac", {"lr": 1, "dataset": {"episodes": 0, "noise_correlation": 0.0}}, world=w) == old
     assert step_key("madac", {"lr": 1, "dataset": {"episodes": 0, "noise_correlation": 0.9}}, world=w) != old
+
+
+def test_the_number_of_training_envs_is_part_of_every_step_key(world):
+    scen, _ = world
+    one = _world(_cfg(f"scenario='{scen}'"))
+    assert "num_envs" not in one  # at 1, the keys of artefacts made before the setting existed
+    assert _world(_cfg(f"scenario='{scen}'", "num_envs=8"))["num_envs"] == 8
+    assert step_key("madac", {"lr": 1}, world=one) != \
+        step_key("madac", {"lr": 1}, world=_world(_cfg(f"scenario='{scen}'", "num_envs=8")))
 
 
 def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):

@@ -114,7 +114,10 @@ def _world(cfg: DictConfig) -> dict:
             "dynamics": OmegaConf.to_container(cfg.dynamics, resolve=True),
             # the shared expert file's seed (session 13; before, the file was seeded by the job that made
             # it, so an old key may stand for either file: every key changed with it)
-            "expert_seed": int(cfg.expert_seed)}
+            "expert_seed": int(cfg.expert_seed),
+            # the training envs collected from at once: it changes what a run collects; left out at
+            # 1 (the behaviour before the key existed), so earlier artefacts keep their keys
+            **({"num_envs": int(cfg.num_envs)} if int(cfg.num_envs) != 1 else {})}
 
 
 # Settings added after PIPELINE_VERSION 1, with the value that behaves as before they existed: left
