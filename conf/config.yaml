@@ -7,7 +7,7 @@ defaults:
 
 scenario: "1"          # id of conf/scenarios/<id>.yaml, or a path to a scenario YAML
 n_agents: 2
-num_envs: 1
+num_envs: 8            # training envs collected from at once (chosen on validation returns: docs/results.md)
 reward: mixed          # cooperative | mixed | split (eq. 15)
 seed: 0
 device: cpu

@@ -8,6 +8,9 @@ defaults:
   - override method: madac_bc
   - _self_
 
+# the recipes measured in docs/results.md collected from one training env
+num_envs: 1
+
 hydra:
   sweep:
     dir: multirun/fig3_bc/${now:%Y-%m-%d_%H-%M-%S}

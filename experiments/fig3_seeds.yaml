@@ -5,6 +5,9 @@ defaults:
   - fig3
   - _self_
 
+# the recipes measured in docs/results.md collected from one training env
+num_envs: 1
+
 hydra:
   sweep:
     dir: multirun/fig3/${now:%Y-%m-%d_%H-%M-%S}_seeds

@@ -12,6 +12,9 @@ defaults:
   - override hydra/launcher: joblib
   - _self_
 
+# the recipes measured in docs/results.md collected from one training env
+num_envs: 1
+
 scenario: "1"
 
 hydra:

@@ -7,6 +7,9 @@ defaults:
   - method: madac
   - _self_
 
+# the recipes measured in docs/results.md collected from one training env
+num_envs: 1
+
 scenario: 2ccw
 n_experts: 10
 

@@ -9,6 +9,9 @@ defaults:
   - table2
   - _self_
 
+# the recipes measured in docs/results.md collected from one training env
+num_envs: 1
+
 hydra:
   sweep:
     dir: multirun/table2_extension/${now:%Y-%m-%d_%H-%M-%S}

@@ -39,3 +39,12 @@ def short_expert_file(d: Path, *, max_steps: int = 60, meta: dict | None = None,
     consts = normalisation_constants(td, rnd, env.scenario.obstacles, env.reward_cfg)
     meta = {"kind": "expert_demonstrations", "expert_version": EXPERT_VERSION, "normalisation": consts, **(meta or {})}
     return scen, write_dataset(Path(d) / "experts.mcap", td, meta, **write_kw), td, meta
+
+
+def one_env(overrides) -> list[str]:
+    """Hydra overrides with ``num_envs=1`` unless they set it: the tests' tiny ``frames_per_batch``
+    budgets are not multiples of the default number of training envs."""
+    overrides = list(overrides)
+    if not any(o.split("=", 1)[0].lstrip("+~") == "num_envs" for o in overrides):
+        overrides.insert(0, "num_envs=1")
+    return overrides

@@ -29,6 +29,7 @@ from fisher_rl.experts.normalisation import normalisation_constants
 from fisher_rl.stages import STAGES
 from fisher_rl.stages.evaluate import EVALUATION_COLUMNS, method_name
 
+from .helpers import one_env
 from .test_experts import ideal_tracker
 
 register_configs()
@@ -49,7 +50,7 @@ def _ideal_tracker(monkeypatch):
 
 def _cfg(*overrides):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return compose(config_name="config", overrides=list(overrides))
+        return compose(config_name="config", overrides=one_env(overrides))
 
 
 def _read_csv(path):

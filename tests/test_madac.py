@@ -35,7 +35,7 @@ from fisher_rl.algos.registry import read_checkpoint
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.stages import STAGES
 
-from .helpers import SHORT_SCENARIO, ideal_tracker, short_expert_file  # noqa: F401
+from .helpers import SHORT_SCENARIO, ideal_tracker, one_env, short_expert_file  # noqa: F401
 
 register_configs()
 torch.set_num_threads(1)
@@ -340,7 +340,7 @@ def expert_file(tmp_path_factory):
 
 def _cfg(*overrides):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return compose(config_name="config", overrides=list(overrides))
+        return compose(config_name="config", overrides=one_env(overrides))
 
 
 @pytest.mark.parametrize("mode", ["centralized", "decentralized"])

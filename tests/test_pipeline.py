@@ -18,6 +18,7 @@ from fisher_rl.eval.report import find_evaluations
 from fisher_rl.stages import STAGES
 from fisher_rl.stages.pipeline import _world, step_key
 
+from .helpers import one_env
 from .test_madac import SHORT_SCENARIO
 
 register_configs()
@@ -37,7 +38,7 @@ TINY = [
 
 def _cfg(*overrides):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return compose(config_name="config", overrides=list(overrides))
+        return compose(config_name="config", overrides=one_env(overrides))
 
 
 @pytest.fixture

@@ -41,7 +41,7 @@ from fisher_rl.utils.torch_files import (
     to_plain,
 )
 
-from .helpers import ideal_tracker, short_expert_file
+from .helpers import ideal_tracker, one_env, short_expert_file
 
 register_configs()
 torch.set_num_threads(1)
@@ -51,7 +51,7 @@ REPO = CONF_DIR.parent
 
 def _cfg(*overrides):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return compose(config_name="config", overrides=list(overrides))
+        return compose(config_name="config", overrides=one_env(overrides))
 
 
 @pytest.fixture(autouse=True)

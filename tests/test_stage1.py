@@ -20,6 +20,7 @@ from fisher_rl.data import dataset_info, read_dataset
 from fisher_rl.stages import STAGES
 from fisher_rl.stages.dataset import NoisyPolicy, _levels
 
+from .helpers import one_env
 from .test_madac import expert_file  # noqa: F401 - the module-scoped fixture
 
 register_configs()
@@ -31,7 +32,7 @@ TINY = dict(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_pe
 
 def _cfg(*overrides):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return compose(config_name="config", overrides=list(overrides))
+        return compose(config_name="config", overrides=one_env(overrides))
 
 
 def _params(agent):
