@@ -1,7 +1,7 @@
 # Scenario 4 (dense, two obstacles), the paper's Table 2 scenario: along y = 36, three
 # quarters of a clockwise turn of radius 18 about the upper obstacle, then north and out to
 # about (-1, 73) (journal Fig. 5(d), read off to about +-1 m).
-# Obstacle radius 7.2 m (session 11; sessions 1-10 read 8 m, kept as scenario `4r8`): the target
+# Obstacle radius 7.2 m (an 8 m reading is kept as scenario `4r8`): the target
 # passes through the gap between the discs, so no tracker can keep more clearance there than
 # the target's own 18 - radius. With 8 m that is 10.0 m, yet the paper's FISHER keeps 10.41 +-
 # 0.09 m and the journal's experts 10.8 m; 7.2 m (within the +-1 m reading) gives the target

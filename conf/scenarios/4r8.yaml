@@ -1,5 +1,5 @@
-# Scenario 4 as sessions 1-10 read it, with obstacles of radius 8 m (4.yaml explains why 4 now
-# has 7.2 m): the results recorded before session 11 were made in this geometry.
+# Scenario 4 with obstacles of radius 8 m, the other reading of the journal's figure (4.yaml
+# explains why 4 has 7.2 m): the older results in docs/results.md were made in this geometry.
 # Scenario 4 (dense, two obstacles), the paper's Table 2 scenario: along y = 36, three
 # quarters of a clockwise turn of radius 18 about the upper obstacle, then north and out to
 # about (-1, 73) (journal Fig. 5(d), read off to about +-1 m).

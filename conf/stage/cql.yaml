@@ -1,5 +1,5 @@
 # stage=cql: the CQL offline baseline of FISHER stage 2 (Kumar et al. 2020, TorchRL CQLLoss).
-# Hyperparameters: fisher_rl.algos.cql.CQLConfig (REFERENCE §6).  Data: the union of the
+# Hyperparameters: fisher_rl.algos.cql.CQLConfig (the paper's training defaults).  Data: the union of the
 # offline datasets of stage.tasks (default: the run's scenario), by default
 # <paths.data>/madac_scenario<id>_n<N>.mcap (stage=dataset); e.g.
 #   python -m fisher_rl stage=cql scenario=2 stage.tasks=[2,2ccw]

@@ -1,5 +1,5 @@
 # stage=gail: the GAIL + PPO baseline of FISHER stage 1 (ikostrikov's, centralised discriminator).
-# Hyperparameters: fisher_rl.algos.gail.GAILConfig (REFERENCE §6).
+# Hyperparameters: fisher_rl.algos.gail.GAILConfig (the paper's training defaults).
 defaults:
   - gail_schema
   - _self_

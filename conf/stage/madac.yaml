@@ -1,5 +1,5 @@
 # stage=madac: FISHER stage 1 (MADAC; stage.algo.discriminator=decentralized gives MAIDAC).
-# Hyperparameters: fisher_rl.algos.madac.MADACConfig (REFERENCE §1, §6).
+# Hyperparameters: fisher_rl.algos.madac.MADACConfig (the paper's constants and training defaults).
 defaults:
   - madac_schema
   - _self_

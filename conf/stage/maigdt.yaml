@@ -1,5 +1,5 @@
 # stage=maigdt: FISHER stage 2 (offline MAIGDT on the stage-1 dataset; no reward function).
-# Hyperparameters: fisher_rl.algos.maigdt.MAIGDTConfig (REFERENCE §6, CPU-sized).
+# Hyperparameters: fisher_rl.algos.maigdt.MAIGDTConfig (the paper's training defaults, sized for a CPU).
 # Multi-task: `python -m fisher_rl stage=maigdt scenario=2 stage.tasks=[2,2ccw]`.
 defaults:
   - maigdt_schema

@@ -1,5 +1,5 @@
-# stage=waypoint: SAC for the sim2sim expert's single-AUV point-reaching policy (REFERENCE §4,
-# step 2).  The AUV dynamics come from the root `env` and `dynamics` groups; `seed` seeds it.
+# stage=waypoint: SAC for the sim2sim expert's single-AUV point-reaching policy (the paper's
+# sim2sim step 2).  The AUV dynamics come from the root `env` and `dynamics` groups; `seed` seeds it.
 # `stage.ship=true` also writes src/fisher_rl/experts/weights/waypoint.pt (the shipped policy).
 defaults:
   - waypoint_schema
