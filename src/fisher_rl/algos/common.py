@@ -286,7 +286,7 @@ def check_finite(losses: Mapping[str, torch.Tensor], step: int) -> None:
     """Raise :class:`NonFiniteLossError` naming the update ``step`` and the first loss in
     ``losses`` (``{name: scalar tensor}``) that is not finite.  Call before ``backward()`` so
     no optimiser ever steps on a NaN. The check is one host round-trip per call, whatever the
-    number of losses: the only one in an update of the trainer's loop."""
+    number of losses (one per optimiser phase of an update: MADAC has two, D and SAC)."""
     values = [value.detach() if torch.is_tensor(value) else torch.as_tensor(value) for value in losses.values()]
     if not values or bool(torch.stack([torch.isfinite(v).all() for v in values]).all()):
         return
