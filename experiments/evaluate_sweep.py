@@ -6,9 +6,9 @@
 For every job directory below the sweep directory (one holding ``.hydra/config.yaml`` and a
 ``checkpoint.pt``), runs, one after the other,
 
-    python -m fisher_rl stage=evaluate stage.policy=<job>/policy.pt stage.suite=<suite> scenario=..
+    python -m fisher_rl stage=evaluate evaluate.policy=<job>/policy.pt evaluate.suite=<suite> scenario=..
         n_agents=.. seed=.. reward=.. paths.data=.. [the job's env.* / dynamics overrides]
-        [stage.registry=<DIR>] hydra.run.dir=<job>/evaluation
+        [evaluate.registry=<DIR>] hydra.run.dir=<job>/evaluation
 
 (``policy.pt``: the policy the run kept, best on validation by default; ``checkpoint.pt`` for a
 job made before runs kept one),
@@ -67,13 +67,13 @@ def evaluate_command(job: Path, episodes: int | None = None, extra: list[str] = 
     env_overrides = [o for o in overrides if o.lstrip("+~").startswith(_ENV_PREFIXES)]
     policy = job / "policy.pt" if (job / "policy.pt").is_file() else job / "checkpoint.pt"
     argv = [sys.executable, "-m", "fisher_rl", "stage=evaluate",
-            f"stage.policy={quote(policy.resolve())}", f"stage.suite={suite}",
+            f"evaluate.policy={quote(policy.resolve())}", f"evaluate.suite={suite}",
             f"scenario={quote(cfg.get('scenario', '1'))}", f"n_agents={int(cfg.get('n_agents', 2))}",
             f"seed={int(cfg.get('seed', 0))}", f"reward={cfg.get('reward', 'mixed')}",
             f"paths.data={quote((cfg.get('paths') or {}).get('data', './data'))}",
             *env_overrides,
-            *([f"stage.episodes={episodes}"] if episodes else []),
-            *([f"stage.registry={quote(Path(registry).resolve())}"] if registry else []),
+            *([f"evaluate.episodes={episodes}"] if episodes else []),
+            *([f"evaluate.registry={quote(Path(registry).resolve())}"] if registry else []),
             f"hydra.run.dir={quote((job / 'evaluation').resolve())}",
             *extra]
     return argv, cwd

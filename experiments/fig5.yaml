@@ -1,7 +1,7 @@
 # Fig. 5: stage 2 on scenario 1, MAIGDT vs CQL, seeds 0, 1, 2, on the stage-1 dataset
 # <paths.data>/madac_scenario1_n2.mcap. Make that dataset first from fig3's MADAC scenario-1
 # seed-0 checkpoint (see experiments/README.md):
-#   python -m fisher_rl stage=dataset scenario=1 stage.checkpoint=<fig3 job>/checkpoint.pt
+#   python -m fisher_rl stage=dataset scenario=1 dataset.checkpoint=<fig3 job>/checkpoint.pt
 #   python -m fisher_rl -cd experiments -cn fig5 -m
 #   python experiments/plot_training.py multirun/fig5 --out fig5.png     # one panel per AUV
 # Budgets: experiments/method/{maigdt,cql}.yaml (MAIGDT 2000 updates; CQL 3x128, batch 128,

@@ -14,7 +14,10 @@ defaults:
 num_envs: 1
 
 scenario: "2"
-stage:
+# both tasks in one model; each job runs one of the two stages and reads its own key
+maigdt:
+  tasks: ["2", "2ccw"]
+cql:
   tasks: ["2", "2ccw"]
 
 hydra:

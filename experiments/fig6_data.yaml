@@ -1,7 +1,7 @@
 # Fig. 6's CCW stage-1 run: MADAC on scenario 2ccw (10 experts, seed 0; the CW run is fig3's
 # method=madac,scenario=2,seed=0 job). Its checkpoint gives <paths.data>/madac_scenario2ccw_n2.mcap:
 #   python -m fisher_rl -cd experiments -cn fig6_data -m
-#   python -m fisher_rl stage=dataset scenario=2ccw stage.checkpoint=<this job>/checkpoint.pt
+#   python -m fisher_rl stage=dataset scenario=2ccw dataset.checkpoint=<this job>/checkpoint.pt
 defaults:
   - config
   - method: madac

@@ -71,10 +71,18 @@ class Job:
         return sum(vals) if vals else None
 
 
+def stage_settings(config: dict) -> tuple[str, dict]:
+    """(stage name, its settings) of a job config: ``stage`` names it and the settings sit under
+    that name; a job config whose ``stage`` holds the settings (with their ``name``) reads too."""
+    stage = config.get("stage")
+    if isinstance(stage, dict):
+        return str(stage.get("name")), stage
+    return str(stage), config.get(str(stage)) or {}
+
+
 def method_name(config: dict) -> str:
     """The report's column name of a job (``fisher_rl.stages.evaluate.method_name`` from a config)."""
-    stage = config.get("stage") or {}
-    name = str(stage.get("name"))
+    name, stage = stage_settings(config)
     if name == "madac":
         disc = config.get("discriminator") or (stage.get("algo") or {}).get("discriminator")
         return "maidac" if disc == "decentralized" else "madac"
@@ -113,7 +121,7 @@ def load_job(job_dir: Path) -> Job | None:
     config = yaml.safe_load(cfg_file.read_text()) or {}
     ov_file = job_dir / ".hydra" / "overrides.yaml"
     overrides = [str(o) for o in (yaml.safe_load(ov_file.read_text()) or [])] if ov_file.is_file() else []
-    name = str((config.get("stage") or {}).get("name"))
+    name, _ = stage_settings(config)
     if name == "pipeline":
         metrics = _pipeline_metrics(job_dir)
     else:
@@ -143,14 +151,15 @@ def find_jobs(paths) -> list[Job]:
 
 def _label_candidates(job: Job) -> dict[str, str]:
     """The settings that may tell a job's method apart: n_experts, N, tasks, the reward setting
-    (in MASAC's name already) and root-level overrides (not budgets: ``stage.*`` overrides)."""
+    (in MASAC's name already) and root-level overrides (not budgets: ``<stage>.*`` overrides)."""
     cfg = job.config
-    tasks = (cfg.get("stage") or {}).get("tasks")
+    _, stage = stage_settings(cfg)
+    tasks = stage.get("tasks")
     cand = {"n_experts": str(cfg.get("n_experts")), "n_agents": str(cfg.get("n_agents")),
             "tasks": "+".join(map(str, tasks)) if tasks else "-"}
     if not job.method.startswith("masac"):
         cand["reward"] = str(cfg.get("reward"))
-    sn = ((cfg.get("stage") or {}).get("algo") or {}).get("use_spectral_norm")
+    sn = (stage.get("algo") or {}).get("use_spectral_norm")
     if sn is not None and job.method in ("madac", "maidac"):
         cand["spectral_norm"] = str(bool(sn)).lower()
     for o in job.overrides:

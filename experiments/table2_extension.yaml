@@ -10,7 +10,7 @@ defaults:
   - table2
   - _self_
 
-stage:
+pipeline:
   registry: results/table2_n${n_agents}
 
 hydra:

@@ -9,6 +9,7 @@ import sys
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
 
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.stages import STAGES
@@ -23,7 +24,7 @@ def _cfg(*overrides):
 
 def test_default_config_is_the_pipeline_on_scenario_1():
     cfg = _cfg()
-    assert cfg.stage.name == "pipeline" and cfg.scenario == "1" and cfg.n_agents == 2
+    assert cfg.stage == "pipeline" and cfg.scenario == "1" and cfg.n_agents == 2
     assert cfg.env.dt == pytest.approx(0.08) and cfg.dynamics.m11 == pytest.approx(31.43)
 
 
@@ -33,12 +34,14 @@ def test_typos_and_wrong_types_fail_at_composition():
     with pytest.raises(ConfigCompositionException):
         _cfg("n_agents=two")
     with pytest.raises(ConfigCompositionException):
-        _cfg("stage=rollout", "stage.episode=3")
+        _cfg("stage=rollout", "rollout.episode=3")
+    with pytest.raises(ConfigCompositionException):  # the old spelling: `stage` is the stage's name now
+        _cfg("stage=rollout", "stage.episodes=3")
 
 
 def test_rollout_stage_writes_indicators_and_plot(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    cfg = _cfg("stage=rollout", "scenario=2", "n_agents=3", "stage.episodes=2")
+    cfg = _cfg("stage=rollout", "scenario=2", "n_agents=3", "rollout.episodes=2")
     summary = STAGES["rollout"](cfg)
     assert summary["danger_time"] == (0.0, 0.0)
     saved = json.loads((tmp_path / "indicators.json").read_text())
@@ -50,12 +53,12 @@ def test_rollout_stage_writes_indicators_and_plot(tmp_path, monkeypatch):
 @pytest.mark.parametrize("override, message", [
     ("scenario=9", "unknown scenario '9'; available: 1, 2, 2ccw, 3, 4, 4r8"),
     ("n_agents=1", "n_agents must be an integer >= 2"),
-    ("stage.episodes=0", "stage.episodes must be >= 1"),
+    ("rollout.episodes=0", "rollout.episodes must be >= 1"),
 ])
 def test_bad_values_raise_naming_the_culprit(tmp_path, monkeypatch, override, message):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
-        STAGES["rollout"](_cfg("stage=rollout", override, "stage.plot=false"))
+        STAGES["rollout"](_cfg("stage=rollout", override, "rollout.plot=false"))
 
 
 def test_cli_prints_one_error_line_and_exits_2(tmp_path):
@@ -69,10 +72,29 @@ def test_cli_prints_one_error_line_and_exits_2(tmp_path):
     )
 
 
+def test_cfg_job_resolve_shows_the_scenario_geometry(tmp_path):
+    """``--cfg job --resolve`` shows the scenario a run uses under ``scenario_config`` (the
+    scenario file's data): scenario 4's two obstacles of radius 7.2 at (0, +-18)."""
+    out = subprocess.run(
+        [sys.executable, "-m", "fisher_rl", "scenario=4", "--cfg", "job", "--resolve"],
+        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    job = OmegaConf.create(out.stdout)
+    assert job.scenario == "4" and job.stage == "pipeline"
+    scen = job.scenario_config
+    assert scen.name == "4"
+    assert [(list(o.center), o.radius) for o in scen.obstacles] == [([0.0, 18.0], 7.2), ([0.0, -18.0], 7.2)]
+    assert list(scen.target.start) == [-41.0, 36.0] and scen.target.path[1].angle_deg == -270.0
+    # composed in Python, the same interpolation resolves to the same data
+    assert OmegaConf.to_container(_cfg("scenario=4").scenario_config, resolve=True)["obstacles"] == \
+        [{"center": [0.0, 18.0], "radius": 7.2}, {"center": [0.0, -18.0], "radius": 7.2}]
+
+
 def test_multirun_flag_may_follow_overrides(tmp_path):
     """The design card's form: ``stage=... scenario=1 -m key=a,b`` (flag after overrides)."""
     out = subprocess.run(
-        [sys.executable, "-m", "fisher_rl", "stage=rollout", "stage.plot=false", "-m", "scenario=1,2",
+        [sys.executable, "-m", "fisher_rl", "stage=rollout", "rollout.plot=false", "-m", "scenario=1,2",
          f"hydra.sweep.dir={tmp_path}", "hydra.sweep.subdir=${hydra.job.num}"],
         capture_output=True, text=True, timeout=240,
     )
@@ -85,19 +107,19 @@ def test_multirun_flag_may_follow_overrides(tmp_path):
 def test_each_setting_has_one_source_and_its_aliases_read_it():
     # the root keys are the source; the env's and the stages' fields read them by interpolation
     cfg = _cfg("stage=madac", "reward=split", "discriminator=decentralized")
-    assert cfg.env.reward.setting == "split" and cfg.stage.algo.discriminator == "decentralized"
+    assert cfg.env.reward.setting == "split" and cfg.madac.algo.discriminator == "decentralized"
     pipe = _cfg("discriminator=decentralized")
-    assert pipe.stage.madac.algo.discriminator == "decentralized"
-    assert _cfg("stage=gail", "discriminator=decentralized").stage.algo.discriminator == "decentralized"
+    assert pipe.madac.algo.discriminator == "decentralized"
+    assert _cfg("stage=gail", "discriminator=decentralized").gail.algo.discriminator == "decentralized"
 
 
 @pytest.mark.parametrize("stage, alias, value, root", [
     ("rollout", "env.reward.setting", "split", "reward"),
-    ("madac", "stage.algo.discriminator", "decentralized", "discriminator"),
-    ("gail", "stage.algo.discriminator", "decentralized", "discriminator"),
+    ("madac", "madac.algo.discriminator", "decentralized", "discriminator"),
+    ("gail", "gail.algo.discriminator", "decentralized", "discriminator"),
 ])
 def test_an_alias_set_on_its_own_is_refused_naming_the_source(tmp_path, monkeypatch, stage, alias, value, root):
     monkeypatch.chdir(tmp_path)
-    cfg = _cfg(f"stage={stage}", f"{alias}={value}", "stage.plot=false" if stage == "rollout" else "n_experts=1")
+    cfg = _cfg(f"stage={stage}", f"{alias}={value}", "rollout.plot=false" if stage == "rollout" else "n_experts=1")
     with pytest.raises(ValueError, match=f"{alias}={value} disagrees with {root}=.*: set `{root}`"):
         STAGES[stage](cfg)

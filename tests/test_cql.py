@@ -35,8 +35,8 @@ register_configs()
 torch.set_num_threads(1)
 
 LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
-TINY = ["stage.algo.hidden=16", "stage.algo.depth=1", "stage.algo.batch_size=32", "stage.algo.num_random=2",
-        "stage.algo.progress=false", "stage.algo.log_interval=2"]
+TINY = ["cql.algo.hidden=16", "cql.algo.depth=1", "cql.algo.batch_size=32", "cql.algo.num_random=2",
+        "cql.algo.progress=false", "cql.algo.log_interval=2"]
 
 
 
@@ -208,9 +208,9 @@ def _cfg(*overrides):
 
 
 def test_cql_config_defaults_and_multi_task_overrides():
-    cfg = _cfg("stage=cql", "scenario=2", "stage.tasks=[2,2ccw]")
-    a = cfg.stage.algo
-    assert list(cfg.stage.tasks) == ["2", "2ccw"] and cfg.stage.dataset_paths is None
+    cfg = _cfg("stage=cql", "scenario=2", "cql.tasks=[2,2ccw]")
+    a = cfg.cql.algo
+    assert list(cfg.cql.tasks) == ["2", "2ccw"] and cfg.cql.dataset_paths is None
     assert (a.hidden, a.depth, a.lr_actor, a.lr_critic, a.batch_size, a.tau, a.num_random, a.min_q_weight) == \
         (256, 3, 1e-4, 3e-4, 256, 5e-3, 10, 5.0)
     with pytest.raises(ValueError, match="batch_size"):
@@ -229,7 +229,7 @@ def test_cql_refuses_dart_labelled_datasets(tmp_path, data_dir):
     dart = write_dataset(tmp_path / "dart.mcap", td, {"kind": "offline_dataset", "action_label": "clean"},
                          foxglove_every=0)
     cfg = _cfg("stage=cql", f"scenario='{data_dir / 'short.yaml'}'", f"paths.data='{data_dir}'",
-               f"stage.dataset_paths=['{dart}']", *TINY)
+               f"cql.dataset_paths=['{dart}']", *TINY)
     with pytest.raises(ValueError, match=r"dart\.mcap: its actions are DART labels"):
         STAGES["cql"](cfg)
 
@@ -237,9 +237,9 @@ def test_cql_refuses_dart_labelled_datasets(tmp_path, data_dir):
 def test_cql_stage_multi_task_smoke_train_and_policy(tmp_path, monkeypatch, data_dir):
     monkeypatch.chdir(tmp_path)
     a, b = data_dir / "short.yaml", data_dir / "shortb.yaml"
-    cfg = _cfg("stage=cql", f"scenario='{a}'", f"paths.data='{data_dir}'", f"stage.tasks=['{a}','{b}']",
-               "reward=split", "stage.algo.updates=6", "stage.algo.eval_interval=3",
-               "stage.algo.checkpoint_interval=4", *TINY)
+    cfg = _cfg("stage=cql", f"scenario='{a}'", f"paths.data='{data_dir}'", f"cql.tasks=['{a}','{b}']",
+               "reward=split", "cql.algo.updates=6", "cql.algo.eval_interval=3",
+               "cql.algo.checkpoint_interval=4", *TINY)
     metrics = STAGES["cql"](cfg)
     assert metrics["updates"] == 6 and metrics["updates_per_s"] > 0
     assert all(math.isfinite(v) for v in metrics["last"].values())
@@ -273,12 +273,12 @@ def test_cql_stage_multi_task_smoke_train_and_policy(tmp_path, monkeypatch, data
 def test_cql_stage_resumes_and_refuses_other_checkpoints(tmp_path, monkeypatch, data_dir):
     monkeypatch.chdir(tmp_path)
     scen = data_dir / "short.yaml"
-    common = ["stage=cql", f"scenario='{scen}'", f"paths.data='{data_dir}'", "stage.algo.eval_interval=0",
-              "stage.algo.logger=none", *TINY]
-    first = STAGES["cql"](_cfg(*common, "stage.algo.updates=4"))
+    common = ["stage=cql", f"scenario='{scen}'", f"paths.data='{data_dir}'", "cql.algo.eval_interval=0",
+              "cql.algo.logger=none", *TINY]
+    first = STAGES["cql"](_cfg(*common, "cql.algo.updates=4"))
     assert first["updates"] == 4
     saved = (tmp_path / "checkpoint.pt").rename(tmp_path / "first.pt")
-    second = STAGES["cql"](_cfg(*common, "stage.algo.updates=6", f"stage.resume='{saved}'"))
+    second = STAGES["cql"](_cfg(*common, "cql.algo.updates=6", f"cql.resume='{saved}'"))
     # the history continues the first run's (it is in the checkpoint)
     assert second["updates"] == 6
     assert [r["updates"] for r in second["history"]["train"]] == [r["updates"] for r in first["history"]["train"]] + [6]
@@ -286,4 +286,4 @@ def test_cql_stage_resumes_and_refuses_other_checkpoints(tmp_path, monkeypatch, 
     env = fisher_rl.make_env(str(scen))
     other = save_checkpoint(tmp_path / "madac.pt", {}, extra=checkpoint_provenance("madac", {}, env, 0))
     with pytest.raises(ValueError, match="algorithm 'madac', expected cql"):
-        STAGES["cql"](_cfg(*common, "stage.algo.updates=6", f"stage.resume='{other}'"))
+        STAGES["cql"](_cfg(*common, "cql.algo.updates=6", f"cql.resume='{other}'"))

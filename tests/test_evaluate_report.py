@@ -66,7 +66,7 @@ def expert_eval(tmp_path_factory):
     mp.setattr(demos, "load_waypoint_tracker", lambda path=None, device="cpu": ideal_tracker)
     mp.chdir(d)
     try:
-        report = STAGES["evaluate"](_cfg("stage=evaluate", "scenario=1", "stage.episodes=3", "stage.plot=true",
+        report = STAGES["evaluate"](_cfg("stage=evaluate", "scenario=1", "evaluate.episodes=3", "evaluate.plot=true",
                                          f"paths.data={d}", "seed=3"))
     finally:
         mp.undo()
@@ -139,11 +139,11 @@ def madac_run(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.chdir(train)
     try:
-        STAGES["madac"](_cfg("stage=madac", f"scenario='{scen}'", "n_experts=2", f"stage.expert_path='{experts}'",
-                             "stage.algo.hidden=16", "stage.algo.disc_hidden=16", "stage.algo.batch_size=16",
-                             "stage.algo.warmup_steps=60", "stage.algo.frames_per_batch=60",
-                             "stage.algo.total_frames=120", "stage.algo.utd=0.1", "stage.algo.eval_interval=0",
-                             "stage.algo.progress=false", "stage.algo.logger=none", "seed=7"))
+        STAGES["madac"](_cfg("stage=madac", f"scenario='{scen}'", "n_experts=2", f"madac.expert_path='{experts}'",
+                             "madac.algo.hidden=16", "madac.algo.disc_hidden=16", "madac.algo.batch_size=16",
+                             "madac.algo.warmup_steps=60", "madac.algo.frames_per_batch=60",
+                             "madac.algo.total_frames=120", "madac.algo.utd=0.1", "madac.algo.eval_interval=0",
+                             "madac.algo.progress=false", "madac.algo.logger=none", "seed=7"))
     finally:
         mp.undo()
     return scen, train / "checkpoint.pt"
@@ -152,8 +152,8 @@ def madac_run(tmp_path_factory):
 def test_evaluate_a_madac_checkpoint(tmp_path, monkeypatch, madac_run):
     scen, ck = madac_run
     monkeypatch.chdir(tmp_path)
-    ev = STAGES["evaluate"](_cfg("stage=evaluate", f"scenario='{scen}'", f"stage.policy='{ck}'", "stage.episodes=2",
-                                 "stage.plot=false", "stage.foxglove_every=0", f"paths.data={tmp_path}"))
+    ev = STAGES["evaluate"](_cfg("stage=evaluate", f"scenario='{scen}'", f"evaluate.policy='{ck}'", "evaluate.episodes=2",
+                                 "evaluate.plot=false", "evaluate.foxglove_every=0", f"paths.data={tmp_path}"))
     assert (ev["method"], ev["algo"], ev["seed"], ev["scenario"]) == ("madac", "madac", 7, "short")
     assert ev["checkpoint"] == str(ck.resolve())
     assert len(_read_csv(tmp_path / "evaluation.csv")) == 2
@@ -167,31 +167,31 @@ def test_evaluate_a_madac_checkpoint(tmp_path, monkeypatch, madac_run):
     assert ev["budget"]["total"]["env_frames"] == 120 and ev["budget"]["total"]["expert_episodes"] == 2
     assert ev["config_hash"] == read_checkpoint(ck)["extra"]["config_hash"] and len(ev["config_hash"]) == 12
     assert ev["policy_sha256"] == file_sha256(ck)
-    # stage.label overrides the method name
+    # evaluate.label overrides the method name
     monkeypatch.chdir(tmp_path.parent)
     (tmp_path.parent / "labelled").mkdir()
     monkeypatch.chdir(tmp_path.parent / "labelled")
-    ev2 = STAGES["evaluate"](_cfg("stage=evaluate", f"scenario='{scen}'", f"stage.policy='{ck}'", "stage.episodes=1",
-                                  "stage.plot=false", "stage.foxglove_every=0", "stage.label=fisher_s1"))
+    ev2 = STAGES["evaluate"](_cfg("stage=evaluate", f"scenario='{scen}'", f"evaluate.policy='{ck}'", "evaluate.episodes=1",
+                                  "evaluate.plot=false", "evaluate.foxglove_every=0", "evaluate.label=fisher_s1"))
     assert ev2["method"] == "fisher_s1" and ev2["algo"] == "madac"
 
 
 def test_evaluate_refuses_mismatched_or_foreign_checkpoints(tmp_path, monkeypatch, madac_run):
     scen, ck = madac_run
     monkeypatch.chdir(tmp_path)
-    common = ["stage=evaluate", f"scenario='{scen}'", "stage.episodes=1", "stage.plot=false"]
+    common = ["stage=evaluate", f"scenario='{scen}'", "evaluate.episodes=1", "evaluate.plot=false"]
     with pytest.raises(ValueError, match=r"checkpoint n_agents is 2 but the env's is 3"):
-        STAGES["evaluate"](_cfg(*common, "n_agents=3", f"stage.policy='{ck}'"))
+        STAGES["evaluate"](_cfg(*common, "n_agents=3", f"evaluate.policy='{ck}'"))
     junk = tmp_path / "junk.pt"
     junk.write_text("not a checkpoint")
     with pytest.raises(ValueError, match="not a readable checkpoint"):
-        STAGES["evaluate"](_cfg(*common, f"stage.policy='{junk}'"))
+        STAGES["evaluate"](_cfg(*common, f"evaluate.policy='{junk}'"))
     with pytest.raises(FileNotFoundError, match="no such checkpoint"):
-        STAGES["evaluate"](_cfg(*common, f"stage.policy='{tmp_path / 'missing.pt'}'"))
-    with pytest.raises(ValueError, match="stage.episodes must be >= 1"):
-        STAGES["evaluate"](_cfg(*common, "stage.episodes=0"))
+        STAGES["evaluate"](_cfg(*common, f"evaluate.policy='{tmp_path / 'missing.pt'}'"))
+    with pytest.raises(ValueError, match="evaluate.episodes must be >= 1"):
+        STAGES["evaluate"](_cfg(*common, "evaluate.episodes=0"))
     with pytest.raises(ValueError, match=r"unknown evaluation suite 'tset'; available: .*test.*validation"):
-        STAGES["evaluate"](_cfg(*common, f"stage.policy='{ck}'", "stage.suite=tset"))
+        STAGES["evaluate"](_cfg(*common, f"evaluate.policy='{ck}'", "evaluate.suite=tset"))
     assert not (tmp_path / "evaluation.json").exists()
 
 
@@ -201,7 +201,7 @@ def test_cli_prints_one_line_error(tmp_path, monkeypatch, capsys):
     junk = tmp_path / "junk.pt"
     junk.write_text("not a checkpoint")
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", ["fisher_rl", "stage=evaluate", f"stage.policy={junk}", "stage.episodes=1",
+    monkeypatch.setattr(sys, "argv", ["fisher_rl", "stage=evaluate", f"evaluate.policy={junk}", "evaluate.episodes=1",
                                       "hydra.run.dir=.", "hydra.output_subdir=null", "hydra/job_logging=disabled",
                                       "hydra/hydra_logging=disabled"])
     with pytest.raises(SystemExit) as exc:
@@ -320,10 +320,10 @@ def test_report_refuses_mixed_scenarios_and_suites_unless_grouped(tmp_path):
     _fake_eval(sweep / "b", "madac", 0, scenario="1", min_distance_mean=14.0)
     _fake_eval(sweep / "c", "madac", 0, n_agents=3, min_distance_mean=15.0)
     _fake_eval(sweep / "d", "madac", 0, suite={**SUITE, "name": "test_hard"}, min_distance_mean=16.0)
-    with pytest.raises(ValueError, match=r"different scenarios, agent counts or suites: .*stage.group=true"):
+    with pytest.raises(ValueError, match=r"different scenarios, agent counts or suites: .*report.group=true"):
         STAGES["report"](_cfg("stage=report", f"path={sweep}"))
     out = tmp_path / "elsewhere"
-    report = STAGES["report"](_cfg("stage=report", f"path={sweep}", "stage.group=true", f"stage.out={out}"))
+    report = STAGES["report"](_cfg("stage=report", f"path={sweep}", "report.group=true", f"report.out={out}"))
     text = report.read_text()
     assert report.parent == out
     assert [ln for ln in text.splitlines() if ln.startswith("## ")] == \
@@ -352,8 +352,8 @@ def test_report_over_real_evaluations_draws_trajectories_and_curves(tmp_path, ex
     ev_dir = tmp_path / "madac_eval"
     ev_dir.mkdir()
     monkeypatch.chdir(ev_dir)
-    STAGES["evaluate"](_cfg("stage=evaluate", f"scenario='{scen}'", f"stage.policy='{ck}'", "stage.episodes=1",
-                            "stage.plot=false", "stage.foxglove_every=0"))
+    STAGES["evaluate"](_cfg("stage=evaluate", f"scenario='{scen}'", f"evaluate.policy='{ck}'", "evaluate.episodes=1",
+                            "evaluate.plot=false", "evaluate.foxglove_every=0"))
     report = build_report([d / "evaluation.json", ev_dir], tmp_path / "report", group=True)
     text = report.read_text()
     pngs = {p.name for p in (tmp_path / "report").glob("*.png")}

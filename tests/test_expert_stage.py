@@ -31,7 +31,7 @@ def _cfg(tmp_path, *overrides):
 
 
 def test_expert_stage_writes_a_dataset_that_inspect_summarises(tmp_path, capsys):
-    cfg = _cfg(tmp_path, "stage=expert", "scenario=2", "n_experts=3", "stage.random_episodes=2")
+    cfg = _cfg(tmp_path, "stage=expert", "scenario=2", "n_experts=3", "expert.random_episodes=2")
     meta = STAGES["expert"](cfg)
     path = expert_dataset_path(cfg)
     assert path.parent == tmp_path and path.name.startswith("experts_scenario2_n2-") and path.exists()
@@ -54,9 +54,9 @@ def test_expert_stage_writes_a_dataset_that_inspect_summarises(tmp_path, capsys)
 
 
 def test_expert_stage_refuses_to_overwrite(tmp_path):
-    cfg = _cfg(tmp_path, "stage=expert", "scenario=1", "n_experts=1", "stage.random_episodes=1")
+    cfg = _cfg(tmp_path, "stage=expert", "scenario=1", "n_experts=1", "expert.random_episodes=1")
     STAGES["expert"](cfg)
-    with pytest.raises(FileExistsError, match="stage.overwrite=true"):
+    with pytest.raises(FileExistsError, match="expert.overwrite=true"):
         STAGES["expert"](cfg)
 
 
@@ -145,7 +145,7 @@ def test_another_expert_version_gets_its_own_expert_file(tmp_path, monkeypatch):
 
 
 def test_an_explicit_expert_file_of_another_version_is_refused(tmp_path, monkeypatch):
-    """A file named by hand (``stage=expert stage.path=...``) carries no world key: the recorded
+    """A file named by hand (``stage=expert expert.path=...``) carries no world key: the recorded
     version is still checked, and a file of another one refused with the command that remakes it."""
     from omegaconf import OmegaConf
 
@@ -156,13 +156,13 @@ def test_an_explicit_expert_file_of_another_version_is_refused(tmp_path, monkeyp
 
     scen = tmp_path / "short.yaml"
     OmegaConf.save(OmegaConf.create({**SHORT_SCENARIO, "max_steps": 20}), scen)
-    cfg = _cfg(tmp_path, f"scenario={scen}", "n_experts=1", "stage=expert", f"stage.path={tmp_path / 'mine.mcap'}")
+    cfg = _cfg(tmp_path, f"scenario={scen}", "n_experts=1", "stage=expert", f"expert.path={tmp_path / 'mine.mcap'}")
     monkeypatch.setattr(expert_stage, "EXPERT_VERSION", EXPERT_VERSION - 1)
     path = ensure_expert_dataset(cfg, 1)
     monkeypatch.setattr(expert_stage, "EXPERT_VERSION", EXPERT_VERSION)
     before = path.read_bytes()
     with pytest.raises(DatasetError, match=rf"mine\.mcap: made by expert version {EXPERT_VERSION - 1}, but this "
-                                           rf"code makes version {EXPERT_VERSION} .*stage.overwrite=true"):
+                                           rf"code makes version {EXPERT_VERSION} .*expert.overwrite=true"):
         ensure_expert_dataset(cfg, 1)
     assert path.read_bytes() == before
 

@@ -191,18 +191,18 @@ def _cfg(*overrides):
         return compose(config_name="config", overrides=one_env(overrides))
 
 
-SMALL = ["stage=gail", "stage.algo.hidden=16", "stage.algo.disc_hidden=16", "stage.algo.frames_per_batch=60",
-         "stage.algo.num_minibatches=4", "stage.algo.ppo_epochs=2", "stage.algo.disc_epochs=1",
-         "stage.algo.disc_batch_size=30", "stage.algo.disc_warmup_iterations=1", "stage.algo.disc_warmup_epochs=2",
-         "stage.algo.progress=false"]
+SMALL = ["stage=gail", "gail.algo.hidden=16", "gail.algo.disc_hidden=16", "gail.algo.frames_per_batch=60",
+         "gail.algo.num_minibatches=4", "gail.algo.ppo_epochs=2", "gail.algo.disc_epochs=1",
+         "gail.algo.disc_batch_size=30", "gail.algo.disc_warmup_iterations=1", "gail.algo.disc_warmup_epochs=2",
+         "gail.algo.progress=false"]
 
 
 def test_gail_stage_trains_via_hydra(tmp_path, monkeypatch, expert_file):
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
-    cfg = _cfg(*SMALL, f"scenario='{scen}'", "n_experts=2", f"stage.expert_path='{path}'",
-               "stage.algo.total_frames=180", "stage.algo.eval_interval=1", "stage.algo.checkpoint_interval=2")
-    a = cfg.stage.algo
+    cfg = _cfg(*SMALL, f"scenario='{scen}'", "n_experts=2", f"gail.expert_path='{path}'",
+               "gail.algo.total_frames=180", "gail.algo.eval_interval=1", "gail.algo.checkpoint_interval=2")
+    a = cfg.gail.algo
     assert (a.gamma, a.gae_lambda, a.clip_epsilon, a.gp_weight, a.lr) == pytest.approx((0.99, 0.95, 0.2, 10.0, 3e-4))
     assert GAILConfig().disc_hidden == 100 and GAILConfig().frames_per_batch == 2048
     metrics = STAGES["gail"](cfg)
@@ -235,13 +235,13 @@ def test_gail_stage_trains_via_hydra(tmp_path, monkeypatch, expert_file):
 def test_gail_resumes_from_its_checkpoint(tmp_path, monkeypatch, expert_file):
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
-    common = [*SMALL, f"scenario='{scen}'", "n_experts=1", f"stage.expert_path='{path}'",
-              "stage.algo.eval_interval=0", "stage.algo.logger=none"]
-    first = STAGES["gail"](_cfg(*common, "stage.algo.total_frames=120"))
+    common = [*SMALL, f"scenario='{scen}'", "n_experts=1", f"gail.expert_path='{path}'",
+              "gail.algo.eval_interval=0", "gail.algo.logger=none"]
+    first = STAGES["gail"](_cfg(*common, "gail.algo.total_frames=120"))
     assert (first["frames"], first["iterations"], first["updates"]) == (120, 2, 16)
     saved = (tmp_path / "checkpoint.pt").rename(tmp_path / "first.pt")
     ck1 = read_checkpoint(saved)
-    second = STAGES["gail"](_cfg(*common, "stage.algo.total_frames=180", f"stage.resume='{saved}'"))
+    second = STAGES["gail"](_cfg(*common, "gail.algo.total_frames=180", f"gail.resume='{saved}'"))
     # counters, history and networks continue: one more iteration, no second D warm-up
     assert (second["frames"], second["iterations"], second["updates"], second["episodes"]) == (180, 3, 24, 3)
     assert second["disc_updates"] == first["disc_updates"] + 2

@@ -1,4 +1,4 @@
-"""The episode GIF (eval/plots.save_episode_gif) and stage=evaluate's ``stage.gif``: written
+"""The episode GIF (eval/plots.save_episode_gif) and stage=evaluate's ``evaluate.gif``: written
 atomically, one frame per k-th recorded row, sized to the scene, bad paths refused in one line."""
 
 from __future__ import annotations
@@ -93,8 +93,8 @@ def short_scenario(tmp_path, monkeypatch):
 def test_evaluate_writes_the_first_episode_as_gif(tmp_path, short_scenario):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         cfg = compose(config_name="config", overrides=one_env([
-            "stage=evaluate", f"scenario={short_scenario}", "stage.policy=experts", "stage.episodes=1",
-            "stage.plot=false", "stage.gif=true", f"paths.data={tmp_path}"]))
+            "stage=evaluate", f"scenario={short_scenario}", "evaluate.policy=experts", "evaluate.episodes=1",
+            "evaluate.plot=false", "evaluate.gif=true", f"paths.data={tmp_path}"]))
     report = STAGES["evaluate"](cfg)
     gif = tmp_path / "episode.gif"  # true: episode.gif in the run directory
     rows = len(report["trajectory"]["auvs"])  # every 5th step of the 60-step episode
@@ -109,7 +109,7 @@ def test_cli_refuses_a_bad_gif_path_before_evaluating(tmp_path, short_scenario, 
 
     bad = tmp_path / "clip.png"
     monkeypatch.setattr(sys, "argv", ["fisher_rl", "stage=evaluate", f"scenario={short_scenario}",
-                                      "stage.policy=experts", "stage.episodes=1", f"stage.gif={bad}",
+                                      "evaluate.policy=experts", "evaluate.episodes=1", f"evaluate.gif={bad}",
                                       f"paths.data={tmp_path}", "hydra.run.dir=.", "hydra.output_subdir=null",
                                       "hydra/job_logging=disabled", "hydra/hydra_logging=disabled"])
     with pytest.raises(SystemExit) as exc:

@@ -347,12 +347,12 @@ def _cfg(*overrides):
 def test_madac_stage_smoke_train(tmp_path, monkeypatch, expert_file, mode):
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
-    cfg = _cfg("stage=madac", f"scenario='{scen}'", "n_experts=2", f"stage.expert_path='{path}'",
-               f"discriminator={mode}", "stage.algo.hidden=32", "stage.algo.disc_hidden=32",
-               "stage.algo.batch_size=32", "stage.algo.warmup_steps=60", "stage.algo.frames_per_batch=60",
-               "stage.algo.total_frames=180", "stage.algo.utd=0.5", "stage.algo.eval_interval=1",
-               "stage.algo.checkpoint_interval=2", "stage.algo.progress=false")
-    assert cfg.stage.algo.gamma == pytest.approx(0.99) and cfg.stage.algo.gp_weight == 1.0
+    cfg = _cfg("stage=madac", f"scenario='{scen}'", "n_experts=2", f"madac.expert_path='{path}'",
+               f"discriminator={mode}", "madac.algo.hidden=32", "madac.algo.disc_hidden=32",
+               "madac.algo.batch_size=32", "madac.algo.warmup_steps=60", "madac.algo.frames_per_batch=60",
+               "madac.algo.total_frames=180", "madac.algo.utd=0.5", "madac.algo.eval_interval=1",
+               "madac.algo.checkpoint_interval=2", "madac.algo.progress=false")
+    assert cfg.madac.algo.gamma == pytest.approx(0.99) and cfg.madac.algo.gp_weight == 1.0
     metrics = STAGES["madac"](cfg)
     assert metrics["frames"] == 180 and metrics["episodes"] == 3  # 3 iterations of one 60-step episode
     assert metrics["updates"] == 90  # 0.5 per frame from the first (random) batch on
@@ -385,17 +385,17 @@ def test_madac_stage_resumes_from_its_checkpoint(tmp_path, monkeypatch, expert_f
     pretrained = []
     plain_pretrain = MADAC.pretrain
     monkeypatch.setattr(MADAC, "pretrain", lambda self: pretrained.append(1) or plain_pretrain(self))
-    common = [f"scenario='{scen}'", "n_experts=1", f"stage.expert_path='{path}'", "stage=madac",
-              "stage.algo.hidden=16", "stage.algo.disc_hidden=16", "stage.algo.batch_size=16",
-              "stage.algo.warmup_steps=60", "stage.algo.frames_per_batch=60", "stage.algo.utd=0.25",
-              "stage.algo.eval_interval=0", "stage.algo.progress=false", "stage.algo.logger=none",
-              "stage.algo.bc_pretrain_updates=5", "stage.algo.bc_weight=0.5", "stage.algo.bc_decay_updates=40"]
-    first = STAGES["madac"](_cfg(*common, "stage.algo.total_frames=120"))
+    common = [f"scenario='{scen}'", "n_experts=1", f"madac.expert_path='{path}'", "stage=madac",
+              "madac.algo.hidden=16", "madac.algo.disc_hidden=16", "madac.algo.batch_size=16",
+              "madac.algo.warmup_steps=60", "madac.algo.frames_per_batch=60", "madac.algo.utd=0.25",
+              "madac.algo.eval_interval=0", "madac.algo.progress=false", "madac.algo.logger=none",
+              "madac.algo.bc_pretrain_updates=5", "madac.algo.bc_weight=0.5", "madac.algo.bc_decay_updates=40"]
+    first = STAGES["madac"](_cfg(*common, "madac.algo.total_frames=120"))
     assert (first["frames"], first["updates"], first["episodes"]) == (120, 30, 2)
     assert pretrained == [1] and first["last"]["bc_weight"] == pytest.approx(0.5 * (1 - 29 / 40))
     ck = tmp_path / "checkpoint.pt"
     saved = ck.rename(tmp_path / "first.pt")
-    second = STAGES["madac"](_cfg(*common, "stage.algo.total_frames=180", f"stage.resume='{saved}'"))
+    second = STAGES["madac"](_cfg(*common, "madac.algo.total_frames=180", f"madac.resume='{saved}'"))
     # counters, buffer and networks continue: one more batch, no second warm-up, no second BC pretraining
     assert (second["frames"], second["updates"], second["episodes"]) == (180, 45, 3)
     # the BC weight's decay went on from update 30 (its last positive value: before update 40)

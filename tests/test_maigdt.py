@@ -282,17 +282,17 @@ def _cfg(*overrides):
 
 
 def _stage_args(scen, path, *more):
-    return ["stage=maigdt", f"scenario='{scen}'", f"stage.dataset_paths=['{path}']", f"stage.expert_paths=['{path}']",
-            *(f"stage.algo.{k}={v}" for k, v in TINY.items()), "stage.algo.batch_size=4", "stage.algo.updates=6",
-            "stage.algo.eval_interval=3", "stage.algo.eval_episodes=2", "stage.algo.checkpoint_interval=4",
-            "stage.algo.log_interval=2", "stage.algo.progress=false", *more]
+    return ["stage=maigdt", f"scenario='{scen}'", f"maigdt.dataset_paths=['{path}']", f"maigdt.expert_paths=['{path}']",
+            *(f"maigdt.algo.{k}={v}" for k, v in TINY.items()), "maigdt.algo.batch_size=4", "maigdt.algo.updates=6",
+            "maigdt.algo.eval_interval=3", "maigdt.algo.eval_episodes=2", "maigdt.algo.checkpoint_interval=4",
+            "maigdt.algo.log_interval=2", "maigdt.algo.progress=false", *more]
 
 
 def test_maigdt_stage_smoke_train_checkpoint_and_loader(tmp_path, monkeypatch, expert_file):
     scen, path, _, _ = expert_file
     monkeypatch.chdir(tmp_path)
     cfg = _cfg(*_stage_args(scen, path))
-    assert cfg.stage.algo.lr == pytest.approx(1e-4) and cfg.stage.algo.grad_clip == pytest.approx(0.25)
+    assert cfg.maigdt.algo.lr == pytest.approx(1e-4) and cfg.maigdt.algo.grad_clip == pytest.approx(0.25)
     metrics = STAGES["maigdt"](cfg)
     assert metrics["updates"] == 6 and metrics["sequences_per_s"] > 0
     evals = metrics["history"]["evaluations"]
@@ -315,8 +315,8 @@ def test_maigdt_stage_smoke_train_checkpoint_and_loader(tmp_path, monkeypatch, e
     assert ck["counters"]["updates"] == 6 and ck["extra"]["algo"] == "maigdt"
     assert ck["extra"]["arch"]["context"] == 4 and "short" in ck["extra"]["condition"]
     # resume with other sizes: one line naming the checkpoint and the size
-    bad = _cfg(*_stage_args(scen, path, "stage.algo.embed=32", "stage.algo.updates=8",
-                            f"stage.resume='{tmp_path / 'checkpoint.pt'}'"))
+    bad = _cfg(*_stage_args(scen, path, "maigdt.algo.embed=32", "maigdt.algo.updates=8",
+                            f"maigdt.resume='{tmp_path / 'checkpoint.pt'}'"))
     with pytest.raises(ValueError, match=r"checkpoint.pt: checkpoint of another MAIGDT architecture: embed=16"):
         STAGES["maigdt"](bad)
 
@@ -338,7 +338,7 @@ def test_observation_stats_by_hand_and_dataset_normalisation(tmp_path, monkeypat
     # through the stage: the stats of the training file reach the checkpoint and the loaded policy
     scen, path, _, td = expert_file
     monkeypatch.chdir(tmp_path)
-    STAGES["maigdt"](_cfg(*_stage_args(scen, path, "stage.algo.obs_norm=dataset")))
+    STAGES["maigdt"](_cfg(*_stage_args(scen, path, "maigdt.algo.obs_norm=dataset")))
     env = fisher_rl.make_env(str(scen), num_envs=1)
     pol = load_policy(tmp_path / "checkpoint.pt", env)
     mean, std = observation_stats(td.get(OBS_KEY))
@@ -357,7 +357,7 @@ def test_mirror_images_double_the_episodes_and_reach_training(tmp_path, monkeypa
     assert len(ep_image) == len(ep) and int(ep_image.min()) > int(ep.max())  # new ids, none shared
     # through the stage: the standardisation comes from the file and its mirror image together
     monkeypatch.chdir(tmp_path)
-    STAGES["maigdt"](_cfg(*_stage_args(scen, path, "stage.algo.obs_norm=dataset", "stage.algo.mirror_augment=true")))
+    STAGES["maigdt"](_cfg(*_stage_args(scen, path, "maigdt.algo.obs_norm=dataset", "maigdt.algo.mirror_augment=true")))
     pol = load_policy(tmp_path / "checkpoint.pt", fisher_rl.make_env(str(scen), num_envs=1))
     mean, std = observation_stats(both.get(OBS_KEY))
     assert torch.allclose(pol.model.obs.shift, -mean / std, atol=1e-5)
@@ -399,24 +399,24 @@ def test_rank_by_a_discriminator_keeps_the_best_episodes(tmp_path, monkeypatch, 
     monkeypatch.chdir(tmp_path)
     env = fisher_rl.make_env(str(scen), num_envs=1)
     disc = _madac_checkpoint(tmp_path / "madac.pt", env)
-    m = STAGES["maigdt"](_cfg(*_stage_args(scen, path, f"stage.rank_by='{tmp_path / 'madac.pt'}'",
-                                           "stage.rank_keep=0.5")))
+    m = STAGES["maigdt"](_cfg(*_stage_args(scen, path, f"maigdt.rank_by='{tmp_path / 'madac.pt'}'",
+                                           "maigdt.rank_keep=0.5")))
     scores = episode_scores(td, disc.reward)  # the file's 2 episodes, scored by hand
     sel = m["episode_selection"]
     assert (sel["kept"], sel["episodes"]) == (1, 2)
     assert sel["score_kept"] == pytest.approx(float(scores.max()), abs=1e-5)
     assert sel["score_all"] == pytest.approx(float(scores.mean()), abs=1e-5)
     assert json.loads((tmp_path / "metrics.json").read_text())["episode_selection"]["kept"] == 1
-    with pytest.raises(ValueError, match=r"stage.rank_keep=0.5 needs stage.rank_by"):
-        STAGES["maigdt"](_cfg(*_stage_args(scen, path, "stage.rank_keep=0.5")))
+    with pytest.raises(ValueError, match=r"maigdt.rank_keep=0.5 needs maigdt.rank_by"):
+        STAGES["maigdt"](_cfg(*_stage_args(scen, path, "maigdt.rank_keep=0.5")))
     with pytest.raises(ValueError, match=r"checkpoint.pt: checkpoint of algorithm 'maigdt', expected madac or maidac"):
-        STAGES["maigdt"](_cfg(*_stage_args(scen, path, f"stage.rank_by='{tmp_path / 'checkpoint.pt'}'",
-                                           "stage.rank_keep=0.5")))
+        STAGES["maigdt"](_cfg(*_stage_args(scen, path, f"maigdt.rank_by='{tmp_path / 'checkpoint.pt'}'",
+                                           "maigdt.rank_keep=0.5")))
 
 
 def test_multi_task_config_and_missing_default_dataset(tmp_path):
-    cfg = _cfg("stage=maigdt", "scenario=2", "stage.tasks=[2,2ccw]", f"paths.data={tmp_path}")
-    assert list(cfg.stage.tasks) == ["2", "2ccw"]
+    cfg = _cfg("stage=maigdt", "scenario=2", "maigdt.tasks=[2,2ccw]", f"paths.data={tmp_path}")
+    assert list(cfg.maigdt.tasks) == ["2", "2ccw"]
     with pytest.raises(FileNotFoundError, match=r"madac_scenario2_n2.mcap.*stage=dataset scenario=2"):
         STAGES["maigdt"](cfg)
 
@@ -494,7 +494,7 @@ def test_maigdt_stage_records_its_safety_curation(tmp_path, monkeypatch, expert_
     monkeypatch.chdir(tmp_path)
     near = write_dataset(tmp_path / "near.mcap", td, {"scenario": {"name": "short", "obstacles": [[-10.0, 18.0, 4.0]]},
                                                        "dt": 0.08}, foxglove_every=0)
-    metrics = STAGES["maigdt"](_cfg(*_stage_args(scen, near, "stage.unsafe_lead_s=0.4", f"stage.expert_paths=['{path}']")))
+    metrics = STAGES["maigdt"](_cfg(*_stage_args(scen, near, "maigdt.unsafe_lead_s=0.4", f"maigdt.expert_paths=['{path}']")))
     clearance = (td["next", "agents", "position"] - torch.tensor([-10.0, 18.0])).norm(dim=-1).amin(-1) - 4.0
     _, ep = torch.unique_consecutive(td["episode"], return_inverse=True)
     dropped = int(unsafe_steps(ep, clearance, 8.0, 5).sum())  # lead 0.4 s / 0.08 s = 5 steps
@@ -522,7 +522,7 @@ def test_own_velocity_state_in_data_condition_and_policy(tmp_path, monkeypatch, 
     with pytest.raises(ValueError, match=r"old.pt: .*own_velocity=False \(wanted True\)"):
         check_arch("old.pt", {"context": 4}, {"context": 4, "own_velocity": True})
     monkeypatch.chdir(tmp_path)
-    STAGES["maigdt"](_cfg(*_stage_args(scen, path, "stage.algo.own_velocity=true")))
+    STAGES["maigdt"](_cfg(*_stage_args(scen, path, "maigdt.algo.own_velocity=true")))
     ck = read_checkpoint(tmp_path / "checkpoint.pt")
     assert ck["extra"]["arch"]["own_velocity"] is True and ck["extra"]["arch"]["obs_dim"] == 12
     assert ck["extra"]["condition"]["short"].shape[-1] == 15
@@ -566,5 +566,5 @@ def test_read_offline_datasets_records_each_steps_file(tmp_path):
 def test_maigdt_stage_trains_with_weighted_slices(tmp_path, monkeypatch, expert_file, sampling):
     scen, path, _, _ = expert_file
     monkeypatch.chdir(tmp_path)
-    metrics = STAGES["maigdt"](_cfg(*_stage_args(scen, path, f"stage.algo.sampling={sampling}")))
+    metrics = STAGES["maigdt"](_cfg(*_stage_args(scen, path, f"maigdt.algo.sampling={sampling}")))
     assert metrics["updates"] == 6 and math.isfinite(metrics["last"]["loss"])

@@ -173,3 +173,27 @@ def test_patience_stops_a_run_once_validation_stops_improving(tmp_path, short, p
                    out_dir=tmp_path / "late")[1]
     assert m2["stopped_by"] == "patience" and m2["updates"] >= late.patience_after
     assert evaluations_since_best(m2["history"], 0.01) >= patience
+
+
+def test_patience_after_frames_holds_an_online_run_until_that_many_env_frames(tmp_path, short):
+    """Online, patience also waits for ``patience_after_frames`` env frames: short episodes of a policy
+    that loses the target early must not let an episode count start patience within a few
+    full-length episodes' frames."""
+    scen, _, _ = short
+
+    def run(out, after_frames):
+        cfg = MASACConfig(**{**SAC, "episodes": 40, "checkpoint_interval": 0, "eval_interval": 1}, patience=1,
+                          min_delta=1e9, patience_after_frames=after_frames)
+        env = fisher_rl.make_env(str(scen), num_envs=2, seed=0, start_jitter=0.5)
+        return train_masac(cfg, env, seed=3, out_dir=out, eval_env=fisher_rl.make_env(str(scen), num_envs=2, seed=9))[1]
+
+    # min_delta 1e9: no evaluation after the first is a gain, so patience 1 stops at the second
+    first = run(tmp_path / "a", 0)
+    evs = first["history"]["evaluations"]
+    assert first["stopped_by"] == "patience" and len(evs) == 2
+    floor = evs[-1]["frames"] + 300
+    late = run(tmp_path / "b", floor)
+    evs = late["history"]["evaluations"]
+    # it ran on past the floor, and stopped at the first evaluation there
+    assert late["stopped_by"] == "patience" and late["frames"] >= floor
+    assert evs[-1]["frames"] >= floor > evs[-2]["frames"]

@@ -182,10 +182,10 @@ def test_training_is_reproducible():
 
 
 _TINY_OVERRIDES = [
-    "stage=waypoint", "stage.progress=false", "stage.eval_paths=2", "stage.train.total_frames=256",
-    "stage.train.num_envs=4", "stage.train.frames_per_batch=64", "stage.train.init_random_frames=128",
-    "stage.train.updates_per_batch=2", "stage.train.batch_size=32", "stage.train.hidden=[16,16]",
-    "stage.train.eval_every=128", "stage.train.eval_paths=2", "stage.train.task.max_steps=80",
+    "stage=waypoint", "waypoint.progress=false", "waypoint.eval_paths=2", "waypoint.train.total_frames=256",
+    "waypoint.train.num_envs=4", "waypoint.train.frames_per_batch=64", "waypoint.train.init_random_frames=128",
+    "waypoint.train.updates_per_batch=2", "waypoint.train.batch_size=32", "waypoint.train.hidden=[16,16]",
+    "waypoint.train.eval_every=128", "waypoint.train.eval_paths=2", "waypoint.train.task.max_steps=80",
 ]
 
 
@@ -220,7 +220,7 @@ def test_stage_ship_writes_ship_path(tmp_path, monkeypatch):
     ship = tmp_path / "shipped" / "waypoint.pt"
     monkeypatch.chdir(tmp_path)  # run_dir() outside Hydra's runtime is the cwd
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        cfg = compose("config", overrides=[*_TINY_OVERRIDES, "stage.ship=true", f"stage.ship_path={ship}", "seed=3"])
+        cfg = compose("config", overrides=[*_TINY_OVERRIDES, "waypoint.ship=true", f"waypoint.ship_path={ship}", "seed=3"])
     summary = STAGES["waypoint"](cfg)
     assert Path(summary["shipped"]) == ship and ship.is_file()
     assert _digest(SHIPPED_WEIGHTS) == before

@@ -5,7 +5,7 @@
 defaults:
   - override /stage: cql
 
-stage:
+cql:
   algo:
     updates: 3000
     hidden: 128

@@ -3,7 +3,7 @@
 #   1. sim2sim experts: 10 demonstrations (the shared expert file);
 #   2. MADAC: centralised discriminator with gradient penalty and spectral norm, no behaviour
 #      cloning, trained until its validation return stops improving (patience: 6 evaluations in a
-#      row, 8 episodes apart, without a gain of 0.02, counted from episode 64 on; the frame cap
+#      row, 8 episodes apart, without a gain of 0.02, counted from episode 64 and frame 123,584 on; the frame cap
 #      only bounds a run that never settles), the best policy on validation kept;
 #   3. the offline dataset: 40 rollouts of that policy and of 3 training snapshots, each acting by
 #      its own stochastic policy (no added noise);
@@ -15,43 +15,47 @@
 defaults:
   - override /stage: pipeline
 
-stage:
+pipeline:
   work_dir: ${hydra:runtime.output_dir}/pipeline
   registry: results/table2
   label: fisher
   stage1_label: madac
-  madac:
-    algo:
-      use_spectral_norm: true
-      episodes: 100000
-      total_frames: 600000   # a cap only: patience ends the run
-      utd: 0.25
-      warmup_steps: 1000
-      eval_interval: 8         # episodes: one batch of 8 full-length episodes at 8 envs
-      patience: 6
-      min_delta: 0.02
-      patience_after: 64   # episodes: the early flat part of the curve is not a plateau
-      checkpoint_interval: 8   # a policy snapshot every 8 episodes: the dataset rolls out 3 of them
-      bc_pretrain_updates: 0
-      bc_weight: 0.0
-      progress: false
-      num_threads: 1           # the sweeps run 2 jobs at a time on 2 cores
-  dataset:
+  maigdt_with_experts: false
+madac:
+  algo:
+    use_spectral_norm: true
+    episodes: 100000
+    total_frames: 600000   # a cap only: patience ends the run
+    utd: 0.25
+    warmup_steps: 1000
+    eval_interval: 8         # episodes: one batch of 8 full-length episodes at 8 envs
+    patience: 6
+    min_delta: 0.02
+    patience_after: 64   # episodes: the early flat part of the curve is not a plateau
+    # and 64 full-length episodes of scenario 4 (1,931 steps) in env frames: while a policy loses
+    # the target early its episodes are short, and 64 of them can end within 55 k frames
+    patience_after_frames: 123584
+    checkpoint_interval: 8   # a policy snapshot every 8 episodes: the dataset rolls out 3 of them
+    bc_pretrain_updates: 0
+    bc_weight: 0.0
+    progress: false
+    num_threads: 1           # the sweeps run 2 jobs at a time on 2 cores
+dataset:
+  rollout:
     episodes: 40
     snapshots: 3
     noise_levels: [0.0]
     noise_correlation: 0.0
     sample_policy: true      # the policy's own stochastic actions: noise-free means from one start repeat one episode
-  maigdt_with_experts: false
-  maigdt:
-    algo:
-      updates: 8000            # a cap only: patience ends the run
-      action_dropout: 0.0      # the paper's (z, s, a) tokens
-      share_params: false      # one GDT per AUV, as the paper
-      warmup_steps: 500
-      eval_interval: 500
-      patience: 4
-      min_delta: 0.02
-      checkpoint_interval: 500
-      num_threads: 1
-      progress: false
+maigdt:
+  algo:
+    updates: 8000            # a cap only: patience ends the run
+    action_dropout: 0.0      # the paper's (z, s, a) tokens
+    share_params: false      # one GDT per AUV, as the paper
+    warmup_steps: 500
+    eval_interval: 500
+    patience: 4
+    min_delta: 0.02
+    checkpoint_interval: 500
+    num_threads: 1
+    progress: false

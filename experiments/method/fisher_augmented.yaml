@@ -10,30 +10,8 @@
 defaults:
   - override /stage: pipeline
 
-stage:
+pipeline:
   work_dir: ${hydra:runtime.output_dir}/pipeline
-  madac:
-    algo:
-      episodes: 1000         # the budget is total_frames, as MASAC's (see table2.yaml)
-      total_frames: 50000
-      utd: 0.25
-      warmup_steps: 1000
-      eval_interval: 10
-      checkpoint_interval: 10   # a policy snapshot every 10 episodes: the dataset rolls out 3 of them
-      progress: false
-      num_threads: 1         # the sweeps run 2 jobs at a time on 2 cores (make run's pipeline uses 2)
-      # behaviour cloning from the 10 expert episodes (docs/madac.md): 2000 actor-only steps, then
-      # a BC term x mean|Q| in SAC's actor loss. Without it MADAC reached 0.15-0.49 on scenario 4
-      # in these 50,000 frames; with it 1.00 at episode 10.
-      bc_pretrain_updates: 2000
-      bc_weight: 0.4
-  # The dataset and MAIGDT settings of the Fig. 5 / Fig. 6 runs on MADAC + BC data (docs/maigdt.md):
-  # white noise up to 1.0 x half range (the stage default) drowned the yaw command; AR(1) noise at
-  # lower levels keeps the sub-optimal episodes informative.
-  dataset:
-    episodes: 40
-    noise_levels: [0.0, 0.1, 0.2, 0.4]
-    noise_correlation: 0.9
   maigdt_with_experts: true  # the seed-0 stage-1 policy itself hits an obstacle; the experts keep 10 m
   # 30 rollouts of the expert perturbed in bursts, AR(1) noise 0.5 / 0.7 / 1.0 in 25 of every 100
   # steps; MAIGDT skips the perturbed steps and learns the expert's recoveries in between, from
@@ -46,14 +24,37 @@ stage:
     noise_burst: 25
     noise_period: 100
     action_label: executed
-  maigdt:
-    algo:
-      updates: 3000
-      action_dropout: 1.0    # no action tokens: against the copycat shortcut a_t ~ a_{t-1}
-      obs_norm: dataset
-      share_params: false    # one GDT per AUV: the two AUVs play different roles around the obstacle
-      warmup_steps: 200
-      eval_interval: 500
-      checkpoint_interval: 500
-      num_threads: 1
-      progress: false
+madac:
+  algo:
+    episodes: 1000         # the budget is total_frames, as MASAC's (see table2.yaml)
+    total_frames: 50000
+    utd: 0.25
+    warmup_steps: 1000
+    eval_interval: 10
+    checkpoint_interval: 10   # a policy snapshot every 10 episodes: the dataset rolls out 3 of them
+    progress: false
+    num_threads: 1         # the sweeps run 2 jobs at a time on 2 cores (make run's pipeline uses 2)
+    # behaviour cloning from the 10 expert episodes (docs/madac.md): 2000 actor-only steps, then
+    # a BC term x mean|Q| in SAC's actor loss. Without it MADAC reached 0.15-0.49 on scenario 4
+    # in these 50,000 frames; with it 1.00 at episode 10.
+    bc_pretrain_updates: 2000
+    bc_weight: 0.4
+# The dataset and MAIGDT settings of the Fig. 5 / Fig. 6 runs on MADAC + BC data (docs/maigdt.md):
+# white noise up to 1.0 x half range (the stage default) drowned the yaw command; AR(1) noise at
+# lower levels keeps the sub-optimal episodes informative.
+dataset:
+  rollout:
+    episodes: 40
+    noise_levels: [0.0, 0.1, 0.2, 0.4]
+    noise_correlation: 0.9
+maigdt:
+  algo:
+    updates: 3000
+    action_dropout: 1.0    # no action tokens: against the copycat shortcut a_t ~ a_{t-1}
+    obs_norm: dataset
+    share_params: false    # one GDT per AUV: the two AUVs play different roles around the obstacle
+    warmup_steps: 200
+    eval_interval: 500
+    checkpoint_interval: 500
+    num_threads: 1
+    progress: false

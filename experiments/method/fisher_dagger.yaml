@@ -12,7 +12,7 @@ defaults:
   - fisher_augmented
   - _self_
 
-stage:
+pipeline:
   takeover:
     episodes: 30
     noise_levels: [0.0]

@@ -8,5 +8,5 @@ defaults:
   - fisher_dagger
   - _self_
 
-stage:
+pipeline:
   refine_rounds: 6

@@ -6,9 +6,9 @@ defaults:
   - fisher
   - _self_
 
-stage:
+pipeline:
   label: fisher_nosn
   stage1_label: madac_nosn
-  madac:
-    algo:
-      use_spectral_norm: false
+madac:
+  algo:
+    use_spectral_norm: false

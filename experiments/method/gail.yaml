@@ -4,7 +4,7 @@
 defaults:
   - override /stage: gail
 
-stage:
+gail:
   algo:
     episodes: 100
     eval_interval: 10

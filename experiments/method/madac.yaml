@@ -1,12 +1,12 @@
 # @package _global_
 # method=madac: FISHER stage 1, MADAC (centralised discriminator), with the experiments' stage-1
 # budget (2 CPU cores: ~100 episodes at 0.25 updates per frame, ~20-25 min per run on scenario 1
-# on one core). Every key can be overridden on the command line, e.g. stage.algo.episodes=200.
+# on one core). Every key can be overridden on the command line, e.g. madac.algo.episodes=200.
 defaults:
   - override /stage: madac
 
 discriminator: centralized
-stage:
+madac:
   algo:
     episodes: 100
     utd: 0.25
@@ -15,5 +15,5 @@ stage:
     checkpoint_interval: 25
     progress: false          # parallel jobs: no interleaved tqdm bars (rows are in madac/scalars/)
   dataset:                   # stage 2's dataset comes from `stage=dataset` on one chosen checkpoint:
-    episodes: 0              # no per-job dataset (stage.dataset.episodes=40 writes offline_dataset.mcap)
+    episodes: 0              # no per-job dataset (madac.dataset.episodes=40 writes offline_dataset.mcap)
     publish: false           # and never the shared <paths.data>/madac_scenario<id>_n<N>.mcap

@@ -6,7 +6,7 @@ defaults:
   - madac
   - _self_
 
-stage:
+madac:
   algo:
     bc_pretrain_updates: 2000
     bc_weight: 0.4

@@ -5,7 +5,7 @@
 defaults:
   - override /stage: maigdt
 
-stage:
+maigdt:
   algo:
     updates: 5000            # the stage default (≈ 18 min on an idle core, 23 min on a loaded one)
     warmup_steps: 1000

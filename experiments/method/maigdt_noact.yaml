@@ -7,7 +7,7 @@ defaults:
   - maigdt
   - _self_
 
-stage:
+maigdt:
   algo:
     updates: 3000
     action_dropout: 1.0

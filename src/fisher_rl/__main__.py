@@ -9,7 +9,7 @@ import hydra
 from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 
-from .config import register_configs
+from .config import check_root_keys, register_configs
 from .data import DatasetError
 from .stages import STAGES  # importing the stages stores their schemas
 
@@ -34,12 +34,13 @@ def _one_line(err: BaseException) -> str:
 
 @hydra.main(config_path="pkg://fisher_rl.conf", config_name="config", version_base=None)
 def main(cfg: DictConfig):
-    """Run ``stage.name``. An error of :data:`USER_ERRORS` ends the run with one line on stderr and
+    """Run the stage that ``stage=<name>`` chose (its settings are ``cfg.<name>``). An error of :data:`USER_ERRORS` ends the run with one line on stderr and
     exit code 2, no traceback; ``FISHER_RL_DEBUG=1`` (or Hydra's ``HYDRA_FULL_ERROR=1``) shows it."""
-    name = cfg.stage.name
+    name = cfg.stage
     if name not in STAGES:
         raise SystemExit(f"unknown stage {name!r}; available: {', '.join(sorted(STAGES))}")
     try:
+        check_root_keys(cfg, STAGES)
         return STAGES[name](cfg)
     except USER_ERRORS as err:
         if any(os.environ.get(v, "") not in ("", "0") for v in DEBUG_VARIABLES):

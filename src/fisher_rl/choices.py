@@ -5,7 +5,7 @@ with a message that lists the allowed ones (``Invalid value 'bogus', expected on
 dataset]``), instead of the run failing later in hand-written checks.
 
 Each member's name is its value, because OmegaConf reads an override by member name
-(``stage.algo.obs_norm=dataset``). The members are ``str`` and behave as their value everywhere
+(``maigdt.algo.obs_norm=dataset``). The members are ``str`` and behave as their value everywhere
 a plain string did: they compare and hash equal to it, ``str()`` and f-strings give it (file
 names and messages built from settings stay the same), and ``json.dumps`` writes it (config
 hashes and artefact keys are unchanged). Two things still see the Enum: ``repr()``, and pickling,

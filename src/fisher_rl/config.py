@@ -10,17 +10,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from omegaconf import MISSING, OmegaConf
 
 from .choices import DiscriminatorMode, RewardSetting, TeamAggregate
 from .sim.dynamics import FossenParams
 
 __all__ = [
     "SegmentConfig", "ObstacleConfig", "TargetConfig", "StartConfig", "ScenarioConfig",
-    "RewardConfig", "EnvConfig", "PathsConfig", "Config", "CONF_DIR", "register_configs",
+    "RewardConfig", "EnvConfig", "PathsConfig", "Config", "CONF_DIR", "register_configs", "check_root_keys",
     "register_stage_schema",
 ]
 
@@ -148,8 +147,13 @@ class PathsConfig:
 class Config:
     """The root of every run: ``python -m fisher_rl stage=<name> scenario=<id> ...``."""
 
-    stage: Any = MISSING
+    # the job that runs: set by the choice ``stage=<name>`` (conf/stage/<name>.yaml), whose settings
+    # live under the root key of the same name (``madac.algo.episodes``), alone or in the pipeline
+    stage: str = MISSING
     scenario: str = "1"  # an id of conf/scenarios/*.yaml or a path to a scenario YAML
+    # the scenario file that `scenario` names, as data: `--cfg job --resolve` shows the geometry a
+    # run uses (scenarios stay data files: set `scenario`, not this)
+    scenario_config: ScenarioConfig = "${load_scenario:${scenario}}"  # type: ignore[assignment]
     dynamics: FossenParams = MISSING
     env: EnvConfig = field(default_factory=EnvConfig)
     paths: PathsConfig = field(default_factory=PathsConfig)
@@ -177,12 +181,45 @@ class Config:
             self.discriminator, "discriminator", "unknown discriminator {value!r}; expected one of {values}")
 
 
+def _scenario_data(scenario) -> ScenarioConfig:
+    from .envs.scenarios import load_scenario_config
+
+    return load_scenario_config(str(scenario))
+
+
+def check_root_keys(cfg, stage_names) -> None:
+    """Refuse a root key that is neither a field of :class:`Config` nor a stage's settings (the
+    root is open while Hydra composes it, so a mistyped key in a YAML file would pass)."""
+    from dataclasses import fields
+
+    known = {f.name for f in fields(Config)} | set(stage_names)
+    unknown = sorted(set(cfg.keys()) - known)
+    if unknown:
+        raise ValueError(f"unknown config key(s) {unknown}: neither a root setting nor a stage "
+                         f"({', '.join(sorted(stage_names))})")
+
+
 def register_configs() -> None:
     """Put the root schema in Hydra's ConfigStore (idempotent).  Each stage module stores
-    its own ``stage/<name>_schema`` with :func:`register_stage_schema`."""
-    ConfigStore.instance().store(name="base_config", node=Config)
+    its own ``<name>/schema`` with :func:`register_stage_schema`.
+
+    The root is open while Hydra composes it, so that a stage's choice can mount the settings of
+    the stages it runs at their own root keys (``madac``, ``maigdt``...); Hydra closes it (struct
+    mode) before it applies the command-line overrides, so a mistyped key still fails."""
+    if not OmegaConf.has_resolver("load_scenario"):
+        OmegaConf.register_new_resolver("load_scenario", _scenario_data)
+    node = OmegaConf.structured(Config)
+    OmegaConf.set_struct(node, False)
+    ConfigStore.instance().store(name="base_config", node=node)
 
 
-def register_stage_schema(name: str, node) -> None:
-    """Store a stage's config dataclass as ``stage/<name>_schema``."""
-    ConfigStore.instance().store(group="stage", name=f"{name}_schema", node=node)
+def register_stage_schema(name: str, node, *, as_config: bool = False) -> None:
+    """Store a stage's config dataclass as ``<name>/schema``, which ``conf/<name>/default.yaml``
+    extends; with ``as_config`` also as ``<name>/default`` itself (a stage without a YAML file)
+    and the choice ``stage/<name>``, which mounts it at the root key ``<name>``."""
+    cs = ConfigStore.instance()
+    cs.store(group=name, name="schema", node=node)
+    if as_config:
+        cs.store(group=name, name="default", node=node)
+        cs.store(group="stage", name=name, package="_global_",
+                 node={"defaults": [{f"/{name}": "default"}, "_self_"], "stage": name})

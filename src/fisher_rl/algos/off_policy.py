@@ -59,6 +59,9 @@ class SACConfig:
     patience: int = 0  # stop after this many validations in a row without a new best (0: whole budget)
     min_delta: float = 0.0  # the gain over the best validation score that counts as one for patience
     patience_after: int = 0  # patience counts from this many episodes (online) / updates (offline) on
+    # online: and from this many env frames on (episodes are short while a policy loses the target early,
+    # so an episode count alone can start patience within the first few full-length episodes' frames)
+    patience_after_frames: int = 0
     eval_episodes: int | None = None  # validation episodes per evaluation (None: the suite's)
     select: Selection = Selection.best  # the policy the run keeps (policy.pt): best on validation | last
     checkpoint_interval: int = 50  # episodes between checkpoints (0: only the final one)

@@ -23,9 +23,9 @@ resume: false          # true: continue the latest run with the same overrides
 
 hydra:
   run:
-    dir: outputs/${stage.name}/scenario${scenario}_n${n_agents}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/${stage}/scenario${scenario}_n${n_agents}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
-    dir: multirun/${stage.name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: multirun/${stage}/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
     chdir: false

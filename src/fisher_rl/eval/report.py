@@ -147,7 +147,7 @@ def load_evaluation(path) -> dict:
         raise ValueError(f"{path}: evaluation.json lacks {', '.join(missing)}")
     if not isinstance(ev.get("suite"), dict):
         raise ValueError(f"{path}: an evaluation made before evaluation suites (on the unperturbed env, every "
-                         "episode the same); re-evaluate its policy with stage=evaluate stage.suite=test")
+                         "episode the same); re-evaluate its policy with stage=evaluate evaluate.suite=test")
     check_entry(path, ev)
     ev["_path"] = path
     return ev
@@ -162,7 +162,7 @@ def group_evaluations(evals: list[dict], group: bool = False) -> dict[tuple[str,
         what = ", ".join(f"scenario {s} N={n} suite {u} ({len(v)} file(s), e.g. {v[0]['_path']})"
                          for (s, n, u), v in sorted(groups.items()))
         raise ValueError(f"evaluations of different scenarios, agent counts or suites: {what}; "
-                         f"pass stage.group=true for one table per (scenario, N, suite)")
+                         f"pass report.group=true for one table per (scenario, N, suite)")
     return dict(sorted(groups.items()))
 
 

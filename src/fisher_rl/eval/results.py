@@ -70,7 +70,7 @@ def publish(registry, report: dict, policy_path: Path | None, *, run: str | None
         if dst.exists() and dst.resolve() != Path(policy_path).resolve() and file_sha256(dst) != sha:
             if not replace_policy:
                 raise FileExistsError(f"{dst} holds another policy (sha256 {file_sha256(dst)[:12]}, this one "
-                                      f"{sha[:12]}); pass stage.replace_policy=true if its run was made again")
+                                      f"{sha[:12]}); pass evaluate.replace_policy=true if its run was made again")
             for old in d.glob(f"{ENTRY_PREFIX}_*.json"):
                 old.unlink()
         if not dst.exists() or file_sha256(dst) != sha:
@@ -92,7 +92,7 @@ def check_entry(entry_path, entry: dict) -> None:
     sha = file_sha256(policy)
     if sha != entry["policy_sha256"]:
         raise ValueError(f"{entry_path}: measured a policy with sha256 {entry['policy_sha256'][:12]}, but {policy} "
-                         f"is {sha[:12]}: re-evaluate it (stage=evaluate stage.policy={policy})")
+                         f"is {sha[:12]}: re-evaluate it (stage=evaluate evaluate.policy={policy})")
     from ..algos.registry import read_checkpoint
 
     prov = read_checkpoint(policy, mmap=True)["extra"]

@@ -65,7 +65,7 @@ __all__ = [
     "waypoint_action", "waypoint_observation", "SHIPPED_WEIGHTS", "HELD_OUT_SEED", "VALIDATION_SEED",
 ]
 
-#: Where ``stage=waypoint stage.ship=true`` writes and :func:`load_waypoint_policy` reads.
+#: Where ``stage=waypoint waypoint.ship=true`` writes and :func:`load_waypoint_policy` reads.
 SHIPPED_WEIGHTS = Path(__file__).resolve().parent / "weights" / "waypoint.pt"
 #: Goal paths for the reported tracking error; training (env seed = the run's seed) and the
 #: model selection during training (:data:`VALIDATION_SEED`) never draw them.
@@ -472,7 +472,7 @@ def load_waypoint_policy(path=None) -> ProbabilisticActor:
     """
     path = Path(path) if path is not None else SHIPPED_WEIGHTS
     if not path.is_file():
-        raise FileNotFoundError(f"no waypoint policy at {path}; run `python -m fisher_rl stage=waypoint stage.ship=true`")
+        raise FileNotFoundError(f"no waypoint policy at {path}; run `python -m fisher_rl stage=waypoint waypoint.ship=true`")
     blob = torch.load(path, map_location="cpu", weights_only=True)
     if blob.get("format") != FORMAT_VERSION:
         raise ValueError(f"{path}: unknown waypoint policy format {blob.get('format')!r}")

@@ -15,7 +15,7 @@ from ..sim.dynamics import FossenParams
 __all__ = ["env_from_config", "run_dir", "scenario_metadata", "config_dict", "resume_checkpoint",
            "expert_normaliser", "EXPERTS", "policy_for", "training_stage", "suite_env", "validation_for"]
 
-#: the policy source that stands for the sim2sim expert (``stage.policy=experts``, ``stage.checkpoint=experts``)
+#: the policy source that stands for the sim2sim expert (``evaluate.policy=experts``, ``dataset.checkpoint=experts``)
 EXPERTS = "experts"
 
 
@@ -146,16 +146,17 @@ def expert_normaliser(meta: dict, setting: str):
     return lambda ret: normalise(ret, {setting: consts}, setting)
 
 
-def resume_checkpoint(cfg: DictConfig, out_dir, name: str = "checkpoint.pt") -> str | None:
-    """The checkpoint a training stage continues from: ``stage.resume`` (a path) if set; with
+def resume_checkpoint(cfg: DictConfig, out_dir, explicit: str | None = None, *, key: str = "resume",
+                      name: str = "checkpoint.pt") -> str | None:
+    """The checkpoint a training stage continues from: ``explicit`` (its ``<stage>.resume``, a path,
+    named ``key`` in errors) if set; with
     ``resume=true`` the ``checkpoint.pt`` in the run's own directory ``out_dir`` (a killed run is
     continued by running it again into its directory: ``hydra.run.dir=<run> resume=true``, or the
     same ``hydra.sweep.dir`` for a sweep, whose job directories are named by their overrides);
     ``None`` for a fresh run."""
-    explicit = cfg.stage.get("resume", None)
     if explicit:
         if not Path(explicit).is_file():
-            raise FileNotFoundError(f"stage.resume={explicit}: no such checkpoint")
+            raise FileNotFoundError(f"{key}={explicit}: no such checkpoint")
         return str(explicit)
     if not cfg.get("resume", False):
         return None

@@ -1,15 +1,15 @@
 """``stage=cql``: the CQL offline baseline of FISHER stage 2.
 
 Trains :func:`~fisher_rl.algos.cql.train_cql` on the union of the offline datasets of
-``stage.tasks`` (scenario ids; default: the run's ``scenario``) and evaluates the policy in each
-task's env.  Dataset ``i`` is ``stage.dataset_paths[i]`` (one path per task; without ``tasks``
+``cql.tasks`` (scenario ids; default: the run's ``scenario``) and evaluates the policy in each
+task's env.  Dataset ``i`` is ``cql.dataset_paths[i]`` (one path per task; without ``tasks``
 every path is a dataset of the run's scenario), by default the scenario's stage-1 dataset
 ``<paths.data>/madac_scenario<id>_n<N>.mcap`` (written by ``stage=dataset``).  The reward of
 every AUV is recomputed from the recorded positions in the run's ``reward`` setting.
 Normalisation constants are those of each task's expert file
 (:func:`~fisher_rl.stages.expert.ensure_expert_dataset`).
 
-Writes into the run directory ``checkpoint.pt`` (periodic + final; ``stage.resume`` continues
+Writes into the run directory ``checkpoint.pt`` (periodic + final; ``cql.resume`` continues
 one), ``metrics.json`` and TorchRL logs (``cql/scalars/*.csv`` or TensorBoard).
 """
 
@@ -32,9 +32,8 @@ __all__ = ["CQLStageConfig", "run_cql", "default_dataset_path"]
 
 @dataclass
 class CQLStageConfig:
-    """``stage=cql``: hyperparameters under ``algo``, data, tasks and resume beside them."""
+    """``cql.*``: hyperparameters under ``algo``, data, tasks and resume beside them."""
 
-    name: str = "cql"
     algo: CQLConfig = field(default_factory=CQLConfig)
     # offline datasets (their union is trained on); default: each task's stage-1 dataset
     dataset_paths: list[str] | None = None
@@ -53,11 +52,11 @@ def _task_cfg(cfg: DictConfig, task: str) -> DictConfig:
 
 def _datasets(cfg: DictConfig) -> list[tuple[str, Path]]:
     """``(task, path)`` of every dataset to train on."""
-    st = cfg.stage
+    st = cfg.cql
     tasks = [str(t) for t in st.tasks] if st.tasks else None
     paths = [Path(p) for p in st.dataset_paths] if st.dataset_paths else None
     if tasks is not None and paths is not None and len(tasks) != len(paths):
-        raise ValueError(f"stage.dataset_paths has {len(paths)} entries but stage.tasks has {len(tasks)}: "
+        raise ValueError(f"cql.dataset_paths has {len(paths)} entries but cql.tasks has {len(tasks)}: "
                          "give one dataset per task")
     if paths is None:
         out = []
@@ -66,7 +65,7 @@ def _datasets(cfg: DictConfig) -> list[tuple[str, Path]]:
             if not path.exists():
                 raise FileNotFoundError(
                     f"{path}: no offline dataset for scenario {task}; make it with `python -m fisher_rl "
-                    f"stage=dataset scenario={task} n_agents={cfg.n_agents}` or pass stage.dataset_paths=[...]")
+                    f"stage=dataset dataset.checkpoint=<checkpoint.pt> scenario={task} n_agents={cfg.n_agents}` or pass cql.dataset_paths=[...]")
             out.append((task, path))
         return out
     return list(zip(tasks or [str(cfg.scenario)] * len(paths), paths, strict=True))
@@ -77,7 +76,7 @@ def _datasets(cfg: DictConfig) -> list[tuple[str, Path]]:
 def run_cql(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     from .expert import ensure_expert_dataset
 
-    st = cfg.stage
+    st = cfg.cql
     algo: CQLConfig = OmegaConf.to_object(st.algo)
     torch.set_num_threads(algo.num_threads)
     datasets = _datasets(cfg)
@@ -127,7 +126,7 @@ def run_cql(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     upstream = [dataset_info(p).metadata.get("budget") for _, p in datasets]
     budget_counts = {"dataset_frames": int(sum(s["steps"] for s in scores.values()))}
     agent, metrics = train_cql(algo, buffer, env, validation=validation, seed=cfg.seed, out_dir=out,
-                               dataset_scores=dataset_scores, logger=logger, resume=resume_checkpoint(cfg, out),
+                               dataset_scores=dataset_scores, logger=logger, resume=resume_checkpoint(cfg, out, st.resume, key="cql.resume"),
                                extra=extra, budget_counts=budget_counts, upstream_budgets=upstream)
     rate = metrics["updates_per_s"]
     final = metrics["history"]["evaluations"][-1] if metrics["history"]["evaluations"] else {}

@@ -9,8 +9,8 @@ Gaussian noise, white by default or AR(1) in time (``noise_correlation`` rho:
 is mostly filtered out by the vehicle's dynamics: it corrupts the action labels while the state
 trajectory barely departs from the noise-free one.  Correlated noise makes the sub-optimal
 episodes visibly sub-optimal in their states, which is what a future-state conditioned model
-(MAIGDT's z) can tell apart.  ``stage.checkpoints`` may add earlier checkpoints (each rolled out the same
-way), so snapshots along training also contribute.  ``stage.checkpoint=experts`` rolls out the
+(MAIGDT's z) can tell apart.  ``dataset.checkpoints`` may add earlier checkpoints (each rolled out the same
+way), so snapshots along training also contribute.  ``dataset.checkpoint=experts`` rolls out the
 sim2sim expert (APF planner + point-reaching policy) the same way.
 
 ``action_label=clean`` records the noise-free action of the policy at each visited state
@@ -101,7 +101,6 @@ class OfflineDatasetConfig:
 
 @dataclass
 class DatasetStageConfig:
-    name: str = "dataset"
     checkpoint: str | None = None  # the stage-1 checkpoint.pt to roll out (required)
     checkpoints: list[str] = field(default_factory=list)  # earlier snapshots, rolled out too
     out: str | None = None  # default: <paths.data>/madac_scenario<id>_n<N>.mcap
@@ -308,7 +307,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
                 write_dataset(shared, data, json_safe(meta), compression=ds.compression)
                 print(f"also published as {shared}")
             else:
-                print(f"kept the existing {shared} (stage=dataset stage.overwrite=true replaces it)")
+                print(f"kept the existing {shared} (stage=dataset dataset.overwrite=true replaces it)")
     return out
 
 
@@ -349,14 +348,14 @@ def _print_summary(rows: list[dict], out: Path) -> None:
 @register_stage("dataset", DatasetStageConfig)
 @training_stage
 def run_dataset(cfg: DictConfig, out_dir: Path | None = None) -> Path:
-    st = cfg.stage
+    st = cfg.dataset
     if not st.checkpoint:
-        raise ValueError("stage=dataset needs stage.checkpoint=<a stage-1 checkpoint.pt> or stage.checkpoint=experts")
+        raise ValueError("stage=dataset needs dataset.checkpoint=<a stage-1 checkpoint.pt> or dataset.checkpoint=experts")
     ds: OfflineDatasetConfig = OmegaConf.to_object(st.rollout)
     _check_dataset_config(ds)
     out = Path(st.out) if st.out else offline_dataset_path(cfg)  # a shared file: out_dir does not apply
     if out.exists() and not st.overwrite:
-        raise FileExistsError(f"{out} exists; pass stage.overwrite=true to replace it")
+        raise FileExistsError(f"{out} exists; pass dataset.overwrite=true to replace it")
     ds.publish = False
     if st.checkpoint == EXPERTS:  # the sim2sim expert itself (its demonstrations file gives the constants)
         from .expert import ensure_expert_dataset

@@ -1,21 +1,21 @@
 """``stage=evaluate``: a trained policy (or a reference) on the episodes of an evaluation suite.
 
-``stage.policy`` is a ``checkpoint.pt`` or ``policy.pt`` (any algorithm
+``evaluate.policy`` is a ``checkpoint.pt`` or ``policy.pt`` (any algorithm
 :func:`~fisher_rl.algos.registry.load_policy` knows; refused with one line when it was trained for
 another scenario, N or observation size, or when it holds anything but tensors and plain data),
 ``experts`` (the sim2sim expert) or ``pursuit`` (the hand-written pursuit policy on privileged
-world state). ``stage.suite`` (default ``test``) names the suite (``conf/suites``): its episodes run
+world state). ``evaluate.suite`` (default ``test``) names the suite (``conf/suites``): its episodes run
 as one batch, deterministic actions. Writes into the run directory:
 
 * ``evaluation.csv``: one row per episode (six indicators, lambda, return, terminated, length);
 * ``evaluation.json``: the same rows, mean ± std of each, the suite, the policy's budget and
   provenance (method, seeds, scenario, N, reward setting, config hash, commits, dates);
 * ``evaluation.mcap``: the trajectories (TED transitions, :mod:`fisher_rl.data` format);
-* ``trajectory.png`` (``stage.plot``): the first episode.
-* an animated GIF of the first episode (``stage.gif``: a ``.gif`` path, or ``true`` for
+* ``trajectory.png`` (``evaluate.plot``): the first episode.
+* an animated GIF of the first episode (``evaluate.gif``: a ``.gif`` path, or ``true`` for
   ``episode.gif`` in the run directory; off by default).
 
-With ``stage.registry=results/<experiment>`` the evaluation also goes into the results registry
+With ``evaluate.registry=results/<experiment>`` the evaluation also goes into the results registry
 (:mod:`fisher_rl.eval.results`), with the policy file beside it.
 """
 
@@ -66,9 +66,8 @@ EVALUATION_COLUMNS = (*INDICATORS, "algebraic_connectivity", "return", "terminat
 
 @dataclass
 class EvaluateStageConfig:
-    """``stage=evaluate stage.policy=<checkpoint.pt | policy.pt | experts | pursuit> stage.suite=<suite>``."""
+    """``stage=evaluate evaluate.policy=<checkpoint.pt | policy.pt | experts | pursuit> evaluate.suite=<suite>``."""
 
-    name: str = "evaluate"
     policy: str = "experts"  # a checkpoint or policy file, "experts" or "pursuit"
     suite: str = "test"  # conf/suites/<name>.yaml (or a suite YAML path)
     episodes: int | None = None  # None: the suite's
@@ -143,7 +142,7 @@ def _first_trajectory(env, td) -> dict:
 
 
 def _gif_target(value, out: Path) -> Path | None:
-    """Where ``stage.gif`` asks for the GIF: None when off (null or false), ``episode.gif`` in the
+    """Where ``evaluate.gif`` asks for the GIF: None when off (null or false), ``episode.gif`` in the
     run directory for true (which the schema's string field holds as ``"True"``), else the path,
     checked before the episodes run."""
     text = "" if value is None else str(value).strip()
@@ -159,7 +158,7 @@ def _first_headings(td) -> list:
 
 
 def _policy(st, env, cfg):
-    """(policy, provenance fields, checkpoint extra, file path) of ``stage.policy``."""
+    """(policy, provenance fields, checkpoint extra, file path) of ``evaluate.policy``."""
     if st.policy == EXPERTS:
         return policy_for(EXPERTS, env), {"method": EXPERTS, "algo": EXPERTS, "seed": None}, {}, None
     if st.policy == PURSUIT:
@@ -174,11 +173,11 @@ def _policy(st, env, cfg):
 
 @register_stage("evaluate", EvaluateStageConfig)
 def run_evaluate(cfg: DictConfig, out_dir: Path | None = None) -> dict:
-    st = cfg.stage
+    st = cfg.evaluate
     if st.episodes is not None and st.episodes < 1:
-        raise ValueError(f"stage.episodes must be >= 1 or null (the suite's), got {st.episodes}")
+        raise ValueError(f"evaluate.episodes must be >= 1 or null (the suite's), got {st.episodes}")
     if not st.policy:
-        raise ValueError("stage=evaluate needs stage.policy=<checkpoint.pt | policy.pt>, experts or pursuit")
+        raise ValueError("stage=evaluate needs evaluate.policy=<checkpoint.pt | policy.pt>, experts or pursuit")
     gif = _gif_target(st.get("gif"), run_dir(out_dir))
     from ..envs.scenarios import build_scenario
 

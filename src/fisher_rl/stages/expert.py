@@ -39,7 +39,6 @@ __all__ = ["ExpertStageConfig", "run_expert", "expert_dataset_path", "expert_wor
 class ExpertStageConfig:
     """Disturbances that make the k demonstrations diverse, and where they go."""
 
-    name: str = "expert"
     start_jitter: float = 1.0  # m, uniform on each start coordinate
     heading_jitter_deg: float = 5.0
     speed_jitter: float = 0.05  # relative target speed
@@ -74,17 +73,18 @@ def expert_world_key(cfg: DictConfig) -> str:
 
 
 def expert_dataset_path(cfg: DictConfig) -> Path:
-    """``stage.path`` of ``stage=expert``, else the shared file of this world in ``paths.data``:
+    """``expert.path`` of ``stage=expert``, else the shared file of this world in ``paths.data``:
     ``experts_scenario<id>_n<N>-<world key>.mcap``."""
-    st = cfg.stage if cfg.stage.name == "expert" else None
-    if st is not None and st.path:
+    st = _stage_defaults(cfg)
+    if st.path:
         return Path(st.path)
     name = Path(str(cfg.scenario)).stem
     return Path(cfg.paths.data) / f"experts_scenario{name}_n{cfg.n_agents}-{expert_world_key(cfg)}.mcap"
 
 
 def _stage_defaults(cfg: DictConfig):
-    return cfg.stage if cfg.stage.name == "expert" else ExpertStageConfig()
+    """``expert.*`` of the job (every stage that reads demonstrations mounts it), else the defaults."""
+    return cfg.expert if "expert" in cfg and cfg.expert is not None else ExpertStageConfig()
 
 
 def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwrite: bool = False) -> dict:
@@ -142,35 +142,35 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
         raise DatasetError(
             f"{path}: recorded in another geometry of scenario {cfg.scenario} (obstacles "
             f"{[(o['center'], o['radius']) for o in recorded['obstacles']]}) than conf/scenarios now gives; "
-            f"regenerate with `{remake} stage.overwrite=true` (or move it aside)"
+            f"regenerate with `{remake} expert.overwrite=true` (or move it aside)"
         )
     made_with = int(info.metadata.get("seed", 0))  # older files: the seed of the job that made them
     if made_with != cfg.expert_seed:
         raise DatasetError(
             f"{path}: made with expert_seed={made_with}, but expert_seed={cfg.expert_seed} was asked; regenerate "
-            f"with `{remake} expert_seed={cfg.expert_seed} stage.overwrite=true` (or move it aside)"
+            f"with `{remake} expert_seed={cfg.expert_seed} expert.overwrite=true` (or move it aside)"
         )
     version = info.metadata.get("expert_version", 1)
     if version != EXPERT_VERSION:
         raise DatasetError(
             f"{path}: made by expert version {version}, but this code makes version {EXPERT_VERSION} "
-            f"(experts/demos.py EXPERT_VERSION); regenerate with `{remake} stage.overwrite=true` (or move it aside)"
+            f"(experts/demos.py EXPERT_VERSION); regenerate with `{remake} expert.overwrite=true` (or move it aside)"
         )
     if info.n_episodes < n_required:
         raise DatasetError(
             f"{path}: holds {info.n_episodes} expert episodes but n_experts={n_required} were requested; "
-            f"regenerate with `{remake} n_experts={n_required} stage.overwrite=true`"
+            f"regenerate with `{remake} n_experts={n_required} expert.overwrite=true`"
         )
     return path
 
 
-@register_stage("expert", ExpertStageConfig)
+@register_stage("expert", ExpertStageConfig, as_config=True)
 @training_stage
 def run_expert(cfg: DictConfig) -> dict:
-    st = cfg.stage
+    st = cfg.expert
     path = expert_dataset_path(cfg)
     if path.exists() and not st.overwrite:
-        raise FileExistsError(f"{path} exists; pass stage.overwrite=true to replace it")
+        raise FileExistsError(f"{path} exists; pass expert.overwrite=true to replace it")
     with torch.no_grad(), file_lock(path):
         meta = generate_expert_dataset(cfg, cfg.n_experts, path, overwrite=st.overwrite)
     print(format_table({k: tuple(v) for k, v in meta["indicators"].items()},

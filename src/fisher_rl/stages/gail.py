@@ -32,9 +32,8 @@ __all__ = ["GAILStageConfig", "run_gail"]
 
 @dataclass
 class GAILStageConfig:
-    """``stage=gail``: hyperparameters under ``algo``, data and resume paths beside them."""
+    """``gail.*``: hyperparameters under ``algo``, data and resume paths beside them."""
 
-    name: str = "gail"
     algo: GAILConfig = field(default_factory=GAILConfig)
     expert_path: str | None = None  # default: the scenario's shared expert file (made if missing)
     resume: str | None = None  # a GAIL checkpoint.pt to continue from
@@ -43,11 +42,11 @@ class GAILStageConfig:
 @register_stage("gail", GAILStageConfig, algos=("gail",))
 @training_stage
 def run_gail(cfg: DictConfig, out_dir: Path | None = None) -> dict:
-    st = cfg.stage
+    st = cfg.gail
     algo: GAILConfig = OmegaConf.to_object(st.algo)
-    same_setting(cfg, "discriminator", algo.discriminator, "stage.algo.discriminator")
-    resume = resume_checkpoint(cfg, run_dir(out_dir))
-    expert_td, _, norm, _ = load_experts(cfg)
+    same_setting(cfg, "discriminator", algo.discriminator, "gail.algo.discriminator")
+    resume = resume_checkpoint(cfg, run_dir(out_dir), st.resume, key="gail.resume")
+    expert_td, _, norm, _ = load_experts(cfg, st.expert_path)
     env = env_from_config(cfg)
     validation = validation_for(cfg, {str(cfg.scenario): norm}, episodes=algo.eval_episodes, select=algo.select) \
         if algo.eval_interval else None

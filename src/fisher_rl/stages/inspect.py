@@ -17,16 +17,15 @@ __all__ = ["InspectStageConfig", "run_inspect"]
 
 @dataclass
 class InspectStageConfig:
-    name: str = "inspect"
     recover: bool = False  # read the complete episodes of a damaged file
 
 
-@register_stage("inspect", InspectStageConfig)
+@register_stage("inspect", InspectStageConfig, as_config=True)
 def run_inspect(cfg: DictConfig) -> dict:
     if not cfg.path:
         raise ValueError("stage=inspect needs path=<dataset file>")
-    info = dataset_info(cfg.path) if not cfg.stage.recover else None
-    td, meta = read_dataset(cfg.path, recover=cfg.stage.recover, with_metadata=True)
+    info = dataset_info(cfg.path) if not cfg.inspect.recover else None
+    td, meta = read_dataset(cfg.path, recover=cfg.inspect.recover, with_metadata=True)
     scen = meta.get("scenario", {})
     lengths = torch.unique_consecutive(td.get("episode"), return_counts=True)[1]
     n_agents = td.get(("agents", "action")).shape[1] if ("agents", "action") in td.keys(True) else "?"

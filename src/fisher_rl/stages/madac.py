@@ -1,11 +1,11 @@
 """``stage=madac``: FISHER stage 1, imitation of the sim2sim experts with MADAC (or MAIDAC).
 
-Reads the scenario's expert file (``stage.expert_path``, or the shared file that
+Reads the scenario's expert file (``madac.expert_path``, or the shared file that
 :func:`~fisher_rl.stages.expert.ensure_expert_dataset` finds or makes, with ``n_experts``
 episodes), trains :func:`~fisher_rl.algos.madac.train_madac` and writes into the run directory
 ``checkpoint.pt`` (periodic + final), ``metrics.json`` and TorchRL logs
-(``madac/scalars/*.csv`` or TensorBoard). ``discriminator=decentralized`` gives MAIDAC. With
-``stage.dataset_episodes > 0`` it ends by writing the offline dataset for stage 2
+(``madac/scalars/*.csv`` or TensorBoard). ``discriminator=decentralized`` gives MAIDAC. Its settings
+are ``cfg.madac`` (alone and in the pipeline). With ``madac.dataset.episodes > 0`` it ends by writing the offline dataset for stage 2
 (:mod:`fisher_rl.stages.dataset`).
 """
 
@@ -36,19 +36,19 @@ __all__ = ["MADACStageConfig", "run_madac", "load_experts"]
 
 @dataclass
 class MADACStageConfig:
-    """``stage=madac``: hyperparameters under ``algo``, data, resume and dataset options beside."""
+    """``madac.*``: hyperparameters under ``algo``, data, resume and dataset options beside."""
 
-    name: str = "madac"
     algo: MADACConfig = field(default_factory=MADACConfig)
     expert_path: str | None = None  # default: the scenario's shared expert file (made if missing)
     resume: str | None = None  # a checkpoint.pt to continue from (or top-level resume=true)
     dataset: OfflineDatasetConfig = field(default_factory=OfflineDatasetConfig)
 
 
-def load_experts(cfg: DictConfig):
-    """(expert transitions, metadata, normaliser) of the run's expert file."""
-    if cfg.stage.get("expert_path", None):
-        path = cfg.stage.expert_path
+def load_experts(cfg: DictConfig, expert_path: str | None = None):
+    """(expert transitions, metadata, normaliser) of ``expert_path`` (a stage's own), else of the
+    run's shared expert file."""
+    if expert_path:
+        path = expert_path
     else:
         from .expert import ensure_expert_dataset
 
@@ -62,11 +62,11 @@ def load_experts(cfg: DictConfig):
 @register_stage("madac", MADACStageConfig, algos=("madac", "maidac"))
 @training_stage
 def run_madac(cfg: DictConfig, out_dir: Path | None = None) -> dict:
-    st = cfg.stage
+    st = cfg.madac
     algo: MADACConfig = OmegaConf.to_object(st.algo)
-    same_setting(cfg, "discriminator", algo.discriminator, "stage.algo.discriminator")
-    resume = resume_checkpoint(cfg, run_dir(out_dir))
-    expert_td, meta, norm, expert_path = load_experts(cfg)
+    same_setting(cfg, "discriminator", algo.discriminator, "madac.algo.discriminator")
+    resume = resume_checkpoint(cfg, run_dir(out_dir), st.resume, key="madac.resume")
+    expert_td, meta, norm, expert_path = load_experts(cfg, st.expert_path)
     env = env_from_config(cfg)
     validation = validation_for(cfg, {str(cfg.scenario): norm}, episodes=algo.eval_episodes, select=algo.select) \
         if algo.eval_interval else None

@@ -1,11 +1,11 @@
 """``stage=maigdt``: FISHER stage 2, offline MAIGDT on the stage-1 dataset(s), no reward function.
 
-Reads the offline datasets ``stage.dataset_paths`` (default: one per task,
+Reads the offline datasets ``maigdt.dataset_paths`` (default: one per task,
 ``<paths.data>/madac_scenario<id>_n<N>.mcap``, written by ``stage=dataset``), samples slices of
 ``2K - 1`` steps within episodes (:func:`~fisher_rl.data.load_sequences`) and trains
-:func:`~fisher_rl.algos.maigdt.train_maigdt`.  ``stage.tasks`` (scenario ids, default
+:func:`~fisher_rl.algos.maigdt.train_maigdt`.  ``maigdt.tasks`` (scenario ids, default
 ``[scenario]``) trains one model on the union of the tasks' datasets and evaluates it on each
-task, conditioned on that task's expert trajectory (its expert file: ``stage.expert_paths`` or
+task, conditioned on that task's expert trajectory (its expert file: ``maigdt.expert_paths`` or
 :func:`~fisher_rl.stages.expert.ensure_expert_dataset`).  Writes ``checkpoint.pt``,
 ``metrics.json`` and TorchRL logs (``maigdt/scalars/...``) into the run directory.
 """
@@ -48,7 +48,6 @@ __all__ = ["MAIGDTStageConfig", "run_maigdt", "default_dataset_path"]
 class MAIGDTStageConfig:
     """``stage=maigdt``: hyperparameters under ``algo``; tasks and data paths beside them."""
 
-    name: str = "maigdt"
     algo: MAIGDTConfig = field(default_factory=MAIGDTConfig)
     tasks: list[str] | None = None  # scenario ids trained together (default: [scenario])
     dataset_paths: list[str] | None = None  # default: <paths.data>/madac_scenario<task>_n<N>.mcap per task
@@ -78,27 +77,27 @@ def default_dataset_path(cfg: DictConfig, task: str | None = None) -> Path:
 
 
 def _dataset_paths(cfg: DictConfig, tasks: list[str]) -> list[Path]:
-    st = cfg.stage
+    st = cfg.maigdt
     if st.dataset_paths:
         paths = [Path(p) for p in st.dataset_paths]
         for p in paths:
             if not p.is_file():
-                raise FileNotFoundError(f"{p}: no such dataset (stage.dataset_paths)")
+                raise FileNotFoundError(f"{p}: no such dataset (maigdt.dataset_paths)")
         return paths
     paths = [default_dataset_path(cfg, t) for t in tasks]
     for task, p in zip(tasks, paths, strict=True):
         if not p.is_file():
             raise FileNotFoundError(
                 f"{p}: no offline dataset for scenario {task}; make it with `python -m fisher_rl stage=dataset "
-                f"scenario={task} n_agents={cfg.n_agents}` or pass stage.dataset_paths=[...]")
+                f"dataset.checkpoint=<checkpoint.pt> scenario={task} n_agents={cfg.n_agents}` or pass maigdt.dataset_paths=[...]")
     return paths
 
 
 def _expert_paths(cfg: DictConfig, tasks: list[str]) -> list[Path]:
-    st = cfg.stage
+    st = cfg.maigdt
     if st.expert_paths:
         if len(st.expert_paths) != len(tasks):
-            raise ValueError(f"stage.expert_paths has {len(st.expert_paths)} entries for {len(tasks)} tasks {tasks}")
+            raise ValueError(f"maigdt.expert_paths has {len(st.expert_paths)} entries for {len(tasks)} tasks {tasks}")
         return [Path(p) for p in st.expert_paths]
     from .expert import ensure_expert_dataset
 
@@ -145,10 +144,10 @@ def _select_episodes(td, infos, st, env, normalise_fn) -> tuple:
     from ..algos.madac import discriminator_from_checkpoint
 
     if not 0 < st.rank_keep <= 1:
-        raise ValueError(f"stage.rank_keep must be in (0, 1], got {st.rank_keep}")
+        raise ValueError(f"maigdt.rank_keep must be in (0, 1], got {st.rank_keep}")
     if st.rank_by is None:
         if st.rank_keep < 1:
-            raise ValueError(f"stage.rank_keep={st.rank_keep} needs stage.rank_by=<a MADAC checkpoint> to rank with")
+            raise ValueError(f"maigdt.rank_keep={st.rank_keep} needs maigdt.rank_by=<a MADAC checkpoint> to rank with")
         return td, None
     disc = discriminator_from_checkpoint(st.rank_by, env)
     scores = episode_scores(td, disc.reward)
@@ -183,12 +182,12 @@ def _budget_counts(td, infos, conditions) -> dict[str, int]:
 @register_stage("maigdt", MAIGDTStageConfig, algos=("maigdt",))
 @training_stage
 def run_maigdt(cfg: DictConfig, out_dir: Path | None = None) -> dict:
-    st = cfg.stage
+    st = cfg.maigdt
     algo: MAIGDTConfig = OmegaConf.to_object(st.algo)
     torch.set_num_threads(algo.num_threads)
     tasks = [str(t) for t in (st.tasks or [cfg.scenario])]
     if len(set(tasks)) != len(tasks):
-        raise ValueError(f"stage.tasks lists a scenario twice: {tasks}")
+        raise ValueError(f"maigdt.tasks lists a scenario twice: {tasks}")
     data_paths = _dataset_paths(cfg, tasks)
     envs = {t: env_from_config(_task_cfg(cfg, t)) for t in tasks}  # sizes, checks, scenario names
     main = envs[tasks[0]]
@@ -201,7 +200,7 @@ def run_maigdt(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     scores = _dataset_scores(infos, tasks, envs, normalisers)  # of the files as they are
     td, selection = _select_episodes(td, infos, st, main, normalisers[tasks[0]])
     dropped = None
-    if DROP_KEY in td.keys():  # unsafe steps (stage.unsafe_lead_s) and perturbed ones (burst-noise files)
+    if DROP_KEY in td.keys():  # unsafe steps (maigdt.unsafe_lead_s) and perturbed ones (burst-noise files)
         td, dropped = drop_flagged_steps(td)
         dropped["unsafe_lead_s"] = st.unsafe_lead_s
         why = "perturbed" if st.unsafe_lead_s is None else (
@@ -227,7 +226,8 @@ def run_maigdt(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     agent, metrics = train_maigdt(algo, buffer, main.n_agents, main.obs_dim, main._act_low.cpu(),
                                   main._act_high.cpu(), conditions=conditions, validation=validation,
                                   dataset_scores=scores, seed=cfg.seed, out_dir=out, logger=logger,
-                                  provenance=prov, resume=resume_checkpoint(cfg, out), budget_counts=budget_counts,
+                                  provenance=prov, resume=resume_checkpoint(cfg, out, st.resume, key="maigdt.resume"),
+                                  budget_counts=budget_counts,
                                   upstream_budgets=[meta.get("budget") for _, meta, _ in infos], env=main)
     if selection is not None or dropped is not None:  # beside the training metrics, in the same file
         metrics.update({k: v for k, v in (("episode_selection", selection), ("dropped_steps", dropped))

@@ -24,7 +24,8 @@ __all__ = ["MASACStageConfig", "run_masac"]
 
 @dataclass
 class MASACStageConfig:
-    name: str = "masac"
+    """``masac.*``: hyperparameters under ``algo``; the root ``reward`` is the setting it trains on."""
+
     algo: MASACConfig = field(default_factory=MASACConfig)
     expert_path: str | None = None  # only for the normalisation constants
     resume: str | None = None
@@ -33,9 +34,10 @@ class MASACStageConfig:
 @register_stage("masac", MASACStageConfig, algos=("masac",))
 @training_stage
 def run_masac(cfg: DictConfig, out_dir: Path | None = None) -> dict:
-    algo: MASACConfig = OmegaConf.to_object(cfg.stage.algo)
-    resume = resume_checkpoint(cfg, run_dir(out_dir))
-    _, _, norm, expert_path = load_experts(cfg)
+    st = cfg.masac
+    algo: MASACConfig = OmegaConf.to_object(st.algo)
+    resume = resume_checkpoint(cfg, run_dir(out_dir), st.resume, key="masac.resume")
+    _, _, norm, expert_path = load_experts(cfg, st.expert_path)
     env = env_from_config(cfg)
     validation = validation_for(cfg, {str(cfg.scenario): norm}, episodes=algo.eval_episodes, select=algo.select) \
         if algo.eval_interval else None

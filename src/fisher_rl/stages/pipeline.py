@@ -1,12 +1,17 @@
 """``stage=pipeline`` (the default job): FISHER end to end for one scenario and N.
 
 experts -> MADAC -> offline dataset -> MAIGDT -> evaluation (experts, MADAC, MAIGDT) -> report.
-Optionally (``stage.expert_dart.episodes > 0``, our addition) a step between the dataset and
+Optionally (``pipeline.expert_dart.episodes > 0``, our addition) a step between the dataset and
 MAIGDT rolls out the sim2sim expert under AR(1) action noise and records its noise-free actions
 (DART, :mod:`~fisher_rl.stages.dataset`) or its recoveries between noise bursts; MAIGDT then also
-trains on those corrections.  With ``stage.takeover.episodes > 0`` (our addition, DAgger-style) the
-trained MAIGDT then drives the expert's rollouts in bursts, the expert takes over in between, and
-MAIGDT continues training on those take-overs for ``stage.refine_updates`` updates.
+trains on those corrections.  With ``pipeline.takeover.episodes > 0`` (our addition, DAgger-style)
+the trained MAIGDT then drives the expert's rollouts in bursts, the expert takes over in between,
+and MAIGDT continues training on those take-overs for ``pipeline.refine_updates`` updates.
+
+Each step reads the settings of its own stage, at the root key where that stage reads them when it
+runs alone: ``expert``, ``madac``, ``dataset.rollout``, ``maigdt`` and ``evaluate``; the pipeline's
+own are ``pipeline`` (:class:`PipelineConfig`). A method file (``experiments/method/``) is written
+once and serves both.
 
 The run is a list of declared :class:`Step` s: each has a typed config (its stage's dataclass),
 named inputs (the :class:`Artefact` s of the steps it reads) and a ``make(out_dir, resume)``
@@ -31,8 +36,6 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from ..algos.madac import MADACConfig
-from ..algos.maigdt import MAIGDTConfig
 from ..choices import Sampling
 from ..data import dataset_info
 from ..eval.report import build_report
@@ -52,34 +55,12 @@ __all__ = ["PipelineConfig", "run_pipeline", "step_key", "world_of", "Step", "Ar
 PIPELINE_VERSION = 3  # bump when a step's outputs change meaning: old artefacts are not reused
 
 
-def _madac_default() -> MADACStageConfig:
-    # CPU-sized for `make run` (<= 15 min on 2 cores); the paper-sized runs live in experiments/
-    # (the steps run one at a time, so each may use both cores)
-    return MADACStageConfig(algo=MADACConfig(episodes=40, utd=0.25, alpha_init=0.1, eval_interval=5,
-                                             checkpoint_interval=5, warmup_steps=1000, num_threads=2),
-                            dataset=OfflineDatasetConfig(episodes=0))
-
-
-def _maigdt_default() -> MAIGDTStageConfig:
-    # no action tokens and standardised observations: the settings that beat the dataset on
-    # scenarios 1, 2 and 4 (docs/maigdt.md; with action tokens the model copies its last action)
-    return MAIGDTStageConfig(algo=MAIGDTConfig(updates=800, warmup_steps=100, eval_interval=200,
-                                               checkpoint_interval=200, num_threads=2,
-                                               action_dropout=1.0, obs_norm="dataset"))
-
-
 @dataclass
 class PipelineConfig:
-    """``stage=pipeline``: each step's stage config, and where artefacts are kept."""
+    """``pipeline.*``: where artefacts are kept, what is evaluated and published, and the optional
+    steps (our additions). The steps' own settings are their stages': ``madac``, ``maigdt``..."""
 
-    name: str = "pipeline"
     work_dir: str | None = None  # default: <paths.data>/pipeline
-    madac: MADACStageConfig = field(default_factory=_madac_default)
-    # AR(1) action noise in time: white noise drowns the yaw command (docs/madac.md)
-    dataset: OfflineDatasetConfig = field(default_factory=lambda: OfflineDatasetConfig(
-        episodes=24, noise_levels=[0.0, 0.1, 0.2, 0.4], noise_correlation=0.9, publish=False))
-    maigdt: MAIGDTStageConfig = field(default_factory=_maigdt_default)
-    evaluate: EvaluateStageConfig = field(default_factory=EvaluateStageConfig)  # on the test suite
     methods: list[str] = field(default_factory=lambda: ["experts", "madac", "maigdt"])  # evaluated
     label: str = "fisher"  # the final (MAIGDT) policy's method name in evaluations and the registry
     stage1_label: str = "madac"  # the stage-1 (MADAC) policy's method name there
@@ -125,12 +106,13 @@ def step_key(name: str, settings, inputs: dict[str, str] | None = None, *, world
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
-def with_stage(cfg: DictConfig, stage) -> DictConfig:
-    """The job config in which a step's stage runs: ``cfg`` with ``stage`` (its typed config)
-    as the stage. The one place where a step's config meets the job's."""
+def with_step(cfg: DictConfig, name: str, settings) -> DictConfig:
+    """The job config in which a step's stage runs: ``cfg`` with ``settings`` (the step's typed
+    config, its inputs bound) at the stage's key ``name``. The one place where a step's config
+    meets the job's."""
     c = cfg.copy()
     OmegaConf.set_struct(c, False)
-    c.stage = OmegaConf.structured(stage)
+    c[name] = OmegaConf.structured(settings)
     return c
 
 
@@ -205,12 +187,12 @@ class StepRunner:
 def _check(st) -> None:
     unknown = sorted(set(st.methods) - set(_METHODS))
     if unknown:
-        raise ValueError(f"stage.methods: unknown method(s) {unknown}; expected some of {list(_METHODS)}")
+        raise ValueError(f"pipeline.methods: unknown method(s) {unknown}; expected some of {list(_METHODS)}")
     if st.expert_dart.episodes < 0:
-        raise ValueError(f"stage.expert_dart.episodes must be >= 0 (0: no DART step), got {st.expert_dart.episodes}")
+        raise ValueError(f"pipeline.expert_dart.episodes must be >= 0 (0: no DART step), got {st.expert_dart.episodes}")
     if st.takeover.episodes < 0 or st.refine_updates < 1 or st.refine_rounds < 1:
-        raise ValueError(f"stage.takeover.episodes must be >= 0 (0: no refinement), stage.refine_updates and "
-                         f"stage.refine_rounds >= 1; got {st.takeover.episodes}, {st.refine_updates} and "
+        raise ValueError(f"pipeline.takeover.episodes must be >= 0 (0: no refinement), pipeline.refine_updates and "
+                         f"pipeline.refine_rounds >= 1; got {st.takeover.episodes}, {st.refine_updates} and "
                          f"{st.refine_rounds}")
 
 
@@ -229,8 +211,13 @@ def _rollouts(cfg: DictConfig, ds: OfflineDatasetConfig, source, expert_meta: di
 
 @register_stage("pipeline", PipelineConfig)
 def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
-    st: PipelineConfig = OmegaConf.to_object(cfg.stage)
+    st: PipelineConfig = OmegaConf.to_object(cfg.pipeline)
     _check(st)
+    madac_cfg: MADACStageConfig = OmegaConf.to_object(cfg.madac)
+    madac_cfg = replace(madac_cfg, dataset=replace(madac_cfg.dataset, episodes=0))  # the dataset is its own step
+    ds_cfg: OfflineDatasetConfig = OmegaConf.to_object(cfg.dataset.rollout)
+    mg_cfg: MAIGDTStageConfig = OmegaConf.to_object(cfg.maigdt)
+    ev_base: EvaluateStageConfig = OmegaConf.to_object(cfg.evaluate)
     job_dir = run_dir(out_dir)
     work = (Path(st.work_dir) if st.work_dir else Path(cfg.paths.data) / "pipeline").resolve()
     dart = st.expert_dart.episodes > 0
@@ -248,10 +235,9 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
     summary["steps"]["experts"] = str(experts.path)
 
     # 2. MADAC on the demonstrations
-    madac_cfg = replace(st.madac, dataset=replace(st.madac.dataset, episodes=0))  # the dataset is its own step
-
     def make_madac(out: Path, resume):
-        return run_madac(with_stage(cfg, replace(madac_cfg, expert_path=str(experts.path), resume=resume)), out)
+        bound = replace(madac_cfg, expert_path=str(experts.path), resume=resume)
+        return run_madac(with_step(cfg, "madac", bound), out)
     madac = runner.run(Step("madac", madac_cfg, make_madac, POLICY_FILE, {"experts": experts}, trains=True,
                             what=f"until {madac_cfg.algo.episodes} episodes / {madac_cfg.algo.total_frames} frames"
                                  f"{f' or patience {madac_cfg.algo.patience}' if madac_cfg.algo.patience else ''}"))
@@ -259,9 +245,9 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
 
     # 3. the offline dataset: rollouts of MADAC's kept policy and of its training snapshots
     dataset = runner.run(Step(
-        "dataset", st.dataset, _rollouts(cfg, st.dataset, madac.path, expert_meta,
-                                         extra=lambda: training_snapshots(madac.path.parent, st.dataset.snapshots)),
-        "offline_dataset.mcap", {"policy": madac}, what=f"{st.dataset.episodes} rollouts at noise {list(st.dataset.noise_levels)}"))
+        "dataset", ds_cfg, _rollouts(cfg, ds_cfg, madac.path, expert_meta,
+                                     extra=lambda: training_snapshots(madac.path.parent, ds_cfg.snapshots)),
+        "offline_dataset.mcap", {"policy": madac}, what=f"{ds_cfg.episodes} rollouts at noise {list(ds_cfg.noise_levels)}"))
     summary["steps"]["dataset"] = str(dataset.path)
     mg_data = {"dataset": dataset, **({"expert_data": experts} if st.maigdt_with_experts else {})}
 
@@ -276,7 +262,6 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
         summary["steps"]["expert_dart"] = str(mg_data["expert_dart"].path)
 
     # 4. MAIGDT on the dataset (and, as our additions, the experts' data)
-    mg_cfg = st.maigdt
     if mg_cfg.rank_keep < 1:  # rank the episodes with this pipeline's own discriminator
         mg_data["rank_by"] = Artefact("madac", madac.key, madac.path.parent / "checkpoint.pt")
 
@@ -287,7 +272,7 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
                             dataset_paths=[str(a.path) for k, a in data.items() if k != "rank_by"],
                             expert_paths=[str(experts.path)],
                             rank_by=str(data["rank_by"].path) if "rank_by" in data else None)
-            return run_maigdt(with_stage(cfg, bound), out)
+            return run_maigdt(with_step(cfg, "maigdt", bound), out)
         return make
     maigdt = runner.run(Step("maigdt", mg_cfg, make_maigdt(mg_cfg, mg_data), "checkpoint.pt",
                              {**mg_data, "experts": experts}, trains=True,
@@ -328,13 +313,13 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
     labels = {"experts": "experts", "madac": st.stage1_label, "maigdt": st.label}
     eval_files = []
     for method in st.methods:
-        ev_cfg = replace(st.evaluate, label=st.evaluate.label or labels[method], registry=None,
+        ev_cfg = replace(ev_base, label=ev_base.label or labels[method], registry=None,
                          policy="experts" if policies[method] is None else "")
         pol = policies[method]
 
         def make_eval(out: Path, _resume, _cfg=ev_cfg, _pol=pol):
             bound = _cfg if _pol is None else replace(_cfg, policy=str(_pol.path))
-            return run_evaluate(with_stage(cfg, bound), out)
+            return run_evaluate(with_step(cfg, "evaluate", bound), out)
         ev = runner.run(Step(f"evaluate-{method}", ev_cfg, make_eval, "evaluation.json",
                              {"policy": pol or experts}, what=f"{ev_cfg.episodes or 'the suite'}'s episodes "
                                                                f"of {ev_cfg.suite}"))

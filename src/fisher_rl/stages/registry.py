@@ -5,7 +5,9 @@ learner also names the algorithms whose checkpoints it writes (``algos=``), so
 :func:`~fisher_rl.algos.registry.load_policy` knows which module to import to read them back.
 Adding an algorithm is then one module (its learner, on the one
 :class:`~fisher_rl.train.trainer.Trainer`, and its registered stage function) plus one config
-(``conf/stage/<name>.yaml``, or the schema itself with ``as_config=True``); docs/architecture.md
+(``conf/stage/<name>.yaml``, the choice that names the settings it reads, and
+``conf/<name>/default.yaml``, its settings at the root key ``<name>``; or the schema itself with
+``as_config=True``); docs/architecture.md
 shows the steps and ``tests/example_learner.py`` is a complete example.
 
 Modules outside the package join through the ``fisher_rl.stages`` entry-point group
@@ -16,8 +18,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from importlib.metadata import entry_points
-
-from hydra.core.config_store import ConfigStore
 
 __all__ = ["STAGES", "LEARNERS", "register_stage", "load_plugins", "ENTRY_POINT_GROUP"]
 
@@ -31,9 +31,10 @@ ENTRY_POINT_GROUP = "fisher_rl.stages"
 def register_stage(name: str, schema: type | None = None, *, algos: tuple[str, ...] = (), as_config: bool = False):
     """Decorator: ``stage=<name>`` runs the decorated ``fn(cfg)``.
 
-    ``schema`` (a dataclass) is stored as ``stage/<name>_schema``, which ``conf/stage/<name>.yaml``
-    extends; with ``as_config=True`` it is also stored as ``stage/<name>`` itself, so the stage
-    needs no YAML file. ``algos`` marks a learner: the checkpoint algorithms it writes, whose
+    ``schema`` (a dataclass) is stored as ``<name>/schema``, which ``conf/<name>/default.yaml``
+    extends, and the stage reads its settings from ``cfg.<name>``; with ``as_config=True`` it is
+    also stored as ``<name>/default`` with the choice ``stage/<name>``, so the stage needs no YAML
+    file. ``algos`` marks a learner: the checkpoint algorithms it writes, whose
     policy loaders live in (or are imported by) the decorated function's module.
     """
     from ..algos.registry import ALGO_MODULES
@@ -44,9 +45,7 @@ def register_stage(name: str, schema: type | None = None, *, algos: tuple[str, .
         if known is not None and (known.__module__, known.__qualname__) != (fn.__module__, fn.__qualname__):
             raise ValueError(f"stage {name!r} is registered twice: by {known.__module__} and by {fn.__module__}")
         if schema is not None:
-            register_stage_schema(name, schema)
-            if as_config:
-                ConfigStore.instance().store(group="stage", name=name, node=schema)
+            register_stage_schema(name, schema, as_config=as_config)
         STAGES[name] = fn
         if algos:
             LEARNERS[name] = tuple(algos)

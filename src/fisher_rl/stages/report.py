@@ -17,18 +17,17 @@ __all__ = ["ReportStageConfig", "run_report"]
 
 @dataclass
 class ReportStageConfig:
-    name: str = "report"
     out: str | None = None  # default: <path>/report
     group: bool = False  # one table per (scenario, N) instead of refusing a mixed sweep
 
 
-@register_stage("report", ReportStageConfig)
+@register_stage("report", ReportStageConfig, as_config=True)
 def run_report(cfg: DictConfig) -> Path:
     if not cfg.path:
         raise ValueError("stage=report needs path=<sweep dir holding evaluation.json files>")
     src = Path(cfg.path)
-    out = Path(cfg.stage.out) if cfg.stage.out else (src if src.is_dir() else src.parent) / "report"
-    report = build_report([src], out, group=cfg.stage.group)
+    out = Path(cfg.report.out) if cfg.report.out else (src if src.is_dir() else src.parent) / "report"
+    report = build_report([src], out, group=cfg.report.group)
     text = report.read_text()
     tables = [ln for ln in text.splitlines() if ln.startswith(("## ", "| "))]
     print("\n".join(tables))

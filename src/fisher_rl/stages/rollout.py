@@ -24,7 +24,6 @@ __all__ = ["RolloutStageConfig", "run_rollout"]
 class RolloutStageConfig:
     """``stage=rollout``: run the hand-written pursuit policy and report the indicators."""
 
-    name: str = "rollout"
     policy: RolloutPolicy = RolloutPolicy.pursuit
     episodes: int = 1
     plot: bool = True
@@ -34,11 +33,11 @@ class RolloutStageConfig:
 
 @register_stage("rollout", RolloutStageConfig)
 def run_rollout(cfg: DictConfig, out_dir: Path | None = None) -> dict:
-    st = cfg.stage
+    st = cfg.rollout
     if st.episodes < 1:
-        raise ValueError(f"stage.episodes must be >= 1, got {st.episodes}")
+        raise ValueError(f"rollout.episodes must be >= 1, got {st.episodes}")
     if st.policy != "pursuit":
-        raise ValueError(f"unknown stage.policy {st.policy!r}; available: pursuit")
+        raise ValueError(f"unknown rollout.policy {st.policy!r}; available: pursuit")
     env = env_from_config(cfg, num_envs=st.episodes)
     policy = PursuitPolicy.for_env(env, slot_distance=st.slot_distance, k_attract=st.gain)
     td = rollout_episodes(env, policy)

@@ -1,9 +1,9 @@
 """``stage=waypoint``: train the sim2sim expert's point-reaching policy with SAC (docs/references.md §4.1).
 
 Writes into the run directory ``waypoint.pt`` (weights + the record needed to rebuild them),
-``metrics.json`` and TorchRL CSV logs (``waypoint/scalars/*.csv``); with ``stage.ship=true``
+``metrics.json`` and TorchRL CSV logs (``waypoint/scalars/*.csv``); with ``waypoint.ship=true``
 also the shipped weights :data:`~fisher_rl.experts.waypoint_policy.SHIPPED_WEIGHTS` (or
-``stage.ship_path``), which :func:`~fisher_rl.experts.waypoint_policy.load_waypoint_policy`
+``waypoint.ship_path``), which :func:`~fisher_rl.experts.waypoint_policy.load_waypoint_policy`
 loads by default.  Config + ``seed`` reproduce a run.
 """
 
@@ -40,7 +40,6 @@ __all__ = ["WaypointStageConfig", "run_waypoint"]
 class WaypointStageConfig:
     """``stage=waypoint``: SAC for the single-AUV point-reaching policy."""
 
-    name: str = "waypoint"
     train: WaypointTrainConfig = field(default_factory=WaypointTrainConfig)
     eval_paths: int = 32  # held-out goal paths for the reported tracking error
     eval_seed: int = HELD_OUT_SEED
@@ -52,9 +51,9 @@ class WaypointStageConfig:
 @register_stage("waypoint", WaypointStageConfig)
 @training_stage
 def run_waypoint(cfg: DictConfig, out_dir: Path | None = None) -> dict:
-    st = cfg.stage
+    st = cfg.waypoint
     if st.eval_paths < 1:
-        raise ValueError(f"stage.eval_paths must be >= 1, got {st.eval_paths}")
+        raise ValueError(f"waypoint.eval_paths must be >= 1, got {st.eval_paths}")
     train_cfg: WaypointTrainConfig = OmegaConf.to_object(st.train)
     env_cfg: EnvConfig = OmegaConf.to_object(cfg.env)
     dynamics: FossenParams = OmegaConf.to_object(cfg.dynamics)

@@ -71,6 +71,9 @@ class LoopConfig:
     patience: int = 0  # stop after this many validations in a row without a new best (0: run the whole budget)
     min_delta: float = 0.0  # a new best for patience must beat the old one by more than this
     patience_after: int = 0  # patience counts from this many episodes (online) / updates (offline) on
+    # online: and from this many env frames on (episodes are short while a policy loses the target early,
+    # so an episode count alone can start patience within the first few full-length episodes' frames)
+    patience_after_frames: int = 0
     select: Selection = Selection.best  # policy.pt: the best validation policy, or the last one
     checkpoint_interval: int = 0  # checkpoint.pt every this many episodes / updates; 0: at the end only
     log_interval: int = 1
@@ -258,6 +261,8 @@ class Trainer:
         patience = int(getattr(self.cfg, "patience", 0) or 0)
         if self.counters[self.unit] < int(getattr(self.cfg, "patience_after", 0) or 0):
             return False  # the early, flat part of a curve is not a plateau (Keras' start_from_epoch)
+        if self.unit == "episodes" and self.counters["frames"] < int(getattr(self.cfg, "patience_after_frames", 0) or 0):
+            return False
         return patience > 0 and self.validation is not None \
             and evaluations_since_best(self.history, float(getattr(self.cfg, "min_delta", 0.0))) >= patience
 

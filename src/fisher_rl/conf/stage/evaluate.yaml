@@ -1,12 +1,9 @@
-# stage=evaluate stage.policy=<checkpoint.pt | policy.pt | experts | pursuit> stage.suite=<suite>: the
-# suite's episodes (one batch, deterministic actions); writes evaluation.csv / evaluation.json /
-# evaluation.mcap (+ trajectory.png) in the run dir, and with stage.registry=results/<experiment>
-# an entry of the results registry (docs/evaluation.md).
+# @package _global_
+# stage=evaluate evaluate.policy=<checkpoint.pt | policy.pt | experts | pursuit> evaluate.suite=<suite>:
+# the suite's episodes, published with evaluate.registry=results/<experiment> (docs/evaluation.md).
 defaults:
-  - evaluate_schema
+  - /expert: default
+  - /evaluate: default
   - _self_
 
-name: evaluate
-policy: experts
-suite: test
-plot: true
+stage: evaluate

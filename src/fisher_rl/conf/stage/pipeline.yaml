@@ -1,36 +1,44 @@
-# stage=pipeline (the default): experts -> MADAC -> offline dataset -> MAIGDT -> evaluation -> report.
-# Budgets are sized for `make run` (<= 15 min on 2 cores, scenario 1); schema:
-# fisher_rl.stages.pipeline.PipelineConfig (each step's full stage config is under its name).
+# @package _global_
+# stage=pipeline (the default job): experts -> MADAC -> offline dataset -> MAIGDT -> evaluation ->
+# report. Each step reads the settings of its own stage, spelled as when that stage runs alone
+# (expert.*, madac.*, dataset.rollout.*, maigdt.*, evaluate.*); the pipeline's own are pipeline.*
+# (conf/pipeline/default.yaml). Below: the budgets of `make run` (<= 15 min on 2 cores, scenario 1);
+# the paper's are experiments/method/fisher.yaml.
 defaults:
-  - pipeline_schema
+  - /expert: default
+  - /madac: default
+  - /dataset: default
+  - /maigdt: default
+  - /evaluate: default
+  - /pipeline: default
   - _self_
 
-name: pipeline
-work_dir: null        # default: <paths.data>/pipeline (artefacts keyed by config hash)
-methods: [experts, madac, maigdt]
+stage: pipeline
+
 madac:
   algo:
-    discriminator: ${discriminator}   # the root `discriminator`: set that one
-maigdt_with_experts: false  # true: MAIGDT also trains on the expert demonstrations (our addition)
-# DART rollouts of the expert for MAIGDT (our addition; 0: off): its noise-free actions in the
-# states of noisy rollouts. Levels x half action range, AR(1) in time (docs/maigdt.md)
-expert_dart:
-  episodes: 0
-  snapshots: 0
-  noise_levels: [0.3, 0.5, 0.7]
-  noise_correlation: 0.95
-  action_label: clean
-  publish: false
-# DAgger-style refinement (our addition; episodes 0: off): the trained MAIGDT drives the expert's
-# rollouts in noise_burst of every noise_period steps, the expert takes over in between, and MAIGDT
-# continues from its checkpoint for refine_updates more updates with these take-overs
-takeover:
-  episodes: 0
-  snapshots: 0
-  noise_levels: [0.0]    # on the driver's action
-  noise_burst: 50
-  noise_period: 100
-  publish: false
-refine_updates: 1000
-refine_sampling: null  # stage.maigdt.algo.sampling in the refinement rounds (null: as round 1)
-refine_rounds: 1       # DAgger iterations: round r+1's take-overs are driven by round r's MAIGDT
+    episodes: 40
+    utd: 0.25
+    alpha_init: 0.1
+    eval_interval: 5
+    checkpoint_interval: 5
+    warmup_steps: 1000
+    num_threads: 2          # the steps run one at a time, so each may use both cores
+dataset:
+  rollout:
+    episodes: 24
+    noise_levels: [0.0, 0.1, 0.2, 0.4]
+    noise_correlation: 0.9  # AR(1) action noise in time: white noise drowns the yaw command (docs/madac.md)
+    publish: false
+maigdt:
+  algo:
+    # no action tokens and standardised observations: the settings that beat the dataset on
+    # scenarios 1, 2 and 4 (docs/maigdt.md; with action tokens the model copies its last action)
+    action_dropout: 1.0
+    obs_norm: dataset
+    updates: 800
+    warmup_steps: 100
+    eval_interval: 200
+    eval_episodes: null     # the validation suite's
+    checkpoint_interval: 200
+    num_threads: 2

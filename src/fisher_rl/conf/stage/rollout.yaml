@@ -1,10 +1,8 @@
+# @package _global_
 # stage=rollout: the hand-written pursuit policy in a scenario; prints the six indicators and
-# saves a trajectory plot in the run directory.
+# saves a trajectory plot in the run directory. Its settings: rollout.*.
 defaults:
-  - rollout_schema
+  - /rollout: default
   - _self_
 
-name: rollout
-policy: pursuit
-episodes: 1
-plot: true
+stage: rollout

@@ -1,11 +1,8 @@
+# @package _global_
 # stage=waypoint: SAC for the sim2sim expert's single-AUV point-reaching policy (the paper's
-# sim2sim step 2).  The AUV dynamics come from the root `env` and `dynamics` groups; `seed` seeds it.
-# `stage.ship=true` also writes src/fisher_rl/experts/weights/waypoint.pt (the shipped policy).
+# sim2sim step 2). Its settings: waypoint.*.
 defaults:
-  - waypoint_schema
+  - /waypoint: default
   - _self_
 
-name: waypoint
-eval_paths: 32
-ship: false
-progress: true
+stage: waypoint

@@ -1,5 +1,0 @@
-defaults:
-  - expert_schema
-  - _self_
-
-name: expert
