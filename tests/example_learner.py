@@ -23,8 +23,7 @@ class ReinforceConfig(LoopConfig):  # the Trainer's keys (budget, validation, ch
 
 
 @dataclass
-class ReinforceStage:
-    name: str = "reinforce"
+class ReinforceStage:  # its settings, at the root key named after the stage: cfg.reinforce
     algo: ReinforceConfig = field(default_factory=ReinforceConfig)
 
 
@@ -54,7 +53,7 @@ class Reinforce(Learner):
 @register_stage("reinforce", ReinforceStage, algos=("reinforce",), as_config=True)
 @training_stage
 def run_reinforce(cfg):
-    algo = OmegaConf.to_object(cfg.stage.algo)
+    algo = OmegaConf.to_object(cfg.reinforce.algo)
     torch.manual_seed(cfg.seed)
     env = env_from_config(cfg)
     learner = Reinforce(algo, env)

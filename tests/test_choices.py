@@ -10,7 +10,6 @@ import subprocess
 import sys
 from dataclasses import asdict, replace
 from enum import Enum
-from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
@@ -36,9 +35,11 @@ from fisher_rl.config import CONF_DIR, Config, RewardConfig, register_configs
 from fisher_rl.stages.dataset import OfflineDatasetConfig
 from fisher_rl.stages.evaluate import EvaluateStageConfig
 from fisher_rl.stages.expert import ExpertStageConfig, expert_dataset_path
-from fisher_rl.stages.pipeline import Artefact, Step, StepRunner, world_of
+from fisher_rl.stages.pipeline import world_of
 from fisher_rl.train import LoopConfig
 from fisher_rl.utils.torch_files import load_state, save_state
+
+from .test_pipeline import dry_run
 
 register_configs()
 
@@ -62,27 +63,33 @@ BAD = [  # (stage, key, the allowed values as Hydra lists them)
     (None, "reward", "cooperative, mixed, split"),
     (None, "env.reward.team_aggregate", "min, max"),
     (None, "discriminator", "centralized, decentralized"),
-    ("madac", "stage.algo.discriminator", "centralized, decentralized"),
-    ("madac", "stage.algo.logger", "csv, tensorboard, none"),
-    ("madac", "stage.algo.select", "best, last"),
-    ("madac", "stage.dataset.action_label", "executed, clean"),
-    ("maigdt", "stage.algo.obs_norm", "scale, dataset"),
-    ("maigdt", "stage.algo.sampling", "episode, step, file"),
-    ("maigdt", "stage.algo.lr_schedule", "constant, cosine"),
-    ("maigdt", "stage.algo.select", "best, last"),
-    ("maigdt", "stage.algo.logger", "csv, tensorboard, none"),
-    ("gail", "stage.algo.discriminator", "centralized, decentralized"),
-    ("gail", "stage.algo.logger", "csv, tensorboard, none"),
-    ("cql", "stage.algo.loss_function", "l1, l2, smooth_l1"),
-    ("cql", "stage.algo.select", "best, last"),
-    ("masac", "stage.algo.logger", "csv, tensorboard, none"),
-    ("dataset", "stage.rollout.action_label", "executed, clean"),
-    ("dataset", "stage.rollout.compression", "zstd, lz4, none"),
-    ("expert", "stage.compression", "zstd, lz4, none"),
-    ("evaluate", "stage.compression", "zstd, lz4, none"),
-    ("rollout", "stage.policy", "pursuit"),
-    ("pipeline", "stage.maigdt.algo.obs_norm", "scale, dataset"),
-    ("pipeline", "stage.expert_dart.action_label", "executed, clean"),
+    ("madac", "madac.algo.discriminator", "centralized, decentralized"),
+    ("madac", "madac.algo.logger", "csv, tensorboard, none"),
+    ("madac", "madac.algo.select", "best, last"),
+    ("madac", "madac.dataset.action_label", "executed, clean"),
+    ("madac", "expert.compression", "zstd, lz4, none"),  # the demonstrations' settings, mounted by madac
+    ("maigdt", "maigdt.algo.obs_norm", "scale, dataset"),
+    ("maigdt", "maigdt.algo.sampling", "episode, step, file"),
+    ("maigdt", "maigdt.algo.lr_schedule", "constant, cosine"),
+    ("maigdt", "maigdt.algo.select", "best, last"),
+    ("maigdt", "maigdt.algo.logger", "csv, tensorboard, none"),
+    ("gail", "gail.algo.discriminator", "centralized, decentralized"),
+    ("gail", "gail.algo.logger", "csv, tensorboard, none"),
+    ("cql", "cql.algo.loss_function", "l1, l2, smooth_l1"),
+    ("cql", "cql.algo.select", "best, last"),
+    ("masac", "masac.algo.logger", "csv, tensorboard, none"),
+    ("dataset", "dataset.rollout.action_label", "executed, clean"),
+    ("dataset", "dataset.rollout.compression", "zstd, lz4, none"),
+    ("expert", "expert.compression", "zstd, lz4, none"),
+    ("evaluate", "evaluate.compression", "zstd, lz4, none"),
+    ("rollout", "rollout.policy", "pursuit"),
+    # the pipeline's steps read their stages' keys, spelled as when those stages run alone
+    ("pipeline", "madac.algo.select", "best, last"),
+    ("pipeline", "dataset.rollout.action_label", "executed, clean"),
+    ("pipeline", "maigdt.algo.obs_norm", "scale, dataset"),
+    ("pipeline", "evaluate.compression", "zstd, lz4, none"),
+    ("pipeline", "pipeline.expert_dart.action_label", "executed, clean"),
+    ("pipeline", "pipeline.refine_sampling", "episode, step, file"),
 ]
 
 
@@ -99,12 +106,12 @@ def test_a_bad_choice_fails_at_composition_listing_the_values(stage, key, allowe
 
 
 def test_the_cli_refuses_a_bad_choice_naming_the_allowed_values(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "fisher_rl", "stage=maigdt", "stage.algo.obs_norm=bogus",
+    out = subprocess.run([sys.executable, "-m", "fisher_rl", "stage=maigdt", "maigdt.algo.obs_norm=bogus",
                           f"hydra.run.dir={tmp_path}", "--cfg", "job"], capture_output=True, text=True, timeout=120)
     assert out.returncode != 0
     assert "Invalid value 'bogus', expected one of [scale, dataset]" in out.stderr
-    assert "stage.algo.obs_norm" in out.stderr
-    ok = subprocess.run([sys.executable, "-m", "fisher_rl", "stage=maigdt", "stage.algo.obs_norm=dataset",
+    assert "maigdt.algo.obs_norm" in out.stderr
+    ok = subprocess.run([sys.executable, "-m", "fisher_rl", "stage=maigdt", "maigdt.algo.obs_norm=dataset",
                          f"hydra.run.dir={tmp_path}", "--cfg", "job"], capture_output=True, text=True, timeout=120)
     assert ok.returncode == 0, ok.stderr[-2000:]
     assert "obs_norm: dataset" in ok.stdout  # the YAML Hydra prints and saves holds the plain value
@@ -154,9 +161,10 @@ def test_messages_of_bad_python_choices():
 def test_pipeline_defaults_built_in_python_hold_members():
     """The pipeline's defaults (built with strings, e.g. ``obs_norm="dataset"``) and ``replace``
     (as the refinement rounds use for ``sampling``) end up as members too."""
-    st = OmegaConf.to_object(_cfg().stage)
-    assert st.maigdt.algo.obs_norm is ObsNorm.dataset and st.expert_dart.action_label is ActionLabel.clean
-    assert replace(st.maigdt.algo, sampling="step").sampling is Sampling.step
+    cfg = _cfg()
+    maigdt, st = OmegaConf.to_object(cfg.maigdt), OmegaConf.to_object(cfg.pipeline)
+    assert maigdt.algo.obs_norm is ObsNorm.dataset and st.expert_dart.action_label is ActionLabel.clean
+    assert replace(maigdt.algo, sampling="step").sampling is Sampling.step
 
 
 # --------------------------------------------------------------------------- what is saved
@@ -188,36 +196,32 @@ def test_checkpoints_hold_the_plain_values(tmp_path):
 
 
 # --------------------------------------------------------------------------- step keys
-def _keys(cfg, settings=lambda c: c) -> dict:
-    st = OmegaConf.to_object(cfg.stage)
+def _keys(cfg, monkeypatch, settings=lambda c: c) -> dict:
+    """The key of every step of ``run_pipeline(cfg)``, each from its config as ``settings`` gives
+    it: the pipeline itself declares the steps, in its own order, and nothing is made."""
     world = world_of(cfg)
     assert world["reward"] == cfg.reward and type(world["reward"]) is str
-    runner = StepRunner(Path("unused"), world, 1)
-
-    def key(name, config, **inputs):
-        return runner.key(Step(name, settings(config), None, "", {k: Artefact(k, v, Path(k)) for k, v in inputs.items()}))
-
-    k = {"expert_file": expert_dataset_path(cfg).name}
-    k["experts"] = key("experts", {"n_experts": int(cfg.n_experts)})
-    k["madac"] = key("madac", replace(st.madac, dataset=replace(st.madac.dataset, episodes=0)), experts=k["experts"])
-    k["dataset"] = key("dataset", st.dataset, policy=k["madac"])
-    k["maigdt"] = key("maigdt", st.maigdt, dataset=k["dataset"], experts=k["experts"])
-    k["evaluate"] = key("evaluate-maigdt", replace(st.evaluate, label="fisher", registry=None, policy=""),
-                        policy=k["maigdt"])
-    return k
+    steps = dry_run(cfg, monkeypatch, settings)
+    assert list(steps) == ["experts", "madac", "dataset", "maigdt", "evaluate-experts", "evaluate-madac",
+                           "evaluate-maigdt"]
+    return {"expert_file": expert_dataset_path(cfg).name, **{name: key for name, (_, key) in steps.items()}}
 
 
 def _as_strings(c):
-    return _plain(asdict(c)) if dataclasses.is_dataclass(c) else c
+    return _plain(asdict(c)) if dataclasses.is_dataclass(c) else _plain(c)
 
 
-def test_the_pipeline_step_keys_are_those_of_the_plain_strings():
+def test_the_pipeline_step_keys_are_those_of_the_plain_strings(tmp_path, monkeypatch):
     """A choice hashes as its value, so a key never depends on whether a setting holds a member
     or its string (no artefact is orphaned by the Enums), for the defaults and for other choices."""
+    monkeypatch.chdir(tmp_path)
     cfg = _cfg()
-    assert _keys(cfg) == _keys(cfg, _as_strings)
-    other = _cfg("reward=split", "discriminator=decentralized", "stage.maigdt.algo.obs_norm=scale",
-                 "stage.maigdt.algo.sampling=file", "stage.dataset.action_label=clean", "stage.madac.algo.select=last",
-                 "env.reward.team_aggregate=max", "stage.evaluate.compression=lz4")
-    as_strings = _keys(other, _as_strings)
-    assert _keys(other) == as_strings and as_strings["madac"] != _keys(cfg)["madac"]
+    defaults = _keys(cfg, monkeypatch)
+    assert defaults == _keys(cfg, monkeypatch, _as_strings)
+    other = _cfg("reward=split", "discriminator=decentralized", "maigdt.algo.obs_norm=scale",
+                 "maigdt.algo.sampling=file", "dataset.rollout.action_label=clean", "madac.algo.select=last",
+                 "env.reward.team_aggregate=max", "evaluate.compression=lz4")
+    as_strings = _keys(other, monkeypatch, _as_strings)
+    assert _keys(other, monkeypatch) == as_strings and as_strings["madac"] != defaults["madac"]
+    assert as_strings["evaluate-maigdt"] != defaults["evaluate-maigdt"]
+    assert not list(tmp_path.iterdir())  # a dry run: nothing was made

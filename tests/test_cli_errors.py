@@ -12,10 +12,15 @@ from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 import fisher_rl
 from fisher_rl.__main__ import USER_ERRORS, _one_line
+from fisher_rl.config import CONF_DIR, check_root_keys, register_configs
+from fisher_rl.stages import STAGES
+
+register_configs()
 
 SRC = Path(fisher_rl.__file__).parent
 
@@ -26,6 +31,11 @@ def _cli(tmp_path, *overrides, **extra_env):
         [sys.executable, "-m", "fisher_rl", *overrides, f"hydra.run.dir={tmp_path / 'run'}"],
         capture_output=True, text=True, timeout=180, cwd=tmp_path, env={**env, **extra_env},
     )
+
+
+def _compose(*overrides):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return compose(config_name="config", overrides=list(overrides))
 
 
 def _one_error_line(out) -> str:
@@ -43,19 +53,19 @@ def test_inspect_of_a_file_that_is_not_mcap(tmp_path):
 
 def test_evaluate_of_a_missing_policy_file(tmp_path):
     missing = tmp_path / "nope.pt"
-    out = _cli(tmp_path, "stage=evaluate", f"stage.policy={missing}", "stage.plot=false")
+    out = _cli(tmp_path, "stage=evaluate", f"evaluate.policy={missing}", "evaluate.plot=false")
     assert _one_error_line(out) == f"error: {missing}: no such checkpoint"
 
 
 def test_unknown_scenario(tmp_path):
-    out = _cli(tmp_path, "stage=rollout", "scenario=atlantis", "stage.plot=false")
+    out = _cli(tmp_path, "stage=rollout", "scenario=atlantis", "rollout.plot=false")
     assert _one_error_line(out) == ("error: unknown scenario 'atlantis'; available: 1, 2, 2ccw, 3, 4, 4r8 "
                                     "(or a path to a scenario YAML file)")
 
 
 @pytest.mark.skipif(torch.backends.cuda.is_built(), reason="this torch build has CUDA")
 def test_a_device_this_torch_build_lacks(tmp_path):
-    out = _cli(tmp_path, "stage=rollout", "device=cuda:7", "stage.plot=false")
+    out = _cli(tmp_path, "stage=rollout", "device=cuda:7", "rollout.plot=false")
     assert _one_error_line(out) == "error: device 'cuda:7' is not available: this torch build has no CUDA"
 
 
@@ -84,9 +94,27 @@ def test_every_error_kind_of_the_project_is_a_one_line_error():
 
 
 def test_config_key_errors_are_one_line():
-    cfg = OmegaConf.create({"stage": {"name": "inspect"}})
+    cfg = OmegaConf.create({"stage": "inspect", "inspect": {"recover": False}})
     OmegaConf.set_struct(cfg, True)
     with pytest.raises(KeyError) as err:
-        cfg["stage"]["nmae"]
+        cfg["inspect"]["recvoer"]
     assert isinstance(err.value, USER_ERRORS)
-    assert _one_line(err.value) == "Key 'nmae' is not in struct; full_key: stage.nmae; object_type=dict"
+    assert _one_line(err.value) == "Key 'recvoer' is not in struct; full_key: inspect.recvoer; object_type=dict"
+
+
+def test_an_unknown_root_key_in_a_yaml_config_is_refused_naming_it(tmp_path):
+    """The root is open while Hydra composes it (a stage's choice mounts the settings of the stages
+    it runs), so a mistyped root key in a config file would pass composition: check_root_keys
+    refuses it, in Python and through the CLI (one line, exit code 2)."""
+    (tmp_path / "typo.yaml").write_text("defaults:\n  - config\n  - _self_\n\nmadca:\n  algo:\n    episodes: 3\n")
+    with initialize_config_dir(config_dir=str(tmp_path), version_base=None):
+        cfg = compose(config_name="typo", overrides=[f"hydra.searchpath=[file://{CONF_DIR}]"])
+    assert cfg.madca.algo.episodes == 3 and cfg.stage == "pipeline"  # composed: the root was open
+    with pytest.raises(ValueError, match=r"^unknown config key\(s\) \['madca'\]: neither a root setting nor a "
+                                         r"stage \(.*\bmadac\b.*\)$"):
+        check_root_keys(cfg, STAGES)
+    check_root_keys(_compose(), STAGES)  # the shipped config: every root key known
+    out = _cli(tmp_path, "-cd", str(tmp_path), "-cn", "typo", "stage=rollout")
+    line = _one_error_line(out)
+    assert line.startswith("error: unknown config key(s) ['madca']: neither a root setting nor a stage (")
+    assert not (tmp_path / "run" / "indicators.json").exists()  # refused before the stage ran

@@ -15,8 +15,8 @@ from hydra import compose, initialize_config_dir
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf
 
-from fisher_rl.config import CONF_DIR, register_configs
-from fisher_rl.stages import STAGES  # noqa: F401  (stores the stage schemas)
+from fisher_rl.config import CONF_DIR, check_root_keys, register_configs
+from fisher_rl.stages import STAGES  # (importing it stores the stage schemas)
 
 register_configs()
 
@@ -30,6 +30,11 @@ def _compose(name: str, *overrides: str):
     with initialize_config_dir(config_dir=str(EXP_DIR), version_base=None):
         return compose(config_name=name, return_hydra_config=True,
                        overrides=[f"hydra.searchpath=[file://{CONF_DIR}]", *overrides])
+
+
+def _job(cfg):
+    """The job's config, as the entry point gets it: without the ``hydra`` node."""
+    return OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"])
 
 
 def _axes(cfg) -> dict[str, list[str]]:
@@ -85,68 +90,81 @@ def test_sweep_composes_with_its_stage_axes_and_own_sweep_dir(name):
         assert ("${hydra.runtime.choices.method}" if key == "method" else f"${{{key}}}") in subdir, key
     for method, stage in methods.items():  # every value of the method axis composes with its stage
         c = _compose(name, f"method={method}")
-        assert c.stage.name == stage, (name, method)
+        assert c.stage == stage and stage in c, (name, method)  # its settings at the stage's own key
+        check_root_keys(_job(c), STAGES)  # each root key a setting or a stage's (a typo composes)
+    check_root_keys(_job(cfg), STAGES)
     if not methods:
-        assert cfg.stage.name == "madac" and cfg.discriminator == "centralized"
+        assert cfg.stage == "madac" and cfg.discriminator == "centralized"
 
 
 def test_methods_set_what_they_name():
     assert _compose("fig3", "method=maidac").discriminator == "decentralized"
     assert _compose("fig3", "method=madac").discriminator == "centralized"
     gail = _compose("fig3", "method=gail")
-    assert gail.discriminator == gail.stage.algo.discriminator == "centralized" and gail.stage.algo.episodes == _compose("fig3").stage.algo.episodes
+    assert gail.discriminator == gail.gail.algo.discriminator == "centralized"
+    assert gail.gail.algo.episodes == _compose("fig3").madac.algo.episodes
     for r in ("cooperative", "mixed", "split"):
         assert _compose("table2", f"method=masac_{r}").reward == r
-    dagger, dagger6 = (_compose("table2", "method=fisher_dagger").stage,
-                       _compose("table2_extension", "method=fisher_dagger6").stage)
+    dagger, dagger6 = (_compose("table2", "method=fisher_dagger").pipeline,
+                       _compose("table2_extension", "method=fisher_dagger6").pipeline)
     assert (dagger.refine_rounds, dagger6.refine_rounds) == (2, 6)  # fisher_dagger6: 6 DAgger rounds
     assert OmegaConf.to_container(dagger6.takeover) == OmegaConf.to_container(dagger.takeover)
-    paper, bc = _compose("fig3").stage.algo, _compose("fig3_bc").stage.algo
+    paper, bc = _compose("fig3").madac.algo, _compose("fig3_bc").madac.algo
     assert paper.bc_pretrain_updates == 0 and paper.bc_weight == 0  # the paper's MADAC: no BC
-    augmented = _compose("table2", "method=fisher_augmented").stage.madac.algo  # ours: method=madac_bc's stage 1
+    augmented = _compose("table2", "method=fisher_augmented").madac.algo  # ours: method=madac_bc's stage 1
     assert (bc.bc_pretrain_updates, bc.bc_weight) == (augmented.bc_pretrain_updates, augmented.bc_weight) \
         == (2000, 0.4)
     assert bc.episodes == paper.episodes and bc.utd == paper.utd
     for m in ("maigdt", "maigdt_noact", "cql"):
-        assert list(_compose("fig6", f"method={m}").stage.tasks) == ["2", "2ccw"]
-    noact, default = _compose("fig6", "method=maigdt_noact").stage.algo, _compose("fig6").stage.algo
+        c = _compose("fig6", f"method={m}")
+        assert list(c[c.stage].tasks) == ["2", "2ccw"], m  # the key of the stage the job runs
+    noact, default = _compose("fig6", "method=maigdt_noact").maigdt.algo, _compose("fig6").maigdt.algo
     assert (noact.action_dropout, noact.obs_norm, noact.updates) == (1.0, "dataset", 3000)
     assert (default.action_dropout, default.obs_norm) == (0.0, "scale")  # the stage default is kept
     # the sweep's FISHER is the paper's: spectral norm, no BC, stage 2 on the stage-1 dataset alone,
     # (z, s, a) tokens, one GDT per AUV; MADAC and MAIGDT trained until validation stops improving
-    fisher = _compose("table2").stage
-    assert OmegaConf.to_container(fisher)["work_dir"] == "${hydra:runtime.output_dir}/pipeline"  # inside the job
-    m, g = fisher.madac.algo, fisher.maigdt.algo
+    fisher = _compose("table2")
+    st = fisher.pipeline
+    assert fisher.stage == "pipeline"
+    assert OmegaConf.to_container(st)["work_dir"] == "${hydra:runtime.output_dir}/pipeline"  # inside the job
+    m, g = fisher.madac.algo, fisher.maigdt.algo  # the steps' settings: their stages' own keys
     assert m.use_spectral_norm and (m.bc_pretrain_updates, m.bc_weight) == (0, 0.0)
     assert m.patience > 0 and g.patience > 0 and m.eval_interval > 0 and g.eval_interval > 0
-    assert not fisher.maigdt_with_experts and fisher.expert_dart.episodes == 0 and fisher.takeover.episodes == 0
-    assert list(fisher.dataset.noise_levels) == [0.0] and fisher.dataset.snapshots == 3
+    assert not st.maigdt_with_experts and st.expert_dart.episodes == 0 and st.takeover.episodes == 0
+    assert list(fisher.dataset.rollout.noise_levels) == [0.0] and fisher.dataset.rollout.snapshots == 3
     assert g.action_dropout == 0.0 and g.share_params is False
-    assert (fisher.label, fisher.stage1_label, fisher.registry) == ("fisher", "madac", "results/table2")
-    nosn = _compose("table2", "method=fisher_nosn").stage
-    assert not nosn.madac.algo.use_spectral_norm and (nosn.label, nosn.stage1_label) == ("fisher_nosn", "madac_nosn")
+    assert (st.label, st.stage1_label, st.registry) == ("fisher", "madac", "results/table2")
+    nosn = _compose("table2", "method=fisher_nosn")
+    assert not nosn.madac.algo.use_spectral_norm
+    assert (nosn.pipeline.label, nosn.pipeline.stage1_label) == ("fisher_nosn", "madac_nosn")
     assert OmegaConf.to_container(nosn.maigdt) == OmegaConf.to_container(fisher.maigdt)
     # MASAC trains as FISHER's stage 1 does, on at least its frame cap
-    masac = _compose("table2", "method=masac").stage.algo
+    masac = _compose("table2", "method=masac").masac.algo
     assert (masac.utd, masac.eval_interval, masac.patience, masac.min_delta) == (m.utd, m.eval_interval, m.patience,
                                                                                  m.min_delta)
     assert masac.total_frames >= m.total_frames
-    assert _compose("table2_extension", "n_agents=3").stage.registry == "results/table2_n3"
-    aug, dagger = _compose("table2", "method=fisher_augmented").stage, _compose("table2", "method=fisher_dagger").stage
-    assert aug.takeover.episodes == 0  # method=fisher_augmented: no take-over refinement
-    assert (dagger.takeover.episodes, dagger.takeover.noise_burst, dagger.takeover.noise_period) == (30, 150, 200)
-    assert (dagger.takeover.action_label, dagger.refine_updates, dagger.refine_rounds) == ("clean", 1000, 2)
+    assert _compose("table2_extension", "n_agents=3").pipeline.registry == "results/table2_n3"
+    aug, dagger = _compose("table2", "method=fisher_augmented"), _compose("table2", "method=fisher_dagger")
+    assert aug.pipeline.takeover.episodes == 0  # method=fisher_augmented: no take-over refinement
+    to = dagger.pipeline.takeover
+    assert (to.episodes, to.noise_burst, to.noise_period) == (30, 150, 200)
+    assert (to.action_label, dagger.pipeline.refine_updates, dagger.pipeline.refine_rounds) == ("clean", 1000, 2)
     assert OmegaConf.to_container(dagger.maigdt) == OmegaConf.to_container(aug.maigdt)  # augmented's, then refined
 
 
 def test_budgets_are_cpu_sized_and_overridable():
-    madac = _compose("fig4")
-    assert madac.stage.algo.episodes == 100 and madac.stage.algo.utd == 0.25
-    assert madac.stage.dataset.episodes == 0 and madac.stage.dataset.publish is False
-    assert _compose("fig5").stage.algo.updates == 5000  # the stage default
-    cql = _compose("fig5", "method=cql").stage.algo
+    madac = _compose("fig4").madac
+    assert madac.algo.episodes == 100 and madac.algo.utd == 0.25
+    assert madac.dataset.episodes == 0 and madac.dataset.publish is False
+    assert _compose("fig5").maigdt.algo.updates == 5000  # the stage default
+    cql = _compose("fig5", "method=cql").cql.algo
     assert (cql.hidden, cql.batch_size, cql.num_random, cql.updates) == (128, 128, 4, 3000)
-    assert _compose("fig4", "stage.algo.episodes=3").stage.algo.episodes == 3
+    assert _compose("fig4", "madac.algo.episodes=3").madac.algo.episodes == 3
+    # the pipeline's steps take the same spelling: a sweep over FISHER overrides its MADAC as fig4's
+    fisher = _compose("table2", "madac.algo.episodes=3", "maigdt.algo.updates=7", "dataset.rollout.episodes=5",
+                      "evaluate.episodes=2")
+    assert (fisher.madac.algo.episodes, fisher.maigdt.algo.updates) == (3, 7)
+    assert (fisher.dataset.rollout.episodes, fisher.evaluate.episodes) == (5, 2)
     assert _compose("fig3", "hydra.launcher.n_jobs=1").hydra.launcher.n_jobs == 1
 
 
@@ -168,8 +186,12 @@ def _fake_job(root: Path, name: str, config: dict, overrides: list[str], metrics
     return d
 
 
-def _stage1(seed, xs, ys, wall):
-    cfg = {"stage": {"name": "madac", "algo": {"discriminator": "centralized"}}, "scenario": "1", "seed": seed,
+def _stage1(seed, xs, ys, wall, legacy=False):
+    """A MADAC job: its config as Hydra saves it (``stage`` names the stage, its settings under that
+    name), or with ``legacy`` as jobs made before saved it (``stage`` holds the settings and ``name``)."""
+    settings = {"algo": {"discriminator": "centralized"}}
+    stage = {"stage": {"name": "madac", **settings}} if legacy else {"stage": "madac", "madac": settings}
+    cfg = {**stage, "scenario": "1", "seed": seed,
            "n_agents": 2, "n_experts": 10, "reward": "mixed", "discriminator": None}
     rows = [{"episodes": x, "frames": 100 * x, "normalised_return": y} for x, y in zip(xs, ys, strict=True)]
     return cfg, [f"seed={seed}", "method=madac"], {"wall_s": wall, "history": {"evaluations": rows, "episodes": []}}
@@ -178,11 +200,11 @@ def _stage1(seed, xs, ys, wall):
 def test_plot_groups_seeds_and_computes_bands(tmp_path):
     pt = _load_script("plot_training")
     _fake_job(tmp_path, "0_method=madac,seed=0", *_stage1(0, [10, 20, 30], [0.2, 0.4, 0.6], 120.0))
-    _fake_job(tmp_path, "1_method=madac,seed=1", *_stage1(1, [10, 20, 30], [0.4, 0.8, 1.0], 60.0))
+    _fake_job(tmp_path, "1_method=madac,seed=1", *_stage1(1, [10, 20, 30], [0.4, 0.8, 1.0], 60.0, legacy=True))
     jobs = pt.find_jobs([tmp_path])
     assert len(jobs) == 2
     pt.label_jobs(jobs)
-    assert {j.label for j in jobs} == {"madac"}  # only the seed differs: one group
+    assert {j.label for j in jobs} == {"madac"}  # only the seed differs (not the config's layout): one group
     series, dataset = pt.collect(jobs, 1, "episodes", "normalised_return", per_agent=False)
     assert list(series) == [("1", None)] and dataset == {}
     runs = series[("1", None)]["madac"]
@@ -217,7 +239,7 @@ def test_stage2_panels_per_auv_with_dataset_line_and_labels(tmp_path):
           "history": {"evaluations": [{"updates": 250, "1": ev}, {"updates": 500, "1": ev}]}}
     cq = {"wall_s": 5.0, "dataset": {"1": {"normalised_return": 0.3}},
           "history": {"evaluations": [{"updates": 250, "task": "1", **ev}, {"updates": 500, "task": "1", **ev}]}}
-    _fake_job(tmp_path, "0", {**base, "seed": 0, "stage": {"name": "maigdt", "tasks": None}}, ["method=maigdt"], mg)
+    _fake_job(tmp_path, "0", {**base, "seed": 0, "stage": "maigdt", "maigdt": {"tasks": None}}, ["method=maigdt"], mg)
     _fake_job(tmp_path, "1", {**base, "seed": 0, "stage": {"name": "cql", "tasks": None}}, ["method=cql"], cq)
     jobs = pt.find_jobs([tmp_path])
     pt.label_jobs(jobs)
@@ -233,7 +255,7 @@ def test_labels_name_the_settings_that_differ(tmp_path):
     pt = _load_script("plot_training")
     for n in (1, 5):
         cfg, _, m = _stage1(0, [1, 2], [0.0, 1.0], 1.0)
-        _fake_job(tmp_path, f"job{n}", {**cfg, "n_experts": n}, [f"n_experts={n}", "seed=0", "stage.algo.episodes=2"], m)
+        _fake_job(tmp_path, f"job{n}", {**cfg, "n_experts": n}, [f"n_experts={n}", "seed=0", "madac.algo.episodes=2"], m)
     jobs = pt.find_jobs([tmp_path])
     pt.label_jobs(jobs)
     assert sorted(j.label for j in jobs) == ["madac n_experts=1", "madac n_experts=5"]
@@ -254,14 +276,15 @@ def test_evaluate_sweep_command_reads_the_job_config(tmp_path):
     argv, cwd = es.evaluate_command(job, 10)
     assert cwd == tmp_path
     assert argv[1:4] == ["-m", "fisher_rl", "stage=evaluate"]
-    assert f"stage.policy='{(job / 'checkpoint.pt').resolve()}'" in argv  # quoted: the name holds , and =
-    assert "stage.suite=test" in argv
+    assert f"evaluate.policy='{(job / 'checkpoint.pt').resolve()}'" in argv  # quoted: the name holds , and =
+    assert "evaluate.suite=test" in argv
     (job / "policy.pt").write_bytes(b"")  # the policy the run kept, when it has one
     argv2, _ = es.evaluate_command(job, None, suite="validation", registry=tmp_path / "results" / "x")
-    assert f"stage.policy='{(job / 'policy.pt').resolve()}'" in argv2 and "stage.suite=validation" in argv2
-    assert f"stage.registry='{(tmp_path / 'results' / 'x').resolve()}'" in argv2
-    assert not any(a.startswith("stage.episodes") for a in argv2)
-    for o in ("scenario='4'", "n_agents=3", "seed=2", "reward=split", "env.sensor_noise=0.1", "stage.episodes=10",
+    assert f"evaluate.policy='{(job / 'policy.pt').resolve()}'" in argv2 and "evaluate.suite=validation" in argv2
+    assert f"evaluate.registry='{(tmp_path / 'results' / 'x').resolve()}'" in argv2
+    assert not any(a.startswith("evaluate.episodes") for a in argv2)
+    assert not any(a.startswith("stage.") for a in argv + argv2)  # the settings' key is the stage's name
+    for o in ("scenario='4'", "n_agents=3", "seed=2", "reward=split", "env.sensor_noise=0.1", "evaluate.episodes=10",
               f"hydra.run.dir='{(job / 'evaluation').resolve()}'"):
         assert o in argv
     parsed = OverridesParser.create().parse_overrides([a for a in argv[3:]])

@@ -8,6 +8,7 @@ import json
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
 from tensordict.nn import set_interaction_type
 from torchrl.envs.utils import ExplorationType
 
@@ -49,9 +50,14 @@ def test_a_second_module_cannot_take_a_registered_stage_name():
 def test_the_example_learner_trains_on_the_one_trainer_and_its_policy_loads(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert LEARNERS["reinforce"] == ("reinforce",) and "reinforce" in POLICY_LOADERS
-    # its schema is its config: no YAML file, and Hydra still checks the keys' types
-    cfg = _cfg("stage=reinforce", "num_envs=2", "stage.algo.total_frames=120")
-    assert cfg.stage.algo.frames_per_batch == 40 and not (CONF_DIR / "stage" / "reinforce.yaml").exists()
+    # its schema is its config: no YAML file, and Hydra still checks the keys' types; its settings
+    # live at the root key named after it, as every stage's
+    cfg = _cfg("stage=reinforce", "num_envs=2", "reinforce.algo.total_frames=120")
+    assert cfg.stage == "reinforce" and cfg.reinforce.algo.frames_per_batch == 40
+    assert cfg.reinforce.algo.total_frames == 120
+    assert not (CONF_DIR / "stage" / "reinforce.yaml").exists() and not (CONF_DIR / "reinforce").exists()
+    with pytest.raises(ConfigCompositionException, match="reinforce.algo.frames_per_batch"):
+        _cfg("stage=reinforce", "reinforce.algo.frames_per_batch=many")
     metrics = STAGES["reinforce"](cfg)
     # 120 frames in batches of 40 from 2 batched envs: 3 collector iterations, one update each
     assert metrics["frames"] == 120 and metrics["iterations"] == 3 and metrics["updates"] == 3
@@ -78,7 +84,9 @@ def test_an_unknown_stage_lists_the_registered_ones(tmp_path):
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-m", "fisher_rl", "stage=rollout", "stage.name=nosuch"], cwd=tmp_path,
-                         capture_output=True, text=True)
+    # `stage` is a plain string at the root: a config file may name a stage that no module registered
+    (tmp_path / "nosuch.yaml").write_text("defaults:\n  - config\n  - _self_\n\nstage: nosuch\n")
+    out = subprocess.run([sys.executable, "-m", "fisher_rl", "-cd", str(tmp_path), "-cn", "nosuch",
+                          f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path, capture_output=True, text=True)
     assert out.returncode != 0 and "unknown stage 'nosuch'" in out.stderr + out.stdout
     assert "madac" in out.stderr + out.stdout

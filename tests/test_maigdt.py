@@ -417,7 +417,7 @@ def test_rank_by_a_discriminator_keeps_the_best_episodes(tmp_path, monkeypatch, 
 def test_multi_task_config_and_missing_default_dataset(tmp_path):
     cfg = _cfg("stage=maigdt", "scenario=2", "maigdt.tasks=[2,2ccw]", f"paths.data={tmp_path}")
     assert list(cfg.maigdt.tasks) == ["2", "2ccw"]
-    with pytest.raises(FileNotFoundError, match=r"madac_scenario2_n2.mcap.*stage=dataset scenario=2"):
+    with pytest.raises(FileNotFoundError, match=r"madac_scenario2_n2.mcap.*stage=dataset dataset.checkpoint=<checkpoint.pt> scenario=2"):
         STAGES["maigdt"](cfg)
 
 

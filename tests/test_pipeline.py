@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
+from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -16,9 +19,9 @@ from fisher_rl.algos.registry import read_checkpoint
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import dataset_info, read_dataset
 from fisher_rl.eval.report import find_evaluations
-from fisher_rl.stages import STAGES
+from fisher_rl.stages import STAGES, pipeline
 from fisher_rl.stages.expert import expert_dataset_path
-from fisher_rl.stages.pipeline import step_key, world_of
+from fisher_rl.stages.pipeline import Artefact, Step, StepRunner, step_key, world_of
 
 from .helpers import one_env
 from .test_madac import SHORT_SCENARIO
@@ -27,14 +30,14 @@ register_configs()
 torch.set_num_threads(1)
 
 TINY = [
-    "n_experts=2", "stage.madac.algo.episodes=2", "stage.madac.algo.warmup_steps=60",
-    "stage.madac.algo.frames_per_batch=60", "stage.madac.algo.hidden=16", "stage.madac.algo.disc_hidden=16",
-    "stage.madac.algo.batch_size=16", "stage.madac.algo.eval_interval=1", "stage.madac.algo.eval_episodes=1",
-    "stage.madac.algo.progress=false", "stage.madac.algo.checkpoint_interval=1",
-    "stage.dataset.episodes=3", "stage.maigdt.algo.updates=3", "stage.maigdt.algo.embed=16",
-    "stage.maigdt.algo.phi_embed=8", "stage.maigdt.algo.batch_size=4", "stage.maigdt.algo.eval_interval=0",
-    "stage.maigdt.algo.eval_episodes=1", "stage.maigdt.algo.progress=false", "stage.evaluate.episodes=2",
-    "stage.evaluate.plot=false",
+    "n_experts=2", "madac.algo.episodes=2", "madac.algo.warmup_steps=60",
+    "madac.algo.frames_per_batch=60", "madac.algo.hidden=16", "madac.algo.disc_hidden=16",
+    "madac.algo.batch_size=16", "madac.algo.eval_interval=1", "madac.algo.eval_episodes=1",
+    "madac.algo.progress=false", "madac.algo.checkpoint_interval=1",
+    "dataset.rollout.episodes=3", "maigdt.algo.updates=3", "maigdt.algo.embed=16",
+    "maigdt.algo.phi_embed=8", "maigdt.algo.batch_size=4", "maigdt.algo.eval_interval=0",
+    "maigdt.algo.eval_episodes=1", "maigdt.algo.progress=false", "evaluate.episodes=2",
+    "evaluate.plot=false",
 ]
 
 
@@ -56,14 +59,95 @@ def _dirs(work, step):
 
 
 def test_pipeline_is_the_default_stage():
-    assert _cfg().stage.name == "pipeline"
-    with pytest.raises(ValueError, match=r"stage.methods: unknown method\(s\) \['gail'\]"):
-        STAGES["pipeline"](_cfg("stage.methods=[experts,gail]"))
-    with pytest.raises(ValueError, match="stage.expert_dart.episodes must be >= 0"):
-        STAGES["pipeline"](_cfg("stage.expert_dart.episodes=-1"))
-    with pytest.raises(ConfigCompositionException, match="stage.refine_sampling=trajectory") as bad:
-        _cfg("stage.refine_sampling=trajectory")
+    assert _cfg().stage == "pipeline"
+    with pytest.raises(ValueError, match=r"pipeline.methods: unknown method\(s\) \['gail'\]"):
+        STAGES["pipeline"](_cfg("pipeline.methods=[experts,gail]"))
+    with pytest.raises(ValueError, match="pipeline.expert_dart.episodes must be >= 0"):
+        STAGES["pipeline"](_cfg("pipeline.expert_dart.episodes=-1"))
+    with pytest.raises(ConfigCompositionException, match="pipeline.refine_sampling=trajectory") as bad:
+        _cfg("pipeline.refine_sampling=trajectory")
     assert "expected one of [episode, step, file]" in str(bad.value.__cause__)
+
+
+class _Declared(Exception):
+    """Ends a dry run of the pipeline at its report, once every step is declared."""
+
+
+def dry_run(cfg, monkeypatch, settings=lambda c: c) -> dict[str, tuple[Step, str]]:
+    """The steps ``run_pipeline(cfg)`` declares, by name in its order, each with its key (from its
+    config as ``settings`` gives it); nothing is made: each artefact is a stand-in path."""
+    steps: dict[str, tuple[Step, str]] = {}
+
+    def run(self, step):
+        key = self.key(replace(step, config=settings(step.config)))
+        assert step.name not in steps, step.name
+        steps[step.name] = (step, key)
+        return Artefact(step.name, key, Path(step.name) / step.artefact)
+
+    def report(*_args, **_kw):
+        raise _Declared
+
+    monkeypatch.setattr(StepRunner, "run", run)
+    monkeypatch.setattr(pipeline, "dataset_info", lambda path: SimpleNamespace(metadata={}))
+    monkeypatch.setattr(pipeline, "build_report", report)
+    with pytest.raises(_Declared):
+        STAGES["pipeline"](cfg)
+    return steps
+
+
+def _overrides(prefix: str, node) -> list[str]:
+    """``node`` (a mapping) as the command-line overrides that set each of its leaves under ``prefix``."""
+    out = []
+    for k, v in node.items():
+        if isinstance(v, dict):
+            out += _overrides(f"{prefix}.{k}", v)
+        else:
+            out.append(f"{prefix}.{k}={json.dumps(v)}")
+    return out
+
+
+def test_a_stage_has_one_spelling_alone_and_in_the_pipeline(tmp_path, monkeypatch):
+    """``madac.algo.episodes=3`` sets MADAC's episodes whether MADAC runs alone (stage=madac) or as
+    the pipeline's step: the same overrides compose to the same MADAC settings, and the pipeline's
+    MADAC step is built from ``cfg.madac`` (its dataset rollouts off: they are a step of their own)."""
+    monkeypatch.chdir(tmp_path)
+    ours = ["madac.algo.episodes=3", "madac.algo.hidden=24", "discriminator=decentralized"]
+    # stage=pipeline brings make run's budgets (conf/stage/pipeline.yaml): the same, spelled as overrides
+    budgets = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "stage" / "pipeline.yaml")["madac"])
+    assert budgets["algo"] and "episodes" in budgets["algo"]
+    alone = _cfg("stage=madac", *_overrides("madac", budgets), *ours)
+    piped = _cfg("stage=pipeline", *ours)
+    assert (alone.stage, piped.stage) == ("madac", "pipeline")
+    assert alone.madac.algo.episodes == piped.madac.algo.episodes == 3
+    assert piped.madac.algo.discriminator == "decentralized"  # ${discriminator}, resolved in both
+    assert OmegaConf.to_container(alone.madac, resolve=True) == OmegaConf.to_container(piped.madac, resolve=True)
+    assert OmegaConf.to_container(alone.expert) == OmegaConf.to_container(piped.expert)  # the demonstrations' too
+    # the old spelling is gone: the pipeline has no stage.madac, and `stage` is the stage's name
+    with pytest.raises(ConfigCompositionException):
+        _cfg("stage=pipeline", "stage.madac.algo.episodes=3")
+
+    steps = dry_run(piped, monkeypatch)
+    assert list(steps)[:4] == ["experts", "madac", "dataset", "maigdt"]
+    madac = OmegaConf.to_object(piped.madac)
+    step = steps["madac"][0]
+    assert step.config == replace(madac, dataset=replace(madac.dataset, episodes=0)) and step.config.algo.episodes == 3
+    assert step.inputs["experts"].path == Path("experts") / steps["experts"][0].artefact
+    # what the MADAC stage then reads: the job's config with the step's settings at `madac`
+    ran = []
+    monkeypatch.setattr(pipeline, "run_madac", lambda cfg, out: ran.append((cfg, out)))
+    step.make(tmp_path / "madac", None)
+    ((job, out),) = ran
+    assert out == tmp_path / "madac" and job.stage == "pipeline" and job.madac.algo.episodes == 3
+    assert job.madac.expert_path == str(step.inputs["experts"].path) and job.madac.resume is None
+    assert OmegaConf.to_object(job.madac) == replace(step.config, expert_path=str(step.inputs["experts"].path))
+    assert OmegaConf.to_container(job.maigdt) == OmegaConf.to_container(piped.maigdt)  # the other steps' alone
+    # and the other steps' configs are their stages' keys: dataset.rollout, maigdt, evaluate
+    assert steps["dataset"][0].config == OmegaConf.to_object(piped.dataset.rollout)
+    assert steps["maigdt"][0].config == OmegaConf.to_object(piped.maigdt)
+    ev = OmegaConf.to_object(piped.evaluate)
+    assert steps["evaluate-maigdt"][0].config == replace(ev, label="fisher", registry=None, policy="")
+    assert steps["evaluate-experts"][0].config == replace(ev, label="experts", registry=None, policy="experts")
+    assert not (tmp_path / "data").exists()  # a dry run: nothing was made
 
 
 def test_step_keys_depend_on_settings_upstream_andworld_of():
@@ -161,10 +245,11 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     STAGES["pipeline"](_cfg(*base))
     out = capsys.readouterr().out
     assert f"continuing from {mg / 'checkpoint.pt'}" in out and out.count("reused (complete)") == 5
+    assert json.loads((mg / "metrics.json").read_text())["resumed_from"] == str(mg / "checkpoint.pt")
 
     # a changed stage-2 setting re-runs MAIGDT and its evaluation only
     before = {s: _dirs(work, s) for s in ("madac", "dataset", "maigdt", "evaluate-madac", "evaluate-maigdt")}
-    STAGES["pipeline"](_cfg(*base, "stage.maigdt.algo.updates=4"))
+    STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4"))
     after = {s: _dirs(work, s) for s in before}
     for s in ("madac", "dataset", "evaluate-madac"):
         assert after[s] == before[s], s
@@ -175,8 +260,8 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     assert [str(p.parent) for p in find_evaluations(work)] == sorted(latest)
 
     # ranking the dataset episodes by the pipeline's own discriminator, and the experts added
-    STAGES["pipeline"](_cfg(*base, "stage.maigdt.algo.updates=4", "stage.maigdt.rank_keep=0.5",
-                            "stage.maigdt_with_experts=true"))
+    STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4", "maigdt.rank_keep=0.5",
+                            "pipeline.maigdt_with_experts=true"))
     (new,) = set(_dirs(work, "maigdt")) - set(after["maigdt"])
     (madac,) = work.glob("madac-*")
     metrics = json.loads((work / new / "metrics.json").read_text())
@@ -190,7 +275,7 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
 
     # DART rollouts of the expert: their own step, read by a new MAIGDT; nothing upstream re-runs
     before = {s: _dirs(work, s) for s in ("madac", "dataset", "maigdt")}
-    STAGES["pipeline"](_cfg(*base, "stage.maigdt.algo.updates=4", "stage.expert_dart.episodes=2"))
+    STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4", "pipeline.expert_dart.episodes=2"))
     assert _dirs(work, "madac") == before["madac"] and _dirs(work, "dataset") == before["dataset"]
     (dart,) = work.glob("expert_dart-*")
     info = dataset_info(dart / "expert_dart.mcap")
@@ -203,9 +288,9 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     # DAgger-style refinement: the trained MAIGDT drives the expert in bursts, then MAIGDT continues
     # from its checkpoint on its data and the take-overs; round 1 is reused, the refined one evaluated
     before = {s: _dirs(work, s) for s in ("madac", "dataset", "expert_dart", "maigdt")}
-    STAGES["pipeline"](_cfg(*base, "stage.maigdt.algo.updates=4", "stage.expert_dart.episodes=2",
-                            "stage.takeover.episodes=2", "stage.takeover.noise_burst=5",
-                            "stage.takeover.noise_period=10", "stage.refine_updates=2"))
+    STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4", "pipeline.expert_dart.episodes=2",
+                            "pipeline.takeover.episodes=2", "pipeline.takeover.noise_burst=5",
+                            "pipeline.takeover.noise_period=10", "pipeline.refine_updates=2"))
     assert {s: _dirs(work, s) for s in before} == before
     (to,) = work.glob("takeover-*")
     info = dataset_info(to / "takeover.mcap")
@@ -215,6 +300,7 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     assert 0 < int(hit.sum()) < hit.numel()
     (rf,) = work.glob("maigdt_refine-*")
     assert json.loads((rf / "done.json").read_text())["updates"] == 6  # 4 + 2, continued
+    assert json.loads((rf / "metrics.json").read_text())["resumed_from"] == steps["maigdt"]
     steps = json.loads((work / "pipeline.json").read_text())["steps"]
     assert steps["maigdt_refine"] == [str(rf / "checkpoint.pt")] and steps["takeover"] == [str(to / "takeover.mcap")]
     ev = max(work.glob("evaluate-maigdt-*"), key=lambda d: (d / "done.json").stat().st_mtime)
@@ -224,21 +310,22 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     assert refined["online_expert_queries"] and refined["budget"]["total"]["expert_labels"] > 0
     assert {"takeover", "dataset"} <= {p["step"] for p in refined["budget"]["parts"].values()}
     # a second round: driven by the first round's MAIGDT, trained on both rounds' take-overs, continued
-    STAGES["pipeline"](_cfg(*base, "stage.maigdt.algo.updates=4", "stage.expert_dart.episodes=2",
-                            "stage.takeover.episodes=2", "stage.takeover.noise_burst=5",
-                            "stage.takeover.noise_period=10", "stage.refine_updates=2", "stage.refine_rounds=2"))
+    STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4", "pipeline.expert_dart.episodes=2",
+                            "pipeline.takeover.episodes=2", "pipeline.takeover.noise_burst=5",
+                            "pipeline.takeover.noise_period=10", "pipeline.refine_updates=2", "pipeline.refine_rounds=2"))
     assert {s: _dirs(work, s) for s in before} == before
     (to2,) = set(work.glob("takeover-*")) - {to}
     (rf2,) = set(work.glob("maigdt_refine-*")) - {rf}
     assert dataset_info(to2 / "takeover.mcap").metadata["driver"] == str(rf / "policy.pt")
     assert json.loads((rf2 / "done.json").read_text())["updates"] == 8
+    assert json.loads((rf2 / "metrics.json").read_text())["resumed_from"] == str(rf / "checkpoint.pt")
     steps = json.loads((work / "pipeline.json").read_text())["steps"]
     assert steps["maigdt_refine"] == [str(rf / "checkpoint.pt"), str(rf2 / "checkpoint.pt")]
     assert steps["takeover"] == [str(to / "takeover.mcap"), str(to2 / "takeover.mcap")]
     prov = read_checkpoint(rf2 / "checkpoint.pt")["extra"]["datasets"]
     assert prov[-2:] == [str(to / "takeover.mcap"), str(to2 / "takeover.mcap")]
-    with pytest.raises(ValueError, match="stage.takeover.episodes must be >= 0"):
-        STAGES["pipeline"](_cfg(*base, "stage.refine_updates=0", "stage.takeover.episodes=2"))
+    with pytest.raises(ValueError, match="pipeline.takeover.episodes must be >= 0"):
+        STAGES["pipeline"](_cfg(*base, "pipeline.refine_updates=0", "pipeline.takeover.episodes=2"))
 
     # another training seed over the same work dir (a seed sweep): its report is built from its
     # own evaluations, not from those the previous run's pipeline.json lists

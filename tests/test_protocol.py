@@ -118,8 +118,8 @@ def test_training_seeds_may_not_reach_the_suite_range(short):
     with pytest.raises(ValueError, match=r"expert_seed=-1: training seeds"):
         STAGES["masac"](_cfg("stage=masac", f"scenario='{scen}'", "expert_seed=-1"))
     with pytest.raises(ValueError, match="validation_suite.*test suite, but a validation suite is needed|is a test suite"):
-        STAGES["madac"](_cfg("stage=madac", f"scenario='{scen}'", f"stage.expert_path='{path}'", "n_experts=2",
-                             "validation_suite=test", "stage.algo.progress=false"))
+        STAGES["madac"](_cfg("stage=madac", f"scenario='{scen}'", f"madac.expert_path='{path}'", "n_experts=2",
+                             "validation_suite=test", "madac.algo.progress=false"))
 
 
 def test_inside_a_training_stage_the_test_suite_cannot_be_read():
@@ -133,32 +133,33 @@ def test_inside_a_training_stage_the_test_suite_cannot_be_read():
     assert not any(getattr(STAGES[s], "trains", False) for s in ("evaluate", "report", "inspect", "rollout"))
 
 
-_SMALL_SAC = ["stage.algo.hidden=16", "stage.algo.batch_size=16", "stage.algo.warmup_steps=60",
-              "stage.algo.frames_per_batch=60", "stage.algo.total_frames=120", "stage.algo.utd=0.1",
-              "stage.algo.eval_interval=1", "stage.algo.eval_episodes=2", "stage.algo.progress=false",
-              "stage.algo.logger=none"]
+def _small_sac(stage):
+    return [f"{stage}.algo.{k}" for k in ("hidden=16", "batch_size=16", "warmup_steps=60", "frames_per_batch=60",
+                                          "total_frames=120", "utd=0.1", "eval_interval=1", "eval_episodes=2",
+                                          "progress=false", "logger=none")]
 
 
 def _stage_runs(scen, path, data):
     common = [f"scenario='{scen}'", "n_experts=2", f"paths.data='{data}'"]
     return {
-        "madac": [*common, "stage=madac", f"stage.expert_path='{path}'", "stage.algo.disc_hidden=16", *_SMALL_SAC],
-        "masac": [*common, "stage=masac", f"stage.expert_path='{path}'", *_SMALL_SAC],
-        "gail": [*common, "stage=gail", "stage.algo.hidden=16", "stage.algo.disc_hidden=16",
-                 "stage.algo.frames_per_batch=60", "stage.algo.num_minibatches=4", "stage.algo.ppo_epochs=1",
-                 "stage.algo.disc_batch_size=30", "stage.algo.total_frames=120", "stage.algo.eval_interval=1",
-                 "stage.algo.eval_episodes=2", "stage.algo.progress=false", "stage.algo.logger=none"],
-        "dataset": [*common, "stage=dataset", "stage.checkpoint=experts", "stage.rollout.episodes=2",
-                    f"stage.out='{data}/ds.mcap'"],
-        "cql": [*common, "stage=cql", f"stage.dataset_paths=['{data}/ds.mcap']", "stage.algo.hidden=16",
-                "stage.algo.depth=1", "stage.algo.batch_size=16", "stage.algo.num_random=2", "stage.algo.updates=4",
-                "stage.algo.eval_interval=2", "stage.algo.eval_episodes=2", "stage.algo.progress=false",
-                "stage.algo.logger=none"],
-        "maigdt": [*common, "stage=maigdt", f"stage.dataset_paths=['{data}/ds.mcap']",
-                   f"stage.expert_paths=['{path}']", "stage.algo.context=4", "stage.algo.embed=16",
-                   "stage.algo.phi_embed=16", "stage.algo.z_dim=4", "stage.algo.batch_size=4", "stage.algo.updates=4",
-                   "stage.algo.eval_interval=2", "stage.algo.eval_episodes=2", "stage.algo.progress=false",
-                   "stage.algo.logger=none"],
+        "madac": [*common, "stage=madac", f"madac.expert_path='{path}'", "madac.algo.disc_hidden=16",
+                  *_small_sac("madac")],
+        "masac": [*common, "stage=masac", f"masac.expert_path='{path}'", *_small_sac("masac")],
+        "gail": [*common, "stage=gail", "gail.algo.hidden=16", "gail.algo.disc_hidden=16",
+                 "gail.algo.frames_per_batch=60", "gail.algo.num_minibatches=4", "gail.algo.ppo_epochs=1",
+                 "gail.algo.disc_batch_size=30", "gail.algo.total_frames=120", "gail.algo.eval_interval=1",
+                 "gail.algo.eval_episodes=2", "gail.algo.progress=false", "gail.algo.logger=none"],
+        "dataset": [*common, "stage=dataset", "dataset.checkpoint=experts", "dataset.rollout.episodes=2",
+                    f"dataset.out='{data}/ds.mcap'"],
+        "cql": [*common, "stage=cql", f"cql.dataset_paths=['{data}/ds.mcap']", "cql.algo.hidden=16",
+                "cql.algo.depth=1", "cql.algo.batch_size=16", "cql.algo.num_random=2", "cql.algo.updates=4",
+                "cql.algo.eval_interval=2", "cql.algo.eval_episodes=2", "cql.algo.progress=false",
+                "cql.algo.logger=none"],
+        "maigdt": [*common, "stage=maigdt", f"maigdt.dataset_paths=['{data}/ds.mcap']",
+                   f"maigdt.expert_paths=['{path}']", "maigdt.algo.context=4", "maigdt.algo.embed=16",
+                   "maigdt.algo.phi_embed=16", "maigdt.algo.z_dim=4", "maigdt.algo.batch_size=4",
+                   "maigdt.algo.updates=4", "maigdt.algo.eval_interval=2", "maigdt.algo.eval_episodes=2",
+                   "maigdt.algo.progress=false", "maigdt.algo.logger=none"],
     }
 
 
@@ -313,12 +314,12 @@ def test_registry_entries_rebuild_the_report_alone_and_refuse_a_changed_policy(t
     train_madac(cfg, fisher_rl.make_env(str(scen)), read_dataset(path), seed=4, out_dir=run, n_experts=2,
                 eval_env=fisher_rl.make_env(str(scen), num_envs=2, seed=9))
     reg = tmp_path / "results" / "tiny"
-    common = ["stage=evaluate", f"scenario='{scen}'", "stage.episodes=3", "stage.plot=false", "stage.foxglove_every=0",
-              f"paths.data={tmp_path}", f"stage.registry={reg}"]
+    common = ["stage=evaluate", f"scenario='{scen}'", "evaluate.episodes=3", "evaluate.plot=false",
+              "evaluate.foxglove_every=0", f"paths.data={tmp_path}", f"evaluate.registry={reg}"]
     shutil.copy(path, expert_dataset_path(_cfg(*common)))
-    STAGES["evaluate"](_cfg(*common, f"stage.policy='{run / 'policy.pt'}'"))
-    STAGES["evaluate"](_cfg(*common, "stage.policy=experts"))
-    STAGES["evaluate"](_cfg(*common, "stage.policy=experts", "stage.suite=validation"))
+    STAGES["evaluate"](_cfg(*common, f"evaluate.policy='{run / 'policy.pt'}'"))
+    STAGES["evaluate"](_cfg(*common, "evaluate.policy=experts"))
+    STAGES["evaluate"](_cfg(*common, "evaluate.policy=experts", "evaluate.suite=validation"))
     entry = reg / "madac_seed4" / "evaluation_test.json"
     assert entry.is_file() and (reg / "madac_seed4" / "policy.pt").is_file()
     assert (reg / "experts" / "evaluation_test.json").is_file() and not (reg / "experts" / "policy.pt").exists()
@@ -326,7 +327,7 @@ def test_registry_entries_rebuild_the_report_alone_and_refuse_a_changed_policy(t
     assert e["experiment"] == "tiny" and e["run"] == "madac_seed4" and "config" not in e and "dataset" not in e
     assert len(e["rows"]) == 3 and e["suite"]["name"] == "test" and e["validation_curve"]
     # re-evaluating the committed policy on another suite, into the same registry
-    STAGES["evaluate"](_cfg(*common, f"stage.policy='{reg / 'madac_seed4' / 'policy.pt'}'", "stage.suite=validation"))
+    STAGES["evaluate"](_cfg(*common, f"evaluate.policy='{reg / 'madac_seed4' / 'policy.pt'}'", "evaluate.suite=validation"))
     assert (reg / "madac_seed4" / "evaluation_validation.json").is_file()
     # a fresh place holding the registry alone (no data/, no training run): the report rebuilds
     clone = tmp_path / "clone"
@@ -335,7 +336,7 @@ def test_registry_entries_rebuild_the_report_alone_and_refuse_a_changed_policy(t
     monkeypatch.chdir(clone)
     with pytest.raises(ValueError, match="different scenarios, agent counts or suites"):
         STAGES["report"](_cfg("stage=report", "path=results/tiny"))
-    report = STAGES["report"](_cfg("stage=report", "path=results/tiny", "stage.group=true"))
+    report = STAGES["report"](_cfg("stage=report", "path=results/tiny", "report.group=true"))
     text = report.read_text()
     assert "## Scenario short, N = 2, suite test" in text and "### Budget" in text and "P(madac better" not in text
     pngs = {p.name for p in report.parent.glob("*.png")}
@@ -360,7 +361,7 @@ def test_registry_entries_rebuild_the_report_alone_and_refuse_a_changed_policy(t
     save_state(other, state)
     monkeypatch.chdir(tmp_path)
     with pytest.raises(FileExistsError, match=r"madac_seed4/policy.pt holds another policy"):
-        STAGES["evaluate"](_cfg(*common, f"stage.policy='{other}'", "stage.run=madac_seed4"))
+        STAGES["evaluate"](_cfg(*common, f"evaluate.policy='{other}'", "evaluate.run=madac_seed4"))
 
 
 # --------------------------------------------------------------------------- safe loading
@@ -383,7 +384,7 @@ def test_a_file_with_a_pickled_payload_is_refused_and_never_runs(tmp_path, monke
     from fisher_rl.__main__ import main
 
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", ["fisher_rl", "stage=evaluate", f"stage.policy={evil}", "hydra.run.dir=.",
+    monkeypatch.setattr(sys, "argv", ["fisher_rl", "stage=evaluate", f"evaluate.policy={evil}", "hydra.run.dir=.",
                                       "hydra.output_subdir=null", "hydra/job_logging=disabled",
                                       "hydra/hydra_logging=disabled"])
     with pytest.raises(SystemExit) as exc:

@@ -53,9 +53,9 @@ def test_env_transitions_keep_the_env_reward_and_expand_flags():
 def test_masac_stage_runs_in_every_reward_setting(tmp_path, monkeypatch, expert_file, setting):  # noqa: F811
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
-    cfg = _cfg("stage=masac", f"scenario='{scen}'", f"reward={setting}", f"stage.expert_path='{path}'",
-               *(f"stage.algo.{k}={v}" for k, v in TINY.items() if k != "disc_hidden"),
-               "stage.algo.total_frames=120", "stage.algo.eval_interval=1")
+    cfg = _cfg("stage=masac", f"scenario='{scen}'", f"reward={setting}", f"masac.expert_path='{path}'",
+               *(f"masac.algo.{k}={v}" for k, v in TINY.items() if k != "disc_hidden"),
+               "masac.algo.total_frames=120", "masac.algo.eval_interval=1")
     m = STAGES["masac"](cfg)
     assert (m["frames"], m["updates"], m["episodes"]) == (120, 30, 2)  # 0.25 per frame from batch 1
     assert m["algo"] == "masac" and all(math.isfinite(v) for v in m["last"].values())
@@ -143,14 +143,19 @@ def test_resume_true_continues_the_checkpoint_in_the_runs_own_directory(tmp_path
     cfg = _cfg("stage=madac", "resume=true")
     with pytest.raises(FileNotFoundError, match=r"resume=true: no checkpoint.pt in this run's directory .*a; run it "
                                                 r"again into the directory of the run to continue"):
-        resume_checkpoint(cfg, run)
+        resume_checkpoint(cfg, run, cfg.madac.resume, key="madac.resume")
     (run / "checkpoint.pt").write_bytes(b"x")
-    assert resume_checkpoint(cfg, run) == str(run / "checkpoint.pt")
+    assert resume_checkpoint(cfg, run, cfg.madac.resume, key="madac.resume") == str(run / "checkpoint.pt")
     # a sibling run's checkpoint is never taken: a run knows its own directory
     assert not (tmp_path / "outputs" / "madac" / "b").exists()
-    with pytest.raises(FileNotFoundError, match="stage.resume=nowhere.pt: no such checkpoint"):
-        resume_checkpoint(_cfg("stage=madac", "stage.resume=nowhere.pt"), run)
-    assert resume_checkpoint(_cfg("stage=madac"), run) is None
+    explicit = _cfg("stage=madac", "madac.resume=nowhere.pt")
+    with pytest.raises(FileNotFoundError, match="madac.resume=nowhere.pt: no such checkpoint"):
+        resume_checkpoint(explicit, run, explicit.madac.resume, key="madac.resume")
+    fresh = _cfg("stage=madac")
+    assert resume_checkpoint(fresh, run, fresh.madac.resume, key="madac.resume") is None
+    # the stage itself names its own key
+    with pytest.raises(FileNotFoundError, match="madac.resume=nowhere.pt: no such checkpoint"):
+        STAGES["madac"](explicit, run)
 
 
 # --------------------------------------------------------------------------- episode rows
@@ -226,7 +231,7 @@ def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_path, 
 def test_training_stage_bad_inputs(tmp_path, monkeypatch, expert_file):  # noqa: F811
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
-    base = ["stage=madac", f"scenario='{scen}'", f"stage.expert_path='{path}'", "stage.algo.progress=false"]
+    base = ["stage=madac", f"scenario='{scen}'", f"madac.expert_path='{path}'", "madac.algo.progress=false"]
     with pytest.raises(ValueError, match="5 expert episodes requested but the dataset holds 2"):
         STAGES["madac"](_cfg(*base, "n_experts=5"))
     with pytest.raises(ValueError, match="n_experts must be >= 1"):
@@ -234,9 +239,9 @@ def test_training_stage_bad_inputs(tmp_path, monkeypatch, expert_file):  # noqa:
     corrupt = tmp_path / "corrupt.mcap"
     corrupt.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
     with pytest.raises(fisher_rl.data.DatasetError, match="corrupt.mcap"):
-        STAGES["madac"](_cfg(*base[:2], f"stage.expert_path='{corrupt}'", "n_experts=1"))
+        STAGES["madac"](_cfg(*base[:2], f"madac.expert_path='{corrupt}'", "n_experts=1"))
     with pytest.raises(FileNotFoundError, match="missing.mcap"):
-        STAGES["madac"](_cfg(*base[:2], "stage.expert_path=missing.mcap", "n_experts=1"))
+        STAGES["madac"](_cfg(*base[:2], "madac.expert_path=missing.mcap", "n_experts=1"))
     with pytest.raises(ConfigCompositionException) as bad:  # a choice fails at composition
         _cfg(*base, "n_experts=1", "discriminator=both")
     assert "Invalid value 'both', expected one of [centralized, decentralized]" in str(bad.value.__cause__)
@@ -245,9 +250,9 @@ def test_training_stage_bad_inputs(tmp_path, monkeypatch, expert_file):  # noqa:
 def test_top_level_discriminator_override_gives_maidac(tmp_path, monkeypatch, expert_file):  # noqa: F811
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
-    cfg = _cfg("stage=madac", f"scenario='{scen}'", f"stage.expert_path='{path}'", "n_experts=1",
-               "discriminator=decentralized", *(f"stage.algo.{k}={v}" for k, v in TINY.items()),
-               "stage.algo.total_frames=60", "stage.algo.eval_interval=0", "stage.dataset.episodes=0")
+    cfg = _cfg("stage=madac", f"scenario='{scen}'", f"madac.expert_path='{path}'", "n_experts=1",
+               "discriminator=decentralized", *(f"madac.algo.{k}={v}" for k, v in TINY.items()),
+               "madac.algo.total_frames=60", "madac.algo.eval_interval=0", "madac.dataset.episodes=0")
     STAGES["madac"](cfg)
     ck = read_checkpoint(tmp_path / "checkpoint.pt")
     assert ck["extra"]["algo"] == "maidac" and ck["extra"]["config"]["discriminator"] == "decentralized"
@@ -334,9 +339,9 @@ def test_noisy_policy_correlated_noise_is_ar1_with_unit_marginal_and_restarts_at
 def test_madac_ends_with_an_offline_dataset_and_stage_dataset_remakes_it(tmp_path, monkeypatch, expert_file):  # noqa: F811
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
-    train = ["stage=madac", f"scenario='{scen}'", f"stage.expert_path='{path}'", "n_experts=2",
-             *(f"stage.algo.{k}={v}" for k, v in TINY.items()), "stage.algo.total_frames=120",
-             "stage.algo.eval_interval=0", "stage.dataset.episodes=6", "stage.dataset.noise_levels=[0.0,0.5,1.0]"]
+    train = ["stage=madac", f"scenario='{scen}'", f"madac.expert_path='{path}'", "n_experts=2",
+             *(f"madac.algo.{k}={v}" for k, v in TINY.items()), "madac.algo.total_frames=120",
+             "madac.algo.eval_interval=0", "madac.dataset.episodes=6", "madac.dataset.noise_levels=[0.0,0.5,1.0]"]
     m = STAGES["madac"](_cfg(*train))
     own = tmp_path / "offline_dataset.mcap"
     assert m["dataset"] == str(own)
@@ -351,13 +356,13 @@ def test_madac_ends_with_an_offline_dataset_and_stage_dataset_remakes_it(tmp_pat
     assert {("next", "agents", "reward"), ("agents", "position"), ("target", "position")} <= set(
         td.keys(True, True))
     # stage=dataset from the checkpoint: refuses to overwrite, then writes where asked
-    ds = ["stage=dataset", f"scenario='{scen}'", f"stage.checkpoint='{tmp_path / 'checkpoint.pt'}'",
-          "stage.rollout.episodes=2"]
+    ds = ["stage=dataset", f"scenario='{scen}'", f"dataset.checkpoint='{tmp_path / 'checkpoint.pt'}'",
+          "dataset.rollout.episodes=2"]
     with pytest.raises(FileExistsError, match="madac_scenarioshort_n2.mcap exists"):
         STAGES["dataset"](_cfg(*ds))
-    out = STAGES["dataset"](_cfg(*ds, "stage.out=again.mcap"))
+    out = STAGES["dataset"](_cfg(*ds, "dataset.out=again.mcap"))
     assert dataset_info(out).n_episodes == 2
-    with pytest.raises(ValueError, match="needs stage.checkpoint"):
+    with pytest.raises(ValueError, match="needs dataset.checkpoint"):
         STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'"))
 
 
@@ -401,7 +406,7 @@ def test_expert_rollouts_with_clean_labels_are_dart(tmp_path, monkeypatch, exper
     low, high = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
     assert (a_dart >= low).all() and (a_dart <= high).all()
     with pytest.raises(ConfigCompositionException) as bad:
-        _cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts", "stage.rollout.action_label=noisy")
+        _cfg("stage=dataset", f"scenario='{scen}'", "dataset.checkpoint=experts", "dataset.rollout.action_label=noisy")
     assert "Invalid value 'noisy', expected one of [executed, clean]" in str(bad.value.__cause__)
 
 
@@ -489,17 +494,17 @@ def test_burst_noise_dataset_records_recoveries_and_maigdt_skips_the_perturbed_s
     td, _ = read_offline_datasets([clean_path], MAIGDTConfig(context=2), 2, 12)
     assert DROP_KEY not in td.keys() and td.shape[0] == len(hit)
     with pytest.raises(ValueError, match=r"noise_burst \(3\) must be >= 0 and, when > 0, below noise_period \(0\)"):
-        STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
-                               "stage.rollout.noise_burst=3"))
+        STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "dataset.checkpoint=experts",
+                               "dataset.rollout.noise_burst=3"))
     # a driver (here the expert itself) in the bursts: recorded in the metadata; refused without bursts
-    out = STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
-                                 "stage.driver=experts", "stage.rollout.episodes=2", "stage.rollout.noise_burst=3",
-                                 "stage.rollout.noise_period=10", f"stage.out={tmp_path / 'driven.mcap'}"))
+    out = STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "dataset.checkpoint=experts",
+                                 "dataset.driver=experts", "dataset.rollout.episodes=2", "dataset.rollout.noise_burst=3",
+                                 "dataset.rollout.noise_period=10", f"dataset.out={tmp_path / 'driven.mcap'}"))
     assert dataset_info(out).metadata["driver"] == "experts"
-    out = STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
-                                 "stage.rollout.episodes=1", "stage.rollout.expert_reanchor_m=2.0",
-                                 f"stage.out={tmp_path / 'reanchored.mcap'}"))
+    out = STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "dataset.checkpoint=experts",
+                                 "dataset.rollout.episodes=1", "dataset.rollout.expert_reanchor_m=2.0",
+                                 f"dataset.out={tmp_path / 'reanchored.mcap'}"))
     assert dataset_info(out).metadata["expert_reanchor_m"] == 2.0
     with pytest.raises(ValueError, match="a driver acts in the burst steps only"):
-        STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "stage.checkpoint=experts",
-                               "stage.driver=experts", f"stage.out={tmp_path / 'no.mcap'}"))
+        STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'", "dataset.checkpoint=experts",
+                               "dataset.driver=experts", f"dataset.out={tmp_path / 'no.mcap'}"))

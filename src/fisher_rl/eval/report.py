@@ -437,6 +437,15 @@ def _suite_line(evs: list[dict]) -> str:
             f"{s.get('seed')}; per episode: {pert or 'no perturbation'}.")
 
 
+def _shown(root: Path) -> str:
+    """``root`` as the report names it: relative to the working directory when inside it (a report
+    made from the repository root reads the same in every checkout), else as it is."""
+    try:
+        return str(root.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(root)
+
+
 def build_report(paths, out_dir, group: bool = False) -> Path:
     """Write ``report.md`` (+ ``report.json`` and PNG figures) into ``out_dir`` from the
     evaluations under ``paths``; returns the path of ``report.md``."""
@@ -451,7 +460,7 @@ def build_report(paths, out_dir, group: bool = False) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     root = Path(os.path.commonpath([str(f.resolve().parent) for f in files]))
     md = ["# FISHER evaluation report", "",
-          f"{len(evals)} evaluation(s) under `{root}`.", "",
+          f"{len(evals)} evaluation(s) under `{_shown(root)}`.", "",
           "* **Table 2** (the paper's layout): each cell is the mean ± std across training seeds of each seed's "
           "mean over its evaluation episodes (population std: a single seed shows ± 0.00).",
           "* **IQM [95 % CI]**: the interquartile mean over every (seed × episode) run, with a 95 % percentile "
