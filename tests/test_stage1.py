@@ -364,6 +364,17 @@ def test_madac_ends_with_an_offline_dataset_and_stage_dataset_remakes_it(tmp_pat
     assert dataset_info(out).n_episodes == 2
     with pytest.raises(ValueError, match="needs dataset.checkpoint"):
         STAGES["dataset"](_cfg("stage=dataset", f"scenario='{scen}'"))
+    # sample_policy: the policy's own draws, seeded per policy: the same file twice, whatever the
+    # caller's global stream
+    from fisher_rl.stages.dataset import OfflineDatasetConfig, write_offline_dataset
+
+    sampled = OfflineDatasetConfig(episodes=2, snapshots=0, noise_levels=[0.0], sample_policy=True, publish=False)
+    meta = dataset_info(path).metadata
+    torch.manual_seed(1)
+    a = read_dataset(write_offline_dataset(_cfg(*ds), tmp_path / "checkpoint.pt", sampled, meta, out=tmp_path / "s1.mcap"))
+    torch.manual_seed(2)
+    b = read_dataset(write_offline_dataset(_cfg(*ds), tmp_path / "checkpoint.pt", sampled, meta, out=tmp_path / "s2.mcap"))
+    assert torch.equal(a["agents", "action"], b["agents", "action"])
 
 
 def test_training_snapshots_are_evenly_spaced_and_exclude_the_final_policy(tmp_path):

@@ -257,9 +257,12 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
         policy = NoisyPolicy(policy_for(ck, env, **opts), sigma, env._act_low, env._act_high, seed=cfg.seed + k,
                              correlation=ds.noise_correlation, burst=ds.noise_burst, period=ds.noise_period,
                              driver=None if driver is None else policy_for(driver, env), sample=ds.sample_policy)
-        if ds.sample_policy:  # the policy draws from the global stream: the episodes stay a function of the seed
-            torch.manual_seed(cfg.seed + 30_000 + k)
-        td = rollout_episodes(env, policy)
+        # the policy draws its samples from the global stream: seeded per policy, so the episodes are a
+        # function of the seed, and inside fork_rng, so that reseeding does not leak to the caller
+        with torch.random.fork_rng(devices=[], enabled=bool(ds.sample_policy)):
+            if ds.sample_policy:
+                torch.manual_seed(cfg.seed + 30_000 + k)
+            td = rollout_episodes(env, policy)
         ind = indicators_of_rollout(env, td)
         steps = rollout_to_transitions(td, first_episode=first)
         if ds.action_label == "clean":
