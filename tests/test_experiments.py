@@ -132,12 +132,21 @@ def test_methods_set_what_they_name():
     assert m.patience > 0 and g.patience > 0 and m.eval_interval > 0 and g.eval_interval > 0
     assert not st.maigdt_with_experts and st.expert_dart.episodes == 0 and st.takeover.episodes == 0
     assert list(fisher.dataset.rollout.noise_levels) == [0.0] and fisher.dataset.rollout.snapshots == 3
-    assert g.action_dropout == 0.0 and g.share_params is False
+    assert g.action_dropout == 0.0 and g.share_params is False and g.obs_norm == "dataset"
     assert (st.label, st.stage1_label, st.registry) == ("fisher", "madac", "results/table2")
     nosn = _compose("table2", "method=fisher_nosn")
     assert not nosn.madac.algo.use_spectral_norm
     assert (nosn.pipeline.label, nosn.pipeline.stage1_label) == ("fisher_nosn", "madac_nosn")
     assert OmegaConf.to_container(nosn.maigdt) == OmegaConf.to_container(fisher.maigdt)
+    # fisher_noact: the same stage 1 and dataset (so a fisher job's steps are reused), MAIGDT on
+    # (z, s) with standardised observations, and only its own policy published
+    noact_f = _compose("table2", "method=fisher_noact")
+    for key in ("madac", "dataset", "expert"):
+        assert OmegaConf.to_container(noact_f[key]) == OmegaConf.to_container(fisher[key]), key
+    diff = {k for k, v in OmegaConf.to_container(noact_f.maigdt.algo).items()
+            if v != OmegaConf.to_container(fisher.maigdt.algo)[k]}
+    assert diff == {"action_dropout"} and noact_f.maigdt.algo.action_dropout == 1.0
+    assert (noact_f.pipeline.label, list(noact_f.pipeline.methods)) == ("fisher_noact", ["maigdt"])
     # MASAC trains as FISHER's stage 1 does, on at least its frame cap
     masac = _compose("table2", "method=masac").masac.algo
     assert (masac.utd, masac.eval_interval, masac.patience, masac.min_delta) == (m.utd, m.eval_interval, m.patience,

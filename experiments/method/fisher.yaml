@@ -21,9 +21,12 @@ pipeline:
   label: fisher
   stage1_label: madac
   maigdt_with_experts: false
+# Every setting that differs from its stage's default is written here, also those that equal
+# `make run`'s (conf/stage/pipeline.yaml), so that a change to make run's budgets leaves this recipe alone.
 madac:
   algo:
     use_spectral_norm: true
+    alpha_init: 0.1
     episodes: 100000
     total_frames: 600000   # a cap only: patience ends the run
     utd: 0.25
@@ -47,10 +50,12 @@ dataset:
     noise_levels: [0.0]
     noise_correlation: 0.0
     sample_policy: true      # the policy's own stochastic actions: noise-free means from one start repeat one episode
+    publish: false
 maigdt:
   algo:
     updates: 8000            # a cap only: patience ends the run
     action_dropout: 0.0      # the paper's (z, s, a) tokens
+    obs_norm: dataset        # each feature standardised by the dataset's mean and std (docs/maigdt.md)
     share_params: false      # one GDT per AUV, as the paper
     warmup_steps: 500
     eval_interval: 500
