@@ -12,7 +12,12 @@ surge and yaw apart, for the inputs as they are and with one input swapped:
 * ``z from another slice``: z of a random other slice of the batch (how much z is used);
 * ``actions from another slice``: the action tokens of another slice (how much the prediction
   leans on a_<t, the copycat shortcut a_t ~ a_{t-1});
-* the references ``copy previous action`` and ``mean action``.
+* the references ``copy previous action`` and ``mean action``;
+* for a file of stochastic rollouts (``dataset.rollout.sample_policy``, which records each step's
+  ``loc``), ``the policy's own mean``: the squared error between the recorded actions and the
+  deterministic action ``tanh(loc)`` of the policy that drew them, over the whole file and per
+  source checkpoint. It is what a perfect clone of each source policy would score, the floor that
+  the sampling noise sets under ``as recorded``.
 
 A model that has learned the task is far below ``mean action`` with its own inputs and gets much
 worse with another slice's z; one that copies gets much worse with another slice's actions.
@@ -21,6 +26,7 @@ worse with another slice's z; one that copies gets much worse with another slice
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import torch
 
@@ -28,12 +34,12 @@ from fisher_rl.algos.common import ACTION_KEY, OBS_KEY
 from fisher_rl.algos.maigdt import model_from_state, sequence_batch
 from fisher_rl.algos.maigdt_data import DROP_KEY, drop_flagged_steps, read_offline_datasets
 from fisher_rl.algos.registry import read_checkpoint
-from fisher_rl.data import load_sequences
+from fisher_rl.data import load_sequences, read_dataset
 from fisher_rl.envs.tracking import make_env
 
 
 def _row(name: str, err: torch.Tensor) -> str:
-    return f"  {name:<28} {err.mean():8.4f} {err[..., 0].mean():8.4f} {err[..., 1].mean():8.4f}"
+    return f"  {name:<34} {err.mean():8.4f} {err[..., 0].mean():8.4f} {err[..., 1].mean():8.4f}"
 
 
 def diagnose(model, path: str, n_agents: int, obs_dim: int, sequences: int) -> list[str]:
@@ -58,11 +64,27 @@ def diagnose(model, path: str, n_agents: int, obs_dim: int, sequences: int) -> l
                 "z from another slice": model.predict(z[perm], s, a),
                 "actions from another slice": model.predict(z, s, a[perm])}
     lines = [f"{path}: {obs.shape[0]} slices of {cfg.slice_len} steps; squared error (normalised units)",
-             f"  {'inputs':<28} {'all':>8} {'surge':>8} {'yaw':>8}"]
+             f"  {'inputs':<34} {'all':>8} {'surge':>8} {'yaw':>8}"]
     lines += [_row(name, err(p.transpose(1, 2))) for name, p in runs.items()]
     prev = torch.cat([act[:, :1], act[:, :-1]], 1)
     lines.append(_row("copy previous action", err(prev)))
     lines.append(_row("mean action", err(act.mean((0, 1), keepdim=True).expand_as(act))))
+    return lines + _sampling_floor(path, model)
+
+
+def _sampling_floor(path: str, model) -> list[str]:
+    """The ``the policy's own mean`` rows: recorded actions against ``tanh(loc)`` of the policy
+    that sampled them (its deterministic action, in the normalised units), whole file and per source."""
+    td, meta = read_dataset(path, with_metadata=True)
+    if ("agents", "loc") not in td.keys(True):
+        return []
+    sq = (model.act(td.get(ACTION_KEY)) - torch.tanh(td.get(("agents", "loc")))).pow(2)  # [T, N, 2]
+    lines = [_row("the policy's own mean", sq)]
+    source = {int(e["episode"]): Path(e["checkpoint"]).name for e in meta.get("episodes", [])}
+    episode = td.get("episode")
+    for name in sorted(set(source.values())):
+        mask = torch.isin(episode, torch.tensor([e for e, n in source.items() if n == name]))
+        lines.append(_row(f"  of {name} ({int(mask.sum())} st.)", sq[mask]))
     return lines
 
 

@@ -318,7 +318,7 @@ def test_diagnose_maigdt_rows_and_their_invariants(tmp_path):
         model = MAIGDTModel(MAIGDTConfig(**tiny, **kw), 12, 2, low, high).eval()
         torch.manual_seed(1)  # the same slices for every model
         lines = mod.diagnose(model, str(path), 2, 12, 16)
-        return {ln[:30].strip(): [float(x) for x in ln[30:].split()] for ln in lines[2:]}
+        return {ln[:36].strip(): [float(x) for x in ln[36:].split()] for ln in lines[2:]}
 
     plain, blind = rows(), rows(action_dropout=1.0)
     assert list(plain) == ["as recorded", "z from another slice", "actions from another slice",
@@ -330,3 +330,34 @@ def test_diagnose_maigdt_rows_and_their_invariants(tmp_path):
     # ... the references do not depend on the model
     assert blind["copy previous action"] == plain["copy previous action"]
     assert blind["mean action"] == plain["mean action"]
+
+
+def test_diagnose_maigdt_sampling_floor_per_source(tmp_path):
+    """Recorded actions against tanh(loc) of the policy that drew them: 0.1 off in every
+    normalised unit for one source, exact for the other, so 0.01, 0 and their step-weighted mean."""
+    import torch
+
+    from fisher_rl.algos.maigdt import MAIGDTConfig, MAIGDTModel
+    from fisher_rl.data import write_dataset
+
+    from .helpers import short_expert_file
+
+    _, path, td, meta = short_expert_file(tmp_path)
+    mod = _load_script("diagnose_maigdt")
+    low, high = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
+    model = MAIGDTModel(MAIGDTConfig(context=4, embed=16, n_layers=1, phi_embed=16, z_dim=4), 12, 2, low, high)
+    assert mod._sampling_floor(str(path), model) == []  # an expert file records no loc
+    episode = td.get("episode")
+    first = episode == episode[0]
+    unit = 2 * (td.get(("agents", "action")) - low) / (high - low) - 1
+    shifted = (unit - 0.1 * first[:, None, None]).clamp(-0.999, 0.999)
+    td.set(("agents", "loc"), torch.atanh(shifted))
+    ids = [int(e) for e in torch.unique_consecutive(episode)]
+    eps = [{"episode": e, "checkpoint": f"/x/{'a' if e == ids[0] else 'b'}.pt"} for e in ids]
+    sampled = write_dataset(tmp_path / "sampled.mcap", td, {**meta, "episodes": eps})
+    rows = {ln[:36].strip(): [float(x) for x in ln[36:].split()]
+            for ln in mod._sampling_floor(str(sampled), model)}
+    n_a, n = int(first.sum()), len(episode)
+    assert rows[f"of a.pt ({n_a} st.)"] == pytest.approx([0.01] * 3, abs=2e-4)
+    assert rows[f"of b.pt ({n - n_a} st.)"] == pytest.approx([0.0] * 3, abs=2e-4)
+    assert rows["the policy's own mean"] == pytest.approx([0.01 * n_a / n] * 3, abs=2e-4)
