@@ -19,6 +19,7 @@ from fisher_rl.algos.registry import read_checkpoint
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import dataset_info, read_dataset
 from fisher_rl.eval.report import find_evaluations
+from fisher_rl.eval.results import file_sha256
 from fisher_rl.stages import STAGES, pipeline
 from fisher_rl.stages.expert import expert_dataset_path
 from fisher_rl.stages.pipeline import Artefact, Step, StepRunner, step_key, world_of
@@ -255,6 +256,19 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
         assert after[s] == before[s], s
     for s in ("maigdt", "evaluate-maigdt"):
         assert len(after[s]) == 2, s
+    # publishing to a registry: a run made again is refused there unless evaluate.replace_policy
+    reg = root / "registry"
+    STAGES["pipeline"](_cfg(*base, f"pipeline.registry={reg}"))
+    assert sorted(p.name for p in reg.iterdir()) == ["experts", "fisher_seed0", "madac_seed0"]
+    old_sha = file_sha256(reg / "fisher_seed0" / "policy.pt")
+    with pytest.raises(FileExistsError, match="evaluate.replace_policy=true"):
+        STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4", f"pipeline.registry={reg}"))
+    assert file_sha256(reg / "fisher_seed0" / "policy.pt") == old_sha  # nothing overwritten
+    capsys.readouterr()
+    STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4", f"pipeline.registry={reg}", "evaluate.replace_policy=true"))
+    assert capsys.readouterr().out.count("reused (complete)") == 6  # publishing is not part of a step's key
+    (mg4,) = set(after["maigdt"]) - set(before["maigdt"])
+    assert file_sha256(reg / "fisher_seed0" / "policy.pt") == file_sha256(work / mg4 / "policy.pt") != old_sha
     # walking the work dir finds only the latest run's evaluations (its pipeline.json lists them)
     latest = json.loads((work / "pipeline.json").read_text())["steps"]["evaluate"]
     assert [str(p.parent) for p in find_evaluations(work)] == sorted(latest)

@@ -313,7 +313,8 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
     labels = {"experts": "experts", "madac": st.stage1_label, "maigdt": st.label}
     eval_files = []
     for method in st.methods:
-        ev_cfg = replace(ev_base, label=ev_base.label or labels[method], registry=None,
+        # registry and replace_policy are about publishing, not the evaluation: not in its key
+        ev_cfg = replace(ev_base, label=ev_base.label or labels[method], registry=None, replace_policy=False,
                          policy="experts" if policies[method] is None else "")
         pol = policies[method]
 
@@ -326,7 +327,7 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
         if st.registry:  # published from the step's evaluation (also when the step was reused)
             report = json.loads(ev.path.read_text())
             entry = publish(st.registry, {k: v for k, v in report.items() if k not in ("dataset", "config")},
-                            None if pol is None else pol.path)
+                            None if pol is None else pol.path, replace_policy=ev_base.replace_policy)
             print(f"  registry entry: {entry}")
         eval_files.append(ev.path)
     summary["steps"]["evaluate"] = [str(f.parent) for f in eval_files]
