@@ -6,7 +6,7 @@
 #   python experiments/evaluate_sweep.py multirun/table2/<time>               # stage=evaluate per MASAC job
 #   python -m fisher_rl stage=report path=results/table2                      # the table, from the registry
 # Variants (ours, named as such): method=fisher_nosn, fisher_noact, fisher_augmented, fisher_dagger.
-# On a cluster: add hydra/launcher=submitit_slurm (docs/cluster.md).
+# On a cluster: add hydra/launcher=submitit_slurm (README.md, "Running it").
 defaults:
   - config
   - method: fisher
