@@ -295,6 +295,15 @@ def test_report_probability_of_improvement_and_budgets_by_hand(tmp_path):
     assert "| fisher_dagger † | 10 | 0 | 0 | 500 |" in text
 
 
+def test_report_columns_put_each_variant_after_its_method():
+    from fisher_rl.eval.report import _method_key
+
+    names = ["pursuit", "madac_nosn", "zeta", "masac_mixed", "experts", "fisher_nosn", "madac", "fisher",
+             "masac_mixed_long"]
+    assert sorted(names, key=_method_key) == ["fisher", "fisher_nosn", "madac", "madac_nosn", "masac_mixed",
+                                              "masac_mixed_long", "experts", "pursuit", "zeta"]
+
+
 def test_walking_a_sweep_skips_evaluations_of_earlier_pipeline_configs(tmp_path, capsys):
     """A job re-run with another recipe keeps its old step dirs; only those of the latest
     pipeline.json (in the run dir above the work dir, or in the work dir) count."""

@@ -51,7 +51,8 @@ EVALUATION_KIND = "fisher_rl.evaluation"
 TABLE_ROWS = (*INDICATORS, "algebraic_connectivity")
 
 #: column order: the paper's FISHER first, then its stage 1, the baselines, the references last
-#: (unknown names, e.g. variants ``fisher_<variant>``, follow FISHER alphabetically).
+#: (a variant ``<method>_<variant>``, e.g. ``fisher_nosn`` or ``madac_nosn``, follows its method;
+#: other names come last, alphabetically).
 METHOD_ORDER = ("fisher", "maigdt", "madac", "maidac", "cql", "gail", "masac_cooperative", "masac_mixed", "masac_split",
                 "masac", "experts", "pursuit")
 
@@ -169,8 +170,9 @@ def group_evaluations(evals: list[dict], group: bool = False) -> dict[tuple[str,
 def _method_key(name: str):
     if name in METHOD_ORDER:
         return METHOD_ORDER.index(name), ""
-    if name.startswith("fisher_"):  # a variant of FISHER: right after it
-        return METHOD_ORDER.index("fisher"), name
+    bases = [m for m in METHOD_ORDER if name.startswith(f"{m}_")]
+    if bases:  # a variant: right after its method (the longest matching name)
+        return METHOD_ORDER.index(max(bases, key=len)), name
     return len(METHOD_ORDER), name
 
 
