@@ -139,7 +139,7 @@ def test_methods_set_what_they_name():
     assert (nosn.pipeline.label, nosn.pipeline.stage1_label) == ("fisher_nosn", "madac_nosn")
     assert OmegaConf.to_container(nosn.maigdt) == OmegaConf.to_container(fisher.maigdt)
     # fisher_noact: the same stage 1 and dataset (so a fisher job's steps are reused), MAIGDT on
-    # (z, s) with standardised observations, and only its own policy published
+    # (z, s) without action tokens, and only its own policy published
     noact_f = _compose("table2", "method=fisher_noact")
     for key in ("madac", "dataset", "expert"):
         assert OmegaConf.to_container(noact_f[key]) == OmegaConf.to_container(fisher[key]), key
