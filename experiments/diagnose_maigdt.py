@@ -26,6 +26,7 @@ worse with another slice's z; one that copies gets much worse with another slice
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import torch
@@ -105,4 +106,10 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from fisher_rl.__main__ import EXIT_USER_ERROR, USER_ERRORS, _one_line
+
+    try:
+        main()
+    except USER_ERRORS as err:  # a bad file or checkpoint: one line, as the CLI prints it
+        print(f"error: {_one_line(err)}", file=sys.stderr)
+        raise SystemExit(EXIT_USER_ERROR) from None
