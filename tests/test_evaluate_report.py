@@ -295,6 +295,41 @@ def test_report_probability_of_improvement_and_budgets_by_hand(tmp_path):
     assert "| fisher_dagger † | 10 | 0 | 0 | 500 |" in text
 
 
+def test_report_selection_table_gives_each_seeds_kept_point_and_trained_budget(tmp_path):
+    sweep = tmp_path / "sweep"
+    val = {"name": "validation", "purpose": "validation"}
+    curve0 = [{"frames": 4000, "updates": 100, "score": 0.2, "danger_time": 0.0},
+              {"frames": 96000, "updates": 2400, "score": 0.6, "danger_time": 6.5},
+              {"frames": 150000, "updates": 3800, "score": 0.3, "danger_time": 0.0}]
+    curve1 = [{"frames": 82400, "updates": 2000, "score": 0.4, "danger_time": 76.5},
+              {"frames": 130000, "updates": 3200, "score": 0.1}]
+    for d, seed, curve, best in (("m0", 0, curve0, 1), ("m1", 1, curve1, 0)):
+        path = _fake_eval(sweep / d, "madac", seed, normalised_return=0.5)
+        ev = json.loads(path.read_text())
+        kept = curve[best]
+        ev["selection"] = {"rule": "best", "score": kept["score"], "suite": val,
+                           "at": {"frames": kept["frames"], "updates": kept["updates"]}}
+        ev["validation_curve"] = curve
+        path.write_text(json.dumps(ev))
+    # an offline stage: no env frames, its points lie at updates
+    path = _fake_eval(sweep / "f0", "fisher", 0, normalised_return=0.3)
+    ev = json.loads(path.read_text())
+    ev["selection"] = {"score": 0.35, "suite": val, "at": {"frames": 0, "updates": 4500}}
+    ev["validation_curve"] = [{"frames": 0, "updates": 4500, "score": 0.35}, {"frames": 0, "updates": 6000, "score": 0.3}]
+    path.write_text(json.dumps(ev))
+    _fake_eval(sweep / "x", "experts", None, normalised_return=1.0)  # a reference: no selection, no row
+    text = build_report(sweep, tmp_path / "r").read_text()
+    assert "Each training run keeps the checkpoint with the best score on suite `validation`" in text
+    rows = [ln for ln in text.split("### Selection on validation")[1].split("###")[0].splitlines()
+            if ln.startswith("| ") and not ln.startswith("| method") and not ln.startswith("| ---")]
+    # by hand: the madac seeds kept 0.6 and 0.4 (mean 0.50) at 96 k and 82.4 k frames, ended at 150 k and 130 k
+    assert rows == ["| fisher | 0 | 0.35 (0.35) | 4,500 updates | — | 6,000 updates |",
+                    "| madac | 0, 1 | 0.60 / 0.40 (0.50) | 96 k frames / 82.4 k frames | 6.5 s / 76.5 s "
+                    "| 150 k frames / 130 k frames |"]
+    sel = json.loads((tmp_path / "r" / "report.json").read_text())["groups"][0]["selection"]
+    assert set(sel) == {"fisher", "madac"} and sel["madac"][1]["at"] == ["frames", 82400.0]
+
+
 def test_report_columns_put_each_variant_after_its_method():
     from fisher_rl.eval.report import _method_key
 

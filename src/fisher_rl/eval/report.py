@@ -11,6 +11,8 @@ Per group:
   (seed x episode) runs (:mod:`fisher_rl.eval.statistics`), and ``intervals_<group>.png``;
 * **probability of improvement** of the reference method (``fisher``, else ``maigdt``) over each
   other method, per indicator with a direction;
+* **selection on validation**: per training seed, the kept checkpoint's validation score, where
+  it lay on the curve, and where training ended;
 * **budget**: what each column cost (:mod:`fisher_rl.budget`); a method that queried the expert
   online carries a † everywhere;
 * ``trajectories_<group>.png``: one panel per method, its first seed's first episode (from the
@@ -43,7 +45,8 @@ from .statistics import iqm_interval, probability_of_improvement  # noqa: E402
 from .tables import LABELS  # noqa: E402
 
 __all__ = ["find_evaluations", "load_evaluation", "group_evaluations", "method_cells", "format_cell",
-           "interval_cells", "improvement_cells", "build_report", "TABLE_ROWS", "METHOD_ORDER", "HIGHER_IS_BETTER"]
+           "interval_cells", "improvement_cells", "selection_cells", "build_report", "TABLE_ROWS",
+           "METHOD_ORDER", "HIGHER_IS_BETTER"]
 
 EVALUATION_KIND = "fisher_rl.evaluation"
 
@@ -256,6 +259,62 @@ def _budgets(evals: list[dict]) -> dict[str, dict]:
     return out
 
 
+def _selection_x(point: dict) -> tuple[str, float] | None:
+    """Where a training point lies: its env frames, else (an offline stage) its updates."""
+    for key in ("frames", "updates"):
+        v = point.get(key)
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0:
+            return key, float(v)
+    return None
+
+
+def selection_cells(evals: list[dict]) -> dict[str, list[dict]]:
+    """``{method: [per seed: {seed, score, at, end, danger_time}]}``: the checkpoint each training run
+    kept on its validation suite, its score there, where it lay on the curve and where the curve
+    ended (the budget actually trained); methods without a selection (the references) are left out.
+
+    ``at``/``end`` are ``(x kind, x)``, frames for online training and updates for offline;
+    ``danger_time`` is that of the kept point, where its curve recorded one."""
+    out: dict[str, list[dict]] = {}
+    for method, evs in _by_method(evals).items():
+        rows = []
+        for ev in evs:
+            sel = ev.get("selection") or {}
+            score = sel.get("score")
+            if not isinstance(score, (int, float)) or not math.isfinite(float(score)):
+                continue
+            at_point = sel.get("at") or {}
+            curve = [r for r in ev.get("validation_curve") or [] if isinstance(r, dict)]
+            kept = next((r for r in curve if all(r.get(k) == v for k, v in at_point.items())), None)
+            danger = None if kept is None else kept.get("danger_time")
+            rows.append({"seed": ev.get("seed"), "score": float(score), "at": _selection_x(at_point),
+                         "end": _selection_x(curve[-1]) if curve else None,
+                         "danger_time": float(danger) if isinstance(danger, (int, float)) else None})
+        if rows:
+            out[method] = rows
+    return out
+
+
+def _fmt_x(x: tuple[str, float] | None) -> str:
+    if x is None:
+        return "—"
+    kind, v = x
+    return f"{v / 1000:g} k frames" if kind == "frames" else f"{v:,.0f} updates"
+
+
+def _selection_md(cells: dict[str, list[dict]], names: dict) -> list[str]:
+    lines = ["| method | seeds | validation score of the kept checkpoint (mean) | kept at | its validation danger time "
+             "| training ended at |", "| --- | --- | --- | --- | --- | --- |"]
+    for m, rows in cells.items():
+        scores = [r["score"] for r in rows]
+        seeds = ", ".join("—" if r["seed"] is None else str(r["seed"]) for r in rows)
+        danger = " / ".join("—" if r["danger_time"] is None else f"{r['danger_time']:.1f} s" for r in rows)
+        lines.append(f"| {names.get(m, m)} | {seeds} | {' / '.join(f'{v:.2f}' for v in scores)} "
+                     f"({float(np.mean(scores)):.2f}) | {' / '.join(_fmt_x(r['at']) for r in rows)} | {danger} | "
+                     f"{' / '.join(_fmt_x(r['end']) for r in rows)} |")
+    return lines
+
+
 def format_cell(cell: tuple[float, float, int] | None, key: str) -> str:
     if cell is None:
         return "∞ (no obstacle)" if key == "min_obstacle_distance" else "—"
@@ -439,6 +498,12 @@ def _suite_line(evs: list[dict]) -> str:
             f"{s.get('seed')}; per episode: {pert or 'no perturbation'}.")
 
 
+def _validation_suite(evs: list[dict]) -> str:
+    names = sorted({str((e.get("selection") or {}).get("suite", {}).get("name")) for e in evs
+                    if (e.get("selection") or {}).get("suite")})
+    return ", ".join(names) or "validation"
+
+
 def _shown(root: Path) -> str:
     """``root`` as the report names it: relative to the working directory when inside it (a report
     made from the repository root reads the same in every checkout), else as it is."""
@@ -493,6 +558,12 @@ def build_report(paths, out_dir, group: bool = False) -> Path:
         md += [f"![IQM intervals]({png.name})", ""]
         if poi:
             md += [f"### P({ref} better than …) [95 % CI]", "", *_improvement_md(poi, ref, names), ""]
+        selection = selection_cells(evs)
+        if selection:
+            md += ["### Selection on validation", "",
+                   f"Each training run keeps the checkpoint with the best score on suite "
+                   f"`{_validation_suite(evs)}`; per seed, in seed order:", "",
+                   *_selection_md(selection, names), ""]
         md += ["### Budget", "", *_budget_md(budgets, names), "", "Runs:", "", *_runs_md(evs, root), ""]
         panels = []
         for method, mevs in _by_method(evs).items():
@@ -526,6 +597,7 @@ def build_report(paths, out_dir, group: bool = False) -> Path:
             "probability_of_improvement": {m: {k: (None if c is None else {"p": c[0], "low": c[1], "high": c[2]})
                                                for k, c in row.items()} for m, row in poi.items()},
             "budget": budgets,
+            "selection": selection,
             "evaluations": [_rel(e["_path"], root) for e in evs],
         })
     report = out_dir / "report.md"
