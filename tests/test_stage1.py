@@ -152,7 +152,15 @@ def test_resume_true_continues_the_checkpoint_in_the_runs_own_directory(tmp_path
     with pytest.raises(FileNotFoundError, match="madac.resume=nowhere.pt: no such checkpoint"):
         resume_checkpoint(explicit, run, explicit.madac.resume, key="madac.resume")
     fresh = _cfg("stage=madac")
-    assert resume_checkpoint(fresh, run, fresh.madac.resume, key="madac.resume") is None
+    assert resume_checkpoint(fresh, tmp_path / "outputs" / "madac" / "b", fresh.madac.resume,
+                             key="madac.resume") is None
+    # a fresh run into a directory that holds a run refuses, before anything is written there
+    with pytest.raises(FileExistsError, match=r"a/checkpoint.pt holds an earlier run of this job: pass "
+                                              r"resume=true to continue it"):
+        resume_checkpoint(fresh, run, fresh.madac.resume, key="madac.resume")
+    with pytest.raises(FileExistsError, match="holds an earlier run"):
+        STAGES["madac"](fresh, run)
+    assert (run / "checkpoint.pt").read_bytes() == b"x" and sorted(p.name for p in run.iterdir()) == ["checkpoint.pt"]
     # the stage itself names its own key
     with pytest.raises(FileNotFoundError, match="madac.resume=nowhere.pt: no such checkpoint"):
         STAGES["madac"](explicit, run)

@@ -153,14 +153,18 @@ def resume_checkpoint(cfg: DictConfig, out_dir, explicit: str | None = None, *, 
     ``resume=true`` the ``checkpoint.pt`` in the run's own directory ``out_dir`` (a killed run is
     continued by running it again into its directory: ``hydra.run.dir=<run> resume=true``, or the
     same ``hydra.sweep.dir`` for a sweep, whose job directories are named by their overrides);
-    ``None`` for a fresh run."""
+    ``None`` for a fresh run, which refuses a directory that already holds a run's checkpoint
+    (starting afresh there would overwrite that run's checkpoint, best policy and curves)."""
     if explicit:
         if not Path(explicit).is_file():
             raise FileNotFoundError(f"{key}={explicit}: no such checkpoint")
         return str(explicit)
-    if not cfg.get("resume", False):
-        return None
     ck = Path(out_dir) / name
+    if not cfg.get("resume", False):
+        if ck.is_file():
+            raise FileExistsError(f"{ck} holds an earlier run of this job: pass resume=true to continue it, "
+                                  "or give the new run another directory (hydra.run.dir / hydra.sweep.dir)")
+        return None
     if not ck.is_file():
         raise FileNotFoundError(f"resume=true: no {name} in this run's directory {out_dir}; run it again into "
                                 "the directory of the run to continue (hydra.run.dir=<that run>)")

@@ -79,6 +79,7 @@ def run_cql(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     st = cfg.cql
     algo: CQLConfig = OmegaConf.to_object(st.algo)
     torch.set_num_threads(algo.num_threads)
+    resume = resume_checkpoint(cfg, run_dir(out_dir), st.resume, key="cql.resume")  # before reading or writing
     datasets = _datasets(cfg)
     env = env_from_config(cfg)  # sizes, action bounds and the checkpoint's provenance
     tasks, rows, scores = {}, [], {}
@@ -126,7 +127,7 @@ def run_cql(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     upstream = [dataset_info(p).metadata.get("budget") for _, p in datasets]
     budget_counts = {"dataset_frames": int(sum(s["steps"] for s in scores.values()))}
     agent, metrics = train_cql(algo, buffer, env, validation=validation, seed=cfg.seed, out_dir=out,
-                               dataset_scores=dataset_scores, logger=logger, resume=resume_checkpoint(cfg, out, st.resume, key="cql.resume"),
+                               dataset_scores=dataset_scores, logger=logger, resume=resume,
                                extra=extra, budget_counts=budget_counts, upstream_budgets=upstream)
     rate = metrics["updates_per_s"]
     final = metrics["history"]["evaluations"][-1] if metrics["history"]["evaluations"] else {}

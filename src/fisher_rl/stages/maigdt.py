@@ -188,6 +188,7 @@ def run_maigdt(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     tasks = [str(t) for t in (st.tasks or [cfg.scenario])]
     if len(set(tasks)) != len(tasks):
         raise ValueError(f"maigdt.tasks lists a scenario twice: {tasks}")
+    resume = resume_checkpoint(cfg, run_dir(out_dir), st.resume, key="maigdt.resume")  # before reading or writing
     data_paths = _dataset_paths(cfg, tasks)
     envs = {t: env_from_config(_task_cfg(cfg, t)) for t in tasks}  # sizes, checks, scenario names
     main = envs[tasks[0]]
@@ -226,7 +227,7 @@ def run_maigdt(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     agent, metrics = train_maigdt(algo, buffer, main.n_agents, main.obs_dim, main._act_low.cpu(),
                                   main._act_high.cpu(), conditions=conditions, validation=validation,
                                   dataset_scores=scores, seed=cfg.seed, out_dir=out, logger=logger,
-                                  provenance=prov, resume=resume_checkpoint(cfg, out, st.resume, key="maigdt.resume"),
+                                  provenance=prov, resume=resume,
                                   budget_counts=budget_counts,
                                   upstream_budgets=[meta.get("budget") for _, meta, _ in infos], env=main)
     if selection is not None or dropped is not None:  # beside the training metrics, in the same file
