@@ -36,8 +36,7 @@ def run_rollout(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     st = cfg.rollout
     if st.episodes < 1:
         raise ValueError(f"rollout.episodes must be >= 1, got {st.episodes}")
-    if st.policy != "pursuit":
-        raise ValueError(f"unknown rollout.policy {st.policy!r}; available: pursuit")
+    # rollout.policy is a RolloutPolicy: the schema refuses any other name with one line
     env = env_from_config(cfg, num_envs=st.episodes)
     policy = PursuitPolicy.for_env(env, slot_distance=st.slot_distance, k_attract=st.gain)
     td = rollout_episodes(env, policy)
