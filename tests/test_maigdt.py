@@ -409,6 +409,8 @@ def test_rank_by_a_discriminator_keeps_the_best_episodes(tmp_path, monkeypatch, 
     assert json.loads((tmp_path / "metrics.json").read_text())["episode_selection"]["kept"] == 1
     with pytest.raises(ValueError, match=r"maigdt.rank_keep=0.5 needs maigdt.rank_by"):
         STAGES["maigdt"](_cfg(*_stage_args(scen, path, "maigdt.rank_keep=0.5")))
+    (tmp_path / "fresh").mkdir()
+    monkeypatch.chdir(tmp_path / "fresh")  # a run of its own: this directory holds the one above
     with pytest.raises(ValueError, match=r"checkpoint.pt: checkpoint of algorithm 'maigdt', expected madac or maidac"):
         STAGES["maigdt"](_cfg(*_stage_args(scen, path, f"maigdt.rank_by='{tmp_path / 'checkpoint.pt'}'",
                                            "maigdt.rank_keep=0.5")))

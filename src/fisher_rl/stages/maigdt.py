@@ -139,15 +139,19 @@ def _dataset_scores(infos, tasks, envs, normalisers) -> dict[str, dict[str, floa
     return out
 
 
+def _check_rank_settings(st) -> None:
+    """Refuse ``maigdt.rank_keep`` / ``rank_by`` settings that cannot go together, before any data is read."""
+    if not 0 < st.rank_keep <= 1:
+        raise ValueError(f"maigdt.rank_keep must be in (0, 1], got {st.rank_keep}")
+    if st.rank_by is None and st.rank_keep < 1:
+        raise ValueError(f"maigdt.rank_keep={st.rank_keep} needs maigdt.rank_by=<a MADAC checkpoint> to rank with")
+
+
 def _select_episodes(td, infos, st, env, normalise_fn) -> tuple:
     """``td`` cut to the episodes that ``st.rank_by``'s discriminator ranks best, and a summary."""
     from ..algos.madac import discriminator_from_checkpoint
 
-    if not 0 < st.rank_keep <= 1:
-        raise ValueError(f"maigdt.rank_keep must be in (0, 1], got {st.rank_keep}")
     if st.rank_by is None:
-        if st.rank_keep < 1:
-            raise ValueError(f"maigdt.rank_keep={st.rank_keep} needs maigdt.rank_by=<a MADAC checkpoint> to rank with")
         return td, None
     disc = discriminator_from_checkpoint(st.rank_by, env)
     scores = episode_scores(td, disc.reward)
@@ -188,6 +192,7 @@ def run_maigdt(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     tasks = [str(t) for t in (st.tasks or [cfg.scenario])]
     if len(set(tasks)) != len(tasks):
         raise ValueError(f"maigdt.tasks lists a scenario twice: {tasks}")
+    _check_rank_settings(st)
     resume = resume_checkpoint(cfg, run_dir(out_dir), st.resume, key="maigdt.resume")  # before reading or writing
     data_paths = _dataset_paths(cfg, tasks)
     envs = {t: env_from_config(_task_cfg(cfg, t)) for t in tasks}  # sizes, checks, scenario names
