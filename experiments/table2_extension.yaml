@@ -1,9 +1,10 @@
 # Table 2, extension to larger swarms (journal): FISHER as the paper describes it (method=fisher)
 # on scenario 4 with N = 3 and 4, 3 training seeds each, on the test suite; each N publishes to
-# its own registry, results/table2_n<N>. MASAC on the best reward setting of N = 2 runs from
-# table2.yaml, and experiments/evaluate_sweep.py publishes it to the same registries:
+# its own registry, results/table2_n<N>. MASAC runs from table2.yaml on the reward setting of N = 2
+# with the best validation score (the "Selection on validation" table of results/table2's report,
+# never its test columns), and experiments/evaluate_sweep.py publishes it to the same registries:
 #   python -m fisher_rl -cd experiments -cn table2_extension -m
-#   python -m fisher_rl -cd experiments -cn table2 -m method=masac_mixed n_agents=3,4 seed=0,1,2
+#   python -m fisher_rl -cd experiments -cn table2 -m method=masac_<that setting> n_agents=3,4 seed=0,1,2
 #   python experiments/evaluate_sweep.py multirun/table2/<time> --registry results/table2_n3   # per N
 #   python -m fisher_rl stage=report path=results/table2_n3
 defaults:
