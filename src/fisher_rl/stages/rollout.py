@@ -36,7 +36,7 @@ def run_rollout(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     st = cfg.rollout
     if st.episodes < 1:
         raise ValueError(f"rollout.episodes must be >= 1, got {st.episodes}")
-    # rollout.policy is a RolloutPolicy: the schema refuses any other name with one line
+    # rollout.policy is a RolloutPolicy: the schema refuses any other name when the config is composed
     env = env_from_config(cfg, num_envs=st.episodes)
     policy = PursuitPolicy.for_env(env, slot_distance=st.slot_distance, k_attract=st.gain)
     td = rollout_episodes(env, policy)
