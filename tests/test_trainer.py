@@ -197,3 +197,65 @@ def test_patience_after_frames_holds_an_online_run_until_that_many_env_frames(tm
     # it ran on past the floor, and stopped at the first evaluation there
     assert late["stopped_by"] == "patience" and late["frames"] >= floor
     assert evs[-1]["frames"] >= floor > evs[-2]["frames"]
+
+
+def test_a_resumed_runs_csv_log_equals_an_uninterrupted_ones(tmp_path, short):
+    """The killed run logged past its last checkpoint; the resumed run logs those steps again. Its
+    CSV files end byte for byte as those of the run that was never killed (no replayed rows)."""
+    from torchrl.record.loggers.csv import CSVLogger
+
+    class KilledCSV(CSVLogger):
+        def __init__(self, at, **kw):
+            super().__init__(**kw)
+            self.at, self.past = at, 0
+
+        def log_scalar(self, name, value, step=None):
+            if step is not None and step >= self.at:
+                self.past += 1
+                if self.past > 2:  # two rows logged past the checkpoint at 6, then killed
+                    raise KeyboardInterrupt("killed")
+            super().log_scalar(name, value, step=step)
+
+    scen, path, td = short
+    run = _offline("cql", scen, td)
+    whole, crash = tmp_path / "whole", tmp_path / "crash"
+    whole.mkdir(), crash.mkdir()
+    run(whole, logger=CSVLogger(exp_name="cql", log_dir=str(whole)))
+    with pytest.raises(KeyboardInterrupt):
+        run(crash, logger=KilledCSV(7, exp_name="cql", log_dir=str(crash)))
+    assert read_checkpoint(crash / "checkpoint.pt")["counters"]["updates"] == 6
+    files = sorted(p.relative_to(whole) for p in (whole / "cql" / "scalars").rglob("*.csv"))
+    assert any((crash / f).read_text().splitlines()[-1].startswith("7,") for f in files)  # rows past the checkpoint
+    run(crash, logger=CSVLogger(exp_name="cql", log_dir=str(crash)), resume=crash / "checkpoint.pt")
+    assert files and files == sorted(p.relative_to(crash) for p in (crash / "cql" / "scalars").rglob("*.csv"))
+    for f in files:
+        assert (crash / f).read_text() == (whole / f).read_text(), f
+
+
+def test_rewind_logger_cuts_csv_rows_past_the_step_and_purges_tensorboard(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from torchrl.record.loggers.csv import CSVLogger
+    from torchrl.record.loggers.tensorboard import TensorboardLogger
+
+    from fisher_rl.algos.common import rewind_logger
+
+    first = CSVLogger(exp_name="x", log_dir=str(tmp_path))
+    for step in (1, 5, 6, 9):
+        first.log_scalar("eval/score", step / 10, step=step)
+    again = CSVLogger(exp_name="x", log_dir=str(tmp_path))
+    rewind_logger(again, 5)
+    again.log_scalar("eval/score", 0.7, step=7)
+    assert (tmp_path / "x" / "scalars" / "eval" / "score.csv").read_text() == "1,0.1\n5,0.5\n7,0.7\n"
+
+    tb = TensorboardLogger(exp_name="tb", log_dir=str(tmp_path))
+    for step in (1, 5, 6, 9):
+        tb.log_scalar("score", step / 10, step=step)
+    tb.experiment.close()
+    tb2 = TensorboardLogger(exp_name="tb", log_dir=str(tmp_path))
+    rewind_logger(tb2, 5)
+    tb2.log_scalar("score", 0.7, step=7)
+    tb2.experiment.close()
+    acc = EventAccumulator(str(tmp_path / "tb"))
+    acc.Reload()
+    assert [(e.step, round(e.value, 6)) for e in acc.Scalars("score")] == [(1, 0.1), (5, 0.5), (7, 0.7)]
+    rewind_logger(None, 3)  # no logger: nothing to do

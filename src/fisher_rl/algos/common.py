@@ -10,8 +10,8 @@
   plus its ``SoftUpdate``; :func:`expand_done_to_agents` copies the root done flags ``[B, 1]``
   to ``("next", "agents", ...)`` ``[B, N, 1]``, which the loss reads.
 * :func:`make_replay_buffer`, :func:`save_checkpoint` / :func:`load_checkpoint` (networks,
-  optimisers, buffer, counters and every RNG state, written atomically); :func:`make_logger` (a TorchRL CSV/TensorBoard logger) and
-  :func:`validate_and_log` (one validation evaluation into the run's history).
+  optimisers, buffer, counters and every RNG state, written atomically); :func:`make_logger` (a TorchRL CSV/TensorBoard logger),
+  :func:`rewind_logger` (a resumed run's log cut back to its checkpoint) and :func:`validate_and_log` (one validation evaluation into the run's history).
 """
 
 from __future__ import annotations
@@ -311,6 +311,40 @@ def make_logger(run_dir, exp_name: str, backend: str = "csv"):
 
         return TensorboardLogger(exp_name=exp_name, log_dir=str(run_dir))
     raise ValueError(f"unknown logger {backend!r}; expected csv, tensorboard or none")
+
+
+def rewind_logger(logger, step: int) -> None:
+    """Drop what ``logger`` holds past ``step``, the step of the checkpoint a run resumes from.
+
+    A killed run logged past its last checkpoint; the resumed run logs those steps again. Without
+    this, TorchRL's CSV files (opened for appending) would hold the replayed points twice and a
+    curve read from them would double back. CSV rows with a larger step are removed (each file
+    rewritten atomically); TensorBoard gets the purge event its ``SummaryWriter(purge_step=...)``
+    writes, so its reader drops the older events from ``step + 1`` on."""
+    if logger is None:
+        return
+    from torchrl.record.loggers.csv import CSVLogger
+    from torchrl.record.loggers.tensorboard import TensorboardLogger
+
+    if isinstance(logger, CSVLogger):
+        from ..utils.io import atomic_write_text
+
+        experiment = logger.experiment
+        scalars = Path(experiment.log_dir, "scalars")
+        for key in [k for k in experiment.files if Path(k).parent.resolve().is_relative_to(scalars.resolve())]:
+            experiment.files.pop(key).close()  # an open append handle would go on writing to the replaced file
+        for path in sorted(scalars.rglob("*.csv")):
+            rows = path.read_text().splitlines(keepends=True)
+            kept = [r for r in rows if r.strip() and int(float(r.split(",", 1)[0])) <= step]
+            if len(kept) != len(rows):
+                atomic_write_text(path, "".join(kept))
+    elif isinstance(logger, TensorboardLogger):
+        from tensorboard.compat.proto.event_pb2 import Event, SessionLog
+
+        writer = logger.experiment.file_writer
+        writer.add_event(Event(step=step + 1, file_version="brain.Event:2"))
+        writer.add_event(Event(step=step + 1, session_log=SessionLog(status=SessionLog.START)))
+        writer.flush()
 
 
 # --------------------------------------------------------------------------- loop helpers

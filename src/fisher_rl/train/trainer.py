@@ -13,7 +13,8 @@ a collector alone (on-policy) or an offline sampler. The :class:`Trainer` owns e
   so that a run killed and resumed ends bit-identical to one that was not;
 * the NaN guard (a non-finite loss stops the run before any optimiser steps on it; the last
   checkpoint is kept);
-* logging through a TorchRL logger (CSV or TensorBoard), the progress bar and ``metrics.json``;
+* logging through a TorchRL logger (CSV or TensorBoard; a resumed run's log cut back to its checkpoint, so
+  no step is logged twice), the progress bar and ``metrics.json``;
 * the budget: env frames, expert data and labels, updates, wall-clock, threads
   (:mod:`fisher_rl.budget`).
 
@@ -37,6 +38,7 @@ import torch
 from ..algos.common import (
     _buffer_state,
     _load_buffer_state,
+    rewind_logger,
     rng_state,
     set_rng_state,
     validate_and_log,
@@ -250,6 +252,7 @@ class Trainer:
         self.history = {**self.history, **saved.get("history", {})}
         self.part_id = saved.get("part_id", self.part_id)
         self.learner.n_updates = int(self.counters["updates"])
+        rewind_logger(self.logger, self.counters["frames"] if self.unit == "episodes" else self.counters["updates"])
         if self.validation is not None and self.out_dir is not None:
             self.validation.adopt_best(self.resume.parent, self.out_dir)
         return state
