@@ -20,7 +20,9 @@ from fisher_rl.algos.registry import read_checkpoint
 from fisher_rl.budget import Budget
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import read_dataset, write_dataset
-from fisher_rl.eval.report import build_report, find_evaluations, format_cell, method_cells
+from fisher_rl.eval.evaluations import find_evaluations
+from fisher_rl.eval.report import build_report
+from fisher_rl.eval.report_tables import format_cell, method_cells
 from fisher_rl.eval.results import file_sha256
 from fisher_rl.eval.suites import SUITE_SEED_MIN, load_suite
 from fisher_rl.experts.demos import ExpertPolicy
@@ -331,11 +333,11 @@ def test_report_selection_table_gives_each_seeds_kept_point_and_trained_budget(t
 
 
 def test_report_columns_put_each_variant_after_its_method():
-    from fisher_rl.eval.report import _method_key
+    from fisher_rl.eval.report_tables import method_key
 
     names = ["pursuit", "madac_nosn", "zeta", "masac_mixed", "experts", "fisher_nosn", "madac", "fisher",
              "masac_mixed_long"]
-    assert sorted(names, key=_method_key) == ["fisher", "fisher_nosn", "madac", "madac_nosn", "masac_mixed",
+    assert sorted(names, key=method_key) == ["fisher", "fisher_nosn", "madac", "madac_nosn", "masac_mixed",
                                               "masac_mixed_long", "experts", "pursuit", "zeta"]
 
 

@@ -18,7 +18,7 @@ from omegaconf import OmegaConf
 from fisher_rl.algos.registry import read_checkpoint
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import dataset_info, read_dataset
-from fisher_rl.eval.report import find_evaluations
+from fisher_rl.eval.evaluations import find_evaluations
 from fisher_rl.eval.results import file_sha256
 from fisher_rl.stages import STAGES, pipeline
 from fisher_rl.stages.expert import expert_dataset_path

@@ -415,7 +415,7 @@ def test_the_committed_results_registry_stays_small_and_consistent():
     total, big = registry_size(root)
     assert total < MAX_REGISTRY_BYTES, f"results/ holds {total / 1e6:.1f} MB"
     assert not big, f"files over the per-file limit: {big}"
-    from fisher_rl.eval.report import find_evaluations, load_evaluation
+    from fisher_rl.eval.evaluations import find_evaluations, load_evaluation
 
     for f in find_evaluations(root):
         load_evaluation(f)  # its policy file, config hash and commit agree (check_entry)

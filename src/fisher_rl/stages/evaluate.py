@@ -36,6 +36,7 @@ from ..choices import Compression
 from ..data import DatasetError, dataset_info, write_dataset
 from ..envs.metrics import INDICATORS
 from ..eval.evaluate import per_agent_returns
+from ..eval.evaluations import EVALUATION_KIND
 from ..eval.plots import gif_path, plot_rollout, save_episode_gif
 from ..eval.results import TRAJECTORY_STRIDE, file_sha256, publish
 from ..eval.rollout import indicators_of_rollout, rollout_episodes, rollout_to_transitions
@@ -48,9 +49,6 @@ from .registry import register_stage
 
 __all__ = ["EvaluateStageConfig", "run_evaluate", "method_name", "EVALUATION_COLUMNS", "EVALUATION_KIND",
            "EVALUATION_VERSION", "PURSUIT", "REFERENCES"]
-
-#: ``evaluation.json``'s ``kind`` (what ``stage=report`` looks for).
-EVALUATION_KIND = "fisher_rl.evaluation"
 
 #: 2: evaluations on a suite, with budget and provenance (version 1: the unperturbed env, no suite)
 EVALUATION_VERSION = 2
