@@ -324,12 +324,14 @@ def test_report_selection_table_gives_each_seeds_kept_point_and_trained_budget(t
     assert "Each training run keeps the checkpoint with the best score on suite `validation`" in text
     rows = [ln for ln in text.split("### Selection on validation")[1].split("###")[0].splitlines()
             if ln.startswith("| ") and not ln.startswith("| method") and not ln.startswith("| ---")]
-    # by hand: the madac seeds kept 0.6 and 0.4 (mean 0.50) at 96 k and 82.4 k frames, ended at 150 k and 130 k
-    assert rows == ["| fisher | 0 | 0.35 (0.35) | 4,500 updates | — | 6,000 updates |",
+    # by hand: the madac seeds kept 0.6 and 0.4 (mean 0.50) at 96 k and 82.4 k frames, ended at 150 k and 130 k;
+    # seed 0's danger-free evaluations scored 0.2 (4 k) and 0.3 (150 k), seed 1 has none (76.5 s, then unrecorded)
+    assert rows == ["| fisher | 0 | 0.35 (0.35) | 4,500 updates | — | — | 6,000 updates |",
                     "| madac | 0, 1 | 0.60 / 0.40 (0.50) | 96 k frames / 82.4 k frames | 6.5 s / 76.5 s "
-                    "| 150 k frames / 130 k frames |"]
+                    "| 0.30 at 150 k frames / — | 150 k frames / 130 k frames |"]
     sel = json.loads((tmp_path / "r" / "report.json").read_text())["groups"][0]["selection"]
     assert set(sel) == {"fisher", "madac"} and sel["madac"][1]["at"] == ["frames", 82400.0]
+    assert sel["madac"][0]["safe"] == {"score": 0.3, "at": ["frames", 150000.0]} and sel["madac"][1]["safe"] is None
 
 
 def test_report_columns_put_each_variant_after_its_method():

@@ -259,3 +259,20 @@ def test_rewind_logger_cuts_csv_rows_past_the_step_and_purges_tensorboard(tmp_pa
     acc.Reload()
     assert [(e.step, round(e.value, 6)) for e in acc.Scalars("score")] == [(1, 0.1), (5, 0.5), (7, 0.7)]
     rewind_logger(None, 3)  # no logger: nothing to do
+
+
+def test_validation_curve_keeps_the_danger_time_of_flat_and_per_task_evaluations():
+    from fisher_rl.train.trainer import validation_curve
+
+    flat = {"frames": 400, "episodes": 2, "updates": 100, "score": 0.5, "normalised_return": 0.5, "danger_time": 3.0,
+            "best": True, "min_obstacle_distance": 9.0}
+    # two tasks (CQL, MAIGDT): each task's indicators under its name; by hand, the means are 0.3 and 1.0 s
+    nested = {"frames": 0, "updates": 500, "score": 0.3, "best": False,
+              "cw": {"normalised_return": 0.2, "return": -4.0, "danger_time": 0.0},
+              "ccw": {"normalised_return": 0.4, "return": -2.0, "danger_time": 2.0}}
+    first, second = validation_curve({"evaluations": [flat, nested]})
+    assert first == {"frames": 400, "episodes": 2, "updates": 100, "normalised_return": 0.5, "danger_time": 3.0,
+                     "score": 0.5, "best": True}
+    assert second == {"frames": 0, "updates": 500, "normalised_return": pytest.approx(0.3), "return": -3.0,
+                      "danger_time": 1.0, "score": 0.3, "best": False}
+    assert validation_curve({}) == []

@@ -11,7 +11,7 @@ Per group, the tables of :mod:`fisher_rl.eval.report_tables`:
 * **probability of improvement** of the reference method (``fisher``, else ``maigdt``) over each
   other method, per indicator with a direction;
 * **selection on validation**: per training seed, the kept checkpoint's validation score, where
-  it lay on the curve, and where training ended;
+  it lay on the curve, the best danger-free evaluation, and where training ended;
 * **budget**: what each column cost (:mod:`fisher_rl.budget`); a method that queried the expert
   online carries a † everywhere;
 

@@ -3,7 +3,8 @@
 * :func:`method_cells`: Table 2, mean ± std across training seeds of each seed's mean;
 * :func:`interval_cells`: IQM [95 % CI] over every (seed × episode) run;
 * :func:`improvement_cells`: the probability that the reference method beats each other one;
-* :func:`selection_cells`: per training seed, the checkpoint kept on validation and where;
+* :func:`selection_cells`: per training seed, the checkpoint kept on validation and where, and the
+  best evaluation with no danger time;
 * :func:`budget_cells`: what each column cost (:mod:`fisher_rl.budget`).
 
 Columns follow :data:`METHOD_ORDER`: the paper's FISHER first, a variant right after its method.
@@ -153,12 +154,14 @@ def _selection_x(point: dict) -> tuple[str, float] | None:
 
 
 def selection_cells(evals: list[dict]) -> dict[str, list[dict]]:
-    """``{method: [per seed: {seed, score, at, end, danger_time}]}``: the checkpoint each training run
-    kept on its validation suite, its score there, where it lay on the curve and where the curve
+    """``{method: [per seed: {seed, score, at, end, danger_time, safe}]}``: the checkpoint each training
+    run kept on its validation suite, its score there, where it lay on the curve and where the curve
     ended (the budget actually trained); methods without a selection (the references) are left out.
 
     ``at``/``end`` are ``(x kind, x)``, frames for online training and updates for offline;
-    ``danger_time`` is that of the kept point, where its curve recorded one."""
+    ``danger_time`` is that of the kept point, where its curve recorded one. ``safe`` is the best
+    evaluation with no time inside d_safe, ``{score, at}`` (None: there was none, or the curve
+    records no danger time): whether selecting on safety first had a tracking policy to keep."""
     out: dict[str, list[dict]] = {}
     for method, evs in by_method(evals).items():
         rows = []
@@ -171,9 +174,13 @@ def selection_cells(evals: list[dict]) -> dict[str, list[dict]]:
             curve = [r for r in ev.get("validation_curve") or [] if isinstance(r, dict)]
             kept = next((r for r in curve if all(r.get(k) == v for k, v in at_point.items())), None)
             danger = None if kept is None else kept.get("danger_time")
+            safe = [r for r in curve if r.get("danger_time") == 0 and isinstance(r.get("score"), (int, float))]
+            best_safe = max(safe, key=lambda r: r["score"]) if safe else None  # the first of equal scores
             rows.append({"seed": ev.get("seed"), "score": float(score), "at": _selection_x(at_point),
                          "end": _selection_x(curve[-1]) if curve else None,
-                         "danger_time": float(danger) if isinstance(danger, (int, float)) else None})
+                         "danger_time": float(danger) if isinstance(danger, (int, float)) else None,
+                         "safe": None if best_safe is None else {"score": float(best_safe["score"]),
+                                                                 "at": _selection_x(best_safe)}})
         if rows:
             out[method] = rows
     return out
@@ -188,14 +195,16 @@ def _fmt_x(x: tuple[str, float] | None) -> str:
 
 def selection_md(cells: dict[str, list[dict]], names: dict) -> list[str]:
     lines = ["| method | seeds | validation score of the kept checkpoint (mean) | kept at | its validation danger time "
-             "| training ended at |", "| --- | --- | --- | --- | --- | --- |"]
+             "| best danger-free evaluation | training ended at |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for m, rows in cells.items():
         scores = [r["score"] for r in rows]
         seeds = ", ".join("—" if r["seed"] is None else str(r["seed"]) for r in rows)
         danger = " / ".join("—" if r["danger_time"] is None else f"{r['danger_time']:.1f} s" for r in rows)
+        safe = " / ".join("—" if r.get("safe") is None else f"{r['safe']['score']:.2f} at {_fmt_x(r['safe']['at'])}"
+                          for r in rows)
         lines.append(f"| {names.get(m, m)} | {seeds} | {' / '.join(f'{v:.2f}' for v in scores)} "
                      f"({float(np.mean(scores)):.2f}) | {' / '.join(_fmt_x(r['at']) for r in rows)} | {danger} | "
-                     f"{' / '.join(_fmt_x(r['end']) for r in rows)} |")
+                     f"{safe} | {' / '.join(_fmt_x(r['end']) for r in rows)} |")
     return lines
 
 

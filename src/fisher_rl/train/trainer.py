@@ -87,9 +87,20 @@ class LoopConfig:
 
 
 def validation_curve(history: dict) -> list[dict]:
-    """The validation evaluations of a run, reduced to what a registry keeps: when, and the score."""
+    """The validation evaluations of a run, reduced to what a registry keeps: when, the score and
+    the danger time. A row with each task's indicators under its name (CQL, MAIGDT) gives the
+    mean over its tasks of ``normalised_return``, ``return`` and ``danger_time``."""
     keep = ("frames", "episodes", "updates", "normalised_return", "return", "danger_time", "score", "best")
-    return [{k: r[k] for k in keep if k in r} for r in history.get("evaluations") or []]
+    out = []
+    for r in history.get("evaluations") or []:
+        row = {k: r[k] for k in keep if k in r}
+        tasks = [v for v in r.values() if isinstance(v, dict)]
+        for k in ("normalised_return", "return", "danger_time"):
+            vals = [float(t[k]) for t in tasks if isinstance(t.get(k), (int, float)) and not isinstance(t[k], bool)]
+            if k not in row and vals:
+                row[k] = sum(vals) / len(vals)
+        out.append(row)
+    return out
 
 
 def evaluations_since_best(history: dict, min_delta: float = 0.0) -> int:
