@@ -263,7 +263,7 @@ class Trainer:
         self.history = {**self.history, **saved.get("history", {})}
         self.part_id = saved.get("part_id", self.part_id)
         self.learner.n_updates = int(self.counters["updates"])
-        rewind_logger(self.logger, self.counters["frames"] if self.unit == "episodes" else self.counters["updates"])
+        rewind_logger(self.logger, self._log_step())
         if self.validation is not None and self.out_dir is not None:
             self.validation.adopt_best(self.resume.parent, self.out_dir)
         return state
@@ -312,6 +312,10 @@ class Trainer:
         return bool(evs) and evs[-1].get("updates") == self.counters["updates"] \
             and evs[-1].get("frames", 0) == self.counters.get("frames", 0)
 
+    def _log_step(self) -> int:
+        """The step the logger files a row under: env frames online, updates offline."""
+        return self.counters["frames"] if self.unit == "episodes" else self.counters["updates"]
+
     def _log_train(self) -> None:
         c = self.counters
         if self.unit == "updates":
@@ -321,7 +325,7 @@ class Trainer:
         row = {k: _as_float(v) for k, v in self.last.items()}  # the losses' host round-trip, when logged
         if self.unit == "updates":
             self.history["train"].append({"updates": c["updates"], **row})
-        step = c["frames"] if self.unit == "episodes" else c["updates"]
+        step = self._log_step()
         if self.logger is not None:
             for k, v in row.items():
                 self.logger.log_scalar(f"train/{k}", v, step=step)
