@@ -6,6 +6,7 @@ import os
 import sys
 
 import hydra
+from hydra.errors import CompactHydraException
 from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 
@@ -23,27 +24,45 @@ register_configs()
 USER_ERRORS = (DatasetError, ValueError, FileNotFoundError, FileExistsError, IsADirectoryError,
                NotADirectoryError, PermissionError, FloatingPointError, OmegaConfBaseException)
 EXIT_USER_ERROR = 2
-#: set either to 1 for the traceback of such an error instead of its one line
-DEBUG_VARIABLES = ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR")
+#: set to 1 for the traceback of such an error instead of its one line; Hydra's own
+#: ``HYDRA_FULL_ERROR=1`` asks for the same (:func:`cli` passes it on as this one)
+DEBUG_VARIABLE = "FISHER_RL_DEBUG"
+
+
+def _asked(variable: str) -> bool:
+    return os.environ.get(variable, "") not in ("", "0")
 
 
 def _one_line(err: BaseException) -> str:
-    """``err``'s message on one line (OmegaConf's errors add ``full_key`` / ``object_type`` lines)."""
-    return "; ".join(line.strip() for line in str(err).splitlines() if line.strip()) or type(err).__name__
+    """``err``'s message on one line: OmegaConf's errors add ``full_key`` / ``object_type`` lines,
+    Hydra's list the options of a missing config one per indented line after a ``...:`` line."""
+    parts: list[str] = []
+    listing = False
+    for raw in str(err).splitlines():
+        line = raw.strip()
+        if not line:
+            continue
+        if listing and raw[:1].isspace():
+            parts[-1] += (" " if parts[-1].endswith(":") else ", ") + line
+            continue
+        listing = line.endswith(":")
+        parts.append(line[:-1] if line.endswith(".") else line)
+    return "; ".join(parts) or type(err).__name__
 
 
 @hydra.main(config_path="pkg://fisher_rl.conf", config_name="config", version_base=None)
 def main(cfg: DictConfig):
-    """Run the stage that ``stage=<name>`` chose (its settings are ``cfg.<name>``). An error of :data:`USER_ERRORS` ends the run with one line on stderr and
-    exit code 2, no traceback; ``FISHER_RL_DEBUG=1`` (or Hydra's ``HYDRA_FULL_ERROR=1``) shows it."""
+    """Run the stage that ``stage=<name>`` chose (its settings are ``cfg.<name>``). An error of
+    :data:`USER_ERRORS` ends the run with one line on stderr and exit code 2, no traceback;
+    ``FISHER_RL_DEBUG=1`` (or Hydra's ``HYDRA_FULL_ERROR=1``) shows it."""
     name = cfg.stage
-    if name not in STAGES:
-        raise SystemExit(f"unknown stage {name!r}; available: {', '.join(sorted(STAGES))}")
     try:
+        if name not in STAGES:
+            raise ValueError(f"unknown stage {name!r}; available: {', '.join(sorted(STAGES))}")
         check_root_keys(cfg, STAGES)
         return STAGES[name](cfg)
     except USER_ERRORS as err:
-        if any(os.environ.get(v, "") not in ("", "0") for v in DEBUG_VARIABLES):
+        if _asked(DEBUG_VARIABLE):
             raise
         print(f"error: {_one_line(err)}", file=sys.stderr)
         raise SystemExit(EXIT_USER_ERROR) from None
@@ -57,6 +76,32 @@ def _flags_first(argv: list[str]) -> list[str]:
     return [argv[0], *flags, *rest]
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The command line: :func:`main` under Hydra, whose own errors (an override of a key that is
+    not there, a value of the wrong type, a config group option that does not exist, a syntax
+    error) end, like the stages' bad inputs, as one ``error:`` line and exit code 2. Hydra prints
+    those itself over several lines unless ``HYDRA_FULL_ERROR=1``, so that is set here and the
+    user's wish for tracebacks is carried by :data:`DEBUG_VARIABLE` (sweep jobs inherit both)."""
+    if _asked("HYDRA_FULL_ERROR"):
+        os.environ[DEBUG_VARIABLE] = "1"
+    debug = _asked(DEBUG_VARIABLE)
+    os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra raises its composition errors to here
     sys.argv = _flags_first(sys.argv)
-    main()
+    try:
+        main()
+    except CompactHydraException as err:
+        if debug:
+            raise
+        message = _one_line(err).split("; Config search path:")[0]  # the search path: Hydra's own
+        override = getattr(err, "override", None)  # a syntax error's message does not name it
+        if override and override not in message:
+            message = f"override {override!r}: {message}"
+        cause = err.__cause__
+        if isinstance(cause, OmegaConfBaseException):
+            message += f"; {_one_line(cause)}"
+        print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_USER_ERROR) from None
+
+
+if __name__ == "__main__":
+    cli()
