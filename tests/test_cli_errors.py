@@ -17,6 +17,7 @@ from omegaconf import OmegaConf
 
 import fisher_rl
 from fisher_rl.__main__ import USER_ERRORS, _one_line
+from fisher_rl.data import DatasetError
 from fisher_rl.config import CONF_DIR, check_root_keys, register_configs
 from fisher_rl.stages import STAGES
 
@@ -120,34 +121,50 @@ def test_an_unknown_root_key_in_a_yaml_config_is_refused_naming_it(tmp_path):
     assert not (tmp_path / "run" / "indicators.json").exists()  # refused before the stage ran
 
 
-@pytest.mark.parametrize("override, line", [
-    ("madac.algo.lr_actor=0.1",
+def _cli_in_process(tmp_path, monkeypatch, capsys, *overrides, **env):
+    """:func:`fisher_rl.__main__.cli` in this process: (exit code, stderr lines)."""
+    from fisher_rl.__main__ import cli
+
+    for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR"):  # restored after the test, whatever cli sets
+        monkeypatch.delenv(var, raising=False)
+    for var, value in env.items():
+        monkeypatch.setenv(var, value)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["fisher_rl", *overrides, f"hydra.run.dir={tmp_path / 'run'}",
+                                      "hydra/job_logging=disabled", "hydra/hydra_logging=disabled"])
+    with pytest.raises(BaseException) as exc:
+        cli()
+    code = exc.value.code if isinstance(exc.value, SystemExit) else exc.value
+    return code, capsys.readouterr().err.strip().splitlines()
+
+
+@pytest.mark.parametrize("overrides, line", [
+    (["stage=madac", "madac.algo.lr_actor=0.1"],
      "error: Could not override 'madac.algo.lr_actor'; To append to your config use +madac.algo.lr_actor=0.1; "
      "Key 'lr_actor' not in 'MADACConfig'; full_key: madac.algo.lr_actor; reference_type=MADACConfig; "
      "object_type=MADACConfig"),
-    ("n_agents=two",
+    (["stage=madac", "n_agents=two"],
      "error: Error merging override n_agents=two; Value 'two' of type 'str' could not be converted to Integer; "
      "full_key: n_agents; object_type=Config"),
-    ("madac.algo=[", "error: override 'madac.algo=[': no viable alternative at input '['; "
-                     "See https://hydra.cc/docs/1.2/advanced/override_grammar/basic for details"),
+    (["stage=madac", "madac.algo=["], "error: override 'madac.algo=[': no viable alternative at input '['; "
+                                      "See https://hydra.cc/docs/1.2/advanced/override_grammar/basic for details"),
+    (["stage=nosuch"], "error: In 'config': Could not find 'stage/nosuch'; Available options in 'stage': cql, "
+                       "dataset, evaluate, expert, gail, inspect, madac, maigdt, masac, pipeline, report, rollout, "
+                       "waypoint"),
 ])
-def test_hydra_composition_errors_are_one_line(tmp_path, override, line):
-    """Hydra refuses these before any stage runs and would print them over several lines."""
-    out = _cli(tmp_path, "stage=madac", override)
-    assert out.stderr.strip() == line
-    assert out.returncode == 2 and not (tmp_path / "run").exists()
+def test_hydra_composition_errors_are_one_line(tmp_path, monkeypatch, capsys, overrides, line):
+    """Hydra refuses these before any stage runs, and would print them over several lines."""
+    code, err = _cli_in_process(tmp_path, monkeypatch, capsys, *overrides)
+    assert (code, err) == (2, [line])
+    assert not (tmp_path / "run").exists()
 
 
-def test_a_missing_config_group_option_lists_the_options_on_one_line(tmp_path):
-    line = _one_error_line(_cli(tmp_path, "stage=nosuch"))
-    assert line == ("error: In 'config': Could not find 'stage/nosuch'; Available options in 'stage': cql, dataset, "
-                    "evaluate, expert, gail, inspect, madac, maigdt, masac, pipeline, report, rollout, waypoint")
+def test_hydra_full_error_still_shows_the_exception(tmp_path, monkeypatch, capsys):
+    from hydra.errors import ConfigCompositionException
 
-
-def test_hydra_full_error_still_shows_hydra_traceback(tmp_path):
-    out = _cli(tmp_path, "stage=rollout", "n_agents=two", HYDRA_FULL_ERROR="1")
-    assert out.returncode != 0 and "Traceback" in out.stderr and "ConfigCompositionException" in out.stderr
+    code, _ = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=madac", "n_agents=two", HYDRA_FULL_ERROR="1")
+    assert isinstance(code, ConfigCompositionException)  # raised for its traceback, not printed as one line
     bad = tmp_path / "notes.mcap"
     bad.write_text("not a dataset\n")
-    out = _cli(tmp_path, "stage=inspect", f"path={bad}", HYDRA_FULL_ERROR="1")  # a stage's bad input too
-    assert "Traceback" in out.stderr and "DatasetError" in out.stderr
+    code, _ = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=inspect", f"path={bad}", HYDRA_FULL_ERROR="1")
+    assert isinstance(code, DatasetError)  # a stage's bad input too
