@@ -17,8 +17,8 @@ from omegaconf import OmegaConf
 
 import fisher_rl
 from fisher_rl.__main__ import USER_ERRORS, _one_line
-from fisher_rl.data import DatasetError
 from fisher_rl.config import CONF_DIR, check_root_keys, register_configs
+from fisher_rl.data import DatasetError
 from fisher_rl.stages import STAGES
 
 register_configs()
