@@ -126,7 +126,8 @@ def _cli_in_process(tmp_path, monkeypatch, capsys, *overrides, **env):
     from fisher_rl.__main__ import cli
 
     for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR"):  # restored after the test, whatever cli sets
-        monkeypatch.delenv(var, raising=False)
+        monkeypatch.setenv(var, "0")  # recorded (delenv records nothing for an absent variable)
+        monkeypatch.delenv(var)
     for var, value in env.items():
         monkeypatch.setenv(var, value)
     monkeypatch.chdir(tmp_path)
@@ -148,15 +149,32 @@ def _cli_in_process(tmp_path, monkeypatch, capsys, *overrides, **env):
      "full_key: n_agents; object_type=Config"),
     (["stage=madac", "madac.algo=["], "error: override 'madac.algo=[': no viable alternative at input '['; "
                                       "See https://hydra.cc/docs/1.2/advanced/override_grammar/basic for details"),
-    (["stage=nosuch"], "error: In 'config': Could not find 'stage/nosuch'; Available options in 'stage': cql, "
-                       "dataset, evaluate, expert, gail, inspect, madac, maigdt, masac, pipeline, report, rollout, "
-                       "waypoint"),
 ])
 def test_hydra_composition_errors_are_one_line(tmp_path, monkeypatch, capsys, overrides, line):
     """Hydra refuses these before any stage runs, and would print them over several lines."""
     code, err = _cli_in_process(tmp_path, monkeypatch, capsys, *overrides)
     assert (code, err) == (2, [line])
     assert not (tmp_path / "run").exists()
+
+
+def test_a_missing_config_group_option_lists_the_options_on_one_line(tmp_path, monkeypatch, capsys):
+    code, err = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=nosuch")
+    prefix = "error: In 'config': Could not find 'stage/nosuch'; Available options in 'stage': "
+    assert code == 2 and len(err) == 1 and err[0].startswith(prefix)
+    options = err[0][len(prefix):].split(", ")  # a test may have registered a stage of its own
+    assert options == sorted(options)
+    assert {"cql", "dataset", "evaluate", "expert", "gail", "inspect", "madac", "maigdt", "masac", "pipeline",
+            "report", "rollout", "waypoint"} <= set(options)
+
+
+def test_the_cli_leaves_the_environment_as_it_found_it(tmp_path, monkeypatch, capsys):
+    import os
+
+    before = {var: os.environ.get(var) for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR")}
+    _cli_in_process(tmp_path, monkeypatch, capsys, "stage=madac", "n_agents=two", HYDRA_FULL_ERROR="1")
+    assert os.environ["FISHER_RL_DEBUG"] == "1"  # what cli set, for the jobs it starts
+    monkeypatch.undo()
+    assert {var: os.environ.get(var) for var in before} == before
 
 
 def test_hydra_full_error_still_shows_the_exception(tmp_path, monkeypatch, capsys):
