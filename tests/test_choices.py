@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
 import sys
 from dataclasses import asdict, replace
 from enum import Enum
@@ -105,16 +104,21 @@ def test_a_bad_choice_fails_at_composition_listing_the_values(stage, key, allowe
         assert isinstance(node, Choice) and node == value and str(node) == value and f"{node}" == value
 
 
-def test_the_cli_refuses_a_bad_choice_naming_the_allowed_values(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "fisher_rl", "stage=maigdt", "maigdt.algo.obs_norm=bogus",
-                          f"hydra.run.dir={tmp_path}", "--cfg", "job"], capture_output=True, text=True, timeout=120)
-    assert out.returncode != 0
-    assert "Invalid value 'bogus', expected one of [scale, dataset]" in out.stderr
-    assert "maigdt.algo.obs_norm" in out.stderr
-    ok = subprocess.run([sys.executable, "-m", "fisher_rl", "stage=maigdt", "maigdt.algo.obs_norm=dataset",
-                         f"hydra.run.dir={tmp_path}", "--cfg", "job"], capture_output=True, text=True, timeout=120)
-    assert ok.returncode == 0, ok.stderr[-2000:]
-    assert "obs_norm: dataset" in ok.stdout  # the YAML Hydra prints and saves holds the plain value
+def test_the_cli_refuses_a_bad_choice_naming_the_allowed_values(tmp_path, monkeypatch, capsys):
+    from fisher_rl.__main__ import cli
+
+    for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR"):  # whatever cli sets is undone after the test
+        monkeypatch.setenv(var, "0")
+    args = ["fisher_rl", "--cfg", "job", "stage=maigdt", f"hydra.run.dir={tmp_path}"]
+    monkeypatch.setattr(sys, "argv", [*args, "maigdt.algo.obs_norm=bogus"])
+    with pytest.raises(SystemExit) as exc:
+        cli()
+    assert exc.value.code == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "Invalid value 'bogus', expected one of [scale, dataset]" in line and "maigdt.algo.obs_norm" in line
+    monkeypatch.setattr(sys, "argv", [*args, "maigdt.algo.obs_norm=dataset"])
+    cli()
+    assert "obs_norm: dataset" in capsys.readouterr().out  # the YAML Hydra prints and saves holds the plain value
 
 
 # --------------------------------------------------------------------------- configs built in Python

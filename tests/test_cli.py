@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 
 import pytest
@@ -61,26 +60,17 @@ def test_bad_values_raise_naming_the_culprit(tmp_path, monkeypatch, override, me
         STAGES["rollout"](_cfg("stage=rollout", override, "rollout.plot=false"))
 
 
-def test_cli_prints_one_error_line_and_exits_2(tmp_path):
-    out = subprocess.run(
-        [sys.executable, "-m", "fisher_rl", "scenario=9", f"hydra.run.dir={tmp_path}"],
-        capture_output=True, text=True, timeout=120,
-    )
-    assert out.returncode == 2
-    assert out.stderr.strip().splitlines()[-1] == (
-        "error: unknown scenario '9'; available: 1, 2, 2ccw, 3, 4, 4r8 (or a path to a scenario YAML file)"
-    )
-
-
-def test_cfg_job_resolve_shows_the_scenario_geometry(tmp_path):
+def test_cfg_job_resolve_shows_the_scenario_geometry(tmp_path, monkeypatch, capsys):
     """``--cfg job --resolve`` shows the scenario a run uses under ``scenario_config`` (the
     scenario file's data): scenario 4's two obstacles of radius 7.2 at (0, +-18)."""
-    out = subprocess.run(
-        [sys.executable, "-m", "fisher_rl", "scenario=4", "--cfg", "job", "--resolve"],
-        capture_output=True, text=True, timeout=120, cwd=tmp_path,
-    )
-    assert out.returncode == 0, out.stderr[-2000:]
-    job = OmegaConf.create(out.stdout)
+    from fisher_rl.__main__ import cli
+
+    for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR"):  # whatever cli sets is undone after the test
+        monkeypatch.setenv(var, "0")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["fisher_rl", "scenario=4", "--cfg", "job", "--resolve"])
+    cli()
+    job = OmegaConf.create(capsys.readouterr().out)
     assert job.scenario == "4" and job.stage == "pipeline"
     scen = job.scenario_config
     assert scen.name == "4"
@@ -91,17 +81,25 @@ def test_cfg_job_resolve_shows_the_scenario_geometry(tmp_path):
         [{"center": [0.0, 18.0], "radius": 7.2}, {"center": [0.0, -18.0], "radius": 7.2}]
 
 
-def test_multirun_flag_may_follow_overrides(tmp_path):
-    """The design card's form: ``stage=... scenario=1 -m key=a,b`` (flag after overrides)."""
-    out = subprocess.run(
-        [sys.executable, "-m", "fisher_rl", "stage=rollout", "rollout.plot=false", "-m", "scenario=1,2",
-         f"hydra.sweep.dir={tmp_path}", "hydra.sweep.subdir=${hydra.job.num}"],
-        capture_output=True, text=True, timeout=240,
-    )
-    assert out.returncode == 0, out.stderr[-2000:]
-    for job in ("0", "1"):
-        saved = json.loads((tmp_path / job / "indicators.json").read_text())
-        assert saved["danger_time"][0] == 0.0
+def test_multirun_flag_may_follow_overrides(tmp_path, monkeypatch, capsys, scenario_dict):
+    """The design card's form, ``stage=... scenario=1 -m key=a,b`` (the flag after overrides),
+    through the command line's own entry point; a 60-step scenario keeps the two jobs short."""
+    from fisher_rl.__main__ import cli
+
+    scen = tmp_path / "short.yaml"
+    OmegaConf.save(OmegaConf.create(scenario_dict(name="short", max_steps=60, offsets=[[-12.0, 0.0], [0.0, -12.0]])), scen)
+    for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR"):  # whatever cli sets is undone after the test
+        monkeypatch.setenv(var, "0")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", [
+        "fisher_rl", "stage=rollout", "rollout.plot=false", f"scenario={scen}", "-m", "rollout.slot_distance=10,14",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}", "hydra.sweep.subdir=${hydra.job.num}",
+        "hydra/job_logging=disabled", "hydra/hydra_logging=disabled"])
+    cli()
+    for job, slot in (("0", 10.0), ("1", 14.0)):
+        saved = json.loads((tmp_path / "sweep" / job / "indicators.json").read_text())
+        overrides = OmegaConf.load(tmp_path / "sweep" / job / ".hydra" / "overrides.yaml")
+        assert f"rollout.slot_distance={slot:g}" in overrides and saved["danger_time"][0] == 0.0
 
 
 def test_each_setting_has_one_source_and_its_aliases_read_it():

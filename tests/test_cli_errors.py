@@ -34,6 +34,24 @@ def _cli(tmp_path, *overrides, **extra_env):
     )
 
 
+def _cli_in_process(tmp_path, monkeypatch, capsys, *overrides, **env):
+    """:func:`fisher_rl.__main__.cli` in this process: (exit code, stderr lines)."""
+    from fisher_rl.__main__ import cli
+
+    for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR"):  # restored after the test, whatever cli sets
+        monkeypatch.setenv(var, "0")  # recorded (delenv records nothing for an absent variable)
+        monkeypatch.delenv(var)
+    for var, value in env.items():
+        monkeypatch.setenv(var, value)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["fisher_rl", *overrides, f"hydra.run.dir={tmp_path / 'run'}",
+                                      "hydra/job_logging=disabled", "hydra/hydra_logging=disabled"])
+    with pytest.raises(BaseException) as exc:
+        cli()
+    code = exc.value.code if isinstance(exc.value, SystemExit) else exc.value
+    return code, capsys.readouterr().err.strip().splitlines()
+
+
 def _compose(*overrides):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         return compose(config_name="config", overrides=list(overrides))
@@ -45,37 +63,38 @@ def _one_error_line(out) -> str:
     return out.stderr.strip().splitlines()[-1]
 
 
-def test_inspect_of_a_file_that_is_not_mcap(tmp_path):
+def test_inspect_of_a_file_that_is_not_mcap(tmp_path, monkeypatch, capsys):
     bad = tmp_path / "notes.mcap"
     bad.write_text("not a dataset\n")
-    out = _cli(tmp_path, "stage=inspect", f"path={bad}")
-    assert _one_error_line(out) == f"error: {bad}: not an MCAP file (bad magic bytes)"
+    code, err = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=inspect", f"path={bad}")
+    assert (code, err) == (2, [f"error: {bad}: not an MCAP file (bad magic bytes)"])
 
 
-def test_evaluate_of_a_missing_policy_file(tmp_path):
+def test_evaluate_of_a_missing_policy_file(tmp_path, monkeypatch, capsys):
     missing = tmp_path / "nope.pt"
-    out = _cli(tmp_path, "stage=evaluate", f"evaluate.policy={missing}", "evaluate.plot=false")
-    assert _one_error_line(out) == f"error: {missing}: no such checkpoint"
+    code, err = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=evaluate", f"evaluate.policy={missing}",
+                                "evaluate.plot=false")
+    assert (code, err) == (2, [f"error: {missing}: no such checkpoint"])
 
 
 def test_unknown_scenario(tmp_path):
+    """Through ``python -m fisher_rl`` itself: exit code 2, one line, no traceback."""
     out = _cli(tmp_path, "stage=rollout", "scenario=atlantis", "rollout.plot=false")
     assert _one_error_line(out) == ("error: unknown scenario 'atlantis'; available: 1, 2, 2ccw, 3, 4, 4r8 "
                                     "(or a path to a scenario YAML file)")
 
 
 @pytest.mark.skipif(torch.backends.cuda.is_built(), reason="this torch build has CUDA")
-def test_a_device_this_torch_build_lacks(tmp_path):
-    out = _cli(tmp_path, "stage=rollout", "device=cuda:7", "rollout.plot=false")
-    assert _one_error_line(out) == "error: device 'cuda:7' is not available: this torch build has no CUDA"
+def test_a_device_this_torch_build_lacks(tmp_path, monkeypatch, capsys):
+    code, err = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=rollout", "device=cuda:7", "rollout.plot=false")
+    assert (code, err) == (2, ["error: device 'cuda:7' is not available: this torch build has no CUDA"])
 
 
-def test_debug_variable_shows_the_traceback(tmp_path):
+def test_debug_variable_shows_the_traceback(tmp_path, monkeypatch, capsys):
     bad = tmp_path / "notes.mcap"
     bad.write_text("not a dataset\n")
-    out = _cli(tmp_path, "stage=inspect", f"path={bad}", FISHER_RL_DEBUG="1")
-    assert out.returncode != 0 and "Traceback" in out.stderr
-    assert f"DatasetError: {bad}: not an MCAP file (bad magic bytes)" in out.stderr
+    code, _ = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=inspect", f"path={bad}", FISHER_RL_DEBUG="1")
+    assert isinstance(code, DatasetError) and str(code) == f"{bad}: not an MCAP file (bad magic bytes)"
 
 
 def _error_classes():
@@ -103,7 +122,7 @@ def test_config_key_errors_are_one_line():
     assert _one_line(err.value) == "Key 'recvoer' is not in struct; full_key: inspect.recvoer; object_type=dict"
 
 
-def test_an_unknown_root_key_in_a_yaml_config_is_refused_naming_it(tmp_path):
+def test_an_unknown_root_key_in_a_yaml_config_is_refused_naming_it(tmp_path, monkeypatch, capsys):
     """The root is open while Hydra composes it (a stage's choice mounts the settings of the stages
     it runs), so a mistyped root key in a config file would pass composition: check_root_keys
     refuses it, in Python and through the CLI (one line, exit code 2)."""
@@ -115,28 +134,11 @@ def test_an_unknown_root_key_in_a_yaml_config_is_refused_naming_it(tmp_path):
                                          r"stage \(.*\bmadac\b.*\)$"):
         check_root_keys(cfg, STAGES)
     check_root_keys(_compose(), STAGES)  # the shipped config: every root key known
-    out = _cli(tmp_path, "-cd", str(tmp_path), "-cn", "typo", "stage=rollout")
-    line = _one_error_line(out)
+    code, err = _cli_in_process(tmp_path, monkeypatch, capsys, "-cd", str(tmp_path), "-cn", "typo", "stage=rollout")
+    assert code == 2 and len(err) == 1
+    line = err[0]
     assert line.startswith("error: unknown config key(s) ['madca']: neither a root setting nor a stage (")
     assert not (tmp_path / "run" / "indicators.json").exists()  # refused before the stage ran
-
-
-def _cli_in_process(tmp_path, monkeypatch, capsys, *overrides, **env):
-    """:func:`fisher_rl.__main__.cli` in this process: (exit code, stderr lines)."""
-    from fisher_rl.__main__ import cli
-
-    for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR"):  # restored after the test, whatever cli sets
-        monkeypatch.setenv(var, "0")  # recorded (delenv records nothing for an absent variable)
-        monkeypatch.delenv(var)
-    for var, value in env.items():
-        monkeypatch.setenv(var, value)
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", ["fisher_rl", *overrides, f"hydra.run.dir={tmp_path / 'run'}",
-                                      "hydra/job_logging=disabled", "hydra/hydra_logging=disabled"])
-    with pytest.raises(BaseException) as exc:
-        cli()
-    code = exc.value.code if isinstance(exc.value, SystemExit) else exc.value
-    return code, capsys.readouterr().err.strip().splitlines()
 
 
 @pytest.mark.parametrize("overrides, line", [
