@@ -60,11 +60,10 @@ def test_python_m_fisher_rl_runs_from_the_installed_package(installed):
     _, py, env, work = installed
     where = _run([str(py), "-c", "import fisher_rl; print(fisher_rl.__file__)"], cwd=work, env=env)
     assert str(py.parents[1]) in where and str(REPO) not in where
-    job = _run([str(py), "-m", "fisher_rl", "stage=rollout", "scenario=4", "--cfg", "job"], cwd=work, env=env)
-    assert "stage: rollout" in job and "scenario: '4'" in job
-    assert "\nrollout:\n  policy: pursuit\n" in job  # the stage's settings at its own root key, from the wheel's YAML
     resolved = _run([str(py), "-m", "fisher_rl", "stage=rollout", "scenario=4", "--cfg", "job", "--resolve"], cwd=work,
                     env=env)
+    assert "stage: rollout" in resolved and "scenario: '4'" in resolved
+    assert "\nrollout:\n  policy: pursuit\n" in resolved  # the stage's settings at its own root key, from the wheel's YAML
     assert "scenario_config:\n  name: '4'\n" in resolved and "radius: 7.2" in resolved  # the wheel's scenario file
     out = _run([str(py), "-m", "fisher_rl", "stage=rollout", "scenario=1", "rollout.plot=false",
                 "hydra.run.dir=run"], cwd=work, env=env)

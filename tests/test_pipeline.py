@@ -209,7 +209,11 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     base = [f"scenario='{scen}'", *TINY]
     report = STAGES["pipeline"](_cfg(*base))
     work = root / "data" / "pipeline"
+    assert report.parent != work / "report"
     text = report.read_text()
+    # the work dir's copy of the report: the same files
+    made = {f.name: f.read_bytes() for f in report.parent.iterdir()}
+    assert {f.name: f.read_bytes() for f in (work / "report").iterdir()} == made and "report.md" in made
     # FISHER's final policy (MAIGDT) first, its stage 1, the experts as the reference
     assert "| indicator | fisher | madac | experts |" in text and "Danger time" in text
     assert "### IQM [95 % CI] over all runs" in text and "### P(fisher better than …) [95 % CI]" in text

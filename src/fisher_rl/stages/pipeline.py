@@ -41,7 +41,7 @@ from ..data import dataset_info
 from ..eval.report import build_report
 from ..eval.results import publish
 from ..eval.validation import POLICY_FILE
-from ..utils.io import atomic_write_text, json_safe
+from ..utils.io import atomic_copy, atomic_write_text, json_safe
 from .common import EXPERTS, run_dir
 from .dataset import OfflineDatasetConfig, training_snapshots, write_offline_dataset
 from .evaluate import EvaluateStageConfig, run_evaluate
@@ -337,7 +337,9 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
     print(f"\n[pipeline {runner.i}/{n_steps} | {time.perf_counter() - runner.t0:6.0f} s] report: Table 2 layout, "
           "trajectories, training curves", flush=True)
     report = build_report(eval_files, job_dir / "report")
-    build_report(eval_files, work / "report")
+    for made in sorted(report.parent.iterdir()):  # the same files, built once
+        if made.is_file():
+            atomic_copy(made, work / "report" / made.name)
     summary["report"] = str(report)
     text = json.dumps(json_safe(summary), indent=2)
     atomic_write_text(job_dir / "pipeline.json", text)

@@ -6,7 +6,7 @@ import contextlib
 import os
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_write_text"]
+__all__ = ["atomic_copy", "atomic_path", "atomic_write_text"]
 
 
 @contextlib.contextmanager
@@ -32,6 +32,15 @@ def atomic_write_text(path, text: str) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
     return Path(path)
+
+
+def atomic_copy(src, dst) -> Path:
+    """Copy the file ``src`` onto ``dst`` (its bytes and modification time) through a temporary name."""
+    import shutil
+
+    with atomic_path(dst) as tmp:
+        shutil.copy2(src, tmp)
+    return Path(dst)
 
 
 def json_safe(obj):
