@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import os
 
 import pytest
 
@@ -42,3 +43,37 @@ def _scenario_dict(
 def scenario_dict():
     """Factory: ``scenario_dict(obstacles=[(x, y, r)], offsets=[[dx, dy], ...], ...)``."""
     return _scenario_dict
+
+
+@pytest.fixture
+def run_cli(tmp_path, monkeypatch, capsys):
+    """``python -m fisher_rl`` in this process (:func:`fisher_rl.__main__.cli`), from ``tmp_path``:
+    ``run_cli(*argv, **env) -> (code, stdout, stderr lines)``. ``code`` is 0 when it returns, the
+    exit code of a ``SystemExit``, else the exception itself (raised in debug mode). The
+    environment variables it sets, and those ``cli`` sets, are undone after the test."""
+    import sys
+
+    from fisher_rl.__main__ import cli
+
+    environ_before = {var: os.environ.get(var) for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR")}
+    for var in environ_before:
+        monkeypatch.setenv(var, "0")  # recorded (delenv records nothing for an absent variable)
+        monkeypatch.delenv(var)
+    monkeypatch.chdir(tmp_path)
+
+    def run(*argv, **env):
+        for var, value in env.items():
+            monkeypatch.setenv(var, value)
+        monkeypatch.setattr(sys, "argv", ["fisher_rl", *argv])
+        try:
+            cli()
+            code = 0
+        except SystemExit as exc:
+            code = exc.code
+        except Exception as exc:  # noqa: BLE001 - returned for the test to check
+            code = exc
+        out = capsys.readouterr()
+        return code, out.out, out.err.strip().splitlines()
+
+    run.environ_before = environ_before
+    return run

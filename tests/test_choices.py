@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 from dataclasses import asdict, replace
 from enum import Enum
 
@@ -104,21 +103,15 @@ def test_a_bad_choice_fails_at_composition_listing_the_values(stage, key, allowe
         assert isinstance(node, Choice) and node == value and str(node) == value and f"{node}" == value
 
 
-def test_the_cli_refuses_a_bad_choice_naming_the_allowed_values(tmp_path, monkeypatch, capsys):
-    from fisher_rl.__main__ import cli
-
-    for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR"):  # whatever cli sets is undone after the test
-        monkeypatch.setenv(var, "0")
-    args = ["fisher_rl", "--cfg", "job", "stage=maigdt", f"hydra.run.dir={tmp_path}"]
-    monkeypatch.setattr(sys, "argv", [*args, "maigdt.algo.obs_norm=bogus"])
-    with pytest.raises(SystemExit) as exc:
-        cli()
-    assert exc.value.code == 2
-    (line,) = capsys.readouterr().err.strip().splitlines()
+def test_the_cli_refuses_a_bad_choice_naming_the_allowed_values(tmp_path, run_cli):
+    args = ["--cfg", "job", "stage=maigdt", f"hydra.run.dir={tmp_path}"]
+    code, _, err = run_cli(*args, "maigdt.algo.obs_norm=bogus")
+    assert code == 2
+    (line,) = err
     assert "Invalid value 'bogus', expected one of [scale, dataset]" in line and "maigdt.algo.obs_norm" in line
-    monkeypatch.setattr(sys, "argv", [*args, "maigdt.algo.obs_norm=dataset"])
-    cli()
-    assert "obs_norm: dataset" in capsys.readouterr().out  # the YAML Hydra prints and saves holds the plain value
+    code, out, _ = run_cli(*args, "maigdt.algo.obs_norm=dataset")
+    assert code == 0
+    assert "obs_norm: dataset" in out  # the YAML Hydra prints and saves holds the plain value
 
 
 # --------------------------------------------------------------------------- configs built in Python

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 
 import pytest
 from hydra import compose, initialize_config_dir
@@ -60,17 +59,12 @@ def test_bad_values_raise_naming_the_culprit(tmp_path, monkeypatch, override, me
         STAGES["rollout"](_cfg("stage=rollout", override, "rollout.plot=false"))
 
 
-def test_cfg_job_resolve_shows_the_scenario_geometry(tmp_path, monkeypatch, capsys):
+def test_cfg_job_resolve_shows_the_scenario_geometry(run_cli):
     """``--cfg job --resolve`` shows the scenario a run uses under ``scenario_config`` (the
     scenario file's data): scenario 4's two obstacles of radius 7.2 at (0, +-18)."""
-    from fisher_rl.__main__ import cli
-
-    for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR"):  # whatever cli sets is undone after the test
-        monkeypatch.setenv(var, "0")
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", ["fisher_rl", "scenario=4", "--cfg", "job", "--resolve"])
-    cli()
-    job = OmegaConf.create(capsys.readouterr().out)
+    code, out, err = run_cli("scenario=4", "--cfg", "job", "--resolve")
+    assert code == 0, err
+    job = OmegaConf.create(out)
     assert job.scenario == "4" and job.stage == "pipeline"
     scen = job.scenario_config
     assert scen.name == "4"
@@ -81,21 +75,15 @@ def test_cfg_job_resolve_shows_the_scenario_geometry(tmp_path, monkeypatch, caps
         [{"center": [0.0, 18.0], "radius": 7.2}, {"center": [0.0, -18.0], "radius": 7.2}]
 
 
-def test_multirun_flag_may_follow_overrides(tmp_path, monkeypatch, capsys, scenario_dict):
+def test_multirun_flag_may_follow_overrides(tmp_path, run_cli, scenario_dict):
     """The design card's form, ``stage=... scenario=1 -m key=a,b`` (the flag after overrides),
     through the command line's own entry point; a 60-step scenario keeps the two jobs short."""
-    from fisher_rl.__main__ import cli
-
     scen = tmp_path / "short.yaml"
     OmegaConf.save(OmegaConf.create(scenario_dict(name="short", max_steps=60, offsets=[[-12.0, 0.0], [0.0, -12.0]])), scen)
-    for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR"):  # whatever cli sets is undone after the test
-        monkeypatch.setenv(var, "0")
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", [
-        "fisher_rl", "stage=rollout", "rollout.plot=false", f"scenario={scen}", "-m", "rollout.slot_distance=10,14",
-        f"hydra.sweep.dir={tmp_path / 'sweep'}", "hydra.sweep.subdir=${hydra.job.num}",
-        "hydra/job_logging=disabled", "hydra/hydra_logging=disabled"])
-    cli()
+    code, _, err = run_cli("stage=rollout", "rollout.plot=false", f"scenario={scen}", "-m", "rollout.slot_distance=10,14",
+                           f"hydra.sweep.dir={tmp_path / 'sweep'}", "hydra.sweep.subdir=${hydra.job.num}",
+                           "hydra/job_logging=disabled", "hydra/hydra_logging=disabled")
+    assert code == 0, err
     for job, slot in (("0", 10.0), ("1", 14.0)):
         saved = json.loads((tmp_path / "sweep" / job / "indicators.json").read_text())
         overrides = OmegaConf.load(tmp_path / "sweep" / job / ".hydra" / "overrides.yaml")

@@ -34,22 +34,11 @@ def _cli(tmp_path, *overrides, **extra_env):
     )
 
 
-def _cli_in_process(tmp_path, monkeypatch, capsys, *overrides, **env):
-    """:func:`fisher_rl.__main__.cli` in this process: (exit code, stderr lines)."""
-    from fisher_rl.__main__ import cli
-
-    for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR"):  # restored after the test, whatever cli sets
-        monkeypatch.setenv(var, "0")  # recorded (delenv records nothing for an absent variable)
-        monkeypatch.delenv(var)
-    for var, value in env.items():
-        monkeypatch.setenv(var, value)
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", ["fisher_rl", *overrides, f"hydra.run.dir={tmp_path / 'run'}",
-                                      "hydra/job_logging=disabled", "hydra/hydra_logging=disabled"])
-    with pytest.raises(BaseException) as exc:
-        cli()
-    code = exc.value.code if isinstance(exc.value, SystemExit) else exc.value
-    return code, capsys.readouterr().err.strip().splitlines()
+def _cli_in_process(tmp_path, run_cli, *overrides, **env):
+    """The CLI in this process with its run dir in ``tmp_path`` and Hydra's logging off: (code, stderr lines)."""
+    code, _, err = run_cli(*overrides, f"hydra.run.dir={tmp_path / 'run'}", "hydra/job_logging=disabled",
+                           "hydra/hydra_logging=disabled", **env)
+    return code, err
 
 
 def _compose(*overrides):
@@ -63,16 +52,16 @@ def _one_error_line(out) -> str:
     return out.stderr.strip().splitlines()[-1]
 
 
-def test_inspect_of_a_file_that_is_not_mcap(tmp_path, monkeypatch, capsys):
+def test_inspect_of_a_file_that_is_not_mcap(tmp_path, run_cli):
     bad = tmp_path / "notes.mcap"
     bad.write_text("not a dataset\n")
-    code, err = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=inspect", f"path={bad}")
+    code, err = _cli_in_process(tmp_path, run_cli, "stage=inspect", f"path={bad}")
     assert (code, err) == (2, [f"error: {bad}: not an MCAP file (bad magic bytes)"])
 
 
-def test_evaluate_of_a_missing_policy_file(tmp_path, monkeypatch, capsys):
+def test_evaluate_of_a_missing_policy_file(tmp_path, run_cli):
     missing = tmp_path / "nope.pt"
-    code, err = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=evaluate", f"evaluate.policy={missing}",
+    code, err = _cli_in_process(tmp_path, run_cli, "stage=evaluate", f"evaluate.policy={missing}",
                                 "evaluate.plot=false")
     assert (code, err) == (2, [f"error: {missing}: no such checkpoint"])
 
@@ -85,15 +74,15 @@ def test_unknown_scenario(tmp_path):
 
 
 @pytest.mark.skipif(torch.backends.cuda.is_built(), reason="this torch build has CUDA")
-def test_a_device_this_torch_build_lacks(tmp_path, monkeypatch, capsys):
-    code, err = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=rollout", "device=cuda:7", "rollout.plot=false")
+def test_a_device_this_torch_build_lacks(tmp_path, run_cli):
+    code, err = _cli_in_process(tmp_path, run_cli, "stage=rollout", "device=cuda:7", "rollout.plot=false")
     assert (code, err) == (2, ["error: device 'cuda:7' is not available: this torch build has no CUDA"])
 
 
-def test_debug_variable_shows_the_traceback(tmp_path, monkeypatch, capsys):
+def test_debug_variable_shows_the_traceback(tmp_path, run_cli):
     bad = tmp_path / "notes.mcap"
     bad.write_text("not a dataset\n")
-    code, _ = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=inspect", f"path={bad}", FISHER_RL_DEBUG="1")
+    code, _ = _cli_in_process(tmp_path, run_cli, "stage=inspect", f"path={bad}", FISHER_RL_DEBUG="1")
     assert isinstance(code, DatasetError) and str(code) == f"{bad}: not an MCAP file (bad magic bytes)"
 
 
@@ -122,7 +111,7 @@ def test_config_key_errors_are_one_line():
     assert _one_line(err.value) == "Key 'recvoer' is not in struct; full_key: inspect.recvoer; object_type=dict"
 
 
-def test_an_unknown_root_key_in_a_yaml_config_is_refused_naming_it(tmp_path, monkeypatch, capsys):
+def test_an_unknown_root_key_in_a_yaml_config_is_refused_naming_it(tmp_path, run_cli):
     """The root is open while Hydra composes it (a stage's choice mounts the settings of the stages
     it runs), so a mistyped root key in a config file would pass composition: check_root_keys
     refuses it, in Python and through the CLI (one line, exit code 2)."""
@@ -134,7 +123,7 @@ def test_an_unknown_root_key_in_a_yaml_config_is_refused_naming_it(tmp_path, mon
                                          r"stage \(.*\bmadac\b.*\)$"):
         check_root_keys(cfg, STAGES)
     check_root_keys(_compose(), STAGES)  # the shipped config: every root key known
-    code, err = _cli_in_process(tmp_path, monkeypatch, capsys, "-cd", str(tmp_path), "-cn", "typo", "stage=rollout")
+    code, err = _cli_in_process(tmp_path, run_cli, "-cd", str(tmp_path), "-cn", "typo", "stage=rollout")
     assert code == 2 and len(err) == 1
     line = err[0]
     assert line.startswith("error: unknown config key(s) ['madca']: neither a root setting nor a stage (")
@@ -152,15 +141,15 @@ def test_an_unknown_root_key_in_a_yaml_config_is_refused_naming_it(tmp_path, mon
     (["stage=madac", "madac.algo=["], "error: override 'madac.algo=[': no viable alternative at input '['; "
                                       "See https://hydra.cc/docs/1.2/advanced/override_grammar/basic for details"),
 ])
-def test_hydra_composition_errors_are_one_line(tmp_path, monkeypatch, capsys, overrides, line):
+def test_hydra_composition_errors_are_one_line(tmp_path, overrides, line, run_cli):
     """Hydra refuses these before any stage runs, and would print them over several lines."""
-    code, err = _cli_in_process(tmp_path, monkeypatch, capsys, *overrides)
+    code, err = _cli_in_process(tmp_path, run_cli, *overrides)
     assert (code, err) == (2, [line])
     assert not (tmp_path / "run").exists()
 
 
-def test_a_missing_config_group_option_lists_the_options_on_one_line(tmp_path, monkeypatch, capsys):
-    code, err = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=nosuch")
+def test_a_missing_config_group_option_lists_the_options_on_one_line(tmp_path, run_cli):
+    code, err = _cli_in_process(tmp_path, run_cli, "stage=nosuch")
     prefix = "error: In 'config': Could not find 'stage/nosuch'; Available options in 'stage': "
     assert code == 2 and len(err) == 1 and err[0].startswith(prefix)
     options = err[0][len(prefix):].split(", ")  # a test may have registered a stage of its own
@@ -169,22 +158,22 @@ def test_a_missing_config_group_option_lists_the_options_on_one_line(tmp_path, m
             "report", "rollout", "waypoint"} <= set(options)
 
 
-def test_the_cli_leaves_the_environment_as_it_found_it(tmp_path, monkeypatch, capsys):
+def test_the_cli_leaves_the_environment_as_it_found_it(tmp_path, monkeypatch, run_cli):
     import os
 
-    before = {var: os.environ.get(var) for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR")}
-    _cli_in_process(tmp_path, monkeypatch, capsys, "stage=madac", "n_agents=two", HYDRA_FULL_ERROR="1")
+    before = run_cli.environ_before  # as the test process had them, before the fixture cleared them
+    _cli_in_process(tmp_path, run_cli, "stage=madac", "n_agents=two", HYDRA_FULL_ERROR="1")
     assert os.environ["FISHER_RL_DEBUG"] == "1"  # what cli set, for the jobs it starts
     monkeypatch.undo()
     assert {var: os.environ.get(var) for var in before} == before
 
 
-def test_hydra_full_error_still_shows_the_exception(tmp_path, monkeypatch, capsys):
+def test_hydra_full_error_still_shows_the_exception(tmp_path, run_cli):
     from hydra.errors import ConfigCompositionException
 
-    code, _ = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=madac", "n_agents=two", HYDRA_FULL_ERROR="1")
+    code, _ = _cli_in_process(tmp_path, run_cli, "stage=madac", "n_agents=two", HYDRA_FULL_ERROR="1")
     assert isinstance(code, ConfigCompositionException)  # raised for its traceback, not printed as one line
     bad = tmp_path / "notes.mcap"
     bad.write_text("not a dataset\n")
-    code, _ = _cli_in_process(tmp_path, monkeypatch, capsys, "stage=inspect", f"path={bad}", HYDRA_FULL_ERROR="1")
+    code, _ = _cli_in_process(tmp_path, run_cli, "stage=inspect", f"path={bad}", HYDRA_FULL_ERROR="1")
     assert isinstance(code, DatasetError)  # a stage's bad input too
