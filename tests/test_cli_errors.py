@@ -158,14 +158,24 @@ def test_a_missing_config_group_option_lists_the_options_on_one_line(tmp_path, r
             "report", "rollout", "waypoint"} <= set(options)
 
 
-def test_the_cli_leaves_the_environment_as_it_found_it(tmp_path, monkeypatch, run_cli):
+def test_the_cli_sets_its_variables_for_the_run_and_undoes_them_after(tmp_path, monkeypatch, run_cli):
     import os
 
-    before = run_cli.environ_before  # as the test process had them, before the fixture cleared them
-    _cli_in_process(tmp_path, run_cli, "stage=madac", "n_agents=two", HYDRA_FULL_ERROR="1")
-    assert os.environ["FISHER_RL_DEBUG"] == "1"  # what cli set, for the jobs it starts
-    monkeypatch.undo()
-    assert {var: os.environ.get(var) for var in before} == before
+    seen = {}
+
+    def record(cfg):
+        seen.update({var: os.environ.get(var) for var in ("HYDRA_FULL_ERROR", "FISHER_RL_DEBUG")})
+        seen["argv"] = list(sys.argv)
+
+    monkeypatch.setitem(STAGES, "inspect", record)
+    code, _ = _cli_in_process(tmp_path, run_cli, "stage=inspect", HYDRA_FULL_ERROR="1")
+    assert code == 0
+    assert seen["HYDRA_FULL_ERROR"] == "1" and seen["FISHER_RL_DEBUG"] == "1"  # what the jobs it starts inherit
+    assert os.environ["HYDRA_FULL_ERROR"] == "1" and "FISHER_RL_DEBUG" not in os.environ  # the caller's again
+    assert sys.argv[:2] == ["fisher_rl", "stage=inspect"]
+    monkeypatch.delenv("HYDRA_FULL_ERROR")
+    code, err = _cli_in_process(tmp_path, run_cli, "stage=madac", "n_agents=two")  # a bad input, no traceback asked
+    assert code == 2 and len(err) == 1 and "FISHER_RL_DEBUG" not in os.environ and "HYDRA_FULL_ERROR" not in os.environ
 
 
 def test_hydra_full_error_still_shows_the_exception(tmp_path, run_cli):

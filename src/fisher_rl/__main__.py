@@ -80,8 +80,11 @@ def cli() -> None:
     """The command line: :func:`main` under Hydra, whose own errors (an override of a key that is
     not there, a value of the wrong type, a config group option that does not exist, a syntax
     error) end, like the stages' bad inputs, as one ``error:`` line and exit code 2. Hydra prints
-    those itself over several lines unless ``HYDRA_FULL_ERROR=1``, so that is set here and the
-    user's wish for tracebacks is carried by :data:`DEBUG_VARIABLE` (sweep jobs inherit both)."""
+    those itself over several lines unless ``HYDRA_FULL_ERROR=1``, so that is set while it runs and
+    the user's wish for tracebacks is carried by :data:`DEBUG_VARIABLE` (sweep jobs inherit both).
+    The environment and ``sys.argv`` are as they were once it returns or raises."""
+    saved = {var: os.environ.get(var) for var in ("HYDRA_FULL_ERROR", DEBUG_VARIABLE)}
+    argv = sys.argv
     if _asked("HYDRA_FULL_ERROR"):
         os.environ[DEBUG_VARIABLE] = "1"
     debug = _asked(DEBUG_VARIABLE)
@@ -101,6 +104,13 @@ def cli() -> None:
             message += f"; {_one_line(cause)}"
         print(f"error: {message}", file=sys.stderr)
         raise SystemExit(EXIT_USER_ERROR) from None
+    finally:
+        sys.argv = argv
+        for var, value in saved.items():
+            if value is None:
+                os.environ.pop(var, None)
+            else:
+                os.environ[var] = value
 
 
 if __name__ == "__main__":
