@@ -207,7 +207,10 @@ def test_the_number_of_training_envs_is_part_of_every_step_key(world):
 def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     scen, root = world
     base = [f"scenario='{scen}'", *TINY]
-    report = STAGES["pipeline"](_cfg(*base))
+    cfg = _cfg(*base)
+    assert cfg.maigdt.algo.num_threads == 2 and torch.get_num_threads() == 1
+    report = STAGES["pipeline"](cfg)
+    assert torch.get_num_threads() == 1  # MAIGDT's 2 threads were its own step's
     work = root / "data" / "pipeline"
     assert report.parent != work / "report"
     text = report.read_text()

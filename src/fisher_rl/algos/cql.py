@@ -34,6 +34,7 @@ from torchrl.objectives import CQLLoss, SoftUpdate
 from ..choices import DistanceLoss, LoggerBackend, Selection
 from ..envs.rewards import reward_of_positions
 from ..train.learner import Learner
+from ..utils.threads import restores_torch_threads
 from .common import (
     ABSORBING_KEY,
     ACTION_KEY,
@@ -309,6 +310,7 @@ class CQL(Learner):
 
 
 # --------------------------------------------------------------------------- training loop
+@restores_torch_threads
 def train_cql(cfg, buffer, env, tasks: Mapping[str, tuple] | None = None, *, validation=None, seed: int = 0,
               out_dir=None, dataset_scores: Mapping[str, Mapping[str, float]] | None = None, logger=None,
               resume=None, extra: Mapping | None = None, budget_counts: Mapping | None = None,

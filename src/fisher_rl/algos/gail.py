@@ -38,6 +38,7 @@ from ..choices import DiscriminatorMode, LoggerBackend, Selection
 from ..data import load_transitions
 from ..eval.validation import Validation
 from ..train.learner import Learner
+from ..utils.threads import restores_torch_threads
 from .common import (
     ACTION_KEY,
     DONE_KEY,
@@ -369,6 +370,7 @@ class _Buffers(nn.Module):
 
 
 # --------------------------------------------------------------------------- training
+@restores_torch_threads
 def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=None, n_experts: int | None = None,
                normalise: Callable | None = None, eval_env=None, validation=None, logger=None,
                resume=None) -> tuple[GAIL, dict]:

@@ -33,6 +33,7 @@ from tensordict import TensorDictBase
 
 from ..choices import DiscriminatorMode
 from ..data import load_transitions
+from ..utils.threads import restores_torch_threads
 from .common import (
     ABSORBING_KEY,
     ACTION_KEY,
@@ -233,6 +234,7 @@ def select_expert_episodes(td: TensorDictBase, n: int) -> TensorDictBase:
     return td[torch.isin(ep, ids[:n])]
 
 
+@restores_torch_threads
 def train_madac(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=None, n_experts: int | None = None,
                 normalise: Callable | None = None, eval_env=None, validation=None, logger=None, resume=None,
                 extra: dict | None = None) -> tuple[MADAC, dict]:

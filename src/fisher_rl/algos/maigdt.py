@@ -44,6 +44,7 @@ from torchrl.objectives import DTLoss
 
 from ..choices import LoggerBackend, LRSchedule, ObsNorm, Sampling, Selection
 from ..train.learner import Learner
+from ..utils.threads import restores_torch_threads
 from .common import ACTION_KEY, OBS_KEY, Affine, action_normaliser, check_finite, config_from
 from .maigdt_policy import MAIGDTPolicy
 from .registry import check_provenance, read_checkpoint, register_policy_loader
@@ -483,6 +484,7 @@ def policy_from_checkpoint(state: dict, env, path="<checkpoint>") -> MAIGDTPolic
 
 
 # --------------------------------------------------------------------------- loop
+@restores_torch_threads
 def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditions: Mapping[str, torch.Tensor],
                  envs: Mapping | None = None, normalisers: Mapping[str, Callable | None] | None = None,
                  validation=None, dataset_scores: Mapping[str, Mapping[str, float]] | None = None, seed: int = 0,

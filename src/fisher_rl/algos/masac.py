@@ -17,6 +17,7 @@ import torch
 from tensordict import TensorDictBase
 
 from ..envs.rewards import REWARD_SETTINGS
+from ..utils.threads import restores_torch_threads
 from .common import (
     ABSORBING_KEY,
     ACTION_KEY,
@@ -74,6 +75,7 @@ class MASAC(MultiAgentSAC):
         return self.sac_update(batch)
 
 
+@restores_torch_threads
 def train_masac(cfg, env, *, seed: int = 0, out_dir=None, normalise: Callable | None = None, eval_env=None,
                 validation=None, logger=None, resume=None, extra: dict | None = None) -> tuple[MASAC, dict]:
     """Train MASAC on ``env``'s own reward (its ``reward_cfg.setting``); see

@@ -57,6 +57,7 @@ from ..config import EnvConfig
 from ..envs.waypoint import OBS_DIM, WaypointConfig, WaypointEnv, waypoint_observation
 from ..sim.dynamics import FossenParams
 from ..utils.io import atomic_path
+from ..utils.threads import restores_torch_threads
 from ..utils.torch_files import to_plain
 
 __all__ = [
@@ -295,6 +296,7 @@ def _as_train_config(cfg) -> WaypointTrainConfig:
     return WaypointTrainConfig(task=task, **cfg)
 
 
+@restores_torch_threads
 def train_waypoint_policy(
     cfg: WaypointTrainConfig | Any | None = None,
     *,

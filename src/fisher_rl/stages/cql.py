@@ -24,6 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 from ..algos.common import OBS_KEY, make_logger
 from ..algos.cql import CQLConfig, dataset_returns, normaliser, offline_transitions, train_cql
 from ..data import dataset_info, load_transitions, read_dataset
+from ..utils.threads import restores_torch_threads
 from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
 from .registry import register_stage
 
@@ -73,6 +74,7 @@ def _datasets(cfg: DictConfig) -> list[tuple[str, Path]]:
 
 @register_stage("cql", CQLStageConfig, algos=("cql",))
 @training_stage
+@restores_torch_threads
 def run_cql(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     from .expert import ensure_expert_dataset
 

@@ -38,6 +38,7 @@ from ..algos.registry import checkpoint_provenance
 from ..data import load_sequences
 from ..experts.normalisation import normalise
 from ..utils.io import atomic_write_text, json_safe
+from ..utils.threads import restores_torch_threads
 from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
 from .registry import register_stage
 
@@ -185,6 +186,7 @@ def _budget_counts(td, infos, conditions) -> dict[str, int]:
 
 @register_stage("maigdt", MAIGDTStageConfig, algos=("maigdt",))
 @training_stage
+@restores_torch_threads
 def run_maigdt(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     st = cfg.maigdt
     algo: MAIGDTConfig = OmegaConf.to_object(st.algo)

@@ -53,6 +53,7 @@ from ..budget import Budget, new_part_id
 from ..choices import Selection
 from ..eval.validation import Validation
 from ..utils.io import atomic_write_text, json_safe
+from ..utils.threads import restores_torch_threads
 from ..utils.torch_files import save_state
 
 __all__ = ["Trainer", "LoopConfig", "HOOKS", "validation_curve", "evaluations_since_best", "CHECKPOINT"]
@@ -361,6 +362,7 @@ class Trainer:
             total = int(min(cap, self.cfg.episodes * self.source.episode_steps))
             self.bar = tqdm(total=total, initial=self.counters["frames"], unit="frame", dynamic_ncols=True)
 
+    @restores_torch_threads
     def run(self) -> dict:
         """Train until the budget is spent; returns the metrics (also written to ``metrics.json``)."""
         torch.set_num_threads(getattr(self.cfg, "num_threads", torch.get_num_threads()))
