@@ -75,8 +75,11 @@ def _offline(kind, scen, experts):
                             checkpoint_interval=2, log_interval=1, progress=False, logger="none")
             return train_cql(cfg, load_transitions(rows, batch_size=16), env, {"short": (val, None)}, seed=3,
                              out_dir=out, logger=logger, resume=resume)
+        # maigdt_paper: the settings of method=fisher (one GDT per AUV, the dataset's statistics)
+        paper = {"share_params": False, "obs_norm": "dataset"} if kind == "maigdt_paper" else {}
         cfg = MAIGDTConfig(context=4, embed=16, phi_embed=16, z_dim=4, batch_size=4, updates=8, eval_interval=3,
-                           checkpoint_interval=2, log_interval=1, warmup_steps=2, progress=False, logger="none")
+                           checkpoint_interval=2, log_interval=1, warmup_steps=2, progress=False, logger="none",
+                           **paper)
         data = load_sequences(experts.select("agents", "episode").exclude(("agents", "reward")), cfg.slice_len,
                               batch_size=cfg.batch_size * cfg.slice_len)
         cond = experts.get(("agents", "observation"))[: 2 * cfg.context]
@@ -100,7 +103,7 @@ def _equal(a, b) -> bool:
     return a == b
 
 
-@pytest.mark.parametrize("kind", ["madac", "maidac", "masac", "gail", "cql", "maigdt"])
+@pytest.mark.parametrize("kind", ["madac", "maidac", "masac", "gail", "cql", "maigdt", "maigdt_paper"])
 def test_every_learner_resumes_exactly_after_a_kill(tmp_path, short, kind):
     scen, path, td = short
     experts = read_dataset(path)
@@ -109,7 +112,7 @@ def test_every_learner_resumes_exactly_after_a_kill(tmp_path, short, kind):
     whole.mkdir(), crash.mkdir()
     a = run(whole)
     ma = a[1] if isinstance(a, tuple) else a
-    online = kind not in ("cql", "maigdt")
+    online = kind not in ("cql", "maigdt", "maigdt_paper")
     with pytest.raises(KeyboardInterrupt):
         run(crash, logger=_Killer(at=250 if online else 6))
     saved = read_checkpoint(crash / "checkpoint.pt")
