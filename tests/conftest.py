@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import os
 
 import pytest
 
@@ -55,8 +54,7 @@ def run_cli(tmp_path, monkeypatch, capsys):
 
     from fisher_rl.__main__ import cli
 
-    environ_before = {var: os.environ.get(var) for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR")}
-    for var in environ_before:
+    for var in ("FISHER_RL_DEBUG", "HYDRA_FULL_ERROR"):
         monkeypatch.setenv(var, "0")  # recorded (delenv records nothing for an absent variable)
         monkeypatch.delenv(var)
     monkeypatch.chdir(tmp_path)
@@ -75,5 +73,4 @@ def run_cli(tmp_path, monkeypatch, capsys):
         out = capsys.readouterr()
         return code, out.out, out.err.strip().splitlines()
 
-    run.environ_before = environ_before
     return run
