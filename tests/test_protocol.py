@@ -326,6 +326,18 @@ def test_registry_entries_rebuild_the_report_alone_and_refuse_a_changed_policy(t
     e = json.loads(entry.read_text())
     assert e["experiment"] == "tiny" and e["run"] == "madac_seed4" and "config" not in e and "dataset" not in e
     assert len(e["rows"]) == 3 and e["suite"]["name"] == "test" and e["validation_curve"]
+    # the experts measured again with the same result: their entry is left as it is; a stale one is rewritten
+    ex = reg / "experts" / "evaluation_test.json"
+    ex.write_text(json.dumps(json.loads(ex.read_text()) | {"evaluated_utc": "kept"}))
+    STAGES["evaluate"](_cfg(*common, "evaluate.policy=experts"))
+    assert json.loads(ex.read_text())["evaluated_utc"] == "kept"
+    stale = json.loads(ex.read_text())
+    measured = json.loads(json.dumps(stale["rows"]))
+    stale["rows"][0]["danger_time"] += 1.0
+    ex.write_text(json.dumps(stale))
+    STAGES["evaluate"](_cfg(*common, "evaluate.policy=experts"))
+    fresh = json.loads(ex.read_text())
+    assert fresh["evaluated_utc"] != "kept" and fresh["rows"] == measured
     # re-evaluating the committed policy on another suite, into the same registry
     STAGES["evaluate"](_cfg(*common, f"evaluate.policy='{reg / 'madac_seed4' / 'policy.pt'}'", "evaluate.suite=validation"))
     assert (reg / "madac_seed4" / "evaluation_validation.json").is_file()

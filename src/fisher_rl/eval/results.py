@@ -59,7 +59,8 @@ def publish(registry, report: dict, policy_path: Path | None, *, run: str | None
 
     A ``policy.pt`` already there that is another file is kept and refused, unless
     ``replace_policy`` (its run was made again): then the run's other entries, measured on the
-    old policy, are removed with it."""
+    old policy, are removed with it. An entry that holds the same measurement already (the
+    experts evaluated again by another seed's pipeline) is left as it is."""
     registry = Path(registry)
     run = run or run_name(report["method"], report.get("seed") if policy_path is not None else None)
     d = registry / run
@@ -80,8 +81,19 @@ def publish(registry, report: dict, policy_path: Path | None, *, run: str | None
             raise ValueError(f"{dst}: {dst.stat().st_size / 1e6:.1f} MB, over the registry's {MAX_FILE_BYTES / 1e6:.0f} MB "
                              "per file (policy files hold the policy's weights only)")
     entry = d / entry_name(report["suite"]["name"])
+    if entry.is_file() and _same_measurement(json.loads(entry.read_text()), report):
+        return entry  # measured again with the same result: the entry keeps its first timestamps
     atomic_write_text(entry, json.dumps({**report, "experiment": registry.name, "run": run}, indent=1))
     return entry
+
+
+#: what makes two entries the same measurement (timestamps and the evaluating commit aside)
+MEASUREMENT_KEYS = ("suite", "rows", "policy_sha256", "config_hash", "train_commit", "budget", "selection")
+
+
+def _same_measurement(old: dict, new: dict) -> bool:
+    return all(json.dumps(old.get(k), sort_keys=True) == json.dumps(new.get(k), sort_keys=True)
+               for k in MEASUREMENT_KEYS)
 
 
 def check_entry(entry_path, entry: dict) -> None:
