@@ -7,7 +7,7 @@
 defaults:
   - config
   - method: madac
-  - override hydra/launcher: joblib
+  - override hydra/launcher: two_cores
   - _self_
 
 # the recipes measured in docs/results.md collected from one training env
@@ -16,8 +16,6 @@ num_envs: 1
 scenario: "1"
 
 hydra:
-  launcher:
-    n_jobs: 2
   sweep:
     dir: multirun/fig4/${now:%Y-%m-%d_%H-%M-%S}
     # the sweep axes only (all overrides of a job: <job>/.hydra/overrides.yaml); the override_dirname

@@ -9,7 +9,7 @@
 defaults:
   - config
   - method: maigdt
-  - override hydra/launcher: joblib
+  - override hydra/launcher: two_cores
   - _self_
 
 # the recipes measured in docs/results.md collected from one training env
@@ -18,8 +18,6 @@ num_envs: 1
 scenario: "1"
 
 hydra:
-  launcher:
-    n_jobs: 2
   sweep:
     dir: multirun/fig5/${now:%Y-%m-%d_%H-%M-%S}
     # the sweep axes only (all overrides of a job: <job>/.hydra/overrides.yaml); the override_dirname

@@ -7,7 +7,7 @@
 defaults:
   - config
   - method: maigdt
-  - override hydra/launcher: joblib
+  - override hydra/launcher: two_cores
   - _self_
 
 # the recipes measured in docs/results.md collected from one training env
@@ -21,8 +21,6 @@ cql:
   tasks: ["2", "2ccw"]
 
 hydra:
-  launcher:
-    n_jobs: 2
   sweep:
     dir: multirun/fig6/${now:%Y-%m-%d_%H-%M-%S}
     # the sweep axes only (all overrides of a job: <job>/.hydra/overrides.yaml); the override_dirname

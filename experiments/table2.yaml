@@ -10,15 +10,13 @@
 defaults:
   - config
   - method: fisher
-  - override hydra/launcher: joblib
+  - override hydra/launcher: two_cores
   - _self_
 
 scenario: "4"
 n_agents: 2
 
 hydra:
-  launcher:
-    n_jobs: 2
   sweep:
     dir: multirun/table2/${now:%Y-%m-%d_%H-%M-%S}
     # the sweep axes only (all overrides of a job: <job>/.hydra/overrides.yaml); the override_dirname
