@@ -5,6 +5,7 @@
 defaults:
   - config
   - method: madac
+  - override hydra/launcher: two_cores
   - _self_
 
 # the recipes measured in docs/results.md collected from one training env

@@ -99,9 +99,8 @@ def test_sweep_composes_with_its_stage_axes_and_own_sweep_dir(name):
 
 @pytest.mark.parametrize("name", SWEEPS)
 def test_sweep_runs_two_jobs_here_and_takes_the_cluster_launcher_whole(name):
-    launcher = _compose(name).hydra.launcher
-    if "n_jobs" in launcher:  # the local sweeps: joblib, two one-thread jobs on the two cores
-        assert launcher._target_.endswith("JoblibLauncher") and launcher.n_jobs == 2
+    launcher = _compose(name).hydra.launcher  # every sweep: joblib, two one-thread jobs on the two cores
+    assert launcher._target_.endswith("JoblibLauncher") and launcher.n_jobs == 2
     slurm = _compose(name, "hydra/launcher=submitit_slurm", "hydra.launcher.cpus_per_task=2").hydra.launcher
     assert slurm._target_.endswith("SlurmLauncher") and slurm.cpus_per_task == 2 and "n_jobs" not in slurm
 
