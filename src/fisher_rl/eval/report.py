@@ -61,6 +61,7 @@ from .report_tables import (  # noqa: E402
     table_md,
     validation_suite_names,
 )
+from .statistics import INTERVAL_METHOD, RESAMPLES  # noqa: E402
 
 __all__ = ["build_report"]
 
@@ -188,9 +189,10 @@ def build_report(paths, out_dir, group: bool = False) -> Path:
           "* **Table 2** (the paper's layout): each cell is the mean ± std across training seeds of each seed's "
           "mean over its evaluation episodes (population std: a single seed shows ± 0.00).",
           "* **IQM [95 % CI]**: the interquartile mean over every (seed × episode) run, with a 95 % percentile "
-          "interval from 2,000 bootstrap resamples stratified by training seed (fixed random state).",
+          f"interval from {RESAMPLES:,} resamples of a {INTERVAL_METHOD} (fixed random state): the "
+          "interval includes seed-to-seed variation.",
           "* **P(reference better)**: the probability that a run of the reference method beats a run of the "
-          "other one (ties count half), with its 95 % interval.",
+          "other one (ties count half), with its 95 % interval from the same two-level resampling of both.",
           "* **Budget**: means over seeds; † marks a method that queried the expert online (its stage 2 is not "
           "offline).",
           "", "Distances to obstacles are from the disc's edge; danger time counts seconds with an AUV closer "
