@@ -2,10 +2,15 @@
 
 import numpy as np
 import pytest
-
 from scipy import stats
 
-from fisher_rl.eval.statistics import _nan_iqm, iqm, iqm_interval, probability_of_improvement, resample_runs
+from fisher_rl.eval.statistics import (
+    _nan_iqm,
+    iqm,
+    iqm_interval,
+    probability_of_improvement,
+    resample_runs,
+)
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
