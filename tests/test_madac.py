@@ -364,6 +364,14 @@ def test_madac_stage_smoke_train(tmp_path, monkeypatch, expert_file, mode):
     assert len(metrics["history"]["evaluations"]) == 3
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["updates"] == 90
+    # every evaluation carries what the discriminator made of its batches since the last one
+    diag = {"disc_expert_logit", "disc_policy_logit", "disc_absorbing_logit", "disc_batch_absorbing_logit",
+            "disc_accuracy", "disc_buffer_absorbing_share", "disc_batch_absorbing_share"}
+    evs = saved["history"]["evaluations"]
+    assert all(diag <= set(e) for e in evs)
+    assert all(isinstance(e["disc_accuracy"], float) and 0 <= e["disc_accuracy"] <= 1 for e in evs)
+    assert all(e["disc_batch_absorbing_logit"] is None for e in evs)  # no absorbing row in any batch
+    assert all(e["disc_buffer_absorbing_share"] == 0.0 for e in evs)  # 60-step episodes end by time limit
     ck = read_checkpoint(tmp_path / "checkpoint.pt")
     assert ck["counters"]["frames"] == 180 and ck["extra"]["config"]["discriminator"] == mode
     csv = tmp_path / "madac" / "scalars"
@@ -377,6 +385,10 @@ def test_madac_config_validates():
         MADACConfig(batch_size=0)
     with pytest.raises(ValueError, match="bc_weight"):
         MADACConfig(bc_weight=-1.0)
+    with pytest.raises(ValueError, match="absorbing must be one of"):
+        MADACConfig(absorbing="often")
+    with pytest.raises(ValueError, match="absorbing_scale"):
+        MADACConfig(absorbing_scale=0.0)
 
 
 def test_madac_stage_resumes_from_its_checkpoint(tmp_path, monkeypatch, expert_file):

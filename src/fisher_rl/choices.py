@@ -24,7 +24,7 @@ from typing import Any
 __all__ = [
     "Choice", "RewardSetting", "TeamAggregate", "DiscriminatorMode", "ObsNorm", "Sampling", "LRSchedule",
     "ActionLabel", "LoggerBackend", "Selection", "Compression", "DistanceLoss", "SuitePurpose",
-    "RolloutPolicy",
+    "RolloutPolicy", "AbsorbingWeighting", "TrainConditions",
 ]
 
 
@@ -117,9 +117,11 @@ class LoggerBackend(Choice):
 
 
 class Selection(Choice):
-    """The policy a training run keeps as ``policy.pt``: the best on validation, or the last one."""
+    """The policy a training run keeps as ``policy.pt``: the best on validation, the best among the
+    validation evaluations without danger time (``safe``), or the last one."""
 
     best = "best"
+    safe = "safe"
     last = "last"
 
 
@@ -150,3 +152,23 @@ class RolloutPolicy(Choice):
     """The hand-written policies ``stage=rollout`` runs."""
 
     pursuit = "pursuit"
+
+
+class AbsorbingWeighting(Choice):
+    """How DAC's absorbing rows weigh in the discriminator's loss and the critic's batches.
+
+    ``uniform``: as often as the replay buffer holds them (DAC's); ``share``: a fixed share of
+    every batch; ``occupancy``: as the policy's discounted occupancy weighs the absorbing state
+    (one row stands for the ``1 / (1 - gamma)`` steps it lasts)."""
+
+    uniform = "uniform"
+    share = "share"
+    occupancy = "occupancy"
+
+
+class TrainConditions(Choice):
+    """The episode conditions training envs (and the expert demonstrations) draw from: the nominal
+    scenario, or the perturbation family of the validation suite, redrawn every episode."""
+
+    nominal = "nominal"
+    suite = "suite"

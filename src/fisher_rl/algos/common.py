@@ -349,13 +349,13 @@ def rewind_logger(logger, step: int) -> None:
 
 # --------------------------------------------------------------------------- loop helpers
 def validate_and_log(validation, policies, counters: dict, history: dict, out_dir=None, save_policy=None, *,
-                     nested: bool = False, logger=None) -> dict:
+                     nested: bool = False, logger=None, diagnostics: Mapping | None = None) -> dict:
     """One validation evaluation (:class:`~fisher_rl.eval.validation.Validation`) of ``policies``
     (``{task: policy}``), the running best updated (``save_policy(path, record)`` saves the policy
     when it improves), the row appended to ``history["evaluations"]`` and logged (``eval/...``).
 
-    A row holds the counters, ``score``, ``best`` (whether it improved) and the indicators: flat
-    for one task, under each task's name with ``nested=True``."""
+    A row holds the counters, ``score``, ``best`` (whether it improved), the indicators (flat
+    for one task, under each task's name with ``nested=True``) and the learner's ``diagnostics``."""
     results = validation.evaluate(policies)
     improved = validation.consider(results, counters, out_dir, save_policy) if save_policy is not None else False
     row: dict = {k: counters[k] for k in ("frames", "episodes", "updates") if k in counters}
@@ -365,6 +365,7 @@ def validate_and_log(validation, policies, counters: dict, history: dict, out_di
         row.update(next(iter(results.values())))
     row["score"] = validation.score(results)
     row["best"] = bool(improved)
+    row.update(diagnostics or {})
     history["evaluations"].append(row)
     step = counters.get("frames") or counters.get("updates", 0)
     flat = {k: v for k, v in row.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}

@@ -15,6 +15,12 @@ Loss: binary cross-entropy with logits (expert = 1, policy = 0) plus ``gp_weight
 gradient penalty ``(||grad_x logit||_2 - 1)^2`` on random interpolates of expert and policy
 inputs (one norm per sample: over all AUVs' inputs when centralised, per AUV otherwise).
 Policy reward: ``log D - log(1 - D)``, which equals the logit (:func:`policy_reward`).
+
+Absorbing states (:func:`absorbing_transitions`, :class:`AbsorbingRows`): a terminated episode
+ends in DAC's absorbing state, whose rows are all alike (zero observation, flag 1, the absorbing
+action). Where episodes are long and terminations rare, uniform replay shows the discriminator
+and the critic almost none of them, and the logit there is extrapolated; ``AbsorbingRows`` sets
+how much of every batch they are (``uniform``, ``share`` or ``occupancy``).
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from torch import nn
 from torch.nn.utils import parametrize
 from torch.nn.utils.parametrizations import spectral_norm
 
-from ..choices import DiscriminatorMode
+from ..choices import AbsorbingWeighting, DiscriminatorMode
 from .common import (
     ABSORBING_KEY,
     ACTION_KEY,
@@ -40,7 +46,7 @@ from .common import (
 
 __all__ = [
     "BatchedSpectralNorm", "GroupedLinear", "Discriminator", "discriminator_loss", "policy_reward",
-    "absorbing_transitions", "DISCRIMINATOR_MODES",
+    "absorbing_transitions", "AbsorbingRows", "DISCRIMINATOR_MODES",
 ]
 
 DISCRIMINATOR_MODES = DiscriminatorMode.values()
@@ -108,8 +114,15 @@ class Discriminator(nn.Module):
     ``action [B, N, act]`` (observations scaled by ``obs_scale``, actions mapped to [-1, 1])."""
 
     def __init__(self, obs_dim: int, n_agents: int, low, high, *, mode: str = "centralized", hidden: int = 256,
-                 depth: int = 2, obs_scale: float = 1.0, use_spectral_norm: bool = True, device="cpu"):
+                 depth: int = 2, obs_scale: float = 1.0, use_spectral_norm: bool = True, absorbing_scale: float = 1.0,
+                 device="cpu"):
         super().__init__()
+        if not absorbing_scale > 0:
+            raise ValueError(f"absorbing_scale must be > 0, got {absorbing_scale}")
+        # the absorbing flag's value in D's input (DAC's: 1). A Lipschitz D (spectral norm, gradient
+        # penalty) can score the absorbing state only as far from the data's logits as it lies from
+        # the data, so a flag of 1 among unit-scaled features pins its logit near theirs.
+        self.absorbing_scale = float(absorbing_scale)
         mode = DiscriminatorMode.coerce(mode, "mode", BAD_DISCRIMINATOR)
         low = torch.as_tensor(low, dtype=torch.float32)
         high = torch.as_tensor(high, dtype=torch.float32)
@@ -135,7 +148,7 @@ class Discriminator(nn.Module):
 
     def inputs(self, obs: torch.Tensor, absorbing: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The normalised per-AUV input ``x [B, N, in_dim]`` (what the gradient penalty sees)."""
-        return torch.cat((self.obs(obs), absorbing.to(obs.dtype), self.act(action)), dim=-1)
+        return torch.cat((self.obs(obs), absorbing.to(obs.dtype) * self.absorbing_scale, self.act(action)), dim=-1)
 
     def logits_of_inputs(self, x: torch.Tensor) -> torch.Tensor:
         if self.centralized:
@@ -173,7 +186,8 @@ def discriminator_loss(disc: Discriminator, expert: TensorDictBase, policy: Tens
 
     Returns ``loss`` (to backpropagate) and detached metrics: ``bce``, ``grad_penalty``,
     ``expert_accuracy`` (logit > 0), ``policy_accuracy`` (logit < 0), ``accuracy``,
-    ``expert_logit``, ``policy_logit``.
+    ``expert_logit``, ``policy_logit`` (means), and ``policy_logits`` (one per policy row and AUV,
+    ``[B, N]``; one column when centralised).
     """
     def x_of(td):
         obs = td.get(OBS_KEY)
@@ -206,7 +220,7 @@ def discriminator_loss(disc: Discriminator, expert: TensorDictBase, policy: Tens
     return {
         "loss": loss, "bce": bce.detach(), "grad_penalty": gp.detach(), "expert_accuracy": acc_e,
         "policy_accuracy": acc_p, "accuracy": 0.5 * (acc_e + acc_p), "expert_logit": l_e.detach().mean(),
-        "policy_logit": l_p.detach().mean(),
+        "policy_logit": l_p.detach().mean(), "policy_logits": l_p.detach().squeeze(-1),
     }
 
 
@@ -258,3 +272,116 @@ def absorbing_transitions(td: TensorDictBase, absorbing_action: torch.Tensor) ->
         )
         td = torch.cat([td, loop.select(*td.keys(True, True))], 0)
     return expand_done_to_agents(td, n)
+
+
+class AbsorbingRows(nn.Module):
+    """How many of every training batch's rows are DAC's absorbing row, and what the
+    discriminator makes of them (the counts are buffers: a checkpoint resumes them exactly).
+
+    * ``uniform`` (DAC's): the batch is left as the replay buffer drew it;
+    * ``share``: the last ``round(share x B)`` rows of every batch are replaced by the absorbing
+      row, whether or not an episode has terminated yet (the expert never does, so the row is
+      always the policy's);
+    * ``occupancy``: as many as the absorbing state's weight in the policy's discounted
+      occupancy: each absorbing row in the buffer stands for the ``1 / (1 - gamma)`` steps the
+      episode stays there, a live row for one, so the share is
+      ``w n_abs / (w n_abs + n_live)`` with ``w = 1 / (1 - gamma)``.
+
+    :meth:`count` is called on the rows the policy adds to the buffer; :meth:`diagnostics` gives,
+    since its last call, the discriminator's mean logit on expert, live policy and absorbing rows of
+    its batches, its accuracy, and the absorbing share of the buffer and of the batches.
+    """
+
+    def __init__(self, weighting: str, share: float, gamma: float, obs_dim: int, n_agents: int,
+                 absorbing_action: torch.Tensor):
+        super().__init__()
+        self.weighting = AbsorbingWeighting.coerce(weighting, "absorbing")
+        if not 0.0 <= share < 1.0:
+            raise ValueError(f"absorbing_share must be in [0, 1), got {share}")
+        self.share, self.gamma, self.obs_dim, self.n_agents = float(share), float(gamma), obs_dim, n_agents
+        self.register_buffer("action", torch.as_tensor(absorbing_action, dtype=torch.float32).clone())
+        # rows added to the buffer, and how many of them are absorbing
+        self.register_buffer("buffer_rows", torch.zeros((), dtype=torch.long))
+        self.register_buffer("buffer_absorbing", torch.zeros((), dtype=torch.long))
+        # since the last diagnostics: D updates, policy rows, absorbing rows; logit sums; accuracy sum
+        self.register_buffer("sums", torch.zeros(7, dtype=torch.float64))
+
+    def count(self, rows: TensorDictBase) -> None:
+        """Count the rows the policy adds to the replay buffer (``rows``: ``[T]`` training rows)."""
+        self.buffer_rows += rows.shape[0]
+        self.buffer_absorbing += int(self.absorbing_mask(rows).sum())
+
+    @staticmethod
+    def absorbing_mask(rows: TensorDictBase) -> torch.Tensor:
+        """``[B]`` True for the rows in the absorbing state."""
+        return rows.get(ABSORBING_KEY)[..., 0, 0] > 0.5
+
+    def batch_share(self) -> float:
+        """The share of the next batch that :meth:`mix` makes absorbing."""
+        if self.weighting == "share":
+            return self.share
+        if self.weighting == "occupancy":
+            n_abs = float(self.buffer_absorbing)
+            live = float(self.buffer_rows) - n_abs
+            w = 1.0 / (1.0 - self.gamma) if self.gamma < 1 else float("inf")
+            return 0.0 if n_abs == 0 else w * n_abs / (w * n_abs + live) if math.isfinite(w) else 1.0
+        return 0.0
+
+    def mix(self, batch: TensorDictBase) -> TensorDictBase:
+        """``batch`` with its last ``round(batch_share() x B)`` rows made the absorbing row (in place)."""
+        b = batch.shape[0]
+        k = min(int(round(self.batch_share() * b)), b - 1)
+        if k <= 0:
+            return batch
+        rows = batch[b - k:]
+        zero_obs = torch.zeros(k, self.n_agents, self.obs_dim, dtype=self.action.dtype, device=self.action.device)
+        flag = torch.ones(k, self.n_agents, 1, dtype=self.action.dtype, device=self.action.device)
+        rows.set_(OBS_KEY, zero_obs)
+        rows.set_(ABSORBING_KEY, flag)
+        rows.set_(ACTION_KEY, self.action.expand(k, self.n_agents, -1).to(rows.get(ACTION_KEY).dtype))
+        nxt = rows.get("next")
+        nxt.set_(OBS_KEY, zero_obs)
+        nxt.set_(ABSORBING_KEY, flag)
+        for name in ("done", "terminated", "truncated"):
+            for key in (name, ("agents", name)):
+                v = nxt.get(key, None)
+                if v is not None:
+                    nxt.set_(key, torch.zeros_like(v))
+        batch[b - k:] = rows
+        return batch
+
+    @torch.no_grad()
+    def record(self, policy: TensorDictBase, out: dict) -> None:
+        """Add one discriminator update's batch (``policy``) and :func:`discriminator_loss` output."""
+        logits = out["policy_logits"].mean(-1) if out["policy_logits"].ndim > 1 else out["policy_logits"]
+        absorbing = self.absorbing_mask(policy)
+        n_abs = absorbing.sum()
+        live = (~absorbing).sum()
+        self.sums += torch.stack([
+            torch.ones((), dtype=torch.float64, device=logits.device), live.double() + n_abs.double(), n_abs.double(),
+            out["expert_logit"].double(), (logits * ~absorbing).sum().double() / live.clamp_min(1).double(),
+            (logits * absorbing).sum().double(), out["accuracy"].double(),
+        ])
+
+    @torch.no_grad()
+    def diagnostics(self, disc: Discriminator) -> dict[str, float | None]:
+        """What the discriminator made of the batches since the last call (and resets the sums);
+        None where there was nothing to average (no update, no absorbing row in the batches)."""
+        updates, rows, n_abs, expert, live, absorbing, acc = self.sums.tolist()
+        self.sums.zero_()
+        was_training = disc.training
+        disc.eval()  # no power iteration: reading the logit leaves D as it is
+        zero = torch.zeros(1, self.n_agents, self.obs_dim, dtype=self.action.dtype, device=self.action.device)
+        flag = torch.ones(1, self.n_agents, 1, dtype=self.action.dtype, device=self.action.device)
+        at_absorbing = float(disc(zero, flag, self.action.expand(1, self.n_agents, -1)).mean())
+        disc.train(was_training)
+        nan = None
+        return {
+            "disc_expert_logit": expert / updates if updates else nan,
+            "disc_policy_logit": live / updates if updates else nan,
+            "disc_absorbing_logit": at_absorbing,
+            "disc_batch_absorbing_logit": absorbing / n_abs if n_abs else nan,
+            "disc_accuracy": acc / updates if updates else nan,
+            "disc_buffer_absorbing_share": float(self.buffer_absorbing) / max(1, int(self.buffer_rows)),
+            "disc_batch_absorbing_share": n_abs / rows if rows else nan,
+        }

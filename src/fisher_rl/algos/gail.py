@@ -304,6 +304,7 @@ class GAIL(Learner):
                 opt.zero_grad(set_to_none=True)
                 out["loss"].backward()
                 opt.step()
+        out.pop("policy_logits", None)
         return {f"disc_{k}": float(v.detach()) for k, v in out.items()}
 
     @torch.no_grad()

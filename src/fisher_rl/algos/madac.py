@@ -11,7 +11,11 @@ DAC (Kostrikov et al. 2019) with SAC instead of TD3, CTDE for N AUVs:
 * the SAC reward of every sampled transition is relabelled with the current discriminator,
   ``log D - log(1 - D)``; the env reward is never used for learning, only logged per AUV
   (and expert-normalised with the dataset's constants) as the indicator;
-* DAC's absorbing state for terminated episodes (``discriminator.absorbing_transitions``);
+* DAC's absorbing state for terminated episodes (``discriminator.absorbing_transitions``), its
+  weight in the discriminator's and the critic's batches set by ``absorbing``
+  (``discriminator.AbsorbingRows``: DAC's ``uniform`` replay, a fixed ``share``, or the
+  ``occupancy`` weight of the absorbing state), and what the discriminator makes of expert,
+  policy and absorbing rows logged at every validation evaluation (``disc_*``);
 * optionally (off by default) behaviour cloning from the same expert pairs: ``bc_pretrain_updates``
   steps of the actor alone before the first collection, and a BC term in the actor loss,
   ``bc_weight`` x max(1, mean |Q|) x NLL (scaled with the Q values as TD3+BC does, so that it
@@ -31,7 +35,7 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDictBase
 
-from ..choices import DiscriminatorMode
+from ..choices import AbsorbingWeighting, DiscriminatorMode
 from ..data import load_transitions
 from ..utils.threads import restores_torch_threads
 from .common import (
@@ -45,6 +49,7 @@ from .common import (
 )
 from .discriminator import (
     BAD_DISCRIMINATOR,
+    AbsorbingRows,
     Discriminator,
     absorbing_transitions,
     discriminator_loss,
@@ -75,6 +80,13 @@ class MADACConfig(SACConfig):
     # by episode 40 (docs/results.md, Fig. 3). True restores the paper's setting.
     use_spectral_norm: bool = False
     disc_updates: int = 1  # discriminator updates per SAC update
+    # how DAC's absorbing rows weigh in D's loss and the critic's batches: uniform (as the buffer holds
+    # them, DAC's) | share (absorbing_share of every batch) | occupancy (their discounted occupancy)
+    absorbing: AbsorbingWeighting = AbsorbingWeighting.uniform
+    absorbing_share: float = 0.1
+    # the absorbing flag's value in D's input (DAC's: 1): larger puts the absorbing state farther from
+    # every real (s, a), where a Lipschitz D (spectral norm, gradient penalty) can score it apart
+    absorbing_scale: float = 1.0
     # behaviour cloning from the expert pairs (0: off, the paper's MADAC)
     bc_pretrain_updates: int = 0  # actor-only BC steps before the first collection
     bc_weight: float = 0.0  # weight of the BC NLL in SAC's actor loss, x max(1, mean |Q|) (TD3+BC's balance)
@@ -83,6 +95,11 @@ class MADACConfig(SACConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         self.discriminator = DiscriminatorMode.coerce(self.discriminator, "discriminator", BAD_DISCRIMINATOR)
+        self.absorbing = AbsorbingWeighting.coerce(self.absorbing, "absorbing")
+        if not 0.0 <= self.absorbing_share < 1.0:
+            raise ValueError(f"absorbing_share must be in [0, 1), got {self.absorbing_share}")
+        if not self.absorbing_scale > 0:
+            raise ValueError(f"absorbing_scale must be > 0, got {self.absorbing_scale}")
         if not self.disc_hidden > 0:
             raise ValueError(f"disc_hidden must be > 0, got {self.disc_hidden}")
         for name in ("disc_updates", "gp_weight", "bc_pretrain_updates", "bc_weight", "bc_decay_updates"):
@@ -100,7 +117,7 @@ def make_discriminator(cfg: MADACConfig, obs_dim: int, n_agents: int, low, high,
     """The discriminator that ``cfg`` describes (centralised or per AUV, its width and depth)."""
     return Discriminator(obs_dim, n_agents, low, high, mode=cfg.discriminator, hidden=cfg.disc_hidden,
                          depth=cfg.disc_depth, obs_scale=cfg.obs_scale, use_spectral_norm=cfg.use_spectral_norm,
-                         device=device)
+                         absorbing_scale=cfg.absorbing_scale, device=device)
 
 
 class MADAC(MultiAgentSAC):
@@ -115,17 +132,27 @@ class MADAC(MultiAgentSAC):
         self.optimizers["opt_discriminator"] = torch.optim.Adam(self.disc.parameters(),
                                                                 lr=cfg.lr_discriminator or cfg.lr)
         self.action_to_unit = action_normaliser(low, high).to(device)  # [low, high] -> [-1, 1], for BC
+        self.absorbing_rows = AbsorbingRows(cfg.absorbing, cfg.absorbing_share, cfg.gamma, obs_dim, n_agents,
+                                            self.absorbing_action).to(device)
 
     @property
     def ALGO(self) -> str:  # noqa: N802 - the class attribute of MultiAgentSAC, per instance here
         return "madac" if self.cfg.discriminator == "centralized" else "maidac"
 
     def checkpoint_modules(self) -> dict:
-        return {**super().checkpoint_modules(), "discriminator": self.disc}
+        return {**super().checkpoint_modules(), "discriminator": self.disc, "absorbing_rows": self.absorbing_rows}
 
     def transitions(self, td: TensorDictBase) -> TensorDictBase:
-        """Flat env transitions -> training transitions (absorbing states, agent-level flags)."""
-        return absorbing_transitions(td.reshape(-1), self.absorbing_action)
+        """The policy's flat env transitions -> replay-buffer rows (absorbing states, agent-level
+        flags), counted for the absorbing share."""
+        rows = absorbing_transitions(td.reshape(-1), self.absorbing_action)
+        self.absorbing_rows.count(rows)
+        return rows
+
+    def diagnostics(self) -> dict[str, float]:
+        """The discriminator's logits on expert, policy and absorbing rows, its accuracy and the
+        absorbing share of the buffer and of its batches, since the last evaluation."""
+        return self.absorbing_rows.diagnostics(self.disc)
 
     def step_signals(self, flat: TensorDictBase) -> dict[str, torch.Tensor]:
         return {"disc_return": self.disc.reward(flat).squeeze(-1)}
@@ -133,6 +160,8 @@ class MADAC(MultiAgentSAC):
     def update_discriminator(self, policy: TensorDictBase, expert: TensorDictBase) -> dict[str, torch.Tensor]:
         out = discriminator_loss(self.disc, expert, policy, self.cfg.gp_weight)
         check_finite({"discriminator loss": out["loss"]}, self.n_updates)
+        self.absorbing_rows.record(policy, out)
+        out.pop("policy_logits")
         opt = self.optimizers["opt_discriminator"]
         opt.zero_grad(set_to_none=True)
         out["loss"].backward()
@@ -201,6 +230,7 @@ class MADAC(MultiAgentSAC):
 
     def update(self, batch: TensorDictBase, expert=None) -> dict[str, float]:
         out = {}
+        batch = self.absorbing_rows.mix(batch)  # D and the critic see the same rows
         e_batch = None
         for _ in range(self.cfg.disc_updates):
             e_batch = expert.sample()
@@ -250,7 +280,8 @@ def train_madac(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=N
     n_agents, obs_dim = env.n_agents, env.obs_dim
     expert_td = expert_for_env(expert_td, n_agents, obs_dim, n_experts)
     agent = MADAC(cfg, obs_dim, n_agents, env._act_low, env._act_high, device=env.device)
-    expert_rb = load_transitions(agent.transitions(expert_td), batch_size=cfg.batch_size, device=env.device)
+    expert_rb = load_transitions(absorbing_transitions(expert_td.reshape(-1), agent.absorbing_action),
+                                 batch_size=cfg.batch_size, device=env.device)
     n_read = int(torch.unique(expert_td.get("episode")).numel()) if "episode" in expert_td.keys() else None
     metrics = train_off_policy(agent, env, expert=expert_rb, seed=seed, out_dir=out_dir, normalise=normalise,
                                eval_env=eval_env, validation=validation, logger=logger, resume=resume,

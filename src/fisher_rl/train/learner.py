@@ -10,7 +10,9 @@ A learner is an ``nn.Module`` holding its networks, losses and optimisers. It de
 * ``validation_policies(tasks)``: the policy of each validation task (default: ``self.actor``);
 
 and optionally ``pretrain()`` (e.g. behaviour cloning before the first batch),
-``provenance()`` (more for the checkpoint's record) and ``after_validation(row)``.
+``provenance()`` (more for the checkpoint's record), ``diagnostics()`` (what the learner
+measures of itself at every validation evaluation, e.g. its discriminator's logits: joins the
+evaluation's row) and ``after_validation(row)``.
 """
 
 from __future__ import annotations
@@ -47,6 +49,11 @@ class Learner(nn.Module):
         return {}
 
     def provenance(self) -> dict:
+        return {}
+
+    def diagnostics(self) -> dict:
+        """``{name: float}`` added to every validation evaluation's row (names start ``disc_``,
+        ``learner_`` or the like, so that they never shadow an indicator)."""
         return {}
 
     def after_validation(self, row: dict) -> None:

@@ -59,6 +59,8 @@ from ..utils.torch_files import save_state
 __all__ = ["Trainer", "LoopConfig", "HOOKS", "validation_curve", "evaluations_since_best", "CHECKPOINT"]
 
 HOOKS = ("batch_process", "post_optim", "post_steps", "post_steps_log")
+#: the learner diagnostics (``Learner.diagnostics``) a validation curve keeps beside the scores
+DIAGNOSTIC_PREFIXES = ("disc_",)
 CHECKPOINT = "checkpoint.pt"
 
 
@@ -88,13 +90,15 @@ class LoopConfig:
 
 
 def validation_curve(history: dict) -> list[dict]:
-    """The validation evaluations of a run, reduced to what a registry keeps: when, the score and
-    the danger time. A row with each task's indicators under its name (CQL, MAIGDT) gives the
-    mean over its tasks of ``normalised_return``, ``return`` and ``danger_time``."""
+    """The validation evaluations of a run, reduced to what a registry keeps: when, the score, the
+    danger time and the learner's diagnostics (``disc_*``). A row with each task's indicators under
+    its name (CQL, MAIGDT) gives the mean over its tasks of ``normalised_return``, ``return`` and
+    ``danger_time``."""
     keep = ("frames", "episodes", "updates", "normalised_return", "return", "danger_time", "score", "best")
     out = []
     for r in history.get("evaluations") or []:
         row = {k: r[k] for k in keep if k in r}
+        row.update({k: v for k, v in r.items() if k.startswith(DIAGNOSTIC_PREFIXES)})
         tasks = [v for v in r.values() if isinstance(v, dict)]
         for k in ("normalised_return", "return", "danger_time"):
             vals = [float(t[k]) for t in tasks if isinstance(t.get(k), (int, float)) and not isinstance(t[k], bool)]
@@ -304,7 +308,7 @@ class Trainer:
         policies = self.learner.validation_policies(list(self.validation.envs))
         row = validate_and_log(self.validation, policies, self.counters, self.history, out_dir=self.out_dir,
                                save_policy=self.save_policy, nested=self.learner.NESTED_EVALUATIONS,
-                               logger=self.logger)
+                               logger=self.logger, diagnostics=self.learner.diagnostics())
         self.learner.after_validation(row)
         return row
 
