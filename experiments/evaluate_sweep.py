@@ -1,7 +1,7 @@
 """Evaluate every trained job of a sweep: ``stage=evaluate`` on each job's kept policy.
 
     python experiments/evaluate_sweep.py <multirun dir> [--suite test] [--episodes N] [--registry DIR]
-        [--force] [--dry-run] [--report] [-- <extra overrides>]
+        [--safe] [--force] [--dry-run] [--report] [-- <extra overrides>]
 
 For every job directory below the sweep directory (one holding ``.hydra/config.yaml`` and a
 ``checkpoint.pt``), runs, one after the other,
@@ -11,7 +11,8 @@ For every job directory below the sweep directory (one holding ``.hydra/config.y
         [evaluate.registry=<DIR>] hydra.run.dir=<job>/evaluation
 
 (``policy.pt``: the policy the run kept, best on validation by default; ``checkpoint.pt`` for a
-job made before runs kept one),
+job made before runs kept one; with ``--safe`` also ``safe_policy.pt``, the safe selection rule's,
+into ``<job>/evaluation_safe``, reported as ``<method>_safe``),
 
 with the job's settings read from its ``.hydra/config.yaml`` and from the directory the sweep was
 launched from (``hydra.runtime.cwd``, so that a relative ``paths.data`` means the same). Jobs
@@ -33,6 +34,8 @@ from pathlib import Path
 
 import yaml
 
+#: where each rule's evaluation goes in a job directory
+EVALUATION_DIRS = {"best": "evaluation", "safe": "evaluation_safe"}
 #: root overrides of a training job that the evaluation must repeat (the env it was trained in).
 _ENV_PREFIXES = ("env.", "dynamics")
 
@@ -54,8 +57,9 @@ def find_jobs(sweep: Path) -> list[Path]:
 
 
 def evaluate_command(job: Path, episodes: int | None = None, extra: list[str] = (), suite: str = "test",
-                     registry: Path | None = None) -> tuple[list[str], Path]:
-    """``(argv, cwd)`` of the ``stage=evaluate`` run of one job."""
+                     registry: Path | None = None, rule: str = "best") -> tuple[list[str], Path]:
+    """``(argv, cwd)`` of the ``stage=evaluate`` run of one job's policy kept by ``rule`` (``best``:
+    ``policy.pt``, the run's own choice; ``safe``: ``safe_policy.pt``)."""
     cfg = yaml.safe_load((job / ".hydra" / "config.yaml").read_text()) or {}
     hydra_file = job / ".hydra" / "hydra.yaml"
     cwd = Path.cwd()
@@ -65,7 +69,10 @@ def evaluate_command(job: Path, episodes: int | None = None, extra: list[str] = 
     ov_file = job / ".hydra" / "overrides.yaml"
     overrides = [str(o) for o in (yaml.safe_load(ov_file.read_text()) or [])] if ov_file.is_file() else []
     env_overrides = [o for o in overrides if o.lstrip("+~").startswith(_ENV_PREFIXES)]
-    policy = job / "policy.pt" if (job / "policy.pt").is_file() else job / "checkpoint.pt"
+    if rule == "safe":
+        policy = job / "safe_policy.pt"
+    else:
+        policy = job / "policy.pt" if (job / "policy.pt").is_file() else job / "checkpoint.pt"
     argv = [sys.executable, "-m", "fisher_rl", "stage=evaluate",
             f"evaluate.policy={quote(policy.resolve())}", f"evaluate.suite={suite}",
             f"scenario={quote(cfg.get('scenario', '1'))}", f"n_agents={int(cfg.get('n_agents', 2))}",
@@ -74,7 +81,7 @@ def evaluate_command(job: Path, episodes: int | None = None, extra: list[str] = 
             *env_overrides,
             *([f"evaluate.episodes={episodes}"] if episodes else []),
             *([f"evaluate.registry={quote(Path(registry).resolve())}"] if registry else []),
-            f"hydra.run.dir={quote((job / 'evaluation').resolve())}",
+            f"hydra.run.dir={quote((job / EVALUATION_DIRS[rule]).resolve())}",
             *extra]
     return argv, cwd
 
@@ -90,6 +97,7 @@ def main(argv=None) -> int:
     ap.add_argument("--suite", default="test", help="the evaluation suite (src/fisher_rl/conf/suites; default test)")
     ap.add_argument("--episodes", type=int, default=None, help="episodes per policy (default: the suite's)")
     ap.add_argument("--registry", type=Path, default=None, help="also publish into this results registry")
+    ap.add_argument("--safe", action="store_true", help="also evaluate each job's safe_policy.pt (the safe rule)")
     ap.add_argument("--force", action="store_true", help="re-evaluate jobs that already have evaluation.json")
     ap.add_argument("--dry-run", action="store_true", help="print the commands only")
     ap.add_argument("--report", action="store_true", help="then run stage=report path=<sweep>")
@@ -102,16 +110,22 @@ def main(argv=None) -> int:
         print(f"{args.sweep}: no job with a checkpoint.pt (stage=pipeline jobs evaluate themselves)")
     failed = []
     env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+    rules = ("best", "safe") if args.safe else ("best",)
     for k, job in enumerate(jobs, 1):
-        if (job / "evaluation" / "evaluation.json").is_file() and not args.force:
-            print(f"[{k}/{len(jobs)}] {job.name}: already evaluated (--force re-evaluates)")
-            continue
-        cmd, cwd = evaluate_command(job, args.episodes, extra, args.suite, args.registry)
-        print(f"[{k}/{len(jobs)}] {job.name}\n  (cd {cwd} && python {' '.join(cmd[1:])})", flush=True)
-        if args.dry_run:
-            continue
-        if subprocess.run(cmd, cwd=cwd, env=env).returncode != 0:
-            failed.append(job)
+        for rule in rules:
+            name = job.name if rule == "best" else f"{job.name} (safe rule)"
+            if (job / EVALUATION_DIRS[rule] / "evaluation.json").is_file() and not args.force:
+                print(f"[{k}/{len(jobs)}] {name}: already evaluated (--force re-evaluates)")
+                continue
+            if rule == "safe" and not (job / "safe_policy.pt").is_file():
+                print(f"[{k}/{len(jobs)}] {name}: no safe_policy.pt (a run from before the safe rule)")
+                continue
+            cmd, cwd = evaluate_command(job, args.episodes, extra, args.suite, args.registry, rule)
+            print(f"[{k}/{len(jobs)}] {name}\n  (cd {cwd} && python {' '.join(cmd[1:])})", flush=True)
+            if args.dry_run:
+                continue
+            if subprocess.run(cmd, cwd=cwd, env=env).returncode != 0:
+                failed.append(job)
     if failed:
         print(f"{len(failed)} evaluation(s) failed: " + ", ".join(j.name for j in failed), file=sys.stderr)
     if args.report and not args.dry_run:

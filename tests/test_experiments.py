@@ -65,6 +65,10 @@ EXPECTED = {
                 "fisher_nosn": "pipeline", "fisher_augmented": "pipeline", "fisher_dagger": "pipeline"},
                {"method": ["fisher", "masac_cooperative", "masac_mixed", "masac_split"], "seed": ["0", "1", "2"]},
                {"scenario": "4", "n_agents": 2}),
+    "stage1_recipe": ({m: "madac" for m in ("stage1_paper", "stage1_absorbing", "stage1_dac", "stage1_bc",
+                                            "stage1_suite")},
+                      {"method": ["stage1_paper", "stage1_absorbing", "stage1_dac", "stage1_bc", "stage1_suite"],
+                       "seed": ["0", "1"]}, {"scenario": "4", "n_agents": 2}),
     "table2_extension": ({"fisher": "pipeline", "fisher_dagger6": "pipeline"},
                          {"method": ["fisher"], "n_agents": ["3", "4"], "seed": ["0", "1", "2"]},
                          {"scenario": "4"}),
@@ -103,6 +107,25 @@ def test_sweep_runs_two_jobs_here_and_takes_the_cluster_launcher_whole(name):
     assert launcher._target_.endswith("JoblibLauncher") and launcher.n_jobs == 2
     slurm = _compose(name, "hydra/launcher=submitit_slurm", "hydra.launcher.cpus_per_task=2").hydra.launcher
     assert slurm._target_.endswith("SlurmLauncher") and slurm.cpus_per_task == 2 and "n_jobs" not in slurm
+
+
+def test_each_stage1_candidate_changes_one_thing_of_the_papers_recipe():
+    def algo(method):
+        c = _compose("stage1_recipe", f"method={method}")
+        return {**OmegaConf.to_container(c.madac.algo), "train_conditions": c.train_conditions,
+                "expert_conditions": c.expert.conditions}
+
+    paper = algo("stage1_paper")
+    fisher = _compose("table2", "method=fisher").madac.algo  # the paper's recipe as Table 2 runs it
+    assert {k: paper[k] for k in ("use_spectral_norm", "gp_weight", "bc_weight", "utd", "alpha_init")} == \
+        {k: fisher[k] for k in ("use_spectral_norm", "gp_weight", "bc_weight", "utd", "alpha_init")}
+    assert paper["patience_after_frames"] == _compose("table2", "method=masac").masac.algo.patience_after_frames
+    changes = {m: {k for k in paper if algo(m)[k] != paper[k]}
+               for m in ("stage1_absorbing", "stage1_dac", "stage1_bc", "stage1_suite")}
+    assert changes == {"stage1_absorbing": {"absorbing", "absorbing_scale"},
+                       "stage1_dac": {"use_spectral_norm", "gp_weight", "lr_discriminator"},
+                       "stage1_bc": {"bc_pretrain_updates", "bc_weight"},
+                       "stage1_suite": {"train_conditions", "expert_conditions"}}
 
 
 def test_methods_set_what_they_name():
@@ -306,6 +329,9 @@ def test_evaluate_sweep_command_reads_the_job_config(tmp_path):
         assert o in argv
     parsed = OverridesParser.create().parse_overrides([a for a in argv[3:]])
     assert not any(o.is_sweep_override() for o in parsed)
+    safe, _ = es.evaluate_command(job, None, rule="safe")  # the safe rule's policy, in its own directory
+    assert f"evaluate.policy='{(job / 'safe_policy.pt').resolve()}'" in safe
+    assert f"hydra.run.dir='{(job / 'evaluation_safe').resolve()}'" in safe
 
 
 # --------------------------------------------------------------------------- diagnose_maigdt.py

@@ -276,6 +276,60 @@ def test_a_run_keeps_its_best_policy_on_validation_or_its_last(tmp_path, monkeyp
     load_policy(tmp_path / "policy.pt", env)  # loadable like a checkpoint
 
 
+def _scripted_with_danger(rows):
+    it = iter(rows)
+
+    def evaluate(self, policies):
+        v, danger = next(it)
+        return {t: {"normalised_return": v, "return": v, "danger_time": danger} for t in self.envs}
+
+    return evaluate
+
+
+@pytest.mark.parametrize("select", ["best", "safe"])
+def test_the_safe_rule_keeps_the_best_danger_free_evaluation_beside_the_best(tmp_path, monkeypatch, short, select):
+    scen, path = short
+    # (score, validation danger time): the best score (0.9) has danger; of the danger-free ones 0.6 is best
+    monkeypatch.setattr(Validation, "evaluate", _scripted_with_danger([(0.2, 0.0), (0.9, 3.5), (0.6, 0.0),
+                                                                       (0.4, 0.0)]))
+    cfg = MADACConfig(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.25,
+                      progress=False, logger="none", episodes=4, eval_interval=1, checkpoint_interval=1,
+                      select=select)
+    env = fisher_rl.make_env(str(scen))
+    _, m = train_madac(cfg, env, read_dataset(path), seed=1, out_dir=tmp_path, n_experts=2,
+                       eval_env=fisher_rl.make_env(str(scen), num_envs=2, seed=9))
+    best, safe = (read_checkpoint(tmp_path / f) for f in ("best_policy.pt", "safe_policy.pt"))
+    snap = {k: read_checkpoint(tmp_path / "snapshots" / f"episode0000{k}.pt")["modules"]["actor"] for k in (2, 3)}
+    assert all(torch.equal(best["modules"]["actor"][k], v) for k, v in snap[2].items())
+    assert all(torch.equal(safe["modules"]["actor"][k], v) for k, v in snap[3].items())
+    rec = safe["extra"]["selection"]
+    assert (rec["rule"], rec["score"], rec["at"]["episodes"], rec["danger_time"]) == ("safe", 0.6, 3, 0.0)
+    assert safe["extra"]["budget"]["total"]["env_frames"] == 240  # the final provenance: the whole run
+    kept = read_checkpoint(tmp_path / "policy.pt")
+    assert kept["extra"]["selection"]["rule"] == select == m["selection"]["rule"]
+    assert m["selection"]["score"] == {"best": 0.9, "safe": 0.6}[select]
+
+
+def test_a_safe_rule_policy_is_its_methods_safe_column():
+    from fisher_rl.stages.evaluate import method_name
+
+    masac = {"algo": "masac", "reward": "cooperative"}
+    assert method_name(masac) == "masac_cooperative"
+    assert method_name({**masac, "selection": {"rule": "safe"}}) == "masac_cooperative_safe"
+    assert method_name({"algo": "madac", "selection": {"rule": "best"}}) == "madac"
+
+
+def test_the_safe_rule_takes_the_least_danger_when_no_evaluation_is_danger_free(tmp_path, monkeypatch, short):
+    scen, path = short
+    monkeypatch.setattr(Validation, "evaluate", _scripted_with_danger([(0.8, 4.0), (0.3, 1.0), (0.5, 1.0)]))
+    cfg = MADACConfig(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.25,
+                      progress=False, logger="none", episodes=3, eval_interval=1, checkpoint_interval=1,
+                      select="safe")
+    _, m = train_madac(cfg, fisher_rl.make_env(str(scen)), read_dataset(path), seed=1, out_dir=tmp_path,
+                       n_experts=2, eval_env=fisher_rl.make_env(str(scen), num_envs=2, seed=9))
+    assert (m["selection"]["score"], m["selection"]["danger_time"], m["selection"]["at"]["episodes"]) == (0.5, 1.0, 3)
+
+
 def test_a_resumed_run_keeps_choosing_among_all_its_evaluations(tmp_path, monkeypatch, short):
     scen, path = short
     monkeypatch.setattr(Validation, "evaluate", _scripted([0.2, 0.9, 0.5, 0.4]))

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 import fisher_rl
+from fisher_rl.algos.bc import BCConfig, train_bc
 from fisher_rl.algos.cql import CQLConfig, offline_transitions, train_cql
 from fisher_rl.algos.gail import GAILConfig, train_gail
 from fisher_rl.algos.madac import MADACConfig, train_madac
@@ -14,6 +15,7 @@ from fisher_rl.algos.maigdt import MAIGDTConfig, train_maigdt
 from fisher_rl.algos.masac import MASACConfig, train_masac
 from fisher_rl.algos.registry import read_checkpoint
 from fisher_rl.data import load_sequences, load_transitions, read_dataset
+from fisher_rl.eval.validation import Validation
 from fisher_rl.train.trainer import evaluations_since_best
 
 from .helpers import short_expert_file
@@ -69,6 +71,11 @@ def _offline(kind, scen, experts):
     def run(out, logger=None, resume=None):
         torch.manual_seed(0)
         val = fisher_rl.make_env(str(scen), num_envs=2, seed=9)
+        if kind == "bc":
+            cfg = BCConfig(hidden=16, batch_size=16, updates=8, eval_interval=3, checkpoint_interval=2, progress=False,
+                           logger="none")
+            return train_bc(cfg, env, experts, seed=3, out_dir=out, logger=logger, resume=resume,
+                            validation=Validation.of_env(val))
         if kind == "cql":
             rows = offline_transitions(experts, env.reward_cfg, env.scenario.obstacles)
             cfg = CQLConfig(hidden=16, depth=1, batch_size=16, num_random=2, updates=8, eval_interval=3,
@@ -103,7 +110,7 @@ def _equal(a, b) -> bool:
     return a == b
 
 
-@pytest.mark.parametrize("kind", ["madac", "maidac", "masac", "gail", "cql", "maigdt", "maigdt_paper"])
+@pytest.mark.parametrize("kind", ["madac", "maidac", "masac", "gail", "bc", "cql", "maigdt", "maigdt_paper"])
 def test_every_learner_resumes_exactly_after_a_kill(tmp_path, short, kind):
     scen, path, td = short
     experts = read_dataset(path)
@@ -112,7 +119,7 @@ def test_every_learner_resumes_exactly_after_a_kill(tmp_path, short, kind):
     whole.mkdir(), crash.mkdir()
     a = run(whole)
     ma = a[1] if isinstance(a, tuple) else a
-    online = kind not in ("cql", "maigdt", "maigdt_paper")
+    online = kind not in ("bc", "cql", "maigdt", "maigdt_paper")
     with pytest.raises(KeyboardInterrupt):
         run(crash, logger=_Killer(at=250 if online else 6))
     saved = read_checkpoint(crash / "checkpoint.pt")

@@ -24,7 +24,7 @@ from typing import Any
 __all__ = [
     "Choice", "RewardSetting", "TeamAggregate", "DiscriminatorMode", "ObsNorm", "Sampling", "LRSchedule",
     "ActionLabel", "LoggerBackend", "Selection", "Compression", "DistanceLoss", "SuitePurpose",
-    "RolloutPolicy", "AbsorbingWeighting", "TrainConditions",
+    "RolloutPolicy", "AbsorbingWeighting", "TrainConditions", "DemoConditions",
 ]
 
 
@@ -171,4 +171,12 @@ class TrainConditions(Choice):
     scenario, or the perturbation family of the validation suite, redrawn every episode."""
 
     nominal = "nominal"
+    suite = "suite"
+
+
+class DemoConditions(Choice):
+    """The episode conditions of the expert demonstrations: the expert stage's own disturbances
+    (``expert.start_jitter`` ...), or the perturbation family of the validation suite."""
+
+    own = "own"
     suite = "suite"

@@ -14,7 +14,7 @@ from pathlib import Path
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from .choices import DiscriminatorMode, RewardSetting, TeamAggregate
+from .choices import DiscriminatorMode, RewardSetting, TeamAggregate, TrainConditions
 from .sim.dynamics import FossenParams
 
 __all__ = [
@@ -171,6 +171,10 @@ class Config:
     discriminator: DiscriminatorMode = DiscriminatorMode.centralized
     # the suite (conf/suites/<name>.yaml, purpose validation) of every evaluation during training
     validation_suite: str = "validation"
+    # the episode conditions every learner's training envs (and stage 1's offline rollouts) draw
+    # from: nominal (the scenario as written) | suite (the validation suite's perturbation family,
+    # redrawn every episode from the training seed's streams)
+    train_conditions: TrainConditions = TrainConditions.nominal
     # continue this run from the checkpoint.pt in its own directory (hydra.run.dir=<that run>)
     resume: bool = False
     path: str | None = None  # a file argument of stages such as stage=inspect
@@ -179,6 +183,7 @@ class Config:
         self.reward = RewardSetting.coerce(self.reward, "reward", _BAD_SETTING)
         self.discriminator = DiscriminatorMode.coerce(
             self.discriminator, "discriminator", "unknown discriminator {value!r}; expected one of {values}")
+        self.train_conditions = TrainConditions.coerce(self.train_conditions, "train_conditions")
 
 
 def _scenario_data(scenario) -> ScenarioConfig:

@@ -3,6 +3,8 @@
 * :func:`make_actor`: a per-AUV tanh-Gaussian policy (``MultiAgentMLP``, ``centralized=False``)
   reading ``("agents", "observation")`` and writing ``("agents", "action")`` within the env's
   bounds (``ProbabilisticActor`` + ``TanhNormal``).
+* :func:`actor_nll`: the negative log-likelihood of given actions under such an actor (behaviour
+  cloning, and MADAC's optional BC term).
 * :func:`make_critic`: a centralised Q critic (``MultiAgentMLP``, ``centralized=True``) over the
   concatenated observations (+ absorbing flags) and actions of all AUVs, one value per AUV in
   ``("agents", "state_action_value")``.
@@ -40,7 +42,7 @@ from ..utils.torch_files import load_state, save_state
 
 __all__ = [
     "OBS_KEY", "OWN_VELOCITY_KEY", "PERTURBED_KEY", "ACTION_KEY", "ABSORBING_KEY", "REWARD_KEY", "DONE_KEY", "TERMINATED_KEY", "VALUE_KEY",
-    "Affine", "make_actor", "make_critic", "make_sac_loss", "expand_done_to_agents",
+    "Affine", "make_actor", "actor_nll", "make_critic", "make_sac_loss", "expand_done_to_agents",
     "episode_start_mask", "make_replay_buffer", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state",
     "make_logger", "NonFiniteLossError", "check_finite", "validate_and_log", "config_from",
 ]
@@ -118,6 +120,22 @@ def make_actor(obs_dim: int, n_agents: int, low: torch.Tensor, high: torch.Tenso
         distribution_class=TanhNormal, distribution_kwargs={"low": low, "high": high},
         return_log_prob=return_log_prob,
     )
+
+
+def actor_nll(actor, to_unit: nn.Module, td: TensorDictBase) -> torch.Tensor:
+    """Negative log-likelihood of ``td``'s actions under the tanh-Gaussian ``actor``, per AUV and
+    step, averaged over the rows that are not absorbing (all rows without an absorbing flag).
+
+    Computed in the Gaussian's pre-tanh space, ``u = atanh(a normalised)`` (clamped inside
+    ``(-1, 1)``, so saturated expert actions stay finite): the tanh Jacobian does not depend on the
+    parameters, so the gradient is that of the TanhNormal's NLL."""
+    dist = actor[0](td.select(OBS_KEY))
+    loc, scale = dist.get(("agents", "loc")), dist.get(("agents", "scale"))
+    u = torch.atanh(to_unit(td.get(ACTION_KEY)).clamp(-1 + 1e-4, 1 - 1e-4))
+    nll = -torch.distributions.Normal(loc, scale).log_prob(u).sum(-1)  # [B, N]
+    absorbing = td.get(ABSORBING_KEY, None)
+    real = torch.ones_like(nll) if absorbing is None else 1.0 - absorbing.squeeze(-1)
+    return (nll * real).sum() / real.sum().clamp_min(1.0)
 
 
 class _JointQ(nn.Module):

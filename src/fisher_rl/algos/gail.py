@@ -374,7 +374,7 @@ class _Buffers(nn.Module):
 @restores_torch_threads
 def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=None, n_experts: int | None = None,
                normalise: Callable | None = None, eval_env=None, validation=None, logger=None,
-               resume=None) -> tuple[GAIL, dict]:
+               resume=None, extra: dict | None = None) -> tuple[GAIL, dict]:
     """Train GAIL + PPO on ``env`` (``num_envs`` batched envs) from expert transitions ``expert_td``,
     with the :class:`~fisher_rl.train.trainer.Trainer` and an on-policy source.
 
@@ -409,7 +409,8 @@ def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=No
     source = OnPolicySource(tenv, agent.actor, cfg.frames_per_batch, keys=_ROLLOUT_KEYS,
                             step_signals=agent.step_signals, normalise=_tensor_normaliser(normalise))
     trainer = Trainer(agent, source, cfg, base, validation=validation, out_dir=out_dir, seed=seed, logger=logger,
-                      resume=resume, budget_counts={"expert_episodes": n_read, "expert_frames": int(expert_td.numel())},
+                      resume=resume, extra=extra,
+                      budget_counts={"expert_episodes": n_read, "expert_frames": int(expert_td.numel())},
                       postfix_keys=(("disc_accuracy", "d_acc"),),
                       metrics_extra=lambda: {"disc_updates": agent.n_disc_updates})
     return agent, trainer.run()

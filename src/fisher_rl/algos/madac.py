@@ -39,11 +39,10 @@ from ..choices import AbsorbingWeighting, DiscriminatorMode
 from ..data import load_transitions
 from ..utils.threads import restores_torch_threads
 from .common import (
-    ABSORBING_KEY,
-    ACTION_KEY,
     OBS_KEY,
     REWARD_KEY,
     action_normaliser,
+    actor_nll,
     check_finite,
     config_from,
 )
@@ -169,19 +168,9 @@ class MADAC(MultiAgentSAC):
         return {f"disc_{k}": v.detach() for k, v in out.items()}  # tensors: no host round-trip until logged
 
     def bc_loss(self, expert: TensorDictBase) -> torch.Tensor:
-        """Negative log-likelihood of the expert actions under the actor, per AUV and step.
-
-        Computed in the Gaussian's pre-tanh space, ``u = atanh(a normalised)`` (clamped inside
-        ``(-1, 1)``, so saturated expert actions stay finite): the tanh Jacobian does not depend on
-        the parameters, so the gradient is that of the TanhNormal's NLL. Absorbing rows carry no
-        expert action and are left out.
-        """
-        dist = self.actor[0](expert.select(OBS_KEY))
-        loc, scale = dist.get(("agents", "loc")), dist.get(("agents", "scale"))
-        u = torch.atanh(self.action_to_unit(expert.get(ACTION_KEY)).clamp(-1 + 1e-4, 1 - 1e-4))
-        nll = -torch.distributions.Normal(loc, scale).log_prob(u).sum(-1)  # [B, N]
-        real = 1.0 - expert.get(ABSORBING_KEY).squeeze(-1)
-        return (nll * real).sum() / real.sum().clamp_min(1.0)
+        """Negative log-likelihood of the expert actions under the actor, per AUV and step
+        (:func:`~fisher_rl.algos.common.actor_nll`; absorbing rows carry no expert action and are left out)."""
+        return actor_nll(self.actor, self.action_to_unit, expert)
 
     def bc_weight_now(self) -> float:
         """``bc_weight`` after ``n_updates`` SAC updates (linear decay over ``bc_decay_updates``)."""

@@ -15,6 +15,7 @@ n_experts: 10
 expert_seed: 0         # seed of the shared expert demonstrations (not the training seed: every job shares them)
 discriminator: centralized  # MADAC's and GAIL's: centralized (MADAC) | decentralized (MAIDAC); their stages read ${discriminator}
 validation_suite: validation   # conf/suites/<name>.yaml: what training evaluates on (never a test suite)
+train_conditions: nominal      # nominal | suite: training envs draw the validation suite's perturbations per episode
 env:
   reward:
     setting: ${reward}   # an alias of the root `reward`: set that one

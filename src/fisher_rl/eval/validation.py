@@ -7,15 +7,20 @@ that the run will publish:
 
 * ``select="best"`` (the default): the policy of the best-scoring evaluation, saved as
   ``best_policy.pt`` whenever the score improves;
+* ``select="safe"``: the best-scoring evaluation among those with no validation danger time
+  (where none had zero, among those with the least), saved as ``safe_policy.pt``;
 * ``select="last"``: the policy at the end of training.
+
+Both ``best_policy.pt`` and ``safe_policy.pt`` are kept whatever ``select`` is, so a report can put
+the two rules side by side (``safe_policy.pt`` gets its own ``selection`` record at the end).
 
 Every evaluation runs the same episodes: the envs' random streams are set back to where they
 were when the run started before each one, so scores differ only because the policy does.
 
 :meth:`Validation.finish` writes the chosen one as ``policy.pt`` with a ``selection`` record (rule,
 score, when it was taken, the suite) in its provenance. The running best lives in the loop's
-``counters`` (``best_score``, ``best_frames``, ``best_episodes``, ``best_updates``), so a resumed
-run keeps choosing among all its evaluations.
+``counters`` (``best_score``, ``best_frames``, ``best_episodes``, ``best_updates``, and the same
+with ``safe_`` plus ``safe_danger``), so a resumed run keeps choosing among all its evaluations.
 """
 
 from __future__ import annotations
@@ -28,11 +33,20 @@ from pathlib import Path
 from ..choices import Selection
 from ..utils.io import atomic_path
 
-__all__ = ["SELECTIONS", "Validation", "BEST_POLICY", "POLICY_FILE", "check_select"]
+__all__ = ["SELECTIONS", "Validation", "BEST_POLICY", "SAFE_POLICY", "POLICY_FILE", "check_select", "danger_of"]
 
 SELECTIONS = Selection.values()
 BEST_POLICY = "best_policy.pt"
+SAFE_POLICY = "safe_policy.pt"
 POLICY_FILE = "policy.pt"
+_AT = ("frames", "episodes", "updates")
+
+
+def danger_of(results: Mapping[str, Mapping]) -> float | None:
+    """The mean over tasks of an evaluation's danger time (s), or None when no task records one."""
+    vals = [r.get("danger_time") for r in results.values()]
+    vals = [float(v) for v in vals if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    return sum(vals) / len(vals) if vals else None
 
 
 def check_select(select: str) -> None:
@@ -65,18 +79,21 @@ class Validation:
         return cls({}, {}, {}, select)
 
     def adopt_best(self, previous_dir, out_dir) -> None:
-        """A run resumed from another directory brings its best policy so far along."""
-        src, dst = Path(previous_dir) / BEST_POLICY, Path(out_dir) / BEST_POLICY
-        if src.is_file() and src.resolve() != dst.resolve() and not dst.exists():
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            with atomic_path(dst) as tmp:
-                shutil.copyfile(src, tmp)
+        """A run resumed from another directory brings its best and safe policies so far along."""
+        for name in (BEST_POLICY, SAFE_POLICY):
+            src, dst = Path(previous_dir) / name, Path(out_dir) / name
+            if src.is_file() and src.resolve() != dst.resolve() and not dst.exists():
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                with atomic_path(dst) as tmp:
+                    shutil.copyfile(src, tmp)
 
     @staticmethod
     def init_counters(counters: dict) -> dict:
-        counters.setdefault("best_score", -math.inf)
-        for k in ("best_frames", "best_episodes", "best_updates"):
-            counters.setdefault(k, -1)
+        for rule in ("best", "safe"):
+            counters.setdefault(f"{rule}_score", -math.inf)
+            for k in _AT:
+                counters.setdefault(f"{rule}_{k}", -1)
+        counters.setdefault("safe_danger", math.inf)
         return counters
 
     def evaluate(self, policies: Mapping) -> dict[str, dict]:
@@ -108,21 +125,34 @@ class Validation:
         it improves (``save_policy(path, selection_record)``). Returns whether it improved."""
         self.init_counters(counters)
         s = self.score(results)
+        danger = danger_of(results)
+        if danger is not None and math.isfinite(s) and (
+                danger < counters["safe_danger"] or (danger == counters["safe_danger"] and s > counters["safe_score"])):
+            counters["safe_score"], counters["safe_danger"] = s, danger
+            for k in _AT:
+                counters[f"safe_{k}"] = int(counters.get(k, -1))
+            if out_dir is not None:
+                save_policy(Path(out_dir) / SAFE_POLICY, self.record(counters, "safe"))
         if not s > counters["best_score"]:
             return False
         counters["best_score"] = s
-        for k in ("frames", "episodes", "updates"):
+        for k in _AT:
             counters[f"best_{k}"] = int(counters.get(k, -1))
-        if self.select == "best" and out_dir is not None:
-            save_policy(Path(out_dir) / BEST_POLICY, self.record(counters))
+        if out_dir is not None:
+            save_policy(Path(out_dir) / BEST_POLICY, self.record(counters, "best"))
         return True
 
     def record(self, counters: Mapping, rule: str | None = None) -> dict:
         rule = rule or self.select
-        at = ({k: int(counters.get(f"best_{k}", -1)) for k in ("frames", "episodes", "updates")} if rule == "best"
-              else {k: int(counters.get(k, -1)) for k in ("frames", "episodes", "updates")})
-        score = counters.get("best_score") if rule == "best" else None
-        return {"rule": rule, "metric": "normalised_return", "score": score, "at": at, "suite": self.suite}
+        if rule in ("best", "safe"):
+            at = {k: int(counters.get(f"{rule}_{k}", -1)) for k in _AT}
+            score = counters.get(f"{rule}_score")
+        else:
+            at, score = {k: int(counters.get(k, -1)) for k in _AT}, None
+        rec = {"rule": rule, "metric": "normalised_return", "score": score, "at": at, "suite": self.suite}
+        if rule == "safe":
+            rec["danger_time"] = counters.get("safe_danger")
+        return rec
 
     def finish(self, counters: Mapping, out_dir, save_policy: Callable[[Path, dict], None],
                final_extra: Mapping | None = None) -> dict:
@@ -134,13 +164,24 @@ class Validation:
         from ..utils.torch_files import load_state, save_state
 
         out_dir = Path(out_dir)
-        best = out_dir / BEST_POLICY
-        if self.select == "best" and best.is_file() and math.isfinite(counters.get("best_score", -math.inf)):
-            rec = self.record(counters, "best")
-            state = load_state(best, what="policy file")
+
+        def chosen(rule: str, name: str) -> dict | None:
+            """The record of ``rule``'s policy file with the run's final provenance, or None."""
+            path = out_dir / name
+            if not path.is_file() or not math.isfinite(counters.get(f"{rule}_score", -math.inf)):
+                return None
+            rec = self.record(counters, rule)
+            state = load_state(path, what="policy file")
             state["extra"] = {**state["extra"], **dict(final_extra or {}), "selection": rec}
-            save_state(out_dir / POLICY_FILE, state)
-            return rec
+            return {"record": rec, "state": state}
+
+        picks = {rule: chosen(rule, name) for rule, name in (("best", BEST_POLICY), ("safe", SAFE_POLICY))}
+        if picks["safe"] is not None:  # the safe rule's file, complete, whichever rule policy.pt follows
+            save_state(out_dir / SAFE_POLICY, picks["safe"]["state"])
+        pick = picks.get(self.select)
+        if pick is not None:
+            save_state(out_dir / POLICY_FILE, pick["state"])
+            return pick["record"]
         rec = self.record(counters, "last")
         save_policy(out_dir / POLICY_FILE, rec)
         return rec

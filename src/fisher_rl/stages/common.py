@@ -12,7 +12,7 @@ from ..envs.scenarios import build_scenario
 from ..envs.tracking import TrackingEnv
 from ..sim.dynamics import FossenParams
 
-__all__ = ["env_from_config", "run_dir", "scenario_metadata", "config_dict", "resume_checkpoint",
+__all__ = ["env_from_config", "env_for_training", "suite_conditions", "conditions_record", "run_dir", "scenario_metadata", "config_dict", "resume_checkpoint",
            "expert_normaliser", "EXPERTS", "policy_for", "training_stage", "suite_env", "validation_for"]
 
 #: the policy source that stands for the sim2sim expert (``evaluate.policy=experts``, ``dataset.checkpoint=experts``)
@@ -56,6 +56,30 @@ def env_from_config(cfg: DictConfig, num_envs: int | None = None, seed: int | No
         scen, n_agents=cfg.n_agents, num_envs=num_envs or cfg.num_envs, cfg=env_cfg,
         dynamics=dyn, seed=cfg.seed if seed is None else seed, device=cfg.device,
     )
+
+
+def suite_conditions(cfg: DictConfig) -> dict[str, float]:
+    """The env options of the validation suite's perturbation family for ``cfg``'s scenario (its
+    perturbations only: the episodes are drawn from the caller's seed, never the suite's)."""
+    from ..eval.suites import load_suite
+
+    name = build_scenario(cfg.scenario, cfg.n_agents, float(cfg.env.dt)).name
+    return load_suite(cfg.validation_suite, name, purpose="validation").env_options()
+
+
+def env_for_training(cfg: DictConfig, num_envs: int | None = None, seed: int | None = None) -> TrackingEnv:
+    """The env a learner trains in (or stage 1's offline rollouts run in): :func:`env_from_config`
+    under ``cfg.train_conditions``, the nominal scenario or the validation suite's perturbation
+    family drawn per episode from ``seed`` (default: the training seed)."""
+    overrides = suite_conditions(cfg) if str(cfg.get("train_conditions", "nominal")) == "suite" else {}
+    return env_from_config(cfg, num_envs=num_envs, seed=seed, **overrides)
+
+
+def conditions_record(cfg: DictConfig) -> dict:
+    """What a training run's provenance adds about its conditions: nothing for the nominal ones (the
+    records of runs from before the setting stay as they were)."""
+    cond = str(cfg.get("train_conditions", "nominal"))
+    return {} if cond == "nominal" else {"train_conditions": cond}
 
 
 def training_stage(fn):

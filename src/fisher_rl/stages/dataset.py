@@ -50,7 +50,7 @@ from ..utils.locks import file_lock
 from .common import (
     EXPERTS,
     config_dict,
-    env_from_config,
+    env_for_training,
     expert_normaliser,
     policy_for,
     scenario_metadata,
@@ -252,7 +252,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     parts, rows, first = [], [], 0
     env = None
     for k, ck in enumerate(sources):
-        env = env_from_config(cfg, num_envs=per_source, seed=cfg.seed + 20_000 + k)
+        env = env_for_training(cfg, num_envs=per_source, seed=cfg.seed + 20_000 + k)
         opts = {"reanchor_m": ds.expert_reanchor_m} if ds.expert_reanchor_m is not None else {}
         policy = NoisyPolicy(policy_for(ck, env, **opts), sigma, env._act_low, env._act_high, seed=cfg.seed + k,
                              correlation=ds.noise_correlation, burst=ds.noise_burst, period=ds.noise_period,

@@ -86,7 +86,13 @@ class EvaluateStageConfig:
 
 def method_name(extra: dict) -> str:
     """The report's column name of a checkpoint: its algorithm, ``maidac`` for MADAC with a
-    decentralised discriminator, ``masac_<reward setting>`` for MASAC."""
+    decentralised discriminator, ``masac_<reward setting>`` for MASAC; ``_safe`` after it for a
+    policy kept by the safe selection rule (``safe_policy.pt``)."""
+    base = _algo_name(extra)
+    return f"{base}_safe" if (extra.get("selection") or {}).get("rule") == "safe" else base
+
+
+def _algo_name(extra: dict) -> str:
     algo = str(extra.get("algo"))
     config = extra.get("config") or {}
     if algo == "madac" and config.get("discriminator") == "decentralized":

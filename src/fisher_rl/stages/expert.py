@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from ..choices import Compression
+from ..choices import Compression, DemoConditions
 from ..data import DatasetError, dataset_info, write_dataset
 from ..eval.tables import format_table
 from ..experts.demos import EXPERT_VERSION
@@ -28,6 +28,7 @@ from .common import (
     env_from_config,
     scenario_config_dict,
     scenario_metadata,
+    suite_conditions,
     training_stage,
 )
 from .registry import register_stage
@@ -39,6 +40,9 @@ __all__ = ["ExpertStageConfig", "run_expert", "expert_dataset_path", "expert_wor
 class ExpertStageConfig:
     """Disturbances that make the k demonstrations diverse, and where they go."""
 
+    # own: the four disturbances below | suite: the validation suite's perturbation family instead
+    # (layout scale and rotation included), the conditions policies are chosen and measured under
+    conditions: DemoConditions = DemoConditions.own
     start_jitter: float = 1.0  # m, uniform on each start coordinate
     heading_jitter_deg: float = 5.0
     speed_jitter: float = 0.05  # relative target speed
@@ -50,6 +54,7 @@ class ExpertStageConfig:
 
     def __post_init__(self) -> None:
         self.compression = Compression.coerce(self.compression, "compression")
+        self.conditions = DemoConditions.coerce(self.conditions, "expert.conditions")
 
 
 def expert_world(cfg: DictConfig) -> dict:
@@ -59,6 +64,8 @@ def expert_world(cfg: DictConfig) -> dict:
     st = _stage_defaults(cfg)
     disturbances = {k: getattr(st, k) for k in ("start_jitter", "heading_jitter_deg", "speed_jitter", "sensor_noise",
                                                 "random_episodes")}
+    if str(st.conditions) == "suite":  # recorded only when set, so the files of `own` keep their names
+        disturbances = {"conditions": "suite", **demo_conditions(cfg), "random_episodes": st.random_episodes}
     env = OmegaConf.to_container(cfg.env, resolve=True)
     env.get("reward", {}).pop("setting", None)  # the file holds the constants of every reward setting
     return {"expert_version": EXPERT_VERSION, "scenario": str(cfg.scenario),
@@ -87,6 +94,14 @@ def _stage_defaults(cfg: DictConfig):
     return cfg.expert if "expert" in cfg and cfg.expert is not None else ExpertStageConfig()
 
 
+def demo_conditions(cfg: DictConfig) -> dict[str, float]:
+    """The env options the demonstrations are drawn under (``expert.conditions``)."""
+    st = _stage_defaults(cfg)
+    if str(st.conditions) == "suite":
+        return suite_conditions(cfg)
+    return {k: getattr(st, k) for k in ("start_jitter", "heading_jitter_deg", "speed_jitter", "sensor_noise")}
+
+
 def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwrite: bool = False) -> dict:
     """Run ``n_episodes`` expert episodes as one batch and write them to ``path``.
 
@@ -98,9 +113,7 @@ def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwr
         raise ValueError(f"n_experts must be >= 1, got {n_episodes}")
     st = _stage_defaults(cfg)
     seed = int(cfg.expert_seed)
-    env = env_from_config(cfg, num_envs=n_episodes, seed=seed, start_jitter=st.start_jitter,
-                          heading_jitter_deg=st.heading_jitter_deg, speed_jitter=st.speed_jitter,
-                          sensor_noise=st.sensor_noise)
+    env = env_from_config(cfg, num_envs=n_episodes, seed=seed, **demo_conditions(cfg))
     td, summary = expert_demonstrations(env)
     rnd_env = env_from_config(cfg, num_envs=max(1, st.random_episodes), seed=seed + 10_000)
     rnd = random_transitions(rnd_env, seed=seed)

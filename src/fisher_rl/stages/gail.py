@@ -17,7 +17,8 @@ from omegaconf import DictConfig, OmegaConf
 from ..algos.common import make_logger
 from ..algos.gail import GAILConfig, train_gail
 from .common import (
-    env_from_config,
+    conditions_record,
+    env_for_training,
     resume_checkpoint,
     run_dir,
     same_setting,
@@ -47,14 +48,15 @@ def run_gail(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     same_setting(cfg, "discriminator", algo.discriminator, "gail.algo.discriminator")
     resume = resume_checkpoint(cfg, run_dir(out_dir), st.resume, key="gail.resume")
     expert_td, _, norm, _ = load_experts(cfg, st.expert_path)
-    env = env_from_config(cfg)
+    env = env_for_training(cfg)
     validation = validation_for(cfg, {str(cfg.scenario): norm}, episodes=algo.eval_episodes, select=algo.select) \
         if algo.eval_interval else None
     out = run_dir(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     logger = make_logger(out, "gail", algo.logger)
     _, metrics = train_gail(algo, env, expert_td, seed=cfg.seed, out_dir=out, n_experts=cfg.n_experts,
-                            normalise=norm, validation=validation, logger=logger, resume=resume)
+                            normalise=norm, validation=validation, logger=logger, resume=resume,
+                            extra=conditions_record(cfg) or None)
     rate = metrics["updates_per_s"]
     print(f"GAIL+PPO: {metrics['episodes']} episodes, {metrics['frames']} frames, {metrics['iterations']} "
           f"iterations, {metrics['updates']} PPO updates ({'-' if rate is None else f'{rate:.1f}'} updates/s, "

@@ -20,7 +20,8 @@ from ..algos.common import make_logger
 from ..algos.madac import MADACConfig, train_madac
 from ..data import read_dataset
 from .common import (
-    env_from_config,
+    conditions_record,
+    env_for_training,
     expert_normaliser,
     resume_checkpoint,
     run_dir,
@@ -67,7 +68,7 @@ def run_madac(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     same_setting(cfg, "discriminator", algo.discriminator, "madac.algo.discriminator")
     resume = resume_checkpoint(cfg, run_dir(out_dir), st.resume, key="madac.resume")
     expert_td, meta, norm, expert_path = load_experts(cfg, st.expert_path)
-    env = env_from_config(cfg)
+    env = env_for_training(cfg)
     validation = validation_for(cfg, {str(cfg.scenario): norm}, episodes=algo.eval_episodes, select=algo.select) \
         if algo.eval_interval else None
     out = run_dir(out_dir)
@@ -75,7 +76,7 @@ def run_madac(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     logger = make_logger(out, "madac", algo.logger)
     agent, metrics = train_madac(algo, env, expert_td, seed=cfg.seed, out_dir=out, n_experts=cfg.n_experts,
                                  normalise=norm, validation=validation, logger=logger, resume=resume,
-                                 extra={"expert_path": str(expert_path), "reward": cfg.reward})
+                                 extra={"expert_path": str(expert_path), "reward": cfg.reward, **conditions_record(cfg)})
     mode = "MADAC" if algo.discriminator == "centralized" else "MAIDAC"
     rate = metrics["updates_per_s"]
     print(f"{mode}: {metrics['episodes']} episodes, {metrics['frames']} frames, {metrics['updates']} updates "

@@ -15,7 +15,14 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..algos.common import make_logger
 from ..algos.masac import MASACConfig, train_masac
-from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
+from .common import (
+    conditions_record,
+    env_for_training,
+    resume_checkpoint,
+    run_dir,
+    training_stage,
+    validation_for,
+)
 from .madac import load_experts
 from .registry import register_stage
 
@@ -38,14 +45,14 @@ def run_masac(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     algo: MASACConfig = OmegaConf.to_object(st.algo)
     resume = resume_checkpoint(cfg, run_dir(out_dir), st.resume, key="masac.resume")
     _, _, norm, expert_path = load_experts(cfg, st.expert_path)
-    env = env_from_config(cfg)
+    env = env_for_training(cfg)
     validation = validation_for(cfg, {str(cfg.scenario): norm}, episodes=algo.eval_episodes, select=algo.select) \
         if algo.eval_interval else None
     out = run_dir(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     _, metrics = train_masac(algo, env, seed=cfg.seed, out_dir=out, normalise=norm, validation=validation,
                              logger=make_logger(out, "masac", algo.logger), resume=resume,
-                             extra={"expert_path": str(expert_path)})
+                             extra={"expert_path": str(expert_path), **conditions_record(cfg)})
     rate = metrics["updates_per_s"]
     print(f"MASAC ({cfg.reward}): {metrics['episodes']} episodes, {metrics['frames']} frames, "
           f"{metrics['updates']} updates ({'-' if rate is None else f'{rate:.1f}'} updates/s) in "

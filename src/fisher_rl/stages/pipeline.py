@@ -40,7 +40,7 @@ from ..choices import Sampling
 from ..data import dataset_info
 from ..eval.report import build_report
 from ..eval.results import publish
-from ..eval.validation import POLICY_FILE
+from ..eval.validation import POLICY_FILE, SAFE_POLICY
 from ..utils.io import atomic_copy, atomic_write_text, json_safe
 from .common import EXPERTS, run_dir
 from .dataset import OfflineDatasetConfig, training_snapshots, write_offline_dataset
@@ -61,7 +61,8 @@ class PipelineConfig:
     steps (our additions). The steps' own settings are their stages': ``madac``, ``maigdt``..."""
 
     work_dir: str | None = None  # default: <paths.data>/pipeline
-    methods: list[str] = field(default_factory=lambda: ["experts", "madac", "maigdt"])  # evaluated
+    # evaluated: experts, madac, maigdt, and madac_safe / maigdt_safe (the safe rule's policies)
+    methods: list[str] = field(default_factory=lambda: ["experts", "madac", "maigdt"])
     label: str = "fisher"  # the final (MAIGDT) policy's method name in evaluations and the registry
     stage1_label: str = "madac"  # the stage-1 (MADAC) policy's method name there
     registry: str | None = None  # results/<experiment>: publish the evaluations there (eval/results.py)
@@ -88,15 +89,21 @@ class PipelineConfig:
     refine_sampling: Sampling | None = None
 
 
-_METHODS = ("experts", "madac", "maigdt")
+#: what the pipeline can evaluate: the experts, MADAC's and MAIGDT's kept policies, and the two
+#: learners' policies kept by the safe selection rule (``safe_policy.pt``), published as
+#: ``<label>_safe`` beside them
+_METHODS = ("experts", "madac", "maigdt", "madac_safe", "maigdt_safe")
 
 
 def world_of(cfg: DictConfig) -> dict:
     """What every step's artefact depends on besides its own config: the world the expert
     demonstrations are recorded in (:func:`~fisher_rl.stages.expert.expert_world`: scenario
-    geometry, N, env, dynamics, reward, expert seed) and the training run's seed and envs."""
-    return {"version": PIPELINE_VERSION, **expert_world(cfg), "reward": str(cfg.reward), "seed": int(cfg.seed),
-            "num_envs": int(cfg.num_envs)}
+    geometry, N, env, dynamics, reward, expert seed) and the training run's seed, envs and conditions."""
+    world = {"version": PIPELINE_VERSION, **expert_world(cfg), "reward": str(cfg.reward), "seed": int(cfg.seed),
+             "num_envs": int(cfg.num_envs)}
+    if str(cfg.get("train_conditions", "nominal")) != "nominal":  # recorded when set: older keys stay valid
+        world["train_conditions"] = str(cfg.train_conditions)
+    return world
 
 
 def step_key(name: str, settings, inputs: dict[str, str] | None = None, *, world: dict) -> str:
@@ -309,8 +316,11 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
 
     # 5. evaluations (on the test suite: no step above read it)
     policies = {"experts": None, "madac": madac,
-                "maigdt": Artefact(maigdt.step, maigdt.key, maigdt.path.parent / POLICY_FILE)}
-    labels = {"experts": "experts", "madac": st.stage1_label, "maigdt": st.label}
+                "maigdt": Artefact(maigdt.step, maigdt.key, maigdt.path.parent / POLICY_FILE),
+                "madac_safe": Artefact(madac.step, madac.key, madac.path.parent / SAFE_POLICY),
+                "maigdt_safe": Artefact(maigdt.step, maigdt.key, maigdt.path.parent / SAFE_POLICY)}
+    labels = {"experts": "experts", "madac": st.stage1_label, "maigdt": st.label,
+              "madac_safe": f"{st.stage1_label}_safe", "maigdt_safe": f"{st.label}_safe"}
     eval_files = []
     for method in st.methods:
         # registry and replace_policy are about publishing, not the evaluation: not in its key
