@@ -15,28 +15,30 @@ import torch
 from tensordict import TensorDict
 
 from fisher_rl.algos.common import OBS_KEY
+from fisher_rl.algos.learner import AgentSpecs
 from fisher_rl.algos.maigdt import MAIGDT, MAIGDTConfig, MAIGDTPolicy
 from fisher_rl.envs.observation import observation_size
+from fisher_rl.train import ExperimentConfig
 
 
 def maigdt_throughput(cfg: MAIGDTConfig | None = None, n_agents: int = 2, updates: int = 10,
-                      envs: tuple[int, ...] = (1, 1024), steps: int = 20, threads: int = 1) -> dict:
+                      envs: tuple[int, ...] = (1, 1024), steps: int = 20, threads: int = 1, batch: int = 64) -> dict:
     """``{"sequences_per_s", "update_ms", "step_ms": {num_envs: ms per env step}}`` (best of runs)."""
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     cfg = cfg or MAIGDTConfig()
     obs_dim = observation_size(n_agents, 2)
     low, high = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
-    agent = MAIGDT(cfg, obs_dim, n_agents, low, high)
-    b, k = cfg.batch_size, cfg.context
+    agent = MAIGDT(cfg, AgentSpecs(n_agents, obs_dim, low, high), ExperimentConfig(batch_size=batch, updates=updates + 1))
+    b, k = batch, cfg.context
     batch = TensorDict({"agents": TensorDict({
         "observation": 20.0 * torch.randn(b, cfg.slice_len, n_agents, obs_dim),
         "action": low + (high - low) * torch.rand(b, k, n_agents, 2)}, [b])}, [b])
     agent.update(batch)  # warm-up
     times = []
-    for i in range(updates):
+    for _ in range(updates):
         t0 = time.perf_counter()
-        agent.update(batch, i)
+        agent.update(batch)
         times.append(time.perf_counter() - t0)
     update_s = sorted(times)[len(times) // 2]  # median
     out = {"sequences_per_s": b / update_s, "update_ms": 1e3 * update_s, "step_ms": {}}
@@ -71,7 +73,7 @@ def main() -> None:
     cfg = MAIGDTConfig(**over)
     r = maigdt_throughput(cfg, a.agents, a.updates, tuple(a.envs), a.steps, a.threads)
     sizes = f"K={cfg.context} embed={cfg.embed}x{cfg.n_layers} phi={cfg.phi_embed}x{cfg.phi_layers} z={cfg.z_dim}"
-    print(f"MAIGDT N={a.agents} {sizes} batch={cfg.batch_size} threads={a.threads}: "
+    print(f"MAIGDT N={a.agents} {sizes} batch=64 threads={a.threads}: "
           f"{r['sequences_per_s']:.1f} sequences/s ({r['update_ms']:.1f} ms/update)")
     for e, ms in r["step_ms"].items():
         print(f"  policy, {e} env(s): {ms:.2f} ms per env step ({1e3 * e / ms:.0f} env-steps/s)")

@@ -100,7 +100,7 @@ def main() -> None:
     state = read_checkpoint(a.checkpoint)
     extra, arch = state["extra"], state["extra"]["arch"]
     env = make_env(extra["tasks"][0], num_envs=1, n_agents=arch["n_agents"])  # for its action box
-    model = model_from_state(state, env._act_low, env._act_high, path=a.checkpoint).eval()
+    model = model_from_state(state, env.action_low, env.action_high, path=a.checkpoint).eval()
     for path in a.datasets:
         print("\n".join(diagnose(model, path, arch["n_agents"], arch["obs_dim"], a.sequences)))
 

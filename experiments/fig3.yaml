@@ -3,7 +3,7 @@
 #   python -m fisher_rl -cd experiments -cn fig3_seeds -m    # 4 jobs: MADAC, GAIL on scenario 1, seeds 1, 2
 #   python experiments/plot_training.py multirun/fig3 --out fig3.png
 # Budgets: experiments/method/{madac,maidac,gail}.yaml (100 training episodes each; MADAC/MAIDAC
-# 0.25 updates per frame); override any of them here, e.g. `madac.algo.episodes=200`.
+# 0.25 updates per frame); override any of them here, e.g. `madac.experiment.episodes=200`.
 defaults:
   - config
   - method: madac

@@ -3,37 +3,40 @@
 from dataclasses import dataclass, field
 
 import torch
-from omegaconf import OmegaConf
 
+from fisher_rl.algos import AgentSpecs, AlgorithmConfig, Learner
 from fisher_rl.algos.common import ACTION_KEY, REWARD_KEY, make_actor
 from fisher_rl.algos.registry import register_policy_loader
-from fisher_rl.choices import Selection
-from fisher_rl.stages.common import env_from_config, run_dir, training_stage
-from fisher_rl.stages.registry import register_stage
-from fisher_rl.train import Learner, LoopConfig, OnPolicySource, Trainer, base_env, training_env
+from fisher_rl.stages.training import register_learner
+from fisher_rl.train import ExperimentConfig
+from fisher_rl.train.config import experiment
 
 
 @dataclass
-class ReinforceConfig(LoopConfig):  # the Trainer's keys (budget, validation, checkpoints) and the learner's own
+class ReinforceConfig(AlgorithmConfig):  # the algorithm's own settings, and the class they configure
     lr: float = 1e-3
     hidden: int = 16
-    frames_per_batch: int = 40
-    total_frames: int | None = 120
-    select: Selection = Selection.last
+
+    @classmethod
+    def associated_class(cls):
+        return Reinforce
 
 
 @dataclass
-class ReinforceStage:  # its settings, at the root key named after the stage: cfg.reinforce
+class ReinforceStage:  # its stage's settings, at the root key named after it: cfg.reinforce
     algo: ReinforceConfig = field(default_factory=ReinforceConfig)
+    experiment: ExperimentConfig = experiment(frames_per_batch=40, total_frames=120, select="last")
 
 
 class Reinforce(Learner):
     ALGO = "reinforce"
+    SOURCE = "on_policy"  # the collector's batch is the update's input
 
-    def __init__(self, cfg, env):
+    def __init__(self, cfg: ReinforceConfig, specs: AgentSpecs, experiment=None):
         super().__init__()
-        self.actor = make_actor(env.obs_dim, env.n_agents, env._act_low, env._act_high, hidden=cfg.hidden,
-                                return_log_prob=True)
+        self.cfg = cfg
+        self.actor = make_actor(specs.obs_dim, specs.n_agents, specs.action_low, specs.action_high,
+                                hidden=cfg.hidden, return_log_prob=True)
         self.optim = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
 
     def update(self, batch):  # batch [num_envs, T]: one gradient step, advantage = reward - batch mean
@@ -50,19 +53,11 @@ class Reinforce(Learner):
         return {"actor": self.actor, "optim": self.optim}
 
 
-@register_stage("reinforce", ReinforceStage, algos=("reinforce",), as_config=True)
-@training_stage
-def run_reinforce(cfg):
-    algo = OmegaConf.to_object(cfg.reinforce.algo)
-    torch.manual_seed(cfg.seed)
-    env = env_from_config(cfg)
-    learner = Reinforce(algo, env)
-    source = OnPolicySource(training_env(env), learner.actor, algo.frames_per_batch)
-    return Trainer(learner, source, algo, base_env(env), out_dir=run_dir(), seed=cfg.seed).run()
+register_learner("reinforce", ReinforceStage, as_config=True)  # stage=reinforce, on the one training stage
 
 
 @register_policy_loader("reinforce")
 def policy_from_checkpoint(state, env):
-    learner = Reinforce(ReinforceConfig(**state["extra"]["config"]), env)
+    learner = Reinforce(ReinforceConfig.from_record(state["extra"]["config"]), AgentSpecs.of_env(env))
     learner.actor.load_state_dict(state["modules"]["actor"])
     return learner.actor

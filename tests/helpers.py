@@ -48,3 +48,40 @@ def one_env(overrides) -> list[str]:
     if not any(o.split("=", 1)[0].lstrip("+~") == "num_envs" for o in overrides):
         overrides.insert(0, "num_envs=1")
     return overrides
+
+
+def split_settings(algo_cls, settings: dict):
+    """``(algorithm config, ExperimentConfig)`` of keyword ``settings``, each key to the class it belongs to."""
+    from dataclasses import fields
+
+    from fisher_rl.train import ExperimentConfig
+
+    own = {f.name for f in fields(algo_cls)}
+    return (algo_cls(**{k: v for k, v in settings.items() if k in own}),
+            ExperimentConfig(**{k: v for k, v in settings.items() if k not in own}))
+
+
+def stage_overrides(stage: str, algo_cls, settings: dict) -> list[str]:
+    """Hydra overrides of keyword ``settings``: ``<stage>.algo.<key>`` for the algorithm's own keys,
+    ``<stage>.experiment.<key>`` for the others."""
+    from dataclasses import fields
+
+    own = {f.name for f in fields(algo_cls)}
+    return [f"{stage}.{'algo' if k in own else 'experiment'}.{k}={v}" for k, v in settings.items()]
+
+
+def train(algo_cls, env, experts=None, *, seed: int = 0, out_dir=None, n_experts: int | None = None, eval_env=None,
+          normalise=None, run_logger=None, resume=None, **settings):
+    """Train ``algo_cls``'s learner on ``env`` with ``settings`` (algorithm and experiment keys mixed),
+    validated on ``eval_env``'s episodes, from the first ``n_experts`` expert episodes when given,
+    logging to ``run_logger`` (a logger object; ``logger`` is the experiment's setting)."""
+    from fisher_rl.eval.validation import Validation
+    from fisher_rl.stages.expert import select_experts
+    from fisher_rl.train import fit
+
+    algo, ex = split_settings(algo_cls, settings)
+    data = {}
+    if experts is not None:
+        data["experts"] = select_experts(experts, env.n_agents, env.obs_dim, n_experts)
+    validation = Validation.of_env(eval_env, normalise, ex.select) if eval_env is not None else None
+    return fit(algo, ex, env, seed=seed, out_dir=out_dir, validation=validation, logger=run_logger, resume=resume, **data)

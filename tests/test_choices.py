@@ -18,7 +18,6 @@ from fisher_rl.algos.cql import CQLConfig
 from fisher_rl.algos.gail import GAILConfig
 from fisher_rl.algos.madac import MADACConfig
 from fisher_rl.algos.maigdt import MAIGDTConfig
-from fisher_rl.algos.off_policy import SACConfig
 from fisher_rl.choices import (
     ActionLabel,
     Choice,
@@ -34,7 +33,7 @@ from fisher_rl.stages.dataset import OfflineDatasetConfig
 from fisher_rl.stages.evaluate import EvaluateStageConfig
 from fisher_rl.stages.expert import ExpertStageConfig, expert_dataset_path
 from fisher_rl.stages.pipeline import world_of
-from fisher_rl.train import LoopConfig
+from fisher_rl.train import ExperimentConfig
 from fisher_rl.utils.torch_files import load_state, save_state
 
 from .test_pipeline import dry_run
@@ -62,27 +61,27 @@ BAD = [  # (stage, key, the allowed values as Hydra lists them)
     (None, "env.reward.team_aggregate", "min, max"),
     (None, "discriminator", "centralized, decentralized"),
     ("madac", "madac.algo.discriminator", "centralized, decentralized"),
-    ("madac", "madac.algo.logger", "csv, tensorboard, none"),
-    ("madac", "madac.algo.select", "best, last"),
+    ("madac", "madac.experiment.logger", "csv, tensorboard, none"),
+    ("madac", "madac.experiment.select", "best, safe, last"),
     ("madac", "madac.dataset.action_label", "executed, clean"),
     ("madac", "expert.compression", "zstd, lz4, none"),  # the demonstrations' settings, mounted by madac
     ("maigdt", "maigdt.algo.obs_norm", "scale, dataset"),
     ("maigdt", "maigdt.algo.sampling", "episode, step, file"),
     ("maigdt", "maigdt.algo.lr_schedule", "constant, cosine"),
-    ("maigdt", "maigdt.algo.select", "best, last"),
-    ("maigdt", "maigdt.algo.logger", "csv, tensorboard, none"),
+    ("maigdt", "maigdt.experiment.select", "best, safe, last"),
+    ("maigdt", "maigdt.experiment.logger", "csv, tensorboard, none"),
     ("gail", "gail.algo.discriminator", "centralized, decentralized"),
-    ("gail", "gail.algo.logger", "csv, tensorboard, none"),
+    ("gail", "gail.experiment.logger", "csv, tensorboard, none"),
     ("cql", "cql.algo.loss_function", "l1, l2, smooth_l1"),
-    ("cql", "cql.algo.select", "best, last"),
-    ("masac", "masac.algo.logger", "csv, tensorboard, none"),
+    ("cql", "cql.experiment.select", "best, safe, last"),
+    ("masac", "masac.experiment.logger", "csv, tensorboard, none"),
     ("dataset", "dataset.rollout.action_label", "executed, clean"),
     ("dataset", "dataset.rollout.compression", "zstd, lz4, none"),
     ("expert", "expert.compression", "zstd, lz4, none"),
     ("evaluate", "evaluate.compression", "zstd, lz4, none"),
     ("rollout", "rollout.policy", "pursuit"),
     # the pipeline's steps read their stages' keys, spelled as when those stages run alone
-    ("pipeline", "madac.algo.select", "best, last"),
+    ("pipeline", "madac.experiment.select", "best, safe, last"),
     ("pipeline", "dataset.rollout.action_label", "executed, clean"),
     ("pipeline", "maigdt.algo.obs_norm", "scale, dataset"),
     ("pipeline", "evaluate.compression", "zstd, lz4, none"),
@@ -118,12 +117,13 @@ def test_the_cli_refuses_a_bad_choice_naming_the_allowed_values(tmp_path, run_cl
 @pytest.mark.parametrize("build, field, value, member", [
     (lambda **kw: MAIGDTConfig(**kw), "obs_norm", "dataset", ObsNorm.dataset),
     (lambda **kw: MAIGDTConfig(**kw), "sampling", "file", Sampling.file),
-    (lambda **kw: MAIGDTConfig(**kw), "logger", "none", LoggerBackend.none),
+    (lambda **kw: ExperimentConfig(**kw), "logger", "none", LoggerBackend.none),
     (lambda **kw: MADACConfig(**kw), "discriminator", "decentralized", DiscriminatorMode.decentralized),
-    (lambda **kw: SACConfig(**kw), "select", "last", Selection.last),
-    (lambda **kw: GAILConfig(**kw), "logger", "tensorboard", LoggerBackend.tensorboard),
-    (lambda **kw: CQLConfig(**kw), "select", "last", Selection.last),
-    (lambda **kw: LoopConfig(**kw), "select", "last", Selection.last),
+        (lambda **kw: ExperimentConfig(**kw), "logger", "tensorboard", LoggerBackend.tensorboard),
+    (lambda **kw: CQLConfig(**kw), "loss_function", "l1", "l1"),
+    (lambda **kw: ExperimentConfig(**kw), "select", "last", Selection.last),
+    (lambda **kw: ExperimentConfig(**kw), "select", "safe", Selection.safe),
+    (lambda **kw: GAILConfig(**kw), "discriminator", "decentralized", DiscriminatorMode.decentralized),
     (lambda **kw: OfflineDatasetConfig(**kw), "action_label", "clean", ActionLabel.clean),
     (lambda **kw: OfflineDatasetConfig(**kw), "compression", "lz4", "lz4"),
     (lambda **kw: ExpertStageConfig(**kw), "compression", "none", "none"),
@@ -166,12 +166,15 @@ def test_pipeline_defaults_built_in_python_hold_members():
 
 # --------------------------------------------------------------------------- what is saved
 def test_configs_serialise_to_the_plain_values():
-    cfg = MAIGDTConfig(obs_norm="dataset", sampling="file", select="last", logger="none")
+    cfg = MAIGDTConfig(obs_norm="dataset", sampling="file")
     saved = json.loads(json.dumps(asdict(cfg)))
     assert saved["obs_norm"] == "dataset" and saved["sampling"] == "file" and saved["lr_schedule"] == "cosine"
-    assert saved["select"] == "last" and saved["logger"] == "none"
-    assert all(type(v) is str for k, v in saved.items() if k in ("obs_norm", "sampling", "lr_schedule", "select"))
+    assert all(type(v) is str for k, v in saved.items() if k in ("obs_norm", "sampling", "lr_schedule"))
     assert MAIGDTConfig(**saved) == cfg  # read back from JSON, the same config
+    ex = ExperimentConfig(select="last", logger="none")
+    saved = json.loads(json.dumps(asdict(ex)))
+    assert saved["select"] == "last" and saved["logger"] == "none" and type(saved["select"]) is str
+    assert ExperimentConfig(**saved) == ex
     # the composed job config: to YAML (what Hydra saves) and to a container of strings
     job = _cfg("reward=split", "discriminator=decentralized")
     text = OmegaConf.to_yaml(job)
@@ -185,11 +188,12 @@ def test_configs_serialise_to_the_plain_values():
 
 def test_checkpoints_hold_the_plain_values(tmp_path):
     """A checkpoint is read with ``weights_only=True``: an Enum in it would be refused."""
-    cfg = MADACConfig(discriminator="decentralized", select="last")
-    path = save_state(tmp_path / "ck.pt", {"extra": {"config": asdict(cfg), "reward": RewardSetting.split}})
+    cfg, ex = MADACConfig(discriminator="decentralized"), ExperimentConfig(select="last")
+    path = save_state(tmp_path / "ck.pt", {"extra": {"config": asdict(cfg), "experiment": asdict(ex),
+                                                     "reward": RewardSetting.split}})
     back = load_state(path)
     assert back["extra"]["config"]["discriminator"] == "decentralized" and back["extra"]["reward"] == "split"
-    assert type(back["extra"]["config"]["select"]) is str and type(back["extra"]["reward"]) is str
+    assert type(back["extra"]["experiment"]["select"]) is str and type(back["extra"]["reward"]) is str
 
 
 # --------------------------------------------------------------------------- step keys
@@ -216,7 +220,7 @@ def test_the_pipeline_step_keys_are_those_of_the_plain_strings(tmp_path, monkeyp
     defaults = _keys(cfg, monkeypatch)
     assert defaults == _keys(cfg, monkeypatch, _as_strings)
     other = _cfg("reward=split", "discriminator=decentralized", "maigdt.algo.obs_norm=scale",
-                 "maigdt.algo.sampling=file", "dataset.rollout.action_label=clean", "madac.algo.select=last",
+                 "maigdt.algo.sampling=file", "dataset.rollout.action_label=clean", "madac.experiment.select=last",
                  "env.reward.team_aggregate=max", "evaluate.compression=lz4")
     as_strings = _keys(other, monkeypatch, _as_strings)
     assert _keys(other, monkeypatch) == as_strings and as_strings["madac"] != defaults["madac"]

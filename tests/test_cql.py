@@ -18,8 +18,9 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 import fisher_rl
-from fisher_rl.algos.common import ACTION_KEY, OBS_KEY, NonFiniteLossError, save_checkpoint
+from fisher_rl.algos.common import ACTION_KEY, OBS_KEY, NonFiniteLossError
 from fisher_rl.algos.cql import CQL, CQLConfig, dataset_returns, offline_transitions
+from fisher_rl.algos.learner import AgentSpecs
 from fisher_rl.algos.registry import checkpoint_provenance, load_policy, read_checkpoint
 from fisher_rl.config import CONF_DIR, RewardConfig, register_configs
 from fisher_rl.data import load_transitions, read_dataset, write_dataset
@@ -28,6 +29,7 @@ from fisher_rl.experts.generate import expert_demonstrations, random_transitions
 from fisher_rl.experts.normalisation import normalisation_constants
 from fisher_rl.stages import STAGES
 from fisher_rl.stages.expert import expert_dataset_path
+from fisher_rl.utils.torch_files import save_state
 
 from .helpers import ideal_tracker
 
@@ -35,15 +37,15 @@ register_configs()
 torch.set_num_threads(1)
 
 LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
-TINY = ["cql.algo.hidden=16", "cql.algo.depth=1", "cql.algo.batch_size=32", "cql.algo.num_random=2",
-        "cql.algo.progress=false", "cql.algo.log_interval=2"]
+TINY = ["cql.algo.hidden=16", "cql.algo.depth=1", "cql.experiment.batch_size=32", "cql.algo.num_random=2",
+        "cql.experiment.progress=false", "cql.experiment.log_interval=2"]
 
 
 
 
 def _tiny_agent(**kw):
-    cfg = CQLConfig(**{"hidden": 16, "depth": 1, "batch_size": 16, "num_random": 4, **kw})
-    return CQL(cfg, 12, 2, LOW, HIGH)
+    cfg = CQLConfig(**{"hidden": 16, "depth": 1, "num_random": 4, **kw})
+    return CQL(cfg, AgentSpecs(2, 12, LOW, HIGH))
 
 
 def _rollout_rows(setting="mixed", t=16):
@@ -209,12 +211,12 @@ def _cfg(*overrides):
 
 def test_cql_config_defaults_and_multi_task_overrides():
     cfg = _cfg("stage=cql", "scenario=2", "cql.tasks=[2,2ccw]")
-    a = cfg.cql.algo
+    a, ex = cfg.cql.algo, cfg.cql.experiment
     assert list(cfg.cql.tasks) == ["2", "2ccw"] and cfg.cql.dataset_paths is None
-    assert (a.hidden, a.depth, a.lr_actor, a.lr_critic, a.batch_size, a.tau, a.num_random, a.min_q_weight) == \
+    assert (a.hidden, a.depth, a.lr_actor, a.lr_critic, ex.batch_size, a.tau, a.num_random, a.min_q_weight) == \
         (256, 3, 1e-4, 3e-4, 256, 5e-3, 10, 5.0)
-    with pytest.raises(ValueError, match="batch_size"):
-        CQLConfig(batch_size=0)
+    with pytest.raises(ValueError, match="num_random"):
+        CQLConfig(num_random=0)
 
 
 def test_missing_default_dataset_names_the_file_and_the_command(tmp_path, data_dir):
@@ -238,8 +240,8 @@ def test_cql_stage_multi_task_smoke_train_and_policy(tmp_path, monkeypatch, data
     monkeypatch.chdir(tmp_path)
     a, b = data_dir / "short.yaml", data_dir / "shortb.yaml"
     cfg = _cfg("stage=cql", f"scenario='{a}'", f"paths.data='{data_dir}'", f"cql.tasks=['{a}','{b}']",
-               "reward=split", "cql.algo.updates=6", "cql.algo.eval_interval=3",
-               "cql.algo.checkpoint_interval=4", *TINY)
+               "reward=split", "cql.experiment.updates=6", "cql.experiment.eval_interval=3",
+               "cql.experiment.checkpoint_interval=4", *TINY)
     metrics = STAGES["cql"](cfg)
     assert metrics["updates"] == 6 and metrics["updates_per_s"] > 0
     assert all(math.isfinite(v) for v in metrics["last"].values())
@@ -273,17 +275,17 @@ def test_cql_stage_multi_task_smoke_train_and_policy(tmp_path, monkeypatch, data
 def test_cql_stage_resumes_and_refuses_other_checkpoints(tmp_path, monkeypatch, data_dir):
     monkeypatch.chdir(tmp_path)
     scen = data_dir / "short.yaml"
-    common = ["stage=cql", f"scenario='{scen}'", f"paths.data='{data_dir}'", "cql.algo.eval_interval=0",
-              "cql.algo.logger=none", *TINY]
-    first = STAGES["cql"](_cfg(*common, "cql.algo.updates=4"))
+    common = ["stage=cql", f"scenario='{scen}'", f"paths.data='{data_dir}'", "cql.experiment.eval_interval=0",
+              "cql.experiment.logger=none", *TINY]
+    first = STAGES["cql"](_cfg(*common, "cql.experiment.updates=4"))
     assert first["updates"] == 4
     saved = (tmp_path / "checkpoint.pt").rename(tmp_path / "first.pt")
-    second = STAGES["cql"](_cfg(*common, "cql.algo.updates=6", f"cql.resume='{saved}'"))
+    second = STAGES["cql"](_cfg(*common, "cql.experiment.updates=6", f"cql.resume='{saved}'"))
     # the history continues the first run's (it is in the checkpoint)
     assert second["updates"] == 6
     assert [r["updates"] for r in second["history"]["train"]] == [r["updates"] for r in first["history"]["train"]] + [6]
     # a MADAC checkpoint is refused before any training
     env = fisher_rl.make_env(str(scen))
-    other = save_checkpoint(tmp_path / "madac.pt", {}, extra=checkpoint_provenance("madac", {}, env, 0))
+    other = save_state(tmp_path / "madac.pt", {"modules": {}, "extra": checkpoint_provenance("madac", {}, env, 0)})
     with pytest.raises(ValueError, match="algorithm 'madac', expected cql"):
-        STAGES["cql"](_cfg(*common, "cql.algo.updates=6", f"cql.resume='{other}'"))
+        STAGES["cql"](_cfg(*common, "cql.experiment.updates=6", f"cql.resume='{other}'"))

@@ -142,10 +142,10 @@ def madac_run(tmp_path_factory):
     mp.chdir(train)
     try:
         STAGES["madac"](_cfg("stage=madac", f"scenario='{scen}'", "n_experts=2", f"madac.expert_path='{experts}'",
-                             "madac.algo.hidden=16", "madac.algo.disc_hidden=16", "madac.algo.batch_size=16",
-                             "madac.algo.warmup_steps=60", "madac.algo.frames_per_batch=60",
-                             "madac.algo.total_frames=120", "madac.algo.utd=0.1", "madac.algo.eval_interval=0",
-                             "madac.algo.progress=false", "madac.algo.logger=none", "seed=7"))
+                             "madac.algo.hidden=16", "madac.algo.disc_hidden=16", "madac.experiment.batch_size=16",
+                             "madac.experiment.warmup_steps=60", "madac.experiment.frames_per_batch=60",
+                             "madac.experiment.total_frames=120", "madac.experiment.utd=0.1", "madac.experiment.eval_interval=0",
+                             "madac.experiment.progress=false", "madac.experiment.logger=none", "seed=7"))
     finally:
         mp.undo()
     return scen, train / "checkpoint.pt"

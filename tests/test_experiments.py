@@ -110,17 +110,19 @@ def test_sweep_runs_two_jobs_here_and_takes_the_cluster_launcher_whole(name):
 
 
 def test_each_stage1_candidate_changes_one_thing_of_the_papers_recipe():
-    def algo(method):
+    def settings(method):
         c = _compose("stage1_recipe", f"method={method}")
-        return {**OmegaConf.to_container(c.madac.algo), "train_conditions": c.train_conditions,
-                "expert_conditions": c.expert.conditions}
+        return {**OmegaConf.to_container(c.madac.algo), **OmegaConf.to_container(c.madac.experiment),
+                "train_conditions": c.train_conditions, "expert_conditions": c.expert.conditions}
 
-    paper = algo("stage1_paper")
-    fisher = _compose("table2", "method=fisher").madac.algo  # the paper's recipe as Table 2 runs it
-    assert {k: paper[k] for k in ("use_spectral_norm", "gp_weight", "bc_weight", "utd", "alpha_init")} == \
-        {k: fisher[k] for k in ("use_spectral_norm", "gp_weight", "bc_weight", "utd", "alpha_init")}
-    assert paper["patience_after_frames"] == _compose("table2", "method=masac").masac.algo.patience_after_frames
-    changes = {m: {k for k in paper if algo(m)[k] != paper[k]}
+    paper = settings("stage1_paper")
+    table2 = _compose("table2", "method=fisher").madac  # the paper's recipe as Table 2 runs it
+    fisher = {**OmegaConf.to_container(table2.algo), **OmegaConf.to_container(table2.experiment)}
+    keys = ("use_spectral_norm", "gp_weight", "bc_weight", "utd", "alpha_init", "eval_interval", "patience")
+    assert {k: paper[k] for k in keys} == {k: fisher[k] for k in keys}
+    masac = _compose("table2", "method=masac").masac.experiment
+    assert paper["patience_after_frames"] == masac.patience_after_frames
+    changes = {m: {k for k in paper if settings(m)[k] != paper[k]}
                for m in ("stage1_absorbing", "stage1_dac", "stage1_bc", "stage1_suite")}
     assert changes == {"stage1_absorbing": {"absorbing", "absorbing_scale"},
                        "stage1_dac": {"use_spectral_norm", "gp_weight", "lr_discriminator"},
@@ -133,7 +135,7 @@ def test_methods_set_what_they_name():
     assert _compose("fig3", "method=madac").discriminator == "centralized"
     gail = _compose("fig3", "method=gail")
     assert gail.discriminator == gail.gail.algo.discriminator == "centralized"
-    assert gail.gail.algo.episodes == _compose("fig3").madac.algo.episodes
+    assert gail.gail.experiment.episodes == _compose("fig3").madac.experiment.episodes
     for r in ("cooperative", "mixed", "split"):
         assert _compose("table2", f"method=masac_{r}").reward == r
     dagger, dagger6 = (_compose("table2", "method=fisher_dagger").pipeline,
@@ -145,12 +147,14 @@ def test_methods_set_what_they_name():
     augmented = _compose("table2", "method=fisher_augmented").madac.algo  # ours: method=madac_bc's stage 1
     assert (bc.bc_pretrain_updates, bc.bc_weight) == (augmented.bc_pretrain_updates, augmented.bc_weight) \
         == (2000, 0.4)
-    assert bc.episodes == paper.episodes and bc.utd == paper.utd
+    paper_ex, bc_ex = _compose("fig3").madac.experiment, _compose("fig3_bc").madac.experiment
+    assert bc_ex.episodes == paper_ex.episodes and bc_ex.utd == paper_ex.utd
     for m in ("maigdt", "maigdt_noact", "cql"):
         c = _compose("fig6", f"method={m}")
         assert list(c[c.stage].tasks) == ["2", "2ccw"], m  # the key of the stage the job runs
     noact, default = _compose("fig6", "method=maigdt_noact").maigdt.algo, _compose("fig6").maigdt.algo
-    assert (noact.action_dropout, noact.obs_norm, noact.updates) == (1.0, "dataset", 3000)
+    assert (noact.action_dropout, noact.obs_norm) == (1.0, "dataset")
+    assert _compose("fig6", "method=maigdt_noact").maigdt.experiment.updates == 3000
     assert (default.action_dropout, default.obs_norm) == (0.0, "scale")  # the stage default is kept
     # the sweep's FISHER is the paper's: spectral norm, no BC, stage 2 on the stage-1 dataset alone,
     # (z, s, a) tokens, one GDT per AUV; MADAC and MAIGDT trained until validation stops improving
@@ -159,8 +163,9 @@ def test_methods_set_what_they_name():
     assert fisher.stage == "pipeline"
     assert OmegaConf.to_container(st)["work_dir"] == "${hydra:runtime.output_dir}/pipeline"  # inside the job
     m, g = fisher.madac.algo, fisher.maigdt.algo  # the steps' settings: their stages' own keys
+    mx, gx = fisher.madac.experiment, fisher.maigdt.experiment
     assert m.use_spectral_norm and (m.bc_pretrain_updates, m.bc_weight) == (0, 0.0)
-    assert m.patience > 0 and g.patience > 0 and m.eval_interval > 0 and g.eval_interval > 0
+    assert mx.patience > 0 and gx.patience > 0 and mx.eval_interval > 0 and gx.eval_interval > 0
     assert not st.maigdt_with_experts and st.expert_dart.episodes == 0 and st.takeover.episodes == 0
     assert list(fisher.dataset.rollout.noise_levels) == [0.0] and fisher.dataset.rollout.snapshots == 3
     assert g.action_dropout == 0.0 and g.share_params is False and g.obs_norm == "dataset"
@@ -179,10 +184,10 @@ def test_methods_set_what_they_name():
     assert diff == {"action_dropout"} and noact_f.maigdt.algo.action_dropout == 1.0
     assert (noact_f.pipeline.label, list(noact_f.pipeline.methods)) == ("fisher_noact", ["maigdt"])
     # MASAC trains as FISHER's stage 1 does, on at least its frame cap
-    masac = _compose("table2", "method=masac").masac.algo
-    assert (masac.utd, masac.eval_interval, masac.patience, masac.min_delta) == (m.utd, m.eval_interval, m.patience,
-                                                                                 m.min_delta)
-    assert masac.total_frames >= m.total_frames
+    masac = _compose("table2", "method=masac").masac.experiment
+    assert (masac.utd, masac.eval_interval, masac.patience, masac.min_delta) == (mx.utd, mx.eval_interval, mx.patience,
+                                                                                 mx.min_delta)
+    assert masac.total_frames >= mx.total_frames
     assert _compose("table2_extension", "n_agents=3").pipeline.registry == "results/table2_n3"
     aug, dagger = _compose("table2", "method=fisher_augmented"), _compose("table2", "method=fisher_dagger")
     assert aug.pipeline.takeover.episodes == 0  # method=fisher_augmented: no take-over refinement
@@ -194,16 +199,17 @@ def test_methods_set_what_they_name():
 
 def test_budgets_are_cpu_sized_and_overridable():
     madac = _compose("fig4").madac
-    assert madac.algo.episodes == 100 and madac.algo.utd == 0.25
+    assert madac.experiment.episodes == 100 and madac.experiment.utd == 0.25
     assert madac.dataset.episodes == 0 and madac.dataset.publish is False
-    assert _compose("fig5").maigdt.algo.updates == 5000  # the stage default
-    cql = _compose("fig5", "method=cql").cql.algo
-    assert (cql.hidden, cql.batch_size, cql.num_random, cql.updates) == (128, 128, 4, 3000)
-    assert _compose("fig4", "madac.algo.episodes=3").madac.algo.episodes == 3
+    assert _compose("fig5").maigdt.experiment.updates == 5000  # the stage default
+    cql = _compose("fig5", "method=cql").cql
+    assert (cql.algo.hidden, cql.experiment.batch_size, cql.algo.num_random, cql.experiment.updates) == \
+        (128, 128, 4, 3000)
+    assert _compose("fig4", "madac.experiment.episodes=3").madac.experiment.episodes == 3
     # the pipeline's steps take the same spelling: a sweep over FISHER overrides its MADAC as fig4's
-    fisher = _compose("table2", "madac.algo.episodes=3", "maigdt.algo.updates=7", "dataset.rollout.episodes=5",
+    fisher = _compose("table2", "madac.experiment.episodes=3", "maigdt.experiment.updates=7", "dataset.rollout.episodes=5",
                       "evaluate.episodes=2")
-    assert (fisher.madac.algo.episodes, fisher.maigdt.algo.updates) == (3, 7)
+    assert (fisher.madac.experiment.episodes, fisher.maigdt.experiment.updates) == (3, 7)
     assert (fisher.dataset.rollout.episodes, fisher.evaluate.episodes) == (5, 2)
     assert _compose("fig3", "hydra.launcher.n_jobs=1").hydra.launcher.n_jobs == 1
 
@@ -295,7 +301,7 @@ def test_labels_name_the_settings_that_differ(tmp_path):
     pt = _load_script("plot_training")
     for n in (1, 5):
         cfg, _, m = _stage1(0, [1, 2], [0.0, 1.0], 1.0)
-        _fake_job(tmp_path, f"job{n}", {**cfg, "n_experts": n}, [f"n_experts={n}", "seed=0", "madac.algo.episodes=2"], m)
+        _fake_job(tmp_path, f"job{n}", {**cfg, "n_experts": n}, [f"n_experts={n}", "seed=0", "madac.experiment.episodes=2"], m)
     jobs = pt.find_jobs([tmp_path])
     pt.label_jobs(jobs)
     assert sorted(j.label for j in jobs) == ["madac n_experts=1", "madac n_experts=5"]

@@ -23,7 +23,11 @@ from fisher_rl.experts.apf import (
 )
 from fisher_rl.experts.demos import ExpertPolicy
 from fisher_rl.experts.generate import expert_demonstrations, random_transitions
-from fisher_rl.experts.normalisation import episode_returns, normalisation_constants, normalise
+from fisher_rl.experts.normalisation import (
+    ReturnNormaliser,
+    episode_returns,
+    normalisation_constants,
+)
 from fisher_rl.experts.pursuit import PursuitPolicy
 
 CFG = APFConfig()
@@ -246,8 +250,9 @@ def test_normalisation_constants_put_expert_at_one_and_random_at_zero():
     for setting, c in consts.items():
         assert c["expert"] > c["random"], setting
         ret = episode_returns(exp_td, env.scenario.obstacles, env.reward_cfg, setting)
-        assert float(normalise(ret.mean(), consts, setting)) == pytest.approx(1.0, abs=1e-5)
-        assert normalise(c["random"], consts, setting) == pytest.approx(0.0)
+        normalise = ReturnNormaliser.of(consts, setting)
+        assert float(normalise(ret.mean())) == pytest.approx(1.0, abs=1e-5)
+        assert normalise(c["random"]) == pytest.approx(0.0)
     # the env's own reward equals the recomputed one in its setting
     own = exp_td["next", "agents", "reward"].squeeze(-1).mean(-1)
     ids, inv = torch.unique(exp_td["episode"], return_inverse=True)

@@ -15,7 +15,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 import fisher_rl
-from fisher_rl.algos.common import ACTION_KEY, OBS_KEY, expand_done_to_agents, save_checkpoint
+from fisher_rl.algos.common import ACTION_KEY, OBS_KEY, expand_done_to_agents
 from fisher_rl.algos.gail import (
     ADVANTAGE_KEY,
     GAIL,
@@ -24,14 +24,17 @@ from fisher_rl.algos.gail import (
     VALUE_TARGET_KEY,
     GAILConfig,
     ReturnScaler,
-    train_gail,
 )
+from fisher_rl.algos.learner import AgentSpecs
 from fisher_rl.algos.registry import checkpoint_provenance, load_policy, read_checkpoint
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import read_dataset
 from fisher_rl.stages import STAGES
+from fisher_rl.stages.learners import GAILStageConfig
+from fisher_rl.train import ExperimentConfig
+from fisher_rl.utils.torch_files import save_state
 
-from .helpers import SHORT_SCENARIO, ideal_tracker, one_env, short_expert_file  # noqa: F401
+from .helpers import SHORT_SCENARIO, ideal_tracker, one_env, short_expert_file, train  # noqa: F401
 
 register_configs()
 torch.set_num_threads(1)
@@ -43,7 +46,7 @@ LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
 
 def _agent(**kw):
     cfg = GAILConfig(**{"hidden": 16, "disc_hidden": 16, **kw})
-    return GAIL(cfg, 12, 2, LOW, HIGH)
+    return GAIL(cfg, AgentSpecs(2, 12, LOW, HIGH))
 
 
 def _constant_critic(agent: GAIL, value: float) -> None:
@@ -171,8 +174,8 @@ def test_ppo_moves_the_log_prob_of_the_collected_actions_with_the_advantage_sign
 def test_gail_config_validates():
     with pytest.raises(ValueError, match="unknown discriminator"):
         GAILConfig(discriminator="joint")
-    with pytest.raises(ValueError, match="num_minibatches"):
-        GAILConfig(frames_per_batch=16, num_minibatches=32)
+    with pytest.raises(ValueError, match="num_minibatches"):  # more minibatches than a PPO iteration's frames
+        GAIL(GAILConfig(num_minibatches=32), AgentSpecs(2, 12, LOW, HIGH), ExperimentConfig(frames_per_batch=16))
     with pytest.raises(ValueError, match="clip_epsilon"):
         GAILConfig(clip_epsilon=1.5)
 
@@ -191,20 +194,20 @@ def _cfg(*overrides):
         return compose(config_name="config", overrides=one_env(overrides))
 
 
-SMALL = ["stage=gail", "gail.algo.hidden=16", "gail.algo.disc_hidden=16", "gail.algo.frames_per_batch=60",
+SMALL = ["stage=gail", "gail.algo.hidden=16", "gail.algo.disc_hidden=16", "gail.experiment.frames_per_batch=60",
          "gail.algo.num_minibatches=4", "gail.algo.ppo_epochs=2", "gail.algo.disc_epochs=1",
          "gail.algo.disc_batch_size=30", "gail.algo.disc_warmup_iterations=1", "gail.algo.disc_warmup_epochs=2",
-         "gail.algo.progress=false"]
+         "gail.experiment.progress=false"]
 
 
 def test_gail_stage_trains_via_hydra(tmp_path, monkeypatch, expert_file):
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
     cfg = _cfg(*SMALL, f"scenario='{scen}'", "n_experts=2", f"gail.expert_path='{path}'",
-               "gail.algo.total_frames=180", "gail.algo.eval_interval=1", "gail.algo.checkpoint_interval=2")
+               "gail.experiment.total_frames=180", "gail.experiment.eval_interval=1", "gail.experiment.checkpoint_interval=2")
     a = cfg.gail.algo
     assert (a.gamma, a.gae_lambda, a.clip_epsilon, a.gp_weight, a.lr) == pytest.approx((0.99, 0.95, 0.2, 10.0, 3e-4))
-    assert GAILConfig().disc_hidden == 100 and GAILConfig().frames_per_batch == 2048
+    assert GAILConfig().disc_hidden == 100 and GAILStageConfig().experiment.frames_per_batch == 2048
     metrics = STAGES["gail"](cfg)
     assert (metrics["frames"], metrics["iterations"], metrics["episodes"]) == (180, 3, 3)  # one 60-step episode each
     assert metrics["updates"] == 3 * 2 * 4  # iterations x epochs x minibatches
@@ -229,19 +232,19 @@ def test_gail_stage_trains_via_hydra(tmp_path, monkeypatch, expert_file):
         a1 = policy(td.clone())[ACTION_KEY]
         a2 = policy(td.clone())[ACTION_KEY]
     assert a1.shape == (1, 2, 2) and torch.equal(a1, a2)
-    assert ((a1 >= env._act_low) & (a1 <= env._act_high)).all()
+    assert ((a1 >= env.action_low) & (a1 <= env.action_high)).all()
 
 
 def test_gail_resumes_from_its_checkpoint(tmp_path, monkeypatch, expert_file):
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
     common = [*SMALL, f"scenario='{scen}'", "n_experts=1", f"gail.expert_path='{path}'",
-              "gail.algo.eval_interval=0", "gail.algo.logger=none"]
-    first = STAGES["gail"](_cfg(*common, "gail.algo.total_frames=120"))
+              "gail.experiment.eval_interval=0", "gail.experiment.logger=none"]
+    first = STAGES["gail"](_cfg(*common, "gail.experiment.total_frames=120"))
     assert (first["frames"], first["iterations"], first["updates"]) == (120, 2, 16)
     saved = (tmp_path / "checkpoint.pt").rename(tmp_path / "first.pt")
     ck1 = read_checkpoint(saved)
-    second = STAGES["gail"](_cfg(*common, "gail.algo.total_frames=180", f"gail.resume='{saved}'"))
+    second = STAGES["gail"](_cfg(*common, "gail.experiment.total_frames=180", f"gail.resume='{saved}'"))
     # counters, history and networks continue: one more iteration, no second D warm-up
     assert (second["frames"], second["iterations"], second["updates"], second["episodes"]) == (180, 3, 24, 3)
     assert second["disc_updates"] == first["disc_updates"] + 2
@@ -255,11 +258,14 @@ def test_resume_refuses_a_madac_checkpoint_and_another_scenario(tmp_path, expert
     scen, path = expert_file
     env = fisher_rl.make_env(str(scen), num_envs=1)
     expert_td = read_dataset(path)
-    cfg = GAILConfig(hidden=8, disc_hidden=8, frames_per_batch=60, num_minibatches=2, progress=False, logger="none")
-    madac = save_checkpoint(tmp_path / "madac.pt", {}, extra=checkpoint_provenance("madac", {}, env, 0))
+    settings = dict(hidden=8, disc_hidden=8, frames_per_batch=60, num_minibatches=2, progress=False, logger="none")
+
+    def checkpoint(name, algo, of_env):
+        return save_state(tmp_path / name, {"modules": {}, "extra": checkpoint_provenance(algo, {}, of_env, 0)})
+
+    madac = checkpoint("madac.pt", "madac", env)
     with pytest.raises(ValueError, match="algorithm 'madac', expected gail"):
-        train_gail(cfg, env, expert_td, resume=madac)
-    other = fisher_rl.make_env("1", num_envs=1)
-    ck = save_checkpoint(tmp_path / "other.pt", {}, extra=checkpoint_provenance("gail", {}, other, 0))
+        train(GAILConfig, env, expert_td, resume=madac, **settings)
+    ck = checkpoint("other.pt", "gail", fisher_rl.make_env("1", num_envs=1))
     with pytest.raises(ValueError, match="scenario"):
-        train_gail(cfg, env, expert_td, resume=ck)
+        train(GAILConfig, env, expert_td, resume=ck, **settings)

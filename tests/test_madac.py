@@ -19,9 +19,6 @@ from fisher_rl.algos.common import (
     ACTION_KEY,
     OBS_KEY,
     expand_done_to_agents,
-    load_checkpoint,
-    make_replay_buffer,
-    save_checkpoint,
 )
 from fisher_rl.algos.discriminator import (
     BatchedSpectralNorm,
@@ -30,10 +27,15 @@ from fisher_rl.algos.discriminator import (
     discriminator_loss,
     policy_reward,
 )
+from fisher_rl.algos.learner import AgentSpecs
 from fisher_rl.algos.madac import MADAC, MADACConfig, mean_abs_q
 from fisher_rl.algos.registry import read_checkpoint
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.stages import STAGES
+from fisher_rl.train import ExperimentConfig
+from fisher_rl.train.replay import buffer_state, load_buffer_state, make_replay_buffer
+from fisher_rl.utils.rng import rng_state, set_rng_state
+from fisher_rl.utils.torch_files import load_state, save_state
 
 from .helpers import SHORT_SCENARIO, ideal_tracker, one_env, short_expert_file  # noqa: F401
 
@@ -164,9 +166,12 @@ def test_expand_done_to_agents():
 
 
 # --------------------------------------------------------------------------- SAC + checkpoints
+SPECS = AgentSpecs(n_agents=2, obs_dim=12, action_low=LOW, action_high=HIGH)
+
+
 def _agent(mode="centralized", **kw):
-    cfg = MADACConfig(discriminator=mode, hidden=16, disc_hidden=16, batch_size=8, **kw)
-    return MADAC(cfg, 12, 2, LOW, HIGH)
+    cfg = MADACConfig(discriminator=mode, hidden=16, disc_hidden=16, **kw)
+    return MADAC(cfg, SPECS, ExperimentConfig(batch_size=8))
 
 
 def _transitions(agent, t=32):
@@ -204,8 +209,9 @@ def test_checkpoint_round_trip(tmp_path):
     rb.extend(batch)  # 32 rows into 20: wrapped round, the write cursor at 12
     env = fisher_rl.make_env("1", num_envs=1, seed=5)
     env.rand_action(env.reset())  # move the env's generator a bit
-    path = save_checkpoint(tmp_path / "ck.pt", agent.checkpoint_modules(), rb, {"frames": 123, "updates": 4},
-                           env=env, extra={"note": "x"})
+    path = save_state(tmp_path / "ck.pt", {"modules": agent.state_dict(), "buffer": buffer_state(rb),
+                                           "counters": {"frames": 123, "updates": 4}, "rng": rng_state(env),
+                                           "extra": {"note": "x"}})
     assert path.exists() and not list(tmp_path.glob(".*tmp*"))
     expect_torch = torch.rand(3)
     expect_env = torch.rand(3, generator=env.rng)
@@ -214,7 +220,10 @@ def test_checkpoint_round_trip(tmp_path):
     other = _agent()
     rb2 = make_replay_buffer(20, 8)
     env2 = fisher_rl.make_env("1", num_envs=1, seed=7)
-    state = load_checkpoint(path, other.checkpoint_modules(), rb2, env=env2)
+    state = load_state(path, what="checkpoint")
+    other.load_state_dict(state["modules"])
+    load_buffer_state(rb2, state["buffer"])
+    set_rng_state(state["rng"], env2)
     assert state["counters"] == {"frames": 123, "updates": 4} and state["extra"] == {"note": "x"}
     for (k, a), b in zip(agent.loss.state_dict().items(), other.loss.state_dict().values(), strict=True):
         assert torch.equal(a, b), k
@@ -320,12 +329,13 @@ def test_sac_update_carries_the_bc_term_while_its_weight_is_positive():
     torch.manual_seed(0)
     agent = _agent(bc_weight=1.0, bc_decay_updates=2)
     batch, expert = _transitions(agent), _expert_batch(16)
-    first = agent.update(batch[:8], _Sampler(expert, 8))
+    agent.expert = _Sampler(expert, 8)
+    first = agent.update(batch[:8])
     assert first["bc_weight"] == pytest.approx(1.0) and math.isfinite(first["bc_loss"])
     assert first["bc_q_scale"] >= 1.0
-    second = agent.update(batch[:8], _Sampler(expert, 8))
+    second = agent.update(batch[:8])
     assert second["bc_weight"] == pytest.approx(0.5)
-    third = agent.update(batch[:8], _Sampler(expert, 8))
+    third = agent.update(batch[:8])
     assert "bc_loss" not in third  # decayed to 0: plain MADAC
 
 
@@ -349,9 +359,9 @@ def test_madac_stage_smoke_train(tmp_path, monkeypatch, expert_file, mode):
     monkeypatch.chdir(tmp_path)
     cfg = _cfg("stage=madac", f"scenario='{scen}'", "n_experts=2", f"madac.expert_path='{path}'",
                f"discriminator={mode}", "madac.algo.hidden=32", "madac.algo.disc_hidden=32",
-               "madac.algo.batch_size=32", "madac.algo.warmup_steps=60", "madac.algo.frames_per_batch=60",
-               "madac.algo.total_frames=180", "madac.algo.utd=0.5", "madac.algo.eval_interval=1",
-               "madac.algo.checkpoint_interval=2", "madac.algo.progress=false")
+               "madac.experiment.batch_size=32", "madac.experiment.warmup_steps=60", "madac.experiment.frames_per_batch=60",
+               "madac.experiment.total_frames=180", "madac.experiment.utd=0.5", "madac.experiment.eval_interval=1",
+               "madac.experiment.checkpoint_interval=2", "madac.experiment.progress=false")
     assert cfg.madac.algo.gamma == pytest.approx(0.99) and cfg.madac.algo.gp_weight == 1.0
     metrics = STAGES["madac"](cfg)
     assert metrics["frames"] == 180 and metrics["episodes"] == 3  # 3 iterations of one 60-step episode
@@ -382,7 +392,7 @@ def test_madac_config_validates():
     with pytest.raises(ValueError, match="unknown discriminator"):
         MADACConfig(discriminator="both")
     with pytest.raises(ValueError, match="batch_size"):
-        MADACConfig(batch_size=0)
+        ExperimentConfig(batch_size=0)
     with pytest.raises(ValueError, match="bc_weight"):
         MADACConfig(bc_weight=-1.0)
     with pytest.raises(ValueError, match="absorbing must be one of"):
@@ -398,16 +408,16 @@ def test_madac_stage_resumes_from_its_checkpoint(tmp_path, monkeypatch, expert_f
     plain_pretrain = MADAC.pretrain
     monkeypatch.setattr(MADAC, "pretrain", lambda self: pretrained.append(1) or plain_pretrain(self))
     common = [f"scenario='{scen}'", "n_experts=1", f"madac.expert_path='{path}'", "stage=madac",
-              "madac.algo.hidden=16", "madac.algo.disc_hidden=16", "madac.algo.batch_size=16",
-              "madac.algo.warmup_steps=60", "madac.algo.frames_per_batch=60", "madac.algo.utd=0.25",
-              "madac.algo.eval_interval=0", "madac.algo.progress=false", "madac.algo.logger=none",
+              "madac.algo.hidden=16", "madac.algo.disc_hidden=16", "madac.experiment.batch_size=16",
+              "madac.experiment.warmup_steps=60", "madac.experiment.frames_per_batch=60", "madac.experiment.utd=0.25",
+              "madac.experiment.eval_interval=0", "madac.experiment.progress=false", "madac.experiment.logger=none",
               "madac.algo.bc_pretrain_updates=5", "madac.algo.bc_weight=0.5", "madac.algo.bc_decay_updates=40"]
-    first = STAGES["madac"](_cfg(*common, "madac.algo.total_frames=120"))
+    first = STAGES["madac"](_cfg(*common, "madac.experiment.total_frames=120"))
     assert (first["frames"], first["updates"], first["episodes"]) == (120, 30, 2)
     assert pretrained == [1] and first["last"]["bc_weight"] == pytest.approx(0.5 * (1 - 29 / 40))
     ck = tmp_path / "checkpoint.pt"
     saved = ck.rename(tmp_path / "first.pt")
-    second = STAGES["madac"](_cfg(*common, "madac.algo.total_frames=180", f"madac.resume='{saved}'"))
+    second = STAGES["madac"](_cfg(*common, "madac.experiment.total_frames=180", f"madac.resume='{saved}'"))
     # counters, buffer and networks continue: one more batch, no second warm-up, no second BC pretraining
     assert (second["frames"], second["updates"], second["episodes"]) == (180, 45, 3)
     # the BC weight's decay went on from update 30 (its last positive value: before update 40)

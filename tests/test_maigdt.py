@@ -16,6 +16,7 @@ from tensordict import TensorDict
 
 import fisher_rl
 from fisher_rl.algos.common import ACTION_KEY, OBS_KEY
+from fisher_rl.algos.learner import AgentSpecs
 from fisher_rl.algos.maigdt import (
     MAIGDT,
     MAIGDTConfig,
@@ -43,13 +44,16 @@ from fisher_rl.data import load_sequences, write_dataset
 from fisher_rl.envs.mirror import mirror_action, mirror_observation
 from fisher_rl.eval.evaluate import evaluate_policy
 from fisher_rl.stages import STAGES
+from fisher_rl.train import ExperimentConfig
+from fisher_rl.utils.torch_files import save_state
 
-from .helpers import SHORT_SCENARIO, ideal_tracker, short_expert_file  # noqa: F401
+from .helpers import SHORT_SCENARIO, ideal_tracker, short_expert_file, stage_overrides  # noqa: F401
 
 register_configs()
 torch.set_num_threads(1)
 
 LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
+SPECS = AgentSpecs(n_agents=2, obs_dim=12, action_low=LOW, action_high=HIGH)
 TINY = {"context": 4, "embed": 16, "n_layers": 2, "phi_embed": 16, "phi_layers": 2, "z_dim": 4, "dropout": 0.0}
 
 
@@ -148,15 +152,16 @@ def test_phi_reads_the_future_window_only(layers):
 # --------------------------------------------------------------------------- learning
 def test_loss_decreases_on_a_tiny_dataset():
     torch.manual_seed(0)
-    cfg = MAIGDTConfig(**{**TINY, "warmup_steps": 5, "lr": 3e-3, "batch_size": 8, "grad_clip": 1.0})
-    agent = MAIGDT(cfg, 12, 2, LOW, HIGH)
+    cfg = MAIGDTConfig(**{**TINY, "warmup_steps": 5, "lr": 3e-3, "grad_clip": 1.0})
+    ex = ExperimentConfig(batch_size=8, updates=5000)  # the learning rate's schedule runs over 5000 updates
+    agent = MAIGDT(cfg, SPECS, ex)
     t, k = 40, cfg.context
     obs = 20.0 * torch.randn(3 * t, 2, 12)  # metres, as the env's (obs_scale 0.05)
     u = obs / 20.0
     act = torch.stack((1.2 + torch.tanh(u[..., 0]), torch.tanh(u[..., 1] - u[..., 2])), -1)  # a = f(s)
     ep = torch.arange(3).repeat_interleave(t)
     td = TensorDict({"agents": TensorDict({"observation": obs, "action": act}, [3 * t, 2]), "episode": ep}, [3 * t])
-    rb = load_sequences(td, cfg.slice_len, batch_size=cfg.batch_size * cfg.slice_len)
+    rb = load_sequences(td, cfg.slice_len, batch_size=ex.batch_size * cfg.slice_len)
     batch = sequence_batch(rb.sample(), cfg.slice_len, k)
     assert batch[OBS_KEY].shape == (8, 2 * k - 1, 2, 12) and batch[ACTION_KEY].shape == (8, k, 2, 2)
     first = agent.loss(batch)["loss"].item()
@@ -166,11 +171,11 @@ def test_loss_decreases_on_a_tiny_dataset():
 
 
 def test_lr_factor_by_hand():
-    cfg = MAIGDTConfig(**TINY, updates=11, warmup_steps=2, lr_min_ratio=0.1)
-    f = lr_factor(cfg)
+    cfg = MAIGDTConfig(**TINY, warmup_steps=2, lr_min_ratio=0.1)
+    f = lr_factor(cfg, 11)
     assert [f(0), f(1), f(2)] == [0.5, 1.0, 1.0]  # warm-up, then the cosine's top
     assert f(6) == pytest.approx(0.55) and f(10) == pytest.approx(0.1) and f(50) == pytest.approx(0.1)
-    assert lr_factor(MAIGDTConfig(**TINY, updates=11, warmup_steps=2, lr_schedule="constant"))(10) == 1.0
+    assert lr_factor(MAIGDTConfig(**TINY, warmup_steps=2, lr_schedule="constant"), 11)(10) == 1.0
     with pytest.raises(ValueError, match=r"action_dropout must be in \[0, 1\], got 1.5"):
         MAIGDTConfig(action_dropout=1.5)
     with pytest.raises(ValueError, match="lr_schedule"):
@@ -178,12 +183,11 @@ def test_lr_factor_by_hand():
 
 
 def test_ema_weights_by_hand_run_the_policy_and_fill_the_checkpoint(tmp_path):
-    from fisher_rl.algos.common import save_checkpoint
     from fisher_rl.algos.maigdt import model_from_state
 
     torch.manual_seed(0)
     cfg = MAIGDTConfig(**{**TINY, "ema_decay": 0.5, "lr": 1e-2, "warmup_steps": 0})
-    agent = MAIGDT(cfg, 12, 2, LOW, HIGH)
+    agent = MAIGDT(cfg, SPECS)
     k = cfg.context
     batch = TensorDict({"agents": TensorDict({"observation": torch.randn(4, 2 * k - 1, 2, 12),
                                               "action": LOW + (HIGH - LOW) * torch.rand(4, k, 2, 2)}, [4])}, [4])
@@ -197,15 +201,15 @@ def test_ema_weights_by_hand_run_the_policy_and_fill_the_checkpoint(tmp_path):
     assert not torch.allclose(ema, first)
     pol = MAIGDTPolicy(agent.policy_model, torch.randn(9, 2, 12))
     assert pol.model is agent.ema.module
-    path = save_checkpoint(tmp_path / "c.pt", agent.checkpoint_modules(), extra={"arch": cfg.arch(2, 12),
-                                                                                  "config": {}})
+    path = save_state(tmp_path / "c.pt", {"modules": agent.state_dict(), "extra": {"arch": cfg.arch(2, 12),
+                                                                                   "config": {}}})
     loaded = model_from_state(read_checkpoint(path), LOW, HIGH, path)
     assert torch.equal(next(loaded.parameters()), ema)  # the loader takes the averaged weights
 
 
 def test_nan_guard_stops_before_the_step():
     cfg = MAIGDTConfig(**TINY)
-    agent = MAIGDT(cfg, 12, 2, LOW, HIGH)
+    agent = MAIGDT(cfg, SPECS)
     k = cfg.context
     obs = torch.full((2, 2 * k - 1, 2, 12), float("nan"))
     batch = TensorDict({"agents": TensorDict({"observation": obs, "action": torch.zeros(2, k, 2, 2)}, [2])}, [2])
@@ -283,9 +287,9 @@ def _cfg(*overrides):
 
 def _stage_args(scen, path, *more):
     return ["stage=maigdt", f"scenario='{scen}'", f"maigdt.dataset_paths=['{path}']", f"maigdt.expert_paths=['{path}']",
-            *(f"maigdt.algo.{k}={v}" for k, v in TINY.items()), "maigdt.algo.batch_size=4", "maigdt.algo.updates=6",
-            "maigdt.algo.eval_interval=3", "maigdt.algo.eval_episodes=2", "maigdt.algo.checkpoint_interval=4",
-            "maigdt.algo.log_interval=2", "maigdt.algo.progress=false", *more]
+            *stage_overrides("maigdt", MAIGDTConfig, TINY), "maigdt.experiment.batch_size=4", "maigdt.experiment.updates=6",
+            "maigdt.experiment.eval_interval=3", "maigdt.experiment.eval_episodes=2", "maigdt.experiment.checkpoint_interval=4",
+            "maigdt.experiment.log_interval=2", "maigdt.experiment.progress=false", *more]
 
 
 def test_maigdt_stage_smoke_train_checkpoint_and_loader(tmp_path, monkeypatch, expert_file):
@@ -294,7 +298,7 @@ def test_maigdt_stage_smoke_train_checkpoint_and_loader(tmp_path, monkeypatch, e
     cfg = _cfg(*_stage_args(scen, path))
     assert cfg.maigdt.algo.lr == pytest.approx(1e-4) and cfg.maigdt.algo.grad_clip == pytest.approx(0.25)
     metrics = STAGES["maigdt"](cfg)
-    assert metrics["updates"] == 6 and metrics["sequences_per_s"] > 0
+    assert metrics["updates"] == 6 and metrics["samples_per_s"] > 0
     evals = metrics["history"]["evaluations"]
     assert [r["updates"] for r in evals] == [3, 6]
     task = str(scen)
@@ -315,7 +319,7 @@ def test_maigdt_stage_smoke_train_checkpoint_and_loader(tmp_path, monkeypatch, e
     assert ck["counters"]["updates"] == 6 and ck["extra"]["algo"] == "maigdt"
     assert ck["extra"]["arch"]["context"] == 4 and "short" in ck["extra"]["condition"]
     # resume with other sizes: one line naming the checkpoint and the size
-    bad = _cfg(*_stage_args(scen, path, "maigdt.algo.embed=32", "maigdt.algo.updates=8",
+    bad = _cfg(*_stage_args(scen, path, "maigdt.algo.embed=32", "maigdt.experiment.updates=8",
                             f"maigdt.resume='{tmp_path / 'checkpoint.pt'}'"))
     with pytest.raises(ValueError, match=r"checkpoint.pt: checkpoint of another MAIGDT architecture: embed=16"):
         STAGES["maigdt"](bad)
@@ -328,10 +332,10 @@ def test_observation_stats_by_hand_and_dataset_normalisation(tmp_path, monkeypat
     assert std[0].item() == pytest.approx(math.sqrt(20 / 3)) and std[1].item() == pytest.approx(1e-3)  # floor
     cfg = MAIGDTConfig(**TINY, obs_norm="dataset")
     with pytest.raises(ValueError, match="obs_norm=dataset needs the training observations"):
-        MAIGDT(cfg, 2, 2, LOW, HIGH)
+        MAIGDT(cfg, AgentSpecs(2, 2, LOW, HIGH))
     with pytest.raises(ValueError, match="obs_norm must be one of"):
         MAIGDTConfig(obs_norm="minmax")
-    agent = MAIGDT(cfg, 2, 2, LOW, HIGH, obs_stats=(mean, std))
+    agent = MAIGDT(cfg, AgentSpecs(2, 2, LOW, HIGH), obs_stats=(mean, std))
     for model in (agent.model, agent.policy_model):  # the EMA copy has the same normalisation
         x = model.obs(obs)
         assert torch.allclose(x[..., 0].flatten(), (obs[..., 0].flatten() - 4.0) / std[0])
@@ -381,16 +385,16 @@ def test_episode_scores_and_keep_best_episodes_by_hand():
 
 def _madac_checkpoint(path, env):
     """A MADAC checkpoint for ``env`` holding a (freshly initialised) discriminator."""
-    from fisher_rl.algos.common import save_checkpoint
     from fisher_rl.algos.discriminator import Discriminator
     from fisher_rl.algos.madac import MADACConfig
     from fisher_rl.algos.registry import checkpoint_provenance
 
     cfg = MADACConfig(disc_hidden=8)
     torch.manual_seed(1)
-    disc = Discriminator(env.obs_dim, env.n_agents, env._act_low, env._act_high, hidden=8,
+    disc = Discriminator(env.obs_dim, env.n_agents, env.action_low, env.action_high, hidden=8,
                          obs_scale=cfg.obs_scale, use_spectral_norm=False)
-    save_checkpoint(path, {"discriminator": disc}, extra=checkpoint_provenance("madac", vars(cfg), env, 0))
+    save_state(path, {"modules": {"discriminator": disc.state_dict()},
+                      "extra": checkpoint_provenance("madac", vars(cfg), env, 0)})
     return disc.eval()
 
 

@@ -31,13 +31,13 @@ register_configs()
 torch.set_num_threads(1)
 
 TINY = [
-    "n_experts=2", "madac.algo.episodes=2", "madac.algo.warmup_steps=60",
-    "madac.algo.frames_per_batch=60", "madac.algo.hidden=16", "madac.algo.disc_hidden=16",
-    "madac.algo.batch_size=16", "madac.algo.eval_interval=1", "madac.algo.eval_episodes=1",
-    "madac.algo.progress=false", "madac.algo.checkpoint_interval=1",
-    "dataset.rollout.episodes=3", "maigdt.algo.updates=3", "maigdt.algo.embed=16",
-    "maigdt.algo.phi_embed=8", "maigdt.algo.batch_size=4", "maigdt.algo.eval_interval=0",
-    "maigdt.algo.eval_episodes=1", "maigdt.algo.progress=false", "evaluate.episodes=2",
+    "n_experts=2", "madac.experiment.episodes=2", "madac.experiment.warmup_steps=60",
+    "madac.experiment.frames_per_batch=60", "madac.algo.hidden=16", "madac.algo.disc_hidden=16",
+    "madac.experiment.batch_size=16", "madac.experiment.eval_interval=1", "madac.experiment.eval_episodes=1",
+    "madac.experiment.progress=false", "madac.experiment.checkpoint_interval=1",
+    "dataset.rollout.episodes=3", "maigdt.experiment.updates=3", "maigdt.algo.embed=16",
+    "maigdt.algo.phi_embed=8", "maigdt.experiment.batch_size=4", "maigdt.experiment.eval_interval=0",
+    "maigdt.experiment.eval_episodes=1", "maigdt.experiment.progress=false", "evaluate.episodes=2",
     "evaluate.plot=false",
 ]
 
@@ -108,37 +108,37 @@ def _overrides(prefix: str, node) -> list[str]:
 
 
 def test_a_stage_has_one_spelling_alone_and_in_the_pipeline(tmp_path, monkeypatch):
-    """``madac.algo.episodes=3`` sets MADAC's episodes whether MADAC runs alone (stage=madac) or as
+    """``madac.experiment.episodes=3`` sets MADAC's episodes whether MADAC runs alone (stage=madac) or as
     the pipeline's step: the same overrides compose to the same MADAC settings, and the pipeline's
     MADAC step is built from ``cfg.madac`` (its dataset rollouts off: they are a step of their own)."""
     monkeypatch.chdir(tmp_path)
-    ours = ["madac.algo.episodes=3", "madac.algo.hidden=24", "discriminator=decentralized"]
+    ours = ["madac.experiment.episodes=3", "madac.algo.hidden=24", "discriminator=decentralized"]
     # stage=pipeline brings make run's budgets (conf/stage/pipeline.yaml): the same, spelled as overrides
     budgets = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "stage" / "pipeline.yaml")["madac"])
-    assert budgets["algo"] and "episodes" in budgets["algo"]
+    assert budgets["algo"] and "episodes" in budgets["experiment"]
     alone = _cfg("stage=madac", *_overrides("madac", budgets), *ours)
     piped = _cfg("stage=pipeline", *ours)
     assert (alone.stage, piped.stage) == ("madac", "pipeline")
-    assert alone.madac.algo.episodes == piped.madac.algo.episodes == 3
+    assert alone.madac.experiment.episodes == piped.madac.experiment.episodes == 3
     assert piped.madac.algo.discriminator == "decentralized"  # ${discriminator}, resolved in both
     assert OmegaConf.to_container(alone.madac, resolve=True) == OmegaConf.to_container(piped.madac, resolve=True)
     assert OmegaConf.to_container(alone.expert) == OmegaConf.to_container(piped.expert)  # the demonstrations' too
     # the old spelling is gone: the pipeline has no stage.madac, and `stage` is the stage's name
     with pytest.raises(ConfigCompositionException):
-        _cfg("stage=pipeline", "stage.madac.algo.episodes=3")
+        _cfg("stage=pipeline", "stage.madac.experiment.episodes=3")
 
     steps = dry_run(piped, monkeypatch)
     assert list(steps)[:4] == ["experts", "madac", "dataset", "maigdt"]
     madac = OmegaConf.to_object(piped.madac)
     step = steps["madac"][0]
-    assert step.config == replace(madac, dataset=replace(madac.dataset, episodes=0)) and step.config.algo.episodes == 3
+    assert step.config == replace(madac, dataset=replace(madac.dataset, episodes=0)) and step.config.experiment.episodes == 3
     assert step.inputs["experts"].path == Path("experts") / steps["experts"][0].artefact
     # what the MADAC stage then reads: the job's config with the step's settings at `madac`
     ran = []
-    monkeypatch.setattr(pipeline, "run_madac", lambda cfg, out: ran.append((cfg, out)))
+    monkeypatch.setattr(pipeline, "train_madac", lambda cfg, out: ran.append((cfg, out)))
     step.make(tmp_path / "madac", None)
     ((job, out),) = ran
-    assert out == tmp_path / "madac" and job.stage == "pipeline" and job.madac.algo.episodes == 3
+    assert out == tmp_path / "madac" and job.stage == "pipeline" and job.madac.experiment.episodes == 3
     assert job.madac.expert_path == str(step.inputs["experts"].path) and job.madac.resume is None
     assert OmegaConf.to_object(job.madac) == replace(step.config, expert_path=str(step.inputs["experts"].path))
     assert OmegaConf.to_container(job.maigdt) == OmegaConf.to_container(piped.maigdt)  # the other steps' alone
@@ -208,7 +208,7 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     scen, root = world
     base = [f"scenario='{scen}'", *TINY]
     cfg = _cfg(*base)
-    assert cfg.maigdt.algo.num_threads == 2 and torch.get_num_threads() == 1
+    assert cfg.maigdt.experiment.num_threads == 2 and torch.get_num_threads() == 1
     report = STAGES["pipeline"](cfg)
     assert torch.get_num_threads() == 1  # MAIGDT's 2 threads were its own step's
     work = root / "data" / "pipeline"
@@ -257,7 +257,7 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
 
     # a changed stage-2 setting re-runs MAIGDT and its evaluation only
     before = {s: _dirs(work, s) for s in ("madac", "dataset", "maigdt", "evaluate-madac", "evaluate-maigdt")}
-    STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4"))
+    STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4"))
     after = {s: _dirs(work, s) for s in before}
     for s in ("madac", "dataset", "evaluate-madac"):
         assert after[s] == before[s], s
@@ -269,10 +269,10 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     assert sorted(p.name for p in reg.iterdir()) == ["experts", "fisher_seed0", "madac_seed0"]
     old_sha = file_sha256(reg / "fisher_seed0" / "policy.pt")
     with pytest.raises(FileExistsError, match="evaluate.replace_policy=true"):
-        STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4", f"pipeline.registry={reg}"))
+        STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4", f"pipeline.registry={reg}"))
     assert file_sha256(reg / "fisher_seed0" / "policy.pt") == old_sha  # nothing overwritten
     capsys.readouterr()
-    STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4", f"pipeline.registry={reg}", "evaluate.replace_policy=true"))
+    STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4", f"pipeline.registry={reg}", "evaluate.replace_policy=true"))
     assert capsys.readouterr().out.count("reused (complete)") == 6  # publishing is not part of a step's key
     (mg4,) = set(after["maigdt"]) - set(before["maigdt"])
     assert file_sha256(reg / "fisher_seed0" / "policy.pt") == file_sha256(work / mg4 / "policy.pt") != old_sha
@@ -281,7 +281,7 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     assert [str(p.parent) for p in find_evaluations(work)] == sorted(latest)
 
     # ranking the dataset episodes by the pipeline's own discriminator, and the experts added
-    STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4", "maigdt.rank_keep=0.5",
+    STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4", "maigdt.rank_keep=0.5",
                             "pipeline.maigdt_with_experts=true"))
     (new,) = set(_dirs(work, "maigdt")) - set(after["maigdt"])
     (madac,) = work.glob("madac-*")
@@ -296,7 +296,7 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
 
     # DART rollouts of the expert: their own step, read by a new MAIGDT; nothing upstream re-runs
     before = {s: _dirs(work, s) for s in ("madac", "dataset", "maigdt")}
-    STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4", "pipeline.expert_dart.episodes=2"))
+    STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4", "pipeline.expert_dart.episodes=2"))
     assert _dirs(work, "madac") == before["madac"] and _dirs(work, "dataset") == before["dataset"]
     (dart,) = work.glob("expert_dart-*")
     info = dataset_info(dart / "expert_dart.mcap")
@@ -309,7 +309,7 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     # DAgger-style refinement: the trained MAIGDT drives the expert in bursts, then MAIGDT continues
     # from its checkpoint on its data and the take-overs; round 1 is reused, the refined one evaluated
     before = {s: _dirs(work, s) for s in ("madac", "dataset", "expert_dart", "maigdt")}
-    STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4", "pipeline.expert_dart.episodes=2",
+    STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4", "pipeline.expert_dart.episodes=2",
                             "pipeline.takeover.episodes=2", "pipeline.takeover.noise_burst=5",
                             "pipeline.takeover.noise_period=10", "pipeline.refine_updates=2"))
     assert {s: _dirs(work, s) for s in before} == before
@@ -331,7 +331,7 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     assert refined["online_expert_queries"] and refined["budget"]["total"]["expert_labels"] > 0
     assert {"takeover", "dataset"} <= {p["step"] for p in refined["budget"]["parts"].values()}
     # a second round: driven by the first round's MAIGDT, trained on both rounds' take-overs, continued
-    STAGES["pipeline"](_cfg(*base, "maigdt.algo.updates=4", "pipeline.expert_dart.episodes=2",
+    STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4", "pipeline.expert_dart.episodes=2",
                             "pipeline.takeover.episodes=2", "pipeline.takeover.noise_burst=5",
                             "pipeline.takeover.noise_period=10", "pipeline.refine_updates=2", "pipeline.refine_rounds=2"))
     assert {s: _dirs(work, s) for s in before} == before

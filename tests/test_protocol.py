@@ -17,7 +17,7 @@ from hydra import compose, initialize_config_dir
 
 import fisher_rl
 import fisher_rl.experts.demos as demos
-from fisher_rl.algos.madac import MADACConfig, train_madac
+from fisher_rl.algos.madac import MADACConfig
 from fisher_rl.algos.registry import load_policy, read_checkpoint
 from fisher_rl.budget import Budget, uses_expert_queries
 from fisher_rl.config import CONF_DIR, register_configs
@@ -43,7 +43,7 @@ from fisher_rl.utils.torch_files import (
     to_plain,
 )
 
-from .helpers import ideal_tracker, one_env, short_expert_file
+from .helpers import ideal_tracker, one_env, short_expert_file, train
 
 register_configs()
 torch.set_num_threads(1)
@@ -119,7 +119,7 @@ def test_training_seeds_may_not_reach_the_suite_range(short):
         STAGES["masac"](_cfg("stage=masac", f"scenario='{scen}'", "expert_seed=-1"))
     with pytest.raises(ValueError, match="validation_suite.*test suite, but a validation suite is needed|is a test suite"):
         STAGES["madac"](_cfg("stage=madac", f"scenario='{scen}'", f"madac.expert_path='{path}'", "n_experts=2",
-                             "validation_suite=test", "madac.algo.progress=false"))
+                             "validation_suite=test", "madac.experiment.progress=false"))
 
 
 def test_inside_a_training_stage_the_test_suite_cannot_be_read():
@@ -134,9 +134,9 @@ def test_inside_a_training_stage_the_test_suite_cannot_be_read():
 
 
 def _small_sac(stage):
-    return [f"{stage}.algo.{k}" for k in ("hidden=16", "batch_size=16", "warmup_steps=60", "frames_per_batch=60",
-                                          "total_frames=120", "utd=0.1", "eval_interval=1", "eval_episodes=2",
-                                          "progress=false", "logger=none")]
+    return [f"{stage}.algo.hidden=16", *(f"{stage}.experiment.{k}" for k in (
+        "batch_size=16", "warmup_steps=60", "frames_per_batch=60", "total_frames=120", "utd=0.1", "eval_interval=1",
+        "eval_episodes=2", "progress=false", "logger=none"))]
 
 
 def _stage_runs(scen, path, data):
@@ -146,20 +146,20 @@ def _stage_runs(scen, path, data):
                   *_small_sac("madac")],
         "masac": [*common, "stage=masac", f"masac.expert_path='{path}'", *_small_sac("masac")],
         "gail": [*common, "stage=gail", "gail.algo.hidden=16", "gail.algo.disc_hidden=16",
-                 "gail.algo.frames_per_batch=60", "gail.algo.num_minibatches=4", "gail.algo.ppo_epochs=1",
-                 "gail.algo.disc_batch_size=30", "gail.algo.total_frames=120", "gail.algo.eval_interval=1",
-                 "gail.algo.eval_episodes=2", "gail.algo.progress=false", "gail.algo.logger=none"],
+                 "gail.experiment.frames_per_batch=60", "gail.algo.num_minibatches=4", "gail.algo.ppo_epochs=1",
+                 "gail.algo.disc_batch_size=30", "gail.experiment.total_frames=120", "gail.experiment.eval_interval=1",
+                 "gail.experiment.eval_episodes=2", "gail.experiment.progress=false", "gail.experiment.logger=none"],
         "dataset": [*common, "stage=dataset", "dataset.checkpoint=experts", "dataset.rollout.episodes=2",
                     f"dataset.out='{data}/ds.mcap'"],
         "cql": [*common, "stage=cql", f"cql.dataset_paths=['{data}/ds.mcap']", "cql.algo.hidden=16",
-                "cql.algo.depth=1", "cql.algo.batch_size=16", "cql.algo.num_random=2", "cql.algo.updates=4",
-                "cql.algo.eval_interval=2", "cql.algo.eval_episodes=2", "cql.algo.progress=false",
-                "cql.algo.logger=none"],
+                "cql.algo.depth=1", "cql.experiment.batch_size=16", "cql.algo.num_random=2", "cql.experiment.updates=4",
+                "cql.experiment.eval_interval=2", "cql.experiment.eval_episodes=2", "cql.experiment.progress=false",
+                "cql.experiment.logger=none"],
         "maigdt": [*common, "stage=maigdt", f"maigdt.dataset_paths=['{data}/ds.mcap']",
                    f"maigdt.expert_paths=['{path}']", "maigdt.algo.context=4", "maigdt.algo.embed=16",
-                   "maigdt.algo.phi_embed=16", "maigdt.algo.z_dim=4", "maigdt.algo.batch_size=4",
-                   "maigdt.algo.updates=4", "maigdt.algo.eval_interval=2", "maigdt.algo.eval_episodes=2",
-                   "maigdt.algo.progress=false", "maigdt.algo.logger=none"],
+                   "maigdt.algo.phi_embed=16", "maigdt.algo.z_dim=4", "maigdt.experiment.batch_size=4",
+                   "maigdt.experiment.updates=4", "maigdt.experiment.eval_interval=2", "maigdt.experiment.eval_episodes=2",
+                   "maigdt.experiment.progress=false", "maigdt.experiment.logger=none"],
     }
 
 
@@ -248,11 +248,11 @@ def _scripted(scores):
 def test_a_run_keeps_its_best_policy_on_validation_or_its_last(tmp_path, monkeypatch, short, select):
     scen, path = short
     monkeypatch.setattr(Validation, "evaluate", _scripted([0.2, 0.9, 0.5, 0.4]))
-    cfg = MADACConfig(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.25,
+    cfg = dict(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.25,
                       progress=False, logger="none", episodes=4, eval_interval=1, checkpoint_interval=1,
                       select=select)
     env = fisher_rl.make_env(str(scen))
-    agent, m = train_madac(cfg, env, read_dataset(path), seed=1, out_dir=tmp_path, n_experts=2,
+    agent, m = train(MADACConfig, env, read_dataset(path), **cfg, seed=1, out_dir=tmp_path, n_experts=2,
                            eval_env=fisher_rl.make_env(str(scen), num_envs=2, seed=9))
     evs = m["history"]["evaluations"]
     assert [e["score"] for e in evs] == [0.2, 0.9, 0.5, 0.4] and [e["best"] for e in evs] == [True, True, False, False]
@@ -292,11 +292,11 @@ def test_the_safe_rule_keeps_the_best_danger_free_evaluation_beside_the_best(tmp
     # (score, validation danger time): the best score (0.9) has danger; of the danger-free ones 0.6 is best
     monkeypatch.setattr(Validation, "evaluate", _scripted_with_danger([(0.2, 0.0), (0.9, 3.5), (0.6, 0.0),
                                                                        (0.4, 0.0)]))
-    cfg = MADACConfig(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.25,
+    cfg = dict(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.25,
                       progress=False, logger="none", episodes=4, eval_interval=1, checkpoint_interval=1,
                       select=select)
     env = fisher_rl.make_env(str(scen))
-    _, m = train_madac(cfg, env, read_dataset(path), seed=1, out_dir=tmp_path, n_experts=2,
+    _, m = train(MADACConfig, env, read_dataset(path), **cfg, seed=1, out_dir=tmp_path, n_experts=2,
                        eval_env=fisher_rl.make_env(str(scen), num_envs=2, seed=9))
     best, safe = (read_checkpoint(tmp_path / f) for f in ("best_policy.pt", "safe_policy.pt"))
     snap = {k: read_checkpoint(tmp_path / "snapshots" / f"episode0000{k}.pt")["modules"]["actor"] for k in (2, 3)}
@@ -322,10 +322,10 @@ def test_a_safe_rule_policy_is_its_methods_safe_column():
 def test_the_safe_rule_takes_the_least_danger_when_no_evaluation_is_danger_free(tmp_path, monkeypatch, short):
     scen, path = short
     monkeypatch.setattr(Validation, "evaluate", _scripted_with_danger([(0.8, 4.0), (0.3, 1.0), (0.5, 1.0)]))
-    cfg = MADACConfig(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.25,
+    cfg = dict(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.25,
                       progress=False, logger="none", episodes=3, eval_interval=1, checkpoint_interval=1,
                       select="safe")
-    _, m = train_madac(cfg, fisher_rl.make_env(str(scen)), read_dataset(path), seed=1, out_dir=tmp_path,
+    _, m = train(MADACConfig, fisher_rl.make_env(str(scen)), read_dataset(path), **cfg, seed=1, out_dir=tmp_path,
                        n_experts=2, eval_env=fisher_rl.make_env(str(scen), num_envs=2, seed=9))
     assert (m["selection"]["score"], m["selection"]["danger_time"], m["selection"]["at"]["episodes"]) == (0.5, 1.0, 3)
 
@@ -333,12 +333,12 @@ def test_the_safe_rule_takes_the_least_danger_when_no_evaluation_is_danger_free(
 def test_a_resumed_run_keeps_choosing_among_all_its_evaluations(tmp_path, monkeypatch, short):
     scen, path = short
     monkeypatch.setattr(Validation, "evaluate", _scripted([0.2, 0.9, 0.5, 0.4]))
-    cfg = MADACConfig(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.25,
+    cfg = dict(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.25,
                       progress=False, logger="none", episodes=2, eval_interval=1, checkpoint_interval=1)
     kw = dict(seed=1, out_dir=tmp_path, n_experts=2, eval_env=fisher_rl.make_env(str(scen), num_envs=2, seed=9))
-    train_madac(cfg, fisher_rl.make_env(str(scen)), read_dataset(path), **kw)
-    cfg.episodes = 4
-    _, m = train_madac(cfg, fisher_rl.make_env(str(scen)), read_dataset(path), resume=tmp_path / "checkpoint.pt", **kw)
+    train(MADACConfig, fisher_rl.make_env(str(scen)), read_dataset(path), **cfg, **kw)
+    cfg["episodes"] = 4
+    _, m = train(MADACConfig, fisher_rl.make_env(str(scen)), read_dataset(path), **cfg, resume=tmp_path / "checkpoint.pt", **kw)
     assert [e["score"] for e in m["history"]["evaluations"]] == [0.2, 0.9, 0.5, 0.4]
     assert m["selection"]["score"] == 0.9 and m["selection"]["at"]["episodes"] == 2
 
@@ -363,9 +363,9 @@ def test_registry_entries_rebuild_the_report_alone_and_refuse_a_changed_policy(t
     monkeypatch.chdir(tmp_path)
     run = tmp_path / "train"
     run.mkdir()
-    cfg = MADACConfig(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.1,
+    cfg = dict(hidden=16, disc_hidden=16, batch_size=16, warmup_steps=60, frames_per_batch=60, utd=0.1,
                       progress=False, logger="none", episodes=2, eval_interval=1)
-    train_madac(cfg, fisher_rl.make_env(str(scen)), read_dataset(path), seed=4, out_dir=run, n_experts=2,
+    train(MADACConfig, fisher_rl.make_env(str(scen)), read_dataset(path), **cfg, seed=4, out_dir=run, n_experts=2,
                 eval_env=fisher_rl.make_env(str(scen), num_envs=2, seed=9))
     reg = tmp_path / "results" / "tiny"
     common = ["stage=evaluate", f"scenario='{scen}'", "evaluate.episodes=3", "evaluate.plot=false",

@@ -12,15 +12,16 @@ from hydra.errors import ConfigCompositionException
 
 import fisher_rl
 from fisher_rl.algos.common import NonFiniteLossError, check_finite
-from fisher_rl.algos.madac import MADACConfig, train_madac
-from fisher_rl.algos.masac import MASAC, MASACConfig, env_transitions, train_masac
+from fisher_rl.algos.learner import AgentSpecs
+from fisher_rl.algos.madac import MADACConfig
+from fisher_rl.algos.masac import MASAC, MASACConfig, env_transitions
 from fisher_rl.algos.registry import load_policy, read_checkpoint
 from fisher_rl.config import CONF_DIR, register_configs
 from fisher_rl.data import dataset_info, read_dataset
 from fisher_rl.stages import STAGES
 from fisher_rl.stages.dataset import NoisyPolicy, _levels
 
-from .helpers import one_env
+from .helpers import one_env, stage_overrides, train
 from .test_madac import expert_file  # noqa: F401 - the module-scoped fixture
 
 register_configs()
@@ -54,8 +55,8 @@ def test_masac_stage_runs_in_every_reward_setting(tmp_path, monkeypatch, expert_
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
     cfg = _cfg("stage=masac", f"scenario='{scen}'", f"reward={setting}", f"masac.expert_path='{path}'",
-               *(f"masac.algo.{k}={v}" for k, v in TINY.items() if k != "disc_hidden"),
-               "masac.algo.total_frames=120", "masac.algo.eval_interval=1")
+               *stage_overrides("masac", MASACConfig, {k: v for k, v in TINY.items() if k != "disc_hidden"}),
+               "masac.experiment.total_frames=120", "masac.experiment.eval_interval=1")
     m = STAGES["masac"](cfg)
     assert (m["frames"], m["updates"], m["episodes"]) == (120, 30, 2)  # 0.25 per frame from batch 1
     assert m["algo"] == "masac" and all(math.isfinite(v) for v in m["last"].values())
@@ -68,7 +69,7 @@ def test_masac_stage_runs_in_every_reward_setting(tmp_path, monkeypatch, expert_
 
 def test_masac_learns_from_the_env_reward():
     torch.manual_seed(0)
-    agent = MASAC(MASACConfig(hidden=16, batch_size=8), 12, 2, torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0]))
+    agent = MASAC(MASACConfig(hidden=16), AgentSpecs(2, 12, torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])))
     env = fisher_rl.make_env("1", num_envs=2)
     batch = env_transitions(env.rollout(8, break_when_any_done=False).reshape(-1))
     reward = batch["next", "agents", "reward"].clone()
@@ -97,18 +98,18 @@ def _short_env(scen, seed=0):
 def test_a_killed_run_resumed_from_its_checkpoint_ends_like_the_uninterrupted_run(tmp_path, expert_file):  # noqa: F811
     scen, path = expert_file
     experts = read_dataset(path)
-    cfg = MADACConfig(**TINY, episodes=4, checkpoint_interval=1, eval_interval=2)
+    cfg = dict(**TINY, episodes=4, checkpoint_interval=1, eval_interval=2)
 
     whole_dir, crash_dir = tmp_path / "whole", tmp_path / "crash"
     whole_dir.mkdir(), crash_dir.mkdir()
-    a, ma = train_madac(cfg, _short_env(scen), experts, seed=3, out_dir=whole_dir, n_experts=2,
+    a, ma = train(MADACConfig, _short_env(scen), experts, **cfg, seed=3, out_dir=whole_dir, n_experts=2,
                         eval_env=_short_env(scen, 9))
     with pytest.raises(KeyboardInterrupt):  # killed while collecting episode 3
-        train_madac(cfg, _short_env(scen), experts, seed=3, out_dir=crash_dir, n_experts=2,
-                    eval_env=_short_env(scen, 9), logger=_Killer(at=170))
+        train(MADACConfig, _short_env(scen), experts, **cfg, seed=3, out_dir=crash_dir, n_experts=2,
+                    eval_env=_short_env(scen, 9), run_logger=_Killer(at=170))
     saved = read_checkpoint(crash_dir / "checkpoint.pt")
     assert saved["counters"]["episodes"] == 2  # the last checkpoint before the crash
-    b, mb = train_madac(cfg, _short_env(scen), experts, seed=3, out_dir=crash_dir, n_experts=2,
+    b, mb = train(MADACConfig, _short_env(scen), experts, **cfg, seed=3, out_dir=crash_dir, n_experts=2,
                         eval_env=_short_env(scen, 9), resume=crash_dir / "checkpoint.pt")
     assert (mb["frames"], mb["updates"], mb["episodes"]) == (ma["frames"], ma["updates"], ma["episodes"])
     assert torch.equal(_params(a), _params(b))
@@ -120,11 +121,11 @@ def test_a_killed_run_resumed_from_its_checkpoint_ends_like_the_uninterrupted_ru
 def test_resume_refuses_another_algorithm_or_scenario(tmp_path, expert_file):  # noqa: F811
     scen, path = expert_file
     env = _short_env(scen)
-    _, _ = train_masac(MASACConfig(**{k: v for k, v in TINY.items() if k != "disc_hidden"}, total_frames=60),
-                       env, out_dir=tmp_path)
+    _, _ = train(MASACConfig, env, **{k: v for k, v in TINY.items() if k != "disc_hidden"}, total_frames=60,
+                 out_dir=tmp_path)
     with pytest.raises(ValueError, match="checkpoint of algorithm 'masac', expected madac"):
-        train_madac(MADACConfig(**TINY, total_frames=60), _short_env(scen), read_dataset(path),
-                    resume=tmp_path / "checkpoint.pt")
+        train(MADACConfig, _short_env(scen), read_dataset(path), **TINY, total_frames=60,
+              resume=tmp_path / "checkpoint.pt")
     with pytest.raises(ValueError, match="checkpoint scenario is 'short' but the env's is '1'"):
         load_policy(tmp_path / "checkpoint.pt", fisher_rl.make_env("1"))
     with pytest.raises(ValueError, match="checkpoint n_agents is 2 but the env's is 3"):
@@ -217,7 +218,7 @@ def test_check_finite_names_the_update_and_the_loss():
 
 def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_path, expert_file, monkeypatch):  # noqa: F811
     scen, path = expert_file
-    cfg = MADACConfig(**TINY, episodes=4, checkpoint_interval=1, eval_interval=0)
+    cfg = dict(**TINY, episodes=4, checkpoint_interval=1, eval_interval=0)
     from fisher_rl.algos import off_policy
 
     real = off_policy.MultiAgentSAC.sac_update
@@ -229,7 +230,7 @@ def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_path, 
 
     monkeypatch.setattr(off_policy.MultiAgentSAC, "sac_update", poisoned)
     with pytest.raises(NonFiniteLossError, match="update 21: loss_qvalue is nan"):
-        train_madac(cfg, _short_env(scen), read_dataset(path), out_dir=tmp_path)
+        train(MADACConfig, _short_env(scen), read_dataset(path), **cfg, out_dir=tmp_path)
     good = read_checkpoint(tmp_path / "checkpoint.pt")
     assert good["counters"]["updates"] == 15  # written after episode 1, before the NaN in batch 2
     assert all(torch.isfinite(v).all() for v in good["modules"]["loss"].values() if torch.is_tensor(v))
@@ -239,7 +240,7 @@ def test_a_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_path, 
 def test_training_stage_bad_inputs(tmp_path, monkeypatch, expert_file):  # noqa: F811
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
-    base = ["stage=madac", f"scenario='{scen}'", f"madac.expert_path='{path}'", "madac.algo.progress=false"]
+    base = ["stage=madac", f"scenario='{scen}'", f"madac.expert_path='{path}'", "madac.experiment.progress=false"]
     with pytest.raises(ValueError, match="5 expert episodes requested but the dataset holds 2"):
         STAGES["madac"](_cfg(*base, "n_experts=5"))
     with pytest.raises(ValueError, match="n_experts must be >= 1"):
@@ -259,8 +260,8 @@ def test_top_level_discriminator_override_gives_maidac(tmp_path, monkeypatch, ex
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
     cfg = _cfg("stage=madac", f"scenario='{scen}'", f"madac.expert_path='{path}'", "n_experts=1",
-               "discriminator=decentralized", *(f"madac.algo.{k}={v}" for k, v in TINY.items()),
-               "madac.algo.total_frames=60", "madac.algo.eval_interval=0", "madac.dataset.episodes=0")
+               "discriminator=decentralized", *stage_overrides("madac", MADACConfig, TINY),
+               "madac.experiment.total_frames=60", "madac.experiment.eval_interval=0", "madac.dataset.episodes=0")
     STAGES["madac"](cfg)
     ck = read_checkpoint(tmp_path / "checkpoint.pt")
     assert ck["extra"]["algo"] == "maidac" and ck["extra"]["config"]["discriminator"] == "decentralized"
@@ -284,11 +285,11 @@ def test_noisy_policy_adds_per_env_noise_within_the_box():
         return td
 
     fixed.in_keys = [("agents", "observation")]
-    pol = NoisyPolicy(fixed, torch.tensor([0.0, 0.1, 10.0]), env._act_low, env._act_high, seed=0)
+    pol = NoisyPolicy(fixed, torch.tensor([0.0, 0.1, 10.0]), env.action_low, env.action_high, seed=0)
     a = pol(env.reset())["agents", "action"]
     assert torch.equal(a[0], const.expand(2, 2))  # sigma 0: the deterministic action
     assert 0 < (a[1] - const).abs().max() < 0.6  # small noise
-    assert (a >= env._act_low).all() and (a <= env._act_high).all()  # huge noise: clipped
+    assert (a >= env.action_low).all() and (a <= env.action_high).all()  # huge noise: clipped
 
 
 def test_noisy_policy_runs_the_policys_mean_or_a_draw_of_it():
@@ -309,7 +310,7 @@ def test_noisy_policy_runs_the_policys_mean_or_a_draw_of_it():
 
     spy.in_keys = [("agents", "observation")]
     for sample, shift in ((False, 0.0), (True, 0.5)):
-        pol = NoisyPolicy(spy, torch.zeros(2), env._act_low, env._act_high, seed=0, sample=sample)
+        pol = NoisyPolicy(spy, torch.zeros(2), env.action_low, env.action_high, seed=0, sample=sample)
         out = pol(env.reset())
         assert torch.allclose(out["agents", "action"][..., 0], torch.full((2, 2), 1.2 + shift))
         assert torch.equal(out["agents", "action"], out["agents", "clean_action"])  # sigma 0: no added noise
@@ -348,8 +349,8 @@ def test_madac_ends_with_an_offline_dataset_and_stage_dataset_remakes_it(tmp_pat
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
     train = ["stage=madac", f"scenario='{scen}'", f"madac.expert_path='{path}'", "n_experts=2",
-             *(f"madac.algo.{k}={v}" for k, v in TINY.items()), "madac.algo.total_frames=120",
-             "madac.algo.eval_interval=0", "madac.dataset.episodes=6", "madac.dataset.noise_levels=[0.0,0.5,1.0]"]
+             *stage_overrides("madac", MADACConfig, TINY), "madac.experiment.total_frames=120",
+             "madac.experiment.eval_interval=0", "madac.dataset.episodes=6", "madac.dataset.noise_levels=[0.0,0.5,1.0]"]
     m = STAGES["madac"](_cfg(*train))
     own = tmp_path / "offline_dataset.mcap"
     assert m["dataset"] == str(own)

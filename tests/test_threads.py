@@ -52,4 +52,4 @@ def test_every_function_that_sets_the_thread_count_gives_it_back():
                 unscoped.append(f"{path.relative_to(SRC)}:{fn.name}")
     assert not unscoped, unscoped
     modules = [p for p in SRC.rglob("*.py") if "set_num_threads" in p.read_text() and p.name != "threads.py"]
-    assert len(modules) >= 9  # the learners' entry points, the trainer and the stages that set it
+    assert {p.name for p in modules} >= {"training.py", "trainer.py"}  # the one training stage and the trainer

@@ -75,9 +75,9 @@ def test_masac_under_suite_conditions_records_them(tmp_path, monkeypatch):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         cfg = compose(config_name="config", overrides=one_env([
             "stage=masac", f"scenario='{scen}'", f"masac.expert_path='{path}'", "train_conditions=suite",
-            "masac.algo.hidden=16", "masac.algo.batch_size=16", "masac.algo.warmup_steps=60",
-            "masac.algo.frames_per_batch=60", "masac.algo.total_frames=120", "masac.algo.eval_interval=0",
-            "masac.algo.progress=false"]))
+            "masac.algo.hidden=16", "masac.experiment.batch_size=16", "masac.experiment.warmup_steps=60",
+            "masac.experiment.frames_per_batch=60", "masac.experiment.total_frames=120", "masac.experiment.eval_interval=0",
+            "masac.experiment.progress=false"]))
     STAGES["masac"](cfg)
     extra = read_checkpoint(tmp_path / "checkpoint.pt")["extra"]
     assert extra["train_conditions"] == "suite"

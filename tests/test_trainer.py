@@ -7,15 +7,21 @@ import pytest
 import torch
 
 import fisher_rl
-from fisher_rl.algos.bc import BCConfig, train_bc
-from fisher_rl.algos.cql import CQLConfig, offline_transitions, train_cql
-from fisher_rl.algos.gail import GAILConfig, train_gail
-from fisher_rl.algos.madac import MADACConfig, train_madac
-from fisher_rl.algos.maigdt import MAIGDTConfig, train_maigdt
-from fisher_rl.algos.masac import MASACConfig, train_masac
+from fisher_rl.algos.bc import BCConfig
+from fisher_rl.algos.common import ACTION_KEY, OBS_KEY
+from fisher_rl.algos.cql import CQLConfig, offline_transitions
+from fisher_rl.algos.gail import GAILConfig
+from fisher_rl.algos.madac import MADACConfig
+from fisher_rl.algos.maigdt import MAIGDTConfig, observation_stats
+from fisher_rl.algos.masac import MASACConfig
 from fisher_rl.algos.registry import read_checkpoint
+from fisher_rl.algos.waypoint_sac import WaypointSACConfig
 from fisher_rl.data import load_sequences, load_transitions, read_dataset
+from fisher_rl.envs.waypoint import WaypointConfig, WaypointEnv
 from fisher_rl.eval.validation import Validation
+from fisher_rl.stages.waypoint import TrackingValidation
+from fisher_rl.train import ExperimentConfig, fit
+from fisher_rl.train.loggers import rewind_logger
 from fisher_rl.train.trainer import evaluations_since_best
 
 from .helpers import short_expert_file
@@ -41,8 +47,9 @@ def short(tmp_path_factory):
     return scen, path, td
 
 
-SAC = dict(hidden=16, batch_size=16, warmup_steps=42, frames_per_batch=14, utd=0.25, progress=False, logger="none",
-           episodes=6, checkpoint_interval=1, eval_interval=2)
+#: a short off-policy experiment: batches of 7 steps per env, checkpoints mid-episode
+SAC_RUN = dict(batch_size=16, warmup_steps=42, frames_per_batch=14, utd=0.25, progress=False, logger="none",
+               episodes=6, checkpoint_interval=1, eval_interval=2)
 
 
 def _online(kind, scen, experts):
@@ -52,16 +59,32 @@ def _online(kind, scen, experts):
         return fisher_rl.make_env(str(scen), num_envs=2, seed=seed, start_jitter=0.5)
 
     def run(out, logger=None, resume=None):
-        kw = dict(seed=3, out_dir=out, eval_env=env(9), logger=logger, resume=resume)
+        kw = dict(seed=3, out_dir=out, validation=Validation.of_env(env(9)), logger=logger, resume=resume)
         if kind in ("madac", "maidac"):
-            cfg = MADACConfig(**SAC, disc_hidden=16, discriminator="centralized" if kind == "madac" else "decentralized")
-            return train_madac(cfg, env(), experts, n_experts=2, **kw)
+            cfg = MADACConfig(hidden=16, disc_hidden=16,
+                              discriminator="centralized" if kind == "madac" else "decentralized")
+            return fit(cfg, ExperimentConfig(**SAC_RUN), env(), experts=experts, **kw)
         if kind == "masac":
-            return train_masac(MASACConfig(**SAC), env(), **kw)
-        cfg = GAILConfig(hidden=16, disc_hidden=16, frames_per_batch=14, num_minibatches=2, ppo_epochs=2,
-                         disc_batch_size=7, disc_warmup_iterations=1, progress=False, logger="none", episodes=6,
-                         checkpoint_interval=1, eval_interval=2)
-        return train_gail(cfg, env(), experts, n_experts=2, **kw)
+            return fit(MASACConfig(hidden=16), ExperimentConfig(**SAC_RUN), env(), **kw)
+        cfg = GAILConfig(hidden=16, disc_hidden=16, num_minibatches=2, ppo_epochs=2, disc_batch_size=7,
+                         disc_warmup_iterations=1)
+        ex = ExperimentConfig(frames_per_batch=14, progress=False, logger="none", episodes=6, checkpoint_interval=1,
+                              eval_interval=2)
+        return fit(cfg, ex, env(), experts=experts, **kw)
+    return run
+
+
+def _waypoint():
+    """The point-reaching SAC on 2 envs of 70-step episodes, batches of 8 steps per env."""
+    task = WaypointConfig(max_steps=70)
+
+    def run(out, logger=None, resume=None):
+        cfg = WaypointSACConfig(hidden=[16, 16], ema_decay=0.9)
+        ex = ExperimentConfig(total_frames=320, frames_per_batch=16, warmup_steps=32, utd=0.25, batch_size=16,
+                              buffer_size=1000, eval_interval=2, checkpoint_interval=1, progress=False,
+                              logger="none")
+        return fit(cfg, ex, WaypointEnv(num_envs=2, cfg=task, seed=3), seed=3, out_dir=out, logger=logger,
+                   resume=resume, validation=TrackingValidation(2, task, None, None))
     return run
 
 
@@ -69,29 +92,27 @@ def _offline(kind, scen, experts):
     env = fisher_rl.make_env(str(scen))
 
     def run(out, logger=None, resume=None):
-        torch.manual_seed(0)
-        val = fisher_rl.make_env(str(scen), num_envs=2, seed=9)
+        val = Validation.of_env(fisher_rl.make_env(str(scen), num_envs=2, seed=9))
+        ex = ExperimentConfig(batch_size=16, updates=8, eval_interval=3, checkpoint_interval=2, log_interval=1,
+                              progress=False, logger="none")
+        kw = dict(seed=3, out_dir=out, logger=logger, resume=resume, validation=val)
         if kind == "bc":
-            cfg = BCConfig(hidden=16, batch_size=16, updates=8, eval_interval=3, checkpoint_interval=2, progress=False,
-                           logger="none")
-            return train_bc(cfg, env, experts, seed=3, out_dir=out, logger=logger, resume=resume,
-                            validation=Validation.of_env(val))
+            data = load_transitions(experts.select(OBS_KEY, ACTION_KEY), batch_size=16)
+            return fit(BCConfig(hidden=16), ex, env, dataset=data, **kw)
         if kind == "cql":
             rows = offline_transitions(experts, env.reward_cfg, env.scenario.obstacles)
-            cfg = CQLConfig(hidden=16, depth=1, batch_size=16, num_random=2, updates=8, eval_interval=3,
-                            checkpoint_interval=2, log_interval=1, progress=False, logger="none")
-            return train_cql(cfg, load_transitions(rows, batch_size=16), env, {"short": (val, None)}, seed=3,
-                             out_dir=out, logger=logger, resume=resume)
+            return fit(CQLConfig(hidden=16, depth=1, num_random=2), ex, env,
+                       dataset=load_transitions(rows, batch_size=16), **kw)
         # maigdt_paper: the settings of method=fisher (one GDT per AUV, the dataset's statistics)
         paper = {"share_params": False, "obs_norm": "dataset"} if kind == "maigdt_paper" else {}
-        cfg = MAIGDTConfig(context=4, embed=16, phi_embed=16, z_dim=4, batch_size=4, updates=8, eval_interval=3,
-                           checkpoint_interval=2, log_interval=1, warmup_steps=2, progress=False, logger="none",
-                           **paper)
+        cfg = MAIGDTConfig(context=4, embed=16, phi_embed=16, z_dim=4, warmup_steps=2, **paper)
+        ex = ExperimentConfig(**{**ex.__dict__, "batch_size": 4})
         data = load_sequences(experts.select("agents", "episode").exclude(("agents", "reward")), cfg.slice_len,
-                              batch_size=cfg.batch_size * cfg.slice_len)
+                              batch_size=ex.batch_size * cfg.slice_len)
         cond = experts.get(("agents", "observation"))[: 2 * cfg.context]
-        return train_maigdt(cfg, data, 2, env.obs_dim, env._act_low, env._act_high, conditions={"short": cond},
-                            envs={"short": val}, seed=3, out_dir=out, logger=logger, resume=resume, env=env)
+        stats = observation_stats(data[: len(data)].get(OBS_KEY)) if cfg.obs_norm == "dataset" else None
+        return fit(cfg, ex, env, dataset=data, conditions={"short": cond}, obs_stats=stats,
+                   extra={"arch": cfg.arch(2, env.obs_dim)}, **kw)
     return run
 
 
@@ -110,16 +131,19 @@ def _equal(a, b) -> bool:
     return a == b
 
 
-@pytest.mark.parametrize("kind", ["madac", "maidac", "masac", "gail", "bc", "cql", "maigdt", "maigdt_paper"])
+LEARNERS = ["madac", "maidac", "masac", "gail", "waypoint", "bc", "cql", "maigdt", "maigdt_paper"]
+
+
+@pytest.mark.parametrize("kind", LEARNERS)
 def test_every_learner_resumes_exactly_after_a_kill(tmp_path, short, kind):
     scen, path, td = short
     experts = read_dataset(path)
-    run = _online(kind, scen, experts) if kind in ("madac", "maidac", "masac", "gail") else _offline(kind, scen, td)
+    online = kind in ("madac", "maidac", "masac", "gail", "waypoint")
+    run = _waypoint() if kind == "waypoint" else _online(kind, scen, experts) if online else _offline(kind, scen, td)
     whole, crash = tmp_path / "whole", tmp_path / "crash"
     whole.mkdir(), crash.mkdir()
     a = run(whole)
     ma = a[1] if isinstance(a, tuple) else a
-    online = kind not in ("bc", "cql", "maigdt", "maigdt_paper")
     with pytest.raises(KeyboardInterrupt):
         run(crash, logger=_Killer(at=250 if online else 6))
     saved = read_checkpoint(crash / "checkpoint.pt")
@@ -163,24 +187,23 @@ def test_patience_stops_a_run_once_validation_stops_improving(tmp_path, short, p
     val = fisher_rl.make_env(str(scen), num_envs=2, seed=9)
     rows = offline_transitions(td, env.reward_cfg, env.scenario.obstacles)
     # CQL's validation return creeps up by ~0.005 per update here: min_delta 0.01 makes it a plateau
-    cfg = CQLConfig(hidden=16, depth=1, batch_size=16, num_random=2, updates=40, eval_interval=1, patience=patience,
-                    min_delta=0.01, checkpoint_interval=0, progress=False, logger="none")
-    torch.manual_seed(0)
-    m = train_cql(cfg, load_transitions(rows, batch_size=16), env, {"short": (val, None)}, seed=3,
-                  out_dir=tmp_path)[1]
+    cfg = CQLConfig(hidden=16, depth=1, num_random=2)
+    ex = ExperimentConfig(batch_size=16, updates=40, eval_interval=1, patience=patience, min_delta=0.01,
+                          checkpoint_interval=0, progress=False, logger="none")
+    m = fit(cfg, ex, env, dataset=load_transitions(rows, batch_size=16), validation=Validation.of_env(val), seed=0,
+            out_dir=tmp_path)[1]
     evs = m["history"]["evaluations"]
     # it ran until `patience` evaluations in a row brought no gain, and not one update further
-    assert m["stopped_by"] == "patience" and m["updates"] < cfg.updates
+    assert m["stopped_by"] == "patience" and m["updates"] < ex.updates
     assert m["updates"] == evs[-1]["updates"] == len(evs)
     assert evaluations_since_best(m["history"], 0.01) == patience
     assert evaluations_since_best({"evaluations": evs[:-1]}, 0.01) < patience
     # the kept policy is the best one seen (strict improvement, whatever min_delta)
     assert m["selection"]["score"] == max(r["score"] for r in evs)
     # patience_after: no early stop before that many updates, then the same rule
-    late = CQLConfig(**{**cfg.__dict__, "patience_after": m["updates"] + 5})
-    torch.manual_seed(0)
-    m2 = train_cql(late, load_transitions(rows, batch_size=16), env, {"short": (val, None)}, seed=3,
-                   out_dir=tmp_path / "late")[1]
+    late = ExperimentConfig(**{**ex.__dict__, "patience_after": m["updates"] + 5})
+    m2 = fit(cfg, late, env, dataset=load_transitions(rows, batch_size=16), validation=Validation.of_env(val), seed=0,
+             out_dir=tmp_path / "late")[1]
     assert m2["stopped_by"] == "patience" and m2["updates"] >= late.patience_after
     assert evaluations_since_best(m2["history"], 0.01) >= patience
 
@@ -192,10 +215,11 @@ def test_patience_after_frames_holds_an_online_run_until_that_many_env_frames(tm
     scen, _, _ = short
 
     def run(out, after_frames):
-        cfg = MASACConfig(**{**SAC, "episodes": 40, "checkpoint_interval": 0, "eval_interval": 1}, patience=1,
-                          min_delta=1e9, patience_after_frames=after_frames)
+        ex = ExperimentConfig(**{**SAC_RUN, "episodes": 40, "checkpoint_interval": 0, "eval_interval": 1}, patience=1,
+                              min_delta=1e9, patience_after_frames=after_frames)
         env = fisher_rl.make_env(str(scen), num_envs=2, seed=0, start_jitter=0.5)
-        return train_masac(cfg, env, seed=3, out_dir=out, eval_env=fisher_rl.make_env(str(scen), num_envs=2, seed=9))[1]
+        val = Validation.of_env(fisher_rl.make_env(str(scen), num_envs=2, seed=9))
+        return fit(MASACConfig(hidden=16), ex, env, seed=3, out_dir=out, validation=val)[1]
 
     # min_delta 1e9: no evaluation after the first is a gain, so patience 1 stops at the second
     first = run(tmp_path / "a", 0)
@@ -246,8 +270,6 @@ def test_rewind_logger_cuts_csv_rows_past_the_step_and_purges_tensorboard(tmp_pa
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
     from torchrl.record.loggers.csv import CSVLogger
     from torchrl.record.loggers.tensorboard import TensorboardLogger
-
-    from fisher_rl.algos.common import rewind_logger
 
     first = CSVLogger(exp_name="x", log_dir=str(tmp_path))
     for step in (1, 5, 6, 9):

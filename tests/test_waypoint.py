@@ -13,6 +13,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
+from fisher_rl.algos.waypoint_sac import WaypointSACConfig
 from fisher_rl.envs.waypoint import (
     OBS_DIM,
     WaypointConfig,
@@ -23,22 +24,23 @@ from fisher_rl.envs.waypoint import (
 from fisher_rl.experts.waypoint_policy import (
     HELD_OUT_SEED,
     SHIPPED_WEIGHTS,
-    WaypointTrainConfig,
     evaluate_tracking,
     load_waypoint_policy,
-    train_waypoint_policy,
     waypoint_action,
 )
+from fisher_rl.stages.waypoint import TrackingValidation
+from fisher_rl.train import ExperimentConfig, fit
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _tiny_train(**kw) -> WaypointTrainConfig:
-    base = dict(task=WaypointConfig(max_steps=80), total_frames=256, num_envs=4, frames_per_batch=64,
-                init_random_frames=128, updates_per_batch=2, batch_size=32, hidden=[16, 16],
-                eval_every=128, eval_paths=2)
-    base.update(kw)
-    return WaypointTrainConfig(**base)
+def _tiny_train(seed: int):
+    """The point-reaching SAC on 4 envs of 80-step goal paths, 256 frames, validated on 2 paths."""
+    task = WaypointConfig(max_steps=80)
+    ex = ExperimentConfig(total_frames=256, frames_per_batch=64, warmup_steps=128, utd=2 / 64, batch_size=32,
+                          buffer_size=600, eval_interval=2, progress=False, logger="none")
+    return fit(WaypointSACConfig(hidden=[16, 16]), ex, WaypointEnv(num_envs=4, cfg=task, seed=seed), seed=seed,
+               validation=TrackingValidation(2, task, None, None))
 
 
 # --------------------------------------------------------------------------- env
@@ -172,20 +174,19 @@ def test_waypoint_action_batched():
 
 # --------------------------------------------------------------------------- training / stage
 def test_training_is_reproducible():
-    a1, m1 = train_waypoint_policy(_tiny_train(), seed=4)
-    a2, _ = train_waypoint_policy(_tiny_train(), seed=4)
-    a3, _ = train_waypoint_policy(_tiny_train(), seed=5)
-    s1, s2, s3 = a1.state_dict(), a2.state_dict(), a3.state_dict()
+    (a1, m1), (a2, _), (a3, _) = _tiny_train(4), _tiny_train(4), _tiny_train(5)
+    s1, s2, s3 = (a.kept_actor().state_dict() for a in (a1, a2, a3))
     assert m1["updates"] > 0 and m1["frames"] == 256
     assert all(torch.equal(s1[k], s2[k]) for k in s1)
     assert not all(torch.equal(s1[k], s3[k]) for k in s1)
 
 
 _TINY_OVERRIDES = [
-    "stage=waypoint", "waypoint.progress=false", "waypoint.eval_paths=2", "waypoint.train.total_frames=256",
-    "waypoint.train.num_envs=4", "waypoint.train.frames_per_batch=64", "waypoint.train.init_random_frames=128",
-    "waypoint.train.updates_per_batch=2", "waypoint.train.batch_size=32", "waypoint.train.hidden=[16,16]",
-    "waypoint.train.eval_every=128", "waypoint.train.eval_paths=2", "waypoint.train.task.max_steps=80",
+    "stage=waypoint", "waypoint.experiment.progress=false", "waypoint.eval_paths=2",
+    "waypoint.experiment.total_frames=256", "waypoint.num_envs=4", "waypoint.experiment.frames_per_batch=64",
+    "waypoint.experiment.warmup_steps=128", "waypoint.experiment.utd=0.03125", "waypoint.experiment.batch_size=32",
+    "waypoint.algo.hidden=[16,16]", "waypoint.experiment.eval_interval=2", "waypoint.validation_paths=2",
+    "waypoint.task.max_steps=80",
 ]
 
 
@@ -203,7 +204,7 @@ def test_stage_smoke_does_not_ship_by_default(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "held-out tracking error" in proc.stdout
     assert (tmp_path / "waypoint.pt").is_file() and (tmp_path / "metrics.json").is_file()
-    assert list((tmp_path / "waypoint" / "scalars").glob("*.csv"))
+    assert list((tmp_path / "waypoint" / "scalars").rglob("*.csv"))
     assert _digest(SHIPPED_WEIGHTS) == before
     actor = load_waypoint_policy(tmp_path / "waypoint.pt")
     assert actor.meta["train"]["total_frames"] == 256 and actor.meta["seed"] == 0

@@ -6,7 +6,7 @@ defaults:
   - override /stage: bc
 
 bc:
-  algo:
+  experiment:
     updates: 20000
     eval_interval: 250
     patience: 8

@@ -7,10 +7,11 @@ defaults:
 
 cql:
   algo:
-    updates: 3000
     hidden: 128
-    batch_size: 128
     num_random: 4
+  experiment:
+    updates: 3000
+    batch_size: 128
     eval_interval: 250       # as method=maigdt, so the curves share their x points
     checkpoint_interval: 1000
     progress: false

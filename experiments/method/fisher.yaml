@@ -27,6 +27,9 @@ madac:
   algo:
     use_spectral_norm: true
     alpha_init: 0.1
+    bc_pretrain_updates: 0
+    bc_weight: 0.0
+  experiment:
     episodes: 100000
     total_frames: 600000   # a cap only: patience ends the run
     utd: 0.25
@@ -39,8 +42,6 @@ madac:
     # the target early its episodes are short, and 64 of them can end within 55 k frames
     patience_after_frames: 123584
     checkpoint_interval: 8   # a policy snapshot every 8 episodes: the dataset rolls out 3 of them
-    bc_pretrain_updates: 0
-    bc_weight: 0.0
     progress: false
     num_threads: 1           # the sweeps run 2 jobs at a time on 2 cores
 dataset:
@@ -53,11 +54,12 @@ dataset:
     publish: false
 maigdt:
   algo:
-    updates: 8000            # a cap only: patience ends the run
     action_dropout: 0.0      # the paper's (z, s, a) tokens
     obs_norm: dataset        # each feature standardised by the dataset's mean and std (docs/maigdt.md)
     share_params: false      # one GDT per AUV, as the paper
     warmup_steps: 500
+  experiment:
+    updates: 8000            # a cap only: patience ends the run
     eval_interval: 500
     patience: 4
     min_delta: 0.02

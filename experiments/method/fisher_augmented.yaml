@@ -26,6 +26,12 @@ pipeline:
     action_label: executed
 madac:
   algo:
+    # behaviour cloning from the 10 expert episodes (docs/madac.md): 2000 actor-only steps, then
+    # a BC term x mean|Q| in SAC's actor loss. Without it MADAC reached 0.15-0.49 on scenario 4
+    # in these 50,000 frames; with it 1.00 at episode 10.
+    bc_pretrain_updates: 2000
+    bc_weight: 0.4
+  experiment:
     episodes: 1000         # the budget is total_frames, as MASAC's (see table2.yaml)
     total_frames: 50000
     utd: 0.25
@@ -34,11 +40,6 @@ madac:
     checkpoint_interval: 10   # a policy snapshot every 10 episodes: the dataset rolls out 3 of them
     progress: false
     num_threads: 1         # the sweeps run 2 jobs at a time on 2 cores (make run's pipeline uses 2)
-    # behaviour cloning from the 10 expert episodes (docs/madac.md): 2000 actor-only steps, then
-    # a BC term x mean|Q| in SAC's actor loss. Without it MADAC reached 0.15-0.49 on scenario 4
-    # in these 50,000 frames; with it 1.00 at episode 10.
-    bc_pretrain_updates: 2000
-    bc_weight: 0.4
 # The dataset and MAIGDT settings of the Fig. 5 / Fig. 6 runs on MADAC + BC data (docs/maigdt.md):
 # white noise up to 1.0 x half range (the stage default) drowned the yaw command; AR(1) noise at
 # lower levels keeps the sub-optimal episodes informative.
@@ -49,11 +50,12 @@ dataset:
     noise_correlation: 0.9
 maigdt:
   algo:
-    updates: 3000
     action_dropout: 1.0    # no action tokens: against the copycat shortcut a_t ~ a_{t-1}
     obs_norm: dataset
     share_params: false    # one GDT per AUV: the two AUVs play different roles around the obstacle
     warmup_steps: 200
+  experiment:
+    updates: 3000
     eval_interval: 500
     checkpoint_interval: 500
     num_threads: 1

@@ -5,7 +5,7 @@ defaults:
   - override /stage: gail
 
 gail:
-  algo:
+  experiment:
     episodes: 100
     eval_interval: 10
     checkpoint_interval: 25

@@ -1,13 +1,13 @@
 # @package _global_
 # method=madac: FISHER stage 1, MADAC (centralised discriminator), with the experiments' stage-1
 # budget (2 CPU cores: ~100 episodes at 0.25 updates per frame, ~20-25 min per run on scenario 1
-# on one core). Every key can be overridden on the command line, e.g. madac.algo.episodes=200.
+# on one core). Every key can be overridden on the command line, e.g. madac.experiment.episodes=200.
 defaults:
   - override /stage: madac
 
 discriminator: centralized
 madac:
-  algo:
+  experiment:
     episodes: 100
     utd: 0.25
     warmup_steps: 1000

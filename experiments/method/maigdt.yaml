@@ -7,8 +7,9 @@ defaults:
 
 maigdt:
   algo:
-    updates: 5000            # the stage default (≈ 18 min on an idle core, 23 min on a loaded one)
     warmup_steps: 1000
+  experiment:
+    updates: 5000            # the stage default (≈ 18 min on an idle core, 23 min on a loaded one)
     eval_interval: 250       # updates between evaluations (the curves' points)
     checkpoint_interval: 500
     progress: false

@@ -9,6 +9,7 @@ defaults:
 
 maigdt:
   algo:
-    updates: 3000
     action_dropout: 1.0
     obs_norm: dataset
+  experiment:
+    updates: 3000

@@ -9,10 +9,11 @@ defaults:
 
 masac:
   algo:
+    alpha_init: 0.1          # as FISHER's MADAC step
+  experiment:
     episodes: 100000
     total_frames: 600000     # a cap only: patience ends the run
     utd: 0.25
-    alpha_init: 0.1          # as FISHER's MADAC step
     warmup_steps: 1000
     eval_interval: 8
     patience: 6

@@ -13,6 +13,11 @@ madac:
     use_spectral_norm: true
     gp_weight: 1.0
     alpha_init: 0.1
+    bc_pretrain_updates: 0
+    bc_weight: 0.0
+    absorbing: uniform
+    absorbing_scale: 1.0
+  experiment:
     episodes: 100000
     total_frames: 600000     # a cap only: patience ends the run
     utd: 0.25
@@ -23,10 +28,6 @@ madac:
     patience_after: 64
     patience_after_frames: 190000   # MASAC's floor (method=masac)
     checkpoint_interval: 8
-    bc_pretrain_updates: 0
-    bc_weight: 0.0
-    absorbing: uniform
-    absorbing_scale: 1.0
     progress: false
     num_threads: 1
   dataset:

@@ -148,7 +148,7 @@ class Config:
     """The root of every run: ``python -m fisher_rl stage=<name> scenario=<id> ...``."""
 
     # the job that runs: set by the choice ``stage=<name>`` (conf/stage/<name>.yaml), whose settings
-    # live under the root key of the same name (``madac.algo.episodes``), alone or in the pipeline
+    # live under the root key of the same name (``madac.experiment.episodes``), alone or in the pipeline
     stage: str = MISSING
     scenario: str = "1"  # an id of conf/scenarios/*.yaml or a path to a scenario YAML
     # the scenario file that `scenario` names, as data: `--cfg job --resolve` shows the geometry a

@@ -1,16 +1,18 @@
 """Learning algorithms, one module each, built from TorchRL losses and modules.
 
-* :mod:`.common`: actors, centralised critics, ``SACLoss`` wiring, replay buffer,
-  checkpoints and the per-episode logger shared by every algorithm.
-* :mod:`.discriminator`: the DAC discriminator (centralised / per AUV), its loss with
-  gradient penalty, the policy reward and the absorbing-state wrapping.
-* :mod:`.madac`: MADAC / MAIDAC (``MADACConfig``, ``MADAC``, ``train_madac``).
+* :mod:`.learner`: the :class:`~.learner.Learner` protocol, :class:`~.learner.AlgorithmConfig`
+  and :class:`~.learner.AgentSpecs` (what a learner is built from).
+* :mod:`.common`: the TensorDict keys, actors, centralised critics, ``SACLoss`` wiring and the
+  NaN guard shared by every algorithm.
+* :mod:`.registry`: checkpoint provenance and the policy loader of every algorithm.
+* :mod:`.off_policy`: ``MultiAgentSAC``, the SAC learner MADAC and MASAC share.
+* :mod:`.discriminator`: the DAC discriminator (centralised / per AUV), its loss with gradient
+  penalty, the policy reward, the absorbing states and their weight in a batch.
+* :mod:`.madac`: MADAC / MAIDAC. :mod:`.masac`: MASAC. :mod:`.gail`: GAIL + PPO. :mod:`.bc`:
+  behaviour cloning. :mod:`.cql`: CQL. :mod:`.maigdt`: MAIGDT, with :mod:`.maigdt_policy` (its
+  policy in the batched env) and :mod:`.maigdt_data` (its offline datasets).
 """
 
-from .discriminator import Discriminator, absorbing_transitions, discriminator_loss, policy_reward
-from .madac import MADAC, MADACConfig, train_madac
+from .learner import AgentSpecs, AlgorithmConfig, Learner
 
-__all__ = [
-    "Discriminator", "MADAC", "MADACConfig", "absorbing_transitions", "discriminator_loss", "policy_reward",
-    "train_madac",
-]
+__all__ = ["AgentSpecs", "AlgorithmConfig", "Learner"]

@@ -19,7 +19,6 @@ AUV, recomputed from the recorded positions for the run's reward setting
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import torch
@@ -31,10 +30,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules.distributions.utils import rsample_and_log_prob
 from torchrl.objectives import CQLLoss, SoftUpdate
 
-from ..choices import DistanceLoss, LoggerBackend, Selection
+from ..choices import DistanceLoss
 from ..envs.rewards import reward_of_positions
-from ..train.learner import Learner
-from ..utils.threads import restores_torch_threads
 from .common import (
     ABSORBING_KEY,
     ACTION_KEY,
@@ -44,16 +41,16 @@ from .common import (
     TERMINATED_KEY,
     VALUE_KEY,
     check_finite,
-    config_from,
     expand_done_to_agents,
     make_actor,
     make_critic,
 )
+from .learner import AgentSpecs, AlgorithmConfig, Learner
 from .registry import (
     register_policy_loader,
 )
 
-__all__ = ["CQLConfig", "MultiAgentCQLLoss", "CQL", "offline_transitions", "dataset_returns", "train_cql"]
+__all__ = ["CQLConfig", "MultiAgentCQLLoss", "CQL", "offline_transitions", "dataset_returns"]
 
 _POS = ("next", "agents", "position")
 _TARGET_POS = ("next", "target", "position")
@@ -61,11 +58,9 @@ _KEYS = (OBS_KEY, ACTION_KEY, ("next", *OBS_KEY), ("next", "done"), ("next", "te
 
 
 @dataclass
-class CQLConfig:
+class CQLConfig(AlgorithmConfig):
     """Hyperparameters of CQL (defaults: aviralkumar2907/CQL, docs/references.md §6)."""
 
-    updates: int = 100_000  # gradient steps in all (a resumed run continues up to this count)
-    batch_size: int = 256
     hidden: int = 256  # actor and critic width
     depth: int = 3  # hidden layers (3 x 256)
     lr_actor: float = 1e-4
@@ -83,33 +78,21 @@ class CQLConfig:
     share_actor_params: bool = True  # one policy for all (identical) AUVs
     obs_scale: float = 0.05  # fixed input scaling of observations (m, m/s, dB -> ~[-1, 1])
     grad_clip: float = 10.0  # 0: none
-    eval_interval: int = 5000  # updates between validation evaluations (0: only the final one)
-    patience: int = 0  # stop after this many validations in a row without a new best (0: whole budget)
-    min_delta: float = 0.0  # the gain over the best validation score that counts as one for patience
-    patience_after: int = 0  # patience counts from this many episodes (online) / updates (offline) on
-    eval_episodes: int | None = None  # validation episodes per task and evaluation (None: the suite's)
-    select: Selection = Selection.best  # the policy the run keeps (policy.pt): best on validation | last
-    checkpoint_interval: int = 10_000  # updates between checkpoints (0: only the final one)
-    log_interval: int = 100  # updates between logged training losses
-    num_threads: int = 1
-    logger: LoggerBackend = LoggerBackend.csv
-    progress: bool = True  # tqdm bar
+
+    @classmethod
+    def associated_class(cls) -> type[CQL]:
+        return CQL
 
     def __post_init__(self) -> None:
-        for name in ("updates", "batch_size", "hidden", "lr_actor", "lr_critic", "lr_alpha", "num_random",
-                     "temperature", "alpha_init", "log_interval"):
+        for name in ("hidden", "lr_actor", "lr_critic", "lr_alpha", "num_random", "temperature", "alpha_init"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("depth", "min_q_weight", "bc_updates", "grad_clip", "eval_interval", "checkpoint_interval"):
+        for name in ("depth", "min_q_weight", "bc_updates", "grad_clip"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
             raise ValueError(f"gamma and tau must be in (0, 1], got {self.gamma}, {self.tau}")
-        if self.eval_episodes is not None and self.eval_episodes < 1:
-            raise ValueError(f"eval_episodes must be > 0 or null (the suite's), got {self.eval_episodes}")
         self.loss_function = DistanceLoss.coerce(self.loss_function, "loss_function")
-        self.select = Selection.coerce(self.select, "select")
-        self.logger = LoggerBackend.coerce(self.logger, "logger")
 
 
 # --------------------------------------------------------------------------- data
@@ -244,15 +227,21 @@ class MultiAgentCQLLoss(CQLLoss):
 
 # --------------------------------------------------------------------------- agent
 class CQL(Learner):
-    """Networks, loss and optimisers of multi-agent CQL, and its update step."""
+    """Networks, loss and optimisers of multi-agent CQL, and its update step.
+
+    ``dataset_scores``: ``{task: the dataset's own returns}``, shown beside each evaluation."""
 
     ALGO = "cql"
+    SOURCE = "offline"
+    NESTED_EVALUATIONS = True  # one row per evaluation, each task's indicators under its name
+    PROGRESS_KEYS = (("loss_qvalue", "q"), ("loss_cql", "cql"))
 
-    def __init__(self, cfg: CQLConfig, obs_dim: int, n_agents: int, low, high, device="cpu"):
+    def __init__(self, cfg: CQLConfig, specs: AgentSpecs, experiment=None, *, dataset_scores=None):
         super().__init__()
-        self.cfg = cfg
-        low = torch.as_tensor(low, dtype=torch.float32)
-        high = torch.as_tensor(high, dtype=torch.float32)
+        self.cfg, self.specs = cfg, specs
+        obs_dim, n_agents, device = specs.obs_dim, specs.n_agents, specs.device
+        low = torch.as_tensor(specs.action_low, dtype=torch.float32)
+        high = torch.as_tensor(specs.action_high, dtype=torch.float32)
         kw = {"hidden": cfg.hidden, "depth": cfg.depth, "obs_scale": cfg.obs_scale, "device": device}
         self.actor = make_actor(obs_dim, n_agents, low, high, share_params=cfg.share_actor_params, **kw)
         # one centralised head per AUV: the AUVs' rewards differ in the mixed and split settings
@@ -274,8 +263,11 @@ class CQL(Learner):
             "opt_critic": torch.optim.Adam(self.critic_params, lr=cfg.lr_critic),
             "opt_alpha": torch.optim.Adam([self.loss.log_alpha], lr=cfg.lr_alpha),
         }
-        self.NESTED_EVALUATIONS = True  # one row per evaluation, each task's indicators under its name
-        self.dataset_scores: dict = {}
+        self.dataset_scores: dict = {k: dict(v) for k, v in (dataset_scores or {}).items()}
+
+    def metrics(self) -> dict:
+        """What ``metrics.json`` adds: the datasets' own scores."""
+        return {"dataset": self.dataset_scores}
 
     def after_validation(self, row: dict) -> None:
         for task, score in self.dataset_scores.items():
@@ -310,56 +302,13 @@ class CQL(Learner):
 
 
 # --------------------------------------------------------------------------- training loop
-@restores_torch_threads
-def train_cql(cfg, buffer, env, tasks: Mapping[str, tuple] | None = None, *, validation=None, seed: int = 0,
-              out_dir=None, dataset_scores: Mapping[str, Mapping[str, float]] | None = None, logger=None,
-              resume=None, extra: Mapping | None = None, budget_counts: Mapping | None = None,
-              upstream_budgets=()) -> tuple[CQL, dict]:
-    """Train CQL for ``cfg.updates`` updates on batches of ``buffer`` (rows of
-    :func:`offline_transitions`) with the :class:`~fisher_rl.train.trainer.Trainer`.
-
-    ``env`` gives the sizes, action bounds and provenance. Every ``eval_interval`` updates and
-    at the end the actor runs on ``validation`` (a :class:`~fisher_rl.eval.validation.Validation`,
-    one env per task; or ``tasks``: ``{task: (eval_env, normalise)}``, wrapped as one), with
-    ``dataset_scores[task]`` (the dataset's own returns) beside; the run keeps its best or
-    last policy (``cfg.select``) as ``policy.pt``.  ``out_dir`` receives ``checkpoint.pt``,
-    ``policy.pt`` and ``metrics.json``; ``resume`` is a CQL checkpoint to continue from.
-    """
-    from ..eval.validation import Validation
-    from ..train.sources import OfflineSource
-    from ..train.trainer import Trainer
-
-    cfg = config_from(CQLConfig, cfg)
-    torch.set_num_threads(cfg.num_threads)
-    torch.manual_seed(seed)
-    if validation is None and tasks:
-        live = {t: v for t, v in tasks.items() if v[0] is not None}
-        validation = Validation({t: e for t, (e, _) in live.items()}, {t: n for t, (_, n) in live.items()},
-                                {"name": "custom", "purpose": "validation"}, cfg.select) if live else None
-    task_names = list(validation.envs) if validation is not None else list(tasks or [])
-    agent = CQL(cfg, env.obs_dim, env.n_agents, env._act_low, env._act_high, device=env.device)
-    agent.dataset_scores = dict(dataset_scores or {})
-    trainer = Trainer(agent, OfflineSource(buffer), cfg, env, validation=validation, out_dir=out_dir, seed=seed,
-                      logger=logger, resume=resume, extra={"tasks": task_names, **dict(extra or {})},
-                      budget_counts=budget_counts, upstream_budgets=upstream_budgets,
-                      postfix_keys=(("loss_qvalue", "q"), ("loss_cql", "cql")),
-                      metrics_extra=lambda: {"dataset": agent.dataset_scores})
-    return agent, trainer.run()
-
-
 @register_policy_loader("cql")
 def policy_from_checkpoint(state: dict, env):
     """The trained actor of a CQL checkpoint, for ``env``."""
-    cfg = CQLConfig(**state["extra"]["config"])
-    actor = make_actor(env.obs_dim, env.n_agents, env._act_low, env._act_high, hidden=cfg.hidden, depth=cfg.depth,
-                       share_params=cfg.share_actor_params, obs_scale=cfg.obs_scale, device=env.device)
+    cfg = CQLConfig.from_record(state["extra"]["config"])
+    specs = AgentSpecs.of_env(env)
+    actor = make_actor(specs.obs_dim, specs.n_agents, specs.action_low, specs.action_high, hidden=cfg.hidden,
+                       depth=cfg.depth, share_params=cfg.share_actor_params, obs_scale=cfg.obs_scale,
+                       device=specs.device)
     actor.load_state_dict(state["modules"]["actor"])
     return actor
-
-
-def normaliser(constants: Mapping | None, setting: str) -> Callable | None:
-    """``ret -> (ret - random) / (expert - random)`` from an expert file's constants, or ``None``."""
-    c = (constants or {}).get(setting)
-    if c is None:
-        return None
-    return lambda ret: (ret - c["random"]) / (c["expert"] - c["random"])

@@ -16,14 +16,13 @@ multi-agent setting, with TorchRL parts:
   lambda 0.95) and ``MAPPOLoss`` (``ClipPPOLoss`` with clipped value loss, 0.2) for
   ``ppo_epochs`` x ``num_minibatches`` Adam steps.
 
-The env reward is never used for learning, only logged per AUV (and expert-normalised).
-:func:`train_gail` is the loop: a TorchRL ``Collector`` of ``frames_per_batch`` frames (all
-envs together) per PPO iteration.
+The env reward is never used for learning, only logged per AUV (and expert-normalised). It trains
+on-policy on the one :class:`~fisher_rl.train.trainer.Trainer`: a TorchRL ``Collector`` of the
+experiment's ``frames_per_batch`` frames (all envs together) per PPO iteration.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -34,11 +33,8 @@ from torchrl.modules import MultiAgentMLP
 from torchrl.objectives.multiagent import MAPPOLoss
 from torchrl.objectives.value import GAE
 
-from ..choices import DiscriminatorMode, LoggerBackend, Selection
+from ..choices import DiscriminatorMode
 from ..data import load_transitions
-from ..eval.validation import Validation
-from ..train.learner import Learner
-from ..utils.threads import restores_torch_threads
 from .common import (
     ACTION_KEY,
     DONE_KEY,
@@ -47,36 +43,36 @@ from .common import (
     TERMINATED_KEY,
     Affine,
     check_finite,
-    config_from,
     expand_done_to_agents,
     make_actor,
 )
 from .discriminator import BAD_DISCRIMINATOR, Discriminator, discriminator_loss
+from .learner import AgentSpecs, AlgorithmConfig, Learner
 from .registry import (
     load_actor_weights,
     register_policy_loader,
 )
 
-__all__ = ["GAILConfig", "GAIL", "ReturnScaler", "train_gail", "policy_from_checkpoint",
+__all__ = ["GAILConfig", "GAIL", "ReturnScaler", "policy_from_checkpoint", "ROLLOUT_KEYS",
            "STATE_VALUE_KEY", "LOG_PROB_KEY", "ADVANTAGE_KEY", "VALUE_TARGET_KEY"]
 
 STATE_VALUE_KEY = ("agents", "state_value")
 LOG_PROB_KEY = ("agents", "action_log_prob")
 ADVANTAGE_KEY = ("agents", "advantage")
 VALUE_TARGET_KEY = ("agents", "value_target")
-_ROLLOUT_KEYS = (OBS_KEY, ACTION_KEY, LOG_PROB_KEY, ("next", *OBS_KEY), ("next", *REWARD_KEY), ("next", "done"),
+ROLLOUT_KEYS = (OBS_KEY, ACTION_KEY, LOG_PROB_KEY, ("next", *OBS_KEY), ("next", *REWARD_KEY), ("next", "done"),
                  ("next", "terminated"), ("next", "truncated"))
 
 
 @dataclass
-class GAILConfig:
-    """Hyperparameters of GAIL + PPO (defaults: ikostrikov's MuJoCo GAIL settings, docs/references.md §6)."""
+class GAILConfig(AlgorithmConfig):
+    """Hyperparameters of GAIL + PPO (defaults: ikostrikov's MuJoCo GAIL settings, docs/references.md §6);
+    the frames per PPO iteration are the experiment's ``frames_per_batch`` (2048 by default)."""
 
     # PPO
     lr: float = 3e-4  # actor and critic (one Adam, eps 1e-5)
     hidden: int = 64  # actor and critic width
     depth: int = 2
-    frames_per_batch: int = 2048  # frames per PPO iteration (all envs together)
     ppo_epochs: int = 10
     num_minibatches: int = 32  # minibatches per epoch (2048 / 32 = 64 frames each)
     gamma: float = 0.99
@@ -99,49 +95,28 @@ class GAILConfig:
     disc_warmup_iterations: int = 10  # the first iterations train D for disc_warmup_epochs instead
     disc_warmup_epochs: int = 100
     reward_scaling: bool = True  # divide the reward by the running std of its discounted return
-    # loop
-    episodes: int = 200  # training episodes (all envs together)
-    total_frames: int | None = None  # an extra cap on collected frames (smoke runs)
-    eval_interval: int = 10  # episodes between validation evaluations (0: none)
-    patience: int = 0  # stop after this many validations in a row without a new best (0: whole budget)
-    min_delta: float = 0.0  # the gain over the best validation score that counts as one for patience
-    patience_after: int = 0  # patience counts from this many episodes (online) / updates (offline) on
-    # online: and from this many env frames on (episodes are short while a policy loses the target early,
-    # so an episode count alone can start patience within the first few full-length episodes' frames)
-    patience_after_frames: int = 0
-    eval_episodes: int | None = None  # validation episodes per evaluation (None: the suite's)
-    select: Selection = Selection.best  # the policy the run keeps (policy.pt): best on validation | last
-    checkpoint_interval: int = 50  # episodes between checkpoints (0: only the final one)
     share_actor_params: bool = True  # one policy for all (identical) AUVs
     share_critic_params: bool = True  # one joint value copied to every AUV (they share D's score)
     obs_scale: float = 0.05  # fixed input scaling of observations (as MADAC)
-    num_threads: int = 1
-    logger: LoggerBackend = LoggerBackend.csv
-    progress: bool = True  # tqdm bar
+
+    @classmethod
+    def associated_class(cls) -> type[GAIL]:
+        return GAIL
 
     def __post_init__(self) -> None:
         self.discriminator = DiscriminatorMode.coerce(self.discriminator, "discriminator", BAD_DISCRIMINATOR)
-        for name in ("lr", "hidden", "frames_per_batch", "ppo_epochs", "num_minibatches", "disc_hidden",
-                     "lr_discriminator", "disc_batch_size", "episodes"):
+        for name in ("lr", "hidden", "ppo_epochs", "num_minibatches", "disc_hidden", "lr_discriminator",
+                     "disc_batch_size"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("entropy_coeff", "critic_coeff", "max_grad_norm", "gp_weight", "disc_epochs",
-                     "disc_warmup_iterations", "disc_warmup_epochs", "eval_interval", "checkpoint_interval"):
+                     "disc_warmup_iterations", "disc_warmup_epochs"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
             raise ValueError(f"gamma must be in (0, 1] and gae_lambda in [0, 1], got {self.gamma}, {self.gae_lambda}")
         if not 0 < self.clip_epsilon < 1:
             raise ValueError(f"clip_epsilon must be in (0, 1), got {self.clip_epsilon}")
-        if self.num_minibatches > self.frames_per_batch:
-            raise ValueError(f"num_minibatches ({self.num_minibatches}) exceeds frames_per_batch "
-                             f"({self.frames_per_batch})")
-        if self.total_frames is not None and self.total_frames < 1:
-            raise ValueError(f"total_frames must be >= 1 or null, got {self.total_frames}")
-        if self.eval_episodes is not None and self.eval_episodes < 1:
-            raise ValueError(f"eval_episodes must be >= 1 or null (the suite's), got {self.eval_episodes}")
-        self.select = Selection.coerce(self.select, "select")
-        self.logger = LoggerBackend.coerce(self.logger, "logger")
 
 
 # --------------------------------------------------------------------------- reward scaling
@@ -223,15 +198,26 @@ def make_value_critic(obs_dim: int, n_agents: int, *, hidden: int = 64, depth: i
 
 
 class GAIL(Learner):
-    """Networks, losses and optimisers of GAIL + PPO, and its two update phases."""
+    """Networks, losses and optimisers of GAIL + PPO, and its two update phases.
+
+    ``experts``: the demonstrations' flat transitions, the discriminator's expert samples."""
 
     ALGO = "gail"
+    SOURCE = "on_policy"
+    EXPERTS = True
+    ROLLOUT_KEYS = ROLLOUT_KEYS  # what the collected batch carries into the update
+    PROGRESS_KEYS = (("disc_accuracy", "d_acc"),)
 
-    def __init__(self, cfg: GAILConfig, obs_dim: int, n_agents: int, low, high, device="cpu"):
+    def __init__(self, cfg: GAILConfig, specs: AgentSpecs, experiment=None, *, experts: TensorDictBase | None = None):
         super().__init__()
-        self.cfg = cfg
-        low = torch.as_tensor(low, dtype=torch.float32)
-        high = torch.as_tensor(high, dtype=torch.float32)
+        self.cfg, self.specs = cfg, specs
+        frames = getattr(experiment, "frames_per_batch", None)
+        if frames is not None and cfg.num_minibatches > frames:
+            raise ValueError(f"num_minibatches ({cfg.num_minibatches}) exceeds the experiment's frames_per_batch "
+                             f"({frames})")
+        obs_dim, n_agents, device = specs.obs_dim, specs.n_agents, specs.device
+        low = torch.as_tensor(specs.action_low, dtype=torch.float32)
+        high = torch.as_tensor(specs.action_high, dtype=torch.float32)
         kw = {"hidden": cfg.hidden, "depth": cfg.depth, "obs_scale": cfg.obs_scale, "device": device}
         self.actor = make_actor(obs_dim, n_agents, low, high, share_params=cfg.share_actor_params,
                                 return_log_prob=True, **kw)
@@ -261,6 +247,8 @@ class GAIL(Learner):
         self.register_buffer("iterations", torch.zeros((), dtype=torch.long))  # PPO iterations done
         self.register_buffer("disc_steps", torch.zeros((), dtype=torch.long))  # discriminator steps done
         self.last_disc_reward = None
+        self.expert = None if experts is None else load_transitions(
+            experts.reshape(-1).select(OBS_KEY, ACTION_KEY), batch_size=cfg.disc_batch_size, device=device)
 
     def checkpoint_modules(self) -> dict:
         """What a checkpoint stores (``loss`` holds actor and critic; ``progress`` the step counts)."""
@@ -270,6 +258,10 @@ class GAIL(Learner):
     @property
     def n_disc_updates(self) -> int:
         return int(self.disc_steps)
+
+    def metrics(self) -> dict:
+        """What ``metrics.json`` adds about GAIL: its discriminator steps."""
+        return {"disc_updates": self.n_disc_updates}
 
     def update(self, data: TensorDictBase) -> dict[str, float]:
         """One GAIL iteration on a collected rollout ``data`` ``[num_envs, T]``: the discriminator
@@ -370,57 +362,10 @@ class _Buffers(nn.Module):
             getattr(self._owner[0], n).copy_(state[n])
 
 
-# --------------------------------------------------------------------------- training
-@restores_torch_threads
-def train_gail(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=None, n_experts: int | None = None,
-               normalise: Callable | None = None, eval_env=None, validation=None, logger=None,
-               resume=None, extra: dict | None = None) -> tuple[GAIL, dict]:
-    """Train GAIL + PPO on ``env`` (``num_envs`` batched envs) from expert transitions ``expert_td``,
-    with the :class:`~fisher_rl.train.trainer.Trainer` and an on-policy source.
-
-    Per iteration: collect ``frames_per_batch`` frames with the stochastic actor, train the
-    discriminator on them against expert samples, relabel their rewards, GAE, PPO; the episodes
-    are logged with their env and discriminator returns. ``normalise(ret)`` maps a mean-over-AUVs
-    env return to its expert-normalised value; ``out_dir`` receives ``checkpoint.pt`` (every
-    ``checkpoint_interval`` episodes and at the end; it resumes exactly), ``best_policy.pt`` /
-    ``policy.pt`` (the policy kept by ``select`` on ``validation``, or on a plain ``eval_env``) and
-    ``metrics.json``; ``resume`` a checkpoint to continue from (refused when written by another
-    algorithm or for another scenario / N / observation size). Returns the agent and the metrics.
-    """
-    from ..train.episodes import base_env, training_env
-    from ..train.sources import OnPolicySource
-    from ..train.trainer import Trainer
-    from .madac import expert_for_env
-    from .off_policy import _tensor_normaliser
-
-    cfg = config_from(GAILConfig, cfg)
-    torch.set_num_threads(cfg.num_threads)
-    torch.manual_seed(seed)
-    tenv = env if hasattr(env, "base_env") else training_env(env)
-    n_agents, obs_dim = base_env(tenv).n_agents, base_env(tenv).obs_dim
-    expert_td = expert_for_env(expert_td, n_agents, obs_dim, n_experts)
-    if validation is None and eval_env is not None:
-        validation = Validation.of_env(eval_env, normalise, cfg.select)
-    base = base_env(tenv)
-    agent = GAIL(cfg, obs_dim, n_agents, base._act_low, base._act_high, device=base.device)
-    agent.expert = load_transitions(expert_td.select(OBS_KEY, ACTION_KEY), batch_size=cfg.disc_batch_size,
-                                    device=base.device)
-    n_read = int(torch.unique(expert_td.get("episode")).numel()) if "episode" in expert_td.keys() else (n_experts or 0)
-    source = OnPolicySource(tenv, agent.actor, cfg.frames_per_batch, keys=_ROLLOUT_KEYS,
-                            step_signals=agent.step_signals, normalise=_tensor_normaliser(normalise))
-    trainer = Trainer(agent, source, cfg, base, validation=validation, out_dir=out_dir, seed=seed, logger=logger,
-                      resume=resume, extra=extra,
-                      budget_counts={"expert_episodes": n_read, "expert_frames": int(expert_td.numel())},
-                      postfix_keys=(("disc_accuracy", "d_acc"),),
-                      metrics_extra=lambda: {"disc_updates": agent.n_disc_updates})
-    return agent, trainer.run()
-
-
 @register_policy_loader("gail")
 def policy_from_checkpoint(state: dict, env):
     """The per-AUV actor of a GAIL checkpoint (deterministic under
     ``ExplorationType.DETERMINISTIC``: the TanhNormal's mode)."""
-    cfg = GAILConfig(**state["extra"]["config"])
-    agent = GAIL(cfg, env.obs_dim, env.n_agents, env._act_low, env._act_high, device=env.device)
+    agent = GAIL(GAILConfig.from_record(state["extra"]["config"]), AgentSpecs.of_env(env))
     load_actor_weights(agent, state["modules"])
     return agent.actor.eval()

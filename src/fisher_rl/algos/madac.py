@@ -23,28 +23,25 @@ DAC (Kostrikov et al. 2019) with SAC instead of TD3, CTDE for N AUVs:
   and keeps the discriminator game near the expert where episodes are otherwise cut short
   (scenario 4's obstacles: docs/madac.md).
 
-:func:`train_madac` runs :func:`~fisher_rl.algos.off_policy.train_off_policy`: one
-discriminator and ``utd`` SAC updates per collected frame.
+It trains off-policy on the one :class:`~fisher_rl.train.trainer.Trainer`: one discriminator and
+one SAC update per replayed batch, ``utd`` of them per collected frame (the experiment's).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
+from tqdm.auto import tqdm
 
 from ..choices import AbsorbingWeighting, DiscriminatorMode
 from ..data import load_transitions
-from ..utils.threads import restores_torch_threads
 from .common import (
-    OBS_KEY,
     REWARD_KEY,
     action_normaliser,
     actor_nll,
     check_finite,
-    config_from,
 )
 from .discriminator import (
     BAD_DISCRIMINATOR,
@@ -53,16 +50,17 @@ from .discriminator import (
     absorbing_transitions,
     discriminator_loss,
 )
-from .off_policy import MultiAgentSAC, SACConfig, train_off_policy
-from .registry import load_actor_weights, register_policy_loader
+from .learner import AgentSpecs
+from .off_policy import MultiAgentSAC, SACConfig
+from .registry import check_provenance, load_actor_weights, read_checkpoint, register_policy_loader
 
-__all__ = ["MADACConfig", "MADAC", "train_madac", "select_expert_episodes", "expert_for_env", "mean_abs_q"]
+__all__ = ["MADACConfig", "MADAC", "mean_abs_q", "make_discriminator", "discriminator_from_checkpoint"]
 
 
 @dataclass
 class MADACConfig(SACConfig):
-    """Hyperparameters of MADAC / MAIDAC: SAC and the loop (:class:`SACConfig`) plus the
-    discriminator's (defaults: docs/references.md §1 and §6).
+    """Hyperparameters of MADAC / MAIDAC: SAC's (:class:`SACConfig`) plus the discriminator's and
+    the optional behaviour cloning's (defaults: docs/references.md §1 and §6).
 
     ``share_critic_params=None`` gives one joint Q shared by all AUVs when the discriminator is
     centralised (every AUV gets the same reward) and one centralised Q head per AUV when not.
@@ -90,6 +88,10 @@ class MADACConfig(SACConfig):
     bc_pretrain_updates: int = 0  # actor-only BC steps before the first collection
     bc_weight: float = 0.0  # weight of the BC NLL in SAC's actor loss, x max(1, mean |Q|) (TD3+BC's balance)
     bc_decay_updates: int = 0  # linear decay of bc_weight to 0 over this many SAC updates (0: constant)
+
+    @classmethod
+    def associated_class(cls) -> type[MADAC]:
+        return MADAC
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -120,19 +122,31 @@ def make_discriminator(cfg: MADACConfig, obs_dim: int, n_agents: int, low, high,
 
 
 class MADAC(MultiAgentSAC):
-    """Multi-agent SAC whose reward is the discriminator's, plus the discriminator."""
+    """Multi-agent SAC whose reward is the discriminator's, plus the discriminator.
 
-    def __init__(self, cfg: MADACConfig, obs_dim: int, n_agents: int, low, high, device="cpu"):
+    ``experts``: the demonstrations' flat transitions (``[T]``, the env's N and observation); the
+    discriminator's expert batches, and the behaviour-cloning pairs, are drawn from them."""
+
+    EXPERTS = True
+
+    def __init__(self, cfg: MADACConfig, specs: AgentSpecs, experiment=None, *, experts: TensorDictBase | None = None):
         self.SHARE_CRITIC_DEFAULT = cfg.discriminator == "centralized"
-        super().__init__(cfg, obs_dim, n_agents, low, high, device=device)
-        low = torch.as_tensor(low, dtype=torch.float32)
-        high = torch.as_tensor(high, dtype=torch.float32)
+        super().__init__(cfg, specs, experiment)
+        obs_dim, n_agents, device = specs.obs_dim, specs.n_agents, specs.device
+        low = torch.as_tensor(specs.action_low, dtype=torch.float32)
+        high = torch.as_tensor(specs.action_high, dtype=torch.float32)
         self.disc = make_discriminator(cfg, obs_dim, n_agents, low, high, device=device)
         self.optimizers["opt_discriminator"] = torch.optim.Adam(self.disc.parameters(),
                                                                 lr=cfg.lr_discriminator or cfg.lr)
         self.action_to_unit = action_normaliser(low, high).to(device)  # [low, high] -> [-1, 1], for BC
         self.absorbing_rows = AbsorbingRows(cfg.absorbing, cfg.absorbing_share, cfg.gamma, obs_dim, n_agents,
                                             self.absorbing_action).to(device)
+        self.progress = bool(getattr(experiment, "progress", False))
+        self.expert = None
+        if experts is not None:
+            batch_size = getattr(experiment, "batch_size", 256)
+            self.expert = load_transitions(absorbing_transitions(experts.reshape(-1), self.absorbing_action),
+                                           batch_size=batch_size, device=device)
 
     @property
     def ALGO(self) -> str:  # noqa: N802 - the class attribute of MultiAgentSAC, per instance here
@@ -184,9 +198,7 @@ class MADAC(MultiAgentSAC):
         expert = self.expert
         opt, out = self.optimizers["opt_actor"], {}
         steps = range(self.cfg.bc_pretrain_updates)
-        if self.cfg.progress and self.cfg.bc_pretrain_updates:
-            from tqdm.auto import tqdm
-
+        if self.progress and self.cfg.bc_pretrain_updates:
             steps = tqdm(steps, desc="BC pretraining", unit="update", dynamic_ncols=True, leave=False)
         for step in steps:
             loss = self.bc_loss(expert.sample())
@@ -217,7 +229,8 @@ class MADAC(MultiAgentSAC):
         q_scale = mean_abs_q(sac_out).clamp_min(1.0)
         return weight * q_scale * bc, {"bc_loss": bc.detach(), "bc_q_scale": q_scale}
 
-    def update(self, batch: TensorDictBase, expert=None) -> dict[str, float]:
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        expert = self.expert
         out = {}
         batch = self.absorbing_rows.mix(batch)  # D and the critic see the same rows
         e_batch = None
@@ -230,66 +243,14 @@ class MADAC(MultiAgentSAC):
         return out
 
 
-def expert_for_env(expert_td: TensorDictBase, n_agents: int, obs_dim: int, n_experts: int | None) -> TensorDictBase:
-    """The first ``n_experts`` episodes of ``expert_td`` (all for None), refused with one line when
-    their observations are not the env's ``[n_agents, obs_dim]`` (another N or observation layout)."""
-    if n_experts is not None:
-        expert_td = select_expert_episodes(expert_td, n_experts)
-    e_obs = expert_td.get(OBS_KEY)
-    if tuple(e_obs.shape[1:]) != (n_agents, obs_dim):
-        raise ValueError(f"expert observations have shape {list(e_obs.shape[1:])} per step, the env's are "
-                         f"{[n_agents, obs_dim]}: the expert file is for another N or observation layout")
-    return expert_td
-
-
-def select_expert_episodes(td: TensorDictBase, n: int) -> TensorDictBase:
-    """The steps of the first ``n`` episodes (by id) of a flat TED dataset."""
-    if n < 1:
-        raise ValueError(f"n_experts must be >= 1, got {n}")
-    ep = td.get("episode").reshape(-1)
-    ids = torch.unique(ep)
-    if n > len(ids):
-        raise ValueError(f"{n} expert episodes requested but the dataset holds {len(ids)}")
-    return td[torch.isin(ep, ids[:n])]
-
-
-@restores_torch_threads
-def train_madac(cfg, env, expert_td: TensorDictBase, *, seed: int = 0, out_dir=None, n_experts: int | None = None,
-                normalise: Callable | None = None, eval_env=None, validation=None, logger=None, resume=None,
-                extra: dict | None = None) -> tuple[MADAC, dict]:
-    """Train MADAC on ``env`` (a ``TrackingEnv``) from expert transitions ``expert_td``.
-
-    ``normalise(ret)`` maps a mean-over-AUVs env return to its expert-normalised value;
-    ``out_dir`` receives ``checkpoint.pt`` (periodic and final) and ``metrics.json``; ``resume``
-    a checkpoint to continue from. Returns the trained :class:`MADAC` and a metrics dict.
-    """
-    cfg = config_from(MADACConfig, cfg)
-    torch.set_num_threads(cfg.num_threads)
-    torch.manual_seed(seed)
-    n_agents, obs_dim = env.n_agents, env.obs_dim
-    expert_td = expert_for_env(expert_td, n_agents, obs_dim, n_experts)
-    agent = MADAC(cfg, obs_dim, n_agents, env._act_low, env._act_high, device=env.device)
-    expert_rb = load_transitions(absorbing_transitions(expert_td.reshape(-1), agent.absorbing_action),
-                                 batch_size=cfg.batch_size, device=env.device)
-    n_read = int(torch.unique(expert_td.get("episode")).numel()) if "episode" in expert_td.keys() else None
-    metrics = train_off_policy(agent, env, expert=expert_rb, seed=seed, out_dir=out_dir, normalise=normalise,
-                               eval_env=eval_env, validation=validation, logger=logger, resume=resume,
-                               extra={"n_experts": n_experts, **(extra or {})},
-                               postfix_keys=(("disc_accuracy", "d_acc"),),
-                               budget_counts={"expert_episodes": n_read if n_read is not None else (n_experts or 0),
-                                              "expert_frames": int(expert_td.numel())})
-    return agent, metrics
-
-
 def discriminator_from_checkpoint(path, env) -> Discriminator:
     """The trained discriminator of the MADAC / MAIDAC checkpoint ``path``, for ``env`` (checked
     against it), in eval mode: what scores offline episodes for stage 2 without a reward."""
-    from .registry import check_provenance, read_checkpoint
-
     state = read_checkpoint(path)
     check_provenance(path, state["extra"], algo=("madac", "maidac"), env=env)
-    cfg = MADACConfig(**state["extra"]["config"])
-    disc = make_discriminator(cfg, env.obs_dim, env.n_agents, env._act_low.cpu(), env._act_high.cpu())
+    cfg = MADACConfig.from_record(state["extra"]["config"])
+    specs = AgentSpecs.of_env(env)
+    disc = make_discriminator(cfg, specs.obs_dim, specs.n_agents, specs.action_low.cpu(), specs.action_high.cpu())
     disc.load_state_dict(state["modules"]["discriminator"])
     return disc.eval()
 
@@ -297,7 +258,6 @@ def discriminator_from_checkpoint(path, env) -> Discriminator:
 @register_policy_loader("madac", "maidac")
 def policy_from_checkpoint(state: dict, env):
     """The trained actor of a MADAC / MAIDAC checkpoint, for ``env``."""
-    cfg = MADACConfig(**state["extra"]["config"])
-    agent = MADAC(cfg, env.obs_dim, env.n_agents, env._act_low, env._act_high, device=env.device)
+    agent = MADAC(MADACConfig.from_record(state["extra"]["config"]), AgentSpecs.of_env(env))
     load_actor_weights(agent, state["modules"])
     return agent.actor

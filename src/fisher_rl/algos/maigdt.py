@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import torch
@@ -42,17 +42,16 @@ from torch.optim.swa_utils import AveragedModel
 from torchrl.modules.models.multiagent import MultiAgentNetBase
 from torchrl.objectives import DTLoss
 
-from ..choices import LoggerBackend, LRSchedule, ObsNorm, Sampling, Selection
-from ..train.learner import Learner
-from ..utils.threads import restores_torch_threads
-from .common import ACTION_KEY, OBS_KEY, Affine, action_normaliser, check_finite, config_from
+from ..choices import LRSchedule, ObsNorm, Sampling
+from .common import ACTION_KEY, OBS_KEY, Affine, action_normaliser, check_finite
+from .learner import AgentSpecs, AlgorithmConfig, Learner
 from .maigdt_policy import MAIGDTPolicy
-from .registry import check_provenance, read_checkpoint, register_policy_loader
+from .registry import check_provenance, register_policy_loader
 
 __all__ = [
     "MAIGDTConfig", "MAIGDTModel", "MAIGDT", "MAIGDTPolicy", "ACTION_PRED_KEY", "ARCH_KEYS",
     "causal_mask", "banded_causal_mask", "sequence_batch", "check_arch", "model_from_state", "policy_from_checkpoint",
-    "lr_factor", "train_maigdt",
+    "lr_factor",
 ]
 
 ACTION_PRED_KEY = ("agents", "action_pred")
@@ -72,8 +71,9 @@ OWN_VELOCITY_DIM = 3
 
 
 @dataclass
-class MAIGDTConfig:
-    """Hyperparameters of MAIGDT (docs/references.md §6: DT / bi-directional DT, CPU-sized)."""
+class MAIGDTConfig(AlgorithmConfig):
+    """Hyperparameters of MAIGDT (docs/references.md §6: DT / bi-directional DT, CPU-sized); the
+    learning-rate schedule runs over the experiment's ``updates``."""
 
     context: int = 20  # K
     embed: int = 64  # decision-transformer width (kzl: 128)
@@ -100,16 +100,6 @@ class MAIGDTConfig:
     lr_min_ratio: float = 0.1
     ema_decay: float = 0.999  # EMA of the weights that the policy and evaluations run (0: the raw weights)
     grad_clip: float = 0.25
-    batch_size: int = 64  # sequences per update
-    updates: int = 5000
-    eval_interval: int = 250  # updates between validation evaluations (0: only at the end)
-    patience: int = 0  # stop after this many validations in a row without a new best (0: whole budget)
-    min_delta: float = 0.0  # the gain over the best validation score that counts as one for patience
-    patience_after: int = 0  # patience counts from this many episodes (online) / updates (offline) on
-    eval_episodes: int | None = None  # validation episodes per task and evaluation (None: the suite's)
-    select: Selection = Selection.best  # the policy the run keeps (policy.pt): best on validation | last
-    checkpoint_interval: int = 1000  # updates between checkpoints (0: only the final one)
-    log_interval: int = 50  # updates between logged training losses
     condition_episode: int | None = None  # expert episode to condition on (None: best return)
     # also train on every episode's mirror image about the x-axis (envs/mirror.py; our addition):
     # the simulator is port/starboard symmetric, so a CW episode mirrored is a CCW one
@@ -122,23 +112,21 @@ class MAIGDTConfig:
     # start in it (TorchRL's SliceSampler); step: every possible start alike, so longer episodes
     # weigh more; file: each dataset file alike, then every start in it alike
     sampling: Sampling = Sampling.episode
-    num_threads: int = 1
-    logger: LoggerBackend = LoggerBackend.csv
-    progress: bool = True  # tqdm bar
+
+    @classmethod
+    def associated_class(cls) -> type[MAIGDT]:
+        return MAIGDT
 
     def __post_init__(self) -> None:
-        for name in ("context", "embed", "n_layers", "n_heads", "phi_embed", "phi_layers", "z_dim", "lr",
-                     "batch_size", "updates", "log_interval"):
+        for name in ("context", "embed", "n_layers", "n_heads", "phi_embed", "phi_layers", "z_dim", "lr"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("phi_offset", "warmup_steps", "eval_interval", "checkpoint_interval", "grad_clip", "weight_decay"):
+        for name in ("phi_offset", "warmup_steps", "grad_clip", "weight_decay"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         self.obs_norm = ObsNorm.coerce(self.obs_norm, "obs_norm")
         self.sampling = Sampling.coerce(self.sampling, "sampling")
         self.lr_schedule = LRSchedule.coerce(self.lr_schedule, "lr_schedule")
-        self.select = Selection.coerce(self.select, "select")
-        self.logger = LoggerBackend.coerce(self.logger, "logger")
         for name in ("dropout", "phi_dropout", "ema_decay"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
@@ -151,8 +139,6 @@ class MAIGDTConfig:
         if self.embed % self.n_heads or self.phi_embed % self.n_heads:
             raise ValueError(f"embed ({self.embed}) and phi_embed ({self.phi_embed}) must be multiples of "
                              f"n_heads ({self.n_heads})")
-        if self.eval_episodes is not None and self.eval_episodes < 1:
-            raise ValueError(f"eval_episodes must be > 0 or null (the suite's), got {self.eval_episodes}")
 
     @property
     def slice_len(self) -> int:
@@ -341,8 +327,8 @@ def sequence_batch(flat: TensorDictBase, slice_len: int, context: int) -> Tensor
 
 
 # --------------------------------------------------------------------------- training
-def lr_factor(cfg: MAIGDTConfig) -> Callable[[int], float]:
-    """Learning-rate factor of update ``i``: linear warm-up, then constant or cosine decay."""
+def lr_factor(cfg: MAIGDTConfig, updates: int):
+    """Learning-rate factor of update ``i`` of ``updates``: linear warm-up, then constant or cosine decay."""
     warm = max(1, cfg.warmup_steps)
 
     def factor(i: int) -> float:
@@ -350,7 +336,7 @@ def lr_factor(cfg: MAIGDTConfig) -> Callable[[int], float]:
             return (i + 1) / warm
         if cfg.lr_schedule == "constant":
             return 1.0
-        progress = min(1.0, (i - warm) / max(1, cfg.updates - 1 - warm))
+        progress = min(1.0, (i - warm) / max(1, updates - 1 - warm))
         return cfg.lr_min_ratio + (1.0 - cfg.lr_min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
     return factor
@@ -368,30 +354,49 @@ def _ema_update(decay: float):
 
 
 class MAIGDT(Learner):
-    """Model, ``DTLoss``, AdamW with linear warm-up, and one update step."""
+    """Model, ``DTLoss``, AdamW with linear warm-up, and one update step.
+
+    ``conditions``: ``{task: the expert trajectory its policy is conditioned on}``;
+    ``obs_stats``: the training observations' (mean, std) with ``obs_norm=dataset``;
+    ``dataset_scores``: ``{task: the dataset's own returns}``, shown beside each evaluation."""
 
     ALGO = "maigdt"
+    SOURCE = "offline"
+    NESTED_EVALUATIONS = True
+    PROGRESS_KEYS = (("loss", "loss"),)
 
-    def __init__(self, cfg: MAIGDTConfig, obs_dim: int, n_agents: int, low, high, device="cpu", obs_stats=None):
+    def __init__(self, cfg: MAIGDTConfig, specs: AgentSpecs, experiment=None, *, obs_stats=None,
+                 conditions: Mapping | None = None, dataset_scores: Mapping | None = None):
         super().__init__()
-        self.cfg = cfg
+        self.cfg, self.specs = cfg, specs
+        updates = int(getattr(experiment, "updates", 0) or 0)
         if cfg.obs_norm == "dataset" and obs_stats is None:
             raise ValueError("obs_norm=dataset needs the training observations' (mean, std): pass obs_stats")
+        low, high, device = specs.action_low.cpu(), specs.action_high.cpu(), specs.device
         # the normalisation is fixed before the EMA copy is made (AveragedModel also averages buffers)
-        self.model = MAIGDTModel(cfg, obs_dim, n_agents, low, high, device=device, obs_stats=obs_stats)
+        self.model = MAIGDTModel(cfg, specs.obs_dim, specs.n_agents, low, high, device=device, obs_stats=obs_stats)
         self.module = TensorDictModule(self.model, in_keys=[OBS_KEY, ACTION_KEY], out_keys=[ACTION_PRED_KEY])
         self.loss = DTLoss(self.module, loss_function="l2")
         self.loss.set_keys(action_target=ACTION_KEY, action_pred=ACTION_PRED_KEY)
         self.params = [p for p in self.model.parameters() if p.requires_grad]
         self.optimizer = torch.optim.AdamW(self.params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-        self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lr_factor(cfg))
+        self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lr_factor(cfg, updates))
         self.ema = None
         if cfg.ema_decay > 0:  # torch's weight averaging with a warm-up-aware EMA
             self.ema = AveragedModel(self.model, multi_avg_fn=_ema_update(cfg.ema_decay), use_buffers=True)
-        self.conditions: dict[str, torch.Tensor] = {}  # per task: the expert trajectory to condition on
-        self.dataset_scores: dict = {}
+        self.conditions: dict[str, torch.Tensor] = dict(conditions or {})
+        self.dataset_scores: dict = {k: dict(v) for k, v in (dataset_scores or {}).items()}
 
-    NESTED_EVALUATIONS = True
+    def offline_batch(self, sample: TensorDictBase) -> TensorDictBase:
+        """A flat dataset sample of whole slices as the sequences an update reads."""
+        return sequence_batch(sample, self.cfg.slice_len, self.cfg.context)
+
+    def metrics(self) -> dict:
+        """What ``metrics.json`` adds: the datasets' own scores."""
+        return {"dataset": self.dataset_scores}
+
+    def check_resume(self, path, extra: Mapping) -> None:
+        check_arch(path, extra.get("arch") or {}, self.cfg.arch(self.specs.n_agents, self.specs.obs_dim))
 
     def policy_modules(self) -> dict:
         return {"model": self.policy_model}
@@ -454,7 +459,7 @@ def model_from_state(state: Mapping, low, high, path="<checkpoint>", wanted_arch
         raise ValueError(f"{path}: MAIGDT checkpoint without its architecture ('arch') entry")
     if wanted_arch is not None:
         check_arch(path, arch, wanted_arch)
-    cfg = config_from(MAIGDTConfig, {**extra.get("config", {}), **{k: arch[k] for k in ARCH_KEYS if k in arch}})
+    cfg = MAIGDTConfig.from_record({**extra.get("config", {}), **{k: arch[k] for k in ARCH_KEYS if k in arch}})
     model = MAIGDTModel(cfg, arch["obs_dim"], arch["n_agents"], low, high, device=device)
     weights = state["modules"]["model"]
     if "ema" in state["modules"]:  # the averaged weights, as the policy ran them during training
@@ -479,69 +484,6 @@ def policy_from_checkpoint(state: dict, env, path="<checkpoint>") -> MAIGDTPolic
         raise ValueError(f"{path}: checkpoint holds no conditioning trajectory for scenario {name!r} "
                          f"(it has {sorted(cond)})")
     # built on the env's device (TorchRL's multi-agent nets keep a meta-device template: no .to())
-    model = model_from_state(state, env._act_low.cpu(), env._act_high.cpu(), path, device=env.device).eval()
+    specs = AgentSpecs.of_env(env)
+    model = model_from_state(state, specs.action_low.cpu(), specs.action_high.cpu(), path, device=env.device).eval()
     return MAIGDTPolicy(model, torch.as_tensor(cond[name]).to(env.device), name=f"{path} [{name}]")
-
-
-# --------------------------------------------------------------------------- loop
-@restores_torch_threads
-def train_maigdt(cfg, buffer, n_agents: int, obs_dim: int, low, high, *, conditions: Mapping[str, torch.Tensor],
-                 envs: Mapping | None = None, normalisers: Mapping[str, Callable | None] | None = None,
-                 validation=None, dataset_scores: Mapping[str, Mapping[str, float]] | None = None, seed: int = 0,
-                 out_dir=None, logger=None, provenance: Mapping | None = None, resume=None,
-                 obs_stats: tuple[torch.Tensor, torch.Tensor] | None = None, budget_counts: Mapping | None = None,
-                 upstream_budgets=(), env=None) -> tuple[MAIGDT, dict]:
-    """Train MAIGDT on sequences from ``buffer`` (a :func:`~fisher_rl.data.load_sequences` buffer
-    with slices of ``cfg.slice_len`` steps) with the :class:`~fisher_rl.train.trainer.Trainer`; with
-    ``obs_norm=dataset`` the observations are standardised by ``obs_stats`` (default:
-    :func:`observation_stats` of everything ``buffer`` holds).
-
-    Every ``eval_interval`` updates (and at the end) the current model runs on ``validation`` (a
-    :class:`~fisher_rl.eval.validation.Validation`; or plain ``envs[task]`` with ``normalisers``,
-    wrapped as one) conditioned on ``conditions[task]`` for every task; rows go to ``logger``
-    (``eval/<task>/...``), the history and ``metrics.json`` with ``dataset_scores[task]`` (the
-    dataset's own normalised returns) beside them.  The run keeps its best or last policy
-    (``cfg.select``) as ``policy.pt``.  ``out_dir`` receives ``checkpoint.pt`` (periodic and
-    final; ``provenance`` is its ``extra``, completed with ``condition``).  No reward is used for
-    learning.
-    """
-    from ..eval.validation import Validation
-    from ..train.sources import OfflineSource
-    from ..train.trainer import Trainer
-
-    cfg = config_from(MAIGDTConfig, cfg)
-    torch.set_num_threads(cfg.num_threads)
-    torch.manual_seed(seed)
-    normalisers = dict(normalisers or {})
-    if validation is None and envs:
-        validation = Validation(dict(envs), normalisers, {"name": "custom", "purpose": "validation"}, cfg.select)
-    if cfg.obs_norm == "dataset" and obs_stats is None:
-        obs_stats = observation_stats(buffer[: len(buffer)].get(OBS_KEY))
-    agent = MAIGDT(cfg, obs_dim, n_agents, low, high, obs_stats=obs_stats)
-    agent.conditions = dict(conditions)
-    agent.dataset_scores = {k: dict(v) for k, v in (dataset_scores or {}).items()}
-    env = env if env is not None else next(iter(validation.envs.values())) if validation is not None else None
-    if env is None:
-        raise ValueError("train_maigdt needs an env (or validation envs) for its sizes and provenance")
-    scen_names = {t: (validation.envs[t].scenario.name if validation is not None and t in validation.envs else t)
-                  for t in conditions}
-    prov = dict(provenance or {})
-    for k in ("algo", "config", "seed", "n_agents", "obs_dim"):
-        prov.pop(k, None)  # the trainer records them
-    multi_task = "scenario" not in prov and provenance is not None
-    prov.pop("scenario", None)
-    extra = {**prov, "arch": cfg.arch(n_agents, obs_dim),
-             "condition": {scen_names[t]: c.cpu() for t, c in conditions.items()}}
-    if resume is not None:
-        check_arch(resume, read_checkpoint(resume)["extra"].get("arch") or {}, extra["arch"])
-    trainer = Trainer(agent, OfflineSource(buffer, lambda b: sequence_batch(b, cfg.slice_len, cfg.context)), cfg,
-                      env, validation=validation, out_dir=out_dir, seed=seed, logger=logger, resume=resume, extra=extra,
-                      budget_counts=budget_counts, upstream_budgets=upstream_budgets, postfix_keys=(("loss", "loss"),),
-                      metrics_extra=lambda: {"dataset": agent.dataset_scores,
-                                             "final": trainer.history["evaluations"][-1]
-                                             if trainer.history["evaluations"] else {},
-                                             "sequences_per_s": (trainer.counters["updates"] * cfg.batch_size
-                                                                 / trainer.update_time) if trainer.update_time else None})
-    if multi_task:  # loadable for each task's env (the loader checks its conditioning trajectory)
-        trainer.scenario_free = True
-    return agent, trainer.run()

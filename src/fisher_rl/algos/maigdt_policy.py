@@ -9,16 +9,11 @@ position ``p``, indices clamped at the trajectory's end), just as in training.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from .common import ACTION_KEY, OBS_KEY, OWN_VELOCITY_KEY, episode_start_mask
-
-if TYPE_CHECKING:
-    from .maigdt import MAIGDTModel
 
 __all__ = ["MAIGDTPolicy"]
 
@@ -37,7 +32,7 @@ class MAIGDTPolicy(TensorDictModuleBase):
     runs in eval mode); call :meth:`reset` to forget all contexts.
     """
 
-    def __init__(self, model: MAIGDTModel, expert_obs: torch.Tensor, *, name: str = "expert trajectory"):
+    def __init__(self, model: torch.nn.Module, expert_obs: torch.Tensor, *, name: str = "expert trajectory"):
         super().__init__()
         self.in_keys = [OBS_KEY]
         self.out_keys = [ACTION_KEY]

@@ -10,26 +10,23 @@ there); the critic's absorbing-flag input is always 0.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
-import torch
 from tensordict import TensorDictBase
 
-from ..envs.rewards import REWARD_SETTINGS
-from ..utils.threads import restores_torch_threads
+from ..choices import RewardSetting
 from .common import (
     ABSORBING_KEY,
     ACTION_KEY,
     OBS_KEY,
     REWARD_KEY,
-    config_from,
     expand_done_to_agents,
 )
-from .off_policy import MultiAgentSAC, SACConfig, train_off_policy
+from .learner import AgentSpecs
+from .off_policy import MultiAgentSAC, SACConfig
 from .registry import load_actor_weights, register_policy_loader
 
-__all__ = ["MASACConfig", "MASAC", "train_masac", "env_transitions"]
+__all__ = ["MASACConfig", "MASAC", "env_transitions"]
 
 _KEYS = (OBS_KEY, ACTION_KEY, ("next", *OBS_KEY), ("next", *REWARD_KEY), ("next", "done"), ("next", "terminated"),
          ("next", "truncated"))
@@ -40,6 +37,10 @@ class MASACConfig(SACConfig):
     """MASAC hyperparameters: :class:`SACConfig` with one critic head per AUV by default."""
 
     share_critic_params: bool | None = False
+
+    @classmethod
+    def associated_class(cls) -> type[MASAC]:
+        return MASAC
 
 
 def env_transitions(td: TensorDictBase) -> TensorDictBase:
@@ -58,12 +59,10 @@ class MASAC(MultiAgentSAC):
 
     ALGO = "masac"
 
-    def __init__(self, cfg: MASACConfig, obs_dim: int, n_agents: int, low, high, device="cpu",
-                 reward_setting: str = "mixed"):
-        if reward_setting not in REWARD_SETTINGS:
-            raise ValueError(f"unknown reward setting {reward_setting!r}; expected one of {tuple(REWARD_SETTINGS)}")
-        super().__init__(cfg, obs_dim, n_agents, low, high, device=device)
-        self.reward_setting = reward_setting
+    def __init__(self, cfg: MASACConfig, specs: AgentSpecs, experiment=None, *, reward_setting: str = "mixed"):
+        reward_setting = RewardSetting.coerce(reward_setting, "reward")
+        super().__init__(cfg, specs, experiment)
+        self.reward_setting = str(reward_setting)
 
     def provenance(self) -> dict:
         return {"reward": self.reward_setting}
@@ -71,30 +70,15 @@ class MASAC(MultiAgentSAC):
     def transitions(self, td: TensorDictBase) -> TensorDictBase:
         return env_transitions(td)
 
-    def update(self, batch: TensorDictBase, expert=None) -> dict[str, float]:
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
         return self.sac_update(batch)
-
-
-@restores_torch_threads
-def train_masac(cfg, env, *, seed: int = 0, out_dir=None, normalise: Callable | None = None, eval_env=None,
-                validation=None, logger=None, resume=None, extra: dict | None = None) -> tuple[MASAC, dict]:
-    """Train MASAC on ``env``'s own reward (its ``reward_cfg.setting``); see
-    :func:`~fisher_rl.algos.off_policy.train_off_policy` for the loop and the outputs."""
-    cfg = config_from(MASACConfig, cfg)
-    torch.set_num_threads(cfg.num_threads)
-    torch.manual_seed(seed)
-    agent = MASAC(cfg, env.obs_dim, env.n_agents, env._act_low, env._act_high, device=env.device,
-                  reward_setting=env.reward_cfg.setting)
-    metrics = train_off_policy(agent, env, seed=seed, out_dir=out_dir, normalise=normalise, eval_env=eval_env,
-                               validation=validation, logger=logger, resume=resume, extra=extra)
-    return agent, metrics
 
 
 @register_policy_loader("masac")
 def policy_from_checkpoint(state: dict, env):
     """The trained actor of a MASAC checkpoint, for ``env``."""
     extra = state["extra"]
-    agent = MASAC(MASACConfig(**extra["config"]), env.obs_dim, env.n_agents, env._act_low, env._act_high,
-                  device=env.device, reward_setting=extra.get("reward", "mixed"))
+    agent = MASAC(MASACConfig.from_record(extra["config"]), AgentSpecs.of_env(env),
+                  reward_setting=extra.get("reward", "mixed"))
     load_actor_weights(agent, state["modules"])
     return agent.actor

@@ -22,15 +22,17 @@ from __future__ import annotations
 import hashlib
 import importlib
 import json
+import pkgutil
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from ..plugins import load_plugins
 from ..utils.torch_files import load_state
 
 __all__ = [
-    "register_policy_loader", "checkpoint_provenance", "read_checkpoint", "check_provenance", "load_policy",
-    "save_policy_file", "load_actor_weights", "config_hash", "POLICY_LOADERS", "ALGO_MODULES", "POLICY_KIND",
+    "register_policy_loader", "checkpoint_provenance", "env_identity", "read_checkpoint", "check_provenance", "load_policy",
+    "save_policy_file", "load_actor_weights", "config_hash", "POLICY_LOADERS", "POLICY_KIND", "import_learners",
 ]
 
 #: the ``kind`` of a policy-only file (:func:`save_policy_file`)
@@ -38,11 +40,6 @@ POLICY_KIND = "fisher_rl.policy"
 
 #: algo name -> loader; filled by the algorithm modules when they are imported.
 POLICY_LOADERS: dict[str, Callable[[dict, Any], Any]] = {}
-
-#: algo name -> the module whose import registers its loader; filled by
-#: :func:`~fisher_rl.stages.registry.register_stage` (``algos=``) when the stages are imported.
-ALGO_MODULES: dict[str, str] = {}
-
 
 def register_policy_loader(*names: str):
     """Decorator: ``fn(state, env) -> policy`` is how checkpoints of ``names`` are loaded."""
@@ -56,7 +53,7 @@ def register_policy_loader(*names: str):
 
 
 #: the provenance fields a training recipe is identified by (:func:`config_hash`)
-HASHED_FIELDS = ("algo", "config", "seed", "scenario", "n_agents", "obs_dim", "reward", "tasks")
+HASHED_FIELDS = ("algo", "config", "experiment", "seed", "scenario", "n_agents", "obs_dim", "reward", "tasks")
 
 
 def config_hash(extra: Mapping) -> str:
@@ -68,6 +65,14 @@ def config_hash(extra: Mapping) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
+def env_identity(env) -> dict:
+    """What a checkpoint records of the env it was trained for: its task (a ``TrackingEnv``'s
+    scenario name, or the env's ``task_name``), the number of AUVs and the observation size."""
+    scenario = getattr(env, "scenario", None)
+    name = scenario.name if scenario is not None else env.task_name
+    return {"scenario": name, "n_agents": int(env.n_agents), "obs_dim": int(env.obs_dim)}
+
+
 def checkpoint_provenance(algo: str, config: Mapping | None, env, seed: int, **more) -> dict:
     """The ``extra`` every checkpoint carries (what :func:`check_provenance` compares), with the
     recipe's :func:`config_hash`, the code's git commit and the creation time."""
@@ -77,9 +82,7 @@ def checkpoint_provenance(algo: str, config: Mapping | None, env, seed: int, **m
         "algo": algo,
         "config": dict(config or {}),
         "seed": int(seed),
-        "scenario": env.scenario.name,
-        "n_agents": int(env.n_agents),
-        "obs_dim": int(env.obs_dim),
+        **env_identity(env),
         **more,
     }
     extra.update(config_hash=config_hash(extra), git_commit=code_commit(), created_utc=utc_now())
@@ -116,8 +119,7 @@ def check_provenance(path, extra: Mapping, *, algo: str | tuple[str, ...] | None
         if extra.get("algo") not in allowed:
             raise ValueError(f"{path}: checkpoint of algorithm {extra.get('algo')!r}, expected {' or '.join(allowed)}")
     if env is not None:
-        want = {"scenario": env.scenario.name, "n_agents": int(env.n_agents), "obs_dim": int(env.obs_dim)}
-        for key, value in want.items():
+        for key, value in env_identity(env).items():
             if key in extra and extra[key] != value:
                 raise ValueError(f"{path}: checkpoint {key} is {extra[key]!r} but the env's is {value!r}")
 
@@ -130,18 +132,22 @@ def load_actor_weights(agent, modules: Mapping) -> None:
         agent.loss.load_state_dict(modules["loss"])
 
 
+def import_learners() -> None:
+    """Import every learner module of :mod:`fisher_rl.algos` and the plugins, whose imports register
+    their policy loaders."""
+    for info in pkgutil.iter_modules([str(Path(__file__).parent)]):
+        importlib.import_module(f"{__package__}.{info.name}")
+    load_plugins()
+
+
 def load_policy(path, env):
     """The env policy stored in checkpoint ``path``, for ``env`` (checked against it)."""
     state = read_checkpoint(path)
     extra = state["extra"]
     algo = extra.get("algo")
-    if algo not in ALGO_MODULES:
-        importlib.import_module("fisher_rl.stages")  # registers every learner, plugins included
-    if algo not in ALGO_MODULES:
-        raise ValueError(f"{path}: checkpoint names no known algorithm (algo={algo!r}; known: {sorted(ALGO_MODULES)})")
+    if algo not in POLICY_LOADERS:
+        import_learners()
+    if algo not in POLICY_LOADERS:
+        raise ValueError(f"{path}: checkpoint names no known algorithm (algo={algo!r}; known: {sorted(POLICY_LOADERS)})")
     check_provenance(path, extra, env=env)
-    if algo not in POLICY_LOADERS:
-        importlib.import_module(ALGO_MODULES[algo])
-    if algo not in POLICY_LOADERS:
-        raise ValueError(f"{path}: algorithm {algo!r} registers no policy loader (module {ALGO_MODULES[algo]})")
     return POLICY_LOADERS[algo](state, env)

@@ -105,6 +105,16 @@ class TrackingEnv(EnvBase):
         self._alloc_state()
         self.set_seed(seed)
 
+    @property
+    def action_low(self) -> torch.Tensor:
+        """``[2]``: the smallest command ``[v, omega]`` of every AUV (the action spec's lower bound)."""
+        return self._act_low
+
+    @property
+    def action_high(self) -> torch.Tensor:
+        """``[2]``: the largest command ``[v, omega]`` of every AUV."""
+        return self._act_high
+
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
         b, n, dev = self.num_envs, self.n_agents, self.device

@@ -142,6 +142,10 @@ class WaypointEnv(EnvBase):
     """One AUV follows a goal point moving on a random smooth path (see the module docstring)."""
 
     batch_locked = True
+    #: what checkpoints of a policy trained here record as its task (a TrackingEnv's is its scenario)
+    task_name = "waypoint"
+    n_agents = 1
+    obs_dim = OBS_DIM
 
     def __init__(
         self,
@@ -206,6 +210,39 @@ class WaypointEnv(EnvBase):
             self.rng.seed()
         else:
             self.rng.manual_seed(int(seed))
+
+    @property
+    def action_low(self) -> torch.Tensor:
+        """``[2]``: the smallest command ``[v, omega]``."""
+        return self._act_low
+
+    @property
+    def action_high(self) -> torch.Tensor:
+        """``[2]``: the largest command ``[v, omega]``."""
+        return self._act_high
+
+    _STATE = ("_eta", "_nu", "_goal", "_g_heading", "_g_speed", "_g_curv", "_g_speed_set", "_g_curv_set", "_steps")
+
+    def rng_states(self) -> dict[str, torch.Tensor]:
+        """The env's random stream (what a checkpoint saves to resume exactly)."""
+        return {"env": self.rng.get_state()}
+
+    def set_rng_states(self, states) -> None:
+        if "env" in states:
+            self.rng.set_state(states["env"])
+
+    def simulation_state(self) -> dict:
+        """Every env's AUV and goal (episodes in flight included) and the random stream."""
+        return {**{k: getattr(self, k).clone() for k in self._STATE}, **self.rng_states()}
+
+    def load_simulation_state(self, state) -> None:
+        for k in self._STATE:
+            v = state[k]
+            if v.shape != getattr(self, k).shape:
+                raise ValueError(f"env state {k} has shape {list(v.shape)}, this env's is "
+                                 f"{list(getattr(self, k).shape)} (another num_envs)")
+            setattr(self, k, v.to(self.device).clone())
+        self.set_rng_states(state)
 
     def _rand(self, *shape) -> torch.Tensor:
         return torch.rand((self.num_envs, *shape), generator=self.rng, device=self.device)

@@ -13,7 +13,7 @@ import pkgutil
 
 from .registry import LEARNERS, STAGES, load_plugins, register_stage
 
-_SUPPORT = {"common", "registry"}  # modules that hold no stage
+_SUPPORT = {"common", "registry", "training"}  # modules that hold no stage of their own
 
 for _info in pkgutil.iter_modules(__path__):
     if _info.name not in _SUPPORT:

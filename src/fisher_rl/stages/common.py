@@ -13,7 +13,7 @@ from ..envs.tracking import TrackingEnv
 from ..sim.dynamics import FossenParams
 
 __all__ = ["env_from_config", "env_for_training", "suite_conditions", "conditions_record", "run_dir", "scenario_metadata", "config_dict", "resume_checkpoint",
-           "expert_normaliser", "EXPERTS", "policy_for", "training_stage", "suite_env", "validation_for"]
+           "EXPERTS", "policy_for", "training_stage", "suite_env", "validation_for"]
 
 #: the policy source that stands for the sim2sim expert (``evaluate.policy=experts``, ``dataset.checkpoint=experts``)
 EXPERTS = "experts"
@@ -157,17 +157,6 @@ def scenario_metadata(env: TrackingEnv, cfg: DictConfig) -> dict:
 
 def config_dict(cfg: DictConfig) -> dict:
     return OmegaConf.to_container(cfg, resolve=True)
-
-
-def expert_normaliser(meta: dict, setting: str):
-    """``ret -> (ret - random) / (expert - random)`` from an expert file's metadata, or None
-    when the file carries no constants for ``setting``."""
-    from ..experts.normalisation import normalise
-
-    consts = (meta.get("normalisation") or {}).get(setting)
-    if consts is None:
-        return None
-    return lambda ret: normalise(ret, {setting: consts}, setting)
 
 
 def resume_checkpoint(cfg: DictConfig, out_dir, explicit: str | None = None, *, key: str = "resume",

@@ -1,6 +1,7 @@
 """``stage=cql``: the CQL offline baseline of FISHER stage 2.
 
-Trains :func:`~fisher_rl.algos.cql.train_cql` on the union of the offline datasets of
+Trains :class:`~fisher_rl.algos.cql.CQL` on the one training stage (its data hook is
+:func:`cql_data`) on the union of the offline datasets of
 ``cql.tasks`` (scenario ids; default: the run's ``scenario``) and evaluates the policy in each
 task's env.  Dataset ``i`` is ``cql.dataset_paths[i]`` (one path per task; without ``tasks``
 every path is a dataset of the run's scenario), by default the scenario's stage-1 dataset
@@ -21,14 +22,16 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from ..algos.common import OBS_KEY, make_logger
-from ..algos.cql import CQLConfig, dataset_returns, normaliser, offline_transitions, train_cql
+from ..algos.common import OBS_KEY
+from ..algos.cql import CQLConfig, dataset_returns, offline_transitions
 from ..data import dataset_info, load_transitions, read_dataset
-from ..utils.threads import restores_torch_threads
-from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
-from .registry import register_stage
+from ..experts.normalisation import ReturnNormaliser
+from ..train.config import ExperimentConfig, experiment
+from .common import env_from_config
+from .expert import ensure_expert_dataset
+from .training import TrainingData, register_learner
 
-__all__ = ["CQLStageConfig", "run_cql", "default_dataset_path"]
+__all__ = ["CQLStageConfig", "cql_data", "default_dataset_path", "train_cql"]
 
 
 @dataclass
@@ -36,6 +39,10 @@ class CQLStageConfig:
     """``cql.*``: hyperparameters under ``algo``, data, tasks and resume beside them."""
 
     algo: CQLConfig = field(default_factory=CQLConfig)
+    # in updates: 100,000, a validation every 5,000 (one episode per task), a checkpoint every
+    # 10,000, the training losses logged every 100
+    experiment: ExperimentConfig = experiment(updates=100_000, eval_interval=5000, eval_episodes=1,
+                                              checkpoint_interval=10_000, log_interval=100)
     # offline datasets (their union is trained on); default: each task's stage-1 dataset
     dataset_paths: list[str] | None = None
     tasks: list[str] | None = None  # scenario ids trained together and evaluated on; default: [scenario]
@@ -72,24 +79,15 @@ def _datasets(cfg: DictConfig) -> list[tuple[str, Path]]:
     return list(zip(tasks or [str(cfg.scenario)] * len(paths), paths, strict=True))
 
 
-@register_stage("cql", CQLStageConfig, algos=("cql",))
-@training_stage
-@restores_torch_threads
-def run_cql(cfg: DictConfig, out_dir: Path | None = None) -> dict:
-    from .expert import ensure_expert_dataset
-
-    st = cfg.cql
-    algo: CQLConfig = OmegaConf.to_object(st.algo)
-    torch.set_num_threads(algo.num_threads)
-    resume = resume_checkpoint(cfg, run_dir(out_dir), st.resume, key="cql.resume")  # before reading or writing
+def cql_data(cfg: DictConfig, st, env, ex: ExperimentConfig) -> TrainingData:
+    """CQL's data: the union of its tasks' datasets as transitions with the reward of ``cfg.reward``
+    recomputed, each task's normaliser and the datasets' own returns, its validation per task."""
     datasets = _datasets(cfg)
-    env = env_from_config(cfg)  # sizes, action bounds and the checkpoint's provenance
     tasks, rows, scores = {}, [], {}
     for task in dict.fromkeys(t for t, _ in datasets):
         tcfg = _task_cfg(cfg, task)
         meta = dataset_info(ensure_expert_dataset(tcfg, 1)).metadata
-        norm = normaliser(meta.get("normalisation"), cfg.reward)
-        tasks[task] = (tcfg, norm)
+        tasks[task] = (tcfg, ReturnNormaliser.of(meta.get("normalisation"), cfg.reward))
     for task, path in datasets:
         tenv = env_from_config(tasks[task][0])  # the task's obstacles and reward setting
         if dataset_info(path).metadata.get("action_label") == "clean":  # DART: s' follows another action
@@ -117,24 +115,15 @@ def run_cql(cfg: DictConfig, out_dir: Path | None = None) -> dict:
         if s["normalised_return"]:
             d["normalised_return"] = sum(s["normalised_return"]) / len(s["normalised_return"])
         dataset_scores[task] = d
-    buffer = load_transitions(torch.cat(rows, 0) if len(rows) > 1 else rows[0], batch_size=algo.batch_size,
+    buffer = load_transitions(torch.cat(rows, 0) if len(rows) > 1 else rows[0], batch_size=ex.batch_size,
                               device=env.device)
-    del rows
-    out = run_dir(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    logger = make_logger(out, "cql", algo.logger)
-    extra = {"reward": cfg.reward, "dataset_paths": [str(p) for _, p in datasets]}
-    validation = validation_for(cfg, {t: n for t, (_, n) in tasks.items()}, episodes=algo.eval_episodes,
-                                select=algo.select, task_cfgs={t: c for t, (c, _) in tasks.items()})
-    upstream = [dataset_info(p).metadata.get("budget") for _, p in datasets]
-    budget_counts = {"dataset_frames": int(sum(s["steps"] for s in scores.values()))}
-    agent, metrics = train_cql(algo, buffer, env, validation=validation, seed=cfg.seed, out_dir=out,
-                               dataset_scores=dataset_scores, logger=logger, resume=resume,
-                               extra=extra, budget_counts=budget_counts, upstream_budgets=upstream)
-    rate = metrics["updates_per_s"]
-    final = metrics["history"]["evaluations"][-1] if metrics["history"]["evaluations"] else {}
-    finals = {t: final[t].get("normalised_return", final[t].get("return")) for t in tasks if t in final}
-    print(f"CQL: {metrics['updates']} updates ({'-' if rate is None else f'{rate:.1f}'} updates/s) in "
-          f"{metrics['wall_s']:.1f} s; final normalised return "
-          + ", ".join(f"{t}: {v:.3f}" for t, v in finals.items() if v is not None) + f"; checkpoint: {out / 'checkpoint.pt'}")
-    return metrics
+    return TrainingData(
+        learner_kwargs={"dataset_scores": dataset_scores}, dataset=buffer,
+        normalisers={t: n for t, (_, n) in tasks.items()}, task_cfgs={t: c for t, (c, _) in tasks.items()},
+        extra={"tasks": list(tasks), "reward": cfg.reward, "dataset_paths": [str(p) for _, p in datasets]},
+        budget_counts={"dataset_frames": int(sum(s["steps"] for s in scores.values()))},
+        upstream_budgets=[dataset_info(p).metadata.get("budget") for _, p in datasets])
+
+
+train_cql = register_learner("cql", CQLStageConfig, data=cql_data, env=lambda cfg, st: env_from_config(cfg),
+                             label="CQL")

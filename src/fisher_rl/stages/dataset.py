@@ -45,13 +45,13 @@ from ..choices import ActionLabel, Compression
 from ..data import dataset_info, write_dataset
 from ..eval.rollout import indicators_of_rollout, rollout_episodes, rollout_to_transitions
 from ..eval.tables import format_table, summarize
+from ..experts.normalisation import ReturnNormaliser
 from ..utils.io import json_safe
 from ..utils.locks import file_lock
 from .common import (
     EXPERTS,
     config_dict,
     env_for_training,
-    expert_normaliser,
     policy_for,
     scenario_metadata,
     training_stage,
@@ -254,7 +254,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
     for k, ck in enumerate(sources):
         env = env_for_training(cfg, num_envs=per_source, seed=cfg.seed + 20_000 + k)
         opts = {"reanchor_m": ds.expert_reanchor_m} if ds.expert_reanchor_m is not None else {}
-        policy = NoisyPolicy(policy_for(ck, env, **opts), sigma, env._act_low, env._act_high, seed=cfg.seed + k,
+        policy = NoisyPolicy(policy_for(ck, env, **opts), sigma, env.action_low, env.action_high, seed=cfg.seed + k,
                              correlation=ds.noise_correlation, burst=ds.noise_burst, period=ds.noise_period,
                              driver=None if driver is None else policy_for(driver, env), sample=ds.sample_policy)
         # the policy draws its samples from the global stream: seeded per policy, so the episodes are a
@@ -275,7 +275,7 @@ def write_offline_dataset(cfg: DictConfig, checkpoint, ds: OfflineDatasetConfig,
                          "steps": int(lengths[b])})
         first += per_source
     data = torch.cat(parts, 0)
-    norm = expert_normaliser(expert_meta or {}, cfg.reward)
+    norm = ReturnNormaliser.of((expert_meta or {}).get("normalisation"), cfg.reward)
     for r in rows:
         r["normalised_return"] = None if norm is None else float(norm(r["return"]))
     algo = EXPERTS if sources[0] == EXPERTS else read_checkpoint(sources[0])["extra"].get("algo")

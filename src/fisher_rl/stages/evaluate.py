@@ -42,6 +42,7 @@ from ..eval.results import TRAJECTORY_STRIDE, file_sha256, publish
 from ..eval.rollout import indicators_of_rollout, rollout_episodes, rollout_to_transitions
 from ..eval.suites import load_suite
 from ..eval.tables import format_table, summarize
+from ..experts.normalisation import ReturnNormaliser
 from ..utils.io import atomic_write_text, json_safe
 from ..utils.provenance import code_commit, utc_now
 from .common import EXPERTS, config_dict, policy_for, run_dir, scenario_metadata, suite_env
@@ -200,9 +201,9 @@ def run_evaluate(cfg: DictConfig, out_dir: Path | None = None) -> dict:
         ind[f"return_agent{i}"] = agent_ret[:, i]
     columns = [*EVALUATION_COLUMNS, *(f"return_agent{i}" for i in range(env.n_agents))]
     consts = _normalisation(cfg)
-    if consts is not None:
-        denom = consts["expert"] - consts["random"]
-        ind["normalised_return"] = (ind["return"].double() - consts["random"]) / denom
+    normalise = ReturnNormaliser.of({cfg.reward: consts}, cfg.reward)
+    if normalise is not None:
+        ind["normalised_return"] = normalise(ind["return"].double())
         columns.append("normalised_return")
     rows = [{"episode": e, **{c: float(ind[c][e]) for c in columns}} for e in range(episodes)]
     summary = summarize({c: ind[c] for c in columns})

@@ -14,13 +14,14 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
 
 from ..choices import Compression, DemoConditions
-from ..data import DatasetError, dataset_info, write_dataset
+from ..data import DatasetError, dataset_info, read_dataset, write_dataset
 from ..eval.tables import format_table
 from ..experts.demos import EXPERT_VERSION
 from ..experts.generate import expert_demonstrations, random_transitions
-from ..experts.normalisation import normalisation_constants
+from ..experts.normalisation import ReturnNormaliser, normalisation_constants
 from ..utils.io import json_safe
 from ..utils.locks import file_lock
 from .common import (
@@ -33,7 +34,8 @@ from .common import (
 )
 from .registry import register_stage
 
-__all__ = ["ExpertStageConfig", "run_expert", "expert_dataset_path", "expert_world", "ensure_expert_dataset"]
+__all__ = ["ExpertStageConfig", "run_expert", "expert_dataset_path", "expert_world", "ensure_expert_dataset",
+           "load_experts", "select_experts", "demo_conditions"]
 
 
 @dataclass
@@ -175,6 +177,35 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
             f"regenerate with `{remake} n_experts={n_required} expert.overwrite=true`"
         )
     return path
+
+
+def load_experts(cfg: DictConfig, expert_path: str | None = None):
+    """``(transitions, metadata, normaliser, path)`` of ``expert_path`` (a stage's own file), else of
+    the run's shared expert file (made if missing); the normaliser is that of ``cfg.reward``."""
+    path = expert_path or ensure_expert_dataset(cfg, cfg.n_experts)
+    expert_td, meta = read_dataset(path, with_metadata=True)
+    if meta.get("kind") != "expert_demonstrations":
+        raise ValueError(f"{path}: not an expert dataset (kind={meta.get('kind')!r})")
+    return expert_td, meta, ReturnNormaliser.of(meta.get("normalisation"), cfg.reward), path
+
+
+def select_experts(td: TensorDictBase, n_agents: int, obs_dim: int, n_experts: int | None) -> TensorDictBase:
+    """The steps of the first ``n_experts`` episodes (by id; all for None) of flat expert
+    transitions, refused with one line when their observations are not ``[n_agents, obs_dim]`` (an
+    expert file of another N or observation layout)."""
+    if n_experts is not None:
+        if n_experts < 1:
+            raise ValueError(f"n_experts must be >= 1, got {n_experts}")
+        ep = td.get("episode").reshape(-1)
+        ids = torch.unique(ep)
+        if n_experts > len(ids):
+            raise ValueError(f"{n_experts} expert episodes requested but the dataset holds {len(ids)}")
+        td = td[torch.isin(ep, ids[:n_experts])]
+    shape = tuple(td.get(("agents", "observation")).shape[1:])
+    if shape != (n_agents, obs_dim):
+        raise ValueError(f"expert observations have shape {list(shape)} per step, the env's are "
+                         f"{[n_agents, obs_dim]}: the expert file is for another N or observation layout")
+    return td
 
 
 @register_stage("expert", ExpertStageConfig, as_config=True)

@@ -3,7 +3,8 @@
 Reads the offline datasets ``maigdt.dataset_paths`` (default: one per task,
 ``<paths.data>/madac_scenario<id>_n<N>.mcap``, written by ``stage=dataset``), samples slices of
 ``2K - 1`` steps within episodes (:func:`~fisher_rl.data.load_sequences`) and trains
-:func:`~fisher_rl.algos.maigdt.train_maigdt`.  ``maigdt.tasks`` (scenario ids, default
+:class:`~fisher_rl.algos.maigdt.MAIGDT` on the one training stage (its data hook is
+:func:`maigdt_data`).  ``maigdt.tasks`` (scenario ids, default
 ``[scenario]``) trains one model on the union of the tasks' datasets and evaluates it on each
 task, conditioned on that task's expert trajectory (its expert file: ``maigdt.expert_paths`` or
 :func:`~fisher_rl.stages.expert.ensure_expert_dataset`).  Writes ``checkpoint.pt``,
@@ -12,18 +13,15 @@ task, conditioned on that task's expert trajectory (its expert file: ``maigdt.ex
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from ..algos.common import make_logger
-from ..algos.maigdt import (
-    MAIGDTConfig,
-    train_maigdt,
-)
+from ..algos.common import OBS_KEY
+from ..algos.madac import discriminator_from_checkpoint
+from ..algos.maigdt import MAIGDTConfig, observation_stats
 from ..algos.maigdt_data import (
     DROP_KEY,
     conditioning_trajectory,
@@ -34,15 +32,14 @@ from ..algos.maigdt_data import (
     slice_start_weights,
     with_mirror_images,
 )
-from ..algos.registry import checkpoint_provenance
-from ..data import load_sequences
-from ..experts.normalisation import normalise
-from ..utils.io import atomic_write_text, json_safe
-from ..utils.threads import restores_torch_threads
-from .common import env_from_config, resume_checkpoint, run_dir, training_stage, validation_for
-from .registry import register_stage
+from ..data import dataset_info, load_sequences
+from ..experts.normalisation import ReturnNormaliser
+from ..train.config import ExperimentConfig, experiment
+from .common import env_from_config
+from .expert import ensure_expert_dataset
+from .training import TrainingData, register_learner
 
-__all__ = ["MAIGDTStageConfig", "run_maigdt", "default_dataset_path"]
+__all__ = ["MAIGDTStageConfig", "maigdt_data", "default_dataset_path", "train_maigdt"]
 
 
 @dataclass
@@ -50,6 +47,10 @@ class MAIGDTStageConfig:
     """``stage=maigdt``: hyperparameters under ``algo``; tasks and data paths beside them."""
 
     algo: MAIGDTConfig = field(default_factory=MAIGDTConfig)
+    # in updates: 5000, a validation every 250 (4 episodes per task), a checkpoint every 1000, the
+    # training losses logged every 50; 64 sequences per update
+    experiment: ExperimentConfig = experiment(updates=5000, eval_interval=250, eval_episodes=4,
+                                              checkpoint_interval=1000, log_interval=50, batch_size=64)
     tasks: list[str] | None = None  # scenario ids trained together (default: [scenario])
     dataset_paths: list[str] | None = None  # default: <paths.data>/madac_scenario<task>_n<N>.mcap per task
     expert_paths: list[str] | None = None  # one per task; default: the tasks' shared expert files
@@ -100,14 +101,7 @@ def _expert_paths(cfg: DictConfig, tasks: list[str]) -> list[Path]:
         if len(st.expert_paths) != len(tasks):
             raise ValueError(f"maigdt.expert_paths has {len(st.expert_paths)} entries for {len(tasks)} tasks {tasks}")
         return [Path(p) for p in st.expert_paths]
-    from .expert import ensure_expert_dataset
-
     return [ensure_expert_dataset(_task_cfg(cfg, t), cfg.n_experts) for t in tasks]
-
-
-def _normaliser(meta: dict, setting: str):
-    consts = (meta.get("normalisation") or {}).get(setting)
-    return None if consts is None else (lambda ret: normalise(ret, {setting: consts}, setting))
 
 
 def _dataset_scores(infos, tasks, envs, normalisers) -> dict[str, dict[str, float]]:
@@ -140,8 +134,12 @@ def _dataset_scores(infos, tasks, envs, normalisers) -> dict[str, dict[str, floa
     return out
 
 
-def _check_rank_settings(st) -> None:
-    """Refuse ``maigdt.rank_keep`` / ``rank_by`` settings that cannot go together, before any data is read."""
+def _check(cfg: DictConfig, st) -> None:
+    """Refuse tasks and ``maigdt.rank_keep`` / ``rank_by`` settings that cannot go together, before any
+    data is read."""
+    tasks = [str(t) for t in (st.tasks or [cfg.scenario])]
+    if len(set(tasks)) != len(tasks):
+        raise ValueError(f"maigdt.tasks lists a scenario twice: {tasks}")
     if not 0 < st.rank_keep <= 1:
         raise ValueError(f"maigdt.rank_keep must be in (0, 1], got {st.rank_keep}")
     if st.rank_by is None and st.rank_keep < 1:
@@ -150,8 +148,6 @@ def _check_rank_settings(st) -> None:
 
 def _select_episodes(td, infos, st, env, normalise_fn) -> tuple:
     """``td`` cut to the episodes that ``st.rank_by``'s discriminator ranks best, and a summary."""
-    from ..algos.madac import discriminator_from_checkpoint
-
     if st.rank_by is None:
         return td, None
     disc = discriminator_from_checkpoint(st.rank_by, env)
@@ -173,8 +169,6 @@ def _select_episodes(td, infos, st, env, normalise_fn) -> tuple:
 def _budget_counts(td, infos, conditions) -> dict[str, int]:
     """What MAIGDT reads: the offline steps it trains on; expert episodes and steps: the
     conditioning trajectory of each task and any expert demonstration file among its data."""
-    from ..data import dataset_info
-
     episodes = len(conditions)
     frames = sum(int(c.shape[0]) for c in conditions.values())
     for path, meta, returns in infos:
@@ -184,25 +178,19 @@ def _budget_counts(td, infos, conditions) -> dict[str, int]:
     return {"dataset_frames": int(td.numel()), "expert_episodes": episodes, "expert_frames": frames}
 
 
-@register_stage("maigdt", MAIGDTStageConfig, algos=("maigdt",))
-@training_stage
-@restores_torch_threads
-def run_maigdt(cfg: DictConfig, out_dir: Path | None = None) -> dict:
-    st = cfg.maigdt
+def maigdt_data(cfg: DictConfig, st, env, ex: ExperimentConfig) -> TrainingData:
+    """MAIGDT's data: the union of its tasks' datasets as slices of ``slice_len`` steps (episodes
+    ranked, unsafe or perturbed steps dropped, mirrored, as its settings ask), each task's
+    conditioning trajectory and normaliser, its validation per task, and its provenance."""
     algo: MAIGDTConfig = OmegaConf.to_object(st.algo)
-    torch.set_num_threads(algo.num_threads)
     tasks = [str(t) for t in (st.tasks or [cfg.scenario])]
-    if len(set(tasks)) != len(tasks):
-        raise ValueError(f"maigdt.tasks lists a scenario twice: {tasks}")
-    _check_rank_settings(st)
-    resume = resume_checkpoint(cfg, run_dir(out_dir), st.resume, key="maigdt.resume")  # before reading or writing
     data_paths = _dataset_paths(cfg, tasks)
     envs = {t: env_from_config(_task_cfg(cfg, t)) for t in tasks}  # sizes, checks, scenario names
     main = envs[tasks[0]]
     conditions, normalisers = {}, {}
     for task, path in zip(tasks, _expert_paths(cfg, tasks), strict=True):
         conditions[task], meta = conditioning_trajectory(path, envs[task], algo.condition_episode, algo.own_velocity)
-        normalisers[task] = _normaliser(meta, cfg.reward)
+        normalisers[task] = ReturnNormaliser.of(meta.get("normalisation"), cfg.reward)
     td, infos = read_offline_datasets(data_paths, algo, main.n_agents, main.obs_dim, unsafe_lead_s=st.unsafe_lead_s,
                                       d_safe=float(main.reward_cfg.d_safe))
     scores = _dataset_scores(infos, tasks, envs, normalisers)  # of the files as they are
@@ -220,30 +208,25 @@ def run_maigdt(cfg: DictConfig, out_dir: Path | None = None) -> dict:
         td = with_mirror_images(td)
     weights = slice_start_weights(td, algo.sampling, algo.slice_len)
     buffer = load_sequences(td.select("agents", "episode").exclude(("agents", "reward")), algo.slice_len,
-                            batch_size=algo.batch_size * algo.slice_len, start_weights=weights)
+                            batch_size=ex.batch_size * algo.slice_len, start_weights=weights)
     del td
-    out = run_dir(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    logger = make_logger(out, "maigdt", algo.logger)
-    prov = checkpoint_provenance("maigdt", OmegaConf.to_container(st.algo, resolve=True), main, cfg.seed,
-                                 tasks=tasks, datasets=[str(p) for p in data_paths])
-    if len(tasks) > 1:  # loadable for each task's env (the loader checks its conditioning trajectory)
-        prov.pop("scenario")
-    validation = validation_for(cfg, normalisers, episodes=algo.eval_episodes, select=algo.select,
-                                task_cfgs={t: _task_cfg(cfg, t) for t in tasks})
-    agent, metrics = train_maigdt(algo, buffer, main.n_agents, main.obs_dim, main._act_low.cpu(),
-                                  main._act_high.cpu(), conditions=conditions, validation=validation,
-                                  dataset_scores=scores, seed=cfg.seed, out_dir=out, logger=logger,
-                                  provenance=prov, resume=resume,
-                                  budget_counts=budget_counts,
-                                  upstream_budgets=[meta.get("budget") for _, meta, _ in infos], env=main)
-    if selection is not None or dropped is not None:  # beside the training metrics, in the same file
-        metrics.update({k: v for k, v in (("episode_selection", selection), ("dropped_steps", dropped))
-                        if v is not None})
-        atomic_write_text(out / "metrics.json", json.dumps(json_safe(metrics), indent=2))
-    rate = metrics["sequences_per_s"]
-    final = "; ".join(f"{t}: normalised return {metrics['final'][t].get('normalised_return', float('nan')):.3f} "
-                      f"(dataset {scores.get(t, {}).get('normalised_return', float('nan')):.3f})" for t in tasks)
-    print(f"MAIGDT: {metrics['updates']} updates ({'-' if rate is None else f'{rate:.0f}'} sequences/s) in "
-          f"{metrics['wall_s']:.1f} s; {final}; checkpoint: {out / 'checkpoint.pt'}")
-    return metrics
+    obs_stats = observation_stats(buffer[: len(buffer)].get(OBS_KEY)) if algo.obs_norm == "dataset" else None
+    names = {t: envs[t].scenario.name for t in tasks}
+    metrics = {k: v for k, v in (("episode_selection", selection), ("dropped_steps", dropped)) if v is not None}
+    return TrainingData(
+        learner_kwargs={"obs_stats": obs_stats, "conditions": conditions, "dataset_scores": scores},
+        dataset=buffer, normalisers=normalisers, task_cfgs={t: _task_cfg(cfg, t) for t in tasks}, env=main,
+        extra={"tasks": tasks, "datasets": [str(p) for p in data_paths],
+               "arch": algo.arch(main.n_agents, main.obs_dim),
+               "condition": {names[t]: c.cpu() for t, c in conditions.items()}},
+        budget_counts=budget_counts, upstream_budgets=[meta.get("budget") for _, meta, _ in infos],
+        scenario_free=len(tasks) > 1, metrics=metrics)
+
+
+def _main_env(cfg: DictConfig, st):
+    """The first task's env: what MAIGDT's sizes and checkpoints record (it collects no frame)."""
+    return env_from_config(_task_cfg(cfg, str((st.tasks or [cfg.scenario])[0])))
+
+
+train_maigdt = register_learner("maigdt", MAIGDTStageConfig, data=maigdt_data, check=_check, env=_main_env,
+                                label="MAIGDT")

@@ -46,8 +46,8 @@ from .common import EXPERTS, run_dir
 from .dataset import OfflineDatasetConfig, training_snapshots, write_offline_dataset
 from .evaluate import EvaluateStageConfig, run_evaluate
 from .expert import ensure_expert_dataset, expert_dataset_path, expert_world
-from .madac import MADACStageConfig, run_madac
-from .maigdt import MAIGDTStageConfig, run_maigdt
+from .learners import MADACStageConfig, train_madac
+from .maigdt import MAIGDTStageConfig, train_maigdt
 from .registry import register_stage
 
 __all__ = ["PipelineConfig", "run_pipeline", "step_key", "world_of", "Step", "Artefact", "StepRunner"]
@@ -244,10 +244,11 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
     # 2. MADAC on the demonstrations
     def make_madac(out: Path, resume):
         bound = replace(madac_cfg, expert_path=str(experts.path), resume=resume)
-        return run_madac(with_step(cfg, "madac", bound), out)
+        return train_madac(with_step(cfg, "madac", bound), out)
     madac = runner.run(Step("madac", madac_cfg, make_madac, POLICY_FILE, {"experts": experts}, trains=True,
-                            what=f"until {madac_cfg.algo.episodes} episodes / {madac_cfg.algo.total_frames} frames"
-                                 f"{f' or patience {madac_cfg.algo.patience}' if madac_cfg.algo.patience else ''}"))
+                            what=f"until {madac_cfg.experiment.episodes} episodes / "
+                                 f"{madac_cfg.experiment.total_frames} frames"
+                                 f"{f' or patience {madac_cfg.experiment.patience}' if madac_cfg.experiment.patience else ''}"))
     summary["steps"]["madac"] = str(madac.path)
 
     # 3. the offline dataset: rollouts of MADAC's kept policy and of its training snapshots
@@ -274,17 +275,17 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
 
     def make_maigdt(cfg_: MAIGDTStageConfig, data: dict[str, Artefact], updates: int | None = None):
         def make(out: Path, resume):
-            algo = cfg_.algo if updates is None else replace(cfg_.algo, updates=updates)
-            bound = replace(cfg_, algo=algo, tasks=None, resume=resume,
+            ex = cfg_.experiment if updates is None else replace(cfg_.experiment, updates=updates)
+            bound = replace(cfg_, experiment=ex, tasks=None, resume=resume,
                             dataset_paths=[str(a.path) for k, a in data.items() if k != "rank_by"],
                             expert_paths=[str(experts.path)],
                             rank_by=str(data["rank_by"].path) if "rank_by" in data else None)
-            return run_maigdt(with_step(cfg, "maigdt", bound), out)
+            return train_maigdt(with_step(cfg, "maigdt", bound), out)
         return make
     maigdt = runner.run(Step("maigdt", mg_cfg, make_maigdt(mg_cfg, mg_data), "checkpoint.pt",
                              {**mg_data, "experts": experts}, trains=True,
-                             what=f"until {mg_cfg.algo.updates} updates"
-                                  f"{f' or patience {mg_cfg.algo.patience}' if mg_cfg.algo.patience else ''} "
+                             what=f"until {mg_cfg.experiment.updates} updates"
+                                  f"{f' or patience {mg_cfg.experiment.patience}' if mg_cfg.experiment.patience else ''} "
                                   f"on {len([k for k in mg_data if k != 'rank_by'])} file(s)"))
     summary["steps"]["maigdt"] = str(maigdt.path)
 
@@ -301,7 +302,7 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
                  f"(noise {list(t.noise_levels)}), {t.action_label} labels"))
         rf_cfg = mg_cfg if st.refine_sampling is None else replace(
             mg_cfg, algo=replace(mg_cfg.algo, sampling=st.refine_sampling))
-        updates = int(mg_cfg.algo.updates) + (r + 1) * int(st.refine_updates)
+        updates = int(mg_cfg.experiment.updates) + (r + 1) * int(st.refine_updates)
         data = {**mg_data, **takeovers}
         previous = maigdt
 

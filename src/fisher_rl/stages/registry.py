@@ -1,23 +1,23 @@
 """The stage registry: what ``stage=<name>`` runs, and for a learner, the algorithm it trains.
 
 A stage module registers its program with :func:`register_stage`; nothing else lists it. A
-learner also names the algorithms whose checkpoints it writes (``algos=``), so
-:func:`~fisher_rl.algos.registry.load_policy` knows which module to import to read them back.
-Adding an algorithm is then one module (its learner, on the one
-:class:`~fisher_rl.train.trainer.Trainer`, and its registered stage function) plus one config
-(``conf/stage/<name>.yaml``, the choice that names the settings it reads, and
-``conf/<name>/default.yaml``, its settings at the root key ``<name>``; or the schema itself with
-``as_config=True``); docs/architecture.md
-shows the steps and ``tests/example_learner.py`` is a complete example.
+learner also names the algorithms whose checkpoints it writes (``algos=``).
+A learner's stage is registered by :func:`~fisher_rl.stages.training.register_learner`, on the one
+training stage; adding an algorithm is then one module (its learner and config, and that call)
+plus one config (``conf/stage/<name>.yaml`` and ``conf/<name>/default.yaml``, or the schema itself
+with ``as_config=True``); docs/architecture.md shows the steps and ``tests/example_learner.py`` is
+a complete example.
 
 Modules outside the package join through the ``fisher_rl.stages`` entry-point group
-(:func:`load_plugins`): ``[project.entry-points."fisher_rl.stages"] my_algo = "my_pkg.my_algo"``.
+(:func:`~fisher_rl.plugins.load_plugins`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from importlib.metadata import entry_points
+
+from ..config import register_stage_schema
+from ..plugins import ENTRY_POINT_GROUP, load_plugins
 
 __all__ = ["STAGES", "LEARNERS", "register_stage", "load_plugins", "ENTRY_POINT_GROUP"]
 
@@ -25,7 +25,6 @@ __all__ = ["STAGES", "LEARNERS", "register_stage", "load_plugins", "ENTRY_POINT_
 STAGES: dict[str, Callable] = {}
 #: learner stage name -> the algorithms (checkpoint ``algo`` names) it trains
 LEARNERS: dict[str, tuple[str, ...]] = {}
-ENTRY_POINT_GROUP = "fisher_rl.stages"
 
 
 def register_stage(name: str, schema: type | None = None, *, algos: tuple[str, ...] = (), as_config: bool = False):
@@ -34,11 +33,8 @@ def register_stage(name: str, schema: type | None = None, *, algos: tuple[str, .
     ``schema`` (a dataclass) is stored as ``<name>/schema``, which ``conf/<name>/default.yaml``
     extends, and the stage reads its settings from ``cfg.<name>``; with ``as_config=True`` it is
     also stored as ``<name>/default`` with the choice ``stage/<name>``, so the stage needs no YAML
-    file. ``algos`` marks a learner: the checkpoint algorithms it writes, whose
-    policy loaders live in (or are imported by) the decorated function's module.
+    file. ``algos`` marks a learner: the checkpoint algorithms it writes.
     """
-    from ..algos.registry import ALGO_MODULES
-    from ..config import register_stage_schema
 
     def deco(fn: Callable) -> Callable:
         known = STAGES.get(name)
@@ -49,22 +45,6 @@ def register_stage(name: str, schema: type | None = None, *, algos: tuple[str, .
         STAGES[name] = fn
         if algos:
             LEARNERS[name] = tuple(algos)
-            for algo in algos:
-                ALGO_MODULES.setdefault(algo, fn.__module__)
         return fn
 
     return deco
-
-
-def load_plugins() -> list[str]:
-    """Import every module of the ``fisher_rl.stages`` entry-point group (their
-    :func:`register_stage` calls add them); returns their names."""
-    loaded = []
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        try:
-            ep.load()
-        except Exception as err:  # a broken plugin must not hide the built-in stages
-            raise ImportError(f"entry point {ep.name!r} ({ep.value}) of group {ENTRY_POINT_GROUP!r} "
-                              f"failed to import: {err}") from err
-        loaded.append(ep.name)
-    return loaded

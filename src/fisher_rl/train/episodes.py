@@ -1,8 +1,9 @@
 """Training envs with TorchRL's episode statistics, and the episode rows a training run logs.
 
 :func:`training_env` wraps a :class:`~fisher_rl.envs.tracking.TrackingEnv` (``num_envs`` envs in
-one batch) with ``StepCounter`` and ``RewardSum``: each step then carries the episode's length so
-far (``"step_count"``) and the env return of every AUV so far (``("agents", "episode_reward")``).
+one batch; or a single-AUV env with a root ``"reward"``) with ``StepCounter`` and ``RewardSum``:
+each step then carries the episode's length so far (``"step_count"``) and the env return of every
+AUV so far (``("agents", "episode_reward")``, or ``"episode_reward"``).
 :class:`EpisodeStats` turns a collected batch ``[num_envs, T]`` into one row per finished episode
 with tensor operations only: the per-AUV return and length at each ``done``, and the per-episode
 sums of any extra per-step signal (e.g. the discriminator's reward), carried across batches.
@@ -21,10 +22,17 @@ __all__ = ["EPISODE_REWARD_KEY", "training_env", "base_env", "EpisodeStats", "se
 EPISODE_REWARD_KEY = ("agents", "episode_reward")
 
 
+def _reward_keys(env) -> tuple:
+    """``(reward key, episode reward key)``: the AUVs' own, or a single-AUV env's root ones."""
+    if ("agents", "reward") in env.full_reward_spec.keys(True, True):
+        return ("agents", "reward"), EPISODE_REWARD_KEY
+    return "reward", "episode_reward"
+
+
 def training_env(env) -> TransformedEnv:
-    """``env`` with ``StepCounter`` and ``RewardSum`` over ``("agents", "reward")``."""
-    return TransformedEnv(env, Compose(StepCounter(), RewardSum(in_keys=[("agents", "reward")],
-                                                                out_keys=[EPISODE_REWARD_KEY])))
+    """``env`` with ``StepCounter`` and ``RewardSum`` over its reward (``("agents", "reward")``)."""
+    reward, episode = _reward_keys(env)
+    return TransformedEnv(env, Compose(StepCounter(), RewardSum(in_keys=[reward], out_keys=[episode])))
 
 
 def base_env(env):
@@ -82,7 +90,10 @@ class EpisodeStats:
             cols[name] = sums[done]  # [E, N]
         if not bool(done.any()):
             return []
-        ret = batch.get(("next", *EPISODE_REWARD_KEY)).squeeze(-1)[done]  # [E, N]
+        if ("next", *EPISODE_REWARD_KEY) in batch.keys(True, True):
+            ret = batch.get(("next", *EPISODE_REWARD_KEY)).squeeze(-1)[done]  # [E, N]
+        else:  # a single-AUV env: its root episode reward [B, T, 1]
+            ret = batch.get(("next", "episode_reward"))[done]  # [E, 1]
         cols["env_return"] = ret
         length = batch.get(("next", "step_count")).squeeze(-1)[done].float()
         table = {"length": length}

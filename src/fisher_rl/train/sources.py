@@ -1,30 +1,45 @@
-"""The three data sources of the :class:`~fisher_rl.train.trainer.Trainer`.
+"""Where a learner's batches come from: the three data sources of the :class:`~fisher_rl.train.trainer.Trainer`.
 
-* :class:`OffPolicySource` (MADAC, MAIDAC, MASAC): a TorchRL ``Collector`` on ``num_envs``
-  batched envs fills a replay buffer; after ``warmup_steps`` uniform-random frames every
-  collected frame earns ``utd`` updates on buffer samples.
+* :class:`OffPolicySource` (MADAC, MAIDAC, MASAC, the point-reaching SAC): a TorchRL ``Collector``
+  on ``num_envs`` batched envs fills a replay buffer; after ``warmup_steps`` uniform-random frames
+  every collected frame earns ``utd`` updates on buffer samples.
 * :class:`OnPolicySource` (GAIL + PPO): the collector's batch is the update's input.
-* :class:`OfflineSource` (CQL, MAIGDT): every iteration is one update on a sample of a dataset.
+* :class:`OfflineSource` (CQL, MAIGDT; BC on the demonstrations): every iteration is one update
+  on a sample of a dataset (an offline dataset, or the expert demonstrations).
 
-A source's ``iterate(trainer)`` yields once per iteration, after calling
-``trainer.optim_step(batch)`` for each update and ``trainer.record_episodes(rows)`` for the
-episodes that ended. ``state_dict()`` is what a checkpoint needs to resume exactly: the envs'
-simulation state and random streams, the collector's carrier (the last observation of every env,
-episodes in flight included) and the running per-episode sums.
+:func:`make_source` builds the one a learner's ``SOURCE`` names. Data flows one way: a source's
+``iterate()`` yields one :class:`Iteration` per collected batch (or dataset sample), holding the
+frames it collected, its update batches (drawn lazily, as the trainer consumes them) and the rows
+of the episodes that ended; the trainer runs the updates and keeps the books. ``state_dict()`` is
+what a checkpoint needs to resume exactly: the envs' simulation state and random streams, the
+collector's last step of every env (episodes in flight included), the running per-episode sums and
+the update debt.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
 
 import torch
-from torchrl.collectors import Collector
+from tensordict import TensorDictBase
 
-from ..algos.common import make_replay_buffer
+from .collection import carrier_state, make_collector, restore_carrier
 from .episodes import EpisodeStats, base_env
+from .replay import make_replay_buffer
 
-__all__ = ["OffPolicySource", "OnPolicySource", "OfflineSource"]
+__all__ = ["Iteration", "OffPolicySource", "OnPolicySource", "OfflineSource", "make_source"]
+
+
+@dataclass
+class Iteration:
+    """One iteration of a source: ``frames`` collected, the ``batches`` to update on, then
+    ``episodes()``: the rows of the episodes that ended (computed when asked, after the updates)."""
+
+    frames: int = 0
+    batches: Iterable[TensorDictBase] = ()
+    episodes: Callable[[], list[dict]] = field(default=list)
 
 
 class _Collecting:
@@ -41,25 +56,15 @@ class _Collecting:
         self.episode_steps = base_env(env).max_steps
         self.collector = None
 
-    def _collector(self, init_random_frames: int = 0) -> Collector:
-        return Collector(self.env, self.policy, frames_per_batch=self.frames_per_batch, total_frames=-1,
-                         init_random_frames=init_random_frames or None, auto_register_policy_transforms=False)
-
     def _restore(self, state) -> None:
         if state is None:
             return
         base_env(self.env).load_simulation_state(state["env"])
-        carrier = state["carrier"]
-        if not hasattr(self.collector, "_carrier"):  # torchrl keeps the collector's last step here
-            raise RuntimeError("this torchrl Collector keeps no '_carrier': exact resume needs torchrl 0.14")
-        if carrier.batch_size != self.collector._carrier.batch_size:
-            raise ValueError(f"the checkpoint's envs are {list(carrier.batch_size)}, this run's "
-                             f"{list(self.collector._carrier.batch_size)}: resume with the same num_envs")
-        self.collector._carrier = carrier.to(self.collector._carrier.device)
+        restore_carrier(self.collector, state["carrier"])
         self.stats.load_state_dict(state["stats"])
 
     def state_dict(self) -> dict:
-        return {"env": base_env(self.env).simulation_state(), "carrier": self.collector._carrier.clone(),
+        return {"env": base_env(self.env).simulation_state(), "carrier": carrier_state(self.collector),
                 "stats": self.stats.state_dict()}
 
     def close(self) -> None:
@@ -71,46 +76,54 @@ class OffPolicySource(_Collecting):
     """Collector + replay buffer. ``transitions(flat) -> rows`` turns env steps into buffer rows;
     ``step_signals(flat) -> {name: [T, N]}`` (optional) are summed per episode in the logs."""
 
-    def __init__(self, env, policy, transitions: Callable, cfg, *, expert=None, step_signals: Callable | None = None,
+    def __init__(self, env, policy, transitions: Callable, experiment, *, step_signals: Callable | None = None,
                  normalise: Callable | None = None):
-        super().__init__(env, policy, cfg.frames_per_batch, normalise)
-        self.cfg, self.transitions, self.expert, self.step_signals = cfg, transitions, expert, step_signals
-        self.buffer = make_replay_buffer(cfg.buffer_size, cfg.batch_size, env.device)
+        super().__init__(env, policy, experiment.frames_per_batch, normalise)
+        self.experiment, self.transitions, self.step_signals = experiment, transitions, step_signals
+        self.buffer = make_replay_buffer(experiment.buffer_size, experiment.batch_size, env.device)
+        self.update_debt = 0.0
 
-    def start(self, trainer, state) -> None:
-        c, cfg = trainer.counters, self.cfg
-        c.setdefault("update_debt", 0.0)
+    def start(self, frames: int, state) -> None:
+        """Build the collector for a run at ``frames`` env frames (0, or a resumed run's count)."""
+        warmup = self.experiment.warmup_steps
         # warm-up rounds up to whole batches; none again after a resume past it
-        warmup = 0 if c["frames"] >= cfg.warmup_steps else \
-            int(math.ceil((cfg.warmup_steps - c["frames"]) / self.frames_per_batch)) * self.frames_per_batch
-        self.learn_from = c["frames"] + warmup  # the frame count at which updates start
-        self.collector = self._collector(warmup)
+        random_frames = 0 if frames >= warmup else \
+            int(math.ceil((warmup - frames) / self.frames_per_batch)) * self.frames_per_batch
+        self.learn_from = frames + random_frames  # the frame count at which updates start
+        self.frames = frames
+        self.collector = make_collector(self.env, self.policy, self.frames_per_batch, random_frames)
         self._restore(state)
+        if state is not None:
+            self.update_debt = float(state.get("update_debt", 0.0))
 
-    def iterate(self, trainer):
-        c, cfg = trainer.counters, self.cfg
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "update_debt": self.update_debt}
+
+    def _updates(self, n: int) -> Iterator[TensorDictBase]:
+        for _ in range(n):
+            yield self.buffer.sample()
+
+    def iterate(self) -> Iterator[Iteration]:
         for data in self.collector:
-            data = trainer.process_batch(data)
-            c["frames"] += data.numel()
+            self.frames += data.numel()
             flat = data.reshape(-1)
             signals = None
-            if self.step_signals is not None:
+            if self.step_signals is not None:  # of the learner as it was when these steps were taken
                 with torch.no_grad():
                     signals = {k: v.reshape(*data.shape, -1) for k, v in self.step_signals(flat).items()}
-            trainer.record_episodes(self.stats.rows(data, signals))
+            rows = self.stats.rows(data, signals)
             self.buffer.extend(self.transitions(flat))
-            if c["frames"] >= self.learn_from:
-                c["update_debt"] += cfg.utd * data.numel()
-                n = int(c["update_debt"])
-                c["update_debt"] -= n
-                for _ in range(n):
-                    trainer.optim_step(self.buffer.sample(), self.expert)
-            yield
+            n = 0
+            if self.frames >= self.learn_from:
+                self.update_debt += self.experiment.utd * data.numel()
+                n = int(self.update_debt)
+                self.update_debt -= n
+            yield Iteration(frames=data.numel(), batches=self._updates(n), episodes=lambda r=rows: r)
 
 
 class OnPolicySource(_Collecting):
-    """Collector only: each batch ``[num_envs, T]`` is one ``update`` (the learner's epochs over
-    it). After the update, ``step_signals(batch) -> {name: [B, T, N]}`` are summed per episode."""
+    """Collector only: each batch ``[num_envs, T]`` is one update (the learner's epochs over it). After
+    the update, ``step_signals(batch) -> {name: [B, T, N]}`` are summed per episode."""
 
     def __init__(self, env, policy, frames_per_batch: int, *, keys=None, step_signals: Callable | None = None,
                  normalise: Callable | None = None):
@@ -118,26 +131,25 @@ class OnPolicySource(_Collecting):
         self.keys, self.step_signals = keys, step_signals
         self.buffer = None
 
-    def start(self, trainer, state) -> None:
-        self.collector = self._collector()
+    def start(self, frames: int, state) -> None:
+        self.collector = make_collector(self.env, self.policy, self.frames_per_batch)
         self._restore(state)
 
-    def iterate(self, trainer):
-        c = trainer.counters
+    def iterate(self) -> Iterator[Iteration]:
         for batch in self.collector:
-            batch = trainer.process_batch(batch)
-            c["frames"] += batch.numel()
             # a shallow selection: what the update adds (advantages, ...) stays out of the collector
             data = batch.select(*self.keys, strict=False) if self.keys else batch
-            trainer.optim_step(data)
-            signals = self.step_signals(data) if self.step_signals is not None else None
-            trainer.record_episodes(self.stats.rows(batch, signals))
-            yield
+
+            def episodes(batch=batch, data=data) -> list[dict]:
+                signals = self.step_signals(data) if self.step_signals is not None else None
+                return self.stats.rows(batch, signals)
+
+            yield Iteration(frames=batch.numel(), batches=(data,), episodes=episodes)
 
 
 class OfflineSource:
-    """Samples of an offline dataset (a TorchRL replay buffer), one update each; ``make_batch``
-    shapes a sample for the learner (e.g. into sequences)."""
+    """Samples of a dataset (a TorchRL replay buffer), one update each; ``make_batch`` shapes a
+    sample for the learner (e.g. into sequences)."""
 
     unit = "updates"
 
@@ -145,17 +157,34 @@ class OfflineSource:
         self.data, self.make_batch = data, make_batch
         self.buffer = None  # the dataset is read again from its files, never checkpointed
 
-    def start(self, trainer, state) -> None:
+    def start(self, frames: int, state) -> None:
         pass
 
-    def iterate(self, trainer):
+    def iterate(self) -> Iterator[Iteration]:
         while True:
             batch = self.data.sample()
-            trainer.optim_step(self.make_batch(batch) if self.make_batch is not None else batch)
-            yield
+            yield Iteration(batches=(self.make_batch(batch) if self.make_batch is not None else batch,))
 
     def state_dict(self) -> dict:
         return {}
 
     def close(self) -> None:
         pass
+
+
+def make_source(learner, env, experiment, *, data=None, normalise: Callable | None = None):
+    """The source that ``learner.SOURCE`` names: online on ``env`` (a training env with episode
+    statistics), or offline on ``data`` (a replay buffer of a dataset, or of the demonstrations),
+    each sample shaped by ``learner.offline_batch``."""
+    if learner.SOURCE == "off_policy":
+        return OffPolicySource(env, learner.policy(), learner.transitions, experiment,
+                               step_signals=learner.step_signals, normalise=normalise)
+    if learner.SOURCE == "on_policy":
+        return OnPolicySource(env, learner.policy(), experiment.frames_per_batch,
+                              keys=getattr(learner, "ROLLOUT_KEYS", None), step_signals=learner.step_signals,
+                              normalise=normalise)
+    if learner.SOURCE in ("offline", "demonstrations"):
+        if data is None:
+            raise ValueError(f"{learner.ALGO} trains on a dataset ({learner.SOURCE}): none was given")
+        return OfflineSource(data, learner.offline_batch)
+    raise ValueError(f"{learner.ALGO}: unknown source {learner.SOURCE!r}")

@@ -1,9 +1,11 @@
 """One training loop for every learner: data source in, gradient updates, validation, checkpoints.
 
-A learner (MADAC, MAIDAC, MASAC, GAIL + PPO, CQL, MAIGDT, the point-reaching SAC) supplies its
-networks, losses and optimisers and one ``update(batch) -> losses``. A data source
-(:mod:`fisher_rl.train.sources`) supplies the batches: a collector and replay buffer (off-policy),
-a collector alone (on-policy) or an offline sampler. The :class:`Trainer` owns everything else:
+A learner (:class:`~fisher_rl.algos.learner.Learner`: MADAC, MAIDAC, MASAC, GAIL + PPO, BC, CQL,
+MAIGDT, the point-reaching SAC) supplies its networks, losses and optimisers and one
+``update(batch) -> losses``. A data source (:mod:`fisher_rl.train.sources`) supplies the batches:
+a collector and replay buffer (off-policy), a collector alone (on-policy) or a dataset sampler
+(offline). The run's settings are one :class:`~fisher_rl.train.config.ExperimentConfig`. The
+:class:`Trainer` owns everything else:
 
 * the loop and its budget (episodes or frames online, updates offline);
 * validation evaluations every ``eval_interval`` (episodes online, updates offline) and at the
@@ -18,9 +20,9 @@ a collector alone (on-policy) or an offline sampler. The :class:`Trainer` owns e
 * the budget: env frames, expert data and labels, updates, wall-clock, threads
   (:mod:`fisher_rl.budget`).
 
-Hook points, after TorchRL's ``Trainer``: ``batch_process(batch) -> batch`` on every collected
-batch, ``post_optim(trainer)`` after every gradient update, ``post_steps(trainer)`` after every
-iteration, ``post_steps_log(trainer) -> {name: value}`` logged after every iteration.
+Hook points, after TorchRL's ``Trainer``: ``post_optim(trainer)`` after every gradient update,
+``post_steps(trainer)`` after every iteration, ``post_steps_log(trainer) -> {name: value}`` logged
+after every iteration.
 """
 
 from __future__ import annotations
@@ -29,20 +31,12 @@ import json
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, is_dataclass
+from dataclasses import asdict, is_dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from ..algos.common import (
-    _buffer_state,
-    _load_buffer_state,
-    rewind_logger,
-    rng_state,
-    set_rng_state,
-    validate_and_log,
-)
 from ..algos.registry import (
     check_provenance,
     checkpoint_provenance,
@@ -50,43 +44,21 @@ from ..algos.registry import (
     save_policy_file,
 )
 from ..budget import Budget, new_part_id
-from ..choices import Selection
 from ..eval.validation import Validation
 from ..utils.io import atomic_write_text, json_safe
+from ..utils.rng import rng_state, set_rng_state
 from ..utils.threads import restores_torch_threads
 from ..utils.torch_files import save_state
+from .config import ExperimentConfig
+from .loggers import rewind_logger
+from .replay import buffer_state, load_buffer_state
 
-__all__ = ["Trainer", "LoopConfig", "HOOKS", "validation_curve", "evaluations_since_best", "CHECKPOINT"]
+__all__ = ["Trainer", "HOOKS", "validation_curve", "evaluations_since_best", "CHECKPOINT", "DIAGNOSTIC_PREFIXES"]
 
-HOOKS = ("batch_process", "post_optim", "post_steps", "post_steps_log")
+HOOKS = ("post_optim", "post_steps", "post_steps_log")
 #: the learner diagnostics (``Learner.diagnostics``) a validation curve keeps beside the scores
 DIAGNOSTIC_PREFIXES = ("disc_",)
 CHECKPOINT = "checkpoint.pt"
-
-
-@dataclass
-class LoopConfig:
-    """The keys the :class:`Trainer` reads from a learner's config, with their defaults: a new
-    learner's config can extend this one (the built-in ones spell them out with their own defaults)."""
-
-    episodes: int = 10**9  # online budget, in episodes ...
-    total_frames: int | None = None  # ... or in env frames (whichever ends first)
-    updates: int = 0  # offline budget, in gradient updates
-    eval_interval: int = 0  # validation every this many episodes (online) or updates (offline); 0: at the end only
-    patience: int = 0  # stop after this many validations in a row without a new best (0: run the whole budget)
-    min_delta: float = 0.0  # a new best for patience must beat the old one by more than this
-    patience_after: int = 0  # patience counts from this many episodes (online) / updates (offline) on
-    # online: and from this many env frames on (episodes are short while a policy loses the target early,
-    # so an episode count alone can start patience within the first few full-length episodes' frames)
-    patience_after_frames: int = 0
-    select: Selection = Selection.best  # policy.pt: the best validation policy, or the last one
-    checkpoint_interval: int = 0  # checkpoint.pt every this many episodes / updates; 0: at the end only
-    log_interval: int = 1
-    progress: bool = False
-    num_threads: int = 1
-
-    def __post_init__(self) -> None:
-        self.select = Selection.coerce(self.select, "select")
 
 
 def validation_curve(history: dict) -> list[dict]:
@@ -130,14 +102,15 @@ class Trainer:
     """The loop (see the module docstring).
 
     Args:
-        learner: the algorithm (:class:`~fisher_rl.train.learner.Learner`).
-        source: its data source.
-        cfg: the algorithm's config: the loop reads ``episodes``, ``total_frames`` or ``updates``,
-            ``eval_interval``, ``select``, ``checkpoint_interval``, ``log_interval``,
-            ``progress`` and ``num_threads`` from it.
+        learner: the algorithm (:class:`~fisher_rl.algos.learner.Learner`); its ``cfg`` (the
+            algorithm's config) is recorded in the checkpoints beside the experiment's.
+        source: its data source (:func:`~fisher_rl.train.sources.make_source`).
+        experiment: the run's :class:`~fisher_rl.train.config.ExperimentConfig` (budget, validation,
+            selection, patience, checkpoints, logging, threads).
         env: the env whose scenario, N and observation size the checkpoints record (and check).
         validation: the validation envs (None: no evaluations; the last policy is kept).
-        out_dir: where ``checkpoint.pt``, ``best_policy.pt``, ``policy.pt`` and ``metrics.json`` go.
+        out_dir: where ``checkpoint.pt``, ``best_policy.pt``, ``safe_policy.pt``, ``policy.pt`` and
+            ``metrics.json`` go.
         seed: the run's seed (recorded; the caller seeds torch before building the learner).
         logger: a TorchRL logger or None.
         resume: a checkpoint to continue from.
@@ -145,13 +118,15 @@ class Trainer:
         budget_counts: what the run read besides its own frames (expert episodes and frames, offline frames).
         upstream_budgets: the budgets of the artefacts it was made from.
         snapshot_every_checkpoint: also write ``snapshots/<unit><k>.pt`` (policy only) at each checkpoint.
+        postfix_keys: ``(loss name, short name)`` pairs the progress bar shows.
+        metrics_extra: more entries of ``metrics.json``, computed at the end.
     """
 
-    def __init__(self, learner, source, cfg, env, *, validation: Validation | None = None, out_dir=None,
-                 seed: int = 0, logger=None, resume=None, extra: Mapping | None = None,
+    def __init__(self, learner, source, experiment: ExperimentConfig, env, *, validation: Validation | None = None,
+                 out_dir=None, seed: int = 0, logger=None, resume=None, extra: Mapping | None = None,
                  budget_counts: Mapping | None = None, upstream_budgets=(), snapshot_every_checkpoint: bool = False,
                  postfix_keys=(), metrics_extra: Callable[[], dict] | None = None):
-        self.learner, self.source, self.cfg, self.env = learner, source, cfg, env
+        self.learner, self.source, self.experiment, self.env = learner, source, experiment, env
         self.validation, self.logger, self.seed = validation, logger, int(seed)
         self.out_dir = Path(out_dir) if out_dir is not None else None
         self.resume = None if resume is None else Path(resume)
@@ -159,7 +134,8 @@ class Trainer:
         self.snapshots, self.postfix_keys, self.metrics_extra = snapshot_every_checkpoint, postfix_keys, metrics_extra
         self.unit = source.unit  # "episodes" (online) or "updates" (offline)
         self.counters: dict[str, Any] = {"frames": 0, "episodes": 0, "updates": 0, "iterations": 0, "wall_s": 0.0,
-                                         "next_eval": cfg.eval_interval, "next_checkpoint": cfg.checkpoint_interval}
+                                         "next_eval": experiment.eval_interval,
+                                         "next_checkpoint": experiment.checkpoint_interval}
         Validation.init_counters(self.counters)
         self.history: dict[str, list] = {"episodes": [], "train": [], "evaluations": []}
         self.last: dict[str, Any] = {}
@@ -177,19 +153,11 @@ class Trainer:
             raise ValueError(f"unknown hook point {dest!r}; expected one of {HOOKS}")
         self.hooks[dest].append(op)
 
-    register_hook = register_op
-
-    def process_batch(self, batch):
-        for op in self.hooks["batch_process"]:
-            out = op(batch)
-            batch = out if out is not None else batch
-        return batch
-
-    # ------------------------------------------------------------------ what sources call
-    def optim_step(self, batch, *args) -> dict:
+    # ------------------------------------------------------------------ one iteration
+    def optim_step(self, batch) -> dict:
         """One ``learner.update`` (timed, counted, NaN-guarded), then the ``post_optim`` hooks."""
         t0 = time.perf_counter()
-        out = self.learner.update(batch, *args)
+        out = self.learner.update(batch)
         self.update_time += time.perf_counter() - t0
         self.counters["updates"] = int(self.learner.n_updates)
         self.last.update(out)
@@ -207,6 +175,14 @@ class Trainer:
                 for k, v in row.items():
                     self.logger.log_scalar(f"train/{k}", v, step=self.counters["frames"])
 
+    def step(self, it) -> None:
+        """One :class:`~fisher_rl.train.sources.Iteration` of the source: its frames counted, its
+        updates run, its finished episodes recorded."""
+        self.counters["frames"] += it.frames
+        for batch in it.batches:
+            self.optim_step(batch)
+        self.record_episodes(it.episodes())
+
     # ------------------------------------------------------------------ state
     def _budget(self) -> dict:
         self.counters["wall_s"] = self._wall_before + time.perf_counter() - self._t_start
@@ -217,9 +193,10 @@ class Trainer:
         return b.record()
 
     def _provenance(self) -> dict:
-        cfg = asdict(self.cfg) if is_dataclass(self.cfg) else dict(self.cfg)
-        prov = checkpoint_provenance(self.learner.ALGO, cfg, self.env, self.seed, **self.learner.provenance(),
-                                     **self.extra, part_id=self.part_id)
+        cfg = self.learner.cfg
+        algo = asdict(cfg) if is_dataclass(cfg) else dict(cfg)
+        prov = checkpoint_provenance(self.learner.ALGO, algo, self.env, self.seed, experiment=asdict(self.experiment),
+                                     **self.learner.provenance(), **self.extra, part_id=self.part_id)
         if self.scenario_free:  # a multi-task policy: loadable in each task's scenario
             prov.pop("scenario")
         return prov
@@ -234,8 +211,8 @@ class Trainer:
             return
         buffer = getattr(self.source, "buffer", None)
         state = {
-            "modules": {k: m.state_dict() for k, m in self.learner.checkpoint_modules().items()},
-            "buffer": None if buffer is None else _buffer_state(buffer),
+            "modules": self.learner.state_dict(),
+            "buffer": None if buffer is None else buffer_state(buffer),
             "counters": dict(self.counters),
             "rng": rng_state(),
             "source": self.source.state_dict(),
@@ -252,18 +229,17 @@ class Trainer:
         state = read_checkpoint(self.resume)
         saved = state["extra"]
         check_provenance(self.resume, saved, algo=self.learner.ALGO, env=self.env)
+        self.learner.check_resume(self.resume, saved)
         if "source" not in state:
             raise ValueError(f"{self.resume}: a checkpoint of the training loops before the one trainer (no source "
                              "state: it cannot resume exactly); train again from scratch")
-        mods = self.learner.checkpoint_modules()
-        missing = set(mods) - set(state["modules"])
-        if missing:
-            raise ValueError(f"{self.resume}: checkpoint has no state for {sorted(missing)}")
-        for k, m in mods.items():
-            m.load_state_dict(state["modules"][k])
+        try:
+            self.learner.load_state_dict(state["modules"])
+        except ValueError as err:
+            raise ValueError(f"{self.resume}: {err}") from None
         buffer = getattr(self.source, "buffer", None)
         if buffer is not None and state.get("buffer") is not None:
-            _load_buffer_state(buffer, state["buffer"])
+            load_buffer_state(buffer, state["buffer"])
         self.counters.update(state["counters"])
         self.history = {**self.history, **saved.get("history", {})}
         self.part_id = saved.get("part_id", self.part_id)
@@ -277,22 +253,22 @@ class Trainer:
     def stalled(self) -> bool:
         """Early stopping: ``patience`` validations in a row without a gain of more than ``min_delta``. Read from the
         history, so a resumed run stops where the uninterrupted one would."""
-        patience = int(getattr(self.cfg, "patience", 0) or 0)
-        if self.counters[self.unit] < int(getattr(self.cfg, "patience_after", 0) or 0):
+        ex = self.experiment
+        if self.counters[self.unit] < ex.patience_after:
             return False  # the early, flat part of a curve is not a plateau (Keras' start_from_epoch)
-        if self.unit == "episodes" and self.counters["frames"] < int(getattr(self.cfg, "patience_after_frames", 0) or 0):
+        if self.unit == "episodes" and self.counters["frames"] < ex.patience_after_frames:
             return False
-        return patience > 0 and self.validation is not None \
-            and evaluations_since_best(self.history, float(getattr(self.cfg, "min_delta", 0.0))) >= patience
+        return ex.patience > 0 and self.validation is not None \
+            and evaluations_since_best(self.history, float(ex.min_delta)) >= ex.patience
 
     def _finished(self) -> bool:
-        c, cfg = self.counters, self.cfg
+        c, ex = self.counters, self.experiment
         if self.stalled():
             return True
         if self.unit == "updates":
-            return c["updates"] >= cfg.updates
-        cap = cfg.total_frames if getattr(cfg, "total_frames", None) is not None else math.inf
-        return c["episodes"] >= cfg.episodes or c["frames"] >= cap
+            return c["updates"] >= ex.updates
+        cap = ex.total_frames if ex.total_frames is not None else math.inf
+        return c["episodes"] >= ex.episodes or c["frames"] >= cap
 
     def _due(self, key: str, interval: int) -> bool:
         c = self.counters
@@ -303,12 +279,29 @@ class Trainer:
         return True
 
     def validate(self) -> dict | None:
+        """One validation evaluation of the learner's policies: the running best (and safe) policy
+        updated, the row (counters, ``score``, ``best``, the indicators, flat for one task and
+        under each task's name otherwise, and the learner's diagnostics) appended to the history
+        and logged (``eval/...``)."""
         if self.validation is None:
             return None
-        policies = self.learner.validation_policies(list(self.validation.envs))
-        row = validate_and_log(self.validation, policies, self.counters, self.history, out_dir=self.out_dir,
-                               save_policy=self.save_policy, nested=self.learner.NESTED_EVALUATIONS,
-                               logger=self.logger, diagnostics=self.learner.diagnostics())
+        v, c = self.validation, self.counters
+        results = v.evaluate(self.learner.validation_policies(list(v.envs)))
+        improved = v.consider(results, c, self.out_dir, self.save_policy)
+        nested = self.learner.NESTED_EVALUATIONS or len(results) != 1
+        row: dict = {k: c[k] for k in ("frames", "episodes", "updates")}
+        row.update(results if nested else next(iter(results.values())))
+        row["score"] = v.score(results)
+        row["best"] = bool(improved)
+        row.update(self.learner.diagnostics())
+        self.history["evaluations"].append(row)
+        if self.logger is not None:
+            flat = {k: val for k, val in row.items() if isinstance(val, (int, float)) and not isinstance(val, bool)}
+            if nested:
+                flat.update({f"{task}/{k}": val for task, ev in results.items() for k, val in ev.items()})
+            step = c.get("frames") or c.get("updates", 0)
+            for k, val in flat.items():
+                self.logger.log_scalar(f"eval/{k}", float(val), step=step)
         self.learner.after_validation(row)
         return row
 
@@ -324,7 +317,7 @@ class Trainer:
     def _log_train(self) -> None:
         c = self.counters
         if self.unit == "updates":
-            interval = getattr(self.cfg, "log_interval", 1) or 1
+            interval = self.experiment.log_interval or 1
             if c["updates"] % interval and not self._finished():
                 return
         row = {k: _as_float(v) for k, v in self.last.items()}  # the losses' host round-trip, when logged
@@ -355,42 +348,45 @@ class Trainer:
         return post
 
     def _open_bar(self) -> None:
-        if not getattr(self.cfg, "progress", False):
+        if not self.experiment.progress:
             return
         from tqdm.auto import tqdm
 
+        ex = self.experiment
         if self.unit == "updates":
-            self.bar = tqdm(total=self.cfg.updates, initial=self.counters["updates"], unit="update", dynamic_ncols=True)
+            self.bar = tqdm(total=ex.updates, initial=self.counters["updates"], unit="update", dynamic_ncols=True)
         else:
-            cap = self.cfg.total_frames if self.cfg.total_frames is not None else math.inf
-            total = int(min(cap, self.cfg.episodes * self.source.episode_steps))
+            cap = ex.total_frames if ex.total_frames is not None else math.inf
+            total = int(min(cap, ex.episodes * self.source.episode_steps))
             self.bar = tqdm(total=total, initial=self.counters["frames"], unit="frame", dynamic_ncols=True)
 
     @restores_torch_threads
     def run(self) -> dict:
         """Train until the budget is spent; returns the metrics (also written to ``metrics.json``)."""
-        torch.set_num_threads(getattr(self.cfg, "num_threads", torch.get_num_threads()))
+        ex = self.experiment
+        torch.set_num_threads(ex.num_threads)
         self._t_start = time.perf_counter()
         state = self._restore()
         self._wall_before = float(self.counters["wall_s"])
         self.provenance = self._provenance()
         start_updates, start_frames = self.counters["updates"], self.counters["frames"]
-        self.source.start(self, None if state is None else state.get("source"))
+        self.source.start(self.counters["frames"], None if state is None else state.get("source"))
         if state is not None:
             set_rng_state(state["rng"])  # last: building the source drew random numbers
         else:
             self.last.update(self.learner.pretrain())  # a resumed run did it already
         self._open_bar()
         try:
-            for _ in self.source.iterate(self):
+            for it in self.source.iterate():
+                self.step(it)
                 self.counters["iterations"] += 1
                 for op in self.hooks["post_steps"]:
                     op(self)
                 if self.last:
                     self._log_train()
-                if self._due("next_eval", self.cfg.eval_interval):
+                if self._due("next_eval", ex.eval_interval):
                     self.validate()
-                if self._due("next_checkpoint", self.cfg.checkpoint_interval):
+                if self._due("next_checkpoint", ex.checkpoint_interval):
                     self.checkpoint()
                 if self.bar is not None:
                     self.bar.n = self.counters["frames"] if self.unit == "episodes" else self.counters["updates"]
@@ -410,7 +406,7 @@ class Trainer:
             self.source.close()
         selection = None
         if self.out_dir is not None:
-            selection = (self.validation or Validation.none(self.cfg.select)).finish(
+            selection = (self.validation or Validation.none(ex.select)).finish(
                 self.counters, self.out_dir, self.save_policy,
                 {"budget": self._budget(), "validation_curve": validation_curve(self.history)})
         wall = time.perf_counter() - self._t_start
@@ -419,11 +415,14 @@ class Trainer:
             "algo": self.learner.ALGO, **{k: self.counters[k] for k in ("frames", "episodes", "updates", "iterations")},
             "wall_s": wall, "update_s": self.update_time,
             "updates_per_s": n_upd / self.update_time if self.update_time > 0 else None,
+            # samples an update reads (replay rows, dataset rows or sequences) per second of updating
+            "samples_per_s": n_upd * ex.batch_size / self.update_time if self.update_time > 0 else None,
             "frames_per_s": (self.counters["frames"] - start_frames) / wall if wall > 0 else None,
             "last": {k: _as_float(v) for k, v in self.last.items()}, "history": self.history,
             "resumed_from": None if self.resume is None else str(self.resume),
             "stopped_by": "patience" if self.stalled() else "budget",
             "budget": self._budget(), "selection": selection,
+            "final": self.history["evaluations"][-1] if self.history["evaluations"] else {},
             **(self.metrics_extra() if self.metrics_extra is not None else {}),
         }
         if self.out_dir is not None:

@@ -17,9 +17,10 @@ stage: pipeline
 
 madac:
   algo:
+    alpha_init: 0.1
+  experiment:
     episodes: 40
     utd: 0.25
-    alpha_init: 0.1
     eval_interval: 5
     checkpoint_interval: 5
     warmup_steps: 1000
@@ -36,8 +37,9 @@ maigdt:
     # scenarios 1, 2 and 4 (docs/maigdt.md; with action tokens the model copies its last action)
     action_dropout: 1.0
     obs_norm: dataset
-    updates: 800
     warmup_steps: 100
+  experiment:
+    updates: 800
     eval_interval: 200
     eval_episodes: null     # the validation suite's
     checkpoint_interval: 200
