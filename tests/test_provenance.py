@@ -48,13 +48,13 @@ def test_provenance_outside_a_repository_or_without_git_is_unknown(tmp_path, mon
 
 def test_a_package_outside_any_checkout_records_unknown(tmp_path, monkeypatch):
     """As when installed from a wheel into site-packages: no repository holds the package."""
-    import fisher_rl
+    from fisher_rl.utils import provenance
 
     site = tmp_path / "site-packages" / "fisher_rl"
     site.mkdir(parents=True)
     monkeypatch.delenv("GIT_DIR", raising=False)
     monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path))  # git looks no higher than tmp_path
-    monkeypatch.setattr(fisher_rl, "__path__", [str(site)])
+    monkeypatch.setattr(provenance, "PACKAGE_DIR", site)
     code_commit.cache_clear()
     try:
         assert code_commit() == "unknown"

@@ -8,9 +8,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from fisher_rl.config import ScenarioConfig
+from fisher_rl.config import SCENARIO_DIR, ScenarioConfig
 from fisher_rl.envs.scenarios import (
-    SCENARIO_DIR,
     available_scenarios,
     build_scenario,
     load_scenario_config,

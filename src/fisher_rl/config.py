@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING, OmegaConf
+from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from .choices import DiscriminatorMode, RewardSetting, TeamAggregate, TrainConditions
 from .sim.dynamics import FossenParams
@@ -20,7 +21,7 @@ from .sim.dynamics import FossenParams
 __all__ = [
     "SegmentConfig", "ObstacleConfig", "TargetConfig", "StartConfig", "ScenarioConfig",
     "RewardConfig", "EnvConfig", "PathsConfig", "Config", "CONF_DIR", "register_configs", "check_root_keys",
-    "register_stage_schema",
+    "register_stage_schema", "SCENARIO_DIR", "available_scenarios", "load_scenario_config",
 ]
 
 #: the one-line errors of a bad reward choice built from Python (Hydra lists the values itself)
@@ -29,6 +30,8 @@ _BAD_AGGREGATE = "unknown reward team_aggregate {value!r}; expected 'min' or 'ma
 
 #: ``conf/`` at the repository root (the package is installed in editable mode).
 CONF_DIR = Path(__file__).resolve().parent / "conf"  # the package data of fisher_rl.conf
+#: the shipped scenarios (``scenario=<id>``)
+SCENARIO_DIR = CONF_DIR / "scenarios"
 
 
 # --------------------------------------------------------------------------- scenario
@@ -79,6 +82,38 @@ class ScenarioConfig:
     target: TargetConfig = MISSING
     start: StartConfig = field(default_factory=StartConfig)
     max_steps: int | None = None  # default: the target path's duration at nominal speed
+
+
+def available_scenarios() -> list[str]:
+    """Ids of the scenarios shipped in ``conf/scenarios`` (file stems)."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+
+
+def load_scenario_config(scenario) -> ScenarioConfig:
+    """A validated :class:`ScenarioConfig` from an id (``1``, ``"2ccw"``), a YAML path, a dict
+    or an existing config.  Missing fields, unknown keys and wrong types raise ``ValueError``."""
+    if isinstance(scenario, (ScenarioConfig, DictConfig, dict)):
+        raw, origin = scenario, "the given scenario config"
+    else:
+        key = str(scenario)
+        path = Path(key)
+        if not (path.suffix in (".yaml", ".yml") and path.exists()):
+            path = SCENARIO_DIR / f"{key}.yaml"
+        if not path.exists():
+            raise ValueError(
+                f"unknown scenario {key!r}; available: {', '.join(available_scenarios())} "
+                f"(or a path to a scenario YAML file)"
+            )
+        raw, origin = OmegaConf.load(path), str(path)
+    try:
+        cfg = OmegaConf.merge(OmegaConf.structured(ScenarioConfig), raw)
+        OmegaConf.to_container(cfg, throw_on_missing=True)
+    except OmegaConfBaseException as err:
+        msg = str(err).splitlines()[0]
+        key = getattr(err, "full_key", None)
+        raise ValueError(f"scenario {origin}: {msg}" + (f" (key: {key})" if key else "")) from None
+    return cfg
+
 
 
 # --------------------------------------------------------------------------- environment
@@ -187,8 +222,6 @@ class Config:
 
 
 def _scenario_data(scenario) -> ScenarioConfig:
-    from .envs.scenarios import load_scenario_config
-
     return load_scenario_config(str(scenario))
 
 

@@ -11,19 +11,13 @@
 * :func:`make_sac_loss`: TorchRL ``SACLoss`` (twin critics) with the nested multi-agent keys,
   plus its ``SoftUpdate``; :func:`expand_done_to_agents` copies the root done flags ``[B, 1]``
   to ``("next", "agents", ...)`` ``[B, N, 1]``, which the loss reads.
-* :func:`make_replay_buffer`, :func:`save_checkpoint` / :func:`load_checkpoint` (networks,
-  optimisers, buffer, counters and every RNG state, written atomically); :func:`make_logger` (a TorchRL CSV/TensorBoard logger),
-  :func:`rewind_logger` (a resumed run's log cut back to its checkpoint) and :func:`validate_and_log` (one validation evaluation into the run's history).
+* :func:`check_finite`: the NaN guard (a non-finite loss stops the run before any optimiser steps).
 """
 
 from __future__ import annotations
 
-import random
 from collections.abc import Mapping
-from pathlib import Path
-from typing import Any
 
-import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule
@@ -31,20 +25,14 @@ from torch import nn
 from torchrl.data import (
     Bounded,
     Composite,
-    LazyTensorStorage,
-    RandomSampler,
-    TensorDictReplayBuffer,
 )
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import SACLoss, SoftUpdate
 
-from ..utils.torch_files import load_state, save_state
-
 __all__ = [
     "OBS_KEY", "OWN_VELOCITY_KEY", "PERTURBED_KEY", "ACTION_KEY", "ABSORBING_KEY", "REWARD_KEY", "DONE_KEY", "TERMINATED_KEY", "VALUE_KEY",
     "Affine", "make_actor", "actor_nll", "make_critic", "make_sac_loss", "expand_done_to_agents",
-    "episode_start_mask", "make_replay_buffer", "save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state",
-    "make_logger", "NonFiniteLossError", "check_finite", "validate_and_log", "config_from",
+    "episode_start_mask", "NonFiniteLossError", "check_finite",
 ]
 
 OBS_KEY = ("agents", "observation")
@@ -56,19 +44,6 @@ REWARD_KEY = ("agents", "reward")
 DONE_KEY = ("agents", "done")
 TERMINATED_KEY = ("agents", "terminated")
 VALUE_KEY = ("agents", "state_action_value")
-
-
-# --------------------------------------------------------------------------- configs
-def config_from(cls, cfg):
-    """``cfg`` (a ``cls``, a plain mapping or an OmegaConf node, structured or not) as a ``cls``."""
-    if isinstance(cfg, cls):
-        return cfg
-    if isinstance(cfg, Mapping) and not hasattr(cfg, "_metadata"):
-        return cls(**cfg)
-    from omegaconf import OmegaConf
-
-    obj = OmegaConf.to_object(cfg)
-    return obj if isinstance(obj, cls) else cls(**obj)
 
 
 # --------------------------------------------------------------------------- networks
@@ -215,86 +190,6 @@ def episode_start_mask(td: TensorDictBase, e: int) -> torch.Tensor | None:
     return None
 
 
-# --------------------------------------------------------------------------- replay buffer
-def make_replay_buffer(size: int, batch_size: int, device="cpu") -> TensorDictReplayBuffer:
-    """Uniform replay over a ``LazyTensorStorage`` of ``size`` transitions."""
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(int(size), device=torch.device(device)),
-                                  sampler=RandomSampler(), batch_size=int(batch_size))
-
-
-# --------------------------------------------------------------------------- checkpoints
-def rng_state(env=None) -> dict:
-    """The global torch / numpy / random states, plus ``env.rng`` when given."""
-    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
-    if env is not None and hasattr(env, "rng_states"):
-        state.update(env.rng_states())
-    elif env is not None and getattr(env, "rng", None) is not None:
-        state["env"] = env.rng.get_state()
-    return state
-
-
-def set_rng_state(state: Mapping, env=None) -> None:
-    torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
-    random.setstate(state["python"])
-    if env is not None and hasattr(env, "set_rng_states"):
-        env.set_rng_states(state)
-    elif env is not None and "env" in state:
-        env.rng.set_state(state["env"])
-
-
-def _buffer_state(buffer: TensorDictReplayBuffer) -> dict:
-    """The buffer's state with only its filled rows (a ``LazyTensorStorage`` state_dict would
-    hold the whole preallocated capacity)."""
-    sd = buffer.state_dict()
-    n = len(buffer)
-    data = buffer.storage[:n].clone() if n else None
-    sd["_storage"] = {"_storage": {}, "initialized": False, "_len": 0}
-    return {"state": sd, "data": data}
-
-
-def _load_buffer_state(buffer: TensorDictReplayBuffer, state: dict) -> None:
-    if len(buffer):
-        raise ValueError("load_checkpoint restores into an empty replay buffer only")
-    sd = dict(state["state"])
-    if state["data"] is not None:
-        buffer.extend(state["data"])  # into rows 0..n-1, in storage order, as they were
-    sd["_storage"] = buffer.storage.state_dict()  # what is now there (no copy: same tensors)
-    buffer.load_state_dict(sd)  # writer cursor, sampler, batch size as they were
-
-
-def save_checkpoint(path, modules: Mapping[str, Any], buffer: TensorDictReplayBuffer | None = None,
-                    counters: Mapping[str, Any] | None = None, env=None, extra: Mapping | None = None) -> Path:
-    """Write ``{name: obj.state_dict()}`` for every module / optimiser in ``modules``, the
-    replay buffer, ``counters`` and the RNG states to ``path`` (temp file + ``os.replace``), as
-    tensors and plain data only (:mod:`fisher_rl.utils.torch_files`)."""
-    state = {
-        "modules": {k: v.state_dict() for k, v in modules.items()},
-        "buffer": None if buffer is None else _buffer_state(buffer),
-        "counters": dict(counters or {}),
-        "rng": rng_state(env),
-        "extra": dict(extra or {}),
-    }
-    return save_state(path, state)
-
-
-def load_checkpoint(path, modules: Mapping[str, Any], buffer: TensorDictReplayBuffer | None = None, env=None,
-                    restore_rng: bool = True) -> dict:
-    """Restore what :func:`save_checkpoint` wrote into ``modules`` (same names) and ``buffer``;
-    returns ``{"counters": ..., "extra": ...}``."""
-    state = load_state(path, what="checkpoint")
-    missing = set(modules) - set(state["modules"])
-    if missing:
-        raise KeyError(f"{path}: checkpoint has no state for {sorted(missing)}")
-    for k, obj in modules.items():
-        obj.load_state_dict(state["modules"][k])
-    if buffer is not None and state["buffer"] is not None:
-        _load_buffer_state(buffer, state["buffer"])
-    if restore_rng:
-        set_rng_state(state["rng"], env)
-    return {"counters": state["counters"], "extra": state["extra"]}
-
-
 # --------------------------------------------------------------------------- NaN guard
 class NonFiniteLossError(FloatingPointError):
     """A loss became NaN or infinite; training stops and the last good checkpoint is kept."""
@@ -312,85 +207,3 @@ def check_finite(losses: Mapping[str, torch.Tensor], step: int) -> None:
         if not bool(torch.isfinite(v).all()):
             raise NonFiniteLossError(f"update {step}: {name} is {float(v.float().mean())} (not finite); "
                                      "stopped, the last checkpoint is kept")
-
-
-# --------------------------------------------------------------------------- logging
-def make_logger(run_dir, exp_name: str, backend: str = "csv"):
-    """A TorchRL logger writing under ``run_dir``: ``csv`` (``<run_dir>/<exp_name>/scalars/*.csv``)
-    or ``tensorboard``; ``none`` gives ``None``."""
-    if backend == "none":
-        return None
-    if backend == "csv":
-        from torchrl.record.loggers.csv import CSVLogger
-
-        return CSVLogger(exp_name=exp_name, log_dir=str(run_dir))
-    if backend == "tensorboard":
-        from torchrl.record.loggers.tensorboard import TensorboardLogger
-
-        return TensorboardLogger(exp_name=exp_name, log_dir=str(run_dir))
-    raise ValueError(f"unknown logger {backend!r}; expected csv, tensorboard or none")
-
-
-def rewind_logger(logger, step: int) -> None:
-    """Drop what ``logger`` holds past ``step``, the step of the checkpoint a run resumes from.
-
-    A killed run logged past its last checkpoint; the resumed run logs those steps again. Without
-    this, TorchRL's CSV files (opened for appending) would hold the replayed points twice and a
-    curve read from them would double back. CSV rows with a larger step are removed (each file
-    rewritten atomically); TensorBoard gets the purge event its ``SummaryWriter(purge_step=...)``
-    writes, so its reader drops the older events from ``step + 1`` on."""
-    if logger is None:
-        return
-    from torchrl.record.loggers.csv import CSVLogger
-    from torchrl.record.loggers.tensorboard import TensorboardLogger
-
-    if isinstance(logger, CSVLogger):
-        from ..utils.io import atomic_write_text
-
-        experiment = logger.experiment
-        scalars = Path(experiment.log_dir, "scalars")
-        for key in [k for k in experiment.files if Path(k).parent.resolve().is_relative_to(scalars.resolve())]:
-            experiment.files.pop(key).close()  # an open append handle would go on writing to the replaced file
-        for path in sorted(scalars.rglob("*.csv")):
-            rows = path.read_text().splitlines(keepends=True)
-            kept = [r for r in rows if r.strip() and int(float(r.split(",", 1)[0])) <= step]
-            if len(kept) != len(rows):
-                atomic_write_text(path, "".join(kept))
-    elif isinstance(logger, TensorboardLogger):
-        from tensorboard.compat.proto.event_pb2 import Event, SessionLog
-
-        writer = logger.experiment.file_writer
-        writer.add_event(Event(step=step + 1, file_version="brain.Event:2"))
-        writer.add_event(Event(step=step + 1, session_log=SessionLog(status=SessionLog.START)))
-        writer.flush()
-
-
-# --------------------------------------------------------------------------- loop helpers
-def validate_and_log(validation, policies, counters: dict, history: dict, out_dir=None, save_policy=None, *,
-                     nested: bool = False, logger=None, diagnostics: Mapping | None = None) -> dict:
-    """One validation evaluation (:class:`~fisher_rl.eval.validation.Validation`) of ``policies``
-    (``{task: policy}``), the running best updated (``save_policy(path, record)`` saves the policy
-    when it improves), the row appended to ``history["evaluations"]`` and logged (``eval/...``).
-
-    A row holds the counters, ``score``, ``best`` (whether it improved), the indicators (flat
-    for one task, under each task's name with ``nested=True``) and the learner's ``diagnostics``."""
-    results = validation.evaluate(policies)
-    improved = validation.consider(results, counters, out_dir, save_policy) if save_policy is not None else False
-    row: dict = {k: counters[k] for k in ("frames", "episodes", "updates") if k in counters}
-    if nested or len(results) != 1:
-        row.update(results)
-    else:
-        row.update(next(iter(results.values())))
-    row["score"] = validation.score(results)
-    row["best"] = bool(improved)
-    row.update(diagnostics or {})
-    history["evaluations"].append(row)
-    step = counters.get("frames") or counters.get("updates", 0)
-    flat = {k: v for k, v in row.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
-    for task, ev in results.items():
-        if nested or len(results) != 1:
-            flat.update({f"{task}/{k}": v for k, v in ev.items()})
-    if logger is not None:
-        for k, v in flat.items():
-            logger.log_scalar(f"eval/{k}", float(v), step=step)
-    return row

@@ -14,7 +14,9 @@ from collections.abc import Mapping
 import torch
 from tensordict import TensorDictBase
 
+from ..data import dataset_info, read_dataset, slice_starts
 from ..envs.metrics import closest_obstacle_edge
+from ..envs.mirror import mirror_action, mirror_observation
 from .common import ACTION_KEY, OBS_KEY, OWN_VELOCITY_KEY, PERTURBED_KEY
 
 __all__ = ["DATA_KEYS", "DROP_KEY", "SOURCE_KEY", "slice_start_weights", "episode_returns", "read_offline_datasets", "with_mirror_images",
@@ -91,8 +93,6 @@ def read_offline_datasets(paths, cfg, n_agents: int, obs_dim: int, unsafe_lead_s
     corrections, which are what it is there to teach; and in burst-noise files (metadata
     ``noise_burst > 0``) of executed actions the perturbed steps, whose actions are the noise's
     or a driver's (with clean labels they are the expert's, and kept)."""
-    from ..data import dataset_info, read_dataset
-
     if unsafe_lead_s is not None and unsafe_lead_s < 0:
         raise ValueError(f"unsafe_lead_s must be >= 0 seconds (None: keep every step), got {unsafe_lead_s}")
     parts, infos, offset = [], [], 0
@@ -150,8 +150,6 @@ def slice_start_weights(td: TensorDictBase, sampling: str, slice_len: int) -> to
     None for ``episode`` (SliceSampler's uniform episodes); 1 at every possible start for ``step``;
     for ``file``, 1 / (the possible starts of the step's file, :data:`SOURCE_KEY`), so that each
     file is drawn equally often whatever its episodes' number and length."""
-    from ..data import slice_starts
-
     if sampling == "episode":
         return None
     ok = slice_starts(td.get("episode"), slice_len).double()
@@ -196,8 +194,6 @@ def with_mirror_images(td: TensorDictBase) -> TensorDictBase:
     """``td`` (flat, :data:`DATA_KEYS`) followed by the mirror image of every episode about the
     x-axis (:mod:`fisher_rl.envs.mirror`: observations and actions mirrored, AUVs reversed), under
     new episode ids: twice the episodes, each one valid in the mirrored world."""
-    from ..envs.mirror import mirror_action, mirror_observation
-
     image = td.clone()
     image.set(OBS_KEY, mirror_observation(td.get(OBS_KEY)))
     image.set(ACTION_KEY, mirror_action(td.get(ACTION_KEY)))
@@ -217,8 +213,6 @@ def conditioning_trajectory(path, env, episode: int | None = None, own_velocity:
 
     Refuses, with one line naming the file, an expert file recorded in another scenario (its
     ``metadata["scenario"]["name"]``) or with another number of AUVs / observation layout."""
-    from ..data import read_dataset
-
     td, meta = read_dataset(path, keys=DATA_KEYS + ([OWN_VELOCITY_KEY] if own_velocity else []), with_metadata=True)
     scen = meta.get("scenario")
     name = scen.get("name") if isinstance(scen, Mapping) else scen

@@ -28,7 +28,9 @@ from pathlib import Path
 from typing import Any
 
 from ..plugins import load_plugins
-from ..utils.torch_files import load_state
+from ..utils.io import json_safe
+from ..utils.provenance import code_commit, utc_now
+from ..utils.torch_files import load_state, save_state
 
 __all__ = [
     "register_policy_loader", "checkpoint_provenance", "env_identity", "read_checkpoint", "check_provenance", "load_policy",
@@ -59,8 +61,6 @@ HASHED_FIELDS = ("algo", "config", "experiment", "seed", "scenario", "n_agents",
 def config_hash(extra: Mapping) -> str:
     """12 hex digits identifying the recipe a checkpoint was trained with: the SHA-256 of its
     :data:`HASHED_FIELDS` (machine paths, dates and run ids left out)."""
-    from ..utils.io import json_safe
-
     blob = json.dumps(json_safe({k: extra.get(k) for k in HASHED_FIELDS}), sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
@@ -76,8 +76,6 @@ def env_identity(env) -> dict:
 def checkpoint_provenance(algo: str, config: Mapping | None, env, seed: int, **more) -> dict:
     """The ``extra`` every checkpoint carries (what :func:`check_provenance` compares), with the
     recipe's :func:`config_hash`, the code's git commit and the creation time."""
-    from ..utils.provenance import code_commit, utc_now
-
     extra = {
         "algo": algo,
         "config": dict(config or {}),
@@ -93,8 +91,6 @@ def save_policy_file(path, modules: Mapping[str, Any], extra: Mapping) -> Path:
     """A policy-only file: the weights the policy runs (``modules``, e.g. ``{"actor": actor}``) and
     the provenance ``extra``, no optimiser, buffer or RNG state. :func:`load_policy` reads it like
     a checkpoint; this is what a results registry keeps."""
-    from ..utils.torch_files import save_state
-
     state = {"kind": POLICY_KIND, "modules": {k: m.state_dict() for k, m in modules.items()}, "extra": dict(extra),
              "counters": {}, "buffer": None, "rng": None}
     return save_state(path, state)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import torch
 
 from ..config import RewardConfig
+from .geometry import world_geometry
 
 __all__ = ["REWARD_SETTINGS", "reward_weights", "tracking_reward", "reward_terms"]
 
@@ -59,8 +60,6 @@ def tracking_reward(d_target, d_auv, d_obstacle, cfg: RewardConfig) -> torch.Ten
 def reward_of_positions(auv_pos, target_pos, obstacles, cfg: RewardConfig) -> torch.Tensor:
     """Eq. 15 recomputed from world positions (``[..., N, 2]`` and ``[..., 2]``), e.g. to score
     a recorded dataset in another reward setting.  Returns ``[..., N]``."""
-    from .geometry import world_geometry
-
     lead = auv_pos.shape[:-2]
     n = auv_pos.shape[-2]
     geo = world_geometry(auv_pos.reshape(-1, n, 2), target_pos.reshape(-1, 2), obstacles)

@@ -1,55 +1,21 @@
-"""Finding, validating and compiling scenario YAML files (``conf/scenarios/*.yaml``)."""
+"""Compiling a scenario config (``conf/scenarios/*.yaml``, found and validated by
+:func:`fisher_rl.config.load_scenario_config`) into the tensors a :class:`TrackingEnv` runs."""
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import torch
-from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 
-from ..config import CONF_DIR, ScenarioConfig
+from ..config import available_scenarios, load_scenario_config
 from ..sim.scenario import Scenario, arc_start_offsets, compile_path
 
 __all__ = ["available_scenarios", "load_scenario_config", "build_scenario"]
 
-SCENARIO_DIR = CONF_DIR / "scenarios"
-
-
-def available_scenarios() -> list[str]:
-    """Ids of the scenarios shipped in ``conf/scenarios`` (file stems)."""
-    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
-
-
-def load_scenario_config(scenario) -> ScenarioConfig:
-    """A validated :class:`ScenarioConfig` from an id (``1``, ``"2ccw"``), a YAML path, a dict
-    or an existing config.  Missing fields, unknown keys and wrong types raise ``ValueError``."""
-    if isinstance(scenario, (ScenarioConfig, DictConfig, dict)):
-        raw, origin = scenario, "the given scenario config"
-    else:
-        key = str(scenario)
-        path = Path(key)
-        if not (path.suffix in (".yaml", ".yml") and path.exists()):
-            path = SCENARIO_DIR / f"{key}.yaml"
-        if not path.exists():
-            raise ValueError(
-                f"unknown scenario {key!r}; available: {', '.join(available_scenarios())} "
-                f"(or a path to a scenario YAML file)"
-            )
-        raw, origin = OmegaConf.load(path), str(path)
-    try:
-        cfg = OmegaConf.merge(OmegaConf.structured(ScenarioConfig), raw)
-        OmegaConf.to_container(cfg, throw_on_missing=True)
-    except OmegaConfBaseException as err:
-        msg = str(err).splitlines()[0]
-        key = getattr(err, "full_key", None)
-        raise ValueError(f"scenario {origin}: {msg}" + (f" (key: {key})" if key else "")) from None
-    return cfg
-
 
 def build_scenario(scenario, n_agents: int, dt: float) -> Scenario:
-    """Compile a scenario for ``n_agents`` AUVs; checks geometry and the start positions."""
+    """Compile a scenario (an id, a YAML path, a dict or a config: a job's ``cfg.scenario_config``) for
+    ``n_agents`` AUVs; checks geometry and the start positions."""
     cfg = load_scenario_config(scenario)
     name = cfg.name
     obstacles = []

@@ -338,7 +338,7 @@ class TrackingEnv(EnvBase):
     # ------------------------------------------------------------------ rendering
     def render(self, env_index: int = 0, trail: torch.Tensor | None = None):
         """An RGB array ``[H, W, 3]`` (uint8) of env ``env_index`` drawn with matplotlib."""
-        from .render import render_state
+        from .render import render_state  # matplotlib only when an env is drawn (no import cycle)
 
         return render_state(self, env_index, trail)
 

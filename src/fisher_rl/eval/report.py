@@ -37,8 +37,10 @@ matplotlib.use("Agg")
 
 import numpy as np  # noqa: E402
 
+from ..data import DatasetError, read_dataset  # noqa: E402
 from ..utils.io import atomic_write_text, json_safe  # noqa: E402
 from .evaluations import find_evaluations, group_evaluations, load_evaluation  # noqa: E402
+from .plots import plot_curves, plot_intervals, plot_trajectory_panels  # noqa: E402
 from .report_tables import (  # noqa: E402
     INTERVAL_ROWS,
     ROW_LABELS,
@@ -75,8 +77,6 @@ _STAGE_OF_X = {"episodes": "Stage 1 (online imitation)", "updates": "Stage 2 (of
 def _first_episode(ev: dict):
     """The first episode of an evaluation as a plot panel: from the entry's own ``trajectory``,
     else from its MCAP file (None when neither is there)."""
-    from ..data import DatasetError, read_dataset
-
     tr = ev.get("trajectory")
     if isinstance(tr, dict) and tr.get("auvs"):
         return {"target_xy": np.asarray(tr["target"], dtype=float), "auv_xy": np.asarray(tr["auvs"], dtype=float),
@@ -174,8 +174,6 @@ def _shown(root: Path) -> str:
 def build_report(paths, out_dir, group: bool = False) -> Path:
     """Write ``report.md`` (+ ``report.json`` and PNG figures) into ``out_dir`` from the
     evaluations under ``paths``; returns the path of ``report.md``."""
-    from .plots import plot_curves, plot_intervals, plot_trajectory_panels
-
     files = find_evaluations(paths)
     if not files:
         raise ValueError("no evaluation.json files given")

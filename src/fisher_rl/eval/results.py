@@ -25,6 +25,7 @@ import shutil
 from pathlib import Path
 
 from ..utils.io import atomic_path, atomic_write_text
+from ..utils.torch_files import load_state
 
 __all__ = ["ENTRY_PREFIX", "TRAJECTORY_STRIDE", "MAX_REGISTRY_BYTES", "MAX_FILE_BYTES", "entry_name", "run_name",
            "file_sha256", "publish", "check_entry", "registry_size"]
@@ -105,9 +106,7 @@ def check_entry(entry_path, entry: dict) -> None:
     if sha != entry["policy_sha256"]:
         raise ValueError(f"{entry_path}: measured a policy with sha256 {entry['policy_sha256'][:12]}, but {policy} "
                          f"is {sha[:12]}: re-evaluate it (stage=evaluate evaluate.policy={policy})")
-    from ..algos.registry import read_checkpoint
-
-    prov = read_checkpoint(policy, mmap=True)["extra"]
+    prov = load_state(policy, what="policy file", mmap=True)["extra"]
     for key, pkey in (("config_hash", "config_hash"), ("train_commit", "git_commit")):
         if entry.get(key) != prov.get(pkey):
             raise ValueError(f"{entry_path}: {key} is {entry.get(key)!r} but its policy file {policy} records "

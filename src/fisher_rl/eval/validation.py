@@ -32,6 +32,8 @@ from pathlib import Path
 
 from ..choices import Selection
 from ..utils.io import atomic_path
+from ..utils.torch_files import load_state, save_state
+from .evaluate import evaluate_policy
 
 __all__ = ["SELECTIONS", "Validation", "BEST_POLICY", "SAFE_POLICY", "POLICY_FILE", "check_select", "danger_of"]
 
@@ -98,8 +100,6 @@ class Validation:
 
     def evaluate(self, policies: Mapping) -> dict[str, dict]:
         """``{task: indicators}`` of one deterministic evaluation per task (``policies[task]``)."""
-        from .evaluate import evaluate_policy
-
         out = {}
         for task, env in self.envs.items():
             if task in self._streams:
@@ -161,8 +161,6 @@ class Validation:
         ``final_extra`` (e.g. the run's final budget and validation curve) replaces those entries
         of the best policy's provenance: the policy is chosen after the whole run, so the whole
         run is what it cost."""
-        from ..utils.torch_files import load_state, save_state
-
         out_dir = Path(out_dir)
 
         def chosen(rule: str, name: str) -> dict | None:

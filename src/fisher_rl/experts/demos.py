@@ -14,6 +14,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from .apf import APFConfig, ParticlePlanner
+from .waypoint_policy import load_waypoint_policy, waypoint_action
 
 __all__ = ["EXPERT_VERSION", "ExpertPolicy", "load_waypoint_tracker"]
 
@@ -84,8 +85,6 @@ class ExpertPolicy(TensorDictModuleBase):
 def load_waypoint_tracker(path=None, device="cpu") -> Tracker:
     """The shipped point-reaching policy (or the one at ``path``) as a :data:`Tracker`,
     with deterministic actions."""
-    from .waypoint_policy import load_waypoint_policy, waypoint_action
-
     actor = load_waypoint_policy(path).to(device)
 
     def tracker(eta, nu, goal_pos, goal_vel):

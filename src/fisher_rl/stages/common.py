@@ -1,4 +1,5 @@
-"""What every stage needs: the environment from the config, the run directory, a logger line."""
+"""What every stage needs: the scenario and the env from the config (the training env under
+``train_conditions``), the run directory, the checkpoint it continues, the validation suite."""
 
 from __future__ import annotations
 
@@ -6,14 +7,20 @@ import functools
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import InterpolationResolutionError
 
-from ..config import EnvConfig
+from ..algos.registry import load_policy
+from ..config import EnvConfig, ScenarioConfig, load_scenario_config
 from ..envs.scenarios import build_scenario
 from ..envs.tracking import TrackingEnv
+from ..eval.suites import check_training_seed, load_suite, training_guard
+from ..eval.validation import Validation
+from ..experts.demos import ExpertPolicy
 from ..sim.dynamics import FossenParams
 
-__all__ = ["env_from_config", "env_for_training", "suite_conditions", "conditions_record", "run_dir", "scenario_metadata", "config_dict", "resume_checkpoint",
-           "EXPERTS", "policy_for", "training_stage", "suite_env", "validation_for"]
+__all__ = ["env_from_config", "env_for_training", "suite_conditions", "conditions_record", "run_dir", "scenario_of",
+           "scenario_config_dict", "scenario_metadata", "config_dict", "resume_checkpoint", "EXPERTS", "policy_for",
+           "training_stage", "suite_env", "validation_for"]
 
 #: the policy source that stands for the sim2sim expert (``evaluate.policy=experts``, ``dataset.checkpoint=experts``)
 EXPERTS = "experts"
@@ -23,13 +30,9 @@ def policy_for(source, env, **expert_options):
     """The env policy of a checkpoint path (checked against ``env``), or the sim2sim expert for
     :data:`EXPERTS` (``expert_options`` go to ``ExpertPolicy.for_env``, e.g. ``reanchor_m``)."""
     if str(source) == EXPERTS:
-        from ..experts.demos import ExpertPolicy
-
         return ExpertPolicy.for_env(env, **expert_options)
     if expert_options:
         raise ValueError(f"{source}: expert options {sorted(expert_options)} apply to the sim2sim expert only")
-    from ..algos.registry import load_policy
-
     return load_policy(source, env)
 
 
@@ -51,7 +54,7 @@ def env_from_config(cfg: DictConfig, num_envs: int | None = None, seed: int | No
             raise ValueError(f"unknown env option {k!r}")
         setattr(env_cfg, k, v)
     dyn: FossenParams = OmegaConf.to_object(cfg.dynamics)
-    scen = build_scenario(cfg.scenario, cfg.n_agents, env_cfg.dt)
+    scen = build_scenario(scenario_of(cfg), cfg.n_agents, env_cfg.dt)
     return TrackingEnv(
         scen, n_agents=cfg.n_agents, num_envs=num_envs or cfg.num_envs, cfg=env_cfg,
         dynamics=dyn, seed=cfg.seed if seed is None else seed, device=cfg.device,
@@ -61,9 +64,7 @@ def env_from_config(cfg: DictConfig, num_envs: int | None = None, seed: int | No
 def suite_conditions(cfg: DictConfig) -> dict[str, float]:
     """The env options of the validation suite's perturbation family for ``cfg``'s scenario (its
     perturbations only: the episodes are drawn from the caller's seed, never the suite's)."""
-    from ..eval.suites import load_suite
-
-    name = build_scenario(cfg.scenario, cfg.n_agents, float(cfg.env.dt)).name
+    name = build_scenario(scenario_of(cfg), cfg.n_agents, float(cfg.env.dt)).name
     return load_suite(cfg.validation_suite, name, purpose="validation").env_options()
 
 
@@ -86,8 +87,6 @@ def training_stage(fn):
     """Mark ``fn(cfg)`` as a stage that trains or makes training data: it refuses training seeds
     that could meet an evaluation suite's, and runs inside
     :func:`~fisher_rl.eval.suites.training_guard`, so no test suite can be read from it."""
-    from ..eval.suites import check_training_seed, training_guard
-
     @functools.wraps(fn)
     def run(cfg: DictConfig, *args, **kwargs):
         check_training_seed("seed", cfg.seed)
@@ -109,13 +108,10 @@ def validation_for(cfg: DictConfig, normalisers: dict, *, episodes: int | None =
                    task_cfgs: dict | None = None):
     """The :class:`~fisher_rl.eval.validation.Validation` of a training run: one env per task (default:
     the run's scenario) built from the validation suite ``cfg.validation_suite``."""
-    from ..eval.suites import load_suite
-    from ..eval.validation import Validation
-
     task_cfgs = task_cfgs or {str(cfg.scenario): cfg}
     envs, suite = {}, None
     for task, tcfg in task_cfgs.items():
-        name = build_scenario(tcfg.scenario, tcfg.n_agents, float(tcfg.env.dt)).name
+        name = build_scenario(scenario_of(tcfg), tcfg.n_agents, float(tcfg.env.dt)).name
         suite = load_suite(cfg.validation_suite, name, purpose="validation")
         envs[task] = suite_env(tcfg, suite, episodes)
     record = suite.record() if suite is not None else {}
@@ -138,12 +134,21 @@ def run_dir(out_dir=None) -> Path:
         return Path.cwd()
 
 
-def scenario_config_dict(scenario) -> dict:
-    """The resolved scenario config (geometry, target path, starts) of an id or path, as plain data:
-    what artefacts made in that scenario are keyed and checked by."""
-    from ..envs.scenarios import load_scenario_config
+def scenario_of(cfg: DictConfig) -> ScenarioConfig:
+    """The job's scenario: ``cfg.scenario_config``, the file ``cfg.scenario`` names as Hydra resolved
+    it (the one place a stage reads a scenario; a task's config with another ``scenario`` resolves
+    its own). A scenario that cannot be read fails with its loader's own one-line error."""
+    try:
+        return cfg.scenario_config
+    except InterpolationResolutionError:  # OmegaConf wraps the loader's error and drops it: ask it again
+        load_scenario_config(str(cfg.scenario))
+        raise
 
-    return OmegaConf.to_container(OmegaConf.structured(load_scenario_config(scenario)))
+
+def scenario_config_dict(cfg: DictConfig) -> dict:
+    """The job's resolved scenario config (geometry, target path, starts) as plain data: what
+    artefacts made in that scenario are keyed and checked by."""
+    return OmegaConf.to_container(scenario_of(cfg), resolve=True, enum_to_str=True)
 
 
 def scenario_metadata(env: TrackingEnv, cfg: DictConfig) -> dict:
@@ -151,7 +156,7 @@ def scenario_metadata(env: TrackingEnv, cfg: DictConfig) -> dict:
     return {
         "name": env.scenario.name,
         "obstacles": env.scenario.obstacles.cpu().tolist(),
-        "config": scenario_config_dict(cfg.scenario),
+        "config": scenario_config_dict(cfg),
     }
 
 

@@ -56,6 +56,7 @@ from .common import (
     scenario_metadata,
     training_stage,
 )
+from .expert import ensure_expert_dataset
 from .registry import register_stage
 
 __all__ = ["OfflineDatasetConfig", "DatasetStageConfig", "NoisyPolicy", "write_offline_dataset",
@@ -361,8 +362,6 @@ def run_dataset(cfg: DictConfig, out_dir: Path | None = None) -> Path:
         raise FileExistsError(f"{out} exists; pass dataset.overwrite=true to replace it")
     ds.publish = False
     if st.checkpoint == EXPERTS:  # the sim2sim expert itself (its demonstrations file gives the constants)
-        from .expert import ensure_expert_dataset
-
         meta = dataset_info(ensure_expert_dataset(cfg, cfg.n_experts)).metadata
         return write_offline_dataset(cfg, EXPERTS, ds, meta, out=out, extra_checkpoints=list(st.checkpoints),
                                      overwrite=bool(st.overwrite), driver=st.driver)

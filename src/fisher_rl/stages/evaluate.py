@@ -31,10 +31,12 @@ import torch
 from omegaconf import DictConfig
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from ..algos.registry import read_checkpoint
 from ..budget import Budget, uses_expert_queries
 from ..choices import Compression
 from ..data import DatasetError, dataset_info, write_dataset
 from ..envs.metrics import INDICATORS
+from ..envs.scenarios import build_scenario
 from ..eval.evaluate import per_agent_returns
 from ..eval.evaluations import EVALUATION_KIND
 from ..eval.plots import gif_path, plot_rollout, save_episode_gif
@@ -43,9 +45,19 @@ from ..eval.rollout import indicators_of_rollout, rollout_episodes, rollout_to_t
 from ..eval.suites import load_suite
 from ..eval.tables import format_table, summarize
 from ..experts.normalisation import ReturnNormaliser
+from ..experts.pursuit import PursuitPolicy
 from ..utils.io import atomic_write_text, json_safe
 from ..utils.provenance import code_commit, utc_now
-from .common import EXPERTS, config_dict, policy_for, run_dir, scenario_metadata, suite_env
+from .common import (
+    EXPERTS,
+    config_dict,
+    policy_for,
+    run_dir,
+    scenario_metadata,
+    scenario_of,
+    suite_env,
+)
+from .expert import ensure_expert_dataset
 from .registry import register_stage
 
 __all__ = ["EvaluateStageConfig", "run_evaluate", "method_name", "EVALUATION_COLUMNS", "EVALUATION_KIND",
@@ -110,8 +122,6 @@ def _algo_name(extra: dict) -> str:
 def _normalisation(cfg: DictConfig):
     """The expert file's return constants for ``cfg.reward`` (the shared file, made if missing:
     the constants training normalised with)."""
-    from .expert import ensure_expert_dataset
-
     try:
         path = ensure_expert_dataset(cfg, 1)
         return (dataset_info(path).metadata.get("normalisation") or {}).get(cfg.reward)
@@ -121,8 +131,6 @@ def _normalisation(cfg: DictConfig):
 
 def _checkpoint_extra(path: Path) -> dict:
     """A checkpoint's ``extra`` without reading its replay buffer (memory-mapped load)."""
-    from ..algos.registry import read_checkpoint
-
     return dict(read_checkpoint(path, mmap=True)["extra"])
 
 
@@ -167,8 +175,6 @@ def _policy(st, env, cfg):
     if st.policy == EXPERTS:
         return policy_for(EXPERTS, env), {"method": EXPERTS, "algo": EXPERTS, "seed": None}, {}, None
     if st.policy == PURSUIT:
-        from ..experts.pursuit import PursuitPolicy
-
         return PursuitPolicy.for_env(env), {"method": PURSUIT, "algo": PURSUIT, "seed": None}, {}, None
     path = Path(st.policy).expanduser().resolve()
     policy = policy_for(path, env)  # refuses a non-checkpoint, another scenario / N / observation size
@@ -184,9 +190,7 @@ def run_evaluate(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     if not st.policy:
         raise ValueError("stage=evaluate needs evaluate.policy=<checkpoint.pt | policy.pt>, experts or pursuit")
     gif = _gif_target(st.get("gif"), run_dir(out_dir))
-    from ..envs.scenarios import build_scenario
-
-    scen_name = build_scenario(cfg.scenario, cfg.n_agents, float(cfg.env.dt)).name
+    scen_name = build_scenario(scenario_of(cfg), cfg.n_agents, float(cfg.env.dt)).name
     suite = load_suite(st.suite, scen_name)
     env = suite_env(cfg, suite, st.episodes)
     episodes = env.num_envs

@@ -71,7 +71,7 @@ def expert_world(cfg: DictConfig) -> dict:
     env = OmegaConf.to_container(cfg.env, resolve=True)
     env.get("reward", {}).pop("setting", None)  # the file holds the constants of every reward setting
     return {"expert_version": EXPERT_VERSION, "scenario": str(cfg.scenario),
-            "scenario_config": scenario_config_dict(cfg.scenario), "n_agents": int(cfg.n_agents), "env": env,
+            "scenario_config": scenario_config_dict(cfg), "n_agents": int(cfg.n_agents), "env": env,
             "dynamics": OmegaConf.to_container(cfg.dynamics, resolve=True), "expert_seed": int(cfg.expert_seed),
             "disturbances": json_safe(disturbances)}
 
@@ -145,7 +145,7 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
     """The scenario's expert file holding at least ``n_required`` episodes (made if missing)."""
     if n_required < 1:
         raise ValueError(f"n_experts must be >= 1, got {n_required}")
-    geometry = scenario_config_dict(cfg.scenario)  # an unknown scenario fails here, before any lock file
+    geometry = scenario_config_dict(cfg)  # an unknown scenario fails here, before any lock file
     path = expert_dataset_path(cfg)
     with file_lock(path):
         if not path.exists():

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import os
+import shutil
 from pathlib import Path
 
 __all__ = ["atomic_copy", "atomic_path", "atomic_write_text"]
@@ -36,8 +38,6 @@ def atomic_write_text(path, text: str) -> Path:
 
 def atomic_copy(src, dst) -> Path:
     """Copy the file ``src`` onto ``dst`` (its bytes and modification time) through a temporary name."""
-    import shutil
-
     with atomic_path(dst) as tmp:
         shutil.copy2(src, tmp)
     return Path(dst)
@@ -46,8 +46,6 @@ def atomic_copy(src, dst) -> Path:
 def json_safe(obj):
     """``obj`` with non-finite floats replaced by ``None`` (strict JSON has no inf/NaN;
     e.g. the minimum obstacle distance of an obstacle-free scenario is +inf)."""
-    import math
-
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):

@@ -5,9 +5,13 @@ from __future__ import annotations
 import datetime as _dt
 import functools
 import subprocess
+from importlib import metadata
 from pathlib import Path
 
-__all__ = ["git_commit", "code_commit", "code_version", "utc_now"]
+__all__ = ["git_commit", "code_commit", "code_version", "utc_now", "PACKAGE_DIR"]
+
+#: the fisher_rl package's directory (its checkout's commit is the code's)
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
 
 def git_commit(start: Path) -> str:
@@ -28,15 +32,15 @@ def git_commit(start: Path) -> str:
 @functools.lru_cache(maxsize=1)
 def code_commit() -> str:
     """The git commit of the installed fisher_rl package ('unknown' for an install outside git)."""
-    import fisher_rl
-
-    return git_commit(Path(next(iter(fisher_rl.__path__))).resolve())
+    return git_commit(PACKAGE_DIR)
 
 
 def code_version() -> str:
-    import fisher_rl
-
-    return str(getattr(fisher_rl, "__version__", "unknown"))
+    """The installed fisher_rl distribution's version ('unknown' when it is not installed)."""
+    try:
+        return metadata.version("fisher_rl")
+    except metadata.PackageNotFoundError:
+        return "unknown"
 
 
 def utc_now() -> str:
