@@ -31,7 +31,9 @@ work is shape/done-key bookkeeping that ``TrackingEnv`` already satisfies), with
 ``"next"`` nesting and ``step_mdp`` per step.
 
 Register the id ``"fisher_rl/Tracking-v0"`` with :func:`register_gymnasium`, then
-``gymnasium.make("fisher_rl/Tracking-v0", scenario=4, n_agents=3, start_jitter=1.0)``.
+``gymnasium.make("fisher_rl/Tracking-v0", scenario=4, n_agents=3, start_jitter=1.0)``;
+``gymnasium.make_vec("fisher_rl/Tracking-v0", 64)`` gives the batched
+:class:`~fisher_rl.envs.gym_vector_env.TrackingVectorEnv`.
 """
 
 from __future__ import annotations
@@ -53,6 +55,8 @@ __all__ = ["ENV_ID", "TrackingGymEnv", "register_gymnasium"]
 #: The Gymnasium id registered by :func:`register_gymnasium`.
 ENV_ID = "fisher_rl/Tracking-v0"
 _ENTRY_POINT = "fisher_rl.envs.gym_env:TrackingGymEnv"
+#: ``gymnasium.make_vec`` builds this batched env instead of a ``SyncVectorEnv`` of single envs
+_VECTOR_ENTRY_POINT = "fisher_rl.envs.gym_vector_env:TrackingVectorEnv"
 
 
 def _np(x: torch.Tensor) -> np.ndarray:
@@ -199,7 +203,8 @@ class TrackingGymEnv(gymnasium.Env):
 
 
 def register_gymnasium() -> None:
-    """Register ``"fisher_rl/Tracking-v0"`` (idempotent: does nothing if already registered)."""
+    """Register ``"fisher_rl/Tracking-v0"`` with its single-env ``entry_point`` and its batched
+    ``vector_entry_point`` (idempotent: does nothing if already registered)."""
     if ENV_ID in gymnasium.registry:
         return
-    gymnasium.register(id=ENV_ID, entry_point=_ENTRY_POINT)
+    gymnasium.register(id=ENV_ID, entry_point=_ENTRY_POINT, vector_entry_point=_VECTOR_ENTRY_POINT)
