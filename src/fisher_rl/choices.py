@@ -109,10 +109,13 @@ class ActionLabel(Choice):
 
 
 class LoggerBackend(Choice):
-    """Where a learner logs its scalars."""
+    """Where a learner logs its scalars (through TorchRL's ``get_logger``): CSV or TensorBoard
+    files, an offline wandb run or an MLflow file store in the run directory, or nowhere."""
 
     csv = "csv"
     tensorboard = "tensorboard"
+    wandb = "wandb"
+    mlflow = "mlflow"
     none = "none"
 
 

@@ -12,12 +12,14 @@
   plus its ``SoftUpdate``; :func:`expand_done_to_agents` copies the root done flags ``[B, 1]``
   to ``("next", "agents", ...)`` ``[B, N, 1]``, which the loss reads.
 * :func:`make_replay_buffer`, :func:`save_checkpoint` / :func:`load_checkpoint` (networks,
-  optimisers, buffer, counters and every RNG state, written atomically); :func:`make_logger` (a TorchRL CSV/TensorBoard logger),
+  optimisers, buffer, counters and every RNG state, written atomically); :func:`make_logger` (a TorchRL CSV, TensorBoard, wandb or MLflow logger),
   :func:`rewind_logger` (a resumed run's log cut back to its checkpoint) and :func:`validate_and_log` (one validation evaluation into the run's history).
 """
 
 from __future__ import annotations
 
+import importlib.util
+import os
 import random
 from collections.abc import Mapping
 from pathlib import Path
@@ -38,6 +40,7 @@ from torchrl.data import (
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import SACLoss, SoftUpdate
 
+from ..choices import LoggerBackend
 from ..utils.torch_files import load_state, save_state
 
 __all__ = [
@@ -315,20 +318,42 @@ def check_finite(losses: Mapping[str, torch.Tensor], step: int) -> None:
 
 
 # --------------------------------------------------------------------------- logging
+#: the optional package each logger needs beyond the base install, and its extra
+_LOGGER_PACKAGES = {"wandb": "wandb", "mlflow": "mlflow"}
+
+
 def make_logger(run_dir, exp_name: str, backend: str = "csv"):
-    """A TorchRL logger writing under ``run_dir``: ``csv`` (``<run_dir>/<exp_name>/scalars/*.csv``)
-    or ``tensorboard``; ``none`` gives ``None``."""
-    if backend == "none":
+    """A TorchRL logger (``torchrl.record.loggers.get_logger``) writing under ``run_dir``; ``none``
+    gives ``None``:
+
+    * ``csv``: ``<run_dir>/<exp_name>/scalars/*.csv``; ``tensorboard``: ``<run_dir>/<exp_name>/``;
+    * ``wandb``: an offline run in ``<run_dir>/wandb/offline-run-*`` (project ``fisher_rl``, run
+      name ``exp_name``; ``wandb sync`` uploads it), a new run per call;
+    * ``mlflow``: the file store ``<run_dir>/mlruns`` (experiment ``exp_name``); a run of an
+      earlier stage still active in this process is ended first.
+
+    wandb and mlflow are the optional extras ``fisher_rl[wandb]`` and ``fisher_rl[mlflow]``."""
+    backend = LoggerBackend.coerce(backend, "logger")
+    if backend == LoggerBackend.none:
         return None
-    if backend == "csv":
-        from torchrl.record.loggers.csv import CSVLogger
+    package = _LOGGER_PACKAGES.get(str(backend))
+    if package is not None and importlib.util.find_spec(package) is None:
+        raise ValueError(f"logger={backend} needs the {package} package: pip install 'fisher_rl[{package}]'")
+    from torchrl.record.loggers import get_logger
 
-        return CSVLogger(exp_name=exp_name, log_dir=str(run_dir))
-    if backend == "tensorboard":
-        from torchrl.record.loggers.tensorboard import TensorboardLogger
+    run_dir = Path(run_dir)
+    if backend == LoggerBackend.wandb:
+        return get_logger("wandb", str(run_dir), exp_name,
+                          wandb_kwargs={"mode": "offline", "project": "fisher_rl", "reinit": "create_new"})
+    if backend == LoggerBackend.mlflow:
+        import mlflow
 
-        return TensorboardLogger(exp_name=exp_name, log_dir=str(run_dir))
-    raise ValueError(f"unknown logger {backend!r}; expected csv, tensorboard or none")
+        # TorchRL hands MLflow a file:// store, which MLflow 3 serves only when asked to
+        os.environ.setdefault("MLFLOW_ALLOW_FILE_STORE", "true")
+        if mlflow.active_run() is not None:  # TorchRL's logger logs to the active run
+            mlflow.end_run()
+        return get_logger("mlflow", str(run_dir / "mlruns"), exp_name)
+    return get_logger(str(backend), str(run_dir), exp_name)
 
 
 def rewind_logger(logger, step: int) -> None:
@@ -338,7 +363,8 @@ def rewind_logger(logger, step: int) -> None:
     this, TorchRL's CSV files (opened for appending) would hold the replayed points twice and a
     curve read from them would double back. CSV rows with a larger step are removed (each file
     rewritten atomically); TensorBoard gets the purge event its ``SummaryWriter(purge_step=...)``
-    writes, so its reader drops the older events from ``step + 1`` on."""
+    writes, so its reader drops the older events from ``step + 1`` on. A resumed run's wandb and
+    MLflow loggers are new runs, with nothing to cut."""
     if logger is None:
         return
     from torchrl.record.loggers.csv import CSVLogger
