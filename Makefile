@@ -12,7 +12,8 @@ $(STAMP): pyproject.toml
 	$(VPY) -m pip install -q --upgrade pip
 	# CPU build of torch first, so nothing later can pull a multi-GB CUDA build.
 	$(VPY) -m pip install -q "torch==2.13.0+cpu" || $(VPY) -m pip install -q "torch==2.13.0" --index-url https://download.pytorch.org/whl/cpu
-	$(VPY) -m pip install -q -e ".[dev,bench]"
+	# the ecosystem extras too: their tests (PettingZoo, Minari, wandb, MLflow) run in `make test`
+	$(VPY) -m pip install -q -e ".[dev,bench,ecosystems]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -27,6 +28,7 @@ bench: $(STAMP)
 	$(VPY) benchmarks/env_throughput.py --compile
 	$(VPY) benchmarks/dataset_io.py
 	$(VPY) benchmarks/train_throughput.py
+	$(VPY) benchmarks/gym_vector_throughput.py
 
 check-install: $(STAMP)
 	$(VPY) -m pytest tests/test_install.py $(ARGS)

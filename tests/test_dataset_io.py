@@ -13,6 +13,7 @@ import mcap.writer
 import numpy as np
 import pytest
 import torch
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from tensordict import TensorDict
@@ -267,50 +268,99 @@ def test_unserialisable_metadata_is_rejected_before_writing(td, tmp_path):
 
 
 def _scene(path, topic=foxglove.TOPIC):
+    """``(schema, channel, update)`` of every message on ``topic``, each decoded with the upstream
+    ``foxglove.SceneUpdate`` type (and checked to carry nothing that type does not know)."""
+    out = []
     with open(path, "rb") as f:
-        reader = make_reader(f, validate_crcs=True)
-        out = [(s, c, json.loads(m.data)) for s, c, m in reader.iter_messages(topics=[topic])]
+        for schema, channel, message in make_reader(f, validate_crcs=True).iter_messages(topics=[topic]):
+            update = SceneUpdate.FromString(message.data)
+            update.DiscardUnknownFields()
+            assert update.SerializeToString() == message.data  # no field unknown to the type
+            out.append((schema, channel, update))
     return out
+
+
+def _class_of_schema(schema_data: bytes, name: str):
+    """The message class that an MCAP protobuf schema record (a FileDescriptorSet) defines."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    pool = descriptor_pool.DescriptorPool()
+    for file in descriptor_pb2.FileDescriptorSet.FromString(schema_data).file:
+        pool.Add(file)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+def test_every_scene_message_validates_against_the_upstream_schema(written):
+    """Each message on both scene topics decodes, with no unknown field, under the schema record
+    the file carries, and that record defines exactly the upstream foxglove.SceneUpdate."""
+    with open(written, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        messages = list(reader.iter_messages(topics=[foxglove.TOPIC, foxglove.OBSTACLES_TOPIC]))
+    assert len(messages) == sum(math.ceil(n / 3) for n in LENGTHS) + 1
+    schema = messages[0][0]
+    assert (schema.name, schema.encoding) == ("foxglove.SceneUpdate", "protobuf")
+    from_file = _class_of_schema(schema.data, "foxglove.SceneUpdate")
+    assert from_file.DESCRIPTOR.fields_by_name.keys() == SceneUpdate.DESCRIPTOR.fields_by_name.keys()
+    for s, channel, message in messages:
+        assert s.id == schema.id and channel.message_encoding == "protobuf"
+        decoded = from_file.FromString(message.data)
+        decoded.DiscardUnknownFields()  # a field the schema does not define would go here
+        assert decoded.SerializeToString(deterministic=True) == message.data
+        upstream = SceneUpdate.FromString(message.data)
+        upstream.DiscardUnknownFields()
+        assert upstream.SerializeToString(deterministic=True) == message.data
+        assert all(e.frame_id == "world" and e.id for e in decoded.entities)
+
+
+def test_scene_schema_is_the_one_foxglove_sdk_registers(written):
+    """The schema record, against the SceneUpdate schema of Foxglove's own SDK (its loggers write
+    that one): both define the same messages, field for field."""
+    sdk = pytest.importorskip("foxglove.messages")
+    upstream = sdk.SceneUpdate.get_schema()
+    with open(written, "rb") as f:
+        ((schema, _, message),) = list(make_reader(f).iter_messages(topics=[foxglove.OBSTACLES_TOPIC]))
+    assert (schema.name, schema.encoding) == (upstream.name, upstream.encoding)
+    ours = _class_of_schema(schema.data, "foxglove.SceneUpdate")
+    theirs = _class_of_schema(upstream.data, "foxglove.SceneUpdate")
+
+    def layout(desc, seen=None):
+        seen = set() if seen is None else seen
+        if desc.full_name in seen:
+            return desc.full_name
+        seen.add(desc.full_name)
+        return (desc.full_name, [(f.name, f.number, f.type, f.is_repeated,
+                                  layout(f.message_type, seen) if f.message_type else None) for f in desc.fields])
+
+    assert layout(ours.DESCRIPTOR) == layout(theirs.DESCRIPTOR)
+    decoded = theirs.FromString(message.data)
+    decoded.DiscardUnknownFields()
+    assert decoded.SerializeToString() == message.data
 
 
 def test_foxglove_scene_channel(td, written):
     scene = _scene(written)
     schema, channel, first = scene[0]
-    assert (schema.name, schema.encoding, channel.message_encoding) == (
-        "foxglove.SceneUpdate",
-        "jsonschema",
-        "json",
-    )
-    published = json.loads(schema.data)
-    assert published["title"] == "foxglove.SceneUpdate"
-    entity_props = published["properties"]["entities"]["items"]["properties"]
-    assert {"arrows", "spheres", "cylinders", "timestamp", "frame_id", "id", "lifetime"} <= set(
-        entity_props
-    )
-    entities = {e["id"]: e for e in first["entities"]}
+    assert (schema.name, schema.encoding, channel.message_encoding) == ("foxglove.SceneUpdate", "protobuf", "protobuf")
+    entities = {e.id: e for e in first.entities}
     assert set(entities) == {"auv/0", "auv/1", "target"}
-    assert all(e["frame_id"] == "world" for e in first["entities"])
-    arrow = entities["auv/1"]["arrows"][0]
+    assert all(e.frame_id == "world" for e in first.entities)
+    arrow = entities["auv/1"].arrows[0]
     pos, heading = td["agents", "position"][0, 1], float(td["agents", "heading"][0, 1, 0])
-    assert arrow["pose"]["position"]["x"] == pytest.approx(float(pos[0]), abs=1e-4)
-    assert arrow["pose"]["orientation"]["z"] == pytest.approx(math.sin(heading / 2), abs=1e-6)
-    assert arrow["pose"]["orientation"]["w"] == pytest.approx(math.cos(heading / 2), abs=1e-6)
-    target_y = entities["target"]["spheres"][0]["pose"]["position"]["y"]
-    assert target_y == pytest.approx(float(td["target", "position"][0, 1]), abs=1e-4)
+    assert arrow.pose.position.x == float(pos[0]) and arrow.pose.position.z == 0.0
+    assert arrow.pose.orientation.z == pytest.approx(math.sin(heading / 2), abs=1e-12)
+    assert arrow.pose.orientation.w == pytest.approx(math.cos(heading / 2), abs=1e-12)
+    assert entities["target"].spheres[0].pose.position.y == float(td["target", "position"][0, 1])
     # every 3rd step of each episode, stamped with the global step time
-    stamps = [e["entities"][0]["timestamp"] for _, _, e in scene]
+    stamps = [u.entities[0].timestamp.ToNanoseconds() for _, _, u in scene]
     starts = np.cumsum([0, *LENGTHS[:-1]])
     rows = [s + k for s, n in zip(starts, LENGTHS, strict=True) for k in range(0, n, 3)]
-    assert [st["sec"] * 10**9 + st["nsec"] for st in stamps] == [r * 100_000_000 for r in rows]
-    assert [m["value"] for m in scene[1][2]["entities"][0]["metadata"]] == [str(IDS[0]), "3"]
+    assert stamps == [r * 100_000_000 for r in rows]
+    assert [(m.key, m.value) for m in scene[1][2].entities[0].metadata] == [("episode", str(IDS[0])), ("step", "3")]
     # obstacles: one update on their own topic, discs of diameter 2r
     ((schema, _, update),) = _scene(written, foxglove.OBSTACLES_TOPIC)
     assert schema.name == "foxglove.SceneUpdate"
-    discs = update["entities"][0]["cylinders"]
-    assert [(d["pose"]["position"]["x"], d["size"]["x"]) for d in discs] == [
-        (1.0, 1.0),
-        (-3.0, 2.5),
-    ]
+    discs = update.entities[0].cylinders
+    assert [(d.pose.position.x, d.size.x) for d in discs] == [(1.0, 1.0), (-3.0, 2.5)]
 
 
 def test_foxglove_channel_optional(td, tmp_path):
@@ -321,25 +371,20 @@ def test_foxglove_channel_optional(td, tmp_path):
     assert _scene(write_dataset(tmp_path / "bare.mcap", bare, META)) == []
     only_target = td.exclude("agents")  # no obstacles in metadata either
     path = write_dataset(tmp_path / "t.mcap", only_target)
-    assert {e["id"] for e in _scene(path)[0][2]["entities"]} == {"target"}
+    assert {e.id for e in _scene(path)[0][2].entities} == {"target"}
     assert _scene(path, foxglove.OBSTACLES_TOPIC) == []
 
 
-def test_foxglove_json_stays_strict_with_nan(td, tmp_path):
+def test_foxglove_scene_skips_non_finite_values(td, tmp_path):
     bad = td.clone()
     bad["agents", "position"][0, 0, 0] = float("nan")  # AUV 0 at step 0: left out
     bad["agents", "heading"][0, 1, 0] = float("inf")  # AUV 1 at step 0: identity orientation
     path = write_dataset(tmp_path / "nan.mcap", bad, META, foxglove_every=3)
-
-    def strict(name):
-        raise ValueError(f"non-JSON constant {name}")
-
-    with open(path, "rb") as f:
-        first = next(make_reader(f).iter_messages(topics=[foxglove.TOPIC]))[2]
-    update = json.loads(first.data, parse_constant=strict)
-    entities = {e["id"]: e for e in update["entities"]}
+    first = _scene(path)[0][2]
+    entities = {e.id: e for e in first.entities}
     assert set(entities) == {"auv/1", "target"}
-    assert entities["auv/1"]["arrows"][0]["pose"]["orientation"]["w"] == 1.0
+    orientation = entities["auv/1"].arrows[0].pose.orientation
+    assert (orientation.z, orientation.w) == (0.0, 1.0)
     assert_same(read_dataset(path), bad)
 
 
