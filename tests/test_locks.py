@@ -32,3 +32,26 @@ def test_a_second_process_waits_until_the_holder_releases(tmp_path):
     assert holder.returncode == 0 and (tmp_path / "new").is_dir()
     with file_lock(target):  # free again, and taken again at once
         pass
+
+
+COUNTER = """
+import sys
+from pathlib import Path
+from fisher_rl.utils.locks import file_lock
+counter = Path(sys.argv[2])
+for _ in range(int(sys.argv[3])):
+    with file_lock(sys.argv[1]):
+        n = int(counter.read_text()) if counter.exists() else 0
+        counter.write_text(str(n + 1))  # a read-modify-write that loses counts unless exclusive
+"""
+
+
+def test_no_lock_file_is_left_and_holders_still_exclude_each_other(tmp_path):
+    target, counter = tmp_path / "shared.mcap", tmp_path / "count"
+    with file_lock(target):
+        assert (tmp_path / "shared.mcap.lock").exists()
+    assert not (tmp_path / "shared.mcap.lock").exists()
+    jobs = [subprocess.Popen([sys.executable, "-c", COUNTER, str(target), str(counter), "25"]) for _ in range(3)]
+    assert [job.wait(timeout=120) for job in jobs] == [0, 0, 0]
+    assert counter.read_text() == "75"  # no two holders at once, although each removed the lock file
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["count"]

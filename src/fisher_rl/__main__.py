@@ -76,10 +76,19 @@ def _flags_first(argv: list[str]) -> list[str]:
     return [argv[0], *flags, *rest]
 
 
+def _raised_by_hydra(err: BaseException) -> bool:
+    """Whether ``err`` was raised in Hydra's own code (its command-line checks), not in a stage."""
+    tb = err.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return tb is not None and tb.tb_frame.f_globals.get("__name__", "").split(".")[0] == "hydra"
+
+
 def cli() -> None:
     """The command line: :func:`main` under Hydra, whose own errors (an override of a key that is
     not there, a value of the wrong type, a config group option that does not exist, a syntax
-    error) end, like the stages' bad inputs, as one ``error:`` line and exit code 2. Hydra prints
+    error, flags that exclude each other such as ``-m`` with ``--cfg``) end, like the stages' bad
+    inputs, as one ``error:`` line and exit code 2. Hydra prints
     those itself over several lines unless ``HYDRA_FULL_ERROR=1``, so that is set while it runs and
     the user's wish for tracebacks is carried by :data:`DEBUG_VARIABLE` (sweep jobs inherit both).
     The environment and ``sys.argv`` are as they were once it returns or raises."""
@@ -103,6 +112,11 @@ def cli() -> None:
         if isinstance(cause, OmegaConfBaseException):
             message += f"; {_one_line(cause)}"
         print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_USER_ERROR) from None
+    except ValueError as err:  # Hydra's own refusal of its flags, e.g. -m with --cfg
+        if debug or not _raised_by_hydra(err):
+            raise
+        print(f"error: {_one_line(err)}", file=sys.stderr)
         raise SystemExit(EXIT_USER_ERROR) from None
     finally:
         sys.argv = argv

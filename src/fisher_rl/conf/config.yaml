@@ -32,4 +32,9 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [resume]
+        # keys that hold paths (or resume) stay out of sweep directory names: a path is where
+        # things are, not what a job is, and its slashes would nest the directories
+        exclude_keys: [resume, paths.data, path, expert.path, madac.expert_path, gail.expert_path,
+                       masac.expert_path, dataset.checkpoint, dataset.out, evaluate.policy,
+                       evaluate.registry, evaluate.gif, pipeline.work_dir, pipeline.registry,
+                       report.out, export.minari_dir, export.npz]

@@ -52,16 +52,17 @@ def axes_size(lo, hi, area: float, width_bounds: tuple[float, float]) -> tuple[f
     return width, width * ratio
 
 
-def show_extent(fig, axes, lo, hi) -> None:
+def show_extent(fig, axes, lo, hi, rect=(0.0, 0.0, 1.0, 1.0)) -> None:
     """Lay ``fig`` out and make each of ``axes`` show the box ``lo``-``hi`` at equal aspect on the
     whole of its cell: where a cell's shape is not the box's (a clamped ratio, labels wider than
     :data:`LABEL_ROOM`), the shown range grows about the box's centre to the cell's shape, rather
     than the axes shrinking inside the cell. Twice, since the new limits can change the tick
-    labels and so the layout."""
+    labels and so the layout. ``rect`` is the part of the figure the axes are laid out in
+    (``tight_layout``'s), leaving room for what stands outside them, such as a suptitle."""
     lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
     centre, span = (lo + hi) / 2, np.maximum(hi - lo, 1e-6)
     for _ in range(2):
-        fig.tight_layout()
+        fig.tight_layout(rect=rect)
         for ax in axes:
             box = ax.get_position(original=True).size * fig.get_size_inches()  # inches
             half = np.maximum(span, span[::-1] * np.array([box[0] / box[1], box[1] / box[0]])) / 2

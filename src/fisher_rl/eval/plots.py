@@ -97,13 +97,27 @@ def _trajectory_figure(panels: list[dict], title: str | None = None, *, area: fl
             ax.set_ylabel("")
     if title:
         fig.suptitle(title)
-    show_extent(fig, axes.flat[:len(panels)], lo, hi)
+    show_extent(fig, axes.flat[:len(panels)], lo, hi, rect=_layout_rect(fig))
     return fig
+
+
+#: inches between a suptitle's lower edge and the highest axes title below it
+_SUPTITLE_GAP = 0.15
+
+
+def _layout_rect(fig) -> tuple[float, float, float, float]:
+    """The part of ``fig`` that ``tight_layout`` lays its axes out in: all of it, or with a
+    suptitle all but :data:`_SUPTITLE_GAP` at the top. ``tight_layout`` leaves the suptitle's
+    band itself but no gap below it, so the top row's titles touch it."""
+    title = fig._suptitle  # the Text of fig.suptitle(...), None without one
+    if title is None or not title.get_text():
+        return (0.0, 0.0, 1.0, 1.0)
+    return (0.0, 0.0, 1.0, 1.0 - _SUPTITLE_GAP / fig.get_size_inches()[1])
 
 
 def _save(fig, path: Path) -> Path:
     try:
-        fig.tight_layout()
+        fig.tight_layout(rect=_layout_rect(fig))
         with atomic_path(path) as tmp:
             fig.savefig(tmp, format="png")
     finally:
@@ -123,27 +137,52 @@ def plot_curves(series: dict[str, list[tuple[np.ndarray, np.ndarray]]], path: Pa
     """One line per method: the mean over its runs (seeds) with a ± std band.
 
     ``series[method]`` is a list of ``(x, y)`` runs; they are interpolated onto the first run's
-    x values inside the range every run covers."""
+    x values inside the range every run covers (a run's repeated x values count once, their
+    last y). A method with one point left is drawn as a marker; one with none or no finite
+    value gets no legend entry, and the y range is that of what is drawn."""
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)
+    drawn = 0
     for i, (method, runs) in enumerate(series.items()):
         col = AUV_COLORS[i % len(AUV_COLORS)]
+        runs = [_increasing(x, y) for x, y in runs]
+        runs = [(x, y) for x, y in runs if x.size]
+        if not runs:
+            continue
         lo = max(float(np.min(x)) for x, _ in runs)
         hi = min(float(np.max(x)) for x, _ in runs)
-        grid = np.asarray(runs[0][0], dtype=float)
-        grid = grid[(grid >= lo) & (grid <= hi)]
+        grid = runs[0][0][(runs[0][0] >= lo) & (runs[0][0] <= hi)]
         if grid.size == 0:
             continue
-        ys = np.stack([np.interp(grid, np.asarray(x, dtype=float), np.asarray(y, dtype=float)) for x, y in runs])
+        ys = np.stack([np.interp(grid, x, y) for x, y in runs])
         mean, std = ys.mean(0), ys.std(0)
-        ax.plot(grid, mean, color=col, lw=1.6, label=f"{method} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+        label = f"{method} ({len(runs)} seed{'s' if len(runs) > 1 else ''})"
+        ax.plot(grid, mean, color=col, lw=1.6, marker="o" if grid.size == 1 else None, label=label)
         ax.fill_between(grid, mean - std, mean + std, color=col, alpha=0.2, lw=0)
+        drawn += 1
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    if drawn:
+        ax.legend(loc="best", fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no curve with finite values", ha="center", va="center", transform=ax.transAxes,
+                fontsize=9, color="0.4")
     if title:
         ax.set_title(title, fontsize=10)
     return _save(fig, path)
+
+
+def _increasing(x, y) -> tuple[np.ndarray, np.ndarray]:
+    """A run's finite points in increasing x, one per x value (the last one), as ``np.interp``
+    needs them."""
+    x, y = np.asarray(x, dtype=float).reshape(-1), np.asarray(y, dtype=float).reshape(-1)
+    keep = np.isfinite(x) & np.isfinite(y)
+    x, y = x[keep], y[keep]
+    order = np.argsort(x, kind="stable")
+    x, y = x[order], y[order]
+    last = np.ones(x.size, dtype=bool)
+    last[:-1] = x[1:] != x[:-1]
+    return x[last], y[last]
 
 
 def plot_intervals(cells: dict[str, dict[str, tuple[float, float, float] | None]], rows: list[tuple[str, str]],

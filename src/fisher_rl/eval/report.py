@@ -106,14 +106,18 @@ def _first_episode(ev: dict):
 
 
 def _curve_of_rows(rows: list) -> tuple | None:
-    """``(x kind, x, y)`` of evaluation rows: their ``score`` (the validation score), else ``normalised_return``."""
+    """``(x kind, x, y)`` of evaluation rows: their ``score`` (the validation score), else
+    ``normalised_return``, against the first counter of :data:`_CURVE_X` that the run advanced.
+    An offline run's rows also carry ``episodes`` and ``frames``, at 0 throughout: its x is
+    ``updates``, and the curve is a stage-2 one."""
     for ykey in ("score", "normalised_return"):
         ok = [r for r in rows if isinstance(r, dict) and isinstance(r.get(ykey), (int, float))
               and not isinstance(r.get(ykey), bool) and math.isfinite(r[ykey])]
         if not ok:
             continue
         for xkey, kind in _CURVE_X:
-            if all(isinstance(r.get(xkey), (int, float)) and r.get(xkey, -1) >= 0 for r in ok):
+            if all(isinstance(r.get(xkey), (int, float)) and r.get(xkey, -1) >= 0 for r in ok) \
+                    and any(r[xkey] > 0 for r in ok):
                 x = np.asarray([r[xkey] for r in ok], dtype=float)
                 y = np.asarray([r[ykey] for r in ok], dtype=float)
                 order = np.argsort(x, kind="stable")
@@ -147,6 +151,8 @@ def _training_curves(evals: list[dict]) -> dict[str, dict[str, list]]:
             ck = ev.get("checkpoint")
             if not ck:
                 continue
+            if not Path(ck).is_absolute() and "run" in ev:  # a registry entry's: relative to its registry
+                ck = Path(ev["_path"]).parent.parent / ck
             metrics_path = Path(ck).parent / "metrics.json"
             if metrics_path in seen or not metrics_path.is_file():
                 continue
@@ -162,13 +168,14 @@ def _training_curves(evals: list[dict]) -> dict[str, dict[str, list]]:
 
 
 # --------------------------------------------------------------------------- the report
-def _shown(root: Path) -> str:
-    """``root`` as the report names it: relative to the working directory when inside it (a report
-    made from the repository root reads the same in every checkout), else as it is."""
+def _shown(root: Path, out_dir: Path) -> str:
+    """``root`` as the report names it, never as an absolute path (a report reads the same on every
+    machine): relative to the working directory when inside it (a report made from the repository
+    root), else relative to the report's own directory."""
     try:
         return str(root.relative_to(Path.cwd().resolve()))
     except ValueError:
-        return str(root)
+        return os.path.relpath(root, out_dir.resolve())
 
 
 def build_report(paths, out_dir, group: bool = False) -> Path:
@@ -185,7 +192,7 @@ def build_report(paths, out_dir, group: bool = False) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     root = Path(os.path.commonpath([str(f.resolve().parent) for f in files]))
     md = ["# FISHER evaluation report", "",
-          f"{len(evals)} evaluation(s) under `{_shown(root)}`.", "",
+          f"{len(evals)} evaluation(s) under `{_shown(root, out_dir)}`.", "",
           "* **Table 2** (the paper's layout): each cell is the mean ± std across training seeds of each seed's "
           "mean over its evaluation episodes (population std: a single seed shows ± 0.00).",
           "* **IQM [95 % CI]**: the interquartile mean over every (seed × episode) run, with a 95 % percentile "

@@ -13,6 +13,11 @@ columns; ``summary``), plus ``suite``, ``budget``, ``config_hash``, ``train_comm
 the first episode's trajectory (every :data:`TRAJECTORY_STRIDE`-th step) and the run's
 validation curve, so ``stage=report`` rebuilds tables and figures from the registry alone.
 
+An entry names no machine's folders: its ``policy`` and ``checkpoint`` (the file the run wrote,
+wherever it was trained) become ``<run>/policy.pt``, the copy it measured, relative to the
+registry (:func:`portable_entry`; :func:`make_portable` rewrites the entries of an existing
+registry, ``experiments/portable_registry.py`` from the command line).
+
 :func:`check_entry` refuses an entry whose policy file beside it is not the one it measured (its
 SHA-256, config hash or training commit differ).
 """
@@ -27,7 +32,7 @@ from pathlib import Path
 from ..utils.io import atomic_path, atomic_write_text
 
 __all__ = ["ENTRY_PREFIX", "TRAJECTORY_STRIDE", "MAX_REGISTRY_BYTES", "MAX_FILE_BYTES", "entry_name", "run_name",
-           "file_sha256", "publish", "check_entry", "registry_size"]
+           "file_sha256", "publish", "portable_entry", "make_portable", "check_entry", "registry_size"]
 
 ENTRY_PREFIX = "evaluation"
 TRAJECTORY_STRIDE = 5
@@ -83,8 +88,42 @@ def publish(registry, report: dict, policy_path: Path | None, *, run: str | None
     entry = d / entry_name(report["suite"]["name"])
     if entry.is_file() and _same_measurement(json.loads(entry.read_text()), report):
         return entry  # measured again with the same result: the entry keeps its first timestamps
+    report = portable_entry(report, run, has_policy=policy_path is not None)
     atomic_write_text(entry, json.dumps({**report, "experiment": registry.name, "run": run}, indent=1))
     return entry
+
+
+#: the registry's name of the policy file an entry measured, relative to the registry
+def _policy_in_registry(run: str) -> str:
+    return f"{run}/policy.pt"
+
+
+def portable_entry(entry: dict, run: str, *, has_policy: bool) -> dict:
+    """``entry`` with its ``policy`` and ``checkpoint`` as the registry names them: the run's
+    ``policy.pt`` beside the entry, relative to the registry (``<run>/policy.pt``), when it
+    measured a policy file; references (``experts``, ``pursuit``) keep their names."""
+    if not has_policy:
+        return entry
+    out = dict(entry)
+    out["policy"] = _policy_in_registry(run)
+    if entry.get("checkpoint") is not None:
+        out["checkpoint"] = _policy_in_registry(run)
+    return out
+
+
+def make_portable(registry) -> list[Path]:
+    """Rewrite the entries of ``registry`` (``<registry>/<run>/evaluation_*.json``) whose
+    ``policy`` or ``checkpoint`` name a path outside it; returns the files rewritten (atomically,
+    in the registry's own layout, every other field and its order kept)."""
+    changed = []
+    for path in sorted(Path(registry).glob(f"*/{ENTRY_PREFIX}_*.json")):
+        entry = json.loads(path.read_text())
+        run = entry.get("run") or path.parent.name
+        new = portable_entry(entry, run, has_policy=(path.parent / "policy.pt").is_file())
+        if new != entry:
+            atomic_write_text(path, json.dumps(new, indent=1))
+            changed.append(path)
+    return changed
 
 
 #: what makes two entries the same measurement (timestamps and the evaluating commit aside)

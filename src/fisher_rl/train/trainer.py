@@ -362,8 +362,16 @@ class Trainer:
         if self.unit == "updates":
             self.bar = tqdm(total=self.cfg.updates, initial=self.counters["updates"], unit="update", dynamic_ncols=True)
         else:
-            cap = self.cfg.total_frames if self.cfg.total_frames is not None else math.inf
-            total = int(min(cap, self.cfg.episodes * self.source.episode_steps))
+            # the most frames the budget can take: the envs step together, so the episodes end at
+            # most num_envs at a time, each full one after episode_steps steps, and frames come in
+            # whole batches, on which the budget is checked
+            env = getattr(self.source, "env", None)
+            n_envs = env.batch_size.numel() if env is not None else 1
+            batch = max(1, int(getattr(self.source, "frames_per_batch", 1)))
+            frames = math.ceil(self.cfg.episodes / n_envs) * n_envs * self.source.episode_steps
+            if self.cfg.total_frames is not None:
+                frames = min(frames, self.cfg.total_frames)
+            total = math.ceil(frames / batch) * batch
             self.bar = tqdm(total=total, initial=self.counters["frames"], unit="frame", dynamic_ncols=True)
 
     @restores_torch_threads
