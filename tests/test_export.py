@@ -45,7 +45,7 @@ def exported(tmp_path_factory):
 
 def test_minari_dataset_matches_the_mcap_file_step_for_step(exported, monkeypatch):
     source, out, _, d = exported
-    assert not (d / "elsewhere").exists()
+    assert not (d / "elsewhere").exists() and not list(d.glob("*.lock"))  # no lock file left either
     monkeypatch.setenv("MINARI_DATASETS_PATH", out["minari_dir"])
     ds = minari.load_dataset(out["dataset_id"])
     td = read_dataset(source)
@@ -120,3 +120,17 @@ def test_export_config_composes_from_the_cli_spelling():
         cfg = compose(config_name="config", overrides=["stage=export", "export.dataset_id=ns/name-v1"])
     assert cfg.export.dataset_id == "ns/name-v1" and cfg.export.overwrite is False
     assert gymnasium.spec(ENV_ID).vector_entry_point is not None
+
+
+def test_a_relative_minari_dir_is_the_one_written(exported, tmp_path, monkeypatch):
+    source, _, _, _ = exported
+    from fisher_rl.data.export import write_minari
+    from fisher_rl.stages.export import env_spec_of
+
+    td, meta = read_dataset(source, with_metadata=True)
+    monkeypatch.chdir(tmp_path)
+    written = write_minari("ns/again-v0", episode_arrays(td), env_spec_of(meta, 2), "rel", algorithm_name="experts",
+                           description="the short scenario's experts", requirements=[])
+    assert written == tmp_path / "rel" / "ns" / "again-v0" and not list((tmp_path / "rel").glob(".*"))
+    monkeypatch.setenv("MINARI_DATASETS_PATH", "rel")
+    assert minari.load_dataset("ns/again-v0").total_steps == td.shape[0]

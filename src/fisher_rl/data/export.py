@@ -111,7 +111,7 @@ def write_minari(dataset_id: str, arrays: dict[str, np.ndarray], env_spec, root,
         namespace, _, _ = parse_dataset_id(dataset_id)
     except ValueError as err:
         raise ValueError(f"export.dataset_id: {err}") from None
-    root = Path(root)
+    root = Path(root).resolve()  # Minari joins relative roots onto themselves
     final = root / dataset_id
     if final.exists() and not overwrite:
         raise FileExistsError(f"{final}: Minari dataset {dataset_id} exists; pass export.overwrite=true to replace it")
