@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import fisher_rl.utils.locks as locks_module
 from fisher_rl.utils.locks import file_lock
 
 HOLDER = """
@@ -35,9 +36,12 @@ def test_a_second_process_waits_until_the_holder_releases(tmp_path):
 
 
 COUNTER = """
-import sys
+import importlib.util, sys
 from pathlib import Path
-from fisher_rl.utils.locks import file_lock
+spec = importlib.util.spec_from_file_location("locks", sys.argv[4])  # the module alone: no torch to import
+locks = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(locks)
+file_lock = locks.file_lock
 counter = Path(sys.argv[2])
 for _ in range(int(sys.argv[3])):
     with file_lock(sys.argv[1]):
@@ -51,7 +55,8 @@ def test_no_lock_file_is_left_and_holders_still_exclude_each_other(tmp_path):
     with file_lock(target):
         assert (tmp_path / "shared.mcap.lock").exists()
     assert not (tmp_path / "shared.mcap.lock").exists()
-    jobs = [subprocess.Popen([sys.executable, "-c", COUNTER, str(target), str(counter), "25"]) for _ in range(3)]
+    module = locks_module.__file__
+    jobs = [subprocess.Popen([sys.executable, "-c", COUNTER, str(target), str(counter), "25", module]) for _ in range(3)]
     assert [job.wait(timeout=120) for job in jobs] == [0, 0, 0]
     assert counter.read_text() == "75"  # no two holders at once, although each removed the lock file
     assert sorted(p.name for p in tmp_path.iterdir()) == ["count"]
