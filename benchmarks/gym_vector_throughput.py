@@ -46,9 +46,14 @@ def measure(num_envs: int, quick: bool) -> dict:
     sync_rate = rate(sync, sync_steps)
     native.close()
     sync.close()
-    return {"num_envs": num_envs, "native_env_steps_per_s": round(native_rate),
-            "sync_env_steps_per_s": round(sync_rate), "ratio": round(native_rate / sync_rate, 1),
-            "native_steps": native_steps, "sync_steps": sync_steps}
+    return {
+        "num_envs": num_envs,
+        "native_env_steps_per_s": round(native_rate),
+        "sync_env_steps_per_s": round(sync_rate),
+        "ratio": round(native_rate / sync_rate, 1),
+        "native_steps": native_steps,
+        "sync_steps": sync_steps,
+    }
 
 
 def main() -> None:
@@ -58,8 +63,19 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     rows = [measure(n, args.quick) for n in (64, 1024)]
-    print(json.dumps({"benchmark": "gym_vector_throughput", "env": ENV_ID, "scenario": 1, "n_agents": 2,
-                      "autoreset_mode": "NextStep", "threads": args.threads, "results": rows}))
+    print(
+        json.dumps(
+            {
+                "benchmark": "gym_vector_throughput",
+                "env": ENV_ID,
+                "scenario": 1,
+                "n_agents": 2,
+                "autoreset_mode": "NextStep",
+                "threads": args.threads,
+                "results": rows,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -272,7 +272,8 @@ def _scene(path, topic=foxglove.TOPIC):
     ``foxglove.SceneUpdate`` type (and checked to carry nothing that type does not know)."""
     out = []
     with open(path, "rb") as f:
-        for schema, channel, message in make_reader(f, validate_crcs=True).iter_messages(topics=[topic]):
+        reader = make_reader(f, validate_crcs=True)
+        for schema, channel, message in reader.iter_messages(topics=[topic]):
             update = SceneUpdate.FromString(message.data)
             update.DiscardUnknownFields()
             assert update.SerializeToString() == message.data  # no field unknown to the type
@@ -300,7 +301,8 @@ def test_every_scene_message_validates_against_the_upstream_schema(written):
     schema = messages[0][0]
     assert (schema.name, schema.encoding) == ("foxglove.SceneUpdate", "protobuf")
     from_file = _class_of_schema(schema.data, "foxglove.SceneUpdate")
-    assert from_file.DESCRIPTOR.fields_by_name.keys() == SceneUpdate.DESCRIPTOR.fields_by_name.keys()
+    fields = SceneUpdate.DESCRIPTOR.fields_by_name.keys()
+    assert from_file.DESCRIPTOR.fields_by_name.keys() == fields
     for s, channel, message in messages:
         assert s.id == schema.id and channel.message_encoding == "protobuf"
         decoded = from_file.FromString(message.data)
@@ -318,7 +320,8 @@ def test_scene_schema_is_the_one_foxglove_sdk_registers(written):
     sdk = pytest.importorskip("foxglove.messages")
     upstream = sdk.SceneUpdate.get_schema()
     with open(written, "rb") as f:
-        ((schema, _, message),) = list(make_reader(f).iter_messages(topics=[foxglove.OBSTACLES_TOPIC]))
+        reader = make_reader(f)
+        ((schema, _, message),) = list(reader.iter_messages(topics=[foxglove.OBSTACLES_TOPIC]))
     assert (schema.name, schema.encoding) == (upstream.name, upstream.encoding)
     ours = _class_of_schema(schema.data, "foxglove.SceneUpdate")
     theirs = _class_of_schema(upstream.data, "foxglove.SceneUpdate")
@@ -329,7 +332,8 @@ def test_scene_schema_is_the_one_foxglove_sdk_registers(written):
             return desc.full_name
         seen.add(desc.full_name)
         return (desc.full_name, [(f.name, f.number, f.type, f.is_repeated,
-                                  layout(f.message_type, seen) if f.message_type else None) for f in desc.fields])
+                                  layout(f.message_type, seen) if f.message_type else None)
+                                 for f in desc.fields])
 
     assert layout(ours.DESCRIPTOR) == layout(theirs.DESCRIPTOR)
     decoded = theirs.FromString(message.data)
@@ -340,7 +344,8 @@ def test_scene_schema_is_the_one_foxglove_sdk_registers(written):
 def test_foxglove_scene_channel(td, written):
     scene = _scene(written)
     schema, channel, first = scene[0]
-    assert (schema.name, schema.encoding, channel.message_encoding) == ("foxglove.SceneUpdate", "protobuf", "protobuf")
+    encodings = (schema.name, schema.encoding, channel.message_encoding)
+    assert encodings == ("foxglove.SceneUpdate", "protobuf", "protobuf")
     entities = {e.id: e for e in first.entities}
     assert set(entities) == {"auv/0", "auv/1", "target"}
     assert all(e.frame_id == "world" for e in first.entities)
@@ -355,7 +360,8 @@ def test_foxglove_scene_channel(td, written):
     starts = np.cumsum([0, *LENGTHS[:-1]])
     rows = [s + k for s, n in zip(starts, LENGTHS, strict=True) for k in range(0, n, 3)]
     assert stamps == [r * 100_000_000 for r in rows]
-    assert [(m.key, m.value) for m in scene[1][2].entities[0].metadata] == [("episode", str(IDS[0])), ("step", "3")]
+    labels = [(m.key, m.value) for m in scene[1][2].entities[0].metadata]
+    assert labels == [("episode", str(IDS[0])), ("step", "3")]
     # obstacles: one update on their own topic, discs of diameter 2r
     ((schema, _, update),) = _scene(written, foxglove.OBSTACLES_TOPIC)
     assert schema.name == "foxglove.SceneUpdate"

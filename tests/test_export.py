@@ -32,8 +32,13 @@ def exported(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.setattr(demos, "load_waypoint_tracker", lambda path=None, device="cpu": ideal_tracker)
     mp.setenv("MINARI_DATASETS_PATH", str(d / "elsewhere"))  # the export must not write there
-    overrides = [f"paths.data={d}", f"scenario={scen}", "n_experts=2", "expert.random_episodes=1",
-                 "reward=split"]
+    overrides = [
+        f"paths.data={d}",
+        f"scenario={scen}",
+        "n_experts=2",
+        "expert.random_episodes=1",
+        "reward=split",
+    ]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         STAGES["expert"](compose(config_name="config", overrides=["stage=expert", *overrides]))
         cfg = compose(config_name="config", overrides=["stage=export", *overrides])
@@ -56,7 +61,9 @@ def test_minari_dataset_matches_the_mcap_file_step_for_step(exported, monkeypatc
         rows = td[episode == ep]
         n = rows.shape[0]
         assert np.array_equal(data.observations[:n], rows["agents", "observation"].numpy())
-        assert np.array_equal(data.observations[n], rows["next", "agents", "observation"][-1].numpy())
+        assert np.array_equal(
+            data.observations[n], rows["next", "agents", "observation"][-1].numpy()
+        )
         assert np.array_equal(data.actions, rows["agents", "action"].numpy())
         agent_rewards = rows["next", "agents", "reward"][..., 0].numpy()
         assert np.array_equal(data.rewards, agent_rewards.mean(-1, dtype=np.float64))
@@ -70,7 +77,11 @@ def test_recover_environment_gives_the_registered_env_of_that_world(exported, mo
     monkeypatch.setenv("MINARI_DATASETS_PATH", out["minari_dir"])
     ds = minari.load_dataset(out["dataset_id"])
     env = ds.recover_environment()
-    assert env.spec.id == ENV_ID and env.spec.kwargs["reward"] == "split" and env.spec.kwargs["n_agents"] == 2
+    assert (
+        env.spec.id == ENV_ID
+        and env.spec.kwargs["reward"] == "split"
+        and env.spec.kwargs["n_agents"] == 2
+    )
     assert env.unwrapped.torchrl_env.max_steps == 60  # the short scenario, not scenario 1
     assert env.observation_space == ds.observation_space and env.action_space == ds.action_space
     assert ds.recover_environment(eval_env=True).spec.kwargs == env.spec.kwargs
@@ -85,7 +96,8 @@ def test_recover_environment_gives_the_registered_env_of_that_world(exported, mo
     # the expert file's normalisation constants are the dataset's reference scores
     assert minari.get_normalized_score(ds, np.array([data.rewards.sum()])).item() == pytest.approx(
         (data.rewards.sum() - ds.storage.metadata["ref_min_score"])
-        / (ds.storage.metadata["ref_max_score"] - ds.storage.metadata["ref_min_score"]))
+        / (ds.storage.metadata["ref_max_score"] - ds.storage.metadata["ref_min_score"])
+    )
 
 
 def test_d4rl_npz_holds_the_same_steps(exported):
@@ -95,11 +107,17 @@ def test_d4rl_npz_holds_the_same_steps(exported):
         got = dict(f)
     t = td.shape[0]
     assert set(got) >= {"observations", "actions", "rewards", "terminals", "timeouts"}
-    assert np.array_equal(got["observations"].reshape(t, 2, -1), td["agents", "observation"].numpy())
-    assert np.array_equal(got["next_observations"].reshape(t, 2, -1), td["next", "agents", "observation"].numpy())
+    assert np.array_equal(
+        got["observations"].reshape(t, 2, -1), td["agents", "observation"].numpy()
+    )
+    assert np.array_equal(
+        got["next_observations"].reshape(t, 2, -1), td["next", "agents", "observation"].numpy()
+    )
     assert np.array_equal(got["actions"].reshape(t, 2, 2), td["agents", "action"].numpy())
     assert np.allclose(got["rewards"], td["next", "agents", "reward"][..., 0].mean(-1).numpy())
-    assert got["terminals"].dtype == np.bool_ and got["timeouts"].sum() == 2  # both episodes reached the end
+    assert (
+        got["terminals"].dtype == np.bool_ and got["timeouts"].sum() == 2
+    )  # both episodes reached the end
     assert np.array_equal(got["episode"], td["episode"].numpy())
 
 
@@ -111,13 +129,17 @@ def test_export_refuses_to_overwrite_and_broken_trajectories(exported):
     td["agents", "observation"][5] += 1.0
     with pytest.raises(DatasetError, match="not one trajectory: the observation at row 5"):
         episode_arrays(td, "bad.mcap")
-    with pytest.raises(DatasetError, match=r"cannot export without \[\('next', 'agents', 'reward'\)\]"):
+    with pytest.raises(
+        DatasetError, match=r"cannot export without \[\('next', 'agents', 'reward'\)\]"
+    ):
         episode_arrays(td.exclude(("next", "agents", "reward")), "bare.mcap")
 
 
 def test_export_config_composes_from_the_cli_spelling():
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        cfg = compose(config_name="config", overrides=["stage=export", "export.dataset_id=ns/name-v1"])
+        cfg = compose(
+            config_name="config", overrides=["stage=export", "export.dataset_id=ns/name-v1"]
+        )
     assert cfg.export.dataset_id == "ns/name-v1" and cfg.export.overwrite is False
     assert gymnasium.spec(ENV_ID).vector_entry_point is not None
 
@@ -129,8 +151,17 @@ def test_a_relative_minari_dir_is_the_one_written(exported, tmp_path, monkeypatc
 
     td, meta = read_dataset(source, with_metadata=True)
     monkeypatch.chdir(tmp_path)
-    written = write_minari("ns/again-v0", episode_arrays(td), env_spec_of(meta, 2), "rel", algorithm_name="experts",
-                           description="the short scenario's experts", requirements=[])
-    assert written == tmp_path / "rel" / "ns" / "again-v0" and not list((tmp_path / "rel").glob(".*"))
+    written = write_minari(
+        "ns/again-v0",
+        episode_arrays(td),
+        env_spec_of(meta, 2),
+        "rel",
+        algorithm_name="experts",
+        description="the short scenario's experts",
+        requirements=[],
+    )
+    assert written == tmp_path / "rel" / "ns" / "again-v0" and not list(
+        (tmp_path / "rel").glob(".*")
+    )
     monkeypatch.setenv("MINARI_DATASETS_PATH", "rel")
     assert minari.load_dataset("ns/again-v0").total_steps == td.shape[0]

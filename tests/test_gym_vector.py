@@ -14,8 +14,12 @@ from fisher_rl.envs.gym_vector_env import TrackingVectorEnv
 
 #: a 40-step straight line; the AUVs start 23.5 m behind the target (detection: 25 m), so a team
 #: that stands still loses it after about 1.3 s and the episode ends 0.5 s later
-SHORT = {"name": "short", "target": {"start": [0.0, 0.0], "path": [{"kind": "line", "length": 100.0}]},
-         "start": {"offsets": [[-23.5, 1.0], [-23.5, -1.0]]}, "max_steps": 40}
+SHORT = {
+    "name": "short",
+    "target": {"start": [0.0, 0.0], "path": [{"kind": "line", "length": 100.0}]},
+    "start": {"offsets": [[-23.5, 1.0], [-23.5, -1.0]]},
+    "max_steps": 40,
+}
 KW = dict(scenario=SHORT, lost_target_timeout=0.5)
 
 
@@ -25,10 +29,17 @@ def _registered():
 
 
 def _pair(num_envs: int, mode: AutoresetMode, **kw):
-    native = gymnasium.make_vec(ENV_ID, num_envs, vectorization_mode="vector_entry_point",
-                                autoreset_mode=mode, **KW, **kw)
-    sync = gymnasium.make_vec(ENV_ID, num_envs, vectorization_mode="sync",
-                              vector_kwargs={"autoreset_mode": mode}, **KW, **kw)
+    native = gymnasium.make_vec(
+        ENV_ID, num_envs, vectorization_mode="vector_entry_point", autoreset_mode=mode, **KW, **kw
+    )
+    sync = gymnasium.make_vec(
+        ENV_ID,
+        num_envs,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": mode},
+        **KW,
+        **kw,
+    )
     return native, sync
 
 
@@ -36,7 +47,9 @@ def _actions(envs, steps: int, still: int = 0):
     """Random in-bounds actions; env ``still`` does not move (it loses the target early)."""
     rng = np.random.default_rng(1)
     space = envs.single_action_space
-    out = rng.uniform(space.low, space.high, size=(steps, *envs.action_space.shape)).astype(np.float32)
+    out = rng.uniform(space.low, space.high, size=(steps, *envs.action_space.shape)).astype(
+        np.float32
+    )
     out[:, still] = 0.0
     return out
 
@@ -75,7 +88,9 @@ def test_matches_sync_vector_env_step_for_step(mode):
     ends = {"terminated": 0, "truncated": 0}
     for t, a in enumerate(_actions(native, 100)):
         out_n, out_s = native.step(a), sync.step(a)
-        for name, x, y in zip(("obs", "reward", "terminated", "truncated"), out_n[:4], out_s[:4], strict=True):
+        for name, x, y in zip(
+            ("obs", "reward", "terminated", "truncated"), out_n[:4], out_s[:4], strict=True
+        ):
             assert x.dtype == y.dtype and np.array_equal(x, y), f"step {t}: {name}"
         _assert_same_info(out_n[4], out_s[4], f"step {t}")
         ends["terminated"] += int(out_n[2].sum())
@@ -85,8 +100,9 @@ def test_matches_sync_vector_env_step_for_step(mode):
 
 
 def test_same_step_reports_final_obs_and_restarts():
-    native = gymnasium.make_vec(ENV_ID, 2, vectorization_mode="vector_entry_point",
-                                autoreset_mode="SameStep", **KW)
+    native = gymnasium.make_vec(
+        ENV_ID, 2, vectorization_mode="vector_entry_point", autoreset_mode="SameStep", **KW
+    )
     first, _ = native.reset(seed=0)
     for a in _actions(native, 40, still=1):
         obs, _, term, trunc, info = native.step(a)
@@ -121,7 +137,9 @@ def test_one_batched_kernel_call_per_step(monkeypatch):
     kernel = envs.torchrl_env.kernel
     calls = []
     step = kernel.step
-    monkeypatch.setattr(kernel, "step", lambda *a, **k: calls.append(a[0].shape[0]) or step(*a, **k))
+    monkeypatch.setattr(
+        kernel, "step", lambda *a, **k: calls.append(a[0].shape[0]) or step(*a, **k)
+    )
     envs.reset(seed=0)
     for a in _actions(envs, 5):
         envs.step(a)
@@ -134,7 +152,9 @@ def test_seeded_randomisation_is_one_batched_stream():
     obs_a, _ = a.reset(seed=3)
     obs_b, _ = b.reset(seed=3)
     assert np.array_equal(obs_a, obs_b)
-    td = fisher_rl.make_env(1, num_envs=4, seed=3, start_jitter=2.0, heading_jitter_deg=10.0).reset()
+    td = fisher_rl.make_env(
+        1, num_envs=4, seed=3, start_jitter=2.0, heading_jitter_deg=10.0
+    ).reset()
     assert np.array_equal(obs_a, td["agents", "observation"].numpy())
     assert not np.array_equal(obs_a[0], obs_a[1])  # each env drew its own start
 

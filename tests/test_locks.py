@@ -38,7 +38,8 @@ def test_a_second_process_waits_until_the_holder_releases(tmp_path):
 COUNTER = """
 import importlib.util, sys
 from pathlib import Path
-spec = importlib.util.spec_from_file_location("locks", sys.argv[4])  # the module alone: no torch to import
+# the module alone, without the package and its torch import
+spec = importlib.util.spec_from_file_location("locks", sys.argv[4])
 locks = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(locks)
 file_lock = locks.file_lock
@@ -56,7 +57,8 @@ def test_no_lock_file_is_left_and_holders_still_exclude_each_other(tmp_path):
         assert (tmp_path / "shared.mcap.lock").exists()
     assert not (tmp_path / "shared.mcap.lock").exists()
     module = locks_module.__file__
-    jobs = [subprocess.Popen([sys.executable, "-c", COUNTER, str(target), str(counter), "25", module]) for _ in range(3)]
+    args = [sys.executable, "-c", COUNTER, str(target), str(counter), "25", module]
+    jobs = [subprocess.Popen(args) for _ in range(3)]
     assert [job.wait(timeout=120) for job in jobs] == [0, 0, 0]
-    assert counter.read_text() == "75"  # no two holders at once, although each removed the lock file
+    assert counter.read_text() == "75"  # no two holders at once, though each removed the lock file
     assert sorted(p.name for p in tmp_path.iterdir()) == ["count"]

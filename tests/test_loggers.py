@@ -33,8 +33,22 @@ def test_wandb_offline_run_reads_back_with_wandb(tmp_path):
     _log(logger)
     logger.experiment.finish()
     (run_dir,) = (tmp_path / "wandb").glob("offline-run-*")
-    out = subprocess.run([sys.executable, "-m", "wandb", "leet", "history", str(run_dir), "--keys", "train/*,eval/*"],
-                         capture_output=True, text=True, check=True, timeout=120)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "wandb",
+            "leet",
+            "history",
+            str(run_dir),
+            "--keys",
+            "train/*,eval/*",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+    )
     history = json.loads(out.stdout)
     assert history["run_name"] == "madac" and history["source"]["project"] == "fisher_rl"
     loss = [(r["train/step"], r["train/loss"]) for r in history["rows"] if "train/loss" in r]
@@ -56,7 +70,9 @@ def test_mlflow_file_store_reads_back_with_mlflow_client(tmp_path):
     (run,) = client.search_runs([client.get_experiment_by_name("maigdt").experiment_id])
     history = [(m.step, m.value) for m in client.get_metric_history(run.info.run_id, "train/loss")]
     assert history == [(10, 0.5), (20, 0.25)]
-    assert [(m.step, m.value) for m in client.get_metric_history(run.info.run_id, "eval/score")] == [(20, 0.75)]
+    assert [
+        (m.step, m.value) for m in client.get_metric_history(run.info.run_id, "eval/score")
+    ] == [(20, 0.75)]
     earlier = MlflowClient(tracking_uri=(tmp_path / "a" / "mlruns").as_uri())
     (run_a,) = earlier.search_runs([earlier.get_experiment_by_name("madac").experiment_id])
     assert run_a.info.status == "FINISHED"  # ended when the next stage's logger opened
@@ -66,8 +82,12 @@ def test_a_missing_logger_package_or_bad_name_is_one_line(tmp_path, monkeypatch)
     import importlib.util
 
     real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "wandb" else real(name, *a))
-    with pytest.raises(ValueError, match=r"needs the wandb package: pip install 'fisher_rl\[wandb\]'"):
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "wandb" else real(name, *a)
+    )
+    with pytest.raises(
+        ValueError, match=r"needs the wandb package: pip install 'fisher_rl\[wandb\]'"
+    ):
         make_logger(tmp_path, "madac", "wandb")
     with pytest.raises(ValueError, match="logger must be one of"):
         make_logger(tmp_path, "madac", "neptune")

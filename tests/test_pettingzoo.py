@@ -15,8 +15,11 @@ import fisher_rl  # noqa: E402
 from fisher_rl.envs.gym_env import TrackingGymEnv  # noqa: E402
 
 #: a 60-step straight line: PettingZoo's tests play several whole episodes in a second
-SHORT = {"name": "short", "target": {"start": [0.0, 0.0], "path": [{"kind": "line", "length": 100.0}]},
-         "max_steps": 60}
+SHORT = {
+    "name": "short",
+    "target": {"start": [0.0, 0.0], "path": [{"kind": "line", "length": 100.0}]},
+    "max_steps": 60,
+}
 
 
 @pytest.mark.parametrize("n_agents", [2, 3])
@@ -25,11 +28,17 @@ def test_parallel_api_test_passes_without_warnings(n_agents):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         parallel_api_test(env, num_cycles=200)
-    assert [str(w.message) for w in caught if not issubclass(w.category, (DeprecationWarning, FutureWarning))] == []
+    assert [
+        str(w.message)
+        for w in caught
+        if not issubclass(w.category, (DeprecationWarning, FutureWarning))
+    ] == []
 
 
 def test_parallel_seed_test_passes():
-    parallel_seed_test(lambda: fisher_rl.pettingzoo_env(SHORT, start_jitter=2.0, sensor_noise=0.1), num_cycles=100)
+    parallel_seed_test(
+        lambda: fisher_rl.pettingzoo_env(SHORT, start_jitter=2.0, sensor_noise=0.1), num_cycles=100
+    )
 
 
 def test_agents_see_their_own_rows_of_the_joint_env():
@@ -47,11 +56,15 @@ def test_agents_see_their_own_rows_of_the_joint_env():
         obs, rew, term, trunc, infos = env.step({f"auv_{i}": act[i] for i in range(3)})
         jobs, jrew, *_, jinfo = joint.step(act)
         assert all(np.array_equal(obs[f"auv_{i}"], jobs[i]) for i in range(3))
-        assert [rew[f"auv_{i}"] for i in range(3)] == pytest.approx(jinfo["agent_rewards"].tolist(), abs=0)
+        assert [rew[f"auv_{i}"] for i in range(3)] == pytest.approx(
+            jinfo["agent_rewards"].tolist(), abs=0
+        )
         assert np.mean(list(rew.values())) == pytest.approx(jrew, rel=1e-6)
     state = env.state()
     assert env.state_space.contains(state) and state.shape == (6 * 3 + 4,)
-    assert np.allclose(state[:2], jinfo["auv_position"][0]) and np.allclose(state[-4:-2], jinfo["target_position"])
+    assert np.allclose(state[:2], jinfo["auv_position"][0]) and np.allclose(
+        state[-4:-2], jinfo["target_position"]
+    )
 
 
 def test_the_team_ends_together_and_bad_actions_are_named():

@@ -10,23 +10,33 @@ import torch
 from fisher_rl.train.trainer import Trainer
 
 
-def _bar_total(*, episodes, num_envs, steps=862, batch=1000, total_frames=None, unit="episodes", updates=0):
+def _bar_total(
+    *, episodes, num_envs, steps=862, batch=1000, total_frames=None, unit="episodes", updates=0
+):
     env = SimpleNamespace(batch_size=torch.Size([num_envs]))
     trainer = SimpleNamespace(
-        cfg=SimpleNamespace(progress=True, episodes=episodes, total_frames=total_frames, updates=updates),
-        unit=unit, counters={"frames": 0, "updates": 0},
-        source=SimpleNamespace(env=env, episode_steps=steps, frames_per_batch=batch))
+        cfg=SimpleNamespace(
+            progress=True, episodes=episodes, total_frames=total_frames, updates=updates
+        ),
+        unit=unit,
+        counters={"frames": 0, "updates": 0},
+        source=SimpleNamespace(env=env, episode_steps=steps, frames_per_batch=batch),
+    )
     Trainer._open_bar(trainer)
     trainer.bar.close()
     return trainer.bar.total
 
 
-@pytest.mark.parametrize("episodes, num_envs, expected", [
-    (1, 8, 7000),    # 8 envs x 862 steps = 6,896 frames before the first episode surely ended, in batches of 1,000
-    (40, 8, 35000),  # 5 rounds of 8 episodes: 34,480 frames
-    (3, 1, 3000),    # one env: 3 x 862 = 2,586
-    (9, 8, 14000),   # 9 episodes need a second round of the 8 envs: 13,792
-])
+@pytest.mark.parametrize(
+    "episodes, num_envs, expected",
+    [
+        # 8 envs x 862 steps = 6,896 frames until the first episode surely ends; batches: 1,000
+        (1, 8, 7000),
+        (40, 8, 35000),  # 5 rounds of 8 episodes: 34,480 frames
+        (3, 1, 3000),  # one env: 3 x 862 = 2,586
+        (9, 8, 14000),  # 9 episodes need a second round of the 8 envs: 13,792
+    ],
+)
 def test_the_total_counts_every_env(episodes, num_envs, expected):
     assert _bar_total(episodes=episodes, num_envs=num_envs) == expected
 

@@ -12,7 +12,8 @@
   plus its ``SoftUpdate``; :func:`expand_done_to_agents` copies the root done flags ``[B, 1]``
   to ``("next", "agents", ...)`` ``[B, N, 1]``, which the loss reads.
 * :func:`make_replay_buffer`, :func:`save_checkpoint` / :func:`load_checkpoint` (networks,
-  optimisers, buffer, counters and every RNG state, written atomically); :func:`make_logger` (a TorchRL CSV, TensorBoard, wandb or MLflow logger),
+  optimisers, buffer, counters and every RNG state, written atomically); :func:`make_logger`
+  (a TorchRL CSV, TensorBoard, wandb or MLflow logger),
   :func:`rewind_logger` (a resumed run's log cut back to its checkpoint) and :func:`validate_and_log` (one validation evaluation into the run's history).
 """
 
@@ -338,13 +339,14 @@ def make_logger(run_dir, exp_name: str, backend: str = "csv"):
         return None
     package = _LOGGER_PACKAGES.get(str(backend))
     if package is not None and importlib.util.find_spec(package) is None:
-        raise ValueError(f"logger={backend} needs the {package} package: pip install 'fisher_rl[{package}]'")
+        raise ValueError(f"logger={backend} needs the {package} package: "
+                         f"pip install 'fisher_rl[{package}]'")
     from torchrl.record.loggers import get_logger
 
     run_dir = Path(run_dir)
     if backend == LoggerBackend.wandb:
-        return get_logger("wandb", str(run_dir), exp_name,
-                          wandb_kwargs={"mode": "offline", "project": "fisher_rl", "reinit": "create_new"})
+        offline = {"mode": "offline", "project": "fisher_rl", "reinit": "create_new"}
+        return get_logger("wandb", str(run_dir), exp_name, wandb_kwargs=offline)
     if backend == LoggerBackend.mlflow:
         import mlflow
 

@@ -35,6 +35,6 @@ hydra:
         # keys that hold paths (or resume) stay out of sweep directory names: a path is where
         # things are, not what a job is, and its slashes would nest the directories
         exclude_keys: [resume, paths.data, path, expert.path, madac.expert_path, gail.expert_path,
-                       masac.expert_path, bc.expert_path, dataset.checkpoint, dataset.out, evaluate.policy,
-                       evaluate.registry, evaluate.gif, pipeline.work_dir, pipeline.registry,
-                       report.out, export.minari_dir, export.npz]
+                       masac.expert_path, bc.expert_path, dataset.checkpoint, dataset.out,
+                       evaluate.policy, evaluate.registry, evaluate.gif, pipeline.work_dir,
+                       pipeline.registry, report.out, export.minari_dir, export.npz]

@@ -47,7 +47,8 @@ _KEYS = {
 
 def episode_arrays(td: TensorDictBase, source: str = "dataset") -> dict[str, np.ndarray]:
     """The step arrays of ``td`` (TED layout, ``batch_size [T]``) and its episodes' ``starts`` and
-    ``lengths``; a missing key or a broken trajectory is a :class:`DatasetError` naming ``source``."""
+    ``lengths``; a missing key or a broken trajectory is a :class:`DatasetError` naming
+    ``source``."""
     keys = set(td.keys(include_nested=True, leaves_only=True))
     missing = [k for k in ("episode", *_KEYS.values()) if k not in keys]
     if missing:
@@ -61,8 +62,10 @@ def episode_arrays(td: TensorDictBase, source: str = "dataset") -> dict[str, np.
     broken = torch.nonzero(inside & ~chained)
     if len(broken):
         t = int(broken[0]) + 1
-        raise DatasetError(f"{source}: episode {int(episode[t])} is not one trajectory: the observation at row {t} "
-                           "is not the previous row's next observation")
+        raise DatasetError(
+            f"{source}: episode {int(episode[t])} is not one trajectory: the observation at "
+            f"row {t} is not the previous row's next observation"
+        )
     arrays = {name: v.numpy() for name, v in out.items()}
     arrays["agent_rewards"] = arrays["agent_rewards"][..., 0]
     arrays["terminals"] = arrays["terminals"].reshape(-1).astype(np.bool_)
@@ -70,7 +73,11 @@ def episode_arrays(td: TensorDictBase, source: str = "dataset") -> dict[str, np.
     # the Gymnasium env's reward: the AUVs' mean, summed in float64 as TrackingGymEnv does
     arrays["rewards"] = arrays["agent_rewards"].mean(axis=-1, dtype=np.float64)
     arrays["episode"] = episode.numpy()
-    arrays["starts"], arrays["lengths"], arrays["ids"] = starts.numpy(), lengths.numpy(), ids.numpy()
+    arrays["starts"], arrays["lengths"], arrays["ids"] = (
+        starts.numpy(),
+        lengths.numpy(),
+        ids.numpy(),
+    )
     return arrays
 
 
@@ -95,9 +102,18 @@ def write_d4rl_npz(path, arrays: dict[str, np.ndarray], *, overwrite: bool = Fal
     return path
 
 
-def write_minari(dataset_id: str, arrays: dict[str, np.ndarray], env_spec, root, *, algorithm_name: str,
-                 description: str, requirements: list[str], ref_scores: tuple[float, float] | None = None,
-                 overwrite: bool = False) -> Path:
+def write_minari(
+    dataset_id: str,
+    arrays: dict[str, np.ndarray],
+    env_spec,
+    root,
+    *,
+    algorithm_name: str,
+    description: str,
+    requirements: list[str],
+    ref_scores: tuple[float, float] | None = None,
+    overwrite: bool = False,
+) -> Path:
     """Write ``arrays`` (from :func:`episode_arrays`) as the Minari dataset ``dataset_id`` under the
     local Minari root ``root``, with ``env_spec`` (a Gymnasium ``EnvSpec``) as its env and its
     evaluation env; ``ref_scores`` is ``(random, expert)`` mean returns, for
@@ -114,27 +130,48 @@ def write_minari(dataset_id: str, arrays: dict[str, np.ndarray], env_spec, root,
     root = Path(root).resolve()  # Minari joins relative roots onto themselves
     final = root / dataset_id
     if final.exists() and not overwrite:
-        raise FileExistsError(f"{final}: Minari dataset {dataset_id} exists; pass export.overwrite=true to replace it")
+        raise FileExistsError(
+            f"{final}: Minari dataset {dataset_id} exists; pass export.overwrite=true to replace it"
+        )
     episodes = []
-    for i, (start, n) in enumerate(zip(arrays["starts"].tolist(), arrays["lengths"].tolist(), strict=True)):
+    for i, (start, n) in enumerate(
+        zip(arrays["starts"].tolist(), arrays["lengths"].tolist(), strict=True)
+    ):
         steps = slice(start, start + n)
-        observations = np.concatenate([arrays["observations"][steps], arrays["next_observations"][start + n - 1][None]])
-        episodes.append(EpisodeBuffer(
-            id=i, observations=observations, actions=arrays["actions"][steps],
-            rewards=arrays["rewards"][steps], terminations=arrays["terminals"][steps],
-            truncations=arrays["timeouts"][steps]))
+        observations = np.concatenate(
+            [arrays["observations"][steps], arrays["next_observations"][start + n - 1][None]]
+        )
+        episodes.append(
+            EpisodeBuffer(
+                id=i,
+                observations=observations,
+                actions=arrays["actions"][steps],
+                rewards=arrays["rewards"][steps],
+                terminations=arrays["terminals"][steps],
+                truncations=arrays["timeouts"][steps],
+            )
+        )
     staging = root / f".{final.name}.tmp-{os.getpid()}"
     shutil.rmtree(staging, ignore_errors=True)
     saved = os.environ.get("MINARI_DATASETS_PATH")
     os.environ["MINARI_DATASETS_PATH"] = str(staging)  # Minari writes under the root it is given
     try:
         with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=r".*(code_permalink|author|author_email)` is set to None")
+            warnings.filterwarnings(
+                "ignore", message=r".*(code_permalink|author|author_email)` is set to None"
+            )
             minari.create_dataset_from_buffers(
-                dataset_id, episodes, env=env_spec, eval_env=env_spec, algorithm_name=algorithm_name,
-                author="fisher_rl", description=description, requirements=requirements,
+                dataset_id,
+                episodes,
+                env=env_spec,
+                eval_env=env_spec,
+                algorithm_name=algorithm_name,
+                author="fisher_rl",
+                description=description,
+                requirements=requirements,
                 ref_min_score=None if ref_scores is None else ref_scores[0],
-                ref_max_score=None if ref_scores is None else ref_scores[1])
+                ref_max_score=None if ref_scores is None else ref_scores[1],
+            )
         os.environ["MINARI_DATASETS_PATH"] = str(root)
         if namespace is not None and namespace not in list_local_namespaces():
             create_namespace(namespace)

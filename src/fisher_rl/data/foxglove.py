@@ -81,7 +81,7 @@ def obstacles_from(metadata: dict[str, Any]) -> list[tuple[float, float, float]]
 
 
 def _entity(eid: str, t_ns: int, meta: dict[str, str] | None = None) -> SceneEntity:
-    """A SceneEntity in the world frame, stamped ``t_ns``, that stays until replaced (lifetime 0)."""
+    """A SceneEntity in the world frame, stamped ``t_ns``, shown until replaced (lifetime 0)."""
     e = SceneEntity(frame_id=FRAME_ID, id=eid, frame_locked=False)
     e.timestamp.FromNanoseconds(t_ns)
     for k, v in (meta or {}).items():
@@ -140,8 +140,8 @@ class SceneWriter:
             for x, y, r in self.obstacles:
                 entity.cylinders.append(CylinderPrimitive(
                     pose=Pose(position=Vector3(x=x, y=y, z=0.0), orientation=Quaternion(w=1.0)),
-                    size=Vector3(x=2 * r, y=2 * r, z=0.2 * self.scale), bottom_scale=1.0, top_scale=1.0,
-                    color=_OBSTACLE_COLOR))
+                    size=Vector3(x=2 * r, y=2 * r, z=0.2 * self.scale), bottom_scale=1.0,
+                    top_scale=1.0, color=_OBSTACLE_COLOR))
             update = SceneUpdate(entities=[entity])
             writer.add_message(self.obstacle_channel, t_ns, update.SerializeToString(), t_ns)
         for start, length, episode in zip(starts, lengths, ids, strict=True):
@@ -155,8 +155,9 @@ class SceneWriter:
         auvs = []
         for a in range(n_agents):
             e = _entity(f"auv/{a}", 0, meta)
-            e.arrows.append(ArrowPrimitive(shaft_length=1.5 * s, shaft_diameter=0.4 * s, head_length=0.8 * s,
-                                           head_diameter=0.9 * s, color=_AUV_COLOR))
+            e.arrows.append(ArrowPrimitive(shaft_length=1.5 * s, shaft_diameter=0.4 * s,
+                                           head_length=0.8 * s, head_diameter=0.9 * s,
+                                           color=_AUV_COLOR))
             auvs.append(e)
         target = _entity("target", 0, meta)
         target.spheres.append(SpherePrimitive(pose=Pose(orientation=Quaternion(w=1.0)),
@@ -185,13 +186,15 @@ class SceneWriter:
                 pose.position.x, pose.position.y, pose.position.z = x, y, z
                 pose.orientation.z, pose.orientation.w = qz, qw
             if target is not None and math.isfinite(sum(target[i])):
-                position = self._add(update, target_tpl, t_ns, episode, row - start).spheres[0].pose.position
-                position.x, position.y, position.z = target[i]
+                sphere = self._add(update, target_tpl, t_ns, episode, row - start).spheres[0]
+                sphere.pose.position.x, sphere.pose.position.y, sphere.pose.position.z = target[i]
             writer.add_message(self.channel, t_ns, update.SerializeToString(), t_ns)
 
     @staticmethod
-    def _add(update: SceneUpdate, template: SceneEntity, t_ns: int, episode: int, step: int) -> SceneEntity:
-        """A copy of ``template`` appended to ``update``, stamped and labelled with its episode and step."""
+    def _add(update: SceneUpdate, template: SceneEntity, t_ns: int, episode: int,
+             step: int) -> SceneEntity:
+        """A copy of ``template`` appended to ``update``, stamped and labelled with its episode
+        and step."""
         entity = update.entities.add()
         entity.CopyFrom(template)
         entity.timestamp.FromNanoseconds(t_ns)

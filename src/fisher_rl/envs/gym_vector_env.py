@@ -38,7 +38,14 @@ from .tracking import TrackingEnv, make_env
 __all__ = ["TrackingVectorEnv"]
 
 #: world-state keys of ``info``, as TrackingGymEnv names them
-_WORLD = ("auv_position", "auv_heading", "auv_velocity", "target_position", "target_velocity", "time")
+_WORLD = (
+    "auv_position",
+    "auv_heading",
+    "auv_velocity",
+    "target_position",
+    "target_velocity",
+    "time",
+)
 
 
 def _np(x: torch.Tensor) -> np.ndarray:
@@ -73,12 +80,16 @@ class TrackingVectorEnv(VectorEnv):
         try:
             mode = AutoresetMode(autoreset_mode)
         except ValueError:
-            raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
-                             f"got {autoreset_mode!r}") from None
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
+                f"got {autoreset_mode!r}"
+            ) from None
         if render_mode is not None:
-            raise ValueError(f"TrackingVectorEnv does not render (render_mode {render_mode!r}); "
-                             "render one env with gymnasium.make('fisher_rl/Tracking-v0', "
-                             "render_mode='rgb_array')")
+            raise ValueError(
+                f"TrackingVectorEnv does not render (render_mode {render_mode!r}); "
+                "render one env with gymnasium.make('fisher_rl/Tracking-v0', "
+                "render_mode='rgb_array')"
+            )
         self.autoreset_mode = mode
         self.render_mode = None
         self.torchrl_env: TrackingEnv = make_env(
@@ -91,7 +102,9 @@ class TrackingVectorEnv(VectorEnv):
             -np.inf, np.inf, shape=(self.n_agents, env.obs_dim), dtype=np.float32
         )
         low = np.tile(np.array([0.0, -env.cfg.omega_max], dtype=np.float32), (self.n_agents, 1))
-        high = np.tile(np.array([env.cfg.v_max, env.cfg.omega_max], dtype=np.float32), (self.n_agents, 1))
+        high = np.tile(
+            np.array([env.cfg.v_max, env.cfg.omega_max], dtype=np.float32), (self.n_agents, 1)
+        )
         self.single_action_space = spaces.Box(low=low, high=high, dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -101,8 +114,12 @@ class TrackingVectorEnv(VectorEnv):
         self._stepping = torch.ones(b, 1, dtype=torch.bool, device=dev)
         self._resetting = torch.zeros(b, 1, dtype=torch.bool, device=dev)
         self._step_in = TensorDict(
-            {"agents": TensorDict({"action": self._action}, batch_size=(b, n)), "_step": self._stepping},
-            batch_size=(b,), device=dev,
+            {
+                "agents": TensorDict({"action": self._action}, batch_size=(b, n)),
+                "_step": self._stepping,
+            },
+            batch_size=(b,),
+            device=dev,
         )
         self._reset_in = TensorDict({"_reset": self._resetting}, batch_size=(b,), device=dev)
         self._ended = np.zeros(b, dtype=np.bool_)  # episodes that ended at the last step
@@ -117,8 +134,10 @@ class TrackingVectorEnv(VectorEnv):
         ``seed`` is one int (the batched stream's seed) or None; a list of seeds is refused,
         since the envs share one stream."""
         if seed is not None and not isinstance(seed, (int, np.integer)):
-            raise ValueError(f"TrackingVectorEnv.reset: seed must be one int (the envs share one "
-                             f"random stream), got {seed!r}")
+            raise ValueError(
+                f"TrackingVectorEnv.reset: seed must be one int (the envs share one "
+                f"random stream), got {seed!r}"
+            )
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         if options:
@@ -136,11 +155,19 @@ class TrackingVectorEnv(VectorEnv):
         self._has_reset = True
         info = self._world_info(out)
         if mask is not None:  # as Gymnasium's vector envs: the info of the envs that reset
-            info = {k: (mask.copy() if k.startswith("_") else np.where(_rows(mask, v), v, np.zeros_like(v)))
-                    for k, v in info.items()}
+            info = {
+                k: (
+                    mask.copy()
+                    if k.startswith("_")
+                    else np.where(_rows(mask, v), v, np.zeros_like(v))
+                )
+                for k, v in info.items()
+            }
         return _np(out.get(("agents", "observation"))), info
 
-    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(
+        self, actions
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One batched step of every env; ``actions`` is ``(num_envs, n_agents, 2)``."""
         if not self._has_reset:
             raise ValueError("TrackingVectorEnv: call reset() before step()")
@@ -148,8 +175,10 @@ class TrackingVectorEnv(VectorEnv):
         if a.shape != self.action_space.shape:
             raise ValueError(f"actions must have shape {self.action_space.shape}, got {a.shape}")
         if self.autoreset_mode == AutoresetMode.DISABLED and self._ended.any():
-            raise ValueError(f"envs {np.flatnonzero(self._ended).tolist()} ended: reset them with "
-                             "reset(options={'reset_mask': mask}) before stepping (autoreset disabled)")
+            raise ValueError(
+                f"envs {np.flatnonzero(self._ended).tolist()} ended: reset them with "
+                "reset(options={'reset_mask': mask}) before stepping (autoreset disabled)"
+            )
         self._action.copy_(torch.from_numpy(np.ascontiguousarray(a)))
         restart = self._ended.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else None
         if restart is not None and restart.any():
@@ -174,16 +203,24 @@ class TrackingVectorEnv(VectorEnv):
         ended = terminated | truncated
         if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
             final_info = {**{k: info[k] for k in _WORLD}, "agent_rewards": agent_rewards.copy()}
-            final_info = {**{k: np.where(_rows(ended, v), v, np.zeros_like(v)) for k, v in final_info.items()},
-                          **{f"_{k}": ended.copy() for k in final_info}}
+            final_info = {
+                **{
+                    k: np.where(_rows(ended, v), v, np.zeros_like(v)) for k, v in final_info.items()
+                },
+                **{f"_{k}": ended.copy() for k in final_info},
+            }
             final_obs = np.full(self.num_envs, None, dtype=object)
             final_obs[ended] = _object_rows(obs[ended])
             reset_out = self._reset_where(ended)
             obs[ended] = _np(reset_out.get(("agents", "observation")))[ended]
             info = self._merge(info, self._world_info(reset_out), ended)
             stepped = ~ended
-            info.update(final_obs=final_obs, _final_obs=ended.copy(), final_info=final_info,
-                        _final_info=ended.copy())
+            info.update(
+                final_obs=final_obs,
+                _final_obs=ended.copy(),
+                final_info=final_info,
+                _final_info=ended.copy(),
+            )
         if stepped.any():  # the envs that reset report their reset's info, which has no rewards
             info["agent_rewards"] = np.where(stepped[:, None], agent_rewards, np.float32(0.0))
             info["_agent_rewards"] = stepped
@@ -196,9 +233,16 @@ class TrackingVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------------ helpers
     def _check_mask(self, mask) -> np.ndarray:
-        if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
-            raise ValueError(f"options['reset_mask'] must be a numpy bool array of shape ({self.num_envs},), "
-                             f"got {type(mask).__name__} {getattr(mask, 'dtype', '')} {getattr(mask, 'shape', '')}")
+        if (
+            not isinstance(mask, np.ndarray)
+            or mask.dtype != np.bool_
+            or mask.shape != (self.num_envs,)
+        ):
+            raise ValueError(
+                f"options['reset_mask'] must be a numpy bool array of shape ({self.num_envs},), "
+                f"got {type(mask).__name__} {getattr(mask, 'dtype', '')} "
+                f"{getattr(mask, 'shape', '')}"
+            )
         if not mask.any():
             raise ValueError("options['reset_mask'] selects no env")
         return mask
@@ -225,8 +269,10 @@ class TrackingVectorEnv(VectorEnv):
     @staticmethod
     def _merge(info: dict, fresh: dict, rows: np.ndarray) -> dict:
         """``info`` with the world state of ``rows`` taken from ``fresh``."""
-        return {k: np.where(_rows(rows, v), fresh[k], v) if not k.startswith("_") else v
-                for k, v in info.items()}
+        return {
+            k: np.where(_rows(rows, v), fresh[k], v) if not k.startswith("_") else v
+            for k, v in info.items()
+        }
 
 
 def _object_rows(x: np.ndarray) -> np.ndarray:
@@ -238,4 +284,3 @@ def _object_rows(x: np.ndarray) -> np.ndarray:
 def _rows(mask: np.ndarray, like: np.ndarray) -> np.ndarray:
     """``mask`` ``(B,)`` shaped to broadcast over ``like`` ``(B, ...)``."""
     return mask.reshape(mask.shape + (1,) * (like.ndim - 1))
-

@@ -40,19 +40,33 @@ class TrackingParallelEnv(ParallelEnv):
     ``seed``, ``render_mode``, and any :func:`~fisher_rl.envs.tracking.make_env` option).
     """
 
-    metadata = {"name": "fisher_rl_tracking_v0", "render_modes": ["rgb_array"], "is_parallelizable": True}
+    metadata = {
+        "name": "fisher_rl_tracking_v0",
+        "render_modes": ["rgb_array"],
+        "is_parallelizable": True,
+    }
 
-    def __init__(self, scenario: Any = 1, n_agents: int = 2, seed: int | None = 0,
-                 render_mode: str | None = None, **kwargs: Any):
-        self.env = TrackingGymEnv(scenario, n_agents=n_agents, seed=seed, render_mode=render_mode, **kwargs)
+    def __init__(
+        self,
+        scenario: Any = 1,
+        n_agents: int = 2,
+        seed: int | None = 0,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ):
+        self.env = TrackingGymEnv(
+            scenario, n_agents=n_agents, seed=seed, render_mode=render_mode, **kwargs
+        )
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.env.metadata["render_fps"]}
         self.possible_agents = [f"auv_{i}" for i in range(self.env.n_agents)]
         self.agents: list[str] = []
         joint_obs, joint_act = self.env.observation_space, self.env.action_space
         self._obs_space = spaces.Box(-np.inf, np.inf, shape=joint_obs.shape[1:], dtype=np.float32)
-        self._act_spaces = {a: spaces.Box(joint_act.low[i], joint_act.high[i], dtype=np.float32)
-                            for i, a in enumerate(self.possible_agents)}
+        self._act_spaces = {
+            a: spaces.Box(joint_act.low[i], joint_act.high[i], dtype=np.float32)
+            for i, a in enumerate(self.possible_agents)
+        }
         n_state = 6 * self.env.n_agents + 4
         self.state_space = spaces.Box(-np.inf, np.inf, shape=(n_state,), dtype=np.float32)
         self._info: dict[str, Any] = {}
@@ -81,19 +95,30 @@ class TrackingParallelEnv(ParallelEnv):
         """Apply every live agent's action (``[v, omega]``); a missing or unknown agent is a
         ``ValueError`` naming it."""
         if not self.agents:
-            raise ValueError("TrackingParallelEnv.step: the episode has ended (no live agents); call reset()")
+            raise ValueError(
+                "TrackingParallelEnv.step: the episode has ended (no live agents); call reset()"
+            )
         missing = [a for a in self.agents if a not in actions]
         unknown = [a for a in actions if a not in self.agents]
         if missing or unknown:
-            raise ValueError(f"TrackingParallelEnv.step: actions must name every live agent {self.agents}; "
-                             f"missing {missing}, unknown {unknown}")
-        joint = np.stack([np.asarray(actions[a], dtype=np.float32).reshape(-1) for a in self.agents])
+            raise ValueError(
+                f"TrackingParallelEnv.step: actions must name every live agent {self.agents}; "
+                f"missing {missing}, unknown {unknown}"
+            )
+        joint = np.stack(
+            [np.asarray(actions[a], dtype=np.float32).reshape(-1) for a in self.agents]
+        )
         obs, _, terminated, truncated, info = self.env.step(joint)
         self._info = info
         rewards = {a: float(r) for a, r in zip(self.agents, info["agent_rewards"], strict=True)}
         agent_info = {k: v for k, v in info.items() if k != "agent_rewards"}
-        out = (self._split(obs), rewards, dict.fromkeys(self.agents, bool(terminated)),
-               dict.fromkeys(self.agents, bool(truncated)), {a: dict(agent_info) for a in self.agents})
+        out = (
+            self._split(obs),
+            rewards,
+            dict.fromkeys(self.agents, bool(terminated)),
+            dict.fromkeys(self.agents, bool(truncated)),
+            {a: dict(agent_info) for a in self.agents},
+        )
         if terminated or truncated:
             self.agents = []
         return out
@@ -103,8 +128,12 @@ class TrackingParallelEnv(ParallelEnv):
         if not self._info:
             raise ValueError("TrackingParallelEnv.state: call reset() first")
         i = self._info
-        auvs = np.concatenate([i["auv_position"], i["auv_heading"][:, None], i["auv_velocity"]], axis=1)
-        return np.concatenate([auvs.reshape(-1), i["target_position"], i["target_velocity"]]).astype(np.float32)
+        auvs = np.concatenate(
+            [i["auv_position"], i["auv_heading"][:, None], i["auv_velocity"]], axis=1
+        )
+        return np.concatenate(
+            [auvs.reshape(-1), i["target_position"], i["target_velocity"]]
+        ).astype(np.float32)
 
     def render(self):
         """An ``[H, W, 3]`` uint8 frame of the scene (``render_mode="rgb_array"``), else None."""
@@ -121,8 +150,15 @@ class TrackingParallelEnv(ParallelEnv):
             raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
 
 
-def pettingzoo_env(scenario: Any = 1, n_agents: int = 2, seed: int | None = 0,
-                   render_mode: str | None = None, **kwargs: Any) -> TrackingParallelEnv:
+def pettingzoo_env(
+    scenario: Any = 1,
+    n_agents: int = 2,
+    seed: int | None = 0,
+    render_mode: str | None = None,
+    **kwargs: Any,
+) -> TrackingParallelEnv:
     """``fisher_rl.pettingzoo_env(scenario=4, n_agents=3)``: the tracking task as a PettingZoo
     ``ParallelEnv`` (:class:`TrackingParallelEnv`)."""
-    return TrackingParallelEnv(scenario, n_agents=n_agents, seed=seed, render_mode=render_mode, **kwargs)
+    return TrackingParallelEnv(
+        scenario, n_agents=n_agents, seed=seed, render_mode=render_mode, **kwargs
+    )

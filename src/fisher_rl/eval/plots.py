@@ -165,8 +165,8 @@ def plot_curves(series: dict[str, list[tuple[np.ndarray, np.ndarray]]], path: Pa
     if drawn:
         ax.legend(loc="best", fontsize=8)
     else:
-        ax.text(0.5, 0.5, "no curve with finite values", ha="center", va="center", transform=ax.transAxes,
-                fontsize=9, color="0.4")
+        ax.text(0.5, 0.5, "no curve with finite values", ha="center", va="center",
+                transform=ax.transAxes, fontsize=9, color="0.4")
     if title:
         ax.set_title(title, fontsize=10)
     return _save(fig, path)

@@ -151,7 +151,7 @@ def _training_curves(evals: list[dict]) -> dict[str, dict[str, list]]:
             ck = ev.get("checkpoint")
             if not ck:
                 continue
-            if not Path(ck).is_absolute() and "run" in ev:  # a registry entry's: relative to its registry
+            if not Path(ck).is_absolute() and "run" in ev:  # a registry entry's, relative to it
                 ck = Path(ev["_path"]).parent.parent / ck
             metrics_path = Path(ck).parent / "metrics.json"
             if metrics_path in seen or not metrics_path.is_file():

@@ -32,7 +32,8 @@ from pathlib import Path
 from ..utils.io import atomic_path, atomic_write_text
 
 __all__ = ["ENTRY_PREFIX", "TRAJECTORY_STRIDE", "MAX_REGISTRY_BYTES", "MAX_FILE_BYTES", "entry_name", "run_name",
-           "file_sha256", "publish", "portable_entry", "make_portable", "check_entry", "registry_size"]
+           "file_sha256", "publish", "portable_entry", "make_portable", "check_entry",
+           "registry_size"]
 
 ENTRY_PREFIX = "evaluation"
 TRAJECTORY_STRIDE = 5

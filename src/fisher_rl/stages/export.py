@@ -1,5 +1,5 @@
-"""``stage=export [path=<file.mcap>]``: an expert file or an offline dataset as a Minari dataset and a
-D4RL-style ``.npz`` (:mod:`fisher_rl.data.export`). Without ``path``, the expert file of the
+"""``stage=export [path=<file.mcap>]``: an expert file or an offline dataset as a Minari dataset
+and a D4RL-style ``.npz`` (:mod:`fisher_rl.data.export`). Without ``path``, the expert file of the
 configured world (made if missing, as every stage that reads demonstrations does).
 
 The Minari dataset's env spec is ``fisher_rl/Tracking-v0`` in the world the file was recorded in:
@@ -42,18 +42,24 @@ def _reward_setting(meta: dict) -> str:
     """The reward setting the file's rewards were recorded in."""
     setting = meta.get("reward") or (meta.get("config") or {}).get("reward")
     if setting is None:
-        raise DatasetError("the dataset's metadata names no reward setting (neither 'reward' nor 'config.reward'); "
-                           "only files written by stage=expert or stage=dataset can be exported")
+        raise DatasetError(
+            "the dataset's metadata names no reward setting (neither 'reward' nor "
+            "'config.reward'); only files written by stage=expert or stage=dataset can be exported"
+        )
     return str(setting)
 
 
 def env_spec_of(meta: dict, n_agents: int):
-    """The Gymnasium ``EnvSpec`` of ``fisher_rl/Tracking-v0`` in the world a dataset's metadata names."""
+    """The Gymnasium ``EnvSpec`` of ``fisher_rl/Tracking-v0`` in the world a dataset's metadata
+    names."""
     register_gymnasium()
     config = meta.get("config") or {}
     scenario = meta.get("scenario") or {}
-    kwargs: dict = {"scenario": scenario.get("config") or scenario.get("name") or config.get("scenario"),
-                    "n_agents": int(meta.get("n_agents", n_agents)), "reward": _reward_setting(meta)}
+    kwargs: dict = {
+        "scenario": scenario.get("config") or scenario.get("name") or config.get("scenario"),
+        "n_agents": int(meta.get("n_agents", n_agents)),
+        "reward": _reward_setting(meta),
+    }
     env = dict(config.get("env") or {})
     reward = dict(env.pop("reward", None) or {})
     reward.pop("setting", None)
@@ -83,16 +89,31 @@ def run_export(cfg: DictConfig, out_dir=None) -> dict:
     scenario = (meta.get("scenario") or {}).get("name") or spec.kwargs["scenario"]
     minari_dir = Path(st.minari_dir) if st.minari_dir else out / "minari"
     written = write_minari(
-        dataset_id, arrays, spec, minari_dir, algorithm_name=str(meta.get("algo") or kind),
-        description=f"fisher_rl {kind} of {source.name}: scenario {scenario}, N = {n_agents}, reward "
-                    f"{setting} (per step: the mean of the AUVs' rewards)",
+        dataset_id,
+        arrays,
+        spec,
+        minari_dir,
+        algorithm_name=str(meta.get("algo") or kind),
+        description=f"fisher_rl {kind} of {source.name}: scenario {scenario}, N = {n_agents}, "
+        f"reward {setting} (per step: the mean of the AUVs' rewards)",
         requirements=[f"fisher_rl=={__version__}"],
         ref_scores=None if consts is None else (float(consts["random"]), float(consts["expert"])),
-        overwrite=bool(st.overwrite))
-    npz = write_d4rl_npz(Path(st.npz) if st.npz else out / f"{stem}.npz", arrays, overwrite=bool(st.overwrite))
-    print(f"minari:  {dataset_id} ({len(arrays['lengths'])} episodes, {len(arrays['rewards'])} steps) in {written}")
+        overwrite=bool(st.overwrite),
+    )
+    npz = write_d4rl_npz(
+        Path(st.npz) if st.npz else out / f"{stem}.npz", arrays, overwrite=bool(st.overwrite)
+    )
+    print(
+        f"minari:  {dataset_id} ({len(arrays['lengths'])} episodes, "
+        f"{len(arrays['rewards'])} steps) in {written}"
+    )
     load = f"import minari; minari.load_dataset('{dataset_id}')"
     print(f'         MINARI_DATASETS_PATH={minari_dir} python -c "{load}"')
     print(f"d4rl:    {npz}")
-    return {"dataset_id": dataset_id, "minari_dir": str(minari_dir), "npz": str(npz),
-            "episodes": int(len(arrays["lengths"])), "steps": int(len(arrays["rewards"]))}
+    return {
+        "dataset_id": dataset_id,
+        "minari_dir": str(minari_dir),
+        "npz": str(npz),
+        "episodes": int(len(arrays["lengths"])),
+        "steps": int(len(arrays["rewards"])),
+    }

@@ -13,7 +13,7 @@ a collector alone (on-policy) or an offline sampler. The :class:`Trainer` owns e
   so that a run killed and resumed ends bit-identical to one that was not;
 * the NaN guard (a non-finite loss stops the run before any optimiser steps on it; the last
   checkpoint is kept);
-* logging through a TorchRL logger (CSV, TensorBoard, wandb or MLflow; a resumed run's log cut back to its checkpoint, so
+* logging through a TorchRL logger (CSV or TensorBoard; a resumed run's log cut back to its checkpoint, so
   no step is logged twice), the progress bar and ``metrics.json``;
 * the budget: env frames, expert data and labels, updates, wall-clock, threads
   (:mod:`fisher_rl.budget`).
