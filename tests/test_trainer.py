@@ -10,6 +10,7 @@ import fisher_rl
 from fisher_rl.algos.bc import BCConfig
 from fisher_rl.algos.common import ACTION_KEY, OBS_KEY
 from fisher_rl.algos.cql import CQLConfig, offline_transitions
+from fisher_rl.algos.dagger import DAggerConfig
 from fisher_rl.algos.gail import GAILConfig
 from fisher_rl.algos.madac import MADACConfig
 from fisher_rl.algos.maigdt import MAIGDTConfig, observation_stats
@@ -19,12 +20,13 @@ from fisher_rl.algos.waypoint_sac import WaypointSACConfig
 from fisher_rl.data import load_sequences, load_transitions, read_dataset
 from fisher_rl.envs.waypoint import WaypointConfig, WaypointEnv
 from fisher_rl.eval.validation import Validation
+from fisher_rl.experts.demos import ExpertPolicy
 from fisher_rl.stages.waypoint import TrackingValidation
 from fisher_rl.train import ExperimentConfig, fit
 from fisher_rl.train.loggers import rewind_logger
 from fisher_rl.train.trainer import evaluations_since_best
 
-from .helpers import short_expert_file
+from .helpers import ideal_tracker, short_expert_file
 
 torch.set_num_threads(1)
 
@@ -66,6 +68,11 @@ def _online(kind, scen, experts):
             return fit(cfg, ExperimentConfig(**SAC_RUN), env(), experts=experts, **kw)
         if kind == "masac":
             return fit(MASACConfig(hidden=16), ExperimentConfig(**SAC_RUN), env(), **kw)
+        if kind == "dagger":
+            base = env()
+            expert = ExpertPolicy.for_env(base, tracker=ideal_tracker)
+            return fit(DAggerConfig(hidden=16, bc_pretrain_updates=5), ExperimentConfig(**{**SAC_RUN, "warmup_steps": 0}),
+                       base, experts=experts, expert=expert, **kw)
         cfg = GAILConfig(hidden=16, disc_hidden=16, num_minibatches=2, ppo_epochs=2, disc_batch_size=7,
                          disc_warmup_iterations=1)
         ex = ExperimentConfig(frames_per_batch=14, progress=False, logger="none", episodes=6, checkpoint_interval=1,
@@ -131,14 +138,14 @@ def _equal(a, b) -> bool:
     return a == b
 
 
-LEARNERS = ["madac", "maidac", "masac", "gail", "waypoint", "bc", "cql", "maigdt", "maigdt_paper"]
+LEARNERS = ["madac", "maidac", "masac", "gail", "dagger", "waypoint", "bc", "cql", "maigdt", "maigdt_paper"]
 
 
 @pytest.mark.parametrize("kind", LEARNERS)
 def test_every_learner_resumes_exactly_after_a_kill(tmp_path, short, kind):
     scen, path, td = short
     experts = read_dataset(path)
-    online = kind in ("madac", "maidac", "masac", "gail", "waypoint")
+    online = kind in ("madac", "maidac", "masac", "gail", "dagger", "waypoint")
     run = _waypoint() if kind == "waypoint" else _online(kind, scen, experts) if online else _offline(kind, scen, td)
     whole, crash = tmp_path / "whole", tmp_path / "crash"
     whole.mkdir(), crash.mkdir()

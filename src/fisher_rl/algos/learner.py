@@ -139,6 +139,11 @@ class Learner(nn.Module):
         """More entries of the run's ``metrics.json`` (e.g. a dataset's own scores)."""
         return {}
 
+    def budget_counts(self) -> dict:
+        """What the learner has used so far beyond its env frames and updates, as budget counts
+        (e.g. ``{"expert_labels": n}`` for online expert queries); read at every checkpoint."""
+        return {}
+
     def pretrain(self) -> dict:
         """Updates before the first batch (e.g. behaviour cloning); none by default."""
         return {}

@@ -258,6 +258,18 @@ class FormationField:
             filled[:, k] = line
             self.track = torch.where(mask.view(-1, 1, 1), filled, self.track)
 
+    def state(self) -> dict:
+        """The field's memory (track, its cursor, the previous step, the fresh envs) as tensors and
+        plain values: what a checkpoint keeps so that a resumed run plans as the uninterrupted one."""
+        prev = None if self.previous is None else [t.clone() for t in self.previous]
+        return {"track": None if self.track is None else self.track.clone(), "ptr": int(self.ptr), "previous": prev,
+                "fresh": None if self.fresh is None else self.fresh.clone()}
+
+    def load_state(self, state: dict) -> None:
+        """Restore what :meth:`state` returned."""
+        self.track, self.ptr, self.fresh = state["track"], int(state["ptr"]), state["fresh"]
+        self.previous = None if state["previous"] is None else tuple(state["previous"])
+
     def column_points(self, target_vel: torch.Tensor, n_agents: int) -> torch.Tensor:
         """``[B, N, 2]``: where the target was ``column_lags`` metres of track ago."""
         speed = torch.hypot(target_vel[..., 0], target_vel[..., 1]).clamp_min(1e-3)  # [B]
@@ -312,6 +324,13 @@ class ParticlePlanner(FormationField):
         else:
             self.pos = torch.where(mask.view(-1, 1, 1), auv_pos, self.pos)
         super().reset_where(mask, target_pos, target_vel)
+
+    def state(self) -> dict:
+        return {**super().state(), "pos": None if self.pos is None else self.pos.clone()}
+
+    def load_state(self, state: dict) -> None:
+        super().load_state(state)
+        self.pos = state["pos"]
 
     def advance(self, target_pos, target_vel) -> tuple[torch.Tensor, torch.Tensor]:
         """Move every particle one step; returns their positions and velocities."""

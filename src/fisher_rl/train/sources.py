@@ -12,8 +12,8 @@
 frames it collected, its update batches (drawn lazily, as the trainer consumes them) and the rows
 of the episodes that ended; the trainer runs the updates and keeps the books. ``state_dict()`` is
 what a checkpoint needs to resume exactly: the envs' simulation state and random streams, the
-collector's last step of every env (episodes in flight included), the running per-episode sums and
-the update debt.
+collector's last step of every env (episodes in flight included), a stateful collecting policy's
+memory of those episodes (``state_in_flight()``), the running per-episode sums and the update debt.
 """
 
 from __future__ import annotations
@@ -62,10 +62,13 @@ class _Collecting:
         base_env(self.env).load_simulation_state(state["env"])
         restore_carrier(self.collector, state["carrier"])
         self.stats.load_state_dict(state["stats"])
+        if state.get("policy") is not None:  # a collecting policy's own memory of the episodes in flight
+            self.policy.load_state_in_flight(state["policy"])
 
     def state_dict(self) -> dict:
+        own = self.policy.state_in_flight() if hasattr(self.policy, "state_in_flight") else None
         return {"env": base_env(self.env).simulation_state(), "carrier": carrier_state(self.collector),
-                "stats": self.stats.state_dict()}
+                "stats": self.stats.state_dict(), "policy": own}
 
     def close(self) -> None:
         if self.collector is not None:

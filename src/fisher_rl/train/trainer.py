@@ -189,7 +189,7 @@ class Trainer:
         b = Budget.merged(self.upstream)
         b.set_part(self.part_id, self.learner.ALGO, env_frames=int(self.counters["frames"]),
                    updates=int(self.counters["updates"]), wall_s=round(self.counters["wall_s"], 1),
-                   threads=torch.get_num_threads(), **self.budget_counts)
+                   threads=torch.get_num_threads(), **{**self.budget_counts, **self.learner.budget_counts()})
         return b.record()
 
     def _provenance(self) -> dict:
@@ -381,8 +381,13 @@ class Trainer:
         self.source.start(self.counters["frames"], None if state is None else state.get("source"))
         if state is not None:
             set_rng_state(state["rng"])  # last: building the source drew random numbers
-        else:
-            self.last.update(self.learner.pretrain())  # a resumed run did it already
+        else:  # a resumed run did it already (its history holds the result)
+            pre = {k: _as_float(v) for k, v in self.learner.pretrain().items()}
+            if pre:
+                self.history["pretrain"] = pre
+                for k, v in pre.items():
+                    if self.logger is not None:
+                        self.logger.log_scalar(f"train/{k}", v, step=0)
         self._open_bar()
         try:
             for it in self.source.iterate():
