@@ -2,7 +2,7 @@
 
     python experiments/plot_training.py <multirun dir> [<dir> ...] [--out fig3.png]
         [--x episodes|updates|frames] [--metric normalised_return] [--source evaluations|episodes]
-        [--per-agent | --no-per-agent]
+        [--per-agent | --no-per-agent] [--discriminator]
 
 Every job directory below the given directories (one holding ``.hydra/config.yaml`` and
 ``metrics.json``, or a ``stage=pipeline`` job's ``pipeline.json``) is read:
@@ -12,10 +12,19 @@ Every job directory below the given directories (one holding ``.hydra/config.yam
 * stage 2 (maigdt, cql): the evaluation rows of every task against ``updates``, one panel per task
   and AUV (``<metric>_agent<i>``, Fig. 5) unless ``--no-per-agent``, with the dataset's own score
   as a dashed line;
-* ``stage=pipeline`` (FISHER): its MADAC step as stage 1, its MAIGDT step as stage 2.
+* ``stage=pipeline`` (FISHER): its MADAC step as stage 1, its MAIGDT step as stage 2;
+* a stage-1 job that has not written ``metrics.json`` yet (running, or stopped before its end):
+  its CSV logger's evaluation rows (``<stage>/scalars/eval/*.csv``), so a sweep can be watched
+  and an interrupted run still shows its curves.
+
+``--discriminator`` draws the discriminator's diagnostics of the stage-1 jobs instead (MADAC and
+MAIDAC log them at every evaluation, ``disc_*``): its mean logit on expert, policy and absorbing
+rows, its accuracy, and the share of absorbing rows in the buffer and in its batches; one panel
+each, one band per method.
 
 Jobs are labelled by their method (stage, discriminator, reward for MASAC: the report's column
-names) plus the settings that differ between the jobs read (n_experts, tasks, swept overrides
+names; a ``method=<file>`` override is added in brackets, e.g. ``madac (stage1_bc)``) plus the
+settings that differ between the jobs read (n_experts, tasks, swept overrides
 other than the seed); the seeds of a label are one band: the runs are interpolated onto the first
 run's x points inside the range all runs cover, then mean ± population std (as
 ``fisher_rl.eval.plots.plot_curves``). Prints the final value of each method (mean ± std over its
@@ -126,10 +135,36 @@ def load_job(job_dir: Path) -> Job | None:
         metrics = _pipeline_metrics(job_dir)
     else:
         m = _read_json(job_dir / "metrics.json")
+        if m is None and name in STAGE1:
+            m = _csv_metrics(job_dir / name / "scalars" / "eval")
         metrics = {} if m is None else {2 if name in STAGE2 else 1: m}
     if not metrics:
         return None
-    return Job(job_dir, config, overrides, metrics, method=method_name(config))
+    method = method_name(config)
+    chosen = next((o.partition("=")[2] for o in overrides if o.startswith("method=")), None)
+    if chosen and chosen != method:
+        method = f"{method} ({chosen})"
+    return Job(job_dir, config, overrides, metrics, method=method)
+
+
+def _csv_metrics(eval_dir: Path) -> dict | None:
+    """Evaluation rows of a stage-1 job from its CSV logger (one ``<key>.csv`` of ``step,value``
+    lines per key, the step being env frames), as ``{"history": {"evaluations": rows}}``; None
+    when there are none."""
+    if not eval_dir.is_dir():
+        return None
+    rows: dict[int, dict] = defaultdict(dict)
+    for f in sorted(eval_dir.glob("*.csv")):
+        for line in f.read_text().splitlines():
+            step, _, value = line.partition(",")
+            try:
+                rows[int(float(step))][f.stem] = float(value)
+            except ValueError:
+                continue
+    if not rows:
+        return None
+    return {"history": {"evaluations": [{"frames": k, **v} for k, v in sorted(rows.items())]},
+            "partial": True}
 
 
 def find_jobs(paths) -> list[Job]:
@@ -334,6 +369,83 @@ def plot(series, dataset, path: Path, stage: int, x: str, metric: str, title: st
     return Path(path)
 
 
+#: the discriminator diagnostics of a MADAC/MAIDAC evaluation row, and their panel titles.
+DISCRIMINATOR_KEYS = {
+    "disc_expert_logit": "D logit, expert rows",
+    "disc_policy_logit": "D logit, policy rows",
+    "disc_absorbing_logit": "D logit, absorbing row",
+    "disc_accuracy": "D accuracy",
+    "disc_buffer_absorbing_share": "absorbing share of the buffer",
+    "disc_batch_absorbing_share": "absorbing share of D's batches",
+}
+
+
+def plot_discriminator(jobs: list[Job], x: str, path: Path, title: str | None = None):
+    """One panel per discriminator diagnostic (``DISCRIMINATOR_KEYS``), one band per method;
+    returns ``(path, {key: series})``, or ``(None, {})`` when no job logged any."""
+    from fisher_rl.envs.render import AUV_COLORS
+    from fisher_rl.utils.io import atomic_path
+
+    found = {}
+    for key in DISCRIMINATOR_KEYS:
+        series, _ = collect(jobs, 1, x, key, per_agent=False)
+        merged = defaultdict(list)
+        for by_label in series.values():  # every scenario into one panel per key
+            for lab, runs in by_label.items():
+                merged[lab].extend(runs)
+        if merged:
+            found[key] = dict(merged)
+    if not found:
+        return None, {}
+    labels = list(dict.fromkeys(lab for s in found.values() for lab in s))
+    colours = {lab: AUV_COLORS[i % len(AUV_COLORS)] for i, lab in enumerate(labels)}
+    ncols = 3
+    nrows = math.ceil(len(found) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols, 3.8 * nrows), dpi=100, squeeze=False)
+    for ax in axes.flat[len(found):]:
+        ax.set_visible(False)
+    for ax, (key, by_label) in zip(axes.flat, found.items()):
+        for lab, runs in by_label.items():
+            b = band(runs)
+            if b is None:
+                continue
+            grid, mean, std = b
+            ax.plot(grid, mean, color=colours[lab], lw=1.6, label=f"{lab} ({len(runs)})")
+            ax.fill_between(grid, mean - std, mean + std, color=colours[lab], alpha=0.2, lw=0)
+        ax.set_title(DISCRIMINATOR_KEYS[key], fontsize=10)
+        ax.set_xlabel(x)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=7)
+    fig.suptitle(title or "Stage-1 discriminator: mean ± std across seeds")
+    try:
+        fig.tight_layout()
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)
+    return Path(path), found
+
+
+def discriminator_table(found: dict) -> list[str]:
+    """Per method, the last value of each diagnostic (mean over its runs) and, in the last column,
+    how many runs end with the absorbing logit above their policy rows' mean logit."""
+    labels = list(dict.fromkeys(lab for s in found.values() for lab in s))
+    keys = list(found)
+    lines = [f"{'method':<32} " + " ".join(f"{k.removeprefix('disc_')[:22]:>22}" for k in keys)
+             + "  absorbing > policy"]
+    for lab in labels:
+        cells = []
+        for k in keys:
+            runs = found[k].get(lab)
+            cells.append(f"{final_values(runs)[0]:>22.4f}" if runs else f"{'-':>22}")
+        above = "-"
+        absorbing, policy = found.get("disc_absorbing_logit", {}).get(lab), found.get("disc_policy_logit", {}).get(lab)
+        if absorbing and policy and len(absorbing) == len(policy):
+            above = f"{sum(float(a[1][-1]) > float(p[1][-1]) for a, p in zip(absorbing, policy))}/{len(policy)}"
+        lines.append(f"{lab[:32]:<32} " + " ".join(cells) + f"  {above}")
+    return lines
+
+
 def final_table(series, dataset, stage: int) -> list[str]:
     lines = [f"{'method':<32} {'panel':<22} {'runs':>4} {'final x':>8}  {'final (mean ± std)':<20} dataset"]
     for panel in sorted(series, key=lambda p: (str(p[0]), -1 if p[1] is None else p[1])):
@@ -375,6 +487,8 @@ def main(argv=None) -> int:
                     help="which training stage to plot (default: from the jobs; pipeline jobs have both)")
     ap.add_argument("--per-agent", action=argparse.BooleanOptionalAction, default=None,
                     help="one panel per AUV (default: yes for stage 2, no for stage 1)")
+    ap.add_argument("--discriminator", action="store_true",
+                    help="stage 1: the discriminator's diagnostics (disc_*) instead of --metric")
     ap.add_argument("--title")
     args = ap.parse_args(argv)
 
@@ -394,6 +508,18 @@ def main(argv=None) -> int:
         else:
             stage = stages.pop()
     x = args.x or DEFAULT_X[stage]
+    if args.discriminator:
+        if stage != 1:
+            print("--discriminator: only stage-1 (MADAC/MAIDAC) jobs log the discriminator", file=sys.stderr)
+            return 2
+        out = Path(args.out) if args.out else Path(args.dirs[0]) / f"discriminator_{x}.png"
+        path, found = plot_discriminator(jobs, x, out, title=args.title)
+        if path is None:
+            print(f"no disc_* rows against {x} in {len(jobs)} job(s)", file=sys.stderr)
+            return 2
+        print("\n".join(discriminator_table(found)))
+        print(f"\nfigure: {path}")
+        return 0
     per_agent = (stage == 2) if args.per_agent is None else args.per_agent
     series, dataset = collect(jobs, stage, x, args.metric, per_agent, args.source)
     if not series:

@@ -307,6 +307,33 @@ def test_labels_name_the_settings_that_differ(tmp_path):
     assert sorted(j.label for j in jobs) == ["madac n_experts=1", "madac n_experts=5"]
 
 
+def test_unfinished_job_reads_its_csv_rows_and_the_discriminator_table(tmp_path):
+    pt = _load_script("plot_training")
+    cfg, _, _ = _stage1(0, [1], [0.0], 1.0)
+    logits = {"stage1_paper": (-0.2, 0.4), "stage1_absorbing": (-0.2, -3.0)}  # (policy, absorbing)
+    for name, (policy, absorbing) in logits.items():
+        d = tmp_path / name
+        (d / ".hydra").mkdir(parents=True)
+        (d / ".hydra" / "config.yaml").write_text(yaml.safe_dump(cfg))
+        (d / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump([f"method={name}", "seed=0"]))
+        scalars = d / "madac" / "scalars" / "eval"  # no metrics.json: the CSV logger's rows
+        scalars.mkdir(parents=True)
+        (scalars / "episodes.csv").write_text("800,8.0\n1600,16.0\n")
+        (scalars / "disc_policy_logit.csv").write_text(f"800,-0.5\n1600,{policy}\n")
+        (scalars / "disc_absorbing_logit.csv").write_text(f"800,0.0\n1600,{absorbing}\n")
+    jobs = pt.find_jobs([tmp_path])
+    pt.label_jobs(jobs)
+    assert sorted(j.label for j in jobs) == ["madac (stage1_absorbing)", "madac (stage1_paper)"]
+    series, _ = pt.collect(jobs, 1, "frames", "disc_policy_logit", per_agent=False)
+    np.testing.assert_allclose(series[("1", None)]["madac (stage1_paper)"][0][0], [800, 1600])
+    path, found = pt.plot_discriminator(jobs, "episodes", tmp_path / "d.png")
+    assert path.stat().st_size > 0 and set(found) == {"disc_policy_logit", "disc_absorbing_logit"}
+    table = "\n".join(pt.discriminator_table(found))
+    paper = next(line for line in table.splitlines() if "stage1_paper" in line)
+    fixed = next(line for line in table.splitlines() if "stage1_absorbing" in line)
+    assert paper.endswith("1/1") and fixed.endswith("0/1")  # 0.4 > -0.2; -3.0 < -0.2
+
+
 def test_evaluate_sweep_command_reads_the_job_config(tmp_path):
     es = _load_script("evaluate_sweep")
     job = tmp_path / "0_method=masac_split,seed=2"
