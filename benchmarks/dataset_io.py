@@ -6,14 +6,17 @@ neither random noise nor zeros. Prints write/read throughput, file sizes, the
 ratios to torch.save/torch.load, and the peak memory of ``read_dataset`` and of
 ``iter_episodes`` measured in fresh subprocesses.
 
-    python benchmarks/dataset_io.py [--episodes 100 --steps 1000 --agents 2]
+    python benchmarks/dataset_io.py [--episodes 100 --steps 1000 --agents 2] [--no-memory] [--tiny]
 
-Targets: zstd file <= 0.7x the torch.save size; read throughput >= 0.25x torch.load's.
+Targets: zstd file <= 0.7x the torch.save size; read throughput >= 0.25x torch.load's. The last
+line is one JSON object of the ratios. ``--tiny`` writes 2 episodes of 20 steps once and skips
+the peak-memory subprocesses (a smoke test, not a benchmark).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import re
@@ -157,7 +160,12 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--agents", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-memory", action="store_true", help="skip the peak-memory subprocesses")
+    ap.add_argument("--tiny", action="store_true", help="2 episodes x 20 steps, once, no memory part")
     args = ap.parse_args()
+    if args.tiny:
+        args.episodes, args.steps, args.repeat, args.no_memory = 2, 20, 1, True
+    ratios: dict[str, float] = {}
 
     td = synthetic(args.episodes, args.steps, args.agents)
     T = td.batch_size[0]
@@ -210,7 +218,14 @@ def main() -> None:
         print(f"(Foxglove scene channel, every 10th step: {(rows[1][1] - no_scene) / MB:.2f} MB of the zstd file; "
               f"MB/s are decoded bytes; 'x load' = read throughput / torch.load throughput)")  # fmt: skip
 
+        ratios.update({f"{name.replace(' ', '_').replace('.', '_')}_size_over_save": size / size_pt
+                    for name, size, _, _ in rows[1:]})
+        ratios.update({f"{name.replace(' ', '_').replace('.', '_')}_read_over_load": r_pt / r
+                    for name, _, _, r in rows[1:]})
         zpath = tmp / "data-zstd.mcap"
+        if args.no_memory:
+            _targets(rows, size_pt, r_pt, zpath, T, args.episodes, ratios)
+            return
         base = peak_rss_mb(f"from fisher_rl.data import dataset_info; dataset_info({str(zpath)!r})")
         full = peak_rss_mb(
             f"from fisher_rl.data import read_dataset; td = read_dataset({str(zpath)!r})"
@@ -231,13 +246,19 @@ def main() -> None:
             f"  iter_episodes {stream - base:7.1f} MiB  (one episode is {decoded / args.episodes / 2**20:.2f} MiB)"
         )
         print(f"  torch.load    {load - base:7.1f} MiB")
+        ratios.update(read_dataset_peak_over_decoded=(full - base) * 2**20 / decoded,
+                      iter_episodes_peak_mib=stream - base)
+        _targets(rows, size_pt, r_pt, zpath, T, args.episodes, ratios)
 
-        z, size_z, r_z = rows[1][0], rows[1][1], rows[1][3]
-        ok_size, ok_read = size_z <= 0.7 * size_pt, r_pt / r_z >= 0.25
-        print(f"\ntargets: {z} size {size_z / size_pt:.3f}x torch.save (<= 0.7: {'ok' if ok_size else 'MISSED'}), "
-              f"read {r_pt / r_z:.3f}x torch.load (>= 0.25: {'ok' if ok_read else 'MISSED'})")  # fmt: skip
-        info = dataset_info(zpath)
-        assert info.n_steps == T and info.n_episodes == args.episodes
+
+def _targets(rows, size_pt, r_pt, zpath, n_steps, n_episodes, out) -> None:
+    z, size_z, r_z = rows[1][0], rows[1][1], rows[1][3]
+    ok_size, ok_read = size_z <= 0.7 * size_pt, r_pt / r_z >= 0.25
+    print(f"\ntargets: {z} size {size_z / size_pt:.3f}x torch.save (<= 0.7: {'ok' if ok_size else 'MISSED'}), "
+          f"read {r_pt / r_z:.3f}x torch.load (>= 0.25: {'ok' if ok_read else 'MISSED'})")  # fmt: skip
+    info = dataset_info(zpath)
+    assert info.n_steps == n_steps and info.n_episodes == n_episodes
+    print(json.dumps({k: float(f"{v:.4g}") for k, v in out.items()}))
 
 
 if __name__ == "__main__":

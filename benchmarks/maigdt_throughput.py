@@ -1,14 +1,17 @@
 """MAIGDT throughput: training sequences/s and policy inference time per env step.
 
 Synthetic data with the TrackingEnv's shapes (N AUVs, obs of eq. 10), one thread.  Another
-benchmark can call :func:`maigdt_throughput` directly.
+benchmark can call :func:`maigdt_throughput` directly. The last line is one JSON object of the
+rates; ``--tiny`` runs a toy model for two updates (a smoke test, not a benchmark).
 
     python benchmarks/maigdt_throughput.py [--updates 10 --envs 1 1024 --steps 20 --set embed=64 ...]
+        [--tiny]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
 import torch
@@ -65,8 +68,11 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=25)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--set", nargs="*", default=[], help="MAIGDTConfig overrides, e.g. embed=64 phi_layers=1")
+    p.add_argument("--tiny", action="store_true", help="a toy model, 2 updates, 1 and 2 envs")
     a = p.parse_args()
-    over = {}
+    over = {"embed": 16, "phi_embed": 8, "batch_size": 4, "context": 4} if a.tiny else {}
+    if a.tiny:
+        a.updates, a.envs, a.steps = 2, [1, 2], 2
     for item in a.set:
         key, val = item.split("=", 1)
         over[key] = type(getattr(MAIGDTConfig, key))(val) if key != "share_params" else val.lower() == "true"
@@ -77,6 +83,9 @@ def main() -> None:
           f"{r['sequences_per_s']:.1f} sequences/s ({r['update_ms']:.1f} ms/update)")
     for e, ms in r["step_ms"].items():
         print(f"  policy, {e} env(s): {ms:.2f} ms per env step ({1e3 * e / ms:.0f} env-steps/s)")
+    out = {"sequences_per_s": r["sequences_per_s"], "update_ms": r["update_ms"],
+           **{f"step_ms_envs{e}": ms for e, ms in r["step_ms"].items()}}
+    print(json.dumps({k: float(f"{v:.4g}") for k, v in out.items()}))
 
 
 if __name__ == "__main__":

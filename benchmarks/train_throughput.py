@@ -1,20 +1,33 @@
 """Training throughput: MADAC gradient updates/s against a plain-PyTorch SAC of the same sizes.
 
-Reports, in one run: MADAC updates/s eager and (``--compile``) under ``torch.compile`` against the
-plain baseline; that compiled and eager updates agree over 50 updates from the same seed; the
-collector's env frames/s at ``num_envs`` 1, 8 and 16; and one training iteration (collect +
-update at utd 0.25 on scenario 4) on the project's Trainer against the same loop in plain
-PyTorch on the same env. The last line is one JSON object with every ratio.
+Reports, in one run: MADAC updates/s with the default settings and with each speed setting of
+the SAC learner (``SACConfig.deactivate_vmap``, ``group_optimizers``, ``compile`` with each
+``compile_scope``) against the plain baseline, and what each setting bought over the defaults;
+the discriminator step and the SAC step timed apart; that the fast settings and the defaults
+agree over a few updates from the same seed; the collector's env frames/s at ``num_envs`` 1, 8
+and 16; one training iteration (collect + update at utd 0.25 on scenario 4) on the project's
+Trainer against the same loop in plain PyTorch on the same env; and MAIGDT's sequences/s. The
+last line is one JSON object with every ratio.
 
 One MADAC update = one discriminator step (BCE + gradient penalty, spectral norm) + one SAC
 step (twin centralised critics, actor, alpha, soft target update) through TorchRL's
-``SACLoss``.  The baseline does the same arithmetic written directly in PyTorch (same layer
-sizes, same batch, Adam, the same gradient clipping, the same discriminator), so the ratio is
-the cost of the TorchRL / tensordict plumbing.  Both run on the same synthetic batches, interleaved in rounds (A, B, A,
-B, ...) so that a machine shared with other work slows both alike; the median round is reported.
+``SACLoss``. The baseline does the same arithmetic written directly in PyTorch (same layer
+sizes, same batch, Adam, the same gradient clipping, the same discriminator; the actor's loss
+reads the critics without training them, as ``SACLoss`` does), so the ratio is the cost of the
+TorchRL / tensordict plumbing. All runs use the same synthetic batches, interleaved in rounds
+(A, B, C, A, B, C, ...) so that a machine shared with other work slows them alike; the median
+round is reported. ``--profile`` adds the time in ATen operators per update (torch.profiler)
+of MADAC and of the baseline, which splits the gap into arithmetic and dispatch.
 
     python benchmarks/train_throughput.py [--agents 2 --batch 256 --hidden 256 --rounds 7 --updates 30]
-                                          [--compile] [--iteration-frames 2000]
+        [--compile | --no-compile] [--profile] [--iteration-frames 2000] [--no-collection]
+        [--no-maigdt] [--tiny]
+
+The compiled setting that ``madac_compiled_over_plain`` reports (:data:`COMPILED`) is timed by
+default (its first updates take about a minute of compilation); ``--compile`` adds every other
+``compile_scope`` and plain PyTorch under ``torch.compile`` (minutes each), ``--no-compile``
+leaves compilation out. ``--tiny`` runs every part but compilation at toy sizes in seconds (a
+smoke test, not a benchmark).
 """
 
 from __future__ import annotations
@@ -22,7 +35,9 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F
@@ -37,12 +52,26 @@ from fisher_rl.envs.observation import observation_size
 
 LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
 
+#: the SAC learner's speed settings (``SACConfig`` fields), each timed against the defaults
+EAGER_VARIANTS = {
+    "deactivate_vmap": {"deactivate_vmap": True},
+    "group_optimizers": {"group_optimizers": True},
+}
+COMPILE_VARIANTS = {
+    "compile_optimizer": {"compile": True, "compile_scope": "optimizer"},
+    "compile_step": {"compile": True, "compile_scope": "step"},
+    "compile_update": {"compile": True, "compile_scope": "update"},
+}
+#: the compiled setting that ``madac_compiled_over_plain`` (and the compiled iteration) reports
+COMPILED = {"compile": True, "compile_scope": "optimizer", "group_optimizers": True}
+
 
 def _batch(b, n, obs):
     td = TensorDict({
         OBS_KEY: torch.randn(b, n, obs), ACTION_KEY: LOW + (HIGH - LOW) * torch.rand(b, n, 2),
         "next": {"agents": {"observation": torch.randn(b, n, obs), "reward": torch.randn(b, n, 1)},
-                 "done": torch.zeros(b, 1, dtype=torch.bool), "terminated": torch.zeros(b, 1, dtype=torch.bool),
+                 "done": torch.zeros(b, 1, dtype=torch.bool),
+                 "terminated": torch.zeros(b, 1, dtype=torch.bool),
                  "truncated": torch.zeros(b, 1, dtype=torch.bool)},
     }, [b])
     return absorbing_transitions(td, (LOW + HIGH) / 2)
@@ -56,6 +85,14 @@ def _mlp(i, o, h, depth=2, act=nn.ReLU, sn=False):
         d = h
     out = nn.Linear(d, o)
     return nn.Sequential(*layers, spectral_norm(out) if sn else out)
+
+
+def _frozen(net: nn.Sequential, x):
+    """``net(x)`` with its weights detached: the gradient reaches ``x`` only."""
+    for layer in net:
+        x = F.linear(x, layer.weight.detach(), layer.bias.detach()) if isinstance(layer, nn.Linear) \
+            else layer(x)
+    return x
 
 
 class PlainMADAC:
@@ -82,16 +119,17 @@ class PlainMADAC:
         scale = F.softplus(scale + 0.5413) + 1e-4
         u = loc + scale * torch.randn_like(loc)
         a = torch.tanh(u)
-        logp = (torch.distributions.Normal(loc, scale).log_prob(u) - torch.log(self.half * (1 - a.pow(2)) + 1e-6))
+        logp = (torch.distributions.Normal(loc, scale).log_prob(u)
+                - torch.log(self.half * (1 - a.pow(2)) + 1e-6))
         return self.mid + self.half * a, logp.sum(-1).sum(-1, keepdim=True)
 
     def _x(self, obs, ab, act):
         return torch.cat((obs * 0.05, ab, (act - self.mid) / self.half), -1).flatten(-2)
 
-    def update(self, b, e):
-        obs, ab, act = b[OBS_KEY], b["agents", "absorbing"], b[ACTION_KEY]
-        # discriminator: BCE + GP on interpolates
-        xe, xp = self._x(e[OBS_KEY], e["agents", "absorbing"], e[ACTION_KEY]), self._x(obs, ab, act)
+    def disc_step(self, b, e):
+        """One discriminator step (BCE + GP on interpolates); returns the policy reward of ``b``."""
+        xe = self._x(e[OBS_KEY], e["agents", "absorbing"], e[ACTION_KEY])
+        xp = self._x(b[OBS_KEY], b["agents", "absorbing"], b[ACTION_KEY])
         le, lp = self.disc(xe), self.disc(xp)
         bce = 0.5 * (F.binary_cross_entropy_with_logits(le, torch.ones_like(le))
                      + F.binary_cross_entropy_with_logits(lp, torch.zeros_like(lp)))
@@ -103,8 +141,11 @@ class PlainMADAC:
         loss_d.backward()
         self.opt_d.step()
         with torch.no_grad():
-            r = self.disc(xp)
-        # SAC
+            return self.disc(xp)
+
+    def sac_step(self, b, r):
+        """One SAC step (critics, actor, alpha, soft target update) on ``b`` with rewards ``r``."""
+        obs, ab, act = b[OBS_KEY], b["agents", "absorbing"], b[ACTION_KEY]
         alpha = self.log_alpha.exp().detach()
         with torch.no_grad():
             nobs, nab = b[("next", *OBS_KEY)], b["next", "agents", "absorbing"]
@@ -117,20 +158,35 @@ class PlainMADAC:
         loss_q = sum(F.mse_loss(q(x), y) for q in self.q)
         a_new, logp = self._act(obs)
         xa = self._x(obs, ab, a_new)
-        qa = torch.min(self.q[0](xa), self.q[1](xa))
+        qa = torch.min(_frozen(self.q[0], xa), _frozen(self.q[1], xa))  # as SACLoss: Q not trained here
         loss_a = (alpha * logp - qa).mean()
         loss_al = -(self.log_alpha * (logp.detach() - 2.0 * self.n)).mean()
-        for o in (self.opt_a, self.opt_q, self.opt_al):
-            o.zero_grad()
+        self.opt_a.zero_grad()
+        self.opt_q.zero_grad()
+        self.opt_al.zero_grad()
         (loss_q + loss_a + loss_al).backward()
         if self.grad_clip > 0:  # as MultiAgentSAC.sac_update (SACConfig.grad_clip, default 10)
             nn.utils.clip_grad_norm_(self.q.parameters(), self.grad_clip)
             nn.utils.clip_grad_norm_(self.actor.parameters(), self.grad_clip)
-        for o in (self.opt_a, self.opt_q, self.opt_al):
-            o.step()
+        self.opt_a.step()
+        self.opt_q.step()
+        self.opt_al.step()
         with torch.no_grad():
             for p, pt in zip(self.q.parameters(), self.q_target.parameters(), strict=True):
                 pt.lerp_(p, self.tau)
+
+    def update(self, b, e):
+        self.sac_step(b, self.disc_step(b, e))
+
+
+class _Buffer:
+    """A stand-in for the expert buffer: always the same batch."""
+
+    def __init__(self, batch):
+        self.batch = batch
+
+    def sample(self):
+        return self.batch
 
 
 def _time(fn, n):
@@ -140,31 +196,42 @@ def _time(fn, n):
     return n / (time.perf_counter() - t0)
 
 
-def compile_parity(agents: int, hidden: int, batch: int, updates: int = 50) -> dict:
-    """Eager and compiled MADAC from the same seed on the same batches: the largest differences of
-    the logged losses (relative) and of the parameters after ``updates`` updates."""
+def _madac(agents, hidden, batch, spectral_norm=False, **settings) -> MADAC:
+    cfg = MADACConfig(hidden=hidden, disc_hidden=hidden, batch_size=batch,
+                      use_spectral_norm=spectral_norm, **settings)
+    return MADAC(cfg, observation_size(agents, 2), agents, LOW, HIGH)
+
+
+def parity(settings: dict, agents: int, hidden: int, batch: int, updates: int) -> dict:
+    """MADAC with ``settings`` and with the defaults, from the same seed on the same batches: the
+    largest differences of the logged losses (relative) and of the parameters after ``updates``."""
     obs = observation_size(agents, 2)
     torch.manual_seed(0)
-    pol, exp = _batch(batch, agents, obs), _batch(batch, agents, obs)
-
-    class _Buf:
-        def sample(self):
-            return exp
-
-    runs, t_compile = {}, None
-    for compiled in (False, True):
+    pol, buf = _batch(batch, agents, obs), _Buffer(_batch(batch, agents, obs))
+    runs = []
+    for s in ({}, settings):
         torch.manual_seed(1)
-        m = MADAC(MADACConfig(hidden=hidden, disc_hidden=hidden, batch_size=batch, compile=compiled), obs, agents,
-                  LOW, HIGH)
-        t0 = time.perf_counter()
-        losses = [{k: float(v) for k, v in m.update(pol.clone(), _Buf()).items()} for _ in range(updates)]
-        if compiled:
-            t_compile = time.perf_counter() - t0
-        runs[compiled] = (losses, [q.detach().clone() for q in m.parameters()])
-    rel = max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-6) for a, b in zip(runs[False][0], runs[True][0], strict=True)
-              for k in a)
-    par = max(float((a - b).abs().max()) for a, b in zip(runs[False][1], runs[True][1], strict=True))
-    return {"updates": updates, "max_rel_loss_diff": rel, "max_param_diff": par, "compiled_wall_s": t_compile}
+        m = _madac(agents, hidden, batch, **s)
+        losses = [{k: float(v) for k, v in m.update(pol.clone(), buf).items()} for _ in range(updates)]
+        runs.append((losses, [q.detach().clone() for q in m.parameters()]))
+    (la, pa), (lb, pb) = runs
+    rel = max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-6) for a, b in zip(la, lb, strict=True) for k in a)
+    par = max(float((a - b).abs().max()) for a, b in zip(pa, pb, strict=True))
+    return {"updates": updates, "max_rel_loss_diff": rel, "max_param_diff": par}
+
+
+def aten_ms(fn, n: int = 5) -> tuple[float, float]:
+    """``(wall, time in ATen operators)`` per call of ``fn``, in ms (torch.profiler, CPU)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    fn()
+    t0 = time.perf_counter()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(n):
+            fn()
+    wall = (time.perf_counter() - t0) / n
+    aten = sum(e.self_cpu_time_total for e in prof.key_averages() if e.key.startswith("aten::"))
+    return 1e3 * wall, aten / n / 1e3
 
 
 def _scenario4_env(num_envs: int, agents: int):
@@ -184,7 +251,8 @@ def collection_rates(agents: int, hidden: int, num_envs=(1, 8, 16), frames: int 
     out = {}
     for n in num_envs:
         env = _scenario4_env(n, agents)
-        madac = MADAC(MADACConfig(hidden=hidden, disc_hidden=hidden), env.obs_dim, agents, env._act_low, env._act_high)
+        madac = MADAC(MADACConfig(hidden=hidden, disc_hidden=hidden), env.obs_dim, agents, env._act_low,
+                      env._act_high)
         fpb = 16 * n * max(1, 200 // (16 * n))  # ~200 frames per batch, a multiple of num_envs
         col = Collector(training_env(env), madac.actor, frames_per_batch=fpb, total_frames=-1,
                         auto_register_policy_transforms=False)
@@ -196,6 +264,10 @@ def collection_rates(agents: int, hidden: int, num_envs=(1, 8, 16), frames: int 
         out[n] = got / (time.perf_counter() - t0)
         col.shutdown()
     return out
+
+
+_STEP_KEYS = (OBS_KEY, ACTION_KEY, ("next", *OBS_KEY), ("next", "agents", "reward"), ("next", "done"),
+              ("next", "terminated"), ("next", "truncated"))
 
 
 def _plain_iteration(env, agents: int, hidden: int, frames: int, utd: float, batch: int, warmup: int) -> float:
@@ -227,28 +299,40 @@ def _plain_iteration(env, agents: int, hidden: int, frames: int, utd: float, bat
     return time.perf_counter() - t0
 
 
-_STEP_KEYS = (OBS_KEY, ACTION_KEY, ("next", *OBS_KEY), ("next", "agents", "reward"), ("next", "done"),
-              ("next", "terminated"), ("next", "truncated"))
-
-
-def iteration_ratio(agents: int, hidden: int, frames: int, num_envs: int = 8, utd: float = 0.25,
-                    batch: int = 256, compiled: bool = False) -> dict:
-    """Wall-clock of ``frames`` env frames of MADAC training (collect + update at ``utd``) on the
-    project's Trainer, against :func:`_plain_iteration`; both per 10,000 frames."""
+def _train(agents, hidden, frames, num_envs, utd, batch, settings) -> float:
     from fisher_rl.algos.madac import train_madac
 
     warmup = min(1000, frames // 4)
     env = _scenario4_env(num_envs, agents)
     expert = _batch(4096, agents, env.obs_dim)
+    fpb = num_envs * max(1, min(200, frames // 2) // num_envs)
     cfg = MADACConfig(hidden=hidden, disc_hidden=hidden, batch_size=batch, utd=utd, warmup_steps=warmup,
-                      total_frames=frames, episodes=10**6, eval_interval=0, checkpoint_interval=0, progress=False,
-                      logger="none", compile=compiled, num_threads=torch.get_num_threads())
+                      frames_per_batch=fpb, total_frames=frames, episodes=10**6, eval_interval=0,
+                      checkpoint_interval=0, progress=False, logger="none",
+                      num_threads=torch.get_num_threads(), **settings)
     t0 = time.perf_counter()
     train_madac(cfg, env, expert, seed=0)
-    ours = time.perf_counter() - t0
-    plain = _plain_iteration(_scenario4_env(num_envs, agents), agents, hidden, frames, utd, batch, warmup)
+    return time.perf_counter() - t0
+
+
+def iteration_ratio(agents: int, hidden: int, frames: int, num_envs: int = 8, utd: float = 0.25,
+                    batch: int = 256, settings: dict | None = None) -> dict:
+    """Wall-clock of ``frames`` env frames of MADAC training (collect + update at ``utd``) on the
+    project's Trainer with ``settings``, against :func:`_plain_iteration`; both per 10,000
+    frames. Compiled settings get one short warm-up run first (compilation caches filled; the
+    timed run still traces its own new agent)."""
+    settings = settings or {}
+    if settings.get("compile"):
+        _train(agents, hidden, max(64, num_envs * 8), num_envs, 1.0, batch, settings)
+    ours = _train(agents, hidden, frames, num_envs, utd, batch, settings)
+    plain = _plain_iteration(_scenario4_env(num_envs, agents), agents, hidden, frames, utd, batch,
+                             min(1000, frames // 4))
     scale = 10_000 / frames
     return {"ours_s_per_10k": ours * scale, "plain_s_per_10k": plain * scale, "over_plain": plain / ours}
+
+
+def _settings_text(settings: dict) -> str:
+    return ", ".join(f"{k}={v}" for k, v in settings.items())
 
 
 def main() -> None:
@@ -261,77 +345,118 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--spectral-norm", action="store_true", help="spectral norm in both discriminators")
     p.add_argument("--no-maigdt", action="store_true", help="skip MAIGDT's sequences/s and inference time")
-    p.add_argument("--compile", action="store_true", help="also time MADAC under torch.compile and check parity")
-    p.add_argument("--iteration-frames", type=int, default=2000, help="env frames of the training-iteration timing (0: skip)")
+    p.add_argument("--compile", action="store_true",
+                   help="also time every compile_scope and plain PyTorch under torch.compile")
+    p.add_argument("--no-compile", action="store_true", help="no compiled setting at all")
+    p.add_argument("--profile", action="store_true", help="ATen time per update, MADAC and plain")
+    p.add_argument("--parity-updates", type=int, default=20,
+                   help="updates of the agreement check of each fast setting with the defaults (0: skip)")
+    p.add_argument("--iteration-frames", type=int, default=2000,
+                   help="env frames of the training-iteration timing (0: skip)")
     p.add_argument("--no-collection", action="store_true", help="skip the collection frames/s")
+    p.add_argument("--tiny", action="store_true", help="toy sizes: a smoke test in seconds")
     a = p.parse_args()
+    collect_envs, collect_frames, iter_envs, maigdt_kw = (1, 8, 16), 3200, 8, {}
+    if a.tiny:
+        a.batch, a.hidden, a.rounds, a.updates, a.parity_updates = 16, 16, 1, 2, 2
+        a.compile, a.no_compile = False, True
+        a.iteration_frames = min(a.iteration_frames, 96)
+        collect_envs, collect_frames, iter_envs = (1, 2), 32, 2
+        from fisher_rl.algos.maigdt import MAIGDTConfig
+
+        maigdt_kw = {"cfg": MAIGDTConfig(embed=16, phi_embed=8, batch_size=4, context=4), "updates": 2,
+                     "envs": (1, 2), "steps": 2}
     torch.set_num_threads(a.threads)
     obs = observation_size(a.agents, 2)
     torch.manual_seed(0)
     pol, exp = _batch(a.batch, a.agents, obs), _batch(a.batch, a.agents, obs)
-    cfg = MADACConfig(hidden=a.hidden, disc_hidden=a.hidden, batch_size=a.batch, use_spectral_norm=a.spectral_norm)
-    madac = MADAC(cfg, obs, a.agents, LOW, HIGH)
-    plain = PlainMADAC(a.agents, obs, a.hidden, sn=a.spectral_norm, grad_clip=cfg.grad_clip)
+    buf = _Buffer(exp)
+    plain = PlainMADAC(a.agents, obs, a.hidden, sn=a.spectral_norm)
+    plain_r = torch.randn(a.batch, 1)
 
-    class _Buf:
-        def sample(self):
-            return exp
-
-    runs = {
-        "MADAC (TorchRL SACLoss + discriminator)": lambda: madac.update(pol.clone(), _Buf()),
-        "MADAC SAC step only (SACLoss)": lambda: madac.update_policy(pol.clone()),
-        "plain PyTorch SAC + discriminator": lambda: plain.update(pol, exp),
-    }
-    t_compile = None
+    variants = {"defaults": {}, **EAGER_VARIANTS}
     if a.compile:
-        torch.manual_seed(0)
-        compiled = MADAC(MADACConfig(hidden=a.hidden, disc_hidden=a.hidden, batch_size=a.batch,
-                                     use_spectral_norm=a.spectral_norm, compile=True), obs, a.agents, LOW, HIGH)
-        runs["MADAC compiled (torch.compile SAC step)"] = lambda: compiled.update(pol.clone(), _Buf())
+        variants.update(COMPILE_VARIANTS)
+    if not a.no_compile:
+        variants["compiled"] = COMPILED
+    agents = {name: _madac(a.agents, a.hidden, a.batch, a.spectral_norm, **s) for name, s in variants.items()}
+    sac_only = _madac(a.agents, a.hidden, a.batch, a.spectral_norm)
+    runs = {f"MADAC, {name}": (lambda m=m: m.update(pol.clone(), buf)) for name, m in agents.items()}
+    runs.update({
+        "MADAC discriminator step only": lambda: sac_only.update_discriminator(pol, exp),
+        "MADAC SAC step only (SACLoss)": lambda: sac_only.update_policy(pol.clone()),
+        "plain PyTorch SAC + discriminator": lambda: plain.update(pol, exp),
+        "plain discriminator step only": lambda: plain.disc_step(pol, exp),
+        "plain SAC step only": lambda: plain.sac_step(pol, plain_r),
+    })
+    if a.compile:
+        plain_c = PlainMADAC(a.agents, obs, a.hidden, sn=a.spectral_norm)
+        plain_update = torch.compile(plain_c.update)
+        runs["plain PyTorch under torch.compile"] = lambda: plain_update(pol, exp)
+    first = {}
+    for k, fn in runs.items():  # warm-up (and compilation)
         t0 = time.perf_counter()
-        _time(runs["MADAC compiled (torch.compile SAC step)"], 3)
-        t_compile = time.perf_counter() - t0
-    for fn in runs.values():  # warm-up
         _time(fn, 3)
+        first[k] = time.perf_counter() - t0
     rates = {k: [] for k in runs}
     for _ in range(a.rounds):
         for k, fn in runs.items():
             rates[k].append(_time(fn, a.updates))
     med = {k: statistics.median(v) for k, v in rates.items()}
-    base = med["plain PyTorch SAC + discriminator"]
-    print(f"N={a.agents} batch={a.batch} hidden={a.hidden} threads={a.threads} spectral_norm={a.spectral_norm}, median of {a.rounds} interleaved "
-          f"rounds of {a.updates} updates")
+    base, eager = med["plain PyTorch SAC + discriminator"], med["MADAC, defaults"]
+    print(f"N={a.agents} batch={a.batch} hidden={a.hidden} threads={a.threads} spectral_norm={a.spectral_norm}, "
+          f"median of {a.rounds} interleaved rounds of {a.updates} updates")
     for k, v in med.items():
-        print(f"  {k:<42} {v:7.1f} updates/s   {v / base:5.2f}x plain")
-    ratios = {"madac_eager_over_plain": med["MADAC (TorchRL SACLoss + discriminator)"] / base}
+        print(f"  {k:<42} {v:7.1f} updates/s   {v / base:5.2f}x plain   {v / eager:5.2f}x defaults"
+              + (f"   (first 3: {first[k]:.0f} s)" if first[k] > 5 else ""))
+    for name, s in variants.items():
+        if s:
+            print(f"  {name}: {_settings_text(s)}")
+    ratios = {"madac_eager_over_plain": eager / base,
+              "disc_step_over_plain": med["MADAC discriminator step only"] / med["plain discriminator step only"],
+              "sac_step_over_plain": med["MADAC SAC step only (SACLoss)"] / med["plain SAC step only"]}
+    for name in variants:
+        if name != "defaults":
+            ratios[f"madac_{name}_over_plain"] = med[f"MADAC, {name}"] / base
+            ratios[f"{name}_bought"] = med[f"MADAC, {name}"] / eager  # over the defaults, same run
     if a.compile:
-        ratios["madac_compiled_over_plain"] = med["MADAC compiled (torch.compile SAC step)"] / base
-        print(f"  first compiled updates (compilation): {t_compile:.0f} s")
-        par = compile_parity(a.agents, 16, 32)
-        ratios["compile_parity_max_rel_loss_diff"] = par["max_rel_loss_diff"]
-        print(f"  compiled vs eager over {par['updates']} updates (hidden 16, batch 32, same seed): losses within "
-              f"{par['max_rel_loss_diff']:.1e} (relative), parameters within {par['max_param_diff']:.1e}")
+        ratios["plain_compiled_over_plain"] = med["plain PyTorch under torch.compile"] / base
+    if a.parity_updates:
+        checks = {**EAGER_VARIANTS, **({} if a.no_compile else {"compiled": COMPILED})}
+        for name, s in checks.items():
+            par = parity(s, a.agents, a.hidden, a.batch, a.parity_updates)
+            print(f"  {name} vs defaults over {par['updates']} updates (same seed): losses within "
+                  f"{par['max_rel_loss_diff']:.1e} (relative), parameters within {par['max_param_diff']:.1e}")
+            ratios[f"{name}_parity_max_rel_loss_diff"] = par["max_rel_loss_diff"]
+    if a.profile:
+        ours_wall, ours_aten = aten_ms(lambda: agents["defaults"].update(pol.clone(), buf))
+        plain_wall, plain_aten = aten_ms(lambda: plain.update(pol, exp))
+        print(f"  profile (one update, torch.profiler): MADAC {ours_wall:.1f} ms, {ours_aten:.1f} ms in ATen "
+              f"ops; plain {plain_wall:.1f} ms, {plain_aten:.1f} ms in ATen ops")
+        ratios.update(profile_madac_aten_ms=ours_aten, profile_madac_wall_ms=ours_wall,
+                      profile_plain_aten_ms=plain_aten, profile_plain_wall_ms=plain_wall)
     if not a.no_collection:
-        rates = collection_rates(a.agents, a.hidden)
+        rates = collection_rates(a.agents, a.hidden, collect_envs, collect_frames)
         for n, r in rates.items():
             print(f"  collection, scenario 4, num_envs={n:<3} {r:8.0f} env frames/s")
             ratios[f"collect_frames_per_s_envs{n}"] = r
     if a.iteration_frames:
-        it = iteration_ratio(a.agents, a.hidden, a.iteration_frames)
-        print(f"  training iteration (num_envs 8, utd 0.25, scenario 4): ours {it['ours_s_per_10k']:.0f} s, plain "
-              f"{it['plain_s_per_10k']:.0f} s per 10,000 frames ({it['over_plain']:.2f}x plain)")
-        ratios["iteration_over_plain"] = it["over_plain"]
+        iters = {"iteration": {}, **({} if a.no_compile else {"iteration_compiled": COMPILED})}
+        for key, s in iters.items():
+            it = iteration_ratio(a.agents, a.hidden, a.iteration_frames, iter_envs, batch=a.batch, settings=s)
+            print(f"  training iteration ({_settings_text(s) or 'defaults'}; num_envs {iter_envs}, utd 0.25, "
+                  f"scenario 4): ours {it['ours_s_per_10k']:.0f} s, plain {it['plain_s_per_10k']:.0f} s per "
+                  f"10,000 frames ({it['over_plain']:.2f}x plain)")
+            ratios[f"{key}_over_plain"] = it["over_plain"]
     if not a.no_maigdt:
-        import sys
-        from pathlib import Path
-
         sys.path.insert(0, str(Path(__file__).parent))
         from maigdt_throughput import maigdt_throughput
 
-        m = maigdt_throughput(n_agents=a.agents, threads=a.threads)
+        m = maigdt_throughput(n_agents=a.agents, threads=a.threads, **maigdt_kw)
         steps = ", ".join(f"{e} env(s) {ms:.1f} ms" for e, ms in m["step_ms"].items())
-        print(f"MAIGDT (default size, N={a.agents}): {m['sequences_per_s']:.0f} training sequences/s "
+        print(f"MAIGDT (N={a.agents}): {m['sequences_per_s']:.0f} training sequences/s "
               f"({m['update_ms']:.0f} ms per update); policy per env step: {steps}")
+        ratios["maigdt_sequences_per_s"] = m["sequences_per_s"]
     print(json.dumps({k: float(f"{v:.4g}") for k, v in ratios.items()}))
 
 

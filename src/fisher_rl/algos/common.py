@@ -151,6 +151,7 @@ def make_sac_loss(actor: ProbabilisticActor, critic: TensorDictModule, cfg) -> t
 
     The batch must hold ``("next", "agents", "reward" | "done" | "terminated")`` ``[B, N, 1]``
     (:func:`expand_done_to_agents` makes the flags). The target entropy is ``-2`` per AUV.
+    ``cfg.deactivate_vmap`` (default False) runs the twin Q nets in a loop, not ``torch.vmap``.
     """
     target_entropy = getattr(cfg, "target_entropy", "auto")
     if target_entropy == "auto":  # -dim(a_i): SACLoss's own "auto" would count all AUVs' actions
@@ -158,7 +159,8 @@ def make_sac_loss(actor: ProbabilisticActor, critic: TensorDictModule, cfg) -> t
         spec = spec[ACTION_KEY] if isinstance(spec, Composite) else spec
         target_entropy = -float(spec.shape[-1])
     loss = SACLoss(actor, critic, num_qvalue_nets=2, loss_function="l2",
-                   alpha_init=getattr(cfg, "alpha_init", 1.0), target_entropy=target_entropy)
+                   alpha_init=getattr(cfg, "alpha_init", 1.0), target_entropy=target_entropy,
+                   deactivate_vmap=bool(getattr(cfg, "deactivate_vmap", False)))
     loss.set_keys(action=ACTION_KEY, state_action_value=VALUE_KEY, reward=REWARD_KEY, done=DONE_KEY,
                   terminated=TERMINATED_KEY)
     loss.make_value_estimator(gamma=cfg.gamma)
