@@ -161,7 +161,7 @@ def main() -> None:
     ap.add_argument("--agents", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-memory", action="store_true", help="skip the peak-memory subprocesses")
-    ap.add_argument("--tiny", action="store_true", help="2 episodes x 20 steps, once, no memory part")
+    ap.add_argument("--tiny", action="store_true", help="2 episodes x 20 steps, no memory part")
     args = ap.parse_args()
     if args.tiny:
         args.episodes, args.steps, args.repeat, args.no_memory = 2, 20, 1, True
@@ -254,8 +254,9 @@ def main() -> None:
 def _targets(rows, size_pt, r_pt, zpath, n_steps, n_episodes, out) -> None:
     z, size_z, r_z = rows[1][0], rows[1][1], rows[1][3]
     ok_size, ok_read = size_z <= 0.7 * size_pt, r_pt / r_z >= 0.25
-    print(f"\ntargets: {z} size {size_z / size_pt:.3f}x torch.save (<= 0.7: {'ok' if ok_size else 'MISSED'}), "
-          f"read {r_pt / r_z:.3f}x torch.load (>= 0.25: {'ok' if ok_read else 'MISSED'})")  # fmt: skip
+    print(f"\ntargets: {z} size {size_z / size_pt:.3f}x torch.save "
+          f"(<= 0.7: {'ok' if ok_size else 'MISSED'}), read {r_pt / r_z:.3f}x torch.load "
+          f"(>= 0.25: {'ok' if ok_read else 'MISSED'})")
     info = dataset_info(zpath)
     assert info.n_steps == n_steps and info.n_episodes == n_episodes
     print(json.dumps({k: float(f"{v:.4g}") for k, v in out.items()}))

@@ -40,10 +40,11 @@ def _steps_for(num_envs: int, quick: bool | str) -> int:
     return max(20, int(base * min(1.0, 64 / num_envs) ** 0.5)) if num_envs > 1 else base
 
 
-def ours(num_envs: int, n_agents: int = 2, compile: bool = False, quick: bool | str = False) -> float:
+def ours(num_envs: int, n_agents: int = 2, compile: bool = False,
+         quick: bool | str = False) -> float:
     env = fisher_rl.make_env(4, num_envs=num_envs, n_agents=n_agents, compile=compile)
-    warm = 30 if compile else 10
-    return _loop(env, ("agents", "action"), _steps_for(num_envs, quick), 2 if quick == "tiny" else warm)
+    warm = 2 if quick == "tiny" else 30 if compile else 10
+    return _loop(env, ("agents", "action"), _steps_for(num_envs, quick), warm)
 
 
 def vmas(num_envs: int, quick: bool | str = False) -> float | None:

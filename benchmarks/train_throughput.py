@@ -19,9 +19,9 @@ TorchRL / tensordict plumbing. All runs use the same synthetic batches, interlea
 round is reported. ``--profile`` adds the time in ATen operators per update (torch.profiler)
 of MADAC and of the baseline, which splits the gap into arithmetic and dispatch.
 
-    python benchmarks/train_throughput.py [--agents 2 --batch 256 --hidden 256 --rounds 7 --updates 30]
-        [--compile | --no-compile] [--profile] [--iteration-frames 2000] [--no-collection]
-        [--no-maigdt] [--tiny]
+    python benchmarks/train_throughput.py [--agents 2 --batch 256 --hidden 256 --rounds 7]
+        [--updates 30] [--compile | --no-compile] [--profile] [--iteration-frames 2000]
+        [--no-collection] [--no-maigdt] [--tiny]
 
 The compiled setting that ``madac_compiled_over_plain`` reports (:data:`COMPILED`) is timed by
 default (its first updates take about a minute of compilation); ``--compile`` adds every other
@@ -90,8 +90,10 @@ def _mlp(i, o, h, depth=2, act=nn.ReLU, sn=False):
 def _frozen(net: nn.Sequential, x):
     """``net(x)`` with its weights detached: the gradient reaches ``x`` only."""
     for layer in net:
-        x = F.linear(x, layer.weight.detach(), layer.bias.detach()) if isinstance(layer, nn.Linear) \
-            else layer(x)
+        if isinstance(layer, nn.Linear):
+            x = F.linear(x, layer.weight.detach(), layer.bias.detach())
+        else:
+            x = layer(x)
     return x
 
 
@@ -158,7 +160,7 @@ class PlainMADAC:
         loss_q = sum(F.mse_loss(q(x), y) for q in self.q)
         a_new, logp = self._act(obs)
         xa = self._x(obs, ab, a_new)
-        qa = torch.min(_frozen(self.q[0], xa), _frozen(self.q[1], xa))  # as SACLoss: Q not trained here
+        qa = torch.min(_frozen(self.q[0], xa), _frozen(self.q[1], xa))  # as SACLoss: Q not trained
         loss_a = (alpha * logp - qa).mean()
         loss_al = -(self.log_alpha * (logp.detach() - 2.0 * self.n)).mean()
         self.opt_a.zero_grad()
@@ -212,10 +214,12 @@ def parity(settings: dict, agents: int, hidden: int, batch: int, updates: int) -
     for s in ({}, settings):
         torch.manual_seed(1)
         m = _madac(agents, hidden, batch, **s)
-        losses = [{k: float(v) for k, v in m.update(pol.clone(), buf).items()} for _ in range(updates)]
+        losses = [{k: float(v) for k, v in m.update(pol.clone(), buf).items()}
+                  for _ in range(updates)]
         runs.append((losses, [q.detach().clone() for q in m.parameters()]))
     (la, pa), (lb, pb) = runs
-    rel = max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-6) for a, b in zip(la, lb, strict=True) for k in a)
+    rel = max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-6)
+              for a, b in zip(la, lb, strict=True) for k in a)
     par = max(float((a - b).abs().max()) for a, b in zip(pa, pb, strict=True))
     return {"updates": updates, "max_rel_loss_diff": rel, "max_param_diff": par}
 
@@ -238,7 +242,8 @@ def _scenario4_env(num_envs: int, agents: int):
     from fisher_rl.envs.scenarios import build_scenario
     from fisher_rl.envs.tracking import TrackingEnv
 
-    return TrackingEnv(build_scenario("4", agents, 0.08), n_agents=agents, num_envs=num_envs, seed=0)
+    return TrackingEnv(build_scenario("4", agents, 0.08), n_agents=agents, num_envs=num_envs,
+                       seed=0)
 
 
 def collection_rates(agents: int, hidden: int, num_envs=(1, 8, 16), frames: int = 3200) -> dict:
@@ -251,8 +256,8 @@ def collection_rates(agents: int, hidden: int, num_envs=(1, 8, 16), frames: int 
     out = {}
     for n in num_envs:
         env = _scenario4_env(n, agents)
-        madac = MADAC(MADACConfig(hidden=hidden, disc_hidden=hidden), env.obs_dim, agents, env._act_low,
-                      env._act_high)
+        madac = MADAC(MADACConfig(hidden=hidden, disc_hidden=hidden), env.obs_dim, agents,
+                      env._act_low, env._act_high)
         fpb = 16 * n * max(1, 200 // (16 * n))  # ~200 frames per batch, a multiple of num_envs
         col = Collector(training_env(env), madac.actor, frames_per_batch=fpb, total_frames=-1,
                         auto_register_policy_transforms=False)
@@ -266,11 +271,12 @@ def collection_rates(agents: int, hidden: int, num_envs=(1, 8, 16), frames: int 
     return out
 
 
-_STEP_KEYS = (OBS_KEY, ACTION_KEY, ("next", *OBS_KEY), ("next", "agents", "reward"), ("next", "done"),
-              ("next", "terminated"), ("next", "truncated"))
+_STEP_KEYS = (OBS_KEY, ACTION_KEY, ("next", *OBS_KEY), ("next", "agents", "reward"),
+              ("next", "done"), ("next", "terminated"), ("next", "truncated"))
 
 
-def _plain_iteration(env, agents: int, hidden: int, frames: int, utd: float, batch: int, warmup: int) -> float:
+def _plain_iteration(env, agents: int, hidden: int, frames: int, utd: float, batch: int,
+                     warmup: int) -> float:
     """The same collect + update loop in plain PyTorch on the same env: a plain actor, a tensor
     ring buffer, :class:`PlainMADAC` updates; returns its wall-clock."""
     plain = PlainMADAC(agents, env.obs_dim, hidden)
@@ -306,10 +312,10 @@ def _train(agents, hidden, frames, num_envs, utd, batch, settings) -> float:
     env = _scenario4_env(num_envs, agents)
     expert = _batch(4096, agents, env.obs_dim)
     fpb = num_envs * max(1, min(200, frames // 2) // num_envs)
-    cfg = MADACConfig(hidden=hidden, disc_hidden=hidden, batch_size=batch, utd=utd, warmup_steps=warmup,
-                      frames_per_batch=fpb, total_frames=frames, episodes=10**6, eval_interval=0,
-                      checkpoint_interval=0, progress=False, logger="none",
-                      num_threads=torch.get_num_threads(), **settings)
+    cfg = MADACConfig(hidden=hidden, disc_hidden=hidden, batch_size=batch, utd=utd,
+                      warmup_steps=warmup, frames_per_batch=fpb, total_frames=frames,
+                      episodes=10**6, eval_interval=0, checkpoint_interval=0, progress=False,
+                      logger="none", num_threads=torch.get_num_threads(), **settings)
     t0 = time.perf_counter()
     train_madac(cfg, env, expert, seed=0)
     return time.perf_counter() - t0
@@ -328,7 +334,8 @@ def iteration_ratio(agents: int, hidden: int, frames: int, num_envs: int = 8, ut
     plain = _plain_iteration(_scenario4_env(num_envs, agents), agents, hidden, frames, utd, batch,
                              min(1000, frames // 4))
     scale = 10_000 / frames
-    return {"ours_s_per_10k": ours * scale, "plain_s_per_10k": plain * scale, "over_plain": plain / ours}
+    return {"ours_s_per_10k": ours * scale, "plain_s_per_10k": plain * scale,
+            "over_plain": plain / ours}
 
 
 def _settings_text(settings: dict) -> str:
@@ -343,14 +350,16 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=7)
     p.add_argument("--updates", type=int, default=30)
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--spectral-norm", action="store_true", help="spectral norm in both discriminators")
-    p.add_argument("--no-maigdt", action="store_true", help="skip MAIGDT's sequences/s and inference time")
+    p.add_argument("--spectral-norm", action="store_true",
+                   help="spectral norm in both discriminators")
+    p.add_argument("--no-maigdt", action="store_true",
+                   help="skip MAIGDT's sequences/s and inference time")
     p.add_argument("--compile", action="store_true",
                    help="also time every compile_scope and plain PyTorch under torch.compile")
     p.add_argument("--no-compile", action="store_true", help="no compiled setting at all")
     p.add_argument("--profile", action="store_true", help="ATen time per update, MADAC and plain")
     p.add_argument("--parity-updates", type=int, default=20,
-                   help="updates of the agreement check of each fast setting with the defaults (0: skip)")
+                   help="updates of each fast setting's agreement check (0: skip)")
     p.add_argument("--iteration-frames", type=int, default=2000,
                    help="env frames of the training-iteration timing (0: skip)")
     p.add_argument("--no-collection", action="store_true", help="skip the collection frames/s")
@@ -364,8 +373,8 @@ def main() -> None:
         collect_envs, collect_frames, iter_envs = (1, 2), 32, 2
         from fisher_rl.algos.maigdt import MAIGDTConfig
 
-        maigdt_kw = {"cfg": MAIGDTConfig(embed=16, phi_embed=8, batch_size=4, context=4), "updates": 2,
-                     "envs": (1, 2), "steps": 2}
+        maigdt_kw = {"cfg": MAIGDTConfig(embed=16, phi_embed=8, batch_size=4, context=4),
+                     "updates": 2, "envs": (1, 2), "steps": 2}
     torch.set_num_threads(a.threads)
     obs = observation_size(a.agents, 2)
     torch.manual_seed(0)
@@ -379,9 +388,11 @@ def main() -> None:
         variants.update(COMPILE_VARIANTS)
     if not a.no_compile:
         variants["compiled"] = COMPILED
-    agents = {name: _madac(a.agents, a.hidden, a.batch, a.spectral_norm, **s) for name, s in variants.items()}
+    agents = {name: _madac(a.agents, a.hidden, a.batch, a.spectral_norm, **s)
+              for name, s in variants.items()}
     sac_only = _madac(a.agents, a.hidden, a.batch, a.spectral_norm)
-    runs = {f"MADAC, {name}": (lambda m=m: m.update(pol.clone(), buf)) for name, m in agents.items()}
+    runs = {f"MADAC, {name}": (lambda m=m: m.update(pol.clone(), buf))
+            for name, m in agents.items()}
     runs.update({
         "MADAC discriminator step only": lambda: sac_only.update_discriminator(pol, exp),
         "MADAC SAC step only (SACLoss)": lambda: sac_only.update_policy(pol.clone()),
@@ -404,8 +415,9 @@ def main() -> None:
             rates[k].append(_time(fn, a.updates))
     med = {k: statistics.median(v) for k, v in rates.items()}
     base, eager = med["plain PyTorch SAC + discriminator"], med["MADAC, defaults"]
-    print(f"N={a.agents} batch={a.batch} hidden={a.hidden} threads={a.threads} spectral_norm={a.spectral_norm}, "
-          f"median of {a.rounds} interleaved rounds of {a.updates} updates")
+    print(f"N={a.agents} batch={a.batch} hidden={a.hidden} threads={a.threads} "
+          f"spectral_norm={a.spectral_norm}, median of {a.rounds} interleaved rounds of "
+          f"{a.updates} updates")
     for k, v in med.items():
         print(f"  {k:<42} {v:7.1f} updates/s   {v / base:5.2f}x plain   {v / eager:5.2f}x defaults"
               + (f"   (first 3: {first[k]:.0f} s)" if first[k] > 5 else ""))
@@ -413,8 +425,10 @@ def main() -> None:
         if s:
             print(f"  {name}: {_settings_text(s)}")
     ratios = {"madac_eager_over_plain": eager / base,
-              "disc_step_over_plain": med["MADAC discriminator step only"] / med["plain discriminator step only"],
-              "sac_step_over_plain": med["MADAC SAC step only (SACLoss)"] / med["plain SAC step only"]}
+              "disc_step_over_plain":
+                  med["MADAC discriminator step only"] / med["plain discriminator step only"],
+              "sac_step_over_plain":
+                  med["MADAC SAC step only (SACLoss)"] / med["plain SAC step only"]}
     for name in variants:
         if name != "defaults":
             ratios[f"madac_{name}_over_plain"] = med[f"MADAC, {name}"] / base
@@ -426,13 +440,14 @@ def main() -> None:
         for name, s in checks.items():
             par = parity(s, a.agents, a.hidden, a.batch, a.parity_updates)
             print(f"  {name} vs defaults over {par['updates']} updates (same seed): losses within "
-                  f"{par['max_rel_loss_diff']:.1e} (relative), parameters within {par['max_param_diff']:.1e}")
+                  f"{par['max_rel_loss_diff']:.1e} (relative), parameters within "
+                  f"{par['max_param_diff']:.1e}")
             ratios[f"{name}_parity_max_rel_loss_diff"] = par["max_rel_loss_diff"]
     if a.profile:
         ours_wall, ours_aten = aten_ms(lambda: agents["defaults"].update(pol.clone(), buf))
         plain_wall, plain_aten = aten_ms(lambda: plain.update(pol, exp))
-        print(f"  profile (one update, torch.profiler): MADAC {ours_wall:.1f} ms, {ours_aten:.1f} ms in ATen "
-              f"ops; plain {plain_wall:.1f} ms, {plain_aten:.1f} ms in ATen ops")
+        print(f"  profile (one update, torch.profiler): MADAC {ours_wall:.1f} ms, "
+              f"{ours_aten:.1f} ms in ATen ops; plain {plain_wall:.1f} ms, {plain_aten:.1f} ms")
         ratios.update(profile_madac_aten_ms=ours_aten, profile_madac_wall_ms=ours_wall,
                       profile_plain_aten_ms=plain_aten, profile_plain_wall_ms=plain_wall)
     if not a.no_collection:
@@ -443,10 +458,12 @@ def main() -> None:
     if a.iteration_frames:
         iters = {"iteration": {}, **({} if a.no_compile else {"iteration_compiled": COMPILED})}
         for key, s in iters.items():
-            it = iteration_ratio(a.agents, a.hidden, a.iteration_frames, iter_envs, batch=a.batch, settings=s)
-            print(f"  training iteration ({_settings_text(s) or 'defaults'}; num_envs {iter_envs}, utd 0.25, "
-                  f"scenario 4): ours {it['ours_s_per_10k']:.0f} s, plain {it['plain_s_per_10k']:.0f} s per "
-                  f"10,000 frames ({it['over_plain']:.2f}x plain)")
+            it = iteration_ratio(a.agents, a.hidden, a.iteration_frames, iter_envs, batch=a.batch,
+                                 settings=s)
+            print(f"  training iteration ({_settings_text(s) or 'defaults'}; num_envs {iter_envs}, "
+                  f"utd 0.25, scenario 4): ours {it['ours_s_per_10k']:.0f} s, plain "
+                  f"{it['plain_s_per_10k']:.0f} s per 10,000 frames "
+                  f"({it['over_plain']:.2f}x plain)")
             ratios[f"{key}_over_plain"] = it["over_plain"]
     if not a.no_maigdt:
         sys.path.insert(0, str(Path(__file__).parent))

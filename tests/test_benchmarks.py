@@ -38,7 +38,7 @@ def _run(script: str, argv: list[str], monkeypatch, capsys) -> dict:
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.strip()]
     assert lines, f"{script} printed nothing"
     out = json.loads(lines[-1])
-    assert isinstance(out, dict) and out, f"{script}: the last line is not a JSON object: {lines[-1]!r}"
+    assert isinstance(out, dict) and out, f"{script}: last line no JSON object: {lines[-1]!r}"
     return out
 
 
@@ -49,7 +49,8 @@ def test_every_benchmark_is_smoke_tested():
 
 
 def test_train_throughput(monkeypatch, capsys):
-    out = _run("train_throughput.py", ["--tiny", "--threads", "1", "--profile"], monkeypatch, capsys)
+    out = _run("train_throughput.py", ["--tiny", "--threads", "1", "--profile"], monkeypatch,
+               capsys)
     for key in ("madac_eager_over_plain", "sac_step_over_plain", "disc_step_over_plain",
                 "deactivate_vmap_bought", "group_optimizers_bought", "iteration_over_plain",
                 "collect_frames_per_s_envs2", "maigdt_sequences_per_s", "profile_madac_aten_ms"):

@@ -26,7 +26,8 @@ from fisher_rl.algos.off_policy import SACConfig
 LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
 N, OBS, B = 2, 12, 16
 SIZES = dict(hidden=16, batch_size=B)
-COMPILE_TESTS = os.environ.get("FISHER_RL_COMPILE_TESTS") == "1"
+SLOW_COMPILE = pytest.mark.skipif(os.environ.get("FISHER_RL_COMPILE_TESTS") != "1",
+                                  reason="minutes of compilation: set FISHER_RL_COMPILE_TESTS=1")
 
 
 def _steps(b: int, seed: int) -> TensorDict:
@@ -37,7 +38,8 @@ def _steps(b: int, seed: int) -> TensorDict:
         ACTION_KEY: LOW + (HIGH - LOW) * torch.rand(b, N, 2, generator=g),
         "next": {"agents": {"observation": 20.0 * torch.randn(b, N, OBS, generator=g),
                             "reward": torch.randn(b, N, 1, generator=g)},
-                 "done": term.clone(), "terminated": term, "truncated": torch.zeros(b, 1, dtype=torch.bool)},
+                 "done": term.clone(), "terminated": term,
+                 "truncated": torch.zeros(b, 1, dtype=torch.bool)},
     }, [b])
 
 
@@ -67,11 +69,13 @@ def _train(agent, updates: int = 6, start: int = 0) -> list[dict[str, float]]:
     """``updates`` updates on fixed batches (MADAC: BC pretraining first); the logged losses."""
     torch.manual_seed(1 + start)
     if isinstance(agent, MADAC):
-        expert = _Fixed([absorbing_transitions(_steps(B, 100 + i), agent.absorbing_action) for i in range(3)])
+        expert = _Fixed([absorbing_transitions(_steps(B, 100 + i), agent.absorbing_action)
+                         for i in range(3)])
         agent.expert = expert
         if start == 0:
             agent.pretrain()
-        rows = [absorbing_transitions(_steps(B, i), agent.absorbing_action)[:B] for i in range(updates)]
+        rows = [absorbing_transitions(_steps(B, i), agent.absorbing_action)[:B]
+                for i in range(updates)]
         return [{k: float(v) for k, v in agent.update(r, expert).items()} for r in rows]
     rows = [env_transitions(_steps(B, i)) for i in range(updates)]
     return [{k: float(v) for k, v in agent.update(r).items()} for r in rows]
@@ -100,13 +104,15 @@ def test_grouped_optimizers_step_as_the_three_do(make):
     for name in ("opt_actor", "opt_critic", "opt_alpha"):  # the checkpoint's optimiser states
         sa, sb = ref.optimizers[name].state_dict(), grouped.optimizers[name].state_dict()
         assert sa["param_groups"] == sb["param_groups"] and sa["state"].keys() == sb["state"].keys()
-        assert all(torch.equal(sa["state"][i][k], sb["state"][i][k]) for i in sa["state"] for k in sa["state"][i])
+        assert all(torch.equal(sa["state"][i][k], sb["state"][i][k])
+                   for i in sa["state"] for k in sa["state"][i])
 
 
 def test_a_grouped_agent_resumes_from_a_checkpoint_of_either_kind():
     ref = _madac()
     _train(ref)
-    state = copy.deepcopy({k: v.state_dict() for k, v in ref.checkpoint_modules().items()})  # as on disk
+    state = {k: v.state_dict() for k, v in ref.checkpoint_modules().items()}
+    state = copy.deepcopy(state)  # as read from disk: no tensor shared with the running agent
     resumed = _madac(group_optimizers=True)
     for k, v in resumed.checkpoint_modules().items():
         v.load_state_dict(state[k])
@@ -125,8 +131,8 @@ def test_sacloss_without_vmap_agrees_with_vmap(make):
 
 @pytest.mark.parametrize("scope", [
     "optimizer",
-    pytest.param("step", marks=pytest.mark.skipif(not COMPILE_TESTS, reason="FISHER_RL_COMPILE_TESTS=1")),
-    pytest.param("update", marks=pytest.mark.skipif(not COMPILE_TESTS, reason="FISHER_RL_COMPILE_TESTS=1")),
+    pytest.param("step", marks=SLOW_COMPILE),
+    pytest.param("update", marks=SLOW_COMPILE),
 ])
 def test_compiled_update_agrees_with_eager(scope):
     ref, compiled = _madac(), _madac(compile=True, compile_scope=scope, group_optimizers=True)
