@@ -25,9 +25,9 @@ of MADAC and of the baseline, which splits the gap into arithmetic and dispatch.
 
 The compiled setting that ``madac_compiled_over_plain`` reports (:data:`COMPILED`) is timed by
 default (its first updates take about a minute of compilation); ``--compile`` adds every other
-``compile_scope`` and plain PyTorch under ``torch.compile`` (minutes each), ``--no-compile``
-leaves compilation out. ``--tiny`` runs every part but compilation at toy sizes in seconds (a
-smoke test, not a benchmark).
+``compile_scope`` and plain PyTorch with its SAC step under ``torch.compile`` (minutes each),
+``--no-compile`` leaves compilation out. ``--tiny`` runs every part but compilation at toy sizes
+in seconds (a smoke test, not a benchmark).
 """
 
 from __future__ import annotations
@@ -355,7 +355,7 @@ def main() -> None:
     p.add_argument("--no-maigdt", action="store_true",
                    help="skip MAIGDT's sequences/s and inference time")
     p.add_argument("--compile", action="store_true",
-                   help="also time every compile_scope and plain PyTorch under torch.compile")
+                   help="also time every compile_scope, and plain PyTorch's SAC step compiled")
     p.add_argument("--no-compile", action="store_true", help="no compiled setting at all")
     p.add_argument("--profile", action="store_true", help="ATen time per update, MADAC and plain")
     p.add_argument("--parity-updates", type=int, default=20,
@@ -400,10 +400,11 @@ def main() -> None:
         "plain discriminator step only": lambda: plain.disc_step(pol, exp),
         "plain SAC step only": lambda: plain.sac_step(pol, plain_r),
     })
-    if a.compile:
+    if a.compile:  # the SAC step compiled; the discriminator's double backward stays eager
         plain_c = PlainMADAC(a.agents, obs, a.hidden, sn=a.spectral_norm)
-        plain_update = torch.compile(plain_c.update)
-        runs["plain PyTorch under torch.compile"] = lambda: plain_update(pol, exp)
+        plain_sac = torch.compile(plain_c.sac_step)
+        runs["plain PyTorch, SAC step compiled"] = \
+            lambda: plain_sac(pol, plain_c.disc_step(pol, exp))
     first = {}
     for k, fn in runs.items():  # warm-up (and compilation)
         t0 = time.perf_counter()
@@ -434,7 +435,7 @@ def main() -> None:
             ratios[f"madac_{name}_over_plain"] = med[f"MADAC, {name}"] / base
             ratios[f"{name}_bought"] = med[f"MADAC, {name}"] / eager  # over the defaults, same run
     if a.compile:
-        ratios["plain_compiled_over_plain"] = med["plain PyTorch under torch.compile"] / base
+        ratios["plain_compiled_over_plain"] = med["plain PyTorch, SAC step compiled"] / base
     if a.parity_updates:
         checks = {**EAGER_VARIANTS, **({} if a.no_compile else {"compiled": COMPILED})}
         for name, s in checks.items():
