@@ -15,12 +15,13 @@ step (twin centralised critics, actor, alpha, soft target update) through TorchR
 sizes, same batch, Adam, the same gradient clipping, the same discriminator; the actor's loss
 reads the critics without training them, as ``SACLoss`` does), so the ratio is the cost of the
 TorchRL / tensordict plumbing. All runs use the same synthetic batches, interleaved in rounds
-(A, B, C, A, B, C, ...) so that a machine shared with other work slows them alike; the median
-round is reported. ``--profile`` adds the time in ATen operators per update (torch.profiler)
-of MADAC and of the baseline, which splits the gap into arithmetic and dispatch.
+(A, B, C, A, B, C, ...) so that a machine shared with other work slows them alike; a ratio is
+the median over rounds of the two rates measured in the same round. ``--profile`` adds the time
+in ATen operators per update (torch.profiler) of MADAC and of the baseline, which splits the gap
+into arithmetic and dispatch.
 
-    python benchmarks/train_throughput.py [--agents 2 --batch 256 --hidden 256 --rounds 7]
-        [--updates 30] [--compile | --no-compile] [--profile] [--iteration-frames 2000]
+    python benchmarks/train_throughput.py [--agents 2 --batch 256 --hidden 256 --rounds 21]
+        [--updates 6] [--compile | --no-compile] [--profile] [--iteration-frames 2000]
         [--no-collection] [--no-maigdt] [--tiny]
 
 The compiled setting that ``madac_compiled_over_plain`` reports (:data:`COMPILED`) is timed by
@@ -322,18 +323,24 @@ def _train(agents, hidden, frames, num_envs, utd, batch, settings) -> float:
 
 
 def iteration_ratio(agents: int, hidden: int, frames: int, num_envs: int = 8, utd: float = 0.25,
-                    batch: int = 256, settings: dict | None = None) -> dict:
+                    batch: int = 256, settings: dict | None = None, repeats: int = 2) -> dict:
     """Wall-clock of ``frames`` env frames of MADAC training (collect + update at ``utd``) on the
     project's Trainer with ``settings``, against :func:`_plain_iteration`; both per 10,000
-    frames. Compiled settings get one short warm-up run first (compilation caches filled; the
-    timed run still traces its own new agent)."""
+    frames, summed over ``repeats`` runs of each in the order A B B A ... (a load that drifts
+    over the runs slows both alike). Compiled settings get one short warm-up run first
+    (compilation caches filled; each timed run still traces its own new agent)."""
     settings = settings or {}
     if settings.get("compile"):
         _train(agents, hidden, max(64, num_envs * 8), num_envs, 1.0, batch, settings)
-    ours = _train(agents, hidden, frames, num_envs, utd, batch, settings)
-    plain = _plain_iteration(_scenario4_env(num_envs, agents), agents, hidden, frames, utd, batch,
-                             min(1000, frames // 4))
-    scale = 10_000 / frames
+    ours = plain = 0.0
+    for r in range(repeats):
+        for side in (("ours", "plain") if r % 2 == 0 else ("plain", "ours")):
+            if side == "ours":
+                ours += _train(agents, hidden, frames, num_envs, utd, batch, settings)
+            else:
+                plain += _plain_iteration(_scenario4_env(num_envs, agents), agents, hidden, frames,
+                                          utd, batch, min(1000, frames // 4))
+    scale = 10_000 / frames / repeats
     return {"ours_s_per_10k": ours * scale, "plain_s_per_10k": plain * scale,
             "over_plain": plain / ours}
 
@@ -347,8 +354,8 @@ def main() -> None:
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--hidden", type=int, default=256)
-    p.add_argument("--rounds", type=int, default=7)
-    p.add_argument("--updates", type=int, default=30)
+    p.add_argument("--rounds", type=int, default=21)
+    p.add_argument("--updates", type=int, default=6, help="updates per run and round")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--spectral-norm", action="store_true",
                    help="spectral norm in both discriminators")
@@ -362,6 +369,8 @@ def main() -> None:
                    help="updates of each fast setting's agreement check (0: skip)")
     p.add_argument("--iteration-frames", type=int, default=2000,
                    help="env frames of the training-iteration timing (0: skip)")
+    p.add_argument("--iteration-repeats", type=int, default=2,
+                   help="runs of each side of the training-iteration timing (A B B A ...)")
     p.add_argument("--no-collection", action="store_true", help="skip the collection frames/s")
     p.add_argument("--tiny", action="store_true", help="toy sizes: a smoke test in seconds")
     a = p.parse_args()
@@ -369,7 +378,7 @@ def main() -> None:
     if a.tiny:
         a.batch, a.hidden, a.rounds, a.updates, a.parity_updates = 16, 16, 1, 2, 2
         a.compile, a.no_compile = False, True
-        a.iteration_frames = min(a.iteration_frames, 96)
+        a.iteration_frames, a.iteration_repeats = min(a.iteration_frames, 96), 1
         collect_envs, collect_frames, iter_envs = (1, 2), 32, 2
         from fisher_rl.algos.maigdt import MAIGDTConfig
 
@@ -415,27 +424,32 @@ def main() -> None:
         for k, fn in runs.items():
             rates[k].append(_time(fn, a.updates))
     med = {k: statistics.median(v) for k, v in rates.items()}
-    base, eager = med["plain PyTorch SAC + discriminator"], med["MADAC, defaults"]
+
+    def ratio(k: str, ref: str) -> float:
+        """The median over rounds of ``k``'s rate over ``ref``'s in the same round."""
+        return statistics.median(x / y for x, y in zip(rates[k], rates[ref], strict=True))
+
+    base, eager = "plain PyTorch SAC + discriminator", "MADAC, defaults"
     print(f"N={a.agents} batch={a.batch} hidden={a.hidden} threads={a.threads} "
-          f"spectral_norm={a.spectral_norm}, median of {a.rounds} interleaved rounds of "
-          f"{a.updates} updates")
+          f"spectral_norm={a.spectral_norm}, {a.rounds} interleaved rounds of {a.updates} updates; "
+          "medians of the rates and of the ratios within a round")
     for k, v in med.items():
-        print(f"  {k:<42} {v:7.1f} updates/s   {v / base:5.2f}x plain   {v / eager:5.2f}x defaults"
+        print(f"  {k:<42} {v:7.1f} updates/s   {ratio(k, base):5.2f}x plain   "
+              f"{ratio(k, eager):5.2f}x defaults"
               + (f"   (first 3: {first[k]:.0f} s)" if first[k] > 5 else ""))
     for name, s in variants.items():
         if s:
             print(f"  {name}: {_settings_text(s)}")
-    ratios = {"madac_eager_over_plain": eager / base,
+    ratios = {"madac_eager_over_plain": ratio(eager, base),
               "disc_step_over_plain":
-                  med["MADAC discriminator step only"] / med["plain discriminator step only"],
-              "sac_step_over_plain":
-                  med["MADAC SAC step only (SACLoss)"] / med["plain SAC step only"]}
+                  ratio("MADAC discriminator step only", "plain discriminator step only"),
+              "sac_step_over_plain": ratio("MADAC SAC step only (SACLoss)", "plain SAC step only")}
     for name in variants:
         if name != "defaults":
-            ratios[f"madac_{name}_over_plain"] = med[f"MADAC, {name}"] / base
-            ratios[f"{name}_bought"] = med[f"MADAC, {name}"] / eager  # over the defaults, same run
+            ratios[f"madac_{name}_over_plain"] = ratio(f"MADAC, {name}", base)
+            ratios[f"{name}_bought"] = ratio(f"MADAC, {name}", eager)  # over the defaults
     if a.compile:
-        ratios["plain_compiled_over_plain"] = med["plain PyTorch, SAC step compiled"] / base
+        ratios["plain_compiled_over_plain"] = ratio("plain PyTorch, SAC step compiled", base)
     if a.parity_updates:
         checks = {**EAGER_VARIANTS, **({} if a.no_compile else {"compiled": COMPILED})}
         for name, s in checks.items():
@@ -460,7 +474,7 @@ def main() -> None:
         iters = {"iteration": {}, **({} if a.no_compile else {"iteration_compiled": COMPILED})}
         for key, s in iters.items():
             it = iteration_ratio(a.agents, a.hidden, a.iteration_frames, iter_envs, batch=a.batch,
-                                 settings=s)
+                                 settings=s, repeats=a.iteration_repeats)
             print(f"  training iteration ({_settings_text(s) or 'defaults'}; num_envs {iter_envs}, "
                   f"utd 0.25, scenario 4): ours {it['ours_s_per_10k']:.0f} s, plain "
                   f"{it['plain_s_per_10k']:.0f} s per 10,000 frames "
