@@ -239,6 +239,31 @@ def aten_ms(fn, n: int = 5) -> tuple[float, float]:
     return 1e3 * wall, aten / n / 1e3
 
 
+def python_shares(fn, n: int = 10) -> dict[str, float]:
+    """Where ``n`` calls of ``fn`` spend their time (cProfile, own time per function), as shares:
+    torch's C++ (operators, the autograd engine), and the Python of tensordict, torchrl, torch
+    and everything else."""
+    import cProfile
+    import pstats
+
+    fn()
+    prof = cProfile.Profile()
+    prof.enable()
+    for _ in range(n):
+        fn()
+    prof.disable()
+    shares: dict[str, float] = {}
+    for (path, _, name), (_, _, own, _, _) in pstats.Stats(prof).stats.items():
+        if path == "~":
+            part = "torch_cpp" if "torch" in name else "python_builtins"
+        else:
+            part = next((lib for lib in ("tensordict", "torchrl", "fisher_rl", "torch")
+                         if f"/{lib}/" in path), "other_python")
+        shares[part] = shares.get(part, 0.0) + own
+    total = sum(shares.values())
+    return {k: v / total for k, v in sorted(shares.items(), key=lambda kv: -kv[1])}
+
+
 def _scenario4_env(num_envs: int, agents: int):
     from fisher_rl.envs.scenarios import build_scenario
     from fisher_rl.envs.tracking import TrackingEnv
@@ -465,6 +490,12 @@ def main() -> None:
               f"{ours_aten:.1f} ms in ATen ops; plain {plain_wall:.1f} ms, {plain_aten:.1f} ms")
         ratios.update(profile_madac_aten_ms=ours_aten, profile_madac_wall_ms=ours_wall,
                       profile_plain_aten_ms=plain_aten, profile_plain_wall_ms=plain_wall)
+        for name, fn in (("madac", lambda: agents["defaults"].update(pol.clone(), buf)),
+                         ("plain", lambda: plain.update(pol, exp))):
+            shares = python_shares(fn)
+            print(f"  cProfile, {name} update, own time: "
+                  + ", ".join(f"{k} {v:.0%}" for k, v in shares.items()))
+            ratios.update({f"profile_{name}_share_{k}": v for k, v in shares.items()})
     if not a.no_collection:
         rates = collection_rates(a.agents, a.hidden, collect_envs, collect_frames)
         for n, r in rates.items():
