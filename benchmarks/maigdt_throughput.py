@@ -67,19 +67,20 @@ def main() -> None:
     p.add_argument("--envs", type=int, nargs="+", default=[1, 1024])
     p.add_argument("--steps", type=int, default=25)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--batch", type=int, default=64, help="sequences per update")
     p.add_argument("--set", nargs="*", default=[], help="MAIGDTConfig overrides, e.g. embed=64 phi_layers=1")
     p.add_argument("--tiny", action="store_true", help="a toy model, 2 updates, 1 and 2 envs")
     a = p.parse_args()
-    over = {"embed": 16, "phi_embed": 8, "batch_size": 4, "context": 4} if a.tiny else {}
+    over = {"embed": 16, "phi_embed": 8, "context": 4} if a.tiny else {}
     if a.tiny:
-        a.updates, a.envs, a.steps = 2, [1, 2], 2
+        a.updates, a.envs, a.steps, a.batch = 2, [1, 2], 2, 4
     for item in a.set:
         key, val = item.split("=", 1)
         over[key] = type(getattr(MAIGDTConfig, key))(val) if key != "share_params" else val.lower() == "true"
     cfg = MAIGDTConfig(**over)
-    r = maigdt_throughput(cfg, a.agents, a.updates, tuple(a.envs), a.steps, a.threads)
+    r = maigdt_throughput(cfg, a.agents, a.updates, tuple(a.envs), a.steps, a.threads, a.batch)
     sizes = f"K={cfg.context} embed={cfg.embed}x{cfg.n_layers} phi={cfg.phi_embed}x{cfg.phi_layers} z={cfg.z_dim}"
-    print(f"MAIGDT N={a.agents} {sizes} batch=64 threads={a.threads}: "
+    print(f"MAIGDT N={a.agents} {sizes} batch={a.batch} threads={a.threads}: "
           f"{r['sequences_per_s']:.1f} sequences/s ({r['update_ms']:.1f} ms/update)")
     for e, ms in r["step_ms"].items():
         print(f"  policy, {e} env(s): {ms:.2f} ms per env step ({1e3 * e / ms:.0f} env-steps/s)")

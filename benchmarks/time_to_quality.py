@@ -27,7 +27,7 @@ from fisher_rl.algos.registry import load_policy
 from fisher_rl.data import dataset_info
 from fisher_rl.eval.evaluate import evaluate_policy
 from fisher_rl.eval.suites import load_suite
-from fisher_rl.experts.normalisation import normalise
+from fisher_rl.experts.normalisation import ReturnNormaliser
 from fisher_rl.utils.torch_files import save_state
 
 
@@ -55,7 +55,9 @@ def time_to_quality(run: Path, threshold: float, scenario: str, episodes: int, l
     suite = load_suite("validation", scenario)
     env = fisher_rl.make_env(scenario, num_envs=episodes or suite.episodes, seed=suite.seed, reward=reward,
                              **suite.env_options())
-    consts = dataset_info(expert_file).metadata["normalisation"]
+    norm = ReturnNormaliser.of(dataset_info(expert_file).metadata.get("normalisation"), reward)
+    if norm is None:
+        raise SystemExit(f"{expert_file}: no normalisation constants for the {reward!r} reward")
     start = _start_time(run)
     snaps = sorted((run / "snapshots").glob("episode*.pt"))
     curve = []
@@ -63,7 +65,7 @@ def time_to_quality(run: Path, threshold: float, scenario: str, episodes: int, l
         for snap in snaps:
             policy = load_policy(_readable(snap, legacy, Path(tmp)), env)
             ev = evaluate_policy(policy, env)
-            score = float(normalise(ev["return"], consts, reward))
+            score = float(norm(ev["return"]))
             t = snap.stat().st_mtime - start
             curve.append({"snapshot": snap.name, "wall_s": round(t, 1), "normalised_return": round(score, 4)})
             print(f"  {run.name}/{snap.name}: {t:7.1f} s  normalised return {score:.3f}", flush=True)

@@ -48,8 +48,10 @@ from torch.nn.utils.parametrizations import spectral_norm
 
 from fisher_rl.algos.common import ACTION_KEY, OBS_KEY
 from fisher_rl.algos.discriminator import absorbing_transitions
+from fisher_rl.algos.learner import AgentSpecs
 from fisher_rl.algos.madac import MADAC, MADACConfig
 from fisher_rl.envs.observation import observation_size
+from fisher_rl.train import ExperimentConfig
 
 LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
 
@@ -199,10 +201,14 @@ def _time(fn, n):
     return n / (time.perf_counter() - t0)
 
 
-def _madac(agents, hidden, batch, spectral_norm=False, **settings) -> MADAC:
-    cfg = MADACConfig(hidden=hidden, disc_hidden=hidden, batch_size=batch,
-                      use_spectral_norm=spectral_norm, **settings)
-    return MADAC(cfg, observation_size(agents, 2), agents, LOW, HIGH)
+def _madac(agents, hidden, batch, expert, spectral_norm=False, **settings) -> MADAC:
+    """MADAC with ``settings`` whose expert batch is always ``expert``."""
+    cfg = MADACConfig(hidden=hidden, disc_hidden=hidden, use_spectral_norm=spectral_norm,
+                      **settings)
+    m = MADAC(cfg, AgentSpecs(agents, observation_size(agents, 2), LOW, HIGH),
+              ExperimentConfig(batch_size=batch, progress=False))
+    m.expert = _Buffer(expert)
+    return m
 
 
 def parity(settings: dict, agents: int, hidden: int, batch: int, updates: int) -> dict:
@@ -210,13 +216,12 @@ def parity(settings: dict, agents: int, hidden: int, batch: int, updates: int) -
     largest differences of the logged losses (relative) and of the parameters after ``updates``."""
     obs = observation_size(agents, 2)
     torch.manual_seed(0)
-    pol, buf = _batch(batch, agents, obs), _Buffer(_batch(batch, agents, obs))
+    pol, exp = _batch(batch, agents, obs), _batch(batch, agents, obs)
     runs = []
     for s in ({}, settings):
         torch.manual_seed(1)
-        m = _madac(agents, hidden, batch, **s)
-        losses = [{k: float(v) for k, v in m.update(pol.clone(), buf).items()}
-                  for _ in range(updates)]
+        m = _madac(agents, hidden, batch, exp, **s)
+        losses = [{k: float(v) for k, v in m.update(pol.clone()).items()} for _ in range(updates)]
         runs.append((losses, [q.detach().clone() for q in m.parameters()]))
     (la, pa), (lb, pb) = runs
     rel = max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-6)
@@ -282,8 +287,7 @@ def collection_rates(agents: int, hidden: int, num_envs=(1, 8, 16), frames: int 
     out = {}
     for n in num_envs:
         env = _scenario4_env(n, agents)
-        madac = MADAC(MADACConfig(hidden=hidden, disc_hidden=hidden), env.obs_dim, agents,
-                      env._act_low, env._act_high)
+        madac = MADAC(MADACConfig(hidden=hidden, disc_hidden=hidden), AgentSpecs.of_env(env))
         fpb = 16 * n * max(1, 200 // (16 * n))  # ~200 frames per batch, a multiple of num_envs
         col = Collector(training_env(env), madac.actor, frames_per_batch=fpb, total_frames=-1,
                         auto_register_policy_transforms=False)
@@ -332,18 +336,18 @@ def _plain_iteration(env, agents: int, hidden: int, frames: int, utd: float, bat
 
 
 def _train(agents, hidden, frames, num_envs, utd, batch, settings) -> float:
-    from fisher_rl.algos.madac import train_madac
+    from fisher_rl.train import fit
 
-    warmup = min(1000, frames // 4)
     env = _scenario4_env(num_envs, agents)
     expert = _batch(4096, agents, env.obs_dim)
     fpb = num_envs * max(1, min(200, frames // 2) // num_envs)
-    cfg = MADACConfig(hidden=hidden, disc_hidden=hidden, batch_size=batch, utd=utd,
-                      warmup_steps=warmup, frames_per_batch=fpb, total_frames=frames,
-                      episodes=10**6, eval_interval=0, checkpoint_interval=0, progress=False,
-                      logger="none", num_threads=torch.get_num_threads(), **settings)
+    experiment = ExperimentConfig(batch_size=batch, utd=utd, warmup_steps=min(1000, frames // 4),
+                                  frames_per_batch=fpb, total_frames=frames, episodes=10**6,
+                                  checkpoint_interval=0, progress=False, logger="none",
+                                  num_threads=torch.get_num_threads())
+    algo = MADACConfig(hidden=hidden, disc_hidden=hidden, **settings)
     t0 = time.perf_counter()
-    train_madac(cfg, env, expert, seed=0)
+    fit(algo, experiment, env, experts=expert, seed=0)
     return time.perf_counter() - t0
 
 
@@ -407,13 +411,12 @@ def main() -> None:
         collect_envs, collect_frames, iter_envs = (1, 2), 32, 2
         from fisher_rl.algos.maigdt import MAIGDTConfig
 
-        maigdt_kw = {"cfg": MAIGDTConfig(embed=16, phi_embed=8, batch_size=4, context=4),
+        maigdt_kw = {"cfg": MAIGDTConfig(embed=16, phi_embed=8, context=4), "batch": 4,
                      "updates": 2, "envs": (1, 2), "steps": 2}
     torch.set_num_threads(a.threads)
     obs = observation_size(a.agents, 2)
     torch.manual_seed(0)
     pol, exp = _batch(a.batch, a.agents, obs), _batch(a.batch, a.agents, obs)
-    buf = _Buffer(exp)
     plain = PlainMADAC(a.agents, obs, a.hidden, sn=a.spectral_norm)
     plain_r = torch.randn(a.batch, 1)
 
@@ -422,11 +425,10 @@ def main() -> None:
         variants.update(COMPILE_VARIANTS)
     if not a.no_compile:
         variants["compiled"] = COMPILED
-    agents = {name: _madac(a.agents, a.hidden, a.batch, a.spectral_norm, **s)
+    agents = {name: _madac(a.agents, a.hidden, a.batch, exp, a.spectral_norm, **s)
               for name, s in variants.items()}
-    sac_only = _madac(a.agents, a.hidden, a.batch, a.spectral_norm)
-    runs = {f"MADAC, {name}": (lambda m=m: m.update(pol.clone(), buf))
-            for name, m in agents.items()}
+    sac_only = _madac(a.agents, a.hidden, a.batch, exp, a.spectral_norm)
+    runs = {f"MADAC, {name}": (lambda m=m: m.update(pol.clone())) for name, m in agents.items()}
     runs.update({
         "MADAC discriminator step only": lambda: sac_only.update_discriminator(pol, exp),
         "MADAC SAC step only (SACLoss)": lambda: sac_only.update_policy(pol.clone()),
@@ -484,13 +486,13 @@ def main() -> None:
                   f"{par['max_param_diff']:.1e}")
             ratios[f"{name}_parity_max_rel_loss_diff"] = par["max_rel_loss_diff"]
     if a.profile:
-        ours_wall, ours_aten = aten_ms(lambda: agents["defaults"].update(pol.clone(), buf))
+        ours_wall, ours_aten = aten_ms(lambda: agents["defaults"].update(pol.clone()))
         plain_wall, plain_aten = aten_ms(lambda: plain.update(pol, exp))
         print(f"  profile (one update, torch.profiler): MADAC {ours_wall:.1f} ms, "
               f"{ours_aten:.1f} ms in ATen ops; plain {plain_wall:.1f} ms, {plain_aten:.1f} ms")
         ratios.update(profile_madac_aten_ms=ours_aten, profile_madac_wall_ms=ours_wall,
                       profile_plain_aten_ms=plain_aten, profile_plain_wall_ms=plain_wall)
-        for name, fn in (("madac", lambda: agents["defaults"].update(pol.clone(), buf)),
+        for name, fn in (("madac", lambda: agents["defaults"].update(pol.clone())),
                          ("plain", lambda: plain.update(pol, exp))):
             shares = python_shares(fn)
             print(f"  cProfile, {name} update, own time: "

@@ -66,18 +66,19 @@ def test_benchmark_prints_its_json_line(script, monkeypatch, capsys):
 
 def test_time_to_quality(tmp_path, monkeypatch, capsys):
     import fisher_rl
-    from fisher_rl.algos.madac import MADACConfig, train_madac
+    from fisher_rl.algos.madac import MADACConfig
     from fisher_rl.data import read_dataset
+    from fisher_rl.train import ExperimentConfig, fit
 
     scen, experts, _, _ = short_expert_file(tmp_path, max_steps=30)
     run = tmp_path / "run"
     (run / ".hydra").mkdir(parents=True)
     (run / ".hydra" / "config.yaml").write_text("{}\n")  # the run's start, as Hydra writes it
-    cfg = MADACConfig(hidden=8, disc_hidden=8, batch_size=8, warmup_steps=30, frames_per_batch=30,
-                      utd=0.1, episodes=2, eval_interval=0, checkpoint_interval=1, progress=False,
-                      logger="none")
-    train_madac(cfg, fisher_rl.make_env(str(scen), num_envs=1, seed=0), read_dataset(experts),
-                out_dir=run)
+    experiment = ExperimentConfig(batch_size=8, warmup_steps=30, frames_per_batch=30, utd=0.1,
+                                  episodes=2, checkpoint_interval=1, progress=False, logger="none")
+    env = fisher_rl.make_env(str(scen), num_envs=1, seed=0)
+    fit(MADACConfig(hidden=8, disc_hidden=8), experiment, env, experts=read_dataset(experts),
+        out_dir=run)
     assert sorted(p.name for p in (run / "snapshots").glob("episode*.pt"))
     out = _run("time_to_quality.py", [str(run), "--scenario", str(scen), "--episodes", "1",
                                       "--expert-file", str(experts), "--threshold=-1e9"],

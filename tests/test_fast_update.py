@@ -19,13 +19,16 @@ from tensordict import TensorDict
 
 from fisher_rl.algos.common import ACTION_KEY, OBS_KEY
 from fisher_rl.algos.discriminator import absorbing_transitions
+from fisher_rl.algos.learner import AgentSpecs
 from fisher_rl.algos.madac import MADAC, MADACConfig
 from fisher_rl.algos.masac import MASAC, MASACConfig, env_transitions
 from fisher_rl.algos.off_policy import SACConfig
+from fisher_rl.train import ExperimentConfig
 
 LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
 N, OBS, B = 2, 12, 16
-SIZES = dict(hidden=16, batch_size=B)
+SPECS = AgentSpecs(N, OBS, LOW, HIGH)
+EXPERIMENT = ExperimentConfig(batch_size=B, progress=False)
 SLOW_COMPILE = pytest.mark.skipif(os.environ.get("FISHER_RL_COMPILE_TESTS") != "1",
                                   reason="minutes of compilation: set FISHER_RL_COMPILE_TESTS=1")
 
@@ -56,13 +59,13 @@ class _Fixed:
 
 def _madac(**settings) -> MADAC:
     torch.manual_seed(0)
-    cfg = MADACConfig(**SIZES, disc_hidden=16, bc_weight=0.5, bc_pretrain_updates=2, **settings)
-    return MADAC(cfg, OBS, N, LOW, HIGH)
+    cfg = MADACConfig(hidden=16, disc_hidden=16, bc_weight=0.5, bc_pretrain_updates=2, **settings)
+    return MADAC(cfg, SPECS, EXPERIMENT)
 
 
 def _masac(**settings) -> MASAC:
     torch.manual_seed(0)
-    return MASAC(MASACConfig(**SIZES, **settings), OBS, N, LOW, HIGH)
+    return MASAC(MASACConfig(hidden=16, **settings), SPECS, EXPERIMENT)
 
 
 def _train(agent, updates: int = 6, start: int = 0) -> list[dict[str, float]]:
@@ -76,7 +79,7 @@ def _train(agent, updates: int = 6, start: int = 0) -> list[dict[str, float]]:
             agent.pretrain()
         rows = [absorbing_transitions(_steps(B, i), agent.absorbing_action)[:B]
                 for i in range(updates)]
-        return [{k: float(v) for k, v in agent.update(r, expert).items()} for r in rows]
+        return [{k: float(v) for k, v in agent.update(r).items()} for r in rows]
     rows = [env_transitions(_steps(B, i)) for i in range(updates)]
     return [{k: float(v) for k, v in agent.update(r).items()} for r in rows]
 
