@@ -3,7 +3,7 @@ unnoticed.
 
 Each script runs in this process as ``__main__`` (``runpy``), with ``--tiny`` (or, for
 ``time_to_quality.py``, on a two-episode MADAC run written here), and its last line of output
-must be one JSON object of numbers. The scripts' compiled settings are left out (``--tiny``
+must be one JSON object. The scripts' compiled settings are left out (``--tiny``
 implies ``--no-compile``: compiling takes minutes); ``tests/test_fast_update.py`` checks that
 they agree with the eager update. ``dataset_io.py --tiny`` skips its peak-memory subprocesses.
 """
@@ -44,7 +44,7 @@ def _run(script: str, argv: list[str], monkeypatch, capsys) -> dict:
 
 def test_every_benchmark_is_smoke_tested():
     tested = {"train_throughput.py", "env_throughput.py", "maigdt_throughput.py", "dataset_io.py",
-              "time_to_quality.py"}
+              "time_to_quality.py", "gym_vector_throughput.py"}
     assert {p.name for p in BENCH.glob("*.py")} == tested
 
 
@@ -62,6 +62,13 @@ def test_train_throughput(monkeypatch, capsys):
 def test_benchmark_prints_its_json_line(script, monkeypatch, capsys):
     out = _run(script, ["--tiny"], monkeypatch, capsys)
     assert all(isinstance(v, (int, float)) for v in out.values())
+
+
+def test_gym_vector_throughput(monkeypatch, capsys):
+    out = _run("gym_vector_throughput.py", ["--tiny"], monkeypatch, capsys)
+    assert [r["num_envs"] for r in out["results"]] == [2, 4]
+    assert all(r["native_env_steps_per_s"] > 0 and r["sync_env_steps_per_s"] > 0
+               for r in out["results"])
 
 
 def test_time_to_quality(tmp_path, monkeypatch, capsys):
