@@ -404,7 +404,7 @@ def plot_discriminator(jobs: list[Job], x: str, path: Path, title: str | None = 
     fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols, 3.8 * nrows), dpi=100, squeeze=False)
     for ax in axes.flat[len(found):]:
         ax.set_visible(False)
-    for ax, (key, by_label) in zip(axes.flat, found.items()):
+    for ax, (key, by_label) in zip(axes.flat, found.items(), strict=False):
         for lab, runs in by_label.items():
             b = band(runs)
             if b is None:
@@ -441,7 +441,7 @@ def discriminator_table(found: dict) -> list[str]:
         above = "-"
         absorbing, policy = found.get("disc_absorbing_logit", {}).get(lab), found.get("disc_policy_logit", {}).get(lab)
         if absorbing and policy and len(absorbing) == len(policy):
-            above = f"{sum(float(a[1][-1]) > float(p[1][-1]) for a, p in zip(absorbing, policy))}/{len(policy)}"
+            above = f"{sum(float(a[1][-1]) > float(p[1][-1]) for a, p in zip(absorbing, policy, strict=True))}/{len(policy)}"
         lines.append(f"{lab[:32]:<32} " + " ".join(cells) + f"  {above}")
     return lines
 
