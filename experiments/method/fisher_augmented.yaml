@@ -15,7 +15,7 @@ pipeline:
   maigdt_with_experts: true  # the seed-0 stage-1 policy itself hits an obstacle; the experts keep 10 m
   # 30 rollouts of the expert perturbed in bursts, AR(1) noise 0.5 / 0.7 / 1.0 in 25 of every 100
   # steps; MAIGDT skips the perturbed steps and learns the expert's recoveries in between, from
-  # executed actions that the following states agree with (docs/maigdt.md, docs/results.md Table 2).
+  # executed actions that the following states agree with (docs/maigdt.md, docs/history.md).
   # DART instead (the noise-free actions in the states of rollouts noisy at every step) was barely
   # fit: Φ's z, read from those noisy states, contradicted the labels.
   expert_dart:

@@ -1,6 +1,6 @@
 # @package _global_
 # method=fisher_dagger: method=fisher_augmented, then MAIGDT refined on the expert's take-overs from
-# its own rollouts in 2 DAgger rounds (our addition; docs/maigdt.md, docs/results.md Table 2).
+# its own rollouts in 2 DAgger rounds (our addition; docs/maigdt.md, docs/history.md).
 # In each round the trained MAIGDT drives 150 of every 200 steps of 30 expert rollouts and the
 # expert takes over in between; every step is labelled with the expert's action (clean), and
 # MAIGDT continues for 1000 more updates on its data plus all the rounds' take-overs. It halves
