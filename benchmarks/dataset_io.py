@@ -36,7 +36,8 @@ from fisher_rl.data import dataset_info, read_dataset, write_dataset
 def synthetic(
     n_episodes: int = 100, steps: int = 1000, n_agents: int = 2, seed: int = 0, dt: float = 0.1
 ) -> TensorDict:
-    """A TED dataset shaped like the tracking env's: [E*L] steps, N AUVs, obs size 4 + 4(N-1) + 4."""
+    """A TED dataset shaped like the tracking env's: [E*L] steps, N AUVs,
+    obs size 4 + 4(N-1) + 4."""
     g = torch.Generator().manual_seed(seed)
     E, L, N = n_episodes, steps, n_agents
     t = torch.arange(L + 1, dtype=torch.float64) * dt  # one extra step feeds "next"
@@ -176,9 +177,9 @@ def main() -> None:
         "n_agents": args.agents,
         "scenario": {"obstacles": [[0.0, 0.0, 5.0], [40.0, -20.0, 8.0]]},
     }
-    print(f"dataset: {args.episodes} episodes x {args.steps} steps x {args.agents} AUVs = {T} transitions, "
-          f"{decoded / MB:.1f} MB decoded ({decoded / T:.0f} B/step), torch {torch.__version__}, "
-          f"{torch.get_num_threads()} threads")  # fmt: skip
+    print(f"dataset: {args.episodes} episodes x {args.steps} steps x {args.agents} AUVs = {T} "
+          f"transitions, {decoded / MB:.1f} MB decoded ({decoded / T:.0f} B/step), "
+          f"torch {torch.__version__}, {torch.get_num_threads()} threads")  # fmt: skip
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -191,7 +192,8 @@ def main() -> None:
         }
         readers = {"torch.save": lambda: torch.load(pt, weights_only=False)}
         readers |= {c: (lambda c=c: read_dataset(paths[c])) for c in paths}
-        # Interleaved rounds, best of each: the machine may be shared, and this keeps the ratios fair.
+        # Interleaved rounds, best of each: the machine may be shared, and
+        # this keeps the ratios fair.
         w_best = {k: math.inf for k in writers}
         r_best = {k: math.inf for k in readers}
         for _ in range(args.repeat):
@@ -210,18 +212,29 @@ def main() -> None:
             "round trip failed"
         )
 
-        print(f"\n{'format':<12} {'size MB':>8} {'x save':>7} {'write tr/s':>11} {'write MB/s':>10} "
+        print(f"\n{'format':<12} {'size MB':>8} {'x save':>7} "
+              f"{'write tr/s':>11} {'write MB/s':>10} "
               f"{'read tr/s':>11} {'read MB/s':>10} {'x load':>7}")  # fmt: skip
         for name, size, w, r in rows:
-            print(f"{name:<12} {size / MB:8.2f} {size / size_pt:7.3f} {T / w:11.3g} {decoded / MB / w:10.0f} "
+            print(f"{name:<12} {size / MB:8.2f} {size / size_pt:7.3f} "
+                  f"{T / w:11.3g} {decoded / MB / w:10.0f} "
                   f"{T / r:11.3g} {decoded / MB / r:10.0f} {r_pt / r:7.3f}")  # fmt: skip
-        print(f"(Foxglove scene channel, every 10th step: {(rows[1][1] - no_scene) / MB:.2f} MB of the zstd file; "
-              f"MB/s are decoded bytes; 'x load' = read throughput / torch.load throughput)")  # fmt: skip
+        print(f"(Foxglove scene channel, every 10th step: {(rows[1][1] - no_scene) / MB:.2f} MB of "
+              "the zstd file; MB/s are decoded bytes; 'x load' = read throughput / torch.load "
+              "throughput)")  # fmt: skip
 
-        ratios.update({f"{name.replace(' ', '_').replace('.', '_')}_size_over_save": size / size_pt
-                    for name, size, _, _ in rows[1:]})
-        ratios.update({f"{name.replace(' ', '_').replace('.', '_')}_read_over_load": r_pt / r
-                    for name, _, _, r in rows[1:]})
+        ratios.update(
+            {
+                f"{name.replace(' ', '_').replace('.', '_')}_size_over_save": size / size_pt
+                for name, size, _, _ in rows[1:]
+            }
+        )
+        ratios.update(
+            {
+                f"{name.replace(' ', '_').replace('.', '_')}_read_over_load": r_pt / r
+                for name, _, _, r in rows[1:]
+            }
+        )
         zpath = tmp / "data-zstd.mcap"
         if args.no_memory:
             _targets(rows, size_pt, r_pt, zpath, T, args.episodes, ratios)
@@ -231,7 +244,8 @@ def main() -> None:
             f"from fisher_rl.data import read_dataset; td = read_dataset({str(zpath)!r})"
         )
         stream = peak_rss_mb(
-            f"from fisher_rl.data import iter_episodes\nfor ep in iter_episodes({str(zpath)!r}): pass"
+            "from fisher_rl.data import iter_episodes\nfor ep in "
+            f"iter_episodes({str(zpath)!r}): pass"
         )
         load = peak_rss_mb(
             f"import torch, fisher_rl.data; td = torch.load({str(pt)!r}, weights_only=False)"
@@ -240,23 +254,29 @@ def main() -> None:
             f"\npeak RSS above a fresh interpreter that imported fisher_rl.data ({base:.0f} MiB):"
         )
         print(
-            f"  read_dataset  {full - base:7.1f} MiB  ({(full - base) * 2**20 / decoded:.2f}x the {decoded / 2**20:.1f} MiB decoded)"
+            f"  read_dataset  {full - base:7.1f} MiB  ({(full - base) * 2**20 / decoded:.2f}x the "
+            f"{decoded / 2**20:.1f} MiB decoded)"
         )
         print(
-            f"  iter_episodes {stream - base:7.1f} MiB  (one episode is {decoded / args.episodes / 2**20:.2f} MiB)"
+            f"  iter_episodes {stream - base:7.1f} MiB  (one episode is "
+            f"{decoded / args.episodes / 2**20:.2f} MiB)"
         )
         print(f"  torch.load    {load - base:7.1f} MiB")
-        ratios.update(read_dataset_peak_over_decoded=(full - base) * 2**20 / decoded,
-                      iter_episodes_peak_mib=stream - base)
+        ratios.update(
+            read_dataset_peak_over_decoded=(full - base) * 2**20 / decoded,
+            iter_episodes_peak_mib=stream - base,
+        )
         _targets(rows, size_pt, r_pt, zpath, T, args.episodes, ratios)
 
 
 def _targets(rows, size_pt, r_pt, zpath, n_steps, n_episodes, out) -> None:
     z, size_z, r_z = rows[1][0], rows[1][1], rows[1][3]
     ok_size, ok_read = size_z <= 0.7 * size_pt, r_pt / r_z >= 0.25
-    print(f"\ntargets: {z} size {size_z / size_pt:.3f}x torch.save "
-          f"(<= 0.7: {'ok' if ok_size else 'MISSED'}), read {r_pt / r_z:.3f}x torch.load "
-          f"(>= 0.25: {'ok' if ok_read else 'MISSED'})")
+    print(
+        f"\ntargets: {z} size {size_z / size_pt:.3f}x torch.save "
+        f"(<= 0.7: {'ok' if ok_size else 'MISSED'}), read {r_pt / r_z:.3f}x torch.load "
+        f"(>= 0.25: {'ok' if ok_read else 'MISSED'})"
+    )
     info = dataset_info(zpath)
     assert info.n_steps == n_steps and info.n_episodes == n_episodes
     print(json.dumps({k: float(f"{v:.4g}") for k, v in out.items()}))

@@ -40,8 +40,9 @@ def _steps_for(num_envs: int, quick: bool | str) -> int:
     return max(20, int(base * min(1.0, 64 / num_envs) ** 0.5)) if num_envs > 1 else base
 
 
-def ours(num_envs: int, n_agents: int = 2, compile: bool = False,
-         quick: bool | str = False) -> float:
+def ours(
+    num_envs: int, n_agents: int = 2, compile: bool = False, quick: bool | str = False
+) -> float:
     env = fisher_rl.make_env(4, num_envs=num_envs, n_agents=n_agents, compile=compile)
     warm = 2 if quick == "tiny" else 30 if compile else 10
     return _loop(env, ("agents", "action"), _steps_for(num_envs, quick), warm)
@@ -53,8 +54,14 @@ def vmas(num_envs: int, quick: bool | str = False) -> float | None:
     except ImportError:
         return None
     try:
-        env = VmasEnv("simple_spread", num_envs=num_envs, continuous_actions=True, n_agents=2,
-                      max_steps=1000, seed=0)
+        env = VmasEnv(
+            "simple_spread",
+            num_envs=num_envs,
+            continuous_actions=True,
+            n_agents=2,
+            max_steps=1000,
+            seed=0,
+        )
     except Exception as err:  # vmas not installed (optional `bench` extra)
         print(f"VmasEnv unavailable: {err}")
         return None
@@ -75,7 +82,10 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     out = {}
     print(f"torch {torch.__version__}, {args.threads} threads, scenario 4, n_agents = 2")
-    print(f"{'num_envs':>8} {'fisher_rl':>12} {'compiled':>12} {'VmasEnv':>12} {'ratio':>7} {'ratio(c)':>8}")
+    print(
+        f"{'num_envs':>8} {'fisher_rl':>12} {'compiled':>12} {'VmasEnv':>12} "
+        f"{'ratio':>7} {'ratio(c)':>8}"
+    )
     for b in sizes:
         a = ours(b, quick=quick)
         c = ours(b, compile=True, quick=quick) if args.compile else None
@@ -95,7 +105,10 @@ def main() -> None:
     for n in growth:
         r = ours(growth_envs, n_agents=n, quick=quick)
         base = base or r
-        print(f"  n_agents = {n}: {r:12,.0f} env-steps/s  ({base / r:4.2f}x the time of n = 2)", flush=True)
+        print(
+            f"  n_agents = {n}: {r:12,.0f} env-steps/s  ({base / r:4.2f}x the time of n = 2)",
+            flush=True,
+        )
         out[f"agents{n}_time_over_agents2"] = base / r
     print(json.dumps({k: float(f"{v:.4g}") for k, v in out.items()}))
 

@@ -48,13 +48,25 @@ def _readable(snap: Path, legacy: bool, tmp: Path) -> Path:
     return out
 
 
-def time_to_quality(run: Path, threshold: float, scenario: str, episodes: int, legacy: bool,
-                    expert_file: Path, reward: str = "mixed") -> dict:
+def time_to_quality(
+    run: Path,
+    threshold: float,
+    scenario: str,
+    episodes: int,
+    legacy: bool,
+    expert_file: Path,
+    reward: str = "mixed",
+) -> dict:
     import fisher_rl
 
     suite = load_suite("validation", scenario)
-    env = fisher_rl.make_env(scenario, num_envs=episodes or suite.episodes, seed=suite.seed, reward=reward,
-                             **suite.env_options())
+    env = fisher_rl.make_env(
+        scenario,
+        num_envs=episodes or suite.episodes,
+        seed=suite.seed,
+        reward=reward,
+        **suite.env_options(),
+    )
     norm = ReturnNormaliser.of(dataset_info(expert_file).metadata.get("normalisation"), reward)
     if norm is None:
         raise SystemExit(f"{expert_file}: no normalisation constants for the {reward!r} reward")
@@ -67,10 +79,20 @@ def time_to_quality(run: Path, threshold: float, scenario: str, episodes: int, l
             ev = evaluate_policy(policy, env)
             score = float(norm(ev["return"]))
             t = snap.stat().st_mtime - start
-            curve.append({"snapshot": snap.name, "wall_s": round(t, 1), "normalised_return": round(score, 4)})
-            print(f"  {run.name}/{snap.name}: {t:7.1f} s  normalised return {score:.3f}", flush=True)
+            curve.append(
+                {"snapshot": snap.name, "wall_s": round(t, 1), "normalised_return": round(score, 4)}
+            )
+            print(
+                f"  {run.name}/{snap.name}: {t:7.1f} s  normalised return {score:.3f}", flush=True
+            )
             if score >= threshold:
-                return {"run": str(run), "reached": True, "wall_s": round(t, 1), "snapshot": snap.name, "curve": curve}
+                return {
+                    "run": str(run),
+                    "reached": True,
+                    "wall_s": round(t, 1),
+                    "snapshot": snap.name,
+                    "curve": curve,
+                }
     return {"run": str(run), "reached": False, "wall_s": None, "curve": curve}
 
 
@@ -79,17 +101,28 @@ def main(argv=None) -> int:
     ap.add_argument("runs", nargs="+", type=Path)
     ap.add_argument("--threshold", type=float, default=0.9)
     ap.add_argument("--scenario", default="1")
-    ap.add_argument("--episodes", type=int, default=None, help="validation episodes (default: the suite's)")
+    ap.add_argument(
+        "--episodes", type=int, default=None, help="validation episodes (default: the suite's)"
+    )
     ap.add_argument("--expert-file", type=Path, default=Path("data/experts_scenario1_n2.mcap"))
     ap.add_argument("--legacy", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    out = [time_to_quality(r, args.threshold, args.scenario, args.episodes, args.legacy, args.expert_file)
-           for r in args.runs]
+    out = [
+        time_to_quality(
+            r, args.threshold, args.scenario, args.episodes, args.legacy, args.expert_file
+        )
+        for r in args.runs
+    ]
     times = [o["wall_s"] for o in out if o["reached"]]
-    summary = {"threshold": args.threshold, "runs": out, "reached": len(times), "of": len(out),
-               "mean_wall_s": sum(times) / len(times) if times else None}
+    summary = {
+        "threshold": args.threshold,
+        "runs": out,
+        "reached": len(times),
+        "of": len(out),
+        "mean_wall_s": sum(times) / len(times) if times else None,
+    }
     print(json.dumps({k: v for k, v in summary.items() if k != "runs"}))
     if args.json:
         args.json.write_text(json.dumps(summary, indent=2))

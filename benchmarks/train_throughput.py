@@ -70,13 +70,19 @@ COMPILED = {"compile": True, "compile_scope": "optimizer", "group_optimizers": T
 
 
 def _batch(b, n, obs):
-    td = TensorDict({
-        OBS_KEY: torch.randn(b, n, obs), ACTION_KEY: LOW + (HIGH - LOW) * torch.rand(b, n, 2),
-        "next": {"agents": {"observation": torch.randn(b, n, obs), "reward": torch.randn(b, n, 1)},
-                 "done": torch.zeros(b, 1, dtype=torch.bool),
-                 "terminated": torch.zeros(b, 1, dtype=torch.bool),
-                 "truncated": torch.zeros(b, 1, dtype=torch.bool)},
-    }, [b])
+    td = TensorDict(
+        {
+            OBS_KEY: torch.randn(b, n, obs),
+            ACTION_KEY: LOW + (HIGH - LOW) * torch.rand(b, n, 2),
+            "next": {
+                "agents": {"observation": torch.randn(b, n, obs), "reward": torch.randn(b, n, 1)},
+                "done": torch.zeros(b, 1, dtype=torch.bool),
+                "terminated": torch.zeros(b, 1, dtype=torch.bool),
+                "truncated": torch.zeros(b, 1, dtype=torch.bool),
+            },
+        },
+        [b],
+    )
     return absorbing_transitions(td, (LOW + HIGH) / 2)
 
 
@@ -124,8 +130,9 @@ class PlainMADAC:
         scale = F.softplus(scale + 0.5413) + 1e-4
         u = loc + scale * torch.randn_like(loc)
         a = torch.tanh(u)
-        logp = (torch.distributions.Normal(loc, scale).log_prob(u)
-                - torch.log(self.half * (1 - a.pow(2)) + 1e-6))
+        logp = torch.distributions.Normal(loc, scale).log_prob(u) - torch.log(
+            self.half * (1 - a.pow(2)) + 1e-6
+        )
         return self.mid + self.half * a, logp.sum(-1).sum(-1, keepdim=True)
 
     def _x(self, obs, ab, act):
@@ -136,8 +143,10 @@ class PlainMADAC:
         xe = self._x(e[OBS_KEY], e["agents", "absorbing"], e[ACTION_KEY])
         xp = self._x(b[OBS_KEY], b["agents", "absorbing"], b[ACTION_KEY])
         le, lp = self.disc(xe), self.disc(xp)
-        bce = 0.5 * (F.binary_cross_entropy_with_logits(le, torch.ones_like(le))
-                     + F.binary_cross_entropy_with_logits(lp, torch.zeros_like(lp)))
+        bce = 0.5 * (
+            F.binary_cross_entropy_with_logits(le, torch.ones_like(le))
+            + F.binary_cross_entropy_with_logits(lp, torch.zeros_like(lp))
+        )
         al = torch.rand(xe.shape[0], 1)
         xi = (al * xe + (1 - al) * xp).requires_grad_(True)
         (g,) = torch.autograd.grad(self.disc(xi).sum(), xi, create_graph=True)
@@ -203,10 +212,14 @@ def _time(fn, n):
 
 def _madac(agents, hidden, batch, expert, spectral_norm=False, **settings) -> MADAC:
     """MADAC with ``settings`` whose expert batch is always ``expert``."""
-    cfg = MADACConfig(hidden=hidden, disc_hidden=hidden, use_spectral_norm=spectral_norm,
-                      **settings)
-    m = MADAC(cfg, AgentSpecs(agents, observation_size(agents, 2), LOW, HIGH),
-              ExperimentConfig(batch_size=batch, progress=False))
+    cfg = MADACConfig(
+        hidden=hidden, disc_hidden=hidden, use_spectral_norm=spectral_norm, **settings
+    )
+    m = MADAC(
+        cfg,
+        AgentSpecs(agents, observation_size(agents, 2), LOW, HIGH),
+        ExperimentConfig(batch_size=batch, progress=False),
+    )
     m.expert = _Buffer(expert)
     return m
 
@@ -224,8 +237,9 @@ def parity(settings: dict, agents: int, hidden: int, batch: int, updates: int) -
         losses = [{k: float(v) for k, v in m.update(pol.clone()).items()} for _ in range(updates)]
         runs.append((losses, [q.detach().clone() for q in m.parameters()]))
     (la, pa), (lb, pb) = runs
-    rel = max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-6)
-              for a, b in zip(la, lb, strict=True) for k in a)
+    rel = max(
+        abs(a[k] - b[k]) / max(abs(a[k]), 1e-6) for a, b in zip(la, lb, strict=True) for k in a
+    )
     par = max(float((a - b).abs().max()) for a, b in zip(pa, pb, strict=True))
     return {"updates": updates, "max_rel_loss_diff": rel, "max_param_diff": par}
 
@@ -262,8 +276,14 @@ def python_shares(fn, n: int = 10) -> dict[str, float]:
         if path == "~":
             part = "torch_cpp" if "torch" in name else "python_builtins"
         else:
-            part = next((lib for lib in ("tensordict", "torchrl", "fisher_rl", "torch")
-                         if f"/{lib}/" in path), "other_python")
+            part = next(
+                (
+                    lib
+                    for lib in ("tensordict", "torchrl", "fisher_rl", "torch")
+                    if f"/{lib}/" in path
+                ),
+                "other_python",
+            )
         shares[part] = shares.get(part, 0.0) + own
     total = sum(shares.values())
     return {k: v / total for k, v in sorted(shares.items(), key=lambda kv: -kv[1])}
@@ -273,8 +293,9 @@ def _scenario4_env(num_envs: int, agents: int):
     from fisher_rl.envs.scenarios import build_scenario
     from fisher_rl.envs.tracking import TrackingEnv
 
-    return TrackingEnv(build_scenario("4", agents, 0.08), n_agents=agents, num_envs=num_envs,
-                       seed=0)
+    return TrackingEnv(
+        build_scenario("4", agents, 0.08), n_agents=agents, num_envs=num_envs, seed=0
+    )
 
 
 def collection_rates(agents: int, hidden: int, num_envs=(1, 8, 16), frames: int = 3200) -> dict:
@@ -289,8 +310,13 @@ def collection_rates(agents: int, hidden: int, num_envs=(1, 8, 16), frames: int 
         env = _scenario4_env(n, agents)
         madac = MADAC(MADACConfig(hidden=hidden, disc_hidden=hidden), AgentSpecs.of_env(env))
         fpb = 16 * n * max(1, 200 // (16 * n))  # ~200 frames per batch, a multiple of num_envs
-        col = Collector(training_env(env), madac.actor, frames_per_batch=fpb, total_frames=-1,
-                        auto_register_policy_transforms=False)
+        col = Collector(
+            training_env(env),
+            madac.actor,
+            frames_per_batch=fpb,
+            total_frames=-1,
+            auto_register_policy_transforms=False,
+        )
         it = iter(col)
         next(it)  # warm-up
         t0, got = time.perf_counter(), 0
@@ -301,12 +327,20 @@ def collection_rates(agents: int, hidden: int, num_envs=(1, 8, 16), frames: int 
     return out
 
 
-_STEP_KEYS = (OBS_KEY, ACTION_KEY, ("next", *OBS_KEY), ("next", "agents", "reward"),
-              ("next", "done"), ("next", "terminated"), ("next", "truncated"))
+_STEP_KEYS = (
+    OBS_KEY,
+    ACTION_KEY,
+    ("next", *OBS_KEY),
+    ("next", "agents", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+)
 
 
-def _plain_iteration(env, agents: int, hidden: int, frames: int, utd: float, batch: int,
-                     warmup: int) -> float:
+def _plain_iteration(
+    env, agents: int, hidden: int, frames: int, utd: float, batch: int, warmup: int
+) -> float:
     """The same collect + update loop in plain PyTorch on the same env: a plain actor, a tensor
     ring buffer, :class:`PlainMADAC` updates; returns its wall-clock."""
     plain = PlainMADAC(agents, env.obs_dim, hidden)
@@ -323,7 +357,7 @@ def _plain_iteration(env, agents: int, hidden: int, frames: int, utd: float, bat
         flat = absorbing_transitions(step.reshape(-1).select(*_STEP_KEYS), (LOW + HIGH) / 2)
         if storage is None:
             storage = flat[:1].expand(frames + flat.shape[0]).clone()
-        storage[n_stored:n_stored + flat.shape[0]] = flat
+        storage[n_stored : n_stored + flat.shape[0]] = flat
         n_stored += flat.shape[0]
         done_frames += flat.shape[0]
         if done_frames >= warmup:
@@ -341,18 +375,34 @@ def _train(agents, hidden, frames, num_envs, utd, batch, settings) -> float:
     env = _scenario4_env(num_envs, agents)
     expert = _batch(4096, agents, env.obs_dim)
     fpb = num_envs * max(1, min(200, frames // 2) // num_envs)
-    experiment = ExperimentConfig(batch_size=batch, utd=utd, warmup_steps=min(1000, frames // 4),
-                                  frames_per_batch=fpb, total_frames=frames, episodes=10**6,
-                                  checkpoint_interval=0, progress=False, logger="none",
-                                  num_threads=torch.get_num_threads())
+    experiment = ExperimentConfig(
+        batch_size=batch,
+        utd=utd,
+        warmup_steps=min(1000, frames // 4),
+        frames_per_batch=fpb,
+        total_frames=frames,
+        episodes=10**6,
+        checkpoint_interval=0,
+        progress=False,
+        logger="none",
+        num_threads=torch.get_num_threads(),
+    )
     algo = MADACConfig(hidden=hidden, disc_hidden=hidden, **settings)
     t0 = time.perf_counter()
     fit(algo, experiment, env, experts=expert, seed=0)
     return time.perf_counter() - t0
 
 
-def iteration_ratio(agents: int, hidden: int, frames: int, num_envs: int = 8, utd: float = 0.25,
-                    batch: int = 256, settings: dict | None = None, repeats: int = 2) -> dict:
+def iteration_ratio(
+    agents: int,
+    hidden: int,
+    frames: int,
+    num_envs: int = 8,
+    utd: float = 0.25,
+    batch: int = 256,
+    settings: dict | None = None,
+    repeats: int = 2,
+) -> dict:
     """Wall-clock of ``frames`` env frames of MADAC training (collect + update at ``utd``) on the
     project's Trainer with ``settings``, against :func:`_plain_iteration`; both per 10,000
     frames, summed over ``repeats`` runs of each in the order A B B A ... (a load that drifts
@@ -363,15 +413,25 @@ def iteration_ratio(agents: int, hidden: int, frames: int, num_envs: int = 8, ut
         _train(agents, hidden, max(64, num_envs * 8), num_envs, 1.0, batch, settings)
     ours = plain = 0.0
     for r in range(repeats):
-        for side in (("ours", "plain") if r % 2 == 0 else ("plain", "ours")):
+        for side in ("ours", "plain") if r % 2 == 0 else ("plain", "ours"):
             if side == "ours":
                 ours += _train(agents, hidden, frames, num_envs, utd, batch, settings)
             else:
-                plain += _plain_iteration(_scenario4_env(num_envs, agents), agents, hidden, frames,
-                                          utd, batch, min(1000, frames // 4))
+                plain += _plain_iteration(
+                    _scenario4_env(num_envs, agents),
+                    agents,
+                    hidden,
+                    frames,
+                    utd,
+                    batch,
+                    min(1000, frames // 4),
+                )
     scale = 10_000 / frames / repeats
-    return {"ours_s_per_10k": ours * scale, "plain_s_per_10k": plain * scale,
-            "over_plain": plain / ours}
+    return {
+        "ours_s_per_10k": ours * scale,
+        "plain_s_per_10k": plain * scale,
+        "over_plain": plain / ours,
+    }
 
 
 def _settings_text(settings: dict) -> str:
@@ -386,20 +446,37 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=21)
     p.add_argument("--updates", type=int, default=6, help="updates per run and round")
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--spectral-norm", action="store_true",
-                   help="spectral norm in both discriminators")
-    p.add_argument("--no-maigdt", action="store_true",
-                   help="skip MAIGDT's sequences/s and inference time")
-    p.add_argument("--compile", action="store_true",
-                   help="also time every compile_scope, and plain PyTorch's SAC step compiled")
+    p.add_argument(
+        "--spectral-norm", action="store_true", help="spectral norm in both discriminators"
+    )
+    p.add_argument(
+        "--no-maigdt", action="store_true", help="skip MAIGDT's sequences/s and inference time"
+    )
+    p.add_argument(
+        "--compile",
+        action="store_true",
+        help="also time every compile_scope, and plain PyTorch's SAC step compiled",
+    )
     p.add_argument("--no-compile", action="store_true", help="no compiled setting at all")
     p.add_argument("--profile", action="store_true", help="ATen time per update, MADAC and plain")
-    p.add_argument("--parity-updates", type=int, default=20,
-                   help="updates of each fast setting's agreement check (0: skip)")
-    p.add_argument("--iteration-frames", type=int, default=2000,
-                   help="env frames of the training-iteration timing (0: skip)")
-    p.add_argument("--iteration-repeats", type=int, default=2,
-                   help="runs of each side of the training-iteration timing (A B B A ...)")
+    p.add_argument(
+        "--parity-updates",
+        type=int,
+        default=20,
+        help="updates of each fast setting's agreement check (0: skip)",
+    )
+    p.add_argument(
+        "--iteration-frames",
+        type=int,
+        default=2000,
+        help="env frames of the training-iteration timing (0: skip)",
+    )
+    p.add_argument(
+        "--iteration-repeats",
+        type=int,
+        default=2,
+        help="runs of each side of the training-iteration timing (A B B A ...)",
+    )
     p.add_argument("--no-collection", action="store_true", help="skip the collection frames/s")
     p.add_argument("--tiny", action="store_true", help="toy sizes: a smoke test in seconds")
     a = p.parse_args()
@@ -411,8 +488,13 @@ def main() -> None:
         collect_envs, collect_frames, iter_envs = (1, 2), 32, 2
         from fisher_rl.algos.maigdt import MAIGDTConfig
 
-        maigdt_kw = {"cfg": MAIGDTConfig(embed=16, phi_embed=8, context=4), "batch": 4,
-                     "updates": 2, "envs": (1, 2), "steps": 2}
+        maigdt_kw = {
+            "cfg": MAIGDTConfig(embed=16, phi_embed=8, context=4),
+            "batch": 4,
+            "updates": 2,
+            "envs": (1, 2),
+            "steps": 2,
+        }
     torch.set_num_threads(a.threads)
     obs = observation_size(a.agents, 2)
     torch.manual_seed(0)
@@ -425,22 +507,27 @@ def main() -> None:
         variants.update(COMPILE_VARIANTS)
     if not a.no_compile:
         variants["compiled"] = COMPILED
-    agents = {name: _madac(a.agents, a.hidden, a.batch, exp, a.spectral_norm, **s)
-              for name, s in variants.items()}
+    agents = {
+        name: _madac(a.agents, a.hidden, a.batch, exp, a.spectral_norm, **s)
+        for name, s in variants.items()
+    }
     sac_only = _madac(a.agents, a.hidden, a.batch, exp, a.spectral_norm)
     runs = {f"MADAC, {name}": (lambda m=m: m.update(pol.clone())) for name, m in agents.items()}
-    runs.update({
-        "MADAC discriminator step only": lambda: sac_only.update_discriminator(pol, exp),
-        "MADAC SAC step only (SACLoss)": lambda: sac_only.update_policy(pol.clone()),
-        "plain PyTorch SAC + discriminator": lambda: plain.update(pol, exp),
-        "plain discriminator step only": lambda: plain.disc_step(pol, exp),
-        "plain SAC step only": lambda: plain.sac_step(pol, plain_r),
-    })
+    runs.update(
+        {
+            "MADAC discriminator step only": lambda: sac_only.update_discriminator(pol, exp),
+            "MADAC SAC step only (SACLoss)": lambda: sac_only.update_policy(pol.clone()),
+            "plain PyTorch SAC + discriminator": lambda: plain.update(pol, exp),
+            "plain discriminator step only": lambda: plain.disc_step(pol, exp),
+            "plain SAC step only": lambda: plain.sac_step(pol, plain_r),
+        }
+    )
     if a.compile:  # the SAC step compiled; the discriminator's double backward stays eager
         plain_c = PlainMADAC(a.agents, obs, a.hidden, sn=a.spectral_norm)
         plain_sac = torch.compile(plain_c.sac_step)
-        runs["plain PyTorch, SAC step compiled"] = \
-            lambda: plain_sac(pol, plain_c.disc_step(pol, exp))
+        runs["plain PyTorch, SAC step compiled"] = lambda: plain_sac(
+            pol, plain_c.disc_step(pol, exp)
+        )
     first = {}
     for k, fn in runs.items():  # warm-up (and compilation)
         t0 = time.perf_counter()
@@ -457,20 +544,27 @@ def main() -> None:
         return statistics.median(x / y for x, y in zip(rates[k], rates[ref], strict=True))
 
     base, eager = "plain PyTorch SAC + discriminator", "MADAC, defaults"
-    print(f"N={a.agents} batch={a.batch} hidden={a.hidden} threads={a.threads} "
-          f"spectral_norm={a.spectral_norm}, {a.rounds} interleaved rounds of {a.updates} updates; "
-          "medians of the rates and of the ratios within a round")
+    print(
+        f"N={a.agents} batch={a.batch} hidden={a.hidden} threads={a.threads} "
+        f"spectral_norm={a.spectral_norm}, {a.rounds} interleaved rounds of {a.updates} updates; "
+        "medians of the rates and of the ratios within a round"
+    )
     for k, v in med.items():
-        print(f"  {k:<42} {v:7.1f} updates/s   {ratio(k, base):5.2f}x plain   "
-              f"{ratio(k, eager):5.2f}x defaults"
-              + (f"   (first 3: {first[k]:.0f} s)" if first[k] > 5 else ""))
+        print(
+            f"  {k:<42} {v:7.1f} updates/s   {ratio(k, base):5.2f}x plain   "
+            f"{ratio(k, eager):5.2f}x defaults"
+            + (f"   (first 3: {first[k]:.0f} s)" if first[k] > 5 else "")
+        )
     for name, s in variants.items():
         if s:
             print(f"  {name}: {_settings_text(s)}")
-    ratios = {"madac_eager_over_plain": ratio(eager, base),
-              "disc_step_over_plain":
-                  ratio("MADAC discriminator step only", "plain discriminator step only"),
-              "sac_step_over_plain": ratio("MADAC SAC step only (SACLoss)", "plain SAC step only")}
+    ratios = {
+        "madac_eager_over_plain": ratio(eager, base),
+        "disc_step_over_plain": ratio(
+            "MADAC discriminator step only", "plain discriminator step only"
+        ),
+        "sac_step_over_plain": ratio("MADAC SAC step only (SACLoss)", "plain SAC step only"),
+    }
     for name in variants:
         if name != "defaults":
             ratios[f"madac_{name}_over_plain"] = ratio(f"MADAC, {name}", base)
@@ -481,22 +575,34 @@ def main() -> None:
         checks = {**EAGER_VARIANTS, **({} if a.no_compile else {"compiled": COMPILED})}
         for name, s in checks.items():
             par = parity(s, a.agents, a.hidden, a.batch, a.parity_updates)
-            print(f"  {name} vs defaults over {par['updates']} updates (same seed): losses within "
-                  f"{par['max_rel_loss_diff']:.1e} (relative), parameters within "
-                  f"{par['max_param_diff']:.1e}")
+            print(
+                f"  {name} vs defaults over {par['updates']} updates (same seed): losses within "
+                f"{par['max_rel_loss_diff']:.1e} (relative), parameters within "
+                f"{par['max_param_diff']:.1e}"
+            )
             ratios[f"{name}_parity_max_rel_loss_diff"] = par["max_rel_loss_diff"]
     if a.profile:
         ours_wall, ours_aten = aten_ms(lambda: agents["defaults"].update(pol.clone()))
         plain_wall, plain_aten = aten_ms(lambda: plain.update(pol, exp))
-        print(f"  profile (one update, torch.profiler): MADAC {ours_wall:.1f} ms, "
-              f"{ours_aten:.1f} ms in ATen ops; plain {plain_wall:.1f} ms, {plain_aten:.1f} ms")
-        ratios.update(profile_madac_aten_ms=ours_aten, profile_madac_wall_ms=ours_wall,
-                      profile_plain_aten_ms=plain_aten, profile_plain_wall_ms=plain_wall)
-        for name, fn in (("madac", lambda: agents["defaults"].update(pol.clone())),
-                         ("plain", lambda: plain.update(pol, exp))):
+        print(
+            f"  profile (one update, torch.profiler): MADAC {ours_wall:.1f} ms, "
+            f"{ours_aten:.1f} ms in ATen ops; plain {plain_wall:.1f} ms, {plain_aten:.1f} ms"
+        )
+        ratios.update(
+            profile_madac_aten_ms=ours_aten,
+            profile_madac_wall_ms=ours_wall,
+            profile_plain_aten_ms=plain_aten,
+            profile_plain_wall_ms=plain_wall,
+        )
+        for name, fn in (
+            ("madac", lambda: agents["defaults"].update(pol.clone())),
+            ("plain", lambda: plain.update(pol, exp)),
+        ):
             shares = python_shares(fn)
-            print(f"  cProfile, {name} update, own time: "
-                  + ", ".join(f"{k} {v:.0%}" for k, v in shares.items()))
+            print(
+                f"  cProfile, {name} update, own time: "
+                + ", ".join(f"{k} {v:.0%}" for k, v in shares.items())
+            )
             ratios.update({f"profile_{name}_share_{k}": v for k, v in shares.items()})
     if not a.no_collection:
         rates = collection_rates(a.agents, a.hidden, collect_envs, collect_frames)
@@ -506,12 +612,21 @@ def main() -> None:
     if a.iteration_frames:
         iters = {"iteration": {}, **({} if a.no_compile else {"iteration_compiled": COMPILED})}
         for key, s in iters.items():
-            it = iteration_ratio(a.agents, a.hidden, a.iteration_frames, iter_envs, batch=a.batch,
-                                 settings=s, repeats=a.iteration_repeats)
-            print(f"  training iteration ({_settings_text(s) or 'defaults'}; num_envs {iter_envs}, "
-                  f"utd 0.25, scenario 4): ours {it['ours_s_per_10k']:.0f} s, plain "
-                  f"{it['plain_s_per_10k']:.0f} s per 10,000 frames "
-                  f"({it['over_plain']:.2f}x plain)")
+            it = iteration_ratio(
+                a.agents,
+                a.hidden,
+                a.iteration_frames,
+                iter_envs,
+                batch=a.batch,
+                settings=s,
+                repeats=a.iteration_repeats,
+            )
+            print(
+                f"  training iteration ({_settings_text(s) or 'defaults'}; num_envs {iter_envs}, "
+                f"utd 0.25, scenario 4): ours {it['ours_s_per_10k']:.0f} s, plain "
+                f"{it['plain_s_per_10k']:.0f} s per 10,000 frames "
+                f"({it['over_plain']:.2f}x plain)"
+            )
             ratios[f"{key}_over_plain"] = it["over_plain"]
     if not a.no_maigdt:
         sys.path.insert(0, str(Path(__file__).parent))
@@ -519,8 +634,10 @@ def main() -> None:
 
         m = maigdt_throughput(n_agents=a.agents, threads=a.threads, **maigdt_kw)
         steps = ", ".join(f"{e} env(s) {ms:.1f} ms" for e, ms in m["step_ms"].items())
-        print(f"MAIGDT (N={a.agents}): {m['sequences_per_s']:.0f} training sequences/s "
-              f"({m['update_ms']:.0f} ms per update); policy per env step: {steps}")
+        print(
+            f"MAIGDT (N={a.agents}): {m['sequences_per_s']:.0f} training sequences/s "
+            f"({m['update_ms']:.0f} ms per update); policy per env step: {steps}"
+        )
         ratios["maigdt_sequences_per_s"] = m["sequences_per_s"]
     print(json.dumps({k: float(f"{v:.4g}") for k, v in ratios.items()}))
 

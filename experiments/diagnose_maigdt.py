@@ -46,7 +46,8 @@ def _row(name: str, err: torch.Tensor) -> str:
 def diagnose(model, path: str, n_agents: int, obs_dim: int, sequences: int) -> list[str]:
     cfg = model.cfg
     td, _ = read_offline_datasets([path], cfg, n_agents, obs_dim)
-    if DROP_KEY in td.keys():  # as training samples them: without the perturbed steps of a burst file
+    if DROP_KEY in td.keys():
+        # as training samples them: without the perturbed steps of a burst file
         td, _ = drop_flagged_steps(td)
     flat = load_sequences(td, cfg.slice_len, batch_size=sequences * cfg.slice_len).sample()
     b = sequence_batch(flat, cfg.slice_len, cfg.context)
@@ -61,11 +62,15 @@ def diagnose(model, path: str, n_agents: int, obs_dim: int, sequences: int) -> l
     with torch.no_grad():
         z = model.z(obs[:, off:].transpose(1, 2))
         s, a = obs[:, :k].transpose(1, 2), act.transpose(1, 2)
-        runs = {"as recorded": model.predict(z, s, a),
-                "z from another slice": model.predict(z[perm], s, a),
-                "actions from another slice": model.predict(z, s, a[perm])}
-    lines = [f"{path}: {obs.shape[0]} slices of {cfg.slice_len} steps; squared error (normalised units)",
-             f"  {'inputs':<34} {'all':>8} {'surge':>8} {'yaw':>8}"]
+        runs = {
+            "as recorded": model.predict(z, s, a),
+            "z from another slice": model.predict(z[perm], s, a),
+            "actions from another slice": model.predict(z, s, a[perm]),
+        }
+    lines = [
+        f"{path}: {obs.shape[0]} slices of {cfg.slice_len} steps; squared error (normalised units)",
+        f"  {'inputs':<34} {'all':>8} {'surge':>8} {'yaw':>8}",
+    ]
     lines += [_row(name, err(p.transpose(1, 2))) for name, p in runs.items()]
     prev = torch.cat([act[:, :1], act[:, :-1]], 1)
     lines.append(_row("copy previous action", err(prev)))
@@ -74,8 +79,8 @@ def diagnose(model, path: str, n_agents: int, obs_dim: int, sequences: int) -> l
 
 
 def _sampling_floor(path: str, model) -> list[str]:
-    """The ``the policy's own mean`` rows: recorded actions against ``tanh(loc)`` of the policy
-    that sampled them (its deterministic action, in the normalised units), whole file and per source."""
+    """The ``the policy's own mean`` rows: recorded actions against ``tanh(loc)`` of the policy that
+    sampled them (its deterministic action, in the normalised units), whole file and per source."""
     td, meta = read_dataset(path, with_metadata=True)
     if ("agents", "loc") not in td.keys(True):
         return []

@@ -1,14 +1,15 @@
 """Evaluate every trained job of a sweep: ``stage=evaluate`` on each job's kept policy.
 
-    python experiments/evaluate_sweep.py <multirun dir> [--suite test] [--episodes N] [--registry DIR]
-        [--safe] [--force] [--dry-run] [--report] [-- <extra overrides>]
+    python experiments/evaluate_sweep.py <multirun dir> [--suite test] [--episodes N]
+        [--registry DIR] [--safe] [--force] [--dry-run] [--report] [-- <extra overrides>]
 
 For every job directory below the sweep directory (one holding ``.hydra/config.yaml`` and a
 ``checkpoint.pt``), runs, one after the other,
 
-    python -m fisher_rl stage=evaluate evaluate.policy=<job>/policy.pt evaluate.suite=<suite> scenario=..
-        n_agents=.. seed=.. reward=.. paths.data=.. [the job's env.* / dynamics overrides]
-        [evaluate.registry=<DIR>] hydra.run.dir=<job>/evaluation
+    python -m fisher_rl stage=evaluate evaluate.policy=<job>/policy.pt evaluate.suite=<suite>
+        scenario=.. n_agents=.. seed=.. reward=.. paths.data=..
+        [the job's env.* / dynamics overrides] [evaluate.registry=<DIR>]
+        hydra.run.dir=<job>/evaluation
 
 (``policy.pt``: the policy the run kept, best on validation by default; ``checkpoint.pt`` for a
 job made before runs kept one; with ``--safe`` also ``safe_policy.pt``, the safe selection rule's,
@@ -41,7 +42,8 @@ _ENV_PREFIXES = ("env.", "dynamics")
 
 
 def quote(value) -> str:
-    """A Hydra override value that may hold ``,``, ``=``, spaces or quotes (job directory names do)."""
+    """A Hydra override value that may hold ``,``, ``=``, spaces or quotes
+    (job directory names do)."""
     s = str(value).replace("\\", "\\\\").replace("'", "\\'")
     return f"'{s}'"
 
@@ -56,8 +58,14 @@ def find_jobs(sweep: Path) -> list[Path]:
     return jobs
 
 
-def evaluate_command(job: Path, episodes: int | None = None, extra: list[str] = (), suite: str = "test",
-                     registry: Path | None = None, rule: str = "best") -> tuple[list[str], Path]:
+def evaluate_command(
+    job: Path,
+    episodes: int | None = None,
+    extra: list[str] = (),
+    suite: str = "test",
+    registry: Path | None = None,
+    rule: str = "best",
+) -> tuple[list[str], Path]:
     """``(argv, cwd)`` of the ``stage=evaluate`` run of one job's policy kept by ``rule`` (``best``:
     ``policy.pt``, the run's own choice; ``safe``: ``safe_policy.pt``)."""
     cfg = yaml.safe_load((job / ".hydra" / "config.yaml").read_text()) or {}
@@ -67,22 +75,32 @@ def evaluate_command(job: Path, episodes: int | None = None, extra: list[str] = 
         h = (yaml.safe_load(hydra_file.read_text()) or {}).get("hydra") or {}
         cwd = Path((h.get("runtime") or {}).get("cwd") or cwd)
     ov_file = job / ".hydra" / "overrides.yaml"
-    overrides = [str(o) for o in (yaml.safe_load(ov_file.read_text()) or [])] if ov_file.is_file() else []
+    overrides = (
+        [str(o) for o in (yaml.safe_load(ov_file.read_text()) or [])] if ov_file.is_file() else []
+    )
     env_overrides = [o for o in overrides if o.lstrip("+~").startswith(_ENV_PREFIXES)]
     if rule == "safe":
         policy = job / "safe_policy.pt"
     else:
         policy = job / "policy.pt" if (job / "policy.pt").is_file() else job / "checkpoint.pt"
-    argv = [sys.executable, "-m", "fisher_rl", "stage=evaluate",
-            f"evaluate.policy={quote(policy.resolve())}", f"evaluate.suite={suite}",
-            f"scenario={quote(cfg.get('scenario', '1'))}", f"n_agents={int(cfg.get('n_agents', 2))}",
-            f"seed={int(cfg.get('seed', 0))}", f"reward={cfg.get('reward', 'mixed')}",
-            f"paths.data={quote((cfg.get('paths') or {}).get('data', './data'))}",
-            *env_overrides,
-            *([f"evaluate.episodes={episodes}"] if episodes else []),
-            *([f"evaluate.registry={quote(Path(registry).resolve())}"] if registry else []),
-            f"hydra.run.dir={quote((job / EVALUATION_DIRS[rule]).resolve())}",
-            *extra]
+    argv = [
+        sys.executable,
+        "-m",
+        "fisher_rl",
+        "stage=evaluate",
+        f"evaluate.policy={quote(policy.resolve())}",
+        f"evaluate.suite={suite}",
+        f"scenario={quote(cfg.get('scenario', '1'))}",
+        f"n_agents={int(cfg.get('n_agents', 2))}",
+        f"seed={int(cfg.get('seed', 0))}",
+        f"reward={cfg.get('reward', 'mixed')}",
+        f"paths.data={quote((cfg.get('paths') or {}).get('data', './data'))}",
+        *env_overrides,
+        *([f"evaluate.episodes={episodes}"] if episodes else []),
+        *([f"evaluate.registry={quote(Path(registry).resolve())}"] if registry else []),
+        f"hydra.run.dir={quote((job / EVALUATION_DIRS[rule]).resolve())}",
+        *extra,
+    ]
     return argv, cwd
 
 
@@ -91,14 +109,28 @@ def main(argv=None) -> int:
     extra = []
     if "--" in argv:
         i = argv.index("--")
-        argv, extra = argv[:i], argv[i + 1:]
+        argv, extra = argv[:i], argv[i + 1 :]
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("sweep", type=Path, help="a multirun directory (or a parent of several)")
-    ap.add_argument("--suite", default="test", help="the evaluation suite (src/fisher_rl/conf/suites; default test)")
-    ap.add_argument("--episodes", type=int, default=None, help="episodes per policy (default: the suite's)")
-    ap.add_argument("--registry", type=Path, default=None, help="also publish into this results registry")
-    ap.add_argument("--safe", action="store_true", help="also evaluate each job's safe_policy.pt (the safe rule)")
-    ap.add_argument("--force", action="store_true", help="re-evaluate jobs that already have evaluation.json")
+    ap.add_argument(
+        "--suite",
+        default="test",
+        help="the evaluation suite (src/fisher_rl/conf/suites; default test)",
+    )
+    ap.add_argument(
+        "--episodes", type=int, default=None, help="episodes per policy (default: the suite's)"
+    )
+    ap.add_argument(
+        "--registry", type=Path, default=None, help="also publish into this results registry"
+    )
+    ap.add_argument(
+        "--safe",
+        action="store_true",
+        help="also evaluate each job's safe_policy.pt (the safe rule)",
+    )
+    ap.add_argument(
+        "--force", action="store_true", help="re-evaluate jobs that already have evaluation.json"
+    )
     ap.add_argument("--dry-run", action="store_true", help="print the commands only")
     ap.add_argument("--report", action="store_true", help="then run stage=report path=<sweep>")
     args = ap.parse_args(argv)
@@ -107,7 +139,9 @@ def main(argv=None) -> int:
         return 2
     jobs = find_jobs(args.sweep)
     if not jobs:
-        print(f"{args.sweep}: no job with a checkpoint.pt (stage=pipeline jobs evaluate themselves)")
+        print(
+            f"{args.sweep}: no job with a checkpoint.pt (stage=pipeline jobs evaluate themselves)"
+        )
     failed = []
     env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
     rules = ("best", "safe") if args.safe else ("best",)
@@ -118,19 +152,32 @@ def main(argv=None) -> int:
                 print(f"[{k}/{len(jobs)}] {name}: already evaluated (--force re-evaluates)")
                 continue
             if rule == "safe" and not (job / "safe_policy.pt").is_file():
-                print(f"[{k}/{len(jobs)}] {name}: no safe_policy.pt (a run from before the safe rule)")
+                print(
+                    f"[{k}/{len(jobs)}] {name}: no safe_policy.pt (a run from before the safe rule)"
+                )
                 continue
             cmd, cwd = evaluate_command(job, args.episodes, extra, args.suite, args.registry, rule)
-            print(f"[{k}/{len(jobs)}] {name}\n  (cd {cwd} && python {' '.join(cmd[1:])})", flush=True)
+            print(
+                f"[{k}/{len(jobs)}] {name}\n  (cd {cwd} && python {' '.join(cmd[1:])})", flush=True
+            )
             if args.dry_run:
                 continue
             if subprocess.run(cmd, cwd=cwd, env=env).returncode != 0:
                 failed.append(job)
     if failed:
-        print(f"{len(failed)} evaluation(s) failed: " + ", ".join(j.name for j in failed), file=sys.stderr)
+        print(
+            f"{len(failed)} evaluation(s) failed: " + ", ".join(j.name for j in failed),
+            file=sys.stderr,
+        )
     if args.report and not args.dry_run:
-        cmd = [sys.executable, "-m", "fisher_rl", "stage=report", f"path={quote(args.sweep.resolve())}",
-               f"hydra.run.dir={quote((args.sweep / 'report' / '.hydra_run').resolve())}"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "fisher_rl",
+            "stage=report",
+            f"path={quote(args.sweep.resolve())}",
+            f"hydra.run.dir={quote((args.sweep / 'report' / '.hydra_run').resolve())}",
+        ]
         print(f"report: python {' '.join(cmd[1:])}", flush=True)
         if subprocess.run(cmd, env=env).returncode != 0:
             return 1

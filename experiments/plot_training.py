@@ -90,7 +90,8 @@ def stage_settings(config: dict) -> tuple[str, dict]:
 
 
 def method_name(config: dict) -> str:
-    """The report's column name of a job (``fisher_rl.stages.evaluate.method_name`` from a config)."""
+    """The report's column name of a job (``fisher_rl.stages.evaluate.method_name``
+    from a config)."""
     name, stage = stage_settings(config)
     if name == "madac":
         disc = config.get("discriminator") or (stage.get("algo") or {}).get("discriminator")
@@ -129,7 +130,9 @@ def load_job(job_dir: Path) -> Job | None:
         return None
     config = yaml.safe_load(cfg_file.read_text()) or {}
     ov_file = job_dir / ".hydra" / "overrides.yaml"
-    overrides = [str(o) for o in (yaml.safe_load(ov_file.read_text()) or [])] if ov_file.is_file() else []
+    overrides = (
+        [str(o) for o in (yaml.safe_load(ov_file.read_text()) or [])] if ov_file.is_file() else []
+    )
     name, _ = stage_settings(config)
     if name == "pipeline":
         metrics = _pipeline_metrics(job_dir)
@@ -163,8 +166,10 @@ def _csv_metrics(eval_dir: Path) -> dict | None:
                 continue
     if not rows:
         return None
-    return {"history": {"evaluations": [{"frames": k, **v} for k, v in sorted(rows.items())]},
-            "partial": True}
+    return {
+        "history": {"evaluations": [{"frames": k, **v} for k, v in sorted(rows.items())]},
+        "partial": True,
+    }
 
 
 def find_jobs(paths) -> list[Job]:
@@ -190,8 +195,11 @@ def _label_candidates(job: Job) -> dict[str, str]:
     cfg = job.config
     _, stage = stage_settings(cfg)
     tasks = stage.get("tasks")
-    cand = {"n_experts": str(cfg.get("n_experts")), "n_agents": str(cfg.get("n_agents")),
-            "tasks": "+".join(map(str, tasks)) if tasks else "-"}
+    cand = {
+        "n_experts": str(cfg.get("n_experts")),
+        "n_agents": str(cfg.get("n_agents")),
+        "tasks": "+".join(map(str, tasks)) if tasks else "-",
+    }
     if not job.method.startswith("masac"):
         cand["reward"] = str(cfg.get("reward"))
     sn = (stage.get("algo") or {}).get("use_spectral_norm")
@@ -225,15 +233,20 @@ _X_ALIAS = {"episodes": "episode", "updates": "update"}
 
 def _series(rows, x: str, key: str):
     xs = [x, _X_ALIAS.get(x, x)]
-    pts = [(next(r[k] for k in xs if _num(r.get(k))), r[key]) for r in rows
-           if any(_num(r.get(k)) for k in xs) and _num(r.get(key))]
+    pts = [
+        (next(r[k] for k in xs if _num(r.get(k))), r[key])
+        for r in rows
+        if any(_num(r.get(k)) for k in xs) and _num(r.get(key))
+    ]
     if not pts:
         return None
     a = np.asarray(sorted(pts, key=lambda p: p[0]), dtype=float)
     return a[:, 0], a[:, 1]
 
 
-def job_curves(job: Job, stage: int, x: str, metric: str, per_agent: bool, source: str = "evaluations"):
+def job_curves(
+    job: Job, stage: int, x: str, metric: str, per_agent: bool, source: str = "evaluations"
+):
     """``(curves, dataset)``: ``{(task, agent): (x, y)}`` and ``{(task, agent): (dataset value,
     exact)}`` of one job's training stage ``stage``; ``agent`` is None for the mean over AUVs;
     ``exact`` is False where the AUV's dataset score stands in for the mean over AUVs."""
@@ -272,7 +285,9 @@ def job_curves(job: Job, stage: int, x: str, metric: str, per_agent: bool, sourc
                 curves[(t, a)] = s
             d = (scores.get(t) or {}).get(key(a))
             if not _num(d):
-                d = next((r[f"dataset_{key(a)}"] for r in rows if _num(r.get(f"dataset_{key(a)}"))), None)
+                d = next(
+                    (r[f"dataset_{key(a)}"] for r in rows if _num(r.get(f"dataset_{key(a)}"))), None
+                )
             if _num(d):
                 dataset[(t, a)] = (float(d), True)
             elif a is not None and _num((scores.get(t) or {}).get(metric)):
@@ -290,7 +305,9 @@ def band(runs: list[tuple[np.ndarray, np.ndarray]]):
     grid = grid[(grid >= lo) & (grid <= hi)]
     if grid.size == 0:
         return None
-    ys = np.stack([np.interp(grid, np.asarray(x, dtype=float), np.asarray(y, dtype=float)) for x, y in runs])
+    ys = np.stack(
+        [np.interp(grid, np.asarray(x, dtype=float), np.asarray(y, dtype=float)) for x, y in runs]
+    )
     return grid, ys.mean(0), ys.std(0)
 
 
@@ -300,8 +317,11 @@ def final_values(runs) -> tuple[float, float, int]:
     return float(last.mean()), float(last.std()), len(last)
 
 
-def collect(jobs: list[Job], stage: int, x: str, metric: str, per_agent: bool, source: str = "evaluations"):
-    """``(series, dataset)``: ``{panel: {label: [(x, y) per job]}}`` and ``{panel: dataset mean}``."""
+def collect(
+    jobs: list[Job], stage: int, x: str, metric: str, per_agent: bool, source: str = "evaluations"
+):
+    """``(series, dataset)``: ``{panel: {label: [(x, y) per job]}}`` and
+    ``{panel: dataset mean}``."""
     series: dict = defaultdict(lambda: defaultdict(list))
     dsets: dict = defaultdict(list)
     for job in jobs:
@@ -324,15 +344,18 @@ def _panel_title(panel, stage: int) -> str:
     return what if agent is None else f"{what}, AUV {agent + 1}"
 
 
-def plot(series, dataset, path: Path, stage: int, x: str, metric: str, title: str | None = None) -> Path:
+def plot(
+    series, dataset, path: Path, stage: int, x: str, metric: str, title: str | None = None
+) -> Path:
     from fisher_rl.envs.render import AUV_COLORS
     from fisher_rl.utils.io import atomic_path
 
     panels = sorted(series, key=lambda p: (str(p[0]), -1 if p[1] is None else p[1]))
     tasks = list(dict.fromkeys(str(p[0]) for p in panels))
     ncols = max(sum(1 for p in panels if str(p[0]) == t) for t in tasks)
-    fig, axes = plt.subplots(len(tasks), ncols, figsize=(5.2 * ncols, 3.8 * len(tasks)), dpi=100,
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        len(tasks), ncols, figsize=(5.2 * ncols, 3.8 * len(tasks)), dpi=100, squeeze=False
+    )
     labels = list(dict.fromkeys(lab for p in panels for lab in series[p]))
     colours = {lab: AUV_COLORS[i % len(AUV_COLORS)] for i, lab in enumerate(labels)}
     col_of = defaultdict(int)
@@ -348,8 +371,15 @@ def plot(series, dataset, path: Path, stage: int, x: str, metric: str, title: st
             if b is None:
                 continue
             grid, mean, std = b
-            ax.plot(grid, mean, color=colours[lab], lw=1.6, marker="o" if grid.size < 30 else None, ms=3,
-                    label=f"{lab} ({len(runs)} run{'s' * (len(runs) > 1)})")
+            ax.plot(
+                grid,
+                mean,
+                color=colours[lab],
+                lw=1.6,
+                marker="o" if grid.size < 30 else None,
+                ms=3,
+                label=f"{lab} ({len(runs)} run{'s' * (len(runs) > 1)})",
+            )
             ax.fill_between(grid, mean - std, mean + std, color=colours[lab], alpha=0.2, lw=0)
         if panel in dataset:
             ax.axhline(dataset[panel], color="k", ls="--", lw=1.2, label="dataset mean")
@@ -401,8 +431,10 @@ def plot_discriminator(jobs: list[Job], x: str, path: Path, title: str | None = 
     colours = {lab: AUV_COLORS[i % len(AUV_COLORS)] for i, lab in enumerate(labels)}
     ncols = 3
     nrows = math.ceil(len(found) / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols, 3.8 * nrows), dpi=100, squeeze=False)
-    for ax in axes.flat[len(found):]:
+    fig, axes = plt.subplots(
+        nrows, ncols, figsize=(5.2 * ncols, 3.8 * nrows), dpi=100, squeeze=False
+    )
+    for ax in axes.flat[len(found) :]:
         ax.set_visible(False)
     for ax, (key, by_label) in zip(axes.flat, found.items(), strict=False):
         for lab, runs in by_label.items():
@@ -431,30 +463,44 @@ def discriminator_table(found: dict) -> list[str]:
     how many runs end with the absorbing logit above their policy rows' mean logit."""
     labels = list(dict.fromkeys(lab for s in found.values() for lab in s))
     keys = list(found)
-    lines = [f"{'method':<32} " + " ".join(f"{k.removeprefix('disc_')[:22]:>22}" for k in keys)
-             + "  absorbing > policy"]
+    lines = [
+        f"{'method':<32} "
+        + " ".join(f"{k.removeprefix('disc_')[:22]:>22}" for k in keys)
+        + "  absorbing > policy"
+    ]
     for lab in labels:
         cells = []
         for k in keys:
             runs = found[k].get(lab)
             cells.append(f"{final_values(runs)[0]:>22.4f}" if runs else f"{'-':>22}")
         above = "-"
-        absorbing, policy = found.get("disc_absorbing_logit", {}).get(lab), found.get("disc_policy_logit", {}).get(lab)
+        absorbing, policy = (
+            found.get("disc_absorbing_logit", {}).get(lab),
+            found.get("disc_policy_logit", {}).get(lab),
+        )
         if absorbing and policy and len(absorbing) == len(policy):
-            above = f"{sum(float(a[1][-1]) > float(p[1][-1]) for a, p in zip(absorbing, policy, strict=True))}/{len(policy)}"
+            n_above = sum(
+                float(a[1][-1]) > float(p[1][-1]) for a, p in zip(absorbing, policy, strict=True)
+            )
+            above = f"{n_above}/{len(policy)}"
         lines.append(f"{lab[:32]:<32} " + " ".join(cells) + f"  {above}")
     return lines
 
 
 def final_table(series, dataset, stage: int) -> list[str]:
-    lines = [f"{'method':<32} {'panel':<22} {'runs':>4} {'final x':>8}  {'final (mean ± std)':<20} dataset"]
+    lines = [
+        f"{'method':<32} {'panel':<22} {'runs':>4} {'final x':>8}  "
+        f"{'final (mean ± std)':<20} dataset"
+    ]
     for panel in sorted(series, key=lambda p: (str(p[0]), -1 if p[1] is None else p[1])):
         for lab, runs in series[panel].items():
             m, s, n = final_values(runs)
             xs = sorted({int(x[-1]) for x, _ in runs})
             ds = f"{dataset[panel]:.3f}" if panel in dataset else "-"
-            lines.append(f"{lab:<32} {_panel_title(panel, stage):<22} {n:>4} {'/'.join(map(str, xs)):>8}  "
-                         f"{f'{m:.3f} ± {s:.3f}':<20} {ds}")
+            lines.append(
+                f"{lab:<32} {_panel_title(panel, stage):<22} {n:>4} {'/'.join(map(str, xs)):>8}  "
+                f"{f'{m:.3f} ± {s:.3f}':<20} {ds}"
+            )
     return lines
 
 
@@ -465,12 +511,18 @@ def _duration(s: float | None) -> str:
 
 
 def wall_table(jobs: list[Job]) -> list[str]:
-    """The wall-clock of each job's training (``wall_s``; a pipeline job: its MADAC + MAIGDT steps)."""
+    """The wall-clock of each job's training (``wall_s``; a pipeline job: its
+    MADAC + MAIGDT steps)."""
     lines = [f"{'job':<56} {'method':<24} {'seed':>4} {'wall-clock':>10}"]
     for j in jobs:
-        lines.append(f"{j.path.name[:56]:<56} {j.label[:24]:<24} {str(j.seed):>4} {_duration(j.wall_s):>10}")
+        lines.append(
+            f"{j.path.name[:56]:<56} {j.label[:24]:<24} {str(j.seed):>4} {_duration(j.wall_s):>10}"
+        )
     walls = [j.wall_s for j in jobs if j.wall_s is not None]
-    lines.append(f"{'total (one job at a time)':<56} {'':<24} {'':>4} {_duration(sum(walls) if walls else None):>10}")
+    lines.append(
+        f"{'total (one job at a time)':<56} {'':<24} {'':>4} "
+        f"{_duration(sum(walls) if walls else None):>10}"
+    )
     return lines
 
 
@@ -478,17 +530,35 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("dirs", nargs="+", help="multirun (sweep) directories or job directories")
     ap.add_argument("--out", help="PNG to write (default: <first dir>/training_<x>.png)")
-    ap.add_argument("--x", choices=("episodes", "updates", "frames"),
-                    help="x axis (default: episodes for stage-1 jobs, updates for stage-2 jobs)")
+    ap.add_argument(
+        "--x",
+        choices=("episodes", "updates", "frames"),
+        help="x axis (default: episodes for stage-1 jobs, updates for stage-2 jobs)",
+    )
     ap.add_argument("--metric", default="normalised_return")
-    ap.add_argument("--source", choices=("evaluations", "episodes"), default="evaluations",
-                    help="stage 1: deterministic evaluations (default) or training episodes")
-    ap.add_argument("--stage", type=int, choices=(1, 2),
-                    help="which training stage to plot (default: from the jobs; pipeline jobs have both)")
-    ap.add_argument("--per-agent", action=argparse.BooleanOptionalAction, default=None,
-                    help="one panel per AUV (default: yes for stage 2, no for stage 1)")
-    ap.add_argument("--discriminator", action="store_true",
-                    help="stage 1: the discriminator's diagnostics (disc_*) instead of --metric")
+    ap.add_argument(
+        "--source",
+        choices=("evaluations", "episodes"),
+        default="evaluations",
+        help="stage 1: deterministic evaluations (default) or training episodes",
+    )
+    ap.add_argument(
+        "--stage",
+        type=int,
+        choices=(1, 2),
+        help="which training stage to plot (default: from the jobs; pipeline jobs have both)",
+    )
+    ap.add_argument(
+        "--per-agent",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="one panel per AUV (default: yes for stage 2, no for stage 1)",
+    )
+    ap.add_argument(
+        "--discriminator",
+        action="store_true",
+        help="stage 1: the discriminator's diagnostics (disc_*) instead of --metric",
+    )
     ap.add_argument("--title")
     args = ap.parse_args(argv)
 
@@ -503,14 +573,20 @@ def main(argv=None) -> int:
         if args.x in ("updates",) and 2 in stages:
             stage = 2
         elif len(stages) > 1:
-            print("jobs of both training stages (or pipeline jobs): choose one with --stage 1|2", file=sys.stderr)
+            print(
+                "jobs of both training stages (or pipeline jobs): choose one with --stage 1|2",
+                file=sys.stderr,
+            )
             return 2
         else:
             stage = stages.pop()
     x = args.x or DEFAULT_X[stage]
     if args.discriminator:
         if stage != 1:
-            print("--discriminator: only stage-1 (MADAC/MAIDAC) jobs log the discriminator", file=sys.stderr)
+            print(
+                "--discriminator: only stage-1 (MADAC/MAIDAC) jobs log the discriminator",
+                file=sys.stderr,
+            )
             return 2
         out = Path(args.out) if args.out else Path(args.dirs[0]) / f"discriminator_{x}.png"
         path, found = plot_discriminator(jobs, x, out, title=args.title)
@@ -523,11 +599,22 @@ def main(argv=None) -> int:
     per_agent = (stage == 2) if args.per_agent is None else args.per_agent
     series, dataset = collect(jobs, stage, x, args.metric, per_agent, args.source)
     if not series:
-        print(f"no {args.metric} rows against {x} in the stage-{stage} metrics of {len(jobs)} job(s)", file=sys.stderr)
+        print(
+            f"no {args.metric} rows against {x} in the stage-{stage} metrics of {len(jobs)} job(s)",
+            file=sys.stderr,
+        )
         return 2
     out = Path(args.out) if args.out else Path(args.dirs[0]) / f"training_{x}.png"
     what = "Stage 1 (online training)" if stage == 1 else "Stage 2 (offline)"
-    plot(series, dataset, out, stage, x, args.metric, title=args.title or f"{what}: mean ± std across seeds")
+    plot(
+        series,
+        dataset,
+        out,
+        stage,
+        x,
+        args.metric,
+        title=args.title or f"{what}: mean ± std across seeds",
+    )
     print("\n".join(final_table(series, dataset, stage)))
     print()
     print("\n".join(wall_table(jobs)))

@@ -1,4 +1,5 @@
-"""A complete learner in one module: REINFORCE on the env reward (docs/architecture.md, "How to add a learner")."""
+"""A complete learner in one module: REINFORCE on the env reward (docs/architecture.md,
+"How to add a learner")."""
 
 from dataclasses import dataclass, field
 
@@ -13,7 +14,8 @@ from fisher_rl.train.config import experiment
 
 
 @dataclass
-class ReinforceConfig(AlgorithmConfig):  # the algorithm's own settings, and the class they configure
+class ReinforceConfig(AlgorithmConfig):
+    # the algorithm's own settings, and the class they configure
     lr: float = 1e-3
     hidden: int = 16
 
@@ -35,11 +37,18 @@ class Reinforce(Learner):
     def __init__(self, cfg: ReinforceConfig, specs: AgentSpecs, experiment=None):
         super().__init__()
         self.cfg = cfg
-        self.actor = make_actor(specs.obs_dim, specs.n_agents, specs.action_low, specs.action_high,
-                                hidden=cfg.hidden, return_log_prob=True)
+        self.actor = make_actor(
+            specs.obs_dim,
+            specs.n_agents,
+            specs.action_low,
+            specs.action_high,
+            hidden=cfg.hidden,
+            return_log_prob=True,
+        )
         self.optim = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
 
-    def update(self, batch):  # batch [num_envs, T]: one gradient step, advantage = reward - batch mean
+    def update(self, batch):
+        # batch [num_envs, T]: one gradient step, advantage = reward - batch mean
         reward = batch.get(("next", *REWARD_KEY)).squeeze(-1)
         log_prob = self.actor.get_dist(batch).log_prob(batch.get(ACTION_KEY))
         loss = -(log_prob * (reward - reward.mean())).mean()
@@ -53,11 +62,14 @@ class Reinforce(Learner):
         return {"actor": self.actor, "optim": self.optim}
 
 
-register_learner("reinforce", ReinforceStage, as_config=True)  # stage=reinforce, on the one training stage
+# stage=reinforce, on the one training stage
+register_learner("reinforce", ReinforceStage, as_config=True)
 
 
 @register_policy_loader("reinforce")
 def policy_from_checkpoint(state, env):
-    learner = Reinforce(ReinforceConfig.from_record(state["extra"]["config"]), AgentSpecs.of_env(env))
+    learner = Reinforce(
+        ReinforceConfig.from_record(state["extra"]["config"]), AgentSpecs.of_env(env)
+    )
     learner.actor.load_state_dict(state["modules"]["actor"])
     return learner.actor

@@ -17,8 +17,14 @@ APF = APFConfig()
 
 #: a 60-step scenario with one obstacle: training smoke runs take seconds on it
 SHORT_SCENARIO = {
-    "name": "short", "obstacles": [{"center": [30.0, 14.0], "radius": 4.0}],
-    "target": {"start": [0.0, 0.0], "heading_deg": 0.0, "speed": 1.2, "path": [{"kind": "line", "length": 100.0}]},
+    "name": "short",
+    "obstacles": [{"center": [30.0, 14.0], "radius": 4.0}],
+    "target": {
+        "start": [0.0, 0.0],
+        "heading_deg": 0.0,
+        "speed": 1.2,
+        "path": [{"kind": "line", "length": 100.0}],
+    },
     "max_steps": 60,
 }
 
@@ -37,7 +43,12 @@ def short_expert_file(d: Path, *, max_steps: int = 60, meta: dict | None = None,
     td, _ = expert_demonstrations(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
     rnd = random_transitions(fisher_rl.make_env(str(scen), num_envs=2, seed=3))
     consts = normalisation_constants(td, rnd, env.scenario.obstacles, env.reward_cfg)
-    meta = {"kind": "expert_demonstrations", "expert_version": EXPERT_VERSION, "normalisation": consts, **(meta or {})}
+    meta = {
+        "kind": "expert_demonstrations",
+        "expert_version": EXPERT_VERSION,
+        "normalisation": consts,
+        **(meta or {}),
+    }
     return scen, write_dataset(Path(d) / "experts.mcap", td, meta, **write_kw), td, meta
 
 
@@ -51,14 +62,17 @@ def one_env(overrides) -> list[str]:
 
 
 def split_settings(algo_cls, settings: dict):
-    """``(algorithm config, ExperimentConfig)`` of keyword ``settings``, each key to the class it belongs to."""
+    """``(algorithm config, ExperimentConfig)`` of keyword ``settings``, each key to
+    the class it belongs to."""
     from dataclasses import fields
 
     from fisher_rl.train import ExperimentConfig
 
     own = {f.name for f in fields(algo_cls)}
-    return (algo_cls(**{k: v for k, v in settings.items() if k in own}),
-            ExperimentConfig(**{k: v for k, v in settings.items() if k not in own}))
+    return (
+        algo_cls(**{k: v for k, v in settings.items() if k in own}),
+        ExperimentConfig(**{k: v for k, v in settings.items() if k not in own}),
+    )
 
 
 def stage_overrides(stage: str, algo_cls, settings: dict) -> list[str]:
@@ -70,11 +84,23 @@ def stage_overrides(stage: str, algo_cls, settings: dict) -> list[str]:
     return [f"{stage}.{'algo' if k in own else 'experiment'}.{k}={v}" for k, v in settings.items()]
 
 
-def train(algo_cls, env, experts=None, *, seed: int = 0, out_dir=None, n_experts: int | None = None, eval_env=None,
-          normalise=None, run_logger=None, resume=None, **settings):
-    """Train ``algo_cls``'s learner on ``env`` with ``settings`` (algorithm and experiment keys mixed),
-    validated on ``eval_env``'s episodes, from the first ``n_experts`` expert episodes when given,
-    logging to ``run_logger`` (a logger object; ``logger`` is the experiment's setting)."""
+def train(
+    algo_cls,
+    env,
+    experts=None,
+    *,
+    seed: int = 0,
+    out_dir=None,
+    n_experts: int | None = None,
+    eval_env=None,
+    normalise=None,
+    run_logger=None,
+    resume=None,
+    **settings,
+):
+    """Train ``algo_cls``'s learner on ``env`` with ``settings`` (algorithm and experiment keys
+    mixed), validated on ``eval_env``'s episodes, from the first ``n_experts`` expert episodes when
+    given, logging to ``run_logger`` (a logger object; ``logger`` is the experiment's setting)."""
     from fisher_rl.eval.validation import Validation
     from fisher_rl.stages.expert import select_experts
     from fisher_rl.train import fit
@@ -84,4 +110,14 @@ def train(algo_cls, env, experts=None, *, seed: int = 0, out_dir=None, n_experts
     if experts is not None:
         data["experts"] = select_experts(experts, env.n_agents, env.obs_dim, n_experts)
     validation = Validation.of_env(eval_env, normalise, ex.select) if eval_env is not None else None
-    return fit(algo, ex, env, seed=seed, out_dir=out_dir, validation=validation, logger=run_logger, resume=resume, **data)
+    return fit(
+        algo,
+        ex,
+        env,
+        seed=seed,
+        out_dir=out_dir,
+        validation=validation,
+        logger=run_logger,
+        resume=resume,
+        **data,
+    )

@@ -25,10 +25,20 @@ def _transitions(n, center, terminate_every=0, obs_dim=4, n_agents=2, seed=0):
     act = torch.rand(n, n_agents, 2, generator=g) * 2 - 1
     term = torch.zeros(n, 1, dtype=torch.bool)
     if terminate_every:
-        term[terminate_every - 1::terminate_every] = True
-    return TensorDict({OBS_KEY: obs, ACTION_KEY: act,
-                       "next": {OBS_KEY: obs.clone(), "done": term.clone(), "terminated": term.clone(),
-                                "truncated": torch.zeros_like(term)}}, batch_size=[n])
+        term[terminate_every - 1 :: terminate_every] = True
+    return TensorDict(
+        {
+            OBS_KEY: obs,
+            ACTION_KEY: act,
+            "next": {
+                OBS_KEY: obs.clone(),
+                "done": term.clone(),
+                "terminated": term.clone(),
+                "truncated": torch.zeros_like(term),
+            },
+        },
+        batch_size=[n],
+    )
 
 
 def test_counts_and_the_share_each_weighting_asks_for():
@@ -61,7 +71,9 @@ def test_mix_makes_the_last_rows_the_absorbing_row_and_keeps_the_rest():
     tail = out[-k:]
     assert torch.all(tail.get(OBS_KEY) == 0) and torch.all(tail.get(ABSORBING_KEY) == 1)
     assert torch.all(tail.get(ACTION_KEY) == MID)
-    assert torch.all(tail.get(("next", *OBS_KEY)) == 0) and torch.all(tail.get(("next", *ABSORBING_KEY)) == 1)
+    assert torch.all(tail.get(("next", *OBS_KEY)) == 0) and torch.all(
+        tail.get(("next", *ABSORBING_KEY)) == 1
+    )
     for name in ("done", "terminated", "truncated"):
         assert not tail.get(("next", name)).any() and not tail.get(("next", "agents", name)).any()
     assert torch.equal(AbsorbingRows.absorbing_mask(out), torch.arange(256) >= 256 - k)
@@ -71,7 +83,8 @@ def test_mix_makes_the_last_rows_the_absorbing_row_and_keeps_the_rest():
 
 def _train_discriminator(mode, scale, steps=700):
     """D (spectral norm, GP 1) on expert rows against a policy buffer that terminates once in 500
-    steps; the absorbing input (zero observation) lies nearer the expert's states than the policy's."""
+    steps; the absorbing input (zero observation) lies nearer the expert's
+    states than the policy's."""
     torch.manual_seed(0)
     disc = Discriminator(4, 2, LOW, HIGH, hidden=32, use_spectral_norm=True, absorbing_scale=scale)
     opt = torch.optim.Adam(disc.parameters(), lr=3e-4)
@@ -81,7 +94,9 @@ def _train_discriminator(mode, scale, steps=700):
     ab.count(policy)
     for _ in range(steps):
         batch = ab.mix(policy[torch.randint(0, policy.shape[0], (256,))].clone())
-        out = discriminator_loss(disc, expert[torch.randint(0, expert.shape[0], (256,))], batch, 1.0)
+        out = discriminator_loss(
+            disc, expert[torch.randint(0, expert.shape[0], (256,))], batch, 1.0
+        )
         ab.record(batch, out)
         opt.zero_grad()
         out["loss"].backward()
@@ -92,10 +107,12 @@ def _train_discriminator(mode, scale, steps=700):
 @pytest.mark.parametrize("mode", ["uniform", "occupancy"])
 def test_rare_terminations_leave_the_absorbing_logit_above_the_policys_with_a_unit_flag(mode):
     d = _train_discriminator(mode, 1.0)
-    assert d["disc_buffer_absorbing_share"] == pytest.approx(8 / 4008)  # 8 terminations in 4,000 steps
+    # 8 terminations in 4,000 steps
+    assert d["disc_buffer_absorbing_share"] == pytest.approx(8 / 4008)
     assert d["disc_expert_logit"] > 0 > d["disc_policy_logit"] and d["disc_accuracy"] > 0.9
     # a flag of 1: the absorbing input lies within the Lipschitz reach of the expert's states, and
-    # its logit stays above the policy's however often D sees it (terminating earns more than acting)
+    # its logit stays above the policy's however often D sees it
+    # (terminating earns more than acting)
     assert d["disc_absorbing_logit"] > d["disc_policy_logit"] + 1.0
 
 
@@ -114,6 +131,8 @@ def test_diagnostics_reset_after_each_reading_and_leave_the_discriminator_unchan
     ab = AbsorbingRows("share", 0.1, 0.99, 4, 2, MID)
     before = {k: v.clone() for k, v in disc.state_dict().items()}
     first = ab.diagnostics(disc)
-    assert first["disc_expert_logit"] is None and first["disc_batch_absorbing_share"] is None  # no update yet
-    assert all(torch.equal(v, disc.state_dict()[k]) for k, v in before.items())  # no power iteration
+    # no update yet
+    assert first["disc_expert_logit"] is None and first["disc_batch_absorbing_share"] is None
+    # no power iteration
+    assert all(torch.equal(v, disc.state_dict()[k]) for k, v in before.items())
     assert disc.training

@@ -43,17 +43,32 @@ def _run(script: str, argv: list[str], monkeypatch, capsys) -> dict:
 
 
 def test_every_benchmark_is_smoke_tested():
-    tested = {"train_throughput.py", "env_throughput.py", "maigdt_throughput.py", "dataset_io.py",
-              "time_to_quality.py", "gym_vector_throughput.py"}
+    tested = {
+        "train_throughput.py",
+        "env_throughput.py",
+        "maigdt_throughput.py",
+        "dataset_io.py",
+        "time_to_quality.py",
+        "gym_vector_throughput.py",
+    }
     assert {p.name for p in BENCH.glob("*.py")} == tested
 
 
 def test_train_throughput(monkeypatch, capsys):
-    out = _run("train_throughput.py", ["--tiny", "--threads", "1", "--profile"], monkeypatch,
-               capsys)
-    for key in ("madac_eager_over_plain", "sac_step_over_plain", "disc_step_over_plain",
-                "deactivate_vmap_bought", "group_optimizers_bought", "iteration_over_plain",
-                "collect_frames_per_s_envs2", "maigdt_sequences_per_s", "profile_madac_aten_ms"):
+    out = _run(
+        "train_throughput.py", ["--tiny", "--threads", "1", "--profile"], monkeypatch, capsys
+    )
+    for key in (
+        "madac_eager_over_plain",
+        "sac_step_over_plain",
+        "disc_step_over_plain",
+        "deactivate_vmap_bought",
+        "group_optimizers_bought",
+        "iteration_over_plain",
+        "collect_frames_per_s_envs2",
+        "maigdt_sequences_per_s",
+        "profile_madac_aten_ms",
+    ):
         assert out[key] > 0, key
     assert out["group_optimizers_parity_max_rel_loss_diff"] == 0.0  # the same arithmetic
 
@@ -67,8 +82,9 @@ def test_benchmark_prints_its_json_line(script, monkeypatch, capsys):
 def test_gym_vector_throughput(monkeypatch, capsys):
     out = _run("gym_vector_throughput.py", ["--tiny"], monkeypatch, capsys)
     assert [r["num_envs"] for r in out["results"]] == [2, 4]
-    assert all(r["native_env_steps_per_s"] > 0 and r["sync_env_steps_per_s"] > 0
-               for r in out["results"])
+    assert all(
+        r["native_env_steps_per_s"] > 0 and r["sync_env_steps_per_s"] > 0 for r in out["results"]
+    )
 
 
 def test_time_to_quality(tmp_path, monkeypatch, capsys):
@@ -81,13 +97,38 @@ def test_time_to_quality(tmp_path, monkeypatch, capsys):
     run = tmp_path / "run"
     (run / ".hydra").mkdir(parents=True)
     (run / ".hydra" / "config.yaml").write_text("{}\n")  # the run's start, as Hydra writes it
-    experiment = ExperimentConfig(batch_size=8, warmup_steps=30, frames_per_batch=30, utd=0.1,
-                                  episodes=2, checkpoint_interval=1, progress=False, logger="none")
+    experiment = ExperimentConfig(
+        batch_size=8,
+        warmup_steps=30,
+        frames_per_batch=30,
+        utd=0.1,
+        episodes=2,
+        checkpoint_interval=1,
+        progress=False,
+        logger="none",
+    )
     env = fisher_rl.make_env(str(scen), num_envs=1, seed=0)
-    fit(MADACConfig(hidden=8, disc_hidden=8), experiment, env, experts=read_dataset(experts),
-        out_dir=run)
+    fit(
+        MADACConfig(hidden=8, disc_hidden=8),
+        experiment,
+        env,
+        experts=read_dataset(experts),
+        out_dir=run,
+    )
     assert sorted(p.name for p in (run / "snapshots").glob("episode*.pt"))
-    out = _run("time_to_quality.py", [str(run), "--scenario", str(scen), "--episodes", "1",
-                                      "--expert-file", str(experts), "--threshold=-1e9"],
-               monkeypatch, capsys)
+    out = _run(
+        "time_to_quality.py",
+        [
+            str(run),
+            "--scenario",
+            str(scen),
+            "--episodes",
+            "1",
+            "--expert-file",
+            str(experts),
+            "--threshold=-1e9",
+        ],
+        monkeypatch,
+        capsys,
+    )
     assert out["reached"] == 1 and out["of"] == 1 and out["mean_wall_s"] >= 0

@@ -138,7 +138,9 @@ def test_weighted_slices_stay_inside_episodes_and_follow_the_start_weights():
     assert (ep == 7).all()
     with pytest.raises(DatasetError, match="start_weights must be 127 finite values >= 0"):
         load_sequences(td, slice_len=K, batch_size=K, start_weights=-torch.ones(td.shape[0]))
-    with pytest.raises(DatasetError, match="no step with start_weights > 0 can start a slice of 8 steps"):
+    with pytest.raises(
+        DatasetError, match="no step with start_weights > 0 can start a slice of 8 steps"
+    ):
         load_sequences(td, slice_len=K, batch_size=K, start_weights=(td["episode"] == 1).double())
 
 
@@ -146,14 +148,23 @@ def test_weighted_slice_sampler_state_survives_a_buffer_dump_and_load(tmp_path):
     K, T = 8, sum(LENGTHS)
     td = make_td()
     w = torch.arange(T, dtype=torch.float64)  # start weight t at step t
-    rb = load_sequences(td, slice_len=K, batch_size=4 * K, start_weights=w,
-                        generator=torch.Generator().manual_seed(3))
+    rb = load_sequences(
+        td,
+        slice_len=K,
+        batch_size=4 * K,
+        start_weights=w,
+        generator=torch.Generator().manual_seed(3),
+    )
     rb.sample()  # the generator moves on: the dump carries its state, not the seed
     rb.dumps(tmp_path / "rb")
     assert (tmp_path / "rb" / "sampler" / WeightedSliceSampler.STATE_FILE).is_file()
 
-    fresh = TensorDictReplayBuffer(storage=LazyTensorStorage(T), sampler=WeightedSliceSampler(torch.ones(T), 1),
-                                   batch_size=4 * K, generator=torch.Generator())
+    fresh = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(T),
+        sampler=WeightedSliceSampler(torch.ones(T), 1),
+        batch_size=4 * K,
+        generator=torch.Generator(),
+    )
     fresh.loads(tmp_path / "rb")
     got, want = fresh._sampler.state_dict(), rb._sampler.state_dict()
     assert got["slice_len"] == K and torch.equal(got["cdf"], want["cdf"])

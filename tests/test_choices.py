@@ -1,6 +1,6 @@
 """Choice-valued settings (:mod:`fisher_rl.choices`): a bad value fails at composition listing the
-allowed ones, Python-built configs take the plain strings, and everything saved from a config
-(JSON, YAML, checkpoints, step keys, file names) holds the plain values, as when they were strings."""
+allowed ones, Python-built configs take the plain strings, and everything saved from a config (JSON,
+YAML, checkpoints, step keys, file names) holds the plain values, as when they were strings."""
 
 from __future__ import annotations
 
@@ -64,7 +64,8 @@ BAD = [  # (stage, key, the allowed values as Hydra lists them)
     ("madac", "madac.experiment.logger", "csv, tensorboard, wandb, mlflow, none"),
     ("madac", "madac.experiment.select", "best, safe, last"),
     ("madac", "madac.dataset.action_label", "executed, clean"),
-    ("madac", "expert.compression", "zstd, lz4, none"),  # the demonstrations' settings, mounted by madac
+    # the demonstrations' settings, mounted by madac
+    ("madac", "expert.compression", "zstd, lz4, none"),
     ("maigdt", "maigdt.algo.obs_norm", "scale, dataset"),
     ("maigdt", "maigdt.algo.sampling", "episode, step, file"),
     ("maigdt", "maigdt.algo.lr_schedule", "constant, cosine"),
@@ -99,7 +100,9 @@ def test_a_bad_choice_fails_at_composition_listing_the_values(stage, key, allowe
     # and each allowed value composes, into the member that equals its string
     for value in allowed.split(", "):
         node = OmegaConf.select(_cfg(*overrides[:-1], f"{key}={value}"), key)
-        assert isinstance(node, Choice) and node == value and str(node) == value and f"{node}" == value
+        assert (
+            isinstance(node, Choice) and node == value and str(node) == value and f"{node}" == value
+        )
 
 
 def test_the_cli_refuses_a_bad_choice_naming_the_allowed_values(tmp_path, run_cli):
@@ -107,32 +110,53 @@ def test_the_cli_refuses_a_bad_choice_naming_the_allowed_values(tmp_path, run_cl
     code, _, err = run_cli(*args, "maigdt.algo.obs_norm=bogus")
     assert code == 2
     (line,) = err
-    assert "Invalid value 'bogus', expected one of [scale, dataset]" in line and "maigdt.algo.obs_norm" in line
+    assert (
+        "Invalid value 'bogus', expected one of [scale, dataset]" in line
+        and "maigdt.algo.obs_norm" in line
+    )
     code, out, _ = run_cli(*args, "maigdt.algo.obs_norm=dataset")
     assert code == 0
     assert "obs_norm: dataset" in out  # the YAML Hydra prints and saves holds the plain value
 
 
-# --------------------------------------------------------------------------- configs built in Python
-@pytest.mark.parametrize("build, field, value, member", [
-    (lambda **kw: MAIGDTConfig(**kw), "obs_norm", "dataset", ObsNorm.dataset),
-    (lambda **kw: MAIGDTConfig(**kw), "sampling", "file", Sampling.file),
-    (lambda **kw: ExperimentConfig(**kw), "logger", "none", LoggerBackend.none),
-    (lambda **kw: MADACConfig(**kw), "discriminator", "decentralized", DiscriminatorMode.decentralized),
+# -------------------------------------------------------------------------- configs built in Python
+@pytest.mark.parametrize(
+    "build, field, value, member",
+    [
+        (lambda **kw: MAIGDTConfig(**kw), "obs_norm", "dataset", ObsNorm.dataset),
+        (lambda **kw: MAIGDTConfig(**kw), "sampling", "file", Sampling.file),
+        (lambda **kw: ExperimentConfig(**kw), "logger", "none", LoggerBackend.none),
+        (
+            lambda **kw: MADACConfig(**kw),
+            "discriminator",
+            "decentralized",
+            DiscriminatorMode.decentralized,
+        ),
         (lambda **kw: ExperimentConfig(**kw), "logger", "tensorboard", LoggerBackend.tensorboard),
-    (lambda **kw: CQLConfig(**kw), "loss_function", "l1", "l1"),
-    (lambda **kw: ExperimentConfig(**kw), "select", "last", Selection.last),
-    (lambda **kw: ExperimentConfig(**kw), "select", "safe", Selection.safe),
-    (lambda **kw: GAILConfig(**kw), "discriminator", "decentralized", DiscriminatorMode.decentralized),
-    (lambda **kw: OfflineDatasetConfig(**kw), "action_label", "clean", ActionLabel.clean),
-    (lambda **kw: OfflineDatasetConfig(**kw), "compression", "lz4", "lz4"),
-    (lambda **kw: ExpertStageConfig(**kw), "compression", "none", "none"),
-    (lambda **kw: EvaluateStageConfig(**kw), "compression", "lz4", "lz4"),
-    (lambda **kw: RewardConfig(**kw), "setting", "split", RewardSetting.split),
-    (lambda **kw: RewardConfig(**kw), "team_aggregate", "max", "max"),
-    (lambda **kw: Config(**kw), "reward", "cooperative", RewardSetting.cooperative),
-    (lambda **kw: Config(**kw), "discriminator", "decentralized", DiscriminatorMode.decentralized),
-])
+        (lambda **kw: CQLConfig(**kw), "loss_function", "l1", "l1"),
+        (lambda **kw: ExperimentConfig(**kw), "select", "last", Selection.last),
+        (lambda **kw: ExperimentConfig(**kw), "select", "safe", Selection.safe),
+        (
+            lambda **kw: GAILConfig(**kw),
+            "discriminator",
+            "decentralized",
+            DiscriminatorMode.decentralized,
+        ),
+        (lambda **kw: OfflineDatasetConfig(**kw), "action_label", "clean", ActionLabel.clean),
+        (lambda **kw: OfflineDatasetConfig(**kw), "compression", "lz4", "lz4"),
+        (lambda **kw: ExpertStageConfig(**kw), "compression", "none", "none"),
+        (lambda **kw: EvaluateStageConfig(**kw), "compression", "lz4", "lz4"),
+        (lambda **kw: RewardConfig(**kw), "setting", "split", RewardSetting.split),
+        (lambda **kw: RewardConfig(**kw), "team_aggregate", "max", "max"),
+        (lambda **kw: Config(**kw), "reward", "cooperative", RewardSetting.cooperative),
+        (
+            lambda **kw: Config(**kw),
+            "discriminator",
+            "decentralized",
+            DiscriminatorMode.decentralized,
+        ),
+    ],
+)
 def test_python_built_configs_take_plain_strings(build, field, value, member):
     got = getattr(build(**{field: value}), field)
     assert isinstance(got, Choice) and got == member == value
@@ -144,12 +168,20 @@ def test_python_built_configs_take_plain_strings(build, field, value, member):
 
 
 def test_messages_of_bad_python_choices():
-    with pytest.raises(ValueError, match=r"^obs_norm must be one of \['scale', 'dataset'\], got 'minmax'$"):
+    with pytest.raises(
+        ValueError, match=r"^obs_norm must be one of \['scale', 'dataset'\], got 'minmax'$"
+    ):
         MAIGDTConfig(obs_norm="minmax")
-    with pytest.raises(ValueError, match=r"^unknown discriminator 'both'; expected one of \['centralized', "
-                                         r"'decentralized'\]$"):
+    with pytest.raises(
+        ValueError,
+        match=r"^unknown discriminator 'both'; expected one of \['centralized', "
+        r"'decentralized'\]$",
+    ):
         MADACConfig(discriminator="both")
-    with pytest.raises(ValueError, match=r"^unknown reward setting 'greedy'; expected one of cooperative, mixed, split$"):
+    with pytest.raises(
+        ValueError,
+        match=r"^unknown reward setting 'greedy'; expected one of cooperative, mixed, split$",
+    ):
         RewardConfig(setting="greedy")
     assert Config().discriminator == "centralized"  # the root's default, which the stages read
     assert Config(discriminator="decentralized").discriminator == "decentralized"
@@ -160,7 +192,9 @@ def test_pipeline_defaults_built_in_python_hold_members():
     (as the refinement rounds use for ``sampling``) end up as members too."""
     cfg = _cfg()
     maigdt, st = OmegaConf.to_object(cfg.maigdt), OmegaConf.to_object(cfg.pipeline)
-    assert maigdt.algo.obs_norm is ObsNorm.dataset and st.expert_dart.action_label is ActionLabel.clean
+    assert (
+        maigdt.algo.obs_norm is ObsNorm.dataset and st.expert_dart.action_label is ActionLabel.clean
+    )
     assert replace(maigdt.algo, sampling="step").sampling is Sampling.step
 
 
@@ -168,8 +202,14 @@ def test_pipeline_defaults_built_in_python_hold_members():
 def test_configs_serialise_to_the_plain_values():
     cfg = MAIGDTConfig(obs_norm="dataset", sampling="file")
     saved = json.loads(json.dumps(asdict(cfg)))
-    assert saved["obs_norm"] == "dataset" and saved["sampling"] == "file" and saved["lr_schedule"] == "cosine"
-    assert all(type(v) is str for k, v in saved.items() if k in ("obs_norm", "sampling", "lr_schedule"))
+    assert (
+        saved["obs_norm"] == "dataset"
+        and saved["sampling"] == "file"
+        and saved["lr_schedule"] == "cosine"
+    )
+    assert all(
+        type(v) is str for k, v in saved.items() if k in ("obs_norm", "sampling", "lr_schedule")
+    )
     assert MAIGDTConfig(**saved) == cfg  # read back from JSON, the same config
     ex = ExperimentConfig(select="last", logger="none")
     saved = json.loads(json.dumps(asdict(ex)))
@@ -178,7 +218,9 @@ def test_configs_serialise_to_the_plain_values():
     # the composed job config: to YAML (what Hydra saves) and to a container of strings
     job = _cfg("reward=split", "discriminator=decentralized")
     text = OmegaConf.to_yaml(job)
-    assert "reward: split" in text and "discriminator: decentralized" in text and "Setting" not in text
+    assert (
+        "reward: split" in text and "discriminator: decentralized" in text and "Setting" not in text
+    )
     plain = OmegaConf.to_container(job, resolve=True, enum_to_str=True)
     assert plain["reward"] == "split" and type(plain["env"]["reward"]["setting"]) is str
     # f-strings and str() give the value (file names, messages, same_setting's comparison)
@@ -189,11 +231,18 @@ def test_configs_serialise_to_the_plain_values():
 def test_checkpoints_hold_the_plain_values(tmp_path):
     """A checkpoint is read with ``weights_only=True``: an Enum in it would be refused."""
     cfg, ex = MADACConfig(discriminator="decentralized"), ExperimentConfig(select="last")
-    path = save_state(tmp_path / "ck.pt", {"extra": {"config": asdict(cfg), "experiment": asdict(ex),
-                                                     "reward": RewardSetting.split}})
+    path = save_state(
+        tmp_path / "ck.pt",
+        {"extra": {"config": asdict(cfg), "experiment": asdict(ex), "reward": RewardSetting.split}},
+    )
     back = load_state(path)
-    assert back["extra"]["config"]["discriminator"] == "decentralized" and back["extra"]["reward"] == "split"
-    assert type(back["extra"]["experiment"]["select"]) is str and type(back["extra"]["reward"]) is str
+    assert (
+        back["extra"]["config"]["discriminator"] == "decentralized"
+        and back["extra"]["reward"] == "split"
+    )
+    assert (
+        type(back["extra"]["experiment"]["select"]) is str and type(back["extra"]["reward"]) is str
+    )
 
 
 # --------------------------------------------------------------------------- step keys
@@ -203,9 +252,19 @@ def _keys(cfg, monkeypatch, settings=lambda c: c) -> dict:
     world = world_of(cfg)
     assert world["reward"] == cfg.reward and type(world["reward"]) is str
     steps = dry_run(cfg, monkeypatch, settings)
-    assert list(steps) == ["experts", "madac", "dataset", "maigdt", "evaluate-experts", "evaluate-madac",
-                           "evaluate-maigdt"]
-    return {"expert_file": expert_dataset_path(cfg).name, **{name: key for name, (_, key) in steps.items()}}
+    assert list(steps) == [
+        "experts",
+        "madac",
+        "dataset",
+        "maigdt",
+        "evaluate-experts",
+        "evaluate-madac",
+        "evaluate-maigdt",
+    ]
+    return {
+        "expert_file": expert_dataset_path(cfg).name,
+        **{name: key for name, (_, key) in steps.items()},
+    }
 
 
 def _as_strings(c):
@@ -219,9 +278,16 @@ def test_the_pipeline_step_keys_are_those_of_the_plain_strings(tmp_path, monkeyp
     cfg = _cfg()
     defaults = _keys(cfg, monkeypatch)
     assert defaults == _keys(cfg, monkeypatch, _as_strings)
-    other = _cfg("reward=split", "discriminator=decentralized", "maigdt.algo.obs_norm=scale",
-                 "maigdt.algo.sampling=file", "dataset.rollout.action_label=clean", "madac.experiment.select=last",
-                 "env.reward.team_aggregate=max", "evaluate.compression=lz4")
+    other = _cfg(
+        "reward=split",
+        "discriminator=decentralized",
+        "maigdt.algo.obs_norm=scale",
+        "maigdt.algo.sampling=file",
+        "dataset.rollout.action_label=clean",
+        "madac.experiment.select=last",
+        "env.reward.team_aggregate=max",
+        "evaluate.compression=lz4",
+    )
     as_strings = _keys(other, monkeypatch, _as_strings)
     assert _keys(other, monkeypatch) == as_strings and as_strings["madac"] != defaults["madac"]
     assert as_strings["evaluate-maigdt"] != defaults["evaluate-maigdt"]

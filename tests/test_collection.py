@@ -1,5 +1,5 @@
-"""The collector adapter (``train.collection``): a collector rebuilt from a saved carrier and env state
-continues every episode in flight exactly as the collector that was never stopped."""
+"""The collector adapter (``train.collection``): a collector rebuilt from a saved carrier and env
+state continues every episode in flight exactly as the collector that was never stopped."""
 
 from __future__ import annotations
 
@@ -15,7 +15,9 @@ from fisher_rl.train.episodes import training_env
 def _setup(seed=0):
     env = training_env(fisher_rl.make_env("1", num_envs=3, seed=seed, start_jitter=0.5))
     torch.manual_seed(1)
-    actor = make_actor(env.base_env.obs_dim, 2, env.base_env.action_low, env.base_env.action_high, hidden=8)
+    actor = make_actor(
+        env.base_env.obs_dim, 2, env.base_env.action_low, env.base_env.action_high, hidden=8
+    )
     return env, actor
 
 
@@ -32,12 +34,18 @@ def test_a_restored_collector_continues_the_episodes_in_flight():
     it2 = iter(first)
     torch.manual_seed(5)
     head = [next(it2) for _ in range(2)]
-    carrier, sim, rng = carrier_state(first), env2.base_env.simulation_state(), torch.get_rng_state()
+    carrier, sim, rng = (
+        carrier_state(first),
+        env2.base_env.simulation_state(),
+        torch.get_rng_state(),
+    )
     first.shutdown()
     assert bool((carrier.get("step_count") > 0).all())  # every env is mid-episode
 
-    env3, actor3 = _setup(seed=99)  # another seed: everything that matters comes from the saved state
-    resumed = make_collector(env3, actor3, frames_per_batch=30)  # building it resets the envs: restore after
+    # another seed: everything that matters comes from the saved state
+    env3, actor3 = _setup(seed=99)
+    # building it resets the envs: restore after
+    resumed = make_collector(env3, actor3, frames_per_batch=30)
     env3.base_env.load_simulation_state(sim)
     restore_carrier(resumed, carrier)
     torch.set_rng_state(rng)

@@ -112,7 +112,8 @@ def td():
 
 @pytest.fixture(scope="module")
 def written(td, tmp_path_factory):
-    """Small chunks and messages, so that cut points fall inside many chunks and episodes span messages."""
+    """Small chunks and messages, so that cut points fall inside many chunks and
+    episodes span messages."""
     path = tmp_path_factory.mktemp("ds") / "demo.mcap"
     write_dataset(path, td, META, chunk_size=4096, max_message_bytes=2048, foxglove_every=3)
     return path
@@ -213,7 +214,7 @@ def test_hand_made_values_follow_documented_layout(tmp_path):
     assert messages[1].log_time == 2 * mcap_layout.DEFAULT_STEP_NS
 
 
-# ----------------------------------------------------------------------------- MCAP compliance and metadata
+# --------------------------------------------------------------------- MCAP compliance and metadata
 
 
 def test_upstream_reader_reads_every_message(td, written):
@@ -331,9 +332,19 @@ def test_scene_schema_is_the_one_foxglove_sdk_registers(written):
         if desc.full_name in seen:
             return desc.full_name
         seen.add(desc.full_name)
-        return (desc.full_name, [(f.name, f.number, f.type, f.is_repeated,
-                                  layout(f.message_type, seen) if f.message_type else None)
-                                 for f in desc.fields])
+        return (
+            desc.full_name,
+            [
+                (
+                    f.name,
+                    f.number,
+                    f.type,
+                    f.is_repeated,
+                    layout(f.message_type, seen) if f.message_type else None,
+                )
+                for f in desc.fields
+            ],
+        )
 
     assert layout(ours.DESCRIPTOR) == layout(theirs.DESCRIPTOR)
     decoded = theirs.FromString(message.data)
@@ -554,7 +565,8 @@ def test_corrupted_byte_is_detected(written, tmp_path):
 
 @pytest.mark.parametrize("data_crc", [True, False], ids=["data-section-crc", "chunk-crcs"])
 def test_flipped_tensor_byte_fails_crc(td, tmp_path, monkeypatch, data_crc):
-    """Uncompressed chunks: only a CRC can notice a changed float, with or without the data-section CRC."""
+    """Uncompressed chunks: only a CRC can notice a changed float, with or
+    without the data-section CRC."""
     if not data_crc:
         real = mcap_write.Writer
         monkeypatch.setattr(
@@ -626,4 +638,3 @@ def test_read_holds_result_plus_a_few_chunks(tmp_path):
     assert decoded > 2 << 20
     assert peak < 0.5 * decoded, (peak, decoded)
     assert_same(out, td)
-

@@ -34,7 +34,9 @@ def _simulate(command, seconds, dt=DT, substeps=2, params=P, gains=G, eta0=None)
     nu = torch.zeros(1, 3, dtype=torch.float64)
     traj = []
     for _ in range(int(round(seconds / dt))):
-        eta, nu = advance_vehicles(eta, nu, cmd, VehicleModel.build(params, gains, dtype=torch.float64), dt, substeps)
+        eta, nu = advance_vehicles(
+            eta, nu, cmd, VehicleModel.build(params, gains, dtype=torch.float64), dt, substeps
+        )
         traj.append(eta[0].clone())
     return torch.stack(traj), nu[0]
 
@@ -65,7 +67,7 @@ def _fit_circle(xy: torch.Tensor):
 def test_constant_turn_is_a_circle_of_radius_v_over_omega(v, omega):
     period = 2 * math.pi / abs(omega)
     traj, nu = _simulate([v, omega], 10.0 + 1.5 * period)
-    xy = traj[int(10.0 / DT):, :2]  # drop the transient
+    xy = traj[int(10.0 / DT) :, :2]  # drop the transient
     centre, radius = _fit_circle(xy)
     assert radius == pytest.approx(v / abs(omega), rel=0.05)
     d = torch.linalg.vector_norm(xy - centre, dim=1)
@@ -130,7 +132,9 @@ def test_fossen_step_one_euler_step_by_hand():
     c_nu = [-66.01 * 0.1 * 0.2, 31.43 * 1.0 * 0.2, (66.01 - 31.43) * 1.0 * 0.1]
     d_nu = [(1.5715 + 1.62) * 1.0, (3.3005 + 131.0) * 0.1, (1.666 + 18.8) * 0.2]
     force = [t - c - d for t, c, d in zip(tau.tolist(), c_nu, d_nu, strict=True)]
-    nu_exp = [n + dt * f / m for n, f, m in zip(nu.tolist(), force, (31.43, 66.01, 8.33), strict=True)]
+    nu_exp = [
+        n + dt * f / m for n, f, m in zip(nu.tolist(), force, (31.43, 66.01, 8.33), strict=True)
+    ]
     # J(eta) nu at psi = 90 deg: x_dot = -v, y_dot = u
     eta_exp = [1.0 - dt * 0.1, 2.0 + dt * 1.0, math.pi / 2 + dt * 0.2]
     eta1, nu1 = fossen_step(eta, nu, tau, P, dt)
@@ -152,13 +156,17 @@ def test_fossen_step_wraps_heading_and_uses_restoring_term():
 
 def test_wrap_angle():
     pi = math.pi
-    a = torch.tensor([0.0, pi, -pi, 1.5 * pi, -1.5 * pi, 7.0, -7.0, 4 * pi + 0.3], dtype=torch.float64)
+    a = torch.tensor(
+        [0.0, pi, -pi, 1.5 * pi, -1.5 * pi, 7.0, -7.0, 4 * pi + 0.3], dtype=torch.float64
+    )
     exp = [0.0, -pi, -pi, -0.5 * pi, 0.5 * pi, 7.0 - 2 * pi, -7.0 + 2 * pi, 0.3]
     assert wrap_angle(a).tolist() == pytest.approx(exp, abs=1e-12)
     x = torch.linspace(-50, 50, 1001, dtype=torch.float64)
     w = wrap_angle(x)
     assert bool((w >= -pi).all()) and bool((w < pi).all())
-    assert torch.allclose(torch.cos(w), torch.cos(x)) and torch.allclose(torch.sin(w), torch.sin(x), atol=1e-12)
+    assert torch.allclose(torch.cos(w), torch.cos(x)) and torch.allclose(
+        torch.sin(w), torch.sin(x), atol=1e-12
+    )
 
 
 # --------------------------------------------------------------------------- controller
@@ -221,8 +229,12 @@ def test_fused_vehicle_step_equals_controller_then_fossen_step():
     for gains in (G, sat):
         e_ref, n_ref = eta, nu
         for _ in range(3):
-            e_ref, n_ref = fossen_step(e_ref, n_ref, velocity_controller(n_ref, cmd, P, gains), P, 0.08 / 3)
-        e, n = advance_vehicles(eta, nu, cmd, VehicleModel.build(P, gains, dtype=torch.float64), 0.08, 3)
+            e_ref, n_ref = fossen_step(
+                e_ref, n_ref, velocity_controller(n_ref, cmd, P, gains), P, 0.08 / 3
+            )
+        e, n = advance_vehicles(
+            eta, nu, cmd, VehicleModel.build(P, gains, dtype=torch.float64), 0.08, 3
+        )
         assert torch.allclose(n, n_ref, atol=1e-12)
         assert torch.allclose(torch.cos(e[..., 2]), torch.cos(e_ref[..., 2]), atol=1e-12)
         assert torch.allclose(e[..., :2], e_ref[..., :2], atol=1e-12)
@@ -236,7 +248,9 @@ def test_fossen_params_reject_non_positive_mass(field, value):
         FossenParams(**{field: value})
 
 
-@pytest.mark.parametrize("field", ["d_lin_u", "d_lin_v", "d_lin_r", "d_quad_u", "d_quad_v", "d_quad_r"])
+@pytest.mark.parametrize(
+    "field", ["d_lin_u", "d_lin_v", "d_lin_r", "d_quad_u", "d_quad_v", "d_quad_r"]
+)
 def test_fossen_params_reject_negative_damping(field):
     with pytest.raises(ValueError, match=rf"FossenParams\.{field} must be >= 0"):
         FossenParams(**{field: -0.1})
@@ -256,6 +270,8 @@ def test_dynamics_yaml_files_are_valid_fossen_params(name):
     params = FossenParams(**raw)
     # every such model tracks a command stably at 12.5 Hz
     _, nu = _simulate([2.0, 0.5], 15.0, params=params)
-    assert float(nu[0]) == pytest.approx(2.0, rel=0.02) and float(nu[2]) == pytest.approx(0.5, rel=0.02)
+    assert float(nu[0]) == pytest.approx(2.0, rel=0.02) and float(nu[2]) == pytest.approx(
+        0.5, rel=0.02
+    )
     if name == "remus100":  # documented as the default
         assert asdict(params) == pytest.approx(asdict(FossenParams()))

@@ -21,8 +21,9 @@ SCENARIOS = ["1", "2", "2ccw", "3", "4"]
 
 
 def _step(env, td, action):
-    td["agents", "action"] = torch.as_tensor(action, dtype=torch.float32).expand(
-        env.num_envs, env.n_agents, 2).clone()
+    td["agents", "action"] = (
+        torch.as_tensor(action, dtype=torch.float32).expand(env.num_envs, env.n_agents, 2).clone()
+    )
     return env.step(td)["next"]
 
 
@@ -73,7 +74,9 @@ def test_step_outputs_are_consistent_with_geometry_reward_and_observation(scenar
     sonar = SonarParams()
     scen = env.scenario
     for _ in range(8):
-        act = torch.rand(3, 3, 2, generator=gen) * torch.tensor([2.4, 2.0]) - torch.tensor([0.0, 1.0])
+        act = torch.rand(3, 3, 2, generator=gen) * torch.tensor([2.4, 2.0]) - torch.tensor(
+            [0.0, 1.0]
+        )
         td = _step(env, td, act)
         pos, psi = td["agents", "position"], td["agents", "heading"][..., 0]
         nu = td["agents", "velocity"]
@@ -82,9 +85,17 @@ def test_step_outputs_are_consistent_with_geometry_reward_and_observation(scenar
         geo = world_geometry(pos, td["target", "position"], scen.obstacles)
         r = tracking_reward(geo.d_target, geo.d_others, geo.d_obstacle, env.reward_cfg)
         assert torch.allclose(td["agents", "reward"][..., 0], r, atol=1e-5)
-        obs = build_observation(geo, psi, vel, td["target", "velocity"], others_index(3), sonar=sonar,
-                                detection_radius=detection_radius(), comm_range=communication_range(),
-                                n_obstacles_observed=2)
+        obs = build_observation(
+            geo,
+            psi,
+            vel,
+            td["target", "velocity"],
+            others_index(3),
+            sonar=sonar,
+            detection_radius=detection_radius(),
+            comm_range=communication_range(),
+            n_obstacles_observed=2,
+        )
         assert torch.allclose(td["agents", "observation"], obs, atol=1e-4)
     assert (td["agents", "observation"][..., -4:] != 0).any()  # obstacle features were exercised
     assert td["time"][:, 0].tolist() == pytest.approx([8 * 0.08] * 3)
@@ -107,7 +118,9 @@ def test_reward_setting_changes_reward(scenario_dict):
     r0, r1 = d0 - 12.0, d1 - 12.0
     assert rew["cooperative"].tolist() == pytest.approx([3 - 0.125 * r0] * 2, abs=1e-4)
     assert rew["split"].tolist() == pytest.approx([3 - 0.125 * r0, 3 - 0.125 * r1], abs=1e-4)
-    assert rew["mixed"].tolist() == pytest.approx([3 - 0.125 * r0, 3 - 0.125 * (r0 + r1) / 2], abs=1e-4)
+    assert rew["mixed"].tolist() == pytest.approx(
+        [3 - 0.125 * r0, 3 - 0.125 * (r0 + r1) / 2], abs=1e-4
+    )
 
 
 # --------------------------------------------------------------------------- resets
@@ -126,7 +139,9 @@ def test_partial_reset_with_mask():
     m = mask[:, 0]
     assert torch.equal(r["agents", "position"][m], start[m])
     assert torch.equal(r["agents", "position"][~m], moved[~m])
-    assert r["agents", "velocity"][m].abs().max() == 0 and r["agents", "velocity"][~m].abs().max() > 0
+    assert (
+        r["agents", "velocity"][m].abs().max() == 0 and r["agents", "velocity"][~m].abs().max() > 0
+    )
     assert r["time"][:, 0].tolist() == pytest.approx([0.0, 0.8, 0.0, 0.8])
     assert torch.equal(r["target", "position"][~m], moved_tgt[~m])
     assert r["target", "position"][m].tolist() == [[-41.0, 20.0]] * 2
@@ -159,8 +174,12 @@ def _rollout(seed, steps=6, **kw):
 
 def test_same_seed_same_rollout_different_seed_differs():
     a, b, c = _rollout(7), _rollout(7), _rollout(8)
-    for key in [("agents", "position"), ("agents", "observation"), ("next", "agents", "reward"),
-                ("target", "position")]:
+    for key in [
+        ("agents", "position"),
+        ("agents", "observation"),
+        ("next", "agents", "reward"),
+        ("target", "position"),
+    ]:
         assert torch.equal(a[key], b[key]), key
     assert not torch.equal(a["agents", "position"][:, 0], c["agents", "position"][:, 0])
     # envs in one batch draw different jitter
@@ -203,7 +222,8 @@ def test_truncation_at_end_of_target_path(scenario_dict):
         assert td["truncated"].all() == done and td["truncated"].any() == done, k
         assert td["done"].all() == done
         assert not td["terminated"].any()
-    assert torch.allclose(td["target", "position"], torch.tensor([[1.2, 0.0]] * 2))  # clamped at the end
+    # clamped at the end
+    assert torch.allclose(td["target", "position"], torch.tensor([[1.2, 0.0]] * 2))
 
 
 def test_truncation_at_explicit_max_steps(scenario_dict):
@@ -246,12 +266,15 @@ def test_termination_on_auv_collision(scenario_dict):
     env = make_env(scenario_dict(offsets=[[-20.0, 0.0], [-17.0, 0.0]]), num_envs=1)
     td = env.reset()
     k, prev, td = _run_until_done(env, td, [[[2.4, 0.0], [0.0, 0.0]]])
-    dist = lambda t: float(torch.linalg.vector_norm(  # noqa: E731
-        t["agents", "position"][0, 0] - t["agents", "position"][0, 1]))
+    dist = lambda t: float(  # noqa: E731
+        torch.linalg.vector_norm(t["agents", "position"][0, 0] - t["agents", "position"][0, 1])
+    )
     assert bool(td["terminated"]) and not bool(td["truncated"])
     assert dist(td) < 1.0 <= dist(prev)  # collision_distance = 1 m
     # a larger collision distance ends the episode earlier
-    env2 = make_env(scenario_dict(offsets=[[-20.0, 0.0], [-17.0, 0.0]]), num_envs=1, collision_distance=2.5)
+    env2 = make_env(
+        scenario_dict(offsets=[[-20.0, 0.0], [-17.0, 0.0]]), num_envs=1, collision_distance=2.5
+    )
     k2, prev2, td2 = _run_until_done(env2, env2.reset(), [[[2.4, 0.0], [0.0, 0.0]]])
     assert k2 < k and dist(td2) < 2.5 <= dist(prev2)
 
@@ -259,8 +282,9 @@ def test_termination_on_auv_collision(scenario_dict):
 def test_termination_on_lost_target(scenario_dict):
     assert EnvConfig().lost_target_timeout == 10.0
     # both AUVs start ~100 m away (detection radius 25 m): lost from the first step
-    env = make_env(scenario_dict(offsets=[[-100.0, 0.0], [-100.0, 10.0]]), num_envs=1,
-                   lost_target_timeout=0.5)
+    env = make_env(
+        scenario_dict(offsets=[[-100.0, 0.0], [-100.0, 10.0]]), num_envs=1, lost_target_timeout=0.5
+    )
     td = env.reset()
     k, _, td = _run_until_done(env, td, [0.0, 0.0])
     assert k == 7  # 6 * 0.08 = 0.48 s < 0.5 s <= 7 * 0.08
@@ -292,13 +316,20 @@ def test_out_of_range_actions_are_clipped():
     ta, tb = a.reset(), b.reset()
     for _ in range(3):
         ta, tb = _step(a, ta, wild), _step(b, tb, clipped)
-        for key in [("agents", "position"), ("agents", "velocity"), ("agents", "heading"), ("agents", "reward")]:
+        for key in [
+            ("agents", "position"),
+            ("agents", "velocity"),
+            ("agents", "heading"),
+            ("agents", "reward"),
+        ]:
             assert torch.equal(ta[key], tb[key]), key
     # and the clipped command is what the vehicle tracks: yaw rate heads towards -1 / +1
     assert float(ta["agents", "velocity"][0, 0, 2]) < 0 < float(ta["agents", "velocity"][0, 1, 2])
 
 
-@pytest.mark.parametrize("bad, env_i, agent_i", [(float("nan"), 1, 0), (float("inf"), 0, 1), (-float("inf"), 2, 1)])
+@pytest.mark.parametrize(
+    "bad, env_i, agent_i", [(float("nan"), 1, 0), (float("inf"), 0, 1), (-float("inf"), 2, 1)]
+)
 def test_non_finite_actions_raise(bad, env_i, agent_i):
     env = make_env(1, num_envs=3)
     td = env.reset()
@@ -359,8 +390,16 @@ def test_tracking_env_direct_construction_errors():
 
 
 def test_make_env_overrides():
-    env = make_env(2, n_agents=3, reward="cooperative", d_safe=10.0, substeps=4, n_obstacles_observed=3,
-                   dynamics={"m11": 40.0}, team_aggregate="max")
+    env = make_env(
+        2,
+        n_agents=3,
+        reward="cooperative",
+        d_safe=10.0,
+        substeps=4,
+        n_obstacles_observed=3,
+        dynamics={"m11": 40.0},
+        team_aggregate="max",
+    )
     assert env.reward_cfg.setting == "cooperative" and env.reward_cfg.d_safe == 10.0
     assert env.reward_cfg.team_aggregate == "max"
     assert env.cfg.substeps == 4 and env.params.m11 == 40.0
@@ -399,13 +438,19 @@ def test_a_device_torch_cannot_use_is_one_value_error_before_anything_is_built(m
     monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
     with pytest.raises(ValueError) as err:
         fisher_rl.make_env(1, device=torch.device("cuda", 7))
-    assert str(err.value) == ("device 'cuda:7' is not available: CUDA device index 7 is out of range "
-                              "(2 device(s) visible)")
-    with pytest.raises(ValueError, match="^device 'gpu' is not a torch device: Expected one of cpu, cuda"):
+    assert str(err.value) == (
+        "device 'cuda:7' is not available: CUDA device index 7 is out of range "
+        "(2 device(s) visible)"
+    )
+    with pytest.raises(
+        ValueError, match="^device 'gpu' is not a torch device: Expected one of cpu, cuda"
+    ):
         fisher_rl.make_env(1, device="gpu")
     scen = build_scenario(1, 2, 0.08)  # the class itself checks too
     monkeypatch.setattr(torch.backends.cuda, "is_built", lambda: False)
-    with pytest.raises(ValueError, match="^device 'cuda' is not available: this torch build has no CUDA$"):
+    with pytest.raises(
+        ValueError, match="^device 'cuda' is not available: this torch build has no CUDA$"
+    ):
         TrackingEnv(scen, device="cuda")
 
 

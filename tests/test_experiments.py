@@ -28,8 +28,11 @@ def _compose(name: str, *overrides: str):
     """What `python -m fisher_rl -cd experiments -cn <name>` composes: experiments/ is the primary
     config dir and conf/ (the entry point's config_path) stays on the search path."""
     with initialize_config_dir(config_dir=str(EXP_DIR), version_base=None):
-        return compose(config_name=name, return_hydra_config=True,
-                       overrides=[f"hydra.searchpath=[file://{CONF_DIR}]", *overrides])
+        return compose(
+            config_name=name,
+            return_hydra_config=True,
+            overrides=[f"hydra.searchpath=[file://{CONF_DIR}]", *overrides],
+        )
 
 
 def _job(cfg):
@@ -43,35 +46,81 @@ def _axes(cfg) -> dict[str, list[str]]:
     params = cfg.hydra.sweeper.params or {}
     out = {}
     for ov in parser.parse_overrides([f"{k}={v}" for k, v in params.items()]):
-        out[ov.key_or_group] = [str(v) for v in ov.sweep_string_iterator()] if ov.is_sweep_override() \
+        out[ov.key_or_group] = (
+            [str(v) for v in ov.sweep_string_iterator()]
+            if ov.is_sweep_override()
             else [str(ov.value())]
+        )
     return out
 
 
 # (stage of each method, the axes the issue asks for, root keys that must hold)
 EXPECTED = {
-    "fig3": ({"madac": "madac", "maidac": "madac", "gail": "gail"},
-             {"method": ["madac", "maidac", "gail"], "scenario": ["1", "2"], "seed": ["0"]}, {"n_experts": 10}),
-    "fig3_seeds": ({"madac": "madac", "gail": "gail"},
-                   {"method": ["madac", "gail"], "scenario": ["1"], "seed": ["1", "2"]}, {"n_experts": 10}),
-    "fig3_bc": ({"madac_bc": "madac"}, {"method": ["madac_bc"], "scenario": ["1"], "seed": ["0", "1", "2"]},
-                {"n_experts": 10}),
+    "fig3": (
+        {"madac": "madac", "maidac": "madac", "gail": "gail"},
+        {"method": ["madac", "maidac", "gail"], "scenario": ["1", "2"], "seed": ["0"]},
+        {"n_experts": 10},
+    ),
+    "fig3_seeds": (
+        {"madac": "madac", "gail": "gail"},
+        {"method": ["madac", "gail"], "scenario": ["1"], "seed": ["1", "2"]},
+        {"n_experts": 10},
+    ),
+    "fig3_bc": (
+        {"madac_bc": "madac"},
+        {"method": ["madac_bc"], "scenario": ["1"], "seed": ["0", "1", "2"]},
+        {"n_experts": 10},
+    ),
     "fig4": ({}, {"n_experts": ["1", "5", "10"], "seed": ["0"]}, {"scenario": "1"}),
-    "fig5": ({"maigdt": "maigdt", "cql": "cql"}, {"method": ["maigdt", "cql"], "seed": ["0", "1", "2"]},
-             {"scenario": "1"}),
+    "fig5": (
+        {"maigdt": "maigdt", "cql": "cql"},
+        {"method": ["maigdt", "cql"], "seed": ["0", "1", "2"]},
+        {"scenario": "1"},
+    ),
     "fig6_data": ({}, {"seed": ["0"]}, {"scenario": "2ccw", "n_experts": 10}),
-    "fig6": ({"maigdt": "maigdt", "cql": "cql"}, {"method": ["maigdt", "cql"], "seed": ["0"]}, {"scenario": "2"}),
-    "table2": ({"fisher": "pipeline", "masac_cooperative": "masac", "masac_mixed": "masac", "masac_split": "masac",
-                "fisher_nosn": "pipeline", "fisher_augmented": "pipeline", "fisher_dagger": "pipeline"},
-               {"method": ["fisher", "masac_cooperative", "masac_mixed", "masac_split"], "seed": ["0", "1", "2"]},
-               {"scenario": "4", "n_agents": 2}),
-    "stage1_recipe": ({m: "madac" for m in ("stage1_paper", "stage1_absorbing", "stage1_dac", "stage1_bc",
-                                            "stage1_suite")},
-                      {"method": ["stage1_paper", "stage1_absorbing", "stage1_dac", "stage1_bc", "stage1_suite"],
-                       "seed": ["0", "1"]}, {"scenario": "4", "n_agents": 2}),
-    "table2_extension": ({"fisher": "pipeline", "fisher_dagger6": "pipeline"},
-                         {"method": ["fisher"], "n_agents": ["3", "4"], "seed": ["0", "1", "2"]},
-                         {"scenario": "4"}),
+    "fig6": (
+        {"maigdt": "maigdt", "cql": "cql"},
+        {"method": ["maigdt", "cql"], "seed": ["0"]},
+        {"scenario": "2"},
+    ),
+    "table2": (
+        {
+            "fisher": "pipeline",
+            "masac_cooperative": "masac",
+            "masac_mixed": "masac",
+            "masac_split": "masac",
+            "fisher_nosn": "pipeline",
+            "fisher_augmented": "pipeline",
+            "fisher_dagger": "pipeline",
+        },
+        {
+            "method": ["fisher", "masac_cooperative", "masac_mixed", "masac_split"],
+            "seed": ["0", "1", "2"],
+        },
+        {"scenario": "4", "n_agents": 2},
+    ),
+    "stage1_recipe": (
+        {
+            m: "madac"
+            for m in ("stage1_paper", "stage1_absorbing", "stage1_dac", "stage1_bc", "stage1_suite")
+        },
+        {
+            "method": [
+                "stage1_paper",
+                "stage1_absorbing",
+                "stage1_dac",
+                "stage1_bc",
+                "stage1_suite",
+            ],
+            "seed": ["0", "1"],
+        },
+        {"scenario": "4", "n_agents": 2},
+    ),
+    "table2_extension": (
+        {"fisher": "pipeline", "fisher_dagger6": "pipeline"},
+        {"method": ["fisher"], "n_agents": ["3", "4"], "seed": ["0", "1", "2"]},
+        {"scenario": "4"},
+    ),
 }
 
 
@@ -89,12 +138,17 @@ def test_sweep_composes_with_its_stage_axes_and_own_sweep_dir(name):
     sweep_dir = cfg.hydra.sweep.dir
     assert sweep_dir.startswith(f"multirun/{name.split('_seeds')[0]}/20")  # multirun/<name>/<time>
     subdir = OmegaConf.to_container(cfg.hydra.sweep)["subdir"]  # unresolved: it is resolved per job
-    assert subdir.startswith("${hydra.job.num}_${hydra.runtime.choices.method}_")  # unique, readable
-    for key in axes:  # every axis in the name, short (no override_dirname: budget overrides are long)
-        assert ("${hydra.runtime.choices.method}" if key == "method" else f"${{{key}}}") in subdir, key
+    # unique, readable
+    assert subdir.startswith("${hydra.job.num}_${hydra.runtime.choices.method}_")
+    for key in axes:
+        # every axis in the name, short (no override_dirname: budget overrides are long)
+        assert (
+            "${hydra.runtime.choices.method}" if key == "method" else f"${{{key}}}"
+        ) in subdir, key
     for method, stage in methods.items():  # every value of the method axis composes with its stage
         c = _compose(name, f"method={method}")
-        assert c.stage == stage and stage in c, (name, method)  # its settings at the stage's own key
+        # its settings at the stage's own key
+        assert c.stage == stage and stage in c, (name, method)
         check_root_keys(_job(c), STAGES)  # each root key a setting or a stage's (a typo composes)
     check_root_keys(_job(cfg), STAGES)
     if not methods:
@@ -103,31 +157,54 @@ def test_sweep_composes_with_its_stage_axes_and_own_sweep_dir(name):
 
 @pytest.mark.parametrize("name", SWEEPS)
 def test_sweep_runs_two_jobs_here_and_takes_the_cluster_launcher_whole(name):
-    launcher = _compose(name).hydra.launcher  # every sweep: joblib, two one-thread jobs on the two cores
+    # every sweep: joblib, two one-thread jobs on the two cores
+    launcher = _compose(name).hydra.launcher
     assert launcher._target_.endswith("JoblibLauncher") and launcher.n_jobs == 2
-    slurm = _compose(name, "hydra/launcher=submitit_slurm", "hydra.launcher.cpus_per_task=2").hydra.launcher
-    assert slurm._target_.endswith("SlurmLauncher") and slurm.cpus_per_task == 2 and "n_jobs" not in slurm
+    slurm = _compose(
+        name, "hydra/launcher=submitit_slurm", "hydra.launcher.cpus_per_task=2"
+    ).hydra.launcher
+    assert (
+        slurm._target_.endswith("SlurmLauncher")
+        and slurm.cpus_per_task == 2
+        and "n_jobs" not in slurm
+    )
 
 
 def test_each_stage1_candidate_changes_one_thing_of_the_papers_recipe():
     def settings(method):
         c = _compose("stage1_recipe", f"method={method}")
-        return {**OmegaConf.to_container(c.madac.algo), **OmegaConf.to_container(c.madac.experiment),
-                "train_conditions": c.train_conditions, "expert_conditions": c.expert.conditions}
+        return {
+            **OmegaConf.to_container(c.madac.algo),
+            **OmegaConf.to_container(c.madac.experiment),
+            "train_conditions": c.train_conditions,
+            "expert_conditions": c.expert.conditions,
+        }
 
     paper = settings("stage1_paper")
     table2 = _compose("table2", "method=fisher").madac  # the paper's recipe as Table 2 runs it
     fisher = {**OmegaConf.to_container(table2.algo), **OmegaConf.to_container(table2.experiment)}
-    keys = ("use_spectral_norm", "gp_weight", "bc_weight", "utd", "alpha_init", "eval_interval", "patience")
+    keys = (
+        "use_spectral_norm",
+        "gp_weight",
+        "bc_weight",
+        "utd",
+        "alpha_init",
+        "eval_interval",
+        "patience",
+    )
     assert {k: paper[k] for k in keys} == {k: fisher[k] for k in keys}
     masac = _compose("table2", "method=masac").masac.experiment
     assert paper["patience_after_frames"] == masac.patience_after_frames
-    changes = {m: {k for k in paper if settings(m)[k] != paper[k]}
-               for m in ("stage1_absorbing", "stage1_dac", "stage1_bc", "stage1_suite")}
-    assert changes == {"stage1_absorbing": {"absorbing", "absorbing_scale"},
-                       "stage1_dac": {"use_spectral_norm", "gp_weight", "lr_discriminator"},
-                       "stage1_bc": {"bc_pretrain_updates", "bc_weight"},
-                       "stage1_suite": {"train_conditions", "expert_conditions"}}
+    changes = {
+        m: {k for k in paper if settings(m)[k] != paper[k]}
+        for m in ("stage1_absorbing", "stage1_dac", "stage1_bc", "stage1_suite")
+    }
+    assert changes == {
+        "stage1_absorbing": {"absorbing", "absorbing_scale"},
+        "stage1_dac": {"use_spectral_norm", "gp_weight", "lr_discriminator"},
+        "stage1_bc": {"bc_pretrain_updates", "bc_weight"},
+        "stage1_suite": {"train_conditions", "expert_conditions"},
+    }
 
 
 def test_methods_set_what_they_name():
@@ -138,21 +215,31 @@ def test_methods_set_what_they_name():
     assert gail.gail.experiment.episodes == _compose("fig3").madac.experiment.episodes
     for r in ("cooperative", "mixed", "split"):
         assert _compose("table2", f"method=masac_{r}").reward == r
-    dagger, dagger6 = (_compose("table2", "method=fisher_dagger").pipeline,
-                       _compose("table2_extension", "method=fisher_dagger6").pipeline)
-    assert (dagger.refine_rounds, dagger6.refine_rounds) == (2, 6)  # fisher_dagger6: 6 DAgger rounds
+    dagger, dagger6 = (
+        _compose("table2", "method=fisher_dagger").pipeline,
+        _compose("table2_extension", "method=fisher_dagger6").pipeline,
+    )
+    # fisher_dagger6: 6 DAgger rounds
+    assert (dagger.refine_rounds, dagger6.refine_rounds) == (2, 6)
     assert OmegaConf.to_container(dagger6.takeover) == OmegaConf.to_container(dagger.takeover)
     paper, bc = _compose("fig3").madac.algo, _compose("fig3_bc").madac.algo
     assert paper.bc_pretrain_updates == 0 and paper.bc_weight == 0  # the paper's MADAC: no BC
-    augmented = _compose("table2", "method=fisher_augmented").madac.algo  # ours: method=madac_bc's stage 1
-    assert (bc.bc_pretrain_updates, bc.bc_weight) == (augmented.bc_pretrain_updates, augmented.bc_weight) \
+    # ours: method=madac_bc's stage 1
+    augmented = _compose("table2", "method=fisher_augmented").madac.algo
+    assert (
+        (bc.bc_pretrain_updates, bc.bc_weight)
+        == (augmented.bc_pretrain_updates, augmented.bc_weight)
         == (2000, 0.4)
+    )
     paper_ex, bc_ex = _compose("fig3").madac.experiment, _compose("fig3_bc").madac.experiment
     assert bc_ex.episodes == paper_ex.episodes and bc_ex.utd == paper_ex.utd
     for m in ("maigdt", "maigdt_noact", "cql"):
         c = _compose("fig6", f"method={m}")
         assert list(c[c.stage].tasks) == ["2", "2ccw"], m  # the key of the stage the job runs
-    noact, default = _compose("fig6", "method=maigdt_noact").maigdt.algo, _compose("fig6").maigdt.algo
+    noact, default = (
+        _compose("fig6", "method=maigdt_noact").maigdt.algo,
+        _compose("fig6").maigdt.algo,
+    )
     assert (noact.action_dropout, noact.obs_norm) == (1.0, "dataset")
     assert _compose("fig6", "method=maigdt_noact").maigdt.experiment.updates == 3000
     assert (default.action_dropout, default.obs_norm) == (0.0, "scale")  # the stage default is kept
@@ -161,13 +248,16 @@ def test_methods_set_what_they_name():
     fisher = _compose("table2")
     st = fisher.pipeline
     assert fisher.stage == "pipeline"
-    assert OmegaConf.to_container(st)["work_dir"] == "${hydra:runtime.output_dir}/pipeline"  # inside the job
+    # inside the job
+    assert OmegaConf.to_container(st)["work_dir"] == "${hydra:runtime.output_dir}/pipeline"
     m, g = fisher.madac.algo, fisher.maigdt.algo  # the steps' settings: their stages' own keys
     mx, gx = fisher.madac.experiment, fisher.maigdt.experiment
     assert m.use_spectral_norm and (m.bc_pretrain_updates, m.bc_weight) == (0, 0.0)
     assert mx.patience > 0 and gx.patience > 0 and mx.eval_interval > 0 and gx.eval_interval > 0
     assert not st.maigdt_with_experts and st.expert_dart.episodes == 0 and st.takeover.episodes == 0
-    assert list(fisher.dataset.rollout.noise_levels) == [0.0] and fisher.dataset.rollout.snapshots == 3
+    assert (
+        list(fisher.dataset.rollout.noise_levels) == [0.0] and fisher.dataset.rollout.snapshots == 3
+    )
     assert g.action_dropout == 0.0 and g.share_params is False and g.obs_norm == "dataset"
     assert (st.label, st.stage1_label, st.registry) == ("fisher", "madac", "results/table2")
     nosn = _compose("table2", "method=fisher_nosn")
@@ -179,22 +269,37 @@ def test_methods_set_what_they_name():
     noact_f = _compose("table2", "method=fisher_noact")
     for key in ("madac", "dataset", "expert"):
         assert OmegaConf.to_container(noact_f[key]) == OmegaConf.to_container(fisher[key]), key
-    diff = {k for k, v in OmegaConf.to_container(noact_f.maigdt.algo).items()
-            if v != OmegaConf.to_container(fisher.maigdt.algo)[k]}
+    diff = {
+        k
+        for k, v in OmegaConf.to_container(noact_f.maigdt.algo).items()
+        if v != OmegaConf.to_container(fisher.maigdt.algo)[k]
+    }
     assert diff == {"action_dropout"} and noact_f.maigdt.algo.action_dropout == 1.0
     assert (noact_f.pipeline.label, list(noact_f.pipeline.methods)) == ("fisher_noact", ["maigdt"])
     # MASAC trains as FISHER's stage 1 does, on at least its frame cap
     masac = _compose("table2", "method=masac").masac.experiment
-    assert (masac.utd, masac.eval_interval, masac.patience, masac.min_delta) == (mx.utd, mx.eval_interval, mx.patience,
-                                                                                 mx.min_delta)
+    assert (masac.utd, masac.eval_interval, masac.patience, masac.min_delta) == (
+        mx.utd,
+        mx.eval_interval,
+        mx.patience,
+        mx.min_delta,
+    )
     assert masac.total_frames >= mx.total_frames
     assert _compose("table2_extension", "n_agents=3").pipeline.registry == "results/table2_n3"
-    aug, dagger = _compose("table2", "method=fisher_augmented"), _compose("table2", "method=fisher_dagger")
+    aug, dagger = (
+        _compose("table2", "method=fisher_augmented"),
+        _compose("table2", "method=fisher_dagger"),
+    )
     assert aug.pipeline.takeover.episodes == 0  # method=fisher_augmented: no take-over refinement
     to = dagger.pipeline.takeover
     assert (to.episodes, to.noise_burst, to.noise_period) == (30, 150, 200)
-    assert (to.action_label, dagger.pipeline.refine_updates, dagger.pipeline.refine_rounds) == ("clean", 1000, 2)
-    assert OmegaConf.to_container(dagger.maigdt) == OmegaConf.to_container(aug.maigdt)  # augmented's, then refined
+    assert (to.action_label, dagger.pipeline.refine_updates, dagger.pipeline.refine_rounds) == (
+        "clean",
+        1000,
+        2,
+    )
+    # augmented's, then refined
+    assert OmegaConf.to_container(dagger.maigdt) == OmegaConf.to_container(aug.maigdt)
 
 
 def test_budgets_are_cpu_sized_and_overridable():
@@ -203,12 +308,21 @@ def test_budgets_are_cpu_sized_and_overridable():
     assert madac.dataset.episodes == 0 and madac.dataset.publish is False
     assert _compose("fig5").maigdt.experiment.updates == 5000  # the stage default
     cql = _compose("fig5", "method=cql").cql
-    assert (cql.algo.hidden, cql.experiment.batch_size, cql.algo.num_random, cql.experiment.updates) == \
-        (128, 128, 4, 3000)
+    assert (
+        cql.algo.hidden,
+        cql.experiment.batch_size,
+        cql.algo.num_random,
+        cql.experiment.updates,
+    ) == (128, 128, 4, 3000)
     assert _compose("fig4", "madac.experiment.episodes=3").madac.experiment.episodes == 3
     # the pipeline's steps take the same spelling: a sweep over FISHER overrides its MADAC as fig4's
-    fisher = _compose("table2", "madac.experiment.episodes=3", "maigdt.experiment.updates=7", "dataset.rollout.episodes=5",
-                      "evaluate.episodes=2")
+    fisher = _compose(
+        "table2",
+        "madac.experiment.episodes=3",
+        "maigdt.experiment.updates=7",
+        "dataset.rollout.episodes=5",
+        "evaluate.episodes=2",
+    )
     assert (fisher.madac.experiment.episodes, fisher.maigdt.experiment.updates) == (3, 7)
     assert (fisher.dataset.rollout.episodes, fisher.evaluate.episodes) == (5, 2)
     assert _compose("fig3", "hydra.launcher.n_jobs=1").hydra.launcher.n_jobs == 1
@@ -234,23 +348,47 @@ def _fake_job(root: Path, name: str, config: dict, overrides: list[str], metrics
 
 def _stage1(seed, xs, ys, wall, legacy=False):
     """A MADAC job: its config as Hydra saves it (``stage`` names the stage, its settings under that
-    name), or with ``legacy`` as jobs made before saved it (``stage`` holds the settings and ``name``)."""
+    name), or with ``legacy`` as jobs made before saved it (``stage`` holds the
+    settings and ``name``)."""
     settings = {"algo": {"discriminator": "centralized"}}
-    stage = {"stage": {"name": "madac", **settings}} if legacy else {"stage": "madac", "madac": settings}
-    cfg = {**stage, "scenario": "1", "seed": seed,
-           "n_agents": 2, "n_experts": 10, "reward": "mixed", "discriminator": None}
-    rows = [{"episodes": x, "frames": 100 * x, "normalised_return": y} for x, y in zip(xs, ys, strict=True)]
-    return cfg, [f"seed={seed}", "method=madac"], {"wall_s": wall, "history": {"evaluations": rows, "episodes": []}}
+    stage = (
+        {"stage": {"name": "madac", **settings}}
+        if legacy
+        else {"stage": "madac", "madac": settings}
+    )
+    cfg = {
+        **stage,
+        "scenario": "1",
+        "seed": seed,
+        "n_agents": 2,
+        "n_experts": 10,
+        "reward": "mixed",
+        "discriminator": None,
+    }
+    rows = [
+        {"episodes": x, "frames": 100 * x, "normalised_return": y}
+        for x, y in zip(xs, ys, strict=True)
+    ]
+    return (
+        cfg,
+        [f"seed={seed}", "method=madac"],
+        {"wall_s": wall, "history": {"evaluations": rows, "episodes": []}},
+    )
 
 
 def test_plot_groups_seeds_and_computes_bands(tmp_path):
     pt = _load_script("plot_training")
     _fake_job(tmp_path, "0_method=madac,seed=0", *_stage1(0, [10, 20, 30], [0.2, 0.4, 0.6], 120.0))
-    _fake_job(tmp_path, "1_method=madac,seed=1", *_stage1(1, [10, 20, 30], [0.4, 0.8, 1.0], 60.0, legacy=True))
+    _fake_job(
+        tmp_path,
+        "1_method=madac,seed=1",
+        *_stage1(1, [10, 20, 30], [0.4, 0.8, 1.0], 60.0, legacy=True),
+    )
     jobs = pt.find_jobs([tmp_path])
     assert len(jobs) == 2
     pt.label_jobs(jobs)
-    assert {j.label for j in jobs} == {"madac"}  # only the seed differs (not the config's layout): one group
+    # only the seed differs (not the config's layout): one group
+    assert {j.label for j in jobs} == {"madac"}
     series, dataset = pt.collect(jobs, 1, "episodes", "normalised_return", per_agent=False)
     assert list(series) == [("1", None)] and dataset == {}
     runs = series[("1", None)]["madac"]
@@ -269,7 +407,10 @@ def test_plot_groups_seeds_and_computes_bands(tmp_path):
 
 def test_band_uses_the_common_range_and_interpolates():
     pt = _load_script("plot_training")
-    runs = [(np.array([0.0, 10.0, 20.0]), np.array([0.0, 1.0, 2.0])), (np.array([5.0, 15.0]), np.array([1.0, 3.0]))]
+    runs = [
+        (np.array([0.0, 10.0, 20.0]), np.array([0.0, 1.0, 2.0])),
+        (np.array([5.0, 15.0]), np.array([1.0, 3.0])),
+    ]
     grid, mean, std = pt.band(runs)
     np.testing.assert_allclose(grid, [10.0])  # the first run's points inside [5, 15]
     np.testing.assert_allclose(mean, [(1.0 + 2.0) / 2])  # run 2 interpolated at 10: 2.0
@@ -279,20 +420,53 @@ def test_band_uses_the_common_range_and_interpolates():
 def test_stage2_panels_per_auv_with_dataset_line_and_labels(tmp_path):
     pt = _load_script("plot_training")
     base = {"scenario": "1", "n_agents": 2, "n_experts": 10, "reward": "mixed"}
-    ev = {"normalised_return": 0.5, "normalised_return_agent0": 0.4, "normalised_return_agent1": 0.6}
-    mg = {"wall_s": 10.0, "dataset": {"1": {"normalised_return": 0.3, "normalised_return_agent0": 0.2,
-                                            "normalised_return_agent1": 0.4}},
-          "history": {"evaluations": [{"updates": 250, "1": ev}, {"updates": 500, "1": ev}]}}
-    cq = {"wall_s": 5.0, "dataset": {"1": {"normalised_return": 0.3}},
-          "history": {"evaluations": [{"updates": 250, "task": "1", **ev}, {"updates": 500, "task": "1", **ev}]}}
-    _fake_job(tmp_path, "0", {**base, "seed": 0, "stage": "maigdt", "maigdt": {"tasks": None}}, ["method=maigdt"], mg)
-    _fake_job(tmp_path, "1", {**base, "seed": 0, "stage": {"name": "cql", "tasks": None}}, ["method=cql"], cq)
+    ev = {
+        "normalised_return": 0.5,
+        "normalised_return_agent0": 0.4,
+        "normalised_return_agent1": 0.6,
+    }
+    mg = {
+        "wall_s": 10.0,
+        "dataset": {
+            "1": {
+                "normalised_return": 0.3,
+                "normalised_return_agent0": 0.2,
+                "normalised_return_agent1": 0.4,
+            }
+        },
+        "history": {"evaluations": [{"updates": 250, "1": ev}, {"updates": 500, "1": ev}]},
+    }
+    cq = {
+        "wall_s": 5.0,
+        "dataset": {"1": {"normalised_return": 0.3}},
+        "history": {
+            "evaluations": [
+                {"updates": 250, "task": "1", **ev},
+                {"updates": 500, "task": "1", **ev},
+            ]
+        },
+    }
+    _fake_job(
+        tmp_path,
+        "0",
+        {**base, "seed": 0, "stage": "maigdt", "maigdt": {"tasks": None}},
+        ["method=maigdt"],
+        mg,
+    )
+    _fake_job(
+        tmp_path,
+        "1",
+        {**base, "seed": 0, "stage": {"name": "cql", "tasks": None}},
+        ["method=cql"],
+        cq,
+    )
     jobs = pt.find_jobs([tmp_path])
     pt.label_jobs(jobs)
     assert sorted(j.label for j in jobs) == ["cql", "maigdt"]
     series, dataset = pt.collect(jobs, 2, "updates", "normalised_return", per_agent=True)
     assert sorted(series) == [("1", 0), ("1", 1)]
-    assert dataset == {("1", 0): pytest.approx(0.2), ("1", 1): pytest.approx(0.4)}  # per AUV, not CQL's mean
+    # per AUV, not CQL's mean
+    assert dataset == {("1", 0): pytest.approx(0.2), ("1", 1): pytest.approx(0.4)}
     assert set(series[("1", 1)]) == {"maigdt", "cql"}
     np.testing.assert_allclose(series[("1", 1)]["cql"][0][1], [0.6, 0.6])
 
@@ -301,7 +475,13 @@ def test_labels_name_the_settings_that_differ(tmp_path):
     pt = _load_script("plot_training")
     for n in (1, 5):
         cfg, _, m = _stage1(0, [1, 2], [0.0, 1.0], 1.0)
-        _fake_job(tmp_path, f"job{n}", {**cfg, "n_experts": n}, [f"n_experts={n}", "seed=0", "madac.experiment.episodes=2"], m)
+        _fake_job(
+            tmp_path,
+            f"job{n}",
+            {**cfg, "n_experts": n},
+            [f"n_experts={n}", "seed=0", "madac.experiment.episodes=2"],
+            m,
+        )
     jobs = pt.find_jobs([tmp_path])
     pt.label_jobs(jobs)
     assert sorted(j.label for j in jobs) == ["madac n_experts=1", "madac n_experts=5"]
@@ -339,30 +519,59 @@ def test_evaluate_sweep_command_reads_the_job_config(tmp_path):
     job = tmp_path / "0_method=masac_split,seed=2"
     (job / ".hydra").mkdir(parents=True)
     (job / "checkpoint.pt").write_bytes(b"")
-    (job / ".hydra" / "config.yaml").write_text(yaml.safe_dump(
-        {"scenario": "4", "n_agents": 3, "seed": 2, "reward": "split", "paths": {"data": "./data"}}))
-    (job / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(["method=masac_split", "seed=2", "env.sensor_noise=0.1"]))
-    (job / ".hydra" / "hydra.yaml").write_text(yaml.safe_dump({"hydra": {"runtime": {"cwd": str(tmp_path)}}}))
-    (job / "evaluation" / ".hydra").mkdir(parents=True)  # an evaluation run is not a job to evaluate
+    (job / ".hydra" / "config.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "scenario": "4",
+                "n_agents": 3,
+                "seed": 2,
+                "reward": "split",
+                "paths": {"data": "./data"},
+            }
+        )
+    )
+    (job / ".hydra" / "overrides.yaml").write_text(
+        yaml.safe_dump(["method=masac_split", "seed=2", "env.sensor_noise=0.1"])
+    )
+    (job / ".hydra" / "hydra.yaml").write_text(
+        yaml.safe_dump({"hydra": {"runtime": {"cwd": str(tmp_path)}}})
+    )
+    # an evaluation run is not a job to evaluate
+    (job / "evaluation" / ".hydra").mkdir(parents=True)
     (job / "evaluation" / ".hydra" / "config.yaml").write_text("{}")
     assert es.find_jobs(tmp_path) == [job]
     argv, cwd = es.evaluate_command(job, 10)
     assert cwd == tmp_path
     assert argv[1:4] == ["-m", "fisher_rl", "stage=evaluate"]
-    assert f"evaluate.policy='{(job / 'checkpoint.pt').resolve()}'" in argv  # quoted: the name holds , and =
+    # quoted: the name holds , and =
+    assert f"evaluate.policy='{(job / 'checkpoint.pt').resolve()}'" in argv
     assert "evaluate.suite=test" in argv
     (job / "policy.pt").write_bytes(b"")  # the policy the run kept, when it has one
-    argv2, _ = es.evaluate_command(job, None, suite="validation", registry=tmp_path / "results" / "x")
-    assert f"evaluate.policy='{(job / 'policy.pt').resolve()}'" in argv2 and "evaluate.suite=validation" in argv2
+    argv2, _ = es.evaluate_command(
+        job, None, suite="validation", registry=tmp_path / "results" / "x"
+    )
+    assert (
+        f"evaluate.policy='{(job / 'policy.pt').resolve()}'" in argv2
+        and "evaluate.suite=validation" in argv2
+    )
     assert f"evaluate.registry='{(tmp_path / 'results' / 'x').resolve()}'" in argv2
     assert not any(a.startswith("evaluate.episodes") for a in argv2)
-    assert not any(a.startswith("stage.") for a in argv + argv2)  # the settings' key is the stage's name
-    for o in ("scenario='4'", "n_agents=3", "seed=2", "reward=split", "env.sensor_noise=0.1", "evaluate.episodes=10",
-              f"hydra.run.dir='{(job / 'evaluation').resolve()}'"):
+    # the settings' key is the stage's name
+    assert not any(a.startswith("stage.") for a in argv + argv2)
+    for o in (
+        "scenario='4'",
+        "n_agents=3",
+        "seed=2",
+        "reward=split",
+        "env.sensor_noise=0.1",
+        "evaluate.episodes=10",
+        f"hydra.run.dir='{(job / 'evaluation').resolve()}'",
+    ):
         assert o in argv
     parsed = OverridesParser.create().parse_overrides([a for a in argv[3:]])
     assert not any(o.is_sweep_override() for o in parsed)
-    safe, _ = es.evaluate_command(job, None, rule="safe")  # the safe rule's policy, in its own directory
+    # the safe rule's policy, in its own directory
+    safe, _ = es.evaluate_command(job, None, rule="safe")
     assert f"evaluate.policy='{(job / 'safe_policy.pt').resolve()}'" in safe
     assert f"hydra.run.dir='{(job / 'evaluation_safe').resolve()}'" in safe
 
@@ -388,8 +597,13 @@ def test_diagnose_maigdt_rows_and_their_invariants(tmp_path):
         return {ln[:36].strip(): [float(x) for x in ln[36:].split()] for ln in lines[2:]}
 
     plain, blind = rows(), rows(action_dropout=1.0)
-    assert list(plain) == ["as recorded", "z from another slice", "actions from another slice",
-                           "copy previous action", "mean action"]
+    assert list(plain) == [
+        "as recorded",
+        "z from another slice",
+        "actions from another slice",
+        "copy previous action",
+        "mean action",
+    ]
     for r in plain.values():  # all = the mean of surge and yaw (equal counts)
         assert r[0] == pytest.approx((r[1] + r[2]) / 2, abs=2e-4)
     # a model that never sees action tokens is blind to whose actions they are ...
@@ -412,7 +626,9 @@ def test_diagnose_maigdt_sampling_floor_per_source(tmp_path):
     _, path, td, meta = short_expert_file(tmp_path)
     mod = _load_script("diagnose_maigdt")
     low, high = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
-    model = MAIGDTModel(MAIGDTConfig(context=4, embed=16, n_layers=1, phi_embed=16, z_dim=4), 12, 2, low, high)
+    model = MAIGDTModel(
+        MAIGDTConfig(context=4, embed=16, n_layers=1, phi_embed=16, z_dim=4), 12, 2, low, high
+    )
     assert mod._sampling_floor(str(path), model) == []  # an expert file records no loc
     episode = td.get("episode")
     first = episode == episode[0]
@@ -422,8 +638,10 @@ def test_diagnose_maigdt_sampling_floor_per_source(tmp_path):
     ids = [int(e) for e in torch.unique_consecutive(episode)]
     eps = [{"episode": e, "checkpoint": f"/x/{'a' if e == ids[0] else 'b'}.pt"} for e in ids]
     sampled = write_dataset(tmp_path / "sampled.mcap", td, {**meta, "episodes": eps})
-    rows = {ln[:36].strip(): [float(x) for x in ln[36:].split()]
-            for ln in mod._sampling_floor(str(sampled), model)}
+    rows = {
+        ln[:36].strip(): [float(x) for x in ln[36:].split()]
+        for ln in mod._sampling_floor(str(sampled), model)
+    }
     n_a, n = int(first.sum()), len(episode)
     assert rows[f"of a.pt ({n_a} st.)"] == pytest.approx([0.01] * 3, abs=2e-4)
     assert rows[f"of b.pt ({n - n_a} st.)"] == pytest.approx([0.0] * 3, abs=2e-4)

@@ -22,7 +22,9 @@ register_configs()
 @pytest.fixture(autouse=True)
 def _ideal_tracker(monkeypatch):
     """Expert generation without the shipped policy (tested on its own in test_waypoint)."""
-    monkeypatch.setattr(demos, "load_waypoint_tracker", lambda path=None, device="cpu": ideal_tracker)
+    monkeypatch.setattr(
+        demos, "load_waypoint_tracker", lambda path=None, device="cpu": ideal_tracker
+    )
 
 
 def _cfg(tmp_path, *overrides):
@@ -34,14 +36,18 @@ def test_expert_stage_writes_a_dataset_that_inspect_summarises(tmp_path, capsys)
     cfg = _cfg(tmp_path, "stage=expert", "scenario=2", "n_experts=3", "expert.random_episodes=2")
     meta = STAGES["expert"](cfg)
     path = expert_dataset_path(cfg)
-    assert path.parent == tmp_path and path.name.startswith("experts_scenario2_n2-") and path.exists()
+    assert (
+        path.parent == tmp_path and path.name.startswith("experts_scenario2_n2-") and path.exists()
+    )
     info = dataset_info(path)
     assert info.n_episodes == 3 and info.metadata["kind"] == "expert_demonstrations"
     assert info.metadata["scenario"]["obstacles"] == [[0.0, 0.0, 8.0]]
     assert set(info.metadata["normalisation"]) == {"cooperative", "mixed", "split"}
     assert meta["indicators"]["danger_time"][0] == 0.0
     td = read_dataset(path)
-    assert td["agents", "position"].shape[1:] == (2, 2) and td["target", "position"].shape[1:] == (2,)
+    assert td["agents", "position"].shape[1:] == (2, 2) and td["target", "position"].shape[1:] == (
+        2,
+    )
     # the disturbances make the episodes differ
     starts = td["agents", "position"][td["step_count"].squeeze(-1) == 0]
     assert starts.shape[0] == 3 and not torch.allclose(starts[0], starts[1])
@@ -49,7 +55,9 @@ def test_expert_stage_writes_a_dataset_that_inspect_summarises(tmp_path, capsys)
     summary = STAGES["inspect"](_cfg(tmp_path, "stage=inspect", f"path={path}"))
     out = capsys.readouterr().out
     assert "episodes:  3" in out and "scenario:  2" in out
-    assert summary["min_distance_mean"][0] == pytest.approx(meta["indicators"]["min_distance_mean"][0], rel=1e-4)
+    assert summary["min_distance_mean"][0] == pytest.approx(
+        meta["indicators"]["min_distance_mean"][0], rel=1e-4
+    )
     assert summary["danger_time"][0] == pytest.approx(meta["indicators"]["danger_time"][0])
 
 
@@ -62,7 +70,8 @@ def test_expert_stage_refuses_to_overwrite(tmp_path):
 
 def test_ensure_generates_once_under_concurrency_and_checks_counts(tmp_path, monkeypatch):
     cfg = _cfg(tmp_path, "scenario=1", "n_experts=1")
-    monkeypatch.setattr("fisher_rl.stages.expert.MIN_SHARED_EPISODES", 2)  # at least 2 even when 1 is asked
+    # at least 2 even when 1 is asked
+    monkeypatch.setattr("fisher_rl.stages.expert.MIN_SHARED_EPISODES", 2)
     calls = []
     import fisher_rl.stages.expert as expert
 
@@ -75,7 +84,10 @@ def test_ensure_generates_once_under_concurrency_and_checks_counts(tmp_path, mon
     expert.generate_expert_dataset = counting
     try:
         paths = []
-        threads = [threading.Thread(target=lambda: paths.append(ensure_expert_dataset(cfg, 1))) for _ in range(3)]
+        threads = [
+            threading.Thread(target=lambda: paths.append(ensure_expert_dataset(cfg, 1)))
+            for _ in range(3)
+        ]
         for t in threads:
             t.start()
         for t in threads:
@@ -115,7 +127,11 @@ def test_another_geometry_of_the_scenario_gets_its_own_expert_file(tmp_path):
     path = ensure_expert_dataset(cfg, 1)
     assert ensure_expert_dataset(cfg, 1) == path  # same geometry: reused
     before = path.read_bytes()
-    moved = {**SHORT_SCENARIO, "max_steps": 20, "obstacles": [{"center": [30.0, 14.0], "radius": 5.0}]}
+    moved = {
+        **SHORT_SCENARIO,
+        "max_steps": 20,
+        "obstacles": [{"center": [30.0, 14.0], "radius": 5.0}],
+    }
     OmegaConf.save(OmegaConf.create(moved), scen)
     other = ensure_expert_dataset(cfg, 1)
     assert other != path and other.name.startswith("experts_scenarioshort_n2-")
@@ -156,18 +172,29 @@ def test_an_explicit_expert_file_of_another_version_is_refused(tmp_path, monkeyp
 
     scen = tmp_path / "short.yaml"
     OmegaConf.save(OmegaConf.create({**SHORT_SCENARIO, "max_steps": 20}), scen)
-    cfg = _cfg(tmp_path, f"scenario={scen}", "n_experts=1", "stage=expert", f"expert.path={tmp_path / 'mine.mcap'}")
+    cfg = _cfg(
+        tmp_path,
+        f"scenario={scen}",
+        "n_experts=1",
+        "stage=expert",
+        f"expert.path={tmp_path / 'mine.mcap'}",
+    )
     monkeypatch.setattr(expert_stage, "EXPERT_VERSION", EXPERT_VERSION - 1)
     path = ensure_expert_dataset(cfg, 1)
     monkeypatch.setattr(expert_stage, "EXPERT_VERSION", EXPERT_VERSION)
     before = path.read_bytes()
-    with pytest.raises(DatasetError, match=rf"mine\.mcap: made by expert version {EXPERT_VERSION - 1}, but this "
-                                           rf"code makes version {EXPERT_VERSION} .*expert.overwrite=true"):
+    with pytest.raises(
+        DatasetError,
+        match=rf"mine\.mcap: made by expert version {EXPERT_VERSION - 1}, but this "
+        rf"code makes version {EXPERT_VERSION} .*expert.overwrite=true",
+    ):
         ensure_expert_dataset(cfg, 1)
     assert path.read_bytes() == before
 
 
-def test_the_shared_expert_file_does_not_depend_on_the_training_seed_of_the_job_that_makes_it(tmp_path):
+def test_the_shared_expert_file_does_not_depend_on_the_training_seed_of_the_job_that_makes_it(
+    tmp_path,
+):
     """A sweep's jobs share one expert file, made by whichever takes the lock first. The file is
     seeded by ``expert_seed`` alone (its name hashes it), never by the job's training seed."""
     from omegaconf import OmegaConf
@@ -187,5 +214,8 @@ def test_the_shared_expert_file_does_not_depend_on_the_training_seed_of_the_job_
     other = _cfg(tmp_path / "job0", f"scenario={scen}", "n_experts=2", "expert_seed=5")
     path5 = ensure_expert_dataset(other, 2)
     assert path5 != path.parent.parent / "job0" / path.name  # another file, beside the seed-0 one
-    starts = [td["agents", "position"][td["step_count"].squeeze(-1) == 0] for td in (made[0], read_dataset(path5))]
+    starts = [
+        td["agents", "position"][td["step_count"].squeeze(-1) == 0]
+        for td in (made[0], read_dataset(path5))
+    ]
     assert not torch.allclose(*starts)  # another expert seed, other start disturbances

@@ -75,17 +75,23 @@ def test_slots_form_a_column_next_to_obstacles():
 
 def test_the_column_keeps_the_abreast_slots_order_along_the_track():
     assert column_ranks(2, CFG).tolist() == [0, 1]  # N = 2: the same column in every order
-    assert column_ranks(3, CFG).tolist() == [0, 2, 1]  # the flank slots are 1.3 m ahead of the target
-    assert column_ranks(4, CFG).tolist() == [0, 2, 3, 1]  # flanks 7 m ahead, the middle 8.9 m behind
+    # the flank slots are 1.3 m ahead of the target
+    assert column_ranks(3, CFG).tolist() == [0, 2, 1]
+    # flanks 7 m ahead, the middle 8.9 m behind
+    assert column_ranks(4, CFG).tolist() == [0, 2, 3, 1]
     assert column_ranks(4, APFConfig(column_order="centre_out")).tolist() == [2, 0, 1, 3]
     assert column_ranks(4, APFConfig(column_order="index")).tolist() == [0, 1, 2, 3]
     assert column_lags(3, CFG, torch.zeros(1)).tolist() == [12.0, 44.0, 28.0]
     obst = torch.tensor([[8.0, 28.0, 8.0]])  # 8 m from AUV 0's abreast slot: full column
     slots = tracking_slots(torch.tensor([[10.0, 0.0]]), torch.tensor([[1.2, 0.0]]), 3, CFG, obst)
-    assert torch.allclose(slots[0], torch.tensor([[-2.0, 0.0], [-34.0, 0.0], [-18.0, 0.0]]), atol=1e-4)
-    for bad, match in (({"column_order": "outside_in"}, "column_order must be one of"),
-                       ({"merge_distance": -1.0}, "merge_distance must be >= 0"),
-                       ({"merge_from_place": -1}, "merge_from_place must be >= 0")):
+    assert torch.allclose(
+        slots[0], torch.tensor([[-2.0, 0.0], [-34.0, 0.0], [-18.0, 0.0]]), atol=1e-4
+    )
+    for bad, match in (
+        ({"column_order": "outside_in"}, "column_order must be one of"),
+        ({"merge_distance": -1.0}, "merge_distance must be >= 0"),
+        ({"merge_from_place": -1}, "merge_from_place must be >= 0"),
+    ):
         with pytest.raises(ValueError, match=match):
             APFConfig(**bad)
 
@@ -120,8 +126,9 @@ def test_the_column_forms_in_scenario_4_without_close_passes(n_agents, closest):
 def test_apf_field_repels_from_obstacles_and_caps_speed():
     obst = torch.tensor([[0.0, 0.0, 8.0]])
     pos = torch.tensor([[[9.0, 0.0], [40.0, 40.0]]])  # agent 0 one metre from the edge
-    v = apf_velocity(pos, torch.tensor([[9.0, -30.0]]), torch.zeros(1, 2), obst, CFG,
-                     slots=pos.clone())  # at its slot: only repulsion acts
+    v = apf_velocity(
+        pos, torch.tensor([[9.0, -30.0]]), torch.zeros(1, 2), obst, CFG, slots=pos.clone()
+    )  # at its slot: only repulsion acts
     assert v[0, 0, 0] > 0 and abs(float(v[0, 0, 1])) < 1e-6  # pushed radially outward
     assert torch.allclose(v[0, 1], torch.zeros(2))
     far = apf_velocity(pos, torch.tensor([[500.0, 0.0]]), torch.zeros(1, 2), obst, CFG)
@@ -129,7 +136,9 @@ def test_apf_field_repels_from_obstacles_and_caps_speed():
 
 
 def test_velocity_to_command_turns_towards_and_slows_when_misaligned():
-    cmd = velocity_to_command(torch.tensor([[[0.0, 2.0], [1.5, 0.0]]]), torch.tensor([[0.0, 0.0]]), CFG)
+    cmd = velocity_to_command(
+        torch.tensor([[[0.0, 2.0], [1.5, 0.0]]]), torch.tensor([[0.0, 0.0]]), CFG
+    )
     assert cmd[0, 0].tolist() == pytest.approx([0.0, 1.0], abs=1e-6)  # 90 deg off: turn, no speed
     assert cmd[0, 1].tolist() == pytest.approx([1.5, 0.0], abs=1e-6)
 
@@ -154,31 +163,58 @@ def test_feedforward_is_the_slots_motion_from_the_target_alone():
     """The column blend reads the AUVs' own distance to an obstacle, so the slots move when the
     AUVs do. That part is not feed-forward: with the target held still, moving the AUVs leaves
     only attraction and repulsion (differenced, that part made the particles flip at v_max)."""
-    obst = torch.tensor([[-20.0, -30.0, 8.0]])  # > 16 m from every slot, 14 m from AUV 1: half column
+    # > 16 m from every slot, 14 m from AUV 1: half column
+    obst = torch.tensor([[-20.0, -30.0, 8.0]])
     field = FormationField(obst, CFG, dt=0.1, history=512)
-    tgt, still = torch.tensor([[10.0, 0.0]]), torch.zeros(1, 2)  # a target at rest: the track is one point
+    # a target at rest: the track is one point
+    tgt, still = torch.tensor([[10.0, 0.0]]), torch.zeros(1, 2)
     field.reset_where(torch.ones(1, dtype=torch.bool), tgt, still)
     pos = torch.tensor([[[0.0, 8.0], [-20.0, -8.0]]])
     first = field.velocity(pos, tgt, still)
-    column = field.column_points(still, 2)  # as the call saw it: the track is not recorded again until the next
+    # as the call saw it: the track is not recorded again until the next
+    column = field.column_points(still, 2)
     slots_before = tracking_slots(tgt, still, 2, CFG, obst, column, pos)
-    assert torch.allclose(first, apf_velocity(pos, tgt, still, obst, CFG, slots=slots_before,
-                                              feedforward=torch.zeros(1, 2, 2)))  # a fresh start
+    assert torch.allclose(
+        first,
+        apf_velocity(
+            pos, tgt, still, obst, CFG, slots=slots_before, feedforward=torch.zeros(1, 2, 2)
+        ),
+    )  # a fresh start
     moved = pos + torch.tensor([0.0, 1.0])  # 1 m further from the obstacle: a quarter less column
     slots_after = tracking_slots(tgt, still, 2, CFG, obst, column, moved)
     assert (slots_after - slots_before).norm(dim=-1).max() > 0.5  # the AUVs' step moved the slots
     v = field.velocity(moved, tgt, still)
-    assert torch.allclose(v, apf_velocity(moved, tgt, still, obst, CFG, slots=slots_after,
-                                          feedforward=torch.zeros(1, 2, 2)), atol=1e-5)
-    # the target sets off: the feed-forward is the slots' motion, both taken at the AUVs' current positions
+    assert torch.allclose(
+        v,
+        apf_velocity(
+            moved, tgt, still, obst, CFG, slots=slots_after, feedforward=torch.zeros(1, 2, 2)
+        ),
+        atol=1e-5,
+    )
+    # the target sets off: the feed-forward is the slots' motion, both taken at
+    # the AUVs' current positions
     vel = torch.tensor([[1.2, 0.0]])
     tgt2 = tgt + 0.1 * vel
     col1 = field.column_points(still, 2)
     v2 = field.velocity(moved, tgt2, vel)
     col2 = field.column_points(vel, 2)
-    ff = (tracking_slots(tgt2, vel, 2, CFG, obst, col2, moved) - tracking_slots(tgt, still, 2, CFG, obst, col1, moved)) / 0.1
-    assert torch.allclose(v2, apf_velocity(moved, tgt2, vel, obst, CFG, slots=tracking_slots(
-        tgt2, vel, 2, CFG, obst, col2, moved), feedforward=ff), atol=1e-4)
+    ff = (
+        tracking_slots(tgt2, vel, 2, CFG, obst, col2, moved)
+        - tracking_slots(tgt, still, 2, CFG, obst, col1, moved)
+    ) / 0.1
+    assert torch.allclose(
+        v2,
+        apf_velocity(
+            moved,
+            tgt2,
+            vel,
+            obst,
+            CFG,
+            slots=tracking_slots(tgt2, vel, 2, CFG, obst, col2, moved),
+            feedforward=ff,
+        ),
+        atol=1e-4,
+    )
 
 
 def test_a_four_auv_column_leaves_scenario_4_without_chattering_particles():
@@ -186,7 +222,9 @@ def test_a_four_auv_column_leaves_scenario_4_without_chattering_particles():
     used to make every particle reverse at v_max each step (goal velocities flipping by ~4 m/s,
     and the demonstrations' actions with them)."""
     env = fisher_rl.make_env("4", num_envs=1, n_agents=4)
-    ind, _, goal_vel = rollout_recording_goals(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
+    ind, _, goal_vel = rollout_recording_goals(
+        env, ExpertPolicy.for_env(env, tracker=ideal_tracker)
+    )
     jumps = goal_vel.diff(dim=0).norm(dim=-1)  # [T-1, B, N] m/s per step
     assert float(jumps[-300:].max()) < 1.5, float(jumps[-300:].max())  # 4.3 before
     assert torch.all(ind["danger_time"] == 0) and torch.all(ind["terminated"] == 0)
@@ -231,7 +269,8 @@ def test_expert_policy_demonstrations_meet_the_quality_bar():
     env = fisher_rl.make_env("4", num_envs=3, start_jitter=1.0, speed_jitter=0.05)
     td, summary = expert_demonstrations(env, ExpertPolicy.for_env(env, tracker=ideal_tracker))
     assert summary["danger_time"][0] == 0.0
-    assert summary["min_obstacle_distance"][0] > 10.6  # the gap leaves 10.8 m (18 - 7.2) on its centre line
+    # the gap leaves 10.8 m (18 - 7.2) on its centre line
+    assert summary["min_obstacle_distance"][0] > 10.6
     assert abs(summary["min_distance_mean"][0] - 12.0) < 1.5
     assert abs(summary["consistency_mean"][0] - 16.0) < 2.0
     # TED layout: flat over steps, contiguous episode ids, step counters restart per episode
@@ -257,8 +296,11 @@ def test_normalisation_constants_put_expert_at_one_and_random_at_zero():
     own = exp_td["next", "agents", "reward"].squeeze(-1).mean(-1)
     ids, inv = torch.unique(exp_td["episode"], return_inverse=True)
     per_ep = torch.zeros(len(ids)).index_add_(0, inv, own)
-    assert torch.allclose(per_ep, episode_returns(exp_td, env.scenario.obstacles, env.reward_cfg,
-                                                  env.reward_cfg.setting), rtol=1e-4)
+    assert torch.allclose(
+        per_ep,
+        episode_returns(exp_td, env.scenario.obstacles, env.reward_cfg, env.reward_cfg.setting),
+        rtol=1e-4,
+    )
 
 
 def test_expert_reanchors_a_far_particle_at_the_auv_and_keeps_a_near_one():
@@ -266,17 +308,31 @@ def test_expert_reanchors_a_far_particle_at_the_auv_and_keeps_a_near_one():
 
     obst = torch.tensor([[0.0, 0.0, 8.0]])
     pol = ExpertPolicy(obst, ideal_tracker, 0.1, CFG, reanchor_m=2.0)
-    td = TensorDict({"agents": {"position": torch.tensor([[[30.0, 0.0], [0.0, 30.0]]]), "heading": torch.zeros(1, 2, 1),
-                                "velocity": torch.zeros(1, 2, 3)},
-                     "target": {"position": torch.tensor([[40.0, 0.0]]), "velocity": torch.tensor([[1.0, 0.0]])},
-                     "time": torch.zeros(1, 1)}, [1])
+    td = TensorDict(
+        {
+            "agents": {
+                "position": torch.tensor([[[30.0, 0.0], [0.0, 30.0]]]),
+                "heading": torch.zeros(1, 2, 1),
+                "velocity": torch.zeros(1, 2, 3),
+            },
+            "target": {
+                "position": torch.tensor([[40.0, 0.0]]),
+                "velocity": torch.tensor([[1.0, 0.0]]),
+            },
+            "time": torch.zeros(1, 1),
+        },
+        [1],
+    )
     pol(td)  # reset: particles at the AUVs
     td["time"] = torch.ones(1, 1)
-    pol.planner.pos = torch.tensor([[[35.0, 0.0], [0.0, 31.0]]])  # AUV 0 5 m from its particle, AUV 1 1 m
+    # AUV 0 5 m from its particle, AUV 1 1 m
+    pol.planner.pos = torch.tensor([[[35.0, 0.0], [0.0, 31.0]]])
     pol(td)
     step = CFG.v_max * 0.1 + 1e-5
-    assert (pol.planner.pos[0, 0] - torch.tensor([30.0, 0.0])).norm() <= step  # re-planned from the AUV
-    assert (pol.planner.pos[0, 1] - torch.tensor([0.0, 31.0])).norm() <= step  # kept its own particle
+    # re-planned from the AUV
+    assert (pol.planner.pos[0, 0] - torch.tensor([30.0, 0.0])).norm() <= step
+    # kept its own particle
+    assert (pol.planner.pos[0, 1] - torch.tensor([0.0, 31.0])).norm() <= step
     with pytest.raises(ValueError, match="reanchor_m must be >= 0 metres"):
         ExpertPolicy(obst, ideal_tracker, 0.1, CFG, reanchor_m=-1.0)
 
@@ -286,7 +342,9 @@ def test_expert_options_are_refused_for_a_checkpoint(tmp_path):
 
     env = fisher_rl.make_env("1", num_envs=1)
     assert isinstance(policy_for("experts", env, reanchor_m=2.0), ExpertPolicy)
-    with pytest.raises(ValueError, match="expert options \\['reanchor_m'\\] apply to the sim2sim expert only"):
+    with pytest.raises(
+        ValueError, match="expert options \\['reanchor_m'\\] apply to the sim2sim expert only"
+    ):
         policy_for(tmp_path / "checkpoint.pt", env, reanchor_m=2.0)
 
 
@@ -302,4 +360,6 @@ def test_scenario_4_gap_leaves_the_journal_experts_clearance():
         pos, _ = track.pose_at(torch.linspace(0.0, float(track.length), 4000))
         edge = (torch.linalg.norm(pos.unsqueeze(-2) - obst[:, :2], dim=-1) - obst[:, 2]).amin(-1)
         assert float(edge.min()) == pytest.approx(18.0 - radius, abs=0.01)
-        assert float(edge[(pos[:, 0].abs() < 0.5) & (pos[:, 1].abs() < 0.5)].min()) == pytest.approx(18.0 - radius, abs=0.01)
+        assert float(
+            edge[(pos[:, 0].abs() < 0.5) & (pos[:, 1].abs() < 0.5)].min()
+        ) == pytest.approx(18.0 - radius, abs=0.01)

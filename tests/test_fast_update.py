@@ -29,21 +29,31 @@ LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
 N, OBS, B = 2, 12, 16
 SPECS = AgentSpecs(N, OBS, LOW, HIGH)
 EXPERIMENT = ExperimentConfig(batch_size=B, progress=False)
-SLOW_COMPILE = pytest.mark.skipif(os.environ.get("FISHER_RL_COMPILE_TESTS") != "1",
-                                  reason="minutes of compilation: set FISHER_RL_COMPILE_TESTS=1")
+SLOW_COMPILE = pytest.mark.skipif(
+    os.environ.get("FISHER_RL_COMPILE_TESTS") != "1",
+    reason="minutes of compilation: set FISHER_RL_COMPILE_TESTS=1",
+)
 
 
 def _steps(b: int, seed: int) -> TensorDict:
     g = torch.Generator().manual_seed(seed)
     term = torch.rand(b, 1, generator=g) < 0.1
-    return TensorDict({
-        OBS_KEY: 20.0 * torch.randn(b, N, OBS, generator=g),
-        ACTION_KEY: LOW + (HIGH - LOW) * torch.rand(b, N, 2, generator=g),
-        "next": {"agents": {"observation": 20.0 * torch.randn(b, N, OBS, generator=g),
-                            "reward": torch.randn(b, N, 1, generator=g)},
-                 "done": term.clone(), "terminated": term,
-                 "truncated": torch.zeros(b, 1, dtype=torch.bool)},
-    }, [b])
+    return TensorDict(
+        {
+            OBS_KEY: 20.0 * torch.randn(b, N, OBS, generator=g),
+            ACTION_KEY: LOW + (HIGH - LOW) * torch.rand(b, N, 2, generator=g),
+            "next": {
+                "agents": {
+                    "observation": 20.0 * torch.randn(b, N, OBS, generator=g),
+                    "reward": torch.randn(b, N, 1, generator=g),
+                },
+                "done": term.clone(),
+                "terminated": term,
+                "truncated": torch.zeros(b, 1, dtype=torch.bool),
+            },
+        },
+        [b],
+    )
 
 
 class _Fixed:
@@ -72,13 +82,15 @@ def _train(agent, updates: int = 6, start: int = 0) -> list[dict[str, float]]:
     """``updates`` updates on fixed batches (MADAC: BC pretraining first); the logged losses."""
     torch.manual_seed(1 + start)
     if isinstance(agent, MADAC):
-        expert = _Fixed([absorbing_transitions(_steps(B, 100 + i), agent.absorbing_action)
-                         for i in range(3)])
+        expert = _Fixed(
+            [absorbing_transitions(_steps(B, 100 + i), agent.absorbing_action) for i in range(3)]
+        )
         agent.expert = expert
         if start == 0:
             agent.pretrain()
-        rows = [absorbing_transitions(_steps(B, i), agent.absorbing_action)[:B]
-                for i in range(updates)]
+        rows = [
+            absorbing_transitions(_steps(B, i), agent.absorbing_action)[:B] for i in range(updates)
+        ]
         return [{k: float(v) for k, v in agent.update(r).items()} for r in rows]
     rows = [env_transitions(_steps(B, i)) for i in range(updates)]
     return [{k: float(v) for k, v in agent.update(r).items()} for r in rows]
@@ -107,8 +119,11 @@ def test_grouped_optimizers_step_as_the_three_do(make):
     for name in ("opt_actor", "opt_critic", "opt_alpha"):  # the checkpoint's optimiser states
         sa, sb = ref.optimizers[name].state_dict(), grouped.optimizers[name].state_dict()
         assert sa["param_groups"] == sb["param_groups"] and sa["state"].keys() == sb["state"].keys()
-        assert all(torch.equal(sa["state"][i][k], sb["state"][i][k])
-                   for i in sa["state"] for k in sa["state"][i])
+        assert all(
+            torch.equal(sa["state"][i][k], sb["state"][i][k])
+            for i in sa["state"]
+            for k in sa["state"][i]
+        )
 
 
 def test_a_grouped_agent_resumes_from_a_checkpoint_of_either_kind():
@@ -132,11 +147,14 @@ def test_sacloss_without_vmap_agrees_with_vmap(make):
     _agree(ref, loop, la, lb, rtol=1e-4, atol=1e-5)
 
 
-@pytest.mark.parametrize("scope", [
-    "optimizer",
-    pytest.param("step", marks=SLOW_COMPILE),
-    pytest.param("update", marks=SLOW_COMPILE),
-])
+@pytest.mark.parametrize(
+    "scope",
+    [
+        "optimizer",
+        pytest.param("step", marks=SLOW_COMPILE),
+        pytest.param("update", marks=SLOW_COMPILE),
+    ],
+)
 def test_compiled_update_agrees_with_eager(scope):
     ref, compiled = _madac(), _madac(compile=True, compile_scope=scope, group_optimizers=True)
     la, lb = _train(ref), _train(compiled)

@@ -42,8 +42,6 @@ torch.set_num_threads(1)
 LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
 
 
-
-
 def _agent(**kw):
     cfg = GAILConfig(**{"hidden": 16, "disc_hidden": 16, **kw})
     return GAIL(cfg, AgentSpecs(2, 12, LOW, HIGH))
@@ -67,11 +65,18 @@ def test_gae_on_a_hand_made_trajectory_matches_hand_maths():
     r = torch.tensor([1.0, 2.0, 3.0, 4.0])
     rew = torch.stack((r, 10 * r), -1).view(1, 4, 2, 1)  # AUV 1 gets 10x AUV 0's reward
     flags = {"done": [0, 1, 0, 1], "terminated": [0, 1, 0, 0], "truncated": [0, 0, 0, 1]}
-    td = TensorDict({
-        OBS_KEY: torch.randn(1, 4, 2, 12), ACTION_KEY: torch.zeros(1, 4, 2, 2),
-        "next": {OBS_KEY: torch.randn(1, 4, 2, 12), ("agents", "reward"): rew,
-                 **{k: torch.tensor(v, dtype=torch.bool).view(1, 4, 1) for k, v in flags.items()}},
-    }, [1, 4])
+    td = TensorDict(
+        {
+            OBS_KEY: torch.randn(1, 4, 2, 12),
+            ACTION_KEY: torch.zeros(1, 4, 2, 2),
+            "next": {
+                OBS_KEY: torch.randn(1, 4, 2, 12),
+                ("agents", "reward"): rew,
+                **{k: torch.tensor(v, dtype=torch.bool).view(1, 4, 1) for k, v in flags.items()},
+            },
+        },
+        [1, 4],
+    )
     expand_done_to_agents(td)
     agent.advantages(td)
     g, gl = 0.5, 0.25
@@ -107,7 +112,7 @@ def test_reward_is_divided_by_the_running_std_of_the_discounted_return():
     # RunningMeanStd: prior (count 1e-4, mean 0, var 1) merged with the batch
     c0, n = 1e-4, 3
     delta = returns.mean()
-    var = (1.0 * c0 + returns.var(unbiased=False) * n + delta ** 2 * c0 * n / (c0 + n)) / (c0 + n)
+    var = (1.0 * c0 + returns.var(unbiased=False) * n + delta**2 * c0 * n / (c0 + n)) / (c0 + n)
     assert float(sc.var) == pytest.approx(float(var), rel=1e-9)
     assert float(sc.mean) == pytest.approx(float(delta * n / (c0 + n)), rel=1e-9)
     assert torch.allclose(out, rew / math.sqrt(float(var) + 1e-8))  # divided, not centred
@@ -125,8 +130,16 @@ def test_reward_is_divided_by_the_running_std_of_the_discounted_return():
 def _rollout(agent, frames=64):
     env = fisher_rl.make_env("1", num_envs=2)
     td = env.rollout(frames // 2, agent.actor, break_when_any_done=False)
-    return td.select(OBS_KEY, ACTION_KEY, LOG_PROB_KEY, ("next", *OBS_KEY), ("next", "agents", "reward"),
-                     ("next", "done"), ("next", "terminated"), ("next", "truncated"))
+    return td.select(
+        OBS_KEY,
+        ACTION_KEY,
+        LOG_PROB_KEY,
+        ("next", *OBS_KEY),
+        ("next", "agents", "reward"),
+        ("next", "done"),
+        ("next", "terminated"),
+        ("next", "truncated"),
+    )
 
 
 def test_discriminator_then_relabel_then_ppo_update():
@@ -144,15 +157,21 @@ def test_discriminator_then_relabel_then_ppo_update():
     # the PPO reward is the discriminator logit over the running return std
     logits = agent.disc.logits(data.reshape(-1)).view(2, 32, 2, 1)
     assert torch.allclose(raw, logits, atol=1e-6)
-    assert torch.allclose(data["next", "agents", "reward"], logits / agent.reward_scaler.std.float(), atol=1e-6)
+    assert torch.allclose(
+        data["next", "agents", "reward"], logits / agent.reward_scaler.std.float(), atol=1e-6
+    )
     assert data["next", "agents", "done"].shape == (2, 32, 2, 1)
     before = [p.detach().clone() for p in agent.actor.parameters()]
     cbefore = [p.detach().clone() for p in agent.critic.parameters()]
     out = agent.update_policy(data)
     assert agent.n_updates == 2 * 4
-    assert all(math.isfinite(v) for v in out.values()) and {"loss_objective", "loss_critic"} <= set(out)
+    assert all(math.isfinite(v) for v in out.values()) and {"loss_objective", "loss_critic"} <= set(
+        out
+    )
     assert any(not torch.equal(a, b) for a, b in zip(before, agent.actor.parameters(), strict=True))
-    assert any(not torch.equal(a, b) for a, b in zip(cbefore, agent.critic.parameters(), strict=True))
+    assert any(
+        not torch.equal(a, b) for a, b in zip(cbefore, agent.critic.parameters(), strict=True)
+    )
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
@@ -174,8 +193,13 @@ def test_ppo_moves_the_log_prob_of_the_collected_actions_with_the_advantage_sign
 def test_gail_config_validates():
     with pytest.raises(ValueError, match="unknown discriminator"):
         GAILConfig(discriminator="joint")
-    with pytest.raises(ValueError, match="num_minibatches"):  # more minibatches than a PPO iteration's frames
-        GAIL(GAILConfig(num_minibatches=32), AgentSpecs(2, 12, LOW, HIGH), ExperimentConfig(frames_per_batch=16))
+    with pytest.raises(ValueError, match="num_minibatches"):
+        # more minibatches than a PPO iteration's frames
+        GAIL(
+            GAILConfig(num_minibatches=32),
+            AgentSpecs(2, 12, LOW, HIGH),
+            ExperimentConfig(frames_per_batch=16),
+        )
     with pytest.raises(ValueError, match="clip_epsilon"):
         GAILConfig(clip_epsilon=1.5)
 
@@ -194,29 +218,51 @@ def _cfg(*overrides):
         return compose(config_name="config", overrides=one_env(overrides))
 
 
-SMALL = ["stage=gail", "gail.algo.hidden=16", "gail.algo.disc_hidden=16", "gail.experiment.frames_per_batch=60",
-         "gail.algo.num_minibatches=4", "gail.algo.ppo_epochs=2", "gail.algo.disc_epochs=1",
-         "gail.algo.disc_batch_size=30", "gail.algo.disc_warmup_iterations=1", "gail.algo.disc_warmup_epochs=2",
-         "gail.experiment.progress=false"]
+SMALL = [
+    "stage=gail",
+    "gail.algo.hidden=16",
+    "gail.algo.disc_hidden=16",
+    "gail.experiment.frames_per_batch=60",
+    "gail.algo.num_minibatches=4",
+    "gail.algo.ppo_epochs=2",
+    "gail.algo.disc_epochs=1",
+    "gail.algo.disc_batch_size=30",
+    "gail.algo.disc_warmup_iterations=1",
+    "gail.algo.disc_warmup_epochs=2",
+    "gail.experiment.progress=false",
+]
 
 
 def test_gail_stage_trains_via_hydra(tmp_path, monkeypatch, expert_file):
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
-    cfg = _cfg(*SMALL, f"scenario='{scen}'", "n_experts=2", f"gail.expert_path='{path}'",
-               "gail.experiment.total_frames=180", "gail.experiment.eval_interval=1", "gail.experiment.checkpoint_interval=2")
+    cfg = _cfg(
+        *SMALL,
+        f"scenario='{scen}'",
+        "n_experts=2",
+        f"gail.expert_path='{path}'",
+        "gail.experiment.total_frames=180",
+        "gail.experiment.eval_interval=1",
+        "gail.experiment.checkpoint_interval=2",
+    )
     a = cfg.gail.algo
-    assert (a.gamma, a.gae_lambda, a.clip_epsilon, a.gp_weight, a.lr) == pytest.approx((0.99, 0.95, 0.2, 10.0, 3e-4))
+    assert (a.gamma, a.gae_lambda, a.clip_epsilon, a.gp_weight, a.lr) == pytest.approx(
+        (0.99, 0.95, 0.2, 10.0, 3e-4)
+    )
     assert GAILConfig().disc_hidden == 100 and GAILStageConfig().experiment.frames_per_batch == 2048
     metrics = STAGES["gail"](cfg)
-    assert (metrics["frames"], metrics["iterations"], metrics["episodes"]) == (180, 3, 3)  # one 60-step episode each
+    # one 60-step episode each
+    assert (metrics["frames"], metrics["iterations"], metrics["episodes"]) == (180, 3, 3)
     assert metrics["updates"] == 3 * 2 * 4  # iterations x epochs x minibatches
-    assert metrics["disc_updates"] == 2 * 2 + 2 * 1 * 2  # warm-up iteration: 2 epochs of 2 chunks, then 1
+    # warm-up iteration: 2 epochs of 2 chunks, then 1
+    assert metrics["disc_updates"] == 2 * 2 + 2 * 1 * 2
     assert metrics["updates_per_s"] > 0 and metrics["frames_per_s"] > 0
     assert all(math.isfinite(v) for v in metrics["last"].values())
     rows = metrics["history"]["episodes"]
     assert [r["episode"] for r in rows] == [1, 2, 3]
-    assert {"env_return_agent0", "env_return_agent1", "normalised_return", "disc_return"} <= set(rows[0])
+    assert {"env_return_agent0", "env_return_agent1", "normalised_return", "disc_return"} <= set(
+        rows[0]
+    )
     assert len(metrics["history"]["evaluations"]) == 3
     assert json.loads((tmp_path / "metrics.json").read_text())["updates"] == 24
     ck = read_checkpoint(tmp_path / "checkpoint.pt")
@@ -238,19 +284,34 @@ def test_gail_stage_trains_via_hydra(tmp_path, monkeypatch, expert_file):
 def test_gail_resumes_from_its_checkpoint(tmp_path, monkeypatch, expert_file):
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
-    common = [*SMALL, f"scenario='{scen}'", "n_experts=1", f"gail.expert_path='{path}'",
-              "gail.experiment.eval_interval=0", "gail.experiment.logger=none"]
+    common = [
+        *SMALL,
+        f"scenario='{scen}'",
+        "n_experts=1",
+        f"gail.expert_path='{path}'",
+        "gail.experiment.eval_interval=0",
+        "gail.experiment.logger=none",
+    ]
     first = STAGES["gail"](_cfg(*common, "gail.experiment.total_frames=120"))
     assert (first["frames"], first["iterations"], first["updates"]) == (120, 2, 16)
     saved = (tmp_path / "checkpoint.pt").rename(tmp_path / "first.pt")
     ck1 = read_checkpoint(saved)
-    second = STAGES["gail"](_cfg(*common, "gail.experiment.total_frames=180", f"gail.resume='{saved}'"))
+    second = STAGES["gail"](
+        _cfg(*common, "gail.experiment.total_frames=180", f"gail.resume='{saved}'")
+    )
     # counters, history and networks continue: one more iteration, no second D warm-up
-    assert (second["frames"], second["iterations"], second["updates"], second["episodes"]) == (180, 3, 24, 3)
+    assert (second["frames"], second["iterations"], second["updates"], second["episodes"]) == (
+        180,
+        3,
+        24,
+        3,
+    )
     assert second["disc_updates"] == first["disc_updates"] + 2
     assert [r["episode"] for r in second["history"]["episodes"]] == [1, 2, 3]
     ck2 = read_checkpoint(tmp_path / "checkpoint.pt")
-    assert float(ck2["modules"]["reward_scaler"]["count"]) > float(ck1["modules"]["reward_scaler"]["count"])
+    assert float(ck2["modules"]["reward_scaler"]["count"]) > float(
+        ck1["modules"]["reward_scaler"]["count"]
+    )
     assert ck2["counters"]["updates"] == 24
 
 
@@ -258,10 +319,19 @@ def test_resume_refuses_a_madac_checkpoint_and_another_scenario(tmp_path, expert
     scen, path = expert_file
     env = fisher_rl.make_env(str(scen), num_envs=1)
     expert_td = read_dataset(path)
-    settings = dict(hidden=8, disc_hidden=8, frames_per_batch=60, num_minibatches=2, progress=False, logger="none")
+    settings = dict(
+        hidden=8,
+        disc_hidden=8,
+        frames_per_batch=60,
+        num_minibatches=2,
+        progress=False,
+        logger="none",
+    )
 
     def checkpoint(name, algo, of_env):
-        return save_state(tmp_path / name, {"modules": {}, "extra": checkpoint_provenance(algo, {}, of_env, 0)})
+        return save_state(
+            tmp_path / name, {"modules": {}, "extra": checkpoint_provenance(algo, {}, of_env, 0)}
+        )
 
     madac = checkpoint("madac.pt", "madac", env)
     with pytest.raises(ValueError, match="algorithm 'madac', expected gail"):

@@ -31,8 +31,15 @@ def _episode(rows: int, with_headings: bool = True) -> dict:
     x = np.linspace(0.0, 100.0, rows)
     tgt = np.stack([x, 2.0 * np.sin(x / 20.0)], 1)
     auv = np.stack([tgt + [-8.0, 8.0], tgt + [-8.0, -8.0]], 1)
-    ep = {"target": tgt.tolist(), "auvs": auv.tolist(), "obstacles": [[30.0, 14.0, 4.0]], "d_safe": 8.0,
-          "path": tgt.tolist(), "stride": 5, "dt": 0.08}
+    ep = {
+        "target": tgt.tolist(),
+        "auvs": auv.tolist(),
+        "obstacles": [[30.0, 14.0, 4.0]],
+        "d_safe": 8.0,
+        "path": tgt.tolist(),
+        "stride": 5,
+        "dt": 0.08,
+    }
     if with_headings:
         ep["headings"] = np.zeros((rows, 2)).tolist()
     return ep
@@ -50,7 +57,9 @@ def test_episode_gif_is_atomic_with_one_frame_per_kth_row(tmp_path, monkeypatch)
     out = tmp_path / "new" / "episode.gif"  # a folder that does not exist yet
     # 37 rows, at most 10 frames: every 4th row (0, 4, ..., 36), the last row among them
     assert save_episode_gif(_episode(37), out, frames=10, fps=10, width=5.0, dpi=60) == out
-    assert renames == [(str(out.with_name(f".episode.gif.tmp-{os.getpid()}")), str(out), out.stat().st_size)]
+    assert renames == [
+        (str(out.with_name(f".episode.gif.tmp-{os.getpid()}")), str(out), out.stat().st_size)
+    ]
     assert sorted(p.name for p in out.parent.iterdir()) == ["episode.gif"]
     with Image.open(out) as im:
         assert im.format == "GIF" and im.n_frames == 10 and im.info["duration"] == 100
@@ -64,10 +73,16 @@ def test_episode_gif_is_atomic_with_one_frame_per_kth_row(tmp_path, monkeypatch)
         assert im.n_frames == 7 and im.size[0] == 200
 
 
-@pytest.mark.parametrize("name, words", [("clip.png", "must end in .gif"), ("clip", "must end in .gif"),
-                                         ("afile/clip.gif", "cannot create the folder"),
-                                         ("afile/sub/clip.gif", "cannot create the folder"),
-                                         ("adir.gif", "is a directory")])
+@pytest.mark.parametrize(
+    "name, words",
+    [
+        ("clip.png", "must end in .gif"),
+        ("clip", "must end in .gif"),
+        ("afile/clip.gif", "cannot create the folder"),
+        ("afile/sub/clip.gif", "cannot create the folder"),
+        ("adir.gif", "is a directory"),
+    ],
+)
 def test_bad_gif_paths_are_one_line_value_errors(tmp_path, name, words):
     (tmp_path / "afile").write_text("a file, not a folder")
     (tmp_path / "adir.gif").mkdir()
@@ -83,7 +98,9 @@ def test_bad_gif_paths_are_one_line_value_errors(tmp_path, name, words):
 @pytest.fixture
 def short_scenario(tmp_path, monkeypatch):
     """The 60-step scenario in ``tmp_path`` (the cwd), with the stand-in tracker as the experts'."""
-    monkeypatch.setattr(demos, "load_waypoint_tracker", lambda path=None, device="cpu": ideal_tracker)
+    monkeypatch.setattr(
+        demos, "load_waypoint_tracker", lambda path=None, device="cpu": ideal_tracker
+    )
     monkeypatch.chdir(tmp_path)
     scen = tmp_path / "short.yaml"
     OmegaConf.save(OmegaConf.create(SHORT_SCENARIO), scen)
@@ -92,9 +109,20 @@ def short_scenario(tmp_path, monkeypatch):
 
 def test_evaluate_writes_the_first_episode_as_gif(tmp_path, short_scenario):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        cfg = compose(config_name="config", overrides=one_env([
-            "stage=evaluate", f"scenario={short_scenario}", "evaluate.policy=experts", "evaluate.episodes=1",
-            "evaluate.plot=false", "evaluate.gif=true", f"paths.data={tmp_path}"]))
+        cfg = compose(
+            config_name="config",
+            overrides=one_env(
+                [
+                    "stage=evaluate",
+                    f"scenario={short_scenario}",
+                    "evaluate.policy=experts",
+                    "evaluate.episodes=1",
+                    "evaluate.plot=false",
+                    "evaluate.gif=true",
+                    f"paths.data={tmp_path}",
+                ]
+            ),
+        )
     report = STAGES["evaluate"](cfg)
     gif = tmp_path / "episode.gif"  # true: episode.gif in the run directory
     rows = len(report["trajectory"]["auvs"])  # every 5th step of the 60-step episode
@@ -104,14 +132,29 @@ def test_evaluate_writes_the_first_episode_as_gif(tmp_path, short_scenario):
     assert not list(tmp_path.glob(".*tmp*"))
 
 
-def test_cli_refuses_a_bad_gif_path_before_evaluating(tmp_path, short_scenario, monkeypatch, capsys):
+def test_cli_refuses_a_bad_gif_path_before_evaluating(
+    tmp_path, short_scenario, monkeypatch, capsys
+):
     from fisher_rl.__main__ import main
 
     bad = tmp_path / "clip.png"
-    monkeypatch.setattr(sys, "argv", ["fisher_rl", "stage=evaluate", f"scenario={short_scenario}",
-                                      "evaluate.policy=experts", "evaluate.episodes=1", f"evaluate.gif={bad}",
-                                      f"paths.data={tmp_path}", "hydra.run.dir=.", "hydra.output_subdir=null",
-                                      "hydra/job_logging=disabled", "hydra/hydra_logging=disabled"])
+    monkeypatch.setattr(
+        sys,
+        "argv",
+        [
+            "fisher_rl",
+            "stage=evaluate",
+            f"scenario={short_scenario}",
+            "evaluate.policy=experts",
+            "evaluate.episodes=1",
+            f"evaluate.gif={bad}",
+            f"paths.data={tmp_path}",
+            "hydra.run.dir=.",
+            "hydra.output_subdir=null",
+            "hydra/job_logging=disabled",
+            "hydra/hydra_logging=disabled",
+        ],
+    )
     with pytest.raises(SystemExit) as exc:
         main()
     assert exc.value.code == 2

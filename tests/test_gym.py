@@ -49,7 +49,8 @@ def test_check_env_passes(scenario, n_agents):
     env.close()
     # the only warnings left are Box(-inf, inf) bounds, which the observation space requires
     unexpected = [
-        str(w.message) for w in caught
+        str(w.message)
+        for w in caught
         if not issubclass(w.category, (DeprecationWarning, FutureWarning))
         and "infinity" not in str(w.message)
     ]
@@ -223,10 +224,14 @@ def test_gym_path_matches_torchrl_step(scenario, n_agents):
         td = tenv.step(td)
         nxt = td["next"]
         np.testing.assert_array_equal(obs, nxt["agents", "observation"][0].numpy())
-        np.testing.assert_array_equal(info["agent_rewards"], nxt["agents", "reward"][0, :, 0].numpy())
+        np.testing.assert_array_equal(
+            info["agent_rewards"], nxt["agents", "reward"][0, :, 0].numpy()
+        )
         assert reward == pytest.approx(float(nxt["agents", "reward"].mean()), abs=1e-6)
         np.testing.assert_array_equal(info["auv_position"], nxt["agents", "position"][0].numpy())
-        np.testing.assert_array_equal(info["auv_heading"], nxt["agents", "heading"][0, :, 0].numpy())
+        np.testing.assert_array_equal(
+            info["auv_heading"], nxt["agents", "heading"][0, :, 0].numpy()
+        )
         np.testing.assert_array_equal(info["target_position"], nxt["target", "position"][0].numpy())
         assert terminated == bool(nxt["terminated"]) and truncated == bool(nxt["truncated"])
         td = step_mdp(td)

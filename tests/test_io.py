@@ -23,7 +23,9 @@ def test_a_failed_copy_leaves_the_target_as_it_was(tmp_path):
     dst.write_text("old\n")
     with pytest.raises(FileNotFoundError):
         atomic_copy(tmp_path / "missing.md", dst)
-    assert dst.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["report.md"]
+    assert dst.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "report.md"
+    ]
 
 
 def test_atomic_path_keeps_the_old_file_on_an_error_and_refuses_overwrite_when_asked(tmp_path):
@@ -32,5 +34,8 @@ def test_atomic_path_keeps_the_old_file_on_an_error_and_refuses_overwrite_when_a
         tmp.write_text("half")
         raise RuntimeError("killed")
     assert dst.read_text() == "one\n" and sorted(p.name for p in tmp_path.iterdir()) == ["x.txt"]
-    with pytest.raises(FileExistsError, match="x.txt already exists"), atomic_path(dst, overwrite=False):
+    with (
+        pytest.raises(FileExistsError, match="x.txt already exists"),
+        atomic_path(dst, overwrite=False),
+    ):
         pass

@@ -31,8 +31,22 @@ def _cfg(*overrides):
 
 
 def test_every_shipped_stage_and_learner_is_registered():
-    assert {"pipeline", "rollout", "waypoint", "expert", "inspect", "madac", "gail", "masac", "bc", "dataset",
-            "evaluate", "report", "cql", "maigdt"} <= set(STAGES)
+    assert {
+        "pipeline",
+        "rollout",
+        "waypoint",
+        "expert",
+        "inspect",
+        "madac",
+        "gail",
+        "masac",
+        "bc",
+        "dataset",
+        "evaluate",
+        "report",
+        "cql",
+        "maigdt",
+    } <= set(STAGES)
     assert LEARNERS["madac"] == ("madac", "maidac") and LEARNERS["masac"] == ("masac",)
     assert all(getattr(STAGES[s], "trains", False) for s in LEARNERS)
     # every learner runs on the one training stage
@@ -60,7 +74,10 @@ def test_the_example_learner_trains_on_the_one_trainer_and_its_policy_loads(tmp_
     cfg = _cfg("stage=reinforce", "num_envs=2", "reinforce.experiment.total_frames=120")
     assert cfg.stage == "reinforce" and cfg.reinforce.experiment.frames_per_batch == 40
     assert cfg.reinforce.experiment.total_frames == 120 and cfg.reinforce.algo.lr == 1e-3
-    assert not (CONF_DIR / "stage" / "reinforce.yaml").exists() and not (CONF_DIR / "reinforce").exists()
+    assert (
+        not (CONF_DIR / "stage" / "reinforce.yaml").exists()
+        and not (CONF_DIR / "reinforce").exists()
+    )
     with pytest.raises(ConfigCompositionException, match="reinforce.experiment.frames_per_batch"):
         _cfg("stage=reinforce", "reinforce.experiment.frames_per_batch=many")
     metrics = STAGES["reinforce"](cfg)
@@ -68,7 +85,9 @@ def test_the_example_learner_trains_on_the_one_trainer_and_its_policy_loads(tmp_
     assert metrics["frames"] == 120 and metrics["iterations"] == 3 and metrics["updates"] == 3
     assert metrics["algo"] == "reinforce" and torch.isfinite(torch.tensor(metrics["last"]["loss"]))
     saved = json.loads((tmp_path / "metrics.json").read_text())
-    assert saved["budget"]["total"]["env_frames"] == 120 and saved["budget"]["total"]["updates"] == 3
+    assert (
+        saved["budget"]["total"]["env_frames"] == 120 and saved["budget"]["total"]["updates"] == 3
+    )
     # the trainer wrote the checkpoint and the policy file; the registry reads the policy back
     ck = read_checkpoint(tmp_path / "checkpoint.pt")
     assert ck["extra"]["algo"] == "reinforce" and set(ck["modules"]) == {"actor", "optim"}
@@ -79,7 +98,9 @@ def test_the_example_learner_trains_on_the_one_trainer_and_its_policy_loads(tmp_
     assert action.shape == (3, 2, 2)
     assert bool((action >= env.action_low).all() and (action <= env.action_high).all())
     # the trained weights are the learner's, not a fresh init
-    trained = example_learner.Reinforce(example_learner.ReinforceConfig(), AgentSpecs.of_env(env)).actor
+    trained = example_learner.Reinforce(
+        example_learner.ReinforceConfig(), AgentSpecs.of_env(env)
+    ).actor
     trained.load_state_dict(ck["modules"]["actor"])
     for a, b in zip(policy.parameters(), trained.parameters(), strict=True):
         assert torch.equal(a, b)
@@ -89,9 +110,23 @@ def test_an_unknown_stage_lists_the_registered_ones(tmp_path):
     import subprocess
     import sys
 
-    # `stage` is a plain string at the root: a config file may name a stage that no module registered
+    # `stage` is a plain string at the root: a config file may name a stage
+    # that no module registered
     (tmp_path / "nosuch.yaml").write_text("defaults:\n  - config\n  - _self_\n\nstage: nosuch\n")
-    out = subprocess.run([sys.executable, "-m", "fisher_rl", "-cd", str(tmp_path), "-cn", "nosuch",
-                          f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path, capture_output=True, text=True)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fisher_rl",
+            "-cd",
+            str(tmp_path),
+            "-cn",
+            "nosuch",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode != 0 and "unknown stage 'nosuch'" in out.stderr + out.stdout
     assert "madac" in out.stderr + out.stdout

@@ -22,8 +22,9 @@ with file_lock(sys.argv[1]):
 def test_a_second_process_waits_until_the_holder_releases(tmp_path):
     target = tmp_path / "new" / "shared.mcap"  # the lock's folder does not exist yet
     marker = tmp_path / "marker"
-    holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(target), str(marker)], stdout=subprocess.PIPE,
-                              text=True)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, str(target), str(marker)], stdout=subprocess.PIPE, text=True
+    )
     try:
         assert holder.stdout.readline().strip() == "held"
         with file_lock(target):  # blocks while the holder sleeps, so its write is done by now

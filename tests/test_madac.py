@@ -45,11 +45,14 @@ torch.set_num_threads(1)
 LOW, HIGH = torch.tensor([0.0, -1.0]), torch.tensor([2.4, 1.0])
 
 
-
-
 def _batch(b=16, n=2, obs=12, shift=0.0):
-    return TensorDict({OBS_KEY: torch.randn(b, n, obs) + shift, ACTION_KEY: LOW + (HIGH - LOW) * torch.rand(b, n, 2)},
-                      [b])
+    return TensorDict(
+        {
+            OBS_KEY: torch.randn(b, n, obs) + shift,
+            ACTION_KEY: LOW + (HIGH - LOW) * torch.rand(b, n, 2),
+        },
+        [b],
+    )
 
 
 # --------------------------------------------------------------------------- discriminator
@@ -73,7 +76,8 @@ def test_spectral_norm_keeps_every_layer_at_unit_largest_singular_value(mode):
 def test_centralised_score_is_shared_and_decentralised_is_per_auv():
     torch.manual_seed(0)
     x = _batch(b=5, n=3)
-    cen = Discriminator(12, 3, LOW, HIGH, mode="centralized", hidden=16).eval()  # eval: no power step
+    # eval: no power step
+    cen = Discriminator(12, 3, LOW, HIGH, mode="centralized", hidden=16).eval()
     dec = Discriminator(12, 3, LOW, HIGH, mode="decentralized", hidden=16).eval()
     lc, ld = cen.logits(x), dec.logits(x)
     assert lc.shape == ld.shape == (5, 3, 1)
@@ -123,10 +127,13 @@ def test_discriminator_loss_gradient_penalty_and_training(mode):
 
 
 def test_gradient_penalty_of_a_linear_discriminator_matches_hand_maths():
-    disc = Discriminator(2, 2, LOW, HIGH, mode="centralized", hidden=4, depth=0, use_spectral_norm=False)
+    disc = Discriminator(
+        2, 2, LOW, HIGH, mode="centralized", hidden=4, depth=0, use_spectral_norm=False
+    )
     lin = disc.net[0]
     with torch.no_grad():
-        lin.weight.copy_(torch.tensor([[3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 4.0, 0.0, 0.0]]))  # ||w|| = 5
+        # ||w|| = 5
+        lin.weight.copy_(torch.tensor([[3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 4.0, 0.0, 0.0]]))
     out = discriminator_loss(disc, _batch(8, 2, 2), _batch(8, 2, 2), gp_weight=1.0)
     assert float(out["grad_penalty"]) == pytest.approx((5.0 - 1.0) ** 2, rel=1e-5)
 
@@ -135,11 +142,17 @@ def test_gradient_penalty_of_a_linear_discriminator_matches_hand_maths():
 def test_absorbing_state_wrapping_on_a_hand_made_batch():
     t, n = 4, 2
     flags = {"done": [0, 1, 0, 1], "terminated": [0, 1, 0, 0], "truncated": [0, 0, 0, 1]}
-    td = TensorDict({
-        OBS_KEY: torch.ones(t, n, 3), ACTION_KEY: torch.full((t, n, 2), 2.0),
-        "next": {OBS_KEY: torch.full((t, n, 3), 5.0),
-                 **{k: torch.tensor(v, dtype=torch.bool).view(t, 1) for k, v in flags.items()}},
-    }, [t])
+    td = TensorDict(
+        {
+            OBS_KEY: torch.ones(t, n, 3),
+            ACTION_KEY: torch.full((t, n, 2), 2.0),
+            "next": {
+                OBS_KEY: torch.full((t, n, 3), 5.0),
+                **{k: torch.tensor(v, dtype=torch.bool).view(t, 1) for k, v in flags.items()},
+            },
+        },
+        [t],
+    )
     w = absorbing_transitions(td, torch.tensor([1.2, 0.0]))
     assert w.shape == (t + 1,)  # one absorbing self-transition per terminated step
     nobs = w["next", "agents", "observation"]
@@ -150,16 +163,26 @@ def test_absorbing_state_wrapping_on_a_hand_made_batch():
     assert w["next", "done"].flatten().tolist() == [False, False, False, True, False]
     assert w["next", "truncated"].flatten().tolist() == [False, False, False, True, False]
     loop = w[4]
-    assert torch.equal(loop[OBS_KEY], torch.zeros(n, 3)) and torch.equal(loop[ACTION_KEY][0], torch.tensor([1.2, 0.0]))
+    assert torch.equal(loop[OBS_KEY], torch.zeros(n, 3)) and torch.equal(
+        loop[ACTION_KEY][0], torch.tensor([1.2, 0.0])
+    )
     # root flags expanded per AUV for the loss
     assert w["next", "agents", "done"].shape == (t + 1, n, 1)
     assert torch.equal(w["next", "agents", "done"][:, 1], w["next", "done"])
 
 
 def test_expand_done_to_agents():
-    td = TensorDict({OBS_KEY: torch.zeros(3, 4, 2),
-                     "next": {OBS_KEY: torch.zeros(3, 4, 2), "done": torch.tensor([[True], [False], [True]]),
-                              "terminated": torch.zeros(3, 1, dtype=torch.bool)}}, [3])
+    td = TensorDict(
+        {
+            OBS_KEY: torch.zeros(3, 4, 2),
+            "next": {
+                OBS_KEY: torch.zeros(3, 4, 2),
+                "done": torch.tensor([[True], [False], [True]]),
+                "terminated": torch.zeros(3, 1, dtype=torch.bool),
+            },
+        },
+        [3],
+    )
     expand_done_to_agents(td)
     assert td["next", "agents", "done"].shape == (3, 4, 1)
     assert td["next", "agents", "done"][:, :, 0].tolist() == [[True] * 4, [False] * 4, [True] * 4]
@@ -209,9 +232,16 @@ def test_checkpoint_round_trip(tmp_path):
     rb.extend(batch)  # 32 rows into 20: wrapped round, the write cursor at 12
     env = fisher_rl.make_env("1", num_envs=1, seed=5)
     env.rand_action(env.reset())  # move the env's generator a bit
-    path = save_state(tmp_path / "ck.pt", {"modules": agent.state_dict(), "buffer": buffer_state(rb),
-                                           "counters": {"frames": 123, "updates": 4}, "rng": rng_state(env),
-                                           "extra": {"note": "x"}})
+    path = save_state(
+        tmp_path / "ck.pt",
+        {
+            "modules": agent.state_dict(),
+            "buffer": buffer_state(rb),
+            "counters": {"frames": 123, "updates": 4},
+            "rng": rng_state(env),
+            "extra": {"note": "x"},
+        },
+    )
     assert path.exists() and not list(tmp_path.glob(".*tmp*"))
     expect_torch = torch.rand(3)
     expect_env = torch.rand(3, generator=env.rng)
@@ -225,19 +255,30 @@ def test_checkpoint_round_trip(tmp_path):
     load_buffer_state(rb2, state["buffer"])
     set_rng_state(state["rng"], env2)
     assert state["counters"] == {"frames": 123, "updates": 4} and state["extra"] == {"note": "x"}
-    for (k, a), b in zip(agent.loss.state_dict().items(), other.loss.state_dict().values(), strict=True):
+    for (k, a), b in zip(
+        agent.loss.state_dict().items(), other.loss.state_dict().values(), strict=True
+    ):
         assert torch.equal(a, b), k
-    for a, b in zip(agent.disc.state_dict().values(), other.disc.state_dict().values(), strict=True):
+    for a, b in zip(
+        agent.disc.state_dict().values(), other.disc.state_dict().values(), strict=True
+    ):
         assert torch.equal(a, b)
-    o1, o2 = agent.optimizers["opt_critic"].state_dict(), other.optimizers["opt_critic"].state_dict()
+    o1, o2 = (
+        agent.optimizers["opt_critic"].state_dict(),
+        other.optimizers["opt_critic"].state_dict(),
+    )
     assert torch.equal(o1["state"][0]["exp_avg"], o2["state"][0]["exp_avg"])
-    assert len(rb2) == len(rb) == 20 and torch.equal(rb2.storage[:20][OBS_KEY], rb.storage[:20][OBS_KEY])
+    assert len(rb2) == len(rb) == 20 and torch.equal(
+        rb2.storage[:20][OBS_KEY], rb.storage[:20][OBS_KEY]
+    )
     more = batch[:3]
     rb.extend(more)
     rb2.extend(more)  # the next write lands where it would have
     assert torch.equal(rb2.storage[:20][OBS_KEY], rb.storage[:20][OBS_KEY])
     assert path.stat().st_size < 200_000  # only the filled rows, not a preallocated capacity
-    assert torch.equal(torch.rand(3), expect_torch) and torch.equal(torch.rand(3, generator=env2.rng), expect_env)
+    assert torch.equal(torch.rand(3), expect_torch) and torch.equal(
+        torch.rand(3, generator=env2.rng), expect_env
+    )
     # the restored networks act the same
     x = batch[:4].clone()
     assert torch.allclose(agent.actor.get_dist(x.clone()).loc, other.actor.get_dist(x.clone()).loc)
@@ -247,14 +288,20 @@ def test_checkpoint_round_trip(tmp_path):
 
 
 def _expert_batch(b=64, absorbing=0):
-    """Expert pairs whose action is a fixed smooth function of the observation (plus absorbing rows);
-    observations of the env's size (the actor scales them by ``obs_scale`` = 0.05)."""
+    """Expert pairs whose action is a fixed smooth function of the observation (plus absorbing
+    rows); observations of the env's size (the actor scales them by ``obs_scale`` = 0.05)."""
     obs = 20.0 * torch.randn(b, 2, 12)
     act = torch.stack([1.2 + 1.1 * (obs[..., 0] / 20).tanh(), 0.9 * (obs[..., 1] / 20).tanh()], -1)
     td = TensorDict({OBS_KEY: obs, ACTION_KEY: act, ABSORBING_KEY: torch.zeros(b, 2, 1)}, [b])
     if absorbing:
-        junk = TensorDict({OBS_KEY: torch.zeros(absorbing, 2, 12), ACTION_KEY: LOW + 0 * torch.rand(absorbing, 2, 2),
-                           ABSORBING_KEY: torch.ones(absorbing, 2, 1)}, [absorbing])
+        junk = TensorDict(
+            {
+                OBS_KEY: torch.zeros(absorbing, 2, 12),
+                ACTION_KEY: LOW + 0 * torch.rand(absorbing, 2, 2),
+                ABSORBING_KEY: torch.ones(absorbing, 2, 1),
+            },
+            [absorbing],
+        )
         td = torch.cat([td, junk])
     return td
 
@@ -266,12 +313,19 @@ def test_bc_loss_is_the_pre_tanh_gaussian_nll_by_hand_and_skips_absorbing_rows()
     with torch.no_grad():
         out = agent.actor[0](td.select(OBS_KEY))
         loc, scale = out["agents", "loc"], out["agents", "scale"]
-        # the expert action is the actor's own mode: u = loc, so NLL = sum(log scale + log(2 pi) / 2)
+        # the expert action is the actor's own mode: u = loc, so NLL =
+        # sum(log scale + log(2 pi) / 2)
         td[ACTION_KEY] = (LOW + HIGH) / 2 + (HIGH - LOW) / 2 * torch.tanh(loc)
         by_hand = (scale.log() + 0.5 * math.log(2 * math.pi)).sum(-1).mean()
         assert agent.bc_loss(td) == pytest.approx(float(by_hand), abs=1e-4)
-        junk = TensorDict({OBS_KEY: torch.randn(5, 2, 12), ACTION_KEY: LOW.expand(5, 2, 2).clone(),
-                           ABSORBING_KEY: torch.ones(5, 2, 1)}, [5])
+        junk = TensorDict(
+            {
+                OBS_KEY: torch.randn(5, 2, 12),
+                ACTION_KEY: LOW.expand(5, 2, 2).clone(),
+                ABSORBING_KEY: torch.ones(5, 2, 1),
+            },
+            [5],
+        )
         assert agent.bc_loss(torch.cat([td, junk])) == pytest.approx(float(by_hand), abs=1e-4)
         # an action on the box's edge stays finite (atanh of a clamped value)
         td[ACTION_KEY] = HIGH.expand(8, 2, 2).clone()
@@ -279,8 +333,12 @@ def test_bc_loss_is_the_pre_tanh_gaussian_nll_by_hand_and_skips_absorbing_rows()
 
 
 def test_mean_abs_q_is_recovered_from_the_sac_outputs_by_hand():
-    # loss_actor = alpha * mean(log pi) - mean(Q) with mean(log pi) = -entropy: Q = -0.1 * 2 - 3 = -3.2
-    out = TensorDict({"alpha": torch.tensor(0.1), "entropy": torch.tensor(2.0), "loss_actor": torch.tensor(3.0)}, [])
+    # loss_actor = alpha * mean(log pi) - mean(Q) with mean(log pi) =
+    # -entropy: Q = -0.1 * 2 - 3 = -3.2
+    out = TensorDict(
+        {"alpha": torch.tensor(0.1), "entropy": torch.tensor(2.0), "loss_actor": torch.tensor(3.0)},
+        [],
+    )
     assert float(mean_abs_q(out)) == pytest.approx(3.2)
 
 
@@ -357,35 +415,61 @@ def _cfg(*overrides):
 def test_madac_stage_smoke_train(tmp_path, monkeypatch, expert_file, mode):
     scen, path = expert_file
     monkeypatch.chdir(tmp_path)
-    cfg = _cfg("stage=madac", f"scenario='{scen}'", "n_experts=2", f"madac.expert_path='{path}'",
-               f"discriminator={mode}", "madac.algo.hidden=32", "madac.algo.disc_hidden=32",
-               "madac.experiment.batch_size=32", "madac.experiment.warmup_steps=60", "madac.experiment.frames_per_batch=60",
-               "madac.experiment.total_frames=180", "madac.experiment.utd=0.5", "madac.experiment.eval_interval=1",
-               "madac.experiment.checkpoint_interval=2", "madac.experiment.progress=false")
+    cfg = _cfg(
+        "stage=madac",
+        f"scenario='{scen}'",
+        "n_experts=2",
+        f"madac.expert_path='{path}'",
+        f"discriminator={mode}",
+        "madac.algo.hidden=32",
+        "madac.algo.disc_hidden=32",
+        "madac.experiment.batch_size=32",
+        "madac.experiment.warmup_steps=60",
+        "madac.experiment.frames_per_batch=60",
+        "madac.experiment.total_frames=180",
+        "madac.experiment.utd=0.5",
+        "madac.experiment.eval_interval=1",
+        "madac.experiment.checkpoint_interval=2",
+        "madac.experiment.progress=false",
+    )
     assert cfg.madac.algo.gamma == pytest.approx(0.99) and cfg.madac.algo.gp_weight == 1.0
     metrics = STAGES["madac"](cfg)
-    assert metrics["frames"] == 180 and metrics["episodes"] == 3  # 3 iterations of one 60-step episode
+    # 3 iterations of one 60-step episode
+    assert metrics["frames"] == 180 and metrics["episodes"] == 3
     assert metrics["updates"] == 90  # 0.5 per frame from the first (random) batch on
     assert metrics["updates_per_s"] > 0
     assert all(math.isfinite(v) for v in metrics["last"].values())
     rows = metrics["history"]["episodes"]
     assert [r["episode"] for r in rows] == [1, 2, 3]
-    assert {"env_return_agent0", "env_return_agent1", "normalised_return", "disc_return"} <= set(rows[0])
+    assert {"env_return_agent0", "env_return_agent1", "normalised_return", "disc_return"} <= set(
+        rows[0]
+    )
     assert len(metrics["history"]["evaluations"]) == 3
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["updates"] == 90
     # every evaluation carries what the discriminator made of its batches since the last one
-    diag = {"disc_expert_logit", "disc_policy_logit", "disc_absorbing_logit", "disc_batch_absorbing_logit",
-            "disc_accuracy", "disc_buffer_absorbing_share", "disc_batch_absorbing_share"}
+    diag = {
+        "disc_expert_logit",
+        "disc_policy_logit",
+        "disc_absorbing_logit",
+        "disc_batch_absorbing_logit",
+        "disc_accuracy",
+        "disc_buffer_absorbing_share",
+        "disc_batch_absorbing_share",
+    }
     evs = saved["history"]["evaluations"]
     assert all(diag <= set(e) for e in evs)
     assert all(isinstance(e["disc_accuracy"], float) and 0 <= e["disc_accuracy"] <= 1 for e in evs)
-    assert all(e["disc_batch_absorbing_logit"] is None for e in evs)  # no absorbing row in any batch
-    assert all(e["disc_buffer_absorbing_share"] == 0.0 for e in evs)  # 60-step episodes end by time limit
+    # no absorbing row in any batch
+    assert all(e["disc_batch_absorbing_logit"] is None for e in evs)
+    # 60-step episodes end by time limit
+    assert all(e["disc_buffer_absorbing_share"] == 0.0 for e in evs)
     ck = read_checkpoint(tmp_path / "checkpoint.pt")
     assert ck["counters"]["frames"] == 180 and ck["extra"]["config"]["discriminator"] == mode
     csv = tmp_path / "madac" / "scalars"
-    assert (csv / "train" / "normalised_return.csv").exists() or list(csv.rglob("*normalised_return*"))
+    assert (csv / "train" / "normalised_return.csv").exists() or list(
+        csv.rglob("*normalised_return*")
+    )
 
 
 def test_madac_config_validates():
@@ -406,19 +490,37 @@ def test_madac_stage_resumes_from_its_checkpoint(tmp_path, monkeypatch, expert_f
     monkeypatch.chdir(tmp_path)
     pretrained = []
     plain_pretrain = MADAC.pretrain
-    monkeypatch.setattr(MADAC, "pretrain", lambda self: pretrained.append(1) or plain_pretrain(self))
-    common = [f"scenario='{scen}'", "n_experts=1", f"madac.expert_path='{path}'", "stage=madac",
-              "madac.algo.hidden=16", "madac.algo.disc_hidden=16", "madac.experiment.batch_size=16",
-              "madac.experiment.warmup_steps=60", "madac.experiment.frames_per_batch=60", "madac.experiment.utd=0.25",
-              "madac.experiment.eval_interval=0", "madac.experiment.progress=false", "madac.experiment.logger=none",
-              "madac.algo.bc_pretrain_updates=5", "madac.algo.bc_weight=0.5", "madac.algo.bc_decay_updates=40"]
+    monkeypatch.setattr(
+        MADAC, "pretrain", lambda self: pretrained.append(1) or plain_pretrain(self)
+    )
+    common = [
+        f"scenario='{scen}'",
+        "n_experts=1",
+        f"madac.expert_path='{path}'",
+        "stage=madac",
+        "madac.algo.hidden=16",
+        "madac.algo.disc_hidden=16",
+        "madac.experiment.batch_size=16",
+        "madac.experiment.warmup_steps=60",
+        "madac.experiment.frames_per_batch=60",
+        "madac.experiment.utd=0.25",
+        "madac.experiment.eval_interval=0",
+        "madac.experiment.progress=false",
+        "madac.experiment.logger=none",
+        "madac.algo.bc_pretrain_updates=5",
+        "madac.algo.bc_weight=0.5",
+        "madac.algo.bc_decay_updates=40",
+    ]
     first = STAGES["madac"](_cfg(*common, "madac.experiment.total_frames=120"))
     assert (first["frames"], first["updates"], first["episodes"]) == (120, 30, 2)
     assert pretrained == [1] and first["last"]["bc_weight"] == pytest.approx(0.5 * (1 - 29 / 40))
     ck = tmp_path / "checkpoint.pt"
     saved = ck.rename(tmp_path / "first.pt")
-    second = STAGES["madac"](_cfg(*common, "madac.experiment.total_frames=180", f"madac.resume='{saved}'"))
-    # counters, buffer and networks continue: one more batch, no second warm-up, no second BC pretraining
+    second = STAGES["madac"](
+        _cfg(*common, "madac.experiment.total_frames=180", f"madac.resume='{saved}'")
+    )
+    # counters, buffer and networks continue: one more batch, no second
+    # warm-up, no second BC pretraining
     assert (second["frames"], second["updates"], second["episodes"]) == (180, 45, 3)
     # the BC weight's decay went on from update 30 (its last positive value: before update 40)
     assert pretrained == [1] and second["last"]["bc_weight"] == pytest.approx(0.5 * (1 - 39 / 40))

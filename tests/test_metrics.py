@@ -31,7 +31,9 @@ def _traj():
 
 def _a(d, p=SonarParams()):
     """Passive SNR a_ij = SL - TL(d) - NL + DI (= 73 - TL at Table 1)."""
-    return p.source_level - transmission_loss(d, p.frequency_khz) - p.noise_level + p.directivity_index
+    return (
+        p.source_level - transmission_loss(d, p.frequency_khz) - p.noise_level + p.directivity_index
+    )
 
 
 def test_hand_trajectory_checks():
@@ -47,7 +49,8 @@ def test_indicators_on_constructed_trajectory():
     assert set(INDICATORS) <= set(out)
     assert float(out["min_distance_mean"]) == pytest.approx(st.fmean(MIN_DIST))  # 11.75
     assert float(out["min_distance_mean"]) == pytest.approx(11.75)
-    assert float(out["min_distance_std"]) == pytest.approx(st.pstdev(MIN_DIST), rel=1e-5)  # sqrt(7.1875)
+    # sqrt(7.1875)
+    assert float(out["min_distance_std"]) == pytest.approx(st.pstdev(MIN_DIST), rel=1e-5)
     assert float(out["min_distance_std"]) == pytest.approx(math.sqrt(7.1875), rel=1e-5)
     assert float(out["consistency_mean"]) == pytest.approx(st.fmean(CONSIST), rel=1e-6)
     assert float(out["consistency_std"]) == pytest.approx(st.pstdev(CONSIST), rel=1e-5)
@@ -62,7 +65,9 @@ def test_indicators_on_constructed_trajectory():
 def test_danger_time_threshold():
     auv, tgt = _traj()
     # d_safe = 12 also counts step 3 (11.12 m); d_safe = 1 counts nothing (strictly closer)
-    assert float(tracking_indicators(auv, tgt, OBST, DT, d_safe=12.0)["danger_time"]) == pytest.approx(3 * DT)
+    assert float(
+        tracking_indicators(auv, tgt, OBST, DT, d_safe=12.0)["danger_time"]
+    ) == pytest.approx(3 * DT)
     assert float(tracking_indicators(auv, tgt, OBST, DT, d_safe=1.0)["danger_time"]) == 0.0
     assert float(tracking_indicators(auv, tgt, OBST, 0.5)["danger_time"]) == pytest.approx(1.0)
 
@@ -100,11 +105,18 @@ def test_batched_episodes_match_single_calls():
 def test_no_obstacles():
     auv, tgt = _traj()
     out = tracking_indicators(auv, tgt, torch.zeros(0, 3), DT)
-    assert math.isinf(float(out["min_obstacle_distance"])) and float(out["min_obstacle_distance"]) > 0
+    assert (
+        math.isinf(float(out["min_obstacle_distance"])) and float(out["min_obstacle_distance"]) > 0
+    )
     assert float(out["danger_time"]) == 0.0
     assert float(out["min_distance_mean"]) == pytest.approx(11.75)
-    batched = tracking_indicators(torch.stack((auv, auv)), torch.stack((tgt, tgt)), torch.zeros(0, 3), DT)
-    assert batched["min_obstacle_distance"].shape == (2,) and batched["danger_time"].tolist() == [0.0, 0.0]
+    batched = tracking_indicators(
+        torch.stack((auv, auv)), torch.stack((tgt, tgt)), torch.zeros(0, 3), DT
+    )
+    assert batched["min_obstacle_distance"].shape == (2,) and batched["danger_time"].tolist() == [
+        0.0,
+        0.0,
+    ]
 
 
 def test_moving_target_and_three_auvs():
@@ -158,4 +170,6 @@ def test_connectivity_batched_and_sonar_override():
     assert lam[:, 0].tolist() == pytest.approx([2 * _a(100.0)] * 3, rel=1e-5)
     assert lam[:, 1].tolist() == pytest.approx([2 * _a(300.0)] * 3, rel=1e-5)
     loud = SonarParams(source_level=110.0)
-    assert float(algebraic_connectivity(pos[0, 0], loud)) == pytest.approx(2 * _a(100.0, loud), rel=1e-5)
+    assert float(algebraic_connectivity(pos[0, 0], loud)) == pytest.approx(
+        2 * _a(100.0, loud), rel=1e-5
+    )

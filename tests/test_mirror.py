@@ -35,7 +35,10 @@ def _formation_keeping(td, n_agents):
     pos, psi = td["agents", "position"], td["agents", "heading"].squeeze(-1)
     rel = td["target", "position"].unsqueeze(-2) - pos
     rel[..., 1] += torch.linspace(10.0, -10.0, n_agents)
-    bearing = torch.remainder(torch.atan2(rel[..., 1], rel[..., 0]) - psi + torch.pi, 2 * torch.pi) - torch.pi
+    bearing = (
+        torch.remainder(torch.atan2(rel[..., 1], rel[..., 0]) - psi + torch.pi, 2 * torch.pi)
+        - torch.pi
+    )
     return torch.stack(((0.15 * rel.norm(dim=-1)).clamp(0.0, 2.4), bearing.clamp(-1.0, 1.0)), -1)
 
 
@@ -47,7 +50,9 @@ def test_scenario_2_mirrored_is_scenario_2ccw(n_agents):
     a, b = cw.reset(), ccw.reset()
     echoes = 0.0
     for _ in range(260):
-        assert torch.allclose(mirror_observation(a["agents", "observation"]), b["agents", "observation"], atol=1e-3)
+        assert torch.allclose(
+            mirror_observation(a["agents", "observation"]), b["agents", "observation"], atol=1e-3
+        )
         act = _formation_keeping(a, n_agents)
         a = cw.step(a.set(("agents", "action"), act))["next"]
         b = ccw.step(b.set(("agents", "action"), mirror_action(act)))["next"]

@@ -27,13 +27,23 @@ R_COMM = communication_range()
 def _obs(pos, heading, auv_vel, target, target_vel, obstacles, n_o=2, mask=True, noise=None):
     pos = torch.as_tensor(pos, dtype=torch.float32)
     n = pos.shape[-2]
-    geo = world_geometry(pos, torch.as_tensor(target, dtype=torch.float32),
-                         torch.as_tensor(obstacles, dtype=torch.float32).reshape(-1, 3))
+    geo = world_geometry(
+        pos,
+        torch.as_tensor(target, dtype=torch.float32),
+        torch.as_tensor(obstacles, dtype=torch.float32).reshape(-1, 3),
+    )
     return build_observation(
-        geo, torch.as_tensor(heading, dtype=torch.float32), torch.as_tensor(auv_vel, dtype=torch.float32),
-        torch.as_tensor(target_vel, dtype=torch.float32), others_index(n),
-        sonar=SONAR, detection_radius=R_C, comm_range=R_COMM, n_obstacles_observed=n_o,
-        mask_undetected_target=mask, noise=noise,
+        geo,
+        torch.as_tensor(heading, dtype=torch.float32),
+        torch.as_tensor(auv_vel, dtype=torch.float32),
+        torch.as_tensor(target_vel, dtype=torch.float32),
+        others_index(n),
+        sonar=SONAR,
+        detection_radius=R_C,
+        comm_range=R_COMM,
+        n_obstacles_observed=n_o,
+        mask_undetected_target=mask,
+        noise=noise,
     )
 
 
@@ -52,7 +62,10 @@ def test_world_geometry_by_hand():
     geo = world_geometry(pos, torch.tensor([[6.0, 8.0]]), torch.tensor([[0.0, 10.0, 2.0]]))
     assert geo.rel_target.tolist() == [[[6.0, 8.0], [3.0, 4.0]]]
     assert geo.d_target.tolist() == [[10.0, 5.0]]
-    assert geo.rel_others[0, 0, 0].tolist() == [3.0, 4.0] and geo.rel_others[0, 1, 0].tolist() == [-3.0, -4.0]
+    assert geo.rel_others[0, 0, 0].tolist() == [3.0, 4.0] and geo.rel_others[0, 1, 0].tolist() == [
+        -3.0,
+        -4.0,
+    ]
     assert geo.d_others.tolist() == [[[5.0], [5.0]]]
     assert geo.rel_obstacle[0, :, 0].tolist() == [[0.0, 10.0], [-3.0, 6.0]]
     assert geo.d_obstacle[0, :, 0].tolist() == pytest.approx([8.0, math.hypot(3, 6) - 2.0])
@@ -71,8 +84,11 @@ def test_layout_and_body_frame_by_hand():
     """AUV 0 at the origin facing +y (90 deg), AUV 1 at (5, 0) facing +x, target at (0, 10)."""
     obstacles = [(0.0, -20.0, 2.0), (100.0, 100.0, 1.0)]
     obs = _obs(
-        pos=[[[0.0, 0.0], [5.0, 0.0]]], heading=[[math.pi / 2, 0.0]],
-        auv_vel=[[[0.0, 1.0], [2.0, 0.0]]], target=[[0.0, 10.0]], target_vel=[[1.0, 0.0]],
+        pos=[[[0.0, 0.0], [5.0, 0.0]]],
+        heading=[[math.pi / 2, 0.0]],
+        auv_vel=[[[0.0, 1.0], [2.0, 0.0]]],
+        target=[[0.0, 10.0]],
+        target_vel=[[1.0, 0.0]],
         obstacles=obstacles,
     )
     assert obs.shape == (1, 2, 12)
@@ -80,12 +96,18 @@ def test_layout_and_body_frame_by_hand():
     em1 = _em(math.hypot(5, 20) - 2.0)
     u1 = [-5 / math.hypot(5, 20), -20 / math.hypot(5, 20)]
     exp0 = [
-        10.0, 0.0,  # target 10 m dead ahead
-        -1.0, -1.0,  # target velocity (1,0) - (0,1) = (1,-1) world: 1 m/s back, 1 m/s right
-        0.0, -5.0,  # AUV 1 is 5 m to the right
-        -1.0, -2.0,  # its relative velocity (2,-1) world
-        -em0, 0.0,  # obstacle 0 straight behind
-        0.0, 0.0,  # obstacle 1 out of range
+        10.0,
+        0.0,  # target 10 m dead ahead
+        -1.0,
+        -1.0,  # target velocity (1,0) - (0,1) = (1,-1) world: 1 m/s back, 1 m/s right
+        0.0,
+        -5.0,  # AUV 1 is 5 m to the right
+        -1.0,
+        -2.0,  # its relative velocity (2,-1) world
+        -em0,
+        0.0,  # obstacle 0 straight behind
+        0.0,
+        0.0,  # obstacle 1 out of range
     ]
     exp1 = [-5.0, 10.0, -1.0, 0.0, -5.0, 0.0, -2.0, 1.0, em1 * u1[0], em1 * u1[1], 0.0, 0.0]
     assert obs[0, 0].tolist() == pytest.approx(exp0, abs=1e-4)
@@ -105,8 +127,14 @@ def test_other_auvs_in_index_order():
 
 
 def test_undetected_target_is_zeroed():
-    args = dict(pos=[[[0.0, 0.0], [0.0, 40.0]]], heading=[[0.3, -1.0]], auv_vel=[[[1.0, 0.0], [0.0, 1.0]]],
-                target=[[R_C + 0.05, 0.0]], target_vel=[[1.0, 1.0]], obstacles=[])
+    args = dict(
+        pos=[[[0.0, 0.0], [0.0, 40.0]]],
+        heading=[[0.3, -1.0]],
+        auv_vel=[[[1.0, 0.0], [0.0, 1.0]]],
+        target=[[R_C + 0.05, 0.0]],
+        target_vel=[[1.0, 1.0]],
+        obstacles=[],
+    )
     obs = _obs(**args)
     assert obs[0, 0, :4].tolist() == [0.0] * 4 and obs[0, 1, :4].tolist() == [0.0] * 4
     assert obs[0, 0, 4:8].abs().sum() > 0  # the rest is still there
@@ -130,12 +158,20 @@ def test_others_beyond_comm_range_are_zeroed():
 
 
 # --------------------------------------------------------------------------- obstacles
-OBST = [(0.0, 15.0, 1.0), (-10.0, 0.0, 1.0), (20.0, 0.0, 1.0), (200.0, 0.0, 1.0)]  # edges 14, 9, 19, 199
+# edges 14, 9, 19, 199
+OBST = [(0.0, 15.0, 1.0), (-10.0, 0.0, 1.0), (20.0, 0.0, 1.0), (200.0, 0.0, 1.0)]
 
 
 def _obstacle_part(n_o, obstacles=OBST, heading=0.0):
-    obs = _obs([[[0.0, 0.0], [0.0, -300.0]]], [[heading, 0.0]], [[[0.0, 0.0], [0.0, 0.0]]],
-               [[5.0, 0.0]], [[0.0, 0.0]], obstacles, n_o=n_o)
+    obs = _obs(
+        [[[0.0, 0.0], [0.0, -300.0]]],
+        [[heading, 0.0]],
+        [[[0.0, 0.0], [0.0, 0.0]]],
+        [[5.0, 0.0]],
+        [[0.0, 0.0]],
+        obstacles,
+        n_o=n_o,
+    )
     assert obs.shape[-1] == observation_size(2, n_o)
     return obs[0, 0, 8:].tolist(), obs[0, 1, 8:].tolist()
 
@@ -166,8 +202,14 @@ def test_obstacle_features_rotate_with_heading_and_clamp_inside():
 
 
 def test_noise_is_added_to_relative_states():
-    args = dict(pos=[[[0.0, 0.0], [0.0, 30.0]]], heading=[[0.0, 0.0]], auv_vel=[[[0.0, 0.0], [0.0, 0.0]]],
-                target=[[10.0, 0.0]], target_vel=[[0.0, 0.0]], obstacles=[(0.0, -12.0, 2.0)])
+    args = dict(
+        pos=[[[0.0, 0.0], [0.0, 30.0]]],
+        heading=[[0.0, 0.0]],
+        auv_vel=[[[0.0, 0.0], [0.0, 0.0]]],
+        target=[[10.0, 0.0]],
+        target_vel=[[0.0, 0.0]],
+        obstacles=[(0.0, -12.0, 2.0)],
+    )
     clean = _obs(**args)
     noisy = _obs(**args, noise=torch.ones(1, 2, 4, 2))
     diff = (noisy - clean)[0]
@@ -182,7 +224,9 @@ def _rot(phi):
     return torch.tensor([[c, -s], [s, c]], dtype=torch.float64)
 
 
-@pytest.mark.parametrize("phi, shift", [(0.7, (13.0, -7.0)), (-2.5, (-40.0, 100.0)), (math.pi, (0.0, 0.0))])
+@pytest.mark.parametrize(
+    "phi, shift", [(0.7, (13.0, -7.0)), (-2.5, (-40.0, 100.0)), (math.pi, (0.0, 0.0))]
+)
 def test_invariance_to_translating_and_rotating_the_world(phi, shift):
     gen = torch.Generator().manual_seed(3)
     b, n = 5, 3
@@ -191,13 +235,24 @@ def test_invariance_to_translating_and_rotating_the_world(phi, shift):
     heading = 3 * torch.randn(b, n, generator=gen, dtype=torch.float64)
     vel = torch.randn(b, n, 2, generator=gen, dtype=torch.float64)
     tvel = torch.randn(b, 2, generator=gen, dtype=torch.float64)
-    obst = torch.tensor([[0.0, 0.0, 3.0], [10.0, 10.0, 4.0], [-15.0, 5.0, 2.0]], dtype=torch.float64)
+    obst = torch.tensor(
+        [[0.0, 0.0, 3.0], [10.0, 10.0, 4.0], [-15.0, 5.0, 2.0]], dtype=torch.float64
+    )
     R, t = _rot(phi), torch.tensor(shift, dtype=torch.float64)
 
     def f(pos, target, heading, vel, tvel, obst):
         geo = world_geometry(pos, target, obst)
-        return build_observation(geo, heading, vel, tvel, others_index(n), sonar=SONAR,
-                                 detection_radius=R_C, comm_range=R_COMM, n_obstacles_observed=2)
+        return build_observation(
+            geo,
+            heading,
+            vel,
+            tvel,
+            others_index(n),
+            sonar=SONAR,
+            detection_radius=R_C,
+            comm_range=R_COMM,
+            n_obstacles_observed=2,
+        )
 
     o1 = f(pos, target, heading, vel, tvel, obst)
     obst2 = torch.cat((obst[:, :2] @ R.T + t, obst[:, 2:]), dim=-1)
@@ -233,10 +288,14 @@ def test_env_observations_invariant_under_world_transform():
     R = _rot(math.radians(phi)).float()
     gen = torch.Generator().manual_seed(0)
     for k in range(25):
-        assert torch.allclose(ta["agents", "observation"], tb["agents", "observation"], atol=2e-3), k
+        assert torch.allclose(
+            ta["agents", "observation"], tb["agents", "observation"], atol=2e-3
+        ), k
         pa = ta["agents", "position"] @ R.T + torch.tensor(shift)
         assert torch.allclose(pa, tb["agents", "position"], atol=2e-3)
-        act = torch.rand(2, 3, 2, generator=gen) * torch.tensor([2.4, 2.0]) - torch.tensor([0.0, 1.0])
+        act = torch.rand(2, 3, 2, generator=gen) * torch.tensor([2.4, 2.0]) - torch.tensor(
+            [0.0, 1.0]
+        )
         ta["agents", "action"] = act
         tb["agents", "action"] = act.clone()
         ta, tb = a.step(ta)["next"], b.step(tb)["next"]

@@ -31,13 +31,26 @@ register_configs()
 torch.set_num_threads(1)
 
 TINY = [
-    "n_experts=2", "madac.experiment.episodes=2", "madac.experiment.warmup_steps=60",
-    "madac.experiment.frames_per_batch=60", "madac.algo.hidden=16", "madac.algo.disc_hidden=16",
-    "madac.experiment.batch_size=16", "madac.experiment.eval_interval=1", "madac.experiment.eval_episodes=1",
-    "madac.experiment.progress=false", "madac.experiment.checkpoint_interval=1",
-    "dataset.rollout.episodes=3", "maigdt.experiment.updates=3", "maigdt.algo.embed=16",
-    "maigdt.algo.phi_embed=8", "maigdt.experiment.batch_size=4", "maigdt.experiment.eval_interval=0",
-    "maigdt.experiment.eval_episodes=1", "maigdt.experiment.progress=false", "evaluate.episodes=2",
+    "n_experts=2",
+    "madac.experiment.episodes=2",
+    "madac.experiment.warmup_steps=60",
+    "madac.experiment.frames_per_batch=60",
+    "madac.algo.hidden=16",
+    "madac.algo.disc_hidden=16",
+    "madac.experiment.batch_size=16",
+    "madac.experiment.eval_interval=1",
+    "madac.experiment.eval_episodes=1",
+    "madac.experiment.progress=false",
+    "madac.experiment.checkpoint_interval=1",
+    "dataset.rollout.episodes=3",
+    "maigdt.experiment.updates=3",
+    "maigdt.algo.embed=16",
+    "maigdt.algo.phi_embed=8",
+    "maigdt.experiment.batch_size=4",
+    "maigdt.experiment.eval_interval=0",
+    "maigdt.experiment.eval_episodes=1",
+    "maigdt.experiment.progress=false",
+    "evaluate.episodes=2",
     "evaluate.plot=false",
 ]
 
@@ -65,7 +78,9 @@ def test_pipeline_is_the_default_stage():
         STAGES["pipeline"](_cfg("pipeline.methods=[experts,gail]"))
     with pytest.raises(ValueError, match="pipeline.expert_dart.episodes must be >= 0"):
         STAGES["pipeline"](_cfg("pipeline.expert_dart.episodes=-1"))
-    with pytest.raises(ConfigCompositionException, match="pipeline.refine_sampling=trajectory") as bad:
+    with pytest.raises(
+        ConfigCompositionException, match="pipeline.refine_sampling=trajectory"
+    ) as bad:
         _cfg("pipeline.refine_sampling=trajectory")
     assert "expected one of [episode, step, file]" in str(bad.value.__cause__)
 
@@ -97,7 +112,8 @@ def dry_run(cfg, monkeypatch, settings=lambda c: c) -> dict[str, tuple[Step, str
 
 
 def _overrides(prefix: str, node) -> list[str]:
-    """``node`` (a mapping) as the command-line overrides that set each of its leaves under ``prefix``."""
+    """``node`` (a mapping) as the command-line overrides that set each of its
+    leaves under ``prefix``."""
     out = []
     for k, v in node.items():
         if isinstance(v, dict):
@@ -108,12 +124,14 @@ def _overrides(prefix: str, node) -> list[str]:
 
 
 def test_a_stage_has_one_spelling_alone_and_in_the_pipeline(tmp_path, monkeypatch):
-    """``madac.experiment.episodes=3`` sets MADAC's episodes whether MADAC runs alone (stage=madac) or as
-    the pipeline's step: the same overrides compose to the same MADAC settings, and the pipeline's
-    MADAC step is built from ``cfg.madac`` (its dataset rollouts off: they are a step of their own)."""
+    """``madac.experiment.episodes=3`` sets MADAC's episodes whether MADAC runs alone (stage=madac)
+    or as the pipeline's step: the same overrides compose to the same MADAC settings, and the
+    pipeline's MADAC step is built from ``cfg.madac`` (its dataset rollouts off: they
+    are a step of their own)."""
     monkeypatch.chdir(tmp_path)
     ours = ["madac.experiment.episodes=3", "madac.algo.hidden=24", "discriminator=decentralized"]
-    # stage=pipeline brings make run's budgets (conf/stage/pipeline.yaml): the same, spelled as overrides
+    # stage=pipeline brings make run's budgets (conf/stage/pipeline.yaml): the
+    # same, spelled as overrides
     budgets = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "stage" / "pipeline.yaml")["madac"])
     assert budgets["algo"] and "episodes" in budgets["experiment"]
     alone = _cfg("stage=madac", *_overrides("madac", budgets), *ours)
@@ -121,8 +139,11 @@ def test_a_stage_has_one_spelling_alone_and_in_the_pipeline(tmp_path, monkeypatc
     assert (alone.stage, piped.stage) == ("madac", "pipeline")
     assert alone.madac.experiment.episodes == piped.madac.experiment.episodes == 3
     assert piped.madac.algo.discriminator == "decentralized"  # ${discriminator}, resolved in both
-    assert OmegaConf.to_container(alone.madac, resolve=True) == OmegaConf.to_container(piped.madac, resolve=True)
-    assert OmegaConf.to_container(alone.expert) == OmegaConf.to_container(piped.expert)  # the demonstrations' too
+    assert OmegaConf.to_container(alone.madac, resolve=True) == OmegaConf.to_container(
+        piped.madac, resolve=True
+    )
+    # the demonstrations' too
+    assert OmegaConf.to_container(alone.expert) == OmegaConf.to_container(piped.expert)
     # the old spelling is gone: the pipeline has no stage.madac, and `stage` is the stage's name
     with pytest.raises(ConfigCompositionException):
         _cfg("stage=pipeline", "stage.madac.experiment.episodes=3")
@@ -131,23 +152,35 @@ def test_a_stage_has_one_spelling_alone_and_in_the_pipeline(tmp_path, monkeypatc
     assert list(steps)[:4] == ["experts", "madac", "dataset", "maigdt"]
     madac = OmegaConf.to_object(piped.madac)
     step = steps["madac"][0]
-    assert step.config == replace(madac, dataset=replace(madac.dataset, episodes=0)) and step.config.experiment.episodes == 3
+    assert (
+        step.config == replace(madac, dataset=replace(madac.dataset, episodes=0))
+        and step.config.experiment.episodes == 3
+    )
     assert step.inputs["experts"].path == Path("experts") / steps["experts"][0].artefact
     # what the MADAC stage then reads: the job's config with the step's settings at `madac`
     ran = []
     monkeypatch.setattr(pipeline, "train_madac", lambda cfg, out: ran.append((cfg, out)))
     step.make(tmp_path / "madac", None)
     ((job, out),) = ran
-    assert out == tmp_path / "madac" and job.stage == "pipeline" and job.madac.experiment.episodes == 3
+    assert (
+        out == tmp_path / "madac" and job.stage == "pipeline" and job.madac.experiment.episodes == 3
+    )
     assert job.madac.expert_path == str(step.inputs["experts"].path) and job.madac.resume is None
-    assert OmegaConf.to_object(job.madac) == replace(step.config, expert_path=str(step.inputs["experts"].path))
-    assert OmegaConf.to_container(job.maigdt) == OmegaConf.to_container(piped.maigdt)  # the other steps' alone
+    assert OmegaConf.to_object(job.madac) == replace(
+        step.config, expert_path=str(step.inputs["experts"].path)
+    )
+    # the other steps' alone
+    assert OmegaConf.to_container(job.maigdt) == OmegaConf.to_container(piped.maigdt)
     # and the other steps' configs are their stages' keys: dataset.rollout, maigdt, evaluate
     assert steps["dataset"][0].config == OmegaConf.to_object(piped.dataset.rollout)
     assert steps["maigdt"][0].config == OmegaConf.to_object(piped.maigdt)
     ev = OmegaConf.to_object(piped.evaluate)
-    assert steps["evaluate-maigdt"][0].config == replace(ev, label="fisher", registry=None, policy="")
-    assert steps["evaluate-experts"][0].config == replace(ev, label="experts", registry=None, policy="experts")
+    assert steps["evaluate-maigdt"][0].config == replace(
+        ev, label="fisher", registry=None, policy=""
+    )
+    assert steps["evaluate-experts"][0].config == replace(
+        ev, label="experts", registry=None, policy="experts"
+    )
     assert not (tmp_path / "data").exists()  # a dry run: nothing was made
 
 
@@ -157,8 +190,14 @@ def test_step_keys_depend_on_settings_upstream_andworld_of():
     assert k == step_key("madac", {"lr": 1}, world=dict(w)) and len(k) == 12
     assert k != step_key("madac", {"lr": 2}, world=w)
     assert k != step_key("madac", {"lr": 1}, {"experts": "up"}, world=w)
-    assert step_key("madac", {"lr": 1}, {"experts": "up"}, world=w) != step_key("madac", {"lr": 1}, {"data": "up"},
-                                                                                world=w)  # inputs count by name
+    assert step_key("madac", {"lr": 1}, {"experts": "up"}, world=w) != step_key(
+        "madac",
+        {"lr": 1},
+        {"data": "up"},
+        # inputs count
+        # by name
+        world=w,
+    )
     assert k != step_key("madac", {"lr": 1}, world={"scenario": "4"})
 
 
@@ -169,7 +208,12 @@ def test_the_world_holds_the_scenario_geometry_not_only_its_name(world):
     scen, _ = world
     before = world_of(_cfg(f"scenario={scen}"))
     assert before == world_of(_cfg(f"scenario={scen}"))
-    OmegaConf.save(OmegaConf.create({**SHORT_SCENARIO, "obstacles": [{"center": [30.0, 14.0], "radius": 5.0}]}), scen)
+    OmegaConf.save(
+        OmegaConf.create(
+            {**SHORT_SCENARIO, "obstacles": [{"center": [30.0, 14.0], "radius": 5.0}]}
+        ),
+        scen,
+    )
     after = world_of(_cfg(f"scenario={scen}"))
     assert after["scenario"] == before["scenario"] and after != before
     assert step_key("madac", {}, world=after) != step_key("madac", {}, world=before)
@@ -178,7 +222,10 @@ def test_the_world_holds_the_scenario_geometry_not_only_its_name(world):
 
     assert before["expert_version"] == EXPERT_VERSION
     # and by the expert file's seed, which is not the training seed
-    assert before["expert_seed"] == 0 and world_of(_cfg(f"scenario={scen}", "seed=3"))["expert_seed"] == 0
+    assert (
+        before["expert_seed"] == 0
+        and world_of(_cfg(f"scenario={scen}", "seed=3"))["expert_seed"] == 0
+    )
     assert world_of(_cfg(f"scenario={scen}", "expert_seed=1"))["expert_seed"] == 1
 
 
@@ -187,12 +234,17 @@ def test_the_shared_expert_file_is_keyed_by_the_world_it_was_recorded_in(world):
     seed does not: every seed of a sweep reads the same demonstrations."""
     scen, root = world
     base = expert_dataset_path(_cfg(f"scenario='{scen}'"))
-    assert base.resolve().parent == root / "data" and base.name.startswith("experts_scenarioshort_n2-")
+    assert base.resolve().parent == root / "data" and base.name.startswith(
+        "experts_scenarioshort_n2-"
+    )
     assert expert_dataset_path(_cfg(f"scenario='{scen}'", "seed=3")) == base
-    assert expert_dataset_path(_cfg(f"scenario='{scen}'", "reward=split")) == base  # the file holds every setting
+    # the file holds every setting
+    assert expert_dataset_path(_cfg(f"scenario='{scen}'", "reward=split")) == base
     for other in ("dynamics.m11=40.0", "env.dt=0.1", "expert_seed=1", "n_agents=3"):
         assert expert_dataset_path(_cfg(f"scenario='{scen}'", other)) != base, other
-        assert world_of(_cfg(f"scenario='{scen}'", other)) != world_of(_cfg(f"scenario='{scen}'")), other
+        assert world_of(_cfg(f"scenario='{scen}'", other)) != world_of(
+            _cfg(f"scenario='{scen}'")
+        ), other
 
 
 def test_the_number_of_training_envs_is_part_of_every_step_key(world):
@@ -200,8 +252,9 @@ def test_the_number_of_training_envs_is_part_of_every_step_key(world):
     one = world_of(_cfg(f"scenario='{scen}'"))
     assert one["num_envs"] == 1
     assert world_of(_cfg(f"scenario='{scen}'", "num_envs=8"))["num_envs"] == 8
-    assert step_key("madac", {"lr": 1}, world=one) != \
-        step_key("madac", {"lr": 1}, world=world_of(_cfg(f"scenario='{scen}'", "num_envs=8")))
+    assert step_key("madac", {"lr": 1}, world=one) != step_key(
+        "madac", {"lr": 1}, world=world_of(_cfg(f"scenario='{scen}'", "num_envs=8"))
+    )
 
 
 def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
@@ -216,18 +269,34 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     text = report.read_text()
     # the work dir's copy of the report: the same files
     made = {f.name: f.read_bytes() for f in report.parent.iterdir()}
-    assert {f.name: f.read_bytes() for f in (work / "report").iterdir()} == made and "report.md" in made
+    assert {
+        f.name: f.read_bytes() for f in (work / "report").iterdir()
+    } == made and "report.md" in made
     # FISHER's final policy (MAIGDT) first, its stage 1, the experts as the reference
     assert "| indicator | fisher | madac | experts |" in text and "Danger time" in text
-    assert "### IQM [95 % CI] over all runs" in text and "### P(fisher better than …) [95 % CI]" in text
-    for step in ("madac", "dataset", "maigdt", "evaluate-experts", "evaluate-madac", "evaluate-maigdt"):
+    assert (
+        "### IQM [95 % CI] over all runs" in text
+        and "### P(fisher better than …) [95 % CI]" in text
+    )
+    for step in (
+        "madac",
+        "dataset",
+        "maigdt",
+        "evaluate-experts",
+        "evaluate-madac",
+        "evaluate-maigdt",
+    ):
         (d,) = work.glob(f"{step}-*")
         assert (d / "done.json").is_file(), step
     (ds,) = work.glob("dataset-*")
     assert (ds / "offline_dataset.mcap").is_file()
     (ev,) = work.glob("evaluate-maigdt-*")
     rows = json.loads((ev / "evaluation.json").read_text())
-    assert rows["method"] == "fisher" and rows["suite"]["name"] == "test" and rows["suite"]["purpose"] == "test"
+    assert (
+        rows["method"] == "fisher"
+        and rows["suite"]["name"] == "test"
+        and rows["suite"]["purpose"] == "test"
+    )
     assert rows["checkpoint"].endswith("policy.pt")
     # the budget of the final policy: MADAC's part, the dataset's and MAIGDT's own, summed
     steps_of = sorted(p["step"] for p in rows["budget"]["parts"].values())
@@ -253,10 +322,15 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     STAGES["pipeline"](_cfg(*base))
     out = capsys.readouterr().out
     assert f"continuing from {mg / 'checkpoint.pt'}" in out and out.count("reused (complete)") == 5
-    assert json.loads((mg / "metrics.json").read_text())["resumed_from"] == str(mg / "checkpoint.pt")
+    assert json.loads((mg / "metrics.json").read_text())["resumed_from"] == str(
+        mg / "checkpoint.pt"
+    )
 
     # a changed stage-2 setting re-runs MAIGDT and its evaluation only
-    before = {s: _dirs(work, s) for s in ("madac", "dataset", "maigdt", "evaluate-madac", "evaluate-maigdt")}
+    before = {
+        s: _dirs(work, s)
+        for s in ("madac", "dataset", "maigdt", "evaluate-madac", "evaluate-maigdt")
+    }
     STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4"))
     after = {s: _dirs(work, s) for s in before}
     for s in ("madac", "dataset", "evaluate-madac"):
@@ -272,22 +346,41 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
         STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4", f"pipeline.registry={reg}"))
     assert file_sha256(reg / "fisher_seed0" / "policy.pt") == old_sha  # nothing overwritten
     capsys.readouterr()
-    STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4", f"pipeline.registry={reg}", "evaluate.replace_policy=true"))
-    assert capsys.readouterr().out.count("reused (complete)") == 6  # publishing is not part of a step's key
+    STAGES["pipeline"](
+        _cfg(
+            *base,
+            "maigdt.experiment.updates=4",
+            f"pipeline.registry={reg}",
+            "evaluate.replace_policy=true",
+        )
+    )
+    # publishing is not part of a step's key
+    assert capsys.readouterr().out.count("reused (complete)") == 6
     (mg4,) = set(after["maigdt"]) - set(before["maigdt"])
-    assert file_sha256(reg / "fisher_seed0" / "policy.pt") == file_sha256(work / mg4 / "policy.pt") != old_sha
+    assert (
+        file_sha256(reg / "fisher_seed0" / "policy.pt")
+        == file_sha256(work / mg4 / "policy.pt")
+        != old_sha
+    )
     # walking the work dir finds only the latest run's evaluations (its pipeline.json lists them)
     latest = json.loads((work / "pipeline.json").read_text())["steps"]["evaluate"]
     assert [str(p.parent) for p in find_evaluations(work)] == sorted(latest)
 
     # ranking the dataset episodes by the pipeline's own discriminator, and the experts added
-    STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4", "maigdt.rank_keep=0.5",
-                            "pipeline.maigdt_with_experts=true"))
+    STAGES["pipeline"](
+        _cfg(
+            *base,
+            "maigdt.experiment.updates=4",
+            "maigdt.rank_keep=0.5",
+            "pipeline.maigdt_with_experts=true",
+        )
+    )
     (new,) = set(_dirs(work, "maigdt")) - set(after["maigdt"])
     (madac,) = work.glob("madac-*")
     metrics = json.loads((work / new / "metrics.json").read_text())
     sel = metrics["episode_selection"]
     assert sel["by"] == str(madac / "checkpoint.pt")
+
     def episodes(f):
         return len(read_dataset(f, keys=["episode"])["episode"].reshape(-1).unique_consecutive())
 
@@ -296,26 +389,43 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
 
     # DART rollouts of the expert: their own step, read by a new MAIGDT; nothing upstream re-runs
     before = {s: _dirs(work, s) for s in ("madac", "dataset", "maigdt")}
-    STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4", "pipeline.expert_dart.episodes=2"))
+    STAGES["pipeline"](
+        _cfg(*base, "maigdt.experiment.updates=4", "pipeline.expert_dart.episodes=2")
+    )
     assert _dirs(work, "madac") == before["madac"] and _dirs(work, "dataset") == before["dataset"]
     (dart,) = work.glob("expert_dart-*")
     info = dataset_info(dart / "expert_dart.mcap")
-    assert info.n_episodes == 2 and info.metadata["action_label"] == "clean" and info.metadata["algo"] == "experts"
+    assert (
+        info.n_episodes == 2
+        and info.metadata["action_label"] == "clean"
+        and info.metadata["algo"] == "experts"
+    )
     assert [e["noise"] for e in info.metadata["episodes"]] == pytest.approx([0.3, 0.5])
     assert len(_dirs(work, "maigdt")) == len(before["maigdt"]) + 1
     steps = json.loads((work / "pipeline.json").read_text())["steps"]
     assert steps["expert_dart"] == str(dart / "expert_dart.mcap")
 
     # DAgger-style refinement: the trained MAIGDT drives the expert in bursts, then MAIGDT continues
-    # from its checkpoint on its data and the take-overs; round 1 is reused, the refined one evaluated
+    # from its checkpoint on its data and the take-overs; round 1 is reused,
+    # the refined one evaluated
     before = {s: _dirs(work, s) for s in ("madac", "dataset", "expert_dart", "maigdt")}
-    STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4", "pipeline.expert_dart.episodes=2",
-                            "pipeline.takeover.episodes=2", "pipeline.takeover.noise_burst=5",
-                            "pipeline.takeover.noise_period=10", "pipeline.refine_updates=2"))
+    STAGES["pipeline"](
+        _cfg(
+            *base,
+            "maigdt.experiment.updates=4",
+            "pipeline.expert_dart.episodes=2",
+            "pipeline.takeover.episodes=2",
+            "pipeline.takeover.noise_burst=5",
+            "pipeline.takeover.noise_period=10",
+            "pipeline.refine_updates=2",
+        )
+    )
     assert {s: _dirs(work, s) for s in before} == before
     (to,) = work.glob("takeover-*")
     info = dataset_info(to / "takeover.mcap")
-    assert info.n_episodes == 2 and info.metadata["driver"] == steps["maigdt"].replace("checkpoint.pt", "policy.pt")
+    assert info.n_episodes == 2 and info.metadata["driver"] == steps["maigdt"].replace(
+        "checkpoint.pt", "policy.pt"
+    )
     assert info.metadata["noise_burst"] == 5 and info.metadata["algo"] == "experts"
     hit = read_dataset(to / "takeover.mcap", keys=["perturbed"])["perturbed"]
     assert 0 < int(hit.sum()) < hit.numel()
@@ -323,23 +433,37 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     assert json.loads((rf / "done.json").read_text())["updates"] == 6  # 4 + 2, continued
     assert json.loads((rf / "metrics.json").read_text())["resumed_from"] == steps["maigdt"]
     steps = json.loads((work / "pipeline.json").read_text())["steps"]
-    assert steps["maigdt_refine"] == [str(rf / "checkpoint.pt")] and steps["takeover"] == [str(to / "takeover.mcap")]
+    assert steps["maigdt_refine"] == [str(rf / "checkpoint.pt")] and steps["takeover"] == [
+        str(to / "takeover.mcap")
+    ]
     ev = max(work.glob("evaluate-maigdt-*"), key=lambda d: (d / "done.json").stat().st_mtime)
     refined = json.loads((ev / "evaluation.json").read_text())
     assert refined["checkpoint"] == str(rf / "policy.pt")
     # the take-overs and DART rollouts are online expert labels: the column is marked, not offline
     assert refined["online_expert_queries"] and refined["budget"]["total"]["expert_labels"] > 0
     assert {"takeover", "dataset"} <= {p["step"] for p in refined["budget"]["parts"].values()}
-    # a second round: driven by the first round's MAIGDT, trained on both rounds' take-overs, continued
-    STAGES["pipeline"](_cfg(*base, "maigdt.experiment.updates=4", "pipeline.expert_dart.episodes=2",
-                            "pipeline.takeover.episodes=2", "pipeline.takeover.noise_burst=5",
-                            "pipeline.takeover.noise_period=10", "pipeline.refine_updates=2", "pipeline.refine_rounds=2"))
+    # a second round: driven by the first round's MAIGDT, trained on both
+    # rounds' take-overs, continued
+    STAGES["pipeline"](
+        _cfg(
+            *base,
+            "maigdt.experiment.updates=4",
+            "pipeline.expert_dart.episodes=2",
+            "pipeline.takeover.episodes=2",
+            "pipeline.takeover.noise_burst=5",
+            "pipeline.takeover.noise_period=10",
+            "pipeline.refine_updates=2",
+            "pipeline.refine_rounds=2",
+        )
+    )
     assert {s: _dirs(work, s) for s in before} == before
     (to2,) = set(work.glob("takeover-*")) - {to}
     (rf2,) = set(work.glob("maigdt_refine-*")) - {rf}
     assert dataset_info(to2 / "takeover.mcap").metadata["driver"] == str(rf / "policy.pt")
     assert json.loads((rf2 / "done.json").read_text())["updates"] == 8
-    assert json.loads((rf2 / "metrics.json").read_text())["resumed_from"] == str(rf / "checkpoint.pt")
+    assert json.loads((rf2 / "metrics.json").read_text())["resumed_from"] == str(
+        rf / "checkpoint.pt"
+    )
     steps = json.loads((work / "pipeline.json").read_text())["steps"]
     assert steps["maigdt_refine"] == [str(rf / "checkpoint.pt"), str(rf2 / "checkpoint.pt")]
     assert steps["takeover"] == [str(to / "takeover.mcap"), str(to2 / "takeover.mcap")]

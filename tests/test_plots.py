@@ -32,7 +32,9 @@ def figures(monkeypatch):
 
 def _fill(fig) -> float:
     """The share of the figure's area that its visible axes cover."""
-    return sum(ax.get_position().width * ax.get_position().height for ax in fig.axes if ax.get_visible())
+    return sum(
+        ax.get_position().width * ax.get_position().height for ax in fig.axes if ax.get_visible()
+    )
 
 
 def _box_ratio(fig, ax) -> float:
@@ -47,8 +49,13 @@ def test_a_wide_scenario_makes_a_wide_figure_that_its_axes_fill(tmp_path, figure
     plots.plot_rollout(env, td, tmp_path / "trajectory.png", title="scenario 1")
     (fig,) = figures
     valid = td["valid"][0]
-    pts = np.concatenate([td["next", "agents", "position"][0][valid].reshape(-1, 2).numpy(),
-                          td["next", "target", "position"][0][valid].numpy(), env.scenario.path.sample().numpy()])
+    pts = np.concatenate(
+        [
+            td["next", "agents", "position"][0][valid].reshape(-1, 2).numpy(),
+            td["next", "target", "position"][0][valid].numpy(),
+            env.scenario.path.sample().numpy(),
+        ]
+    )
     span = pts.max(0) - pts.min(0) + 2 * 6.0  # no obstacle; the 6 m margin on each side
     data_ratio = span[1] / span[0]
     assert data_ratio < 0.5  # wide
@@ -71,21 +78,31 @@ def _panel(axis: int, length: float, title: str) -> dict:
     tgt = along if axis == 0 else along[:, ::-1]
     side = np.array([0.0, 10.0]) if axis == 0 else np.array([10.0, 0.0])
     obstacle = [60.0, 22.0, 4.0] if axis == 0 else [22.0, 60.0, 4.0]
-    return {"title": title, "target_xy": tgt, "auv_xy": np.stack([tgt + side, tgt - side], 1),
-            "obstacles": [obstacle], "d_safe": 8.0}
+    return {
+        "title": title,
+        "target_xy": tgt,
+        "auv_xy": np.stack([tgt + side, tgt - side], 1),
+        "obstacles": [obstacle],
+        "d_safe": 8.0,
+    }
 
 
 @pytest.mark.parametrize("axis, length, n, ncols", [(0, 150.0, 2, 1), (1, 120.0, 3, 3)])
-def test_panels_take_the_shape_of_their_data_and_fill_the_figure(tmp_path, figures, axis, length, n, ncols):
+def test_panels_take_the_shape_of_their_data_and_fill_the_figure(
+    tmp_path, figures, axis, length, n, ncols
+):
     panels = [_panel(axis, length, m) for m in ("fisher", "madac", "gail")[:n]]
     plots.plot_trajectory_panels(panels, tmp_path / "t.png", title="first episodes")
     (fig,) = figures
     shown = [ax for ax in fig.axes if ax.get_visible()]
-    assert len(shown) == len(panels) and fig.axes[0].get_gridspec().ncols == ncols  # wide: stacked; tall: a row
+    # wide: stacked; tall: a row
+    assert len(shown) == len(panels) and fig.axes[0].get_gridspec().ncols == ncols
     data_ratio = 56.0 / (length + 12.0) if axis == 0 else (length + 12.0) / 56.0
     for ax in shown:
         assert _box_ratio(fig, ax) == pytest.approx(data_ratio, rel=0.1)
-        assert np.allclose([*ax.get_xlim(), *ax.get_ylim()], [*shown[0].get_xlim(), *shown[0].get_ylim()])  # one scale
+        assert np.allclose(
+            [*ax.get_xlim(), *ax.get_ylim()], [*shown[0].get_xlim(), *shown[0].get_ylim()]
+        )  # one scale
     assert _fill(fig) > 0.6
 
 
@@ -97,4 +114,5 @@ def test_render_frames_have_the_scenarios_shape_and_one_size():
     for _ in range(5):
         td = env.step(td.set(("agents", "action"), action.clone()))["next"]
     later = env.render()
-    assert later.shape == first.shape and first.shape[1] > 1.4 * first.shape[0]  # scenario 1 is wide
+    # scenario 1 is wide
+    assert later.shape == first.shape and first.shape[1] > 1.4 * first.shape[0]

@@ -20,8 +20,26 @@ ROOT = Path(__file__).resolve().parent.parent
 #: folders whose files are data, not project text
 SKIP_DIRS = ("results/",)
 #: suffixes of binary files (anything else is read, and skipped if it is not UTF-8 text)
-BINARY_SUFFIXES = {".png", ".gif", ".jpg", ".jpeg", ".svg", ".pdf", ".pt", ".pth", ".mcap", ".npz", ".npy",
-                   ".pkl", ".gz", ".zip", ".whl", ".tar", ".so", ".ico"}
+BINARY_SUFFIXES = {
+    ".png",
+    ".gif",
+    ".jpg",
+    ".jpeg",
+    ".svg",
+    ".pdf",
+    ".pt",
+    ".pth",
+    ".mcap",
+    ".npz",
+    ".npy",
+    ".pkl",
+    ".gz",
+    ".zip",
+    ".whl",
+    ".tar",
+    ".so",
+    ".ico",
+}
 
 _WORD = "sess" + "ion"
 _FACT_SHEET = "REFER" + "ENCE"
@@ -36,11 +54,18 @@ FORBIDDEN = (
 def _project_files() -> list[Path]:
     if shutil.which("git") is None or not (ROOT / ".git").exists():
         pytest.skip("not a git checkout")
-    out = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
-                         cwd=ROOT, capture_output=True, check=True).stdout
+    out = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
+        cwd=ROOT,
+        capture_output=True,
+        check=True,
+    ).stdout
     names = sorted({n for n in out.decode("utf-8").split("\0") if n})
-    return [ROOT / n for n in names
-            if not n.startswith(SKIP_DIRS) and Path(n).suffix.lower() not in BINARY_SUFFIXES]
+    return [
+        ROOT / n
+        for n in names
+        if not n.startswith(SKIP_DIRS) and Path(n).suffix.lower() not in BINARY_SUFFIXES
+    ]
 
 
 def _text(path: Path) -> str | None:
@@ -74,10 +99,14 @@ def forbidden_lines(paths) -> list[str]:
 
 def test_the_patterns_match_what_they_should_and_not_more():
     word, sheet = "sess" + "ion", "REFER" + "ENCE"
-    assert FORBIDDEN[0][1].search(f"found in {word} 13") and FORBIDDEN[0][1].search(f"{word.title()}s 2-6")
+    assert FORBIDDEN[0][1].search(f"found in {word} 13") and FORBIDDEN[0][1].search(
+        f"{word.title()}s 2-6"
+    )
     assert not FORBIDDEN[0][1].search(f"ob{word}, {word}al, multi{word}")  # whole words only
     assert FORBIDDEN[1][1].search(f"({sheet} §4)") and FORBIDDEN[2][1].search(f"see {sheet}.md")
-    assert not any(p.search("docs/references.md §6, REFERENCES = (EXPERTS, PURSUIT)") for _, p in FORBIDDEN)
+    assert not any(
+        p.search("docs/references.md §6, REFERENCES = (EXPERTS, PURSUIT)") for _, p in FORBIDDEN
+    )
 
 
 def test_project_text_names_no_work_periods_and_no_outside_fact_sheet():

@@ -11,9 +11,17 @@ needs_git = pytest.mark.skipif(shutil.which("git") is None, reason="git is not i
 
 
 def _git(cwd, *args):
-    env = {"GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t",
-           "HOME": str(cwd), "PATH": "/usr/bin:/bin:/usr/local/bin"}
-    return subprocess.run(["git", *args], cwd=cwd, env=env, check=True, capture_output=True, text=True).stdout.strip()
+    env = {
+        "GIT_AUTHOR_NAME": "t",
+        "GIT_AUTHOR_EMAIL": "t@t",
+        "GIT_COMMITTER_NAME": "t",
+        "GIT_COMMITTER_EMAIL": "t@t",
+        "HOME": str(cwd),
+        "PATH": "/usr/bin:/bin:/usr/local/bin",
+    }
+    return subprocess.run(
+        ["git", *args], cwd=cwd, env=env, check=True, capture_output=True, text=True
+    ).stdout.strip()
 
 
 @needs_git
@@ -29,7 +37,8 @@ def test_provenance_reads_the_commit_of_a_repository_a_worktree_and_a_detached_h
     (main / "a.txt").write_text("b")
     _git(main, "commit", "-q", "-am", "two")
     second = _git(main, "rev-parse", "HEAD")
-    _git(main, "worktree", "add", "-q", str(tmp_path / "wt"), first)  # a worktree at the first commit, detached
+    # a worktree at the first commit, detached
+    _git(main, "worktree", "add", "-q", str(tmp_path / "wt"), first)
     assert git_commit(tmp_path / "wt") == first
     assert git_commit(main) == second
     _git(main, "gc", "-q")  # packed refs
@@ -53,7 +62,8 @@ def test_a_package_outside_any_checkout_records_unknown(tmp_path, monkeypatch):
     site = tmp_path / "site-packages" / "fisher_rl"
     site.mkdir(parents=True)
     monkeypatch.delenv("GIT_DIR", raising=False)
-    monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path))  # git looks no higher than tmp_path
+    # git looks no higher than tmp_path
+    monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path))
     monkeypatch.setattr(provenance, "PACKAGE_DIR", site)
     code_commit.cache_clear()
     try:

@@ -30,7 +30,8 @@ def _case():
 R_TI = [0.0, 3.0, 8.0]  # max(d_i - 12, 0)
 R_O = [(8 - 5) + (8 - 2), (8 - 5) + (8 + 1) + (8 - 7), 0.0]  # = 9, 13, 0
 R_L = [0.0, 0.0, 17.0 - 16.0]  # max(min_j d_ij - 16, 0)
-BASE = [-0.2 * o - 0.1 * l + 3.0 for o, l in zip(R_O, R_L, strict=True)]  # w3 r_o + w4 r_l + r_b = 1.2, 0.4, 2.9
+# w3 r_o + w4 r_l + r_b = 1.2, 0.4, 2.9
+BASE = [-0.2 * o - 0.1 * l + 3.0 for o, l in zip(R_O, R_L, strict=True)]
 
 
 def test_table1_defaults_and_settings():
@@ -74,7 +75,11 @@ def test_team_aggregate_min_vs_max():
         ("mixed", "min", [-0.125 * 0.5 * r + b for r, b in zip(R_TI, BASE, strict=True)]),
         ("cooperative", "max", [-0.125 * 8.0 + b for b in BASE]),
         ("split", "max", [-0.125 * r + b for r, b in zip(R_TI, BASE, strict=True)]),
-        ("mixed", "max", [-0.125 * (0.5 * 8.0 + 0.5 * r) + b for r, b in zip(R_TI, BASE, strict=True)]),
+        (
+            "mixed",
+            "max",
+            [-0.125 * (0.5 * 8.0 + 0.5 * r) + b for r, b in zip(R_TI, BASE, strict=True)],
+        ),
     ],
 )
 def test_eq15_three_settings(setting, aggregate, expected):
@@ -114,22 +119,35 @@ def test_no_obstacles_and_batches():
     cfg = RewardConfig(setting="cooperative", team_aggregate="max")
     r2 = tracking_reward(d_t2, d_auv2, d_o2, cfg)
     for b in range(2):
-        assert torch.allclose(r2[b], tracking_reward(d_t2[b:b + 1], d_auv2[b:b + 1], d_o2[b:b + 1], cfg)[0])
+        assert torch.allclose(
+            r2[b], tracking_reward(d_t2[b : b + 1], d_auv2[b : b + 1], d_o2[b : b + 1], cfg)[0]
+        )
     # r_tc aggregates within an env, never across envs: env 1 has r_ti = (3, 8, 13) -> max 13
     t2 = reward_terms(d_t2, d_auv2, d_o2, cfg)
     assert t2["r_tc"][:, 0].tolist() == [8.0, 13.0]
 
 
 def test_custom_constants():
-    cfg = replace(RewardConfig(setting="split"), a=-1.0, w3=-1.0, w4=-1.0, r_b=0.0,
-                  d_min_target=10.0, d_safe=6.0, d_min_swarm=10.0)
+    cfg = replace(
+        RewardConfig(setting="split"),
+        a=-1.0,
+        w3=-1.0,
+        w4=-1.0,
+        r_b=0.0,
+        d_min_target=10.0,
+        d_safe=6.0,
+        d_min_swarm=10.0,
+    )
     r = tracking_reward(*_case(), cfg)
     # r_ti = (0, 5, 10); r_o = (1 + 4, 1 + 7, 0); r_l = (0, 0, 7)
     assert r[0].tolist() == pytest.approx([-(0 + 5 + 0), -(5 + 8 + 0), -(10 + 0 + 7)])
 
 
 def test_unknown_setting_and_aggregate():
-    with pytest.raises(ValueError, match=r"unknown reward setting 'greedy'; expected one of cooperative, mixed, split"):
+    with pytest.raises(
+        ValueError,
+        match=r"unknown reward setting 'greedy'; expected one of cooperative, mixed, split",
+    ):
         reward_weights("greedy")
     with pytest.raises(ValueError, match=r"unknown reward setting 'greedy'"):
         tracking_reward(*_case(), RewardConfig(setting="greedy"))

@@ -74,7 +74,9 @@ def test_path_end_points(sid, end, tol, length):
 
 def test_scenario2_path_by_hand():
     scen = build_scenario("2", 2, DT)
-    s = torch.tensor([0.0, 20.5, 41.0, 41 + 10 * math.pi, 41 + 20 * math.pi, 41 + 20 * math.pi + 27])
+    s = torch.tensor(
+        [0.0, 20.5, 41.0, 41 + 10 * math.pi, 41 + 20 * math.pi, 41 + 20 * math.pi + 27]
+    )
     pos, head = scen.path.pose_at(s)
     exp_pos = [(-41, 20), (-20.5, 20), (0, 20), (20, 0), (0, -20), (-27, -20)]
     exp_head = [0.0, 0.0, 0.0, -math.pi / 2, -math.pi, -math.pi]
@@ -105,7 +107,9 @@ def test_2ccw_is_the_mirror_of_2():
     assert torch.allclose(b, a * torch.tensor([1.0, -1.0]), atol=1e-4)
     assert torch.allclose(ccw.obstacles, cw.obstacles * torch.tensor([1.0, -1.0, 1.0]))
     # start positions mirror as a set
-    sa = sorted(map(tuple, (cw.auv_starts() * torch.tensor([1.0, -1.0])).round(decimals=3).tolist()))
+    sa = sorted(
+        map(tuple, (cw.auv_starts() * torch.tensor([1.0, -1.0])).round(decimals=3).tolist())
+    )
     sb = sorted(map(tuple, ccw.auv_starts().round(decimals=3).tolist()))
     assert torch.allclose(torch.tensor(sa), torch.tensor(sb), atol=1e-3)
 
@@ -151,7 +155,9 @@ def test_starts_rotate_with_the_target_heading_and_explicit_offsets(scenario_dic
     scen = build_scenario(scenario_dict(start=(3.0, 4.0), heading_deg=90.0), 2, DT)
     rel = (scen.auv_starts() - torch.tensor([3.0, 4.0])).tolist()
     # (-20, +-8) in a frame facing +y is (-+8, -20) in the world
-    assert torch.allclose(torch.tensor(sorted(rel)), torch.tensor([[-8.0, -20.0], [8.0, -20.0]]), atol=1e-4)
+    assert torch.allclose(
+        torch.tensor(sorted(rel)), torch.tensor([[-8.0, -20.0], [8.0, -20.0]]), atol=1e-4
+    )
     offsets = [[-10.0, 1.0], [-12.0, -3.0], [-5.0, 7.0]]
     d = scenario_dict(offsets=offsets)
     scen3 = build_scenario(d, 3, DT)
@@ -162,8 +168,10 @@ def test_starts_rotate_with_the_target_heading_and_explicit_offsets(scenario_dic
 
 
 def test_config_inputs_round_trip(tmp_path, scenario_dict):
-    d = scenario_dict(obstacles=[(30.0, 5.0, 4.0)], path=[{"kind": "line", "length": 10.0},
-                                                          {"kind": "arc", "radius": 5.0, "angle_deg": 90.0}])
+    d = scenario_dict(
+        obstacles=[(30.0, 5.0, 4.0)],
+        path=[{"kind": "line", "length": 10.0}, {"kind": "arc", "radius": 5.0, "angle_deg": 90.0}],
+    )
     f = tmp_path / "mine.yaml"
     OmegaConf.save(OmegaConf.create(d), f)
     a = build_scenario(d, 2, DT)
@@ -187,7 +195,9 @@ def test_explicit_max_steps(scenario_dict):
 
 # --------------------------------------------------------------------------- errors
 def test_unknown_id_lists_available():
-    with pytest.raises(ValueError, match=r"unknown scenario 'nope'; available: 1, 2, 2ccw, 3, 4, 4r8"):
+    with pytest.raises(
+        ValueError, match=r"unknown scenario 'nope'; available: 1, 2, 2ccw, 3, 4, 4r8"
+    ):
         load_scenario_config("nope")
     with pytest.raises(ValueError, match=r"unknown scenario '7'"):
         build_scenario(7, 2, DT)
@@ -201,8 +211,10 @@ def test_yaml_with_missing_fields(tmp_path):
     f.write_text("name: broken\ntarget:\n  start: [0.0, 0.0]\n")
     with pytest.raises(ValueError, match=r"Missing mandatory value.*target\.path"):
         load_scenario_config(str(f))
-    f.write_text("name: broken\nobstacles:\n  - {center: [0, 0]}\n"
-                 "target: {start: [9, 9], path: [{kind: line, length: 5}]}\n")
+    f.write_text(
+        "name: broken\nobstacles:\n  - {center: [0, 0]}\n"
+        "target: {start: [9, 9], path: [{kind: line, length: 5}]}\n"
+    )
     with pytest.raises(ValueError, match=r"obstacles\[0\]\.radius|radius"):
         load_scenario_config(str(f))
 
@@ -242,11 +254,20 @@ def test_start_inside_an_obstacle(scenario_dict):
 @pytest.mark.parametrize(
     "path, match",
     [
-        ([{"kind": "line", "length": 5.0}, {"kind": "spiral"}], r"path segment 1: unknown kind 'spiral'"),
+        (
+            [{"kind": "line", "length": 5.0}, {"kind": "spiral"}],
+            r"path segment 1: unknown kind 'spiral'",
+        ),
         ([{"kind": "line", "length": 0.0}], r"path segment 0: a line needs length > 0"),
         ([{"kind": "line"}], r"path segment 0: a line needs length > 0"),
-        ([{"kind": "arc", "radius": 0.0, "angle_deg": 90.0}], r"path segment 0: an arc needs radius > 0"),
-        ([{"kind": "arc", "radius": 5.0, "angle_deg": 0.0}], r"path segment 0: an arc needs a non-zero angle_deg"),
+        (
+            [{"kind": "arc", "radius": 0.0, "angle_deg": 90.0}],
+            r"path segment 0: an arc needs radius > 0",
+        ),
+        (
+            [{"kind": "arc", "radius": 5.0, "angle_deg": 0.0}],
+            r"path segment 0: an arc needs a non-zero angle_deg",
+        ),
         ([], r"scenario target path has no segments"),
     ],
 )

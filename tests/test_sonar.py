@@ -48,8 +48,14 @@ def test_transmission_loss_by_hand():
 def test_active_echo_margin_is_56_minus_2tl_at_table1():
     # SL - 2 TL + TS - (NL - DI) - DT = 100 + 3 - 27 - 20 - 2 TL
     p = SonarParams()
-    assert (p.source_level, p.target_strength, p.directivity_index,
-            p.detection_threshold, p.noise_level, p.frequency_khz) == (100, 3, 3, 20, 30, 10)
+    assert (
+        p.source_level,
+        p.target_strength,
+        p.directivity_index,
+        p.detection_threshold,
+        p.noise_level,
+        p.frequency_khz,
+    ) == (100, 3, 3, 20, 30, 10)
     for d in (1.0, 12.0, 25.0, 100.0):
         assert active_echo_margin(d) == pytest.approx(56 - 2 * transmission_loss(d), abs=1e-12)
     assert active_echo_margin(100.0) == pytest.approx(56 - 2 * 40.1187030, abs=1e-6)
@@ -101,7 +107,9 @@ def test_target_strength_only_affects_the_active_radius():
     assert detection_radius(target_strength=9.0) > detection_radius()
     assert communication_range(target_strength=9.0) == communication_range()
     # +6 dB two-way = +3 dB on TL: r grows by about 10^(3/20) (absorption is tiny here)
-    assert detection_radius(target_strength=9.0) / detection_radius() == pytest.approx(10 ** 0.15, rel=0.01)
+    assert detection_radius(target_strength=9.0) / detection_radius() == pytest.approx(
+        10**0.15, rel=0.01
+    )
 
 
 def test_radius_edge_cases_and_validation():

@@ -16,7 +16,8 @@ from fisher_rl.eval.statistics import (
 def test_iqm_is_the_mean_of_the_middle_half():
     # 1..8: the middle half is 3, 4, 5, 6
     assert iqm([[1, 2, 3, 4], [5, 6, 7, 8]]) == pytest.approx(4.5)
-    assert iqm([[1.0, 100.0, 2.0, 3.0]]) == pytest.approx(2.5)  # the outlier and the lowest run trimmed
+    # the outlier and the lowest run trimmed
+    assert iqm([[1.0, 100.0, 2.0, 3.0]]) == pytest.approx(2.5)
     assert np.isnan(iqm([[float("nan")]]))
 
 
@@ -63,7 +64,7 @@ def test_resample_draws_whole_seeds_of_their_own_size():
     draws = resample_runs(data, 500, np.random.default_rng(1))
     assert draws.shape == (500, 2 * 3)
     for row in draws:
-        seeds = [row[i * 3:(i + 1) * 3] for i in range(2)]
+        seeds = [row[i * 3 : (i + 1) * 3] for i in range(2)]
         for s in seeds:  # each block is one seed's episodes: two 1s, or three 5s, padded with NaN
             finite = s[np.isfinite(s)]
             assert finite.tolist() in ([1.0, 1.0], [5.0, 5.0, 5.0])

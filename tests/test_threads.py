@@ -44,12 +44,24 @@ def test_every_function_that_sets_the_thread_count_gives_it_back():
         for fn in ast.walk(tree):
             if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 continue
-            sets = any(isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
-                       and n.func.attr == "set_num_threads" for n in ast.walk(fn))
-            decorated = any((d.id if isinstance(d, ast.Name) else getattr(d, "attr", None)) == "restores_torch_threads"
-                            for d in fn.decorator_list)
+            sets = any(
+                isinstance(n, ast.Call)
+                and isinstance(n.func, ast.Attribute)
+                and n.func.attr == "set_num_threads"
+                for n in ast.walk(fn)
+            )
+            decorated = any(
+                (d.id if isinstance(d, ast.Name) else getattr(d, "attr", None))
+                == "restores_torch_threads"
+                for d in fn.decorator_list
+            )
             if sets and not decorated:
                 unscoped.append(f"{path.relative_to(SRC)}:{fn.name}")
     assert not unscoped, unscoped
-    modules = [p for p in SRC.rglob("*.py") if "set_num_threads" in p.read_text() and p.name != "threads.py"]
-    assert {p.name for p in modules} >= {"training.py", "trainer.py"}  # the one training stage and the trainer
+    modules = [
+        p
+        for p in SRC.rglob("*.py")
+        if "set_num_threads" in p.read_text() and p.name != "threads.py"
+    ]
+    # the one training stage and the trainer
+    assert {p.name for p in modules} >= {"training.py", "trainer.py"}

@@ -21,8 +21,17 @@ register_configs()
 #: them as one line, ``error: <message>``, and exits with :data:`EXIT_USER_ERROR`. The project's
 #: own kinds are among them: DatasetError (and its FileExistsError / FileNotFoundError kinds),
 #: SuiteAccessError and UnsafeFileError (ValueErrors), NonFiniteLossError (a FloatingPointError).
-USER_ERRORS = (DatasetError, ValueError, FileNotFoundError, FileExistsError, IsADirectoryError,
-               NotADirectoryError, PermissionError, FloatingPointError, OmegaConfBaseException)
+USER_ERRORS = (
+    DatasetError,
+    ValueError,
+    FileNotFoundError,
+    FileExistsError,
+    IsADirectoryError,
+    NotADirectoryError,
+    PermissionError,
+    FloatingPointError,
+    OmegaConfBaseException,
+)
 EXIT_USER_ERROR = 2
 #: set to 1 for the traceback of such an error instead of its one line; Hydra's own
 #: ``HYDRA_FULL_ERROR=1`` asks for the same (:func:`cli` passes it on as this one)

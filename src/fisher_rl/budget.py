@@ -30,8 +30,16 @@ from dataclasses import dataclass, field
 
 __all__ = ["COUNTS", "Budget", "new_part_id", "uses_expert_queries"]
 
-COUNTS = ("env_frames", "expert_episodes", "expert_frames", "expert_labels", "dataset_frames", "updates",
-          "wall_s", "threads")
+COUNTS = (
+    "env_frames",
+    "expert_episodes",
+    "expert_frames",
+    "expert_labels",
+    "dataset_frames",
+    "updates",
+    "wall_s",
+    "threads",
+)
 
 
 def new_part_id(step: str) -> str:

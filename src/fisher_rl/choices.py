@@ -22,9 +22,23 @@ from enum import Enum
 from typing import Any
 
 __all__ = [
-    "Choice", "RewardSetting", "TeamAggregate", "DiscriminatorMode", "ObsNorm", "Sampling", "LRSchedule",
-    "ActionLabel", "LoggerBackend", "Selection", "Compression", "DistanceLoss", "SuitePurpose",
-    "RolloutPolicy", "AbsorbingWeighting", "TrainConditions", "DemoConditions",
+    "Choice",
+    "RewardSetting",
+    "TeamAggregate",
+    "DiscriminatorMode",
+    "ObsNorm",
+    "Sampling",
+    "LRSchedule",
+    "ActionLabel",
+    "LoggerBackend",
+    "Selection",
+    "Compression",
+    "DistanceLoss",
+    "SuitePurpose",
+    "RolloutPolicy",
+    "AbsorbingWeighting",
+    "TrainConditions",
+    "DemoConditions",
 ]
 
 
@@ -46,15 +60,17 @@ class Choice(str, Enum):
     @classmethod
     def coerce(cls, value: Any, what: str, message: str | None = None):
         """``value`` (a member or its string) as a member; otherwise a ``ValueError`` of one line:
-        ``message`` (formatted with ``value`` and ``values``) or "<what> must be one of [...], got ...".
-        The config schemas' ``MISSING`` (``"???"``) passes through unchanged."""
+        ``message`` (formatted with ``value`` and ``values``) or "<what> must be one of [...], got
+        ...". The config schemas' ``MISSING`` (``"???"``) passes through unchanged."""
         if value == "???":
             return value
         try:
             return cls(value)
         except ValueError:
             template = message or "{what} must be one of {values}, got {value!r}"
-            raise ValueError(template.format(what=what, values=list(cls.values()), value=value)) from None
+            raise ValueError(
+                template.format(what=what, values=list(cls.values()), value=value)
+            ) from None
 
 
 class RewardSetting(Choice):
@@ -80,7 +96,8 @@ class DiscriminatorMode(Choice):
 
 
 class ObsNorm(Choice):
-    """MAIGDT's input normalisation: a fixed scale, or per-feature statistics of the training data."""
+    """MAIGDT's input normalisation: a fixed scale, or per-feature
+    statistics of the training data."""
 
     scale = "scale"
     dataset = "dataset"
@@ -102,7 +119,8 @@ class LRSchedule(Choice):
 
 
 class ActionLabel(Choice):
-    """The action an offline dataset records: the noisy one executed, or the policy's noise-free one (DART)."""
+    """The action an offline dataset records: the noisy one executed, or the policy's
+    noise-free one (DART)."""
 
     executed = "executed"
     clean = "clean"

@@ -19,9 +19,22 @@ from .choices import DiscriminatorMode, RewardSetting, TeamAggregate, TrainCondi
 from .sim.dynamics import FossenParams
 
 __all__ = [
-    "SegmentConfig", "ObstacleConfig", "TargetConfig", "StartConfig", "ScenarioConfig",
-    "RewardConfig", "EnvConfig", "PathsConfig", "Config", "CONF_DIR", "register_configs", "check_root_keys",
-    "register_stage_schema", "SCENARIO_DIR", "available_scenarios", "load_scenario_config",
+    "SegmentConfig",
+    "ObstacleConfig",
+    "TargetConfig",
+    "StartConfig",
+    "ScenarioConfig",
+    "RewardConfig",
+    "EnvConfig",
+    "PathsConfig",
+    "Config",
+    "CONF_DIR",
+    "register_configs",
+    "check_root_keys",
+    "register_stage_schema",
+    "SCENARIO_DIR",
+    "available_scenarios",
+    "load_scenario_config",
 ]
 
 #: the one-line errors of a bad reward choice built from Python (Hydra lists the values itself)
@@ -37,7 +50,8 @@ SCENARIO_DIR = CONF_DIR / "scenarios"
 # --------------------------------------------------------------------------- scenario
 @dataclass
 class SegmentConfig:
-    """One piece of the target path: ``line`` (``length``) or ``arc`` (``radius``, ``angle_deg``)."""
+    """One piece of the target path: ``line`` (``length``) or ``arc``
+    (``radius``, ``angle_deg``)."""
 
     kind: str = MISSING
     length: float | None = None
@@ -115,7 +129,6 @@ def load_scenario_config(scenario) -> ScenarioConfig:
     return cfg
 
 
-
 # --------------------------------------------------------------------------- environment
 @dataclass
 class RewardConfig:
@@ -125,7 +138,8 @@ class RewardConfig:
     satisfied when at least one AUV is close, i.e. min_i r_ti: ``min`` is the default.
     """
 
-    setting: RewardSetting = RewardSetting.mixed  # cooperative (1, 0) | mixed (0.5, 0.5) | split (0, 1)
+    # cooperative (1, 0) | mixed (0.5, 0.5) | split (0, 1)
+    setting: RewardSetting = RewardSetting.mixed
     team_aggregate: TeamAggregate = TeamAggregate.min
     a: float = -0.125
     w3: float = -0.2
@@ -137,7 +151,9 @@ class RewardConfig:
 
     def __post_init__(self) -> None:
         self.setting = RewardSetting.coerce(self.setting, "setting", _BAD_SETTING)
-        self.team_aggregate = TeamAggregate.coerce(self.team_aggregate, "team_aggregate", _BAD_AGGREGATE)
+        self.team_aggregate = TeamAggregate.coerce(
+            self.team_aggregate, "team_aggregate", _BAD_AGGREGATE
+        )
 
 
 @dataclass
@@ -156,8 +172,10 @@ class EnvConfig:
     start_jitter: float = 0.0  # uniform +- (m) on each AUV start coordinate
     heading_jitter_deg: float = 0.0  # uniform +- on each AUV start heading
     speed_jitter: float = 0.0  # relative uniform +- on the target speed, per episode
-    layout_scale_jitter: float = 0.0  # relative uniform +- on the team's start layout (spread about the target)
-    layout_rotation_deg: float = 0.0  # uniform +- rotation of the team's start layout about the target
+    # relative uniform +- on the team's start layout (spread about the target)
+    layout_scale_jitter: float = 0.0
+    # uniform +- rotation of the team's start layout about the target
+    layout_rotation_deg: float = 0.0
     k_u: float = 2.0  # surge gain (1/s) of the velocity controller
     k_r: float = 4.0  # yaw-rate gain (1/s)
     max_surge_force: float | None = None
@@ -183,7 +201,8 @@ class Config:
     """The root of every run: ``python -m fisher_rl stage=<name> scenario=<id> ...``."""
 
     # the job that runs: set by the choice ``stage=<name>`` (conf/stage/<name>.yaml), whose settings
-    # live under the root key of the same name (``madac.experiment.episodes``), alone or in the pipeline
+    # live under the root key of the same name (``madac.experiment.episodes``),
+    # alone or in the pipeline
     stage: str = MISSING
     scenario: str = "1"  # an id of conf/scenarios/*.yaml or a path to a scenario YAML
     # the scenario file that `scenario` names, as data: `--cfg job --resolve` shows the geometry a
@@ -217,7 +236,10 @@ class Config:
     def __post_init__(self) -> None:
         self.reward = RewardSetting.coerce(self.reward, "reward", _BAD_SETTING)
         self.discriminator = DiscriminatorMode.coerce(
-            self.discriminator, "discriminator", "unknown discriminator {value!r}; expected one of {values}")
+            self.discriminator,
+            "discriminator",
+            "unknown discriminator {value!r}; expected one of {values}",
+        )
         self.train_conditions = TrainConditions.coerce(self.train_conditions, "train_conditions")
 
 
@@ -233,8 +255,10 @@ def check_root_keys(cfg, stage_names) -> None:
     known = {f.name for f in fields(Config)} | set(stage_names)
     unknown = sorted(set(cfg.keys()) - known)
     if unknown:
-        raise ValueError(f"unknown config key(s) {unknown}: neither a root setting nor a stage "
-                         f"({', '.join(sorted(stage_names))})")
+        raise ValueError(
+            f"unknown config key(s) {unknown}: neither a root setting nor a stage "
+            f"({', '.join(sorted(stage_names))})"
+        )
 
 
 def register_configs() -> None:
@@ -259,5 +283,9 @@ def register_stage_schema(name: str, node, *, as_config: bool = False) -> None:
     cs.store(group=name, name="schema", node=node)
     if as_config:
         cs.store(group=name, name="default", node=node)
-        cs.store(group="stage", name=name, package="_global_",
-                 node={"defaults": [{f"/{name}": "default"}, "_self_"], "stage": name})
+        cs.store(
+            group="stage",
+            name=name,
+            package="_global_",
+            node={"defaults": [{f"/{name}": "default"}, "_self_"], "stage": name},
+        )

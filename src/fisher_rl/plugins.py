@@ -23,7 +23,9 @@ def load_plugins() -> list[str]:
         try:
             ep.load()
         except Exception as err:  # a broken plugin must not hide the built-in stages
-            raise ImportError(f"entry point {ep.name!r} ({ep.value}) of group {ENTRY_POINT_GROUP!r} "
-                              f"failed to import: {err}") from err
+            raise ImportError(
+                f"entry point {ep.name!r} ({ep.value}) of group {ENTRY_POINT_GROUP!r} "
+                f"failed to import: {err}"
+            ) from err
         loaded.append(ep.name)
     return loaded

@@ -9,8 +9,10 @@
 * :mod:`.discriminator`: the DAC discriminator (centralised / per AUV), its loss with gradient
   penalty, the policy reward, the absorbing states and their weight in a batch.
 * :mod:`.madac`: MADAC / MAIDAC. :mod:`.masac`: MASAC. :mod:`.gail`: GAIL + PPO. :mod:`.bc`:
-  behaviour cloning. :mod:`.cql`: CQL. :mod:`.maigdt`: MAIGDT, with :mod:`.maigdt_policy` (its
-  policy in the batched env) and :mod:`.maigdt_data` (its offline datasets).
+  behaviour cloning. :mod:`.dagger`: DAgger, BC on the learner's own states labelled online by the
+  expert. :mod:`.cql`: CQL. :mod:`.maigdt`: MAIGDT, with :mod:`.maigdt_policy` (its policy in the
+  batched env) and :mod:`.maigdt_data` (its offline datasets).
+* :mod:`.waypoint_sac`: the point-reaching SAC that trains the sim2sim expert's waypoint policy.
 """
 
 from .learner import AgentSpecs, AlgorithmConfig, Learner

@@ -57,8 +57,17 @@ class BC(Learner):
         self.cfg, self.specs = cfg, specs
         low = torch.as_tensor(specs.action_low, dtype=torch.float32)
         high = torch.as_tensor(specs.action_high, dtype=torch.float32)
-        self.actor = make_actor(specs.obs_dim, specs.n_agents, low, high, hidden=cfg.hidden, depth=cfg.depth,
-                                share_params=cfg.share_actor_params, obs_scale=cfg.obs_scale, device=specs.device)
+        self.actor = make_actor(
+            specs.obs_dim,
+            specs.n_agents,
+            low,
+            high,
+            hidden=cfg.hidden,
+            depth=cfg.depth,
+            share_params=cfg.share_actor_params,
+            obs_scale=cfg.obs_scale,
+            device=specs.device,
+        )
         self.to_unit = action_normaliser(low, high).to(specs.device)
         self.optim = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
 

@@ -30,13 +30,29 @@ from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import SACLoss, SoftUpdate
 
 __all__ = [
-    "OBS_KEY", "OWN_VELOCITY_KEY", "PERTURBED_KEY", "ACTION_KEY", "ABSORBING_KEY", "REWARD_KEY", "DONE_KEY", "TERMINATED_KEY", "VALUE_KEY",
-    "Affine", "make_actor", "actor_nll", "make_critic", "make_sac_loss", "expand_done_to_agents",
-    "episode_start_mask", "NonFiniteLossError", "check_finite",
+    "OBS_KEY",
+    "OWN_VELOCITY_KEY",
+    "PERTURBED_KEY",
+    "ACTION_KEY",
+    "ABSORBING_KEY",
+    "REWARD_KEY",
+    "DONE_KEY",
+    "TERMINATED_KEY",
+    "VALUE_KEY",
+    "Affine",
+    "make_actor",
+    "actor_nll",
+    "make_critic",
+    "make_sac_loss",
+    "expand_done_to_agents",
+    "episode_start_mask",
+    "NonFiniteLossError",
+    "check_finite",
 ]
 
 OBS_KEY = ("agents", "observation")
-OWN_VELOCITY_KEY = ("agents", "velocity")  # body velocity [u, v, r] beside the observation (not part of eq. 10)
+# body velocity [u, v, r] beside the observation (not part of eq. 10)
+OWN_VELOCITY_KEY = ("agents", "velocity")
 PERTURBED_KEY = "perturbed"  # [.., 1] bool in burst-noise datasets: the step's action was perturbed
 ACTION_KEY = ("agents", "action")
 ABSORBING_KEY = ("agents", "absorbing")  # [B, N, 1] float: 1 in DAC's absorbing state
@@ -54,7 +70,9 @@ class Affine(nn.Module):
         super().__init__()
         scale = torch.as_tensor(scale, dtype=torch.float32)
         self.register_buffer("scale", scale.clone())
-        self.register_buffer("shift", torch.as_tensor(shift, dtype=torch.float32).expand_as(scale).clone())
+        self.register_buffer(
+            "shift", torch.as_tensor(shift, dtype=torch.float32).expand_as(scale).clone()
+        )
 
     def forward(self, x):
         return x * self.scale + self.shift
@@ -66,9 +84,19 @@ def action_normaliser(low: torch.Tensor, high: torch.Tensor) -> Affine:
     return Affine(1.0 / half, -(low + half) / half)
 
 
-def make_actor(obs_dim: int, n_agents: int, low: torch.Tensor, high: torch.Tensor, *, hidden: int = 256,
-               depth: int = 2, share_params: bool = True, obs_scale: float = 1.0,
-               return_log_prob: bool = False, device="cpu") -> ProbabilisticActor:
+def make_actor(
+    obs_dim: int,
+    n_agents: int,
+    low: torch.Tensor,
+    high: torch.Tensor,
+    *,
+    hidden: int = 256,
+    depth: int = 2,
+    share_params: bool = True,
+    obs_scale: float = 1.0,
+    return_log_prob: bool = False,
+    device="cpu",
+) -> ProbabilisticActor:
     """Per-AUV ``TanhNormal`` policy: ``("agents", "observation")`` ``[B, N, obs]`` ->
     ``("agents", "action")`` ``[B, N, 2]`` in ``[low, high]`` (``low``/``high``: ``[2]``).
 
@@ -82,17 +110,35 @@ def make_actor(obs_dim: int, n_agents: int, low: torch.Tensor, high: torch.Tenso
     act_dim = low.numel()
     net = nn.Sequential(
         Affine(torch.full((obs_dim,), float(obs_scale))),
-        MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=2 * act_dim, n_agents=n_agents, centralized=False,
-                      share_params=share_params, depth=depth, num_cells=hidden, activation_class=nn.ReLU,
-                      device=device),
+        MultiAgentMLP(
+            n_agent_inputs=obs_dim,
+            n_agent_outputs=2 * act_dim,
+            n_agents=n_agents,
+            centralized=False,
+            share_params=share_params,
+            depth=depth,
+            num_cells=hidden,
+            activation_class=nn.ReLU,
+            device=device,
+        ),
         NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=1e-4),
     ).to(device)
-    module = TensorDictModule(net, in_keys=[OBS_KEY], out_keys=[("agents", "loc"), ("agents", "scale")])
-    spec = Bounded(low=low.expand(n_agents, act_dim), high=high.expand(n_agents, act_dim),
-                   shape=(n_agents, act_dim), device=device)
+    module = TensorDictModule(
+        net, in_keys=[OBS_KEY], out_keys=[("agents", "loc"), ("agents", "scale")]
+    )
+    spec = Bounded(
+        low=low.expand(n_agents, act_dim),
+        high=high.expand(n_agents, act_dim),
+        shape=(n_agents, act_dim),
+        device=device,
+    )
     return ProbabilisticActor(
-        module, in_keys=[("agents", "loc"), ("agents", "scale")], out_keys=[ACTION_KEY], spec=spec,
-        distribution_class=TanhNormal, distribution_kwargs={"low": low, "high": high},
+        module,
+        in_keys=[("agents", "loc"), ("agents", "scale")],
+        out_keys=[ACTION_KEY],
+        spec=spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": low, "high": high},
         return_log_prob=return_log_prob,
     )
 
@@ -117,21 +163,40 @@ class _JointQ(nn.Module):
     """``Q_i(o_1..o_N, f_1..f_N, a_1..a_N)`` for every AUV i: a centralised MultiAgentMLP over the
     concatenated per-AUV ``[o_i * scale, f_i, a_i normalised]``."""
 
-    def __init__(self, obs_dim, act_dim, n_agents, hidden, depth, share_params, obs_scale, low, high, device):
+    def __init__(
+        self, obs_dim, act_dim, n_agents, hidden, depth, share_params, obs_scale, low, high, device
+    ):
         super().__init__()
         self.obs = Affine(torch.full((obs_dim,), float(obs_scale)))
         self.act = action_normaliser(low, high)
-        self.mlp = MultiAgentMLP(n_agent_inputs=obs_dim + 1 + act_dim, n_agent_outputs=1, n_agents=n_agents,
-                                 centralized=True, share_params=share_params, depth=depth, num_cells=hidden,
-                                 activation_class=nn.ReLU, device=device)
+        self.mlp = MultiAgentMLP(
+            n_agent_inputs=obs_dim + 1 + act_dim,
+            n_agent_outputs=1,
+            n_agents=n_agents,
+            centralized=True,
+            share_params=share_params,
+            depth=depth,
+            num_cells=hidden,
+            activation_class=nn.ReLU,
+            device=device,
+        )
 
     def forward(self, obs, absorbing, action):
         return self.mlp(torch.cat((self.obs(obs), absorbing, self.act(action)), dim=-1))
 
 
-def make_critic(obs_dim: int, n_agents: int, low: torch.Tensor, high: torch.Tensor, *, hidden: int = 256,
-                depth: int = 2, share_params: bool = False, obs_scale: float = 1.0,
-                device="cpu") -> TensorDictModule:
+def make_critic(
+    obs_dim: int,
+    n_agents: int,
+    low: torch.Tensor,
+    high: torch.Tensor,
+    *,
+    hidden: int = 256,
+    depth: int = 2,
+    share_params: bool = False,
+    obs_scale: float = 1.0,
+    device="cpu",
+) -> TensorDictModule:
     """Centralised Q critic (CTDE). Reads ``("agents", "observation" | "absorbing" | "action")``,
     writes ``("agents", "state_action_value")`` ``[B, N, 1]``.
 
@@ -140,12 +205,15 @@ def make_critic(obs_dim: int, n_agents: int, low: torch.Tensor, high: torch.Tens
     """
     low = torch.as_tensor(low, dtype=torch.float32, device=device)
     high = torch.as_tensor(high, dtype=torch.float32, device=device)
-    net = _JointQ(obs_dim, low.numel(), n_agents, hidden, depth, share_params, obs_scale, low, high,
-                  device).to(device)
+    net = _JointQ(
+        obs_dim, low.numel(), n_agents, hidden, depth, share_params, obs_scale, low, high, device
+    ).to(device)
     return TensorDictModule(net, in_keys=[OBS_KEY, ABSORBING_KEY, ACTION_KEY], out_keys=[VALUE_KEY])
 
 
-def make_sac_loss(actor: ProbabilisticActor, critic: TensorDictModule, cfg) -> tuple[SACLoss, SoftUpdate]:
+def make_sac_loss(
+    actor: ProbabilisticActor, critic: TensorDictModule, cfg
+) -> tuple[SACLoss, SoftUpdate]:
     """TorchRL ``SACLoss`` (2 Q nets, TD(0) with ``cfg.gamma``, learned alpha) on the nested keys,
     and the ``SoftUpdate`` (``cfg.tau``) of its target critics.
 
@@ -158,11 +226,22 @@ def make_sac_loss(actor: ProbabilisticActor, critic: TensorDictModule, cfg) -> t
         spec = actor.spec
         spec = spec[ACTION_KEY] if isinstance(spec, Composite) else spec
         target_entropy = -float(spec.shape[-1])
-    loss = SACLoss(actor, critic, num_qvalue_nets=2, loss_function="l2",
-                   alpha_init=getattr(cfg, "alpha_init", 1.0), target_entropy=target_entropy,
-                   deactivate_vmap=bool(getattr(cfg, "deactivate_vmap", False)))
-    loss.set_keys(action=ACTION_KEY, state_action_value=VALUE_KEY, reward=REWARD_KEY, done=DONE_KEY,
-                  terminated=TERMINATED_KEY)
+    loss = SACLoss(
+        actor,
+        critic,
+        num_qvalue_nets=2,
+        loss_function="l2",
+        alpha_init=getattr(cfg, "alpha_init", 1.0),
+        target_entropy=target_entropy,
+        deactivate_vmap=bool(getattr(cfg, "deactivate_vmap", False)),
+    )
+    loss.set_keys(
+        action=ACTION_KEY,
+        state_action_value=VALUE_KEY,
+        reward=REWARD_KEY,
+        done=DONE_KEY,
+        terminated=TERMINATED_KEY,
+    )
     loss.make_value_estimator(gamma=cfg.gamma)
     return loss, SoftUpdate(loss, tau=getattr(cfg, "tau", 0.005))
 
@@ -202,10 +281,15 @@ def check_finite(losses: Mapping[str, torch.Tensor], step: int) -> None:
     ``losses`` (``{name: scalar tensor}``) that is not finite.  Call before ``backward()`` so
     no optimiser ever steps on a NaN. The check is one host round-trip per call, whatever the
     number of losses (one per optimiser phase of an update: MADAC has two, D and SAC)."""
-    values = [value.detach() if torch.is_tensor(value) else torch.as_tensor(value) for value in losses.values()]
+    values = [
+        value.detach() if torch.is_tensor(value) else torch.as_tensor(value)
+        for value in losses.values()
+    ]
     if not values or bool(torch.stack([torch.isfinite(v).all() for v in values]).all()):
         return
     for name, v in zip(losses, values, strict=True):
         if not bool(torch.isfinite(v).all()):
-            raise NonFiniteLossError(f"update {step}: {name} is {float(v.float().mean())} (not finite); "
-                                     "stopped, the last checkpoint is kept")
+            raise NonFiniteLossError(
+                f"update {step}: {name} is {float(v.float().mean())} (not finite); "
+                "stopped, the last checkpoint is kept"
+            )

@@ -54,7 +54,14 @@ __all__ = ["CQLConfig", "MultiAgentCQLLoss", "CQL", "offline_transitions", "data
 
 _POS = ("next", "agents", "position")
 _TARGET_POS = ("next", "target", "position")
-_KEYS = (OBS_KEY, ACTION_KEY, ("next", *OBS_KEY), ("next", "done"), ("next", "terminated"), ("next", "truncated"))
+_KEYS = (
+    OBS_KEY,
+    ACTION_KEY,
+    ("next", *OBS_KEY),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+)
 
 
 @dataclass
@@ -73,7 +80,8 @@ class CQLConfig(AlgorithmConfig):
     temperature: float = 1.0  # of the logsumexp
     alpha_init: float = 1.0
     deterministic_backup: bool = True  # TD target without the entropy term (as in the reference)
-    bc_updates: int = 0  # first updates train the actor by behaviour cloning (reference: policy_eval_start)
+    # first updates train the actor by behaviour cloning (reference: policy_eval_start)
+    bc_updates: int = 0
     loss_function: DistanceLoss = DistanceLoss.l2  # the critic's TD regression: l1 | l2 | smooth_l1
     share_actor_params: bool = True  # one policy for all (identical) AUVs
     obs_scale: float = 0.05  # fixed input scaling of observations (m, m/s, dB -> ~[-1, 1])
@@ -84,7 +92,15 @@ class CQLConfig(AlgorithmConfig):
         return CQL
 
     def __post_init__(self) -> None:
-        for name in ("hidden", "lr_actor", "lr_critic", "lr_alpha", "num_random", "temperature", "alpha_init"):
+        for name in (
+            "hidden",
+            "lr_actor",
+            "lr_critic",
+            "lr_alpha",
+            "num_random",
+            "temperature",
+            "alpha_init",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("depth", "min_q_weight", "bc_updates", "grad_clip"):
@@ -108,7 +124,10 @@ def offline_transitions(td: TensorDictBase, reward_cfg, obstacles) -> TensorDict
     td = td.reshape(-1)
     for key in (*_KEYS[:4], _POS, _TARGET_POS):
         if key not in td.keys(True):
-            raise KeyError(f"offline dataset has no {key!r} entry (expected the TED layout of the expert files)")
+            raise KeyError(
+                f"offline dataset has no {key!r} entry (expected the TED layout "
+                "of the expert files)"
+            )
     reward = reward_of_positions(td.get(_POS), td.get(_TARGET_POS), obstacles, reward_cfg)
     out = td.select(*_KEYS, strict=False)
     obs = out.get(OBS_KEY)
@@ -184,13 +203,21 @@ class MultiAgentCQLLoss(CQLLoss):
         rows = like.shape[0] * repeats
         keys = {unravel_key(k) for k in (*self.actor_network.in_keys, *self.qvalue_network.in_keys)}
         keys.discard(unravel_key(self.tensor_keys.action))
-        out = TensorDict({k: like.get(k).repeat_interleave(repeats, dim=0) for k in keys}, batch_size=[rows])
+        out = TensorDict(
+            {k: like.get(k).repeat_interleave(repeats, dim=0) for k in keys}, batch_size=[rows]
+        )
         if not with_policy:
             return out, None
-        src = TensorDict({k: data.get(k).repeat_interleave(repeats, dim=0) for k in self.actor_network.in_keys},
-                         batch_size=[rows])
-        with set_exploration_type(ExplorationType.RANDOM), self.actor_network_params.data.to_module(
-                self.actor_network, preserve_module_state=False):
+        src = TensorDict(
+            {k: data.get(k).repeat_interleave(repeats, dim=0) for k in self.actor_network.in_keys},
+            batch_size=[rows],
+        )
+        with (
+            set_exploration_type(ExplorationType.RANDOM),
+            self.actor_network_params.data.to_module(
+                self.actor_network, preserve_module_state=False
+            ),
+        ):
             dist = self.actor_network.get_dist(src)
             action, log_prob = rsample_and_log_prob(dist)
         out.set(self.tensor_keys.action, action.detach())
@@ -200,9 +227,13 @@ class MultiAgentCQLLoss(CQLLoss):
         keys = self.tensor_keys
         pred_q1, pred_q2 = tensordict.get(keys.pred_q1, None), tensordict.get(keys.pred_q2, None)
         if pred_q1 is None or pred_q2 is None:
-            raise KeyError(f"no {keys.pred_q1!r} / {keys.pred_q2!r} in the batch: call q_loss before cql_loss")
+            raise KeyError(
+                f"no {keys.pred_q1!r} / {keys.pred_q2!r} in the batch: call q_loss before cql_loss"
+            )
         if tensordict.ndim != 1:
-            raise ValueError(f"MultiAgentCQLLoss takes a flat batch [B], got {list(tensordict.shape)}")
+            raise ValueError(
+                f"MultiAgentCQLLoss takes a flat batch [B], got {list(tensordict.shape)}"
+            )
         b, r = tensordict.shape[0], self.num_random
         low, high = self.action_low, self.action_high
         n = low.shape[0]
@@ -211,10 +242,14 @@ class MultiAgentCQLLoss(CQLLoss):
         curr, curr_logp = self._samples(tensordict, tensordict, r, with_policy=True)
         # a ~ pi(.|s') evaluated at s, as in the reference
         at_s, next_logp = self._samples(tensordict.get("next"), tensordict, r, with_policy=True)
-        q = self._vmap_qvalue_networkN0(torch.cat([rand, curr, at_s], 0), self.qvalue_network_params)
+        q = self._vmap_qvalue_networkN0(
+            torch.cat([rand, curr, at_s], 0), self.qvalue_network_params
+        )
         q = q.get(keys.state_action_value).reshape(self.num_qvalue_nets, 3, b, r, n)
         log_box = -torch.log(high - low).sum()  # density of the joint box: sum over AUVs and dims
-        log_mu = torch.stack([log_box.expand(b, r), curr_logp.reshape(b, r), next_logp.reshape(b, r)])  # [3, B, R]
+        log_mu = torch.stack(
+            [log_box.expand(b, r), curr_logp.reshape(b, r), next_logp.reshape(b, r)]
+        )  # [3, B, R]
         x = (q - log_mu.unsqueeze(-1)) / self.temperature  # [nets, 3, B, R, N]
         lse = torch.logsumexp(x, dim=(1, 3)) * self.temperature  # [nets, B, N]
         data_q = torch.stack([pred_q1, pred_q2]).squeeze(-1)  # [nets, B, N]
@@ -242,22 +277,43 @@ class CQL(Learner):
         obs_dim, n_agents, device = specs.obs_dim, specs.n_agents, specs.device
         low = torch.as_tensor(specs.action_low, dtype=torch.float32)
         high = torch.as_tensor(specs.action_high, dtype=torch.float32)
-        kw = {"hidden": cfg.hidden, "depth": cfg.depth, "obs_scale": cfg.obs_scale, "device": device}
-        self.actor = make_actor(obs_dim, n_agents, low, high, share_params=cfg.share_actor_params, **kw)
+        kw = {
+            "hidden": cfg.hidden,
+            "depth": cfg.depth,
+            "obs_scale": cfg.obs_scale,
+            "device": device,
+        }
+        self.actor = make_actor(
+            obs_dim, n_agents, low, high, share_params=cfg.share_actor_params, **kw
+        )
         # one centralised head per AUV: the AUVs' rewards differ in the mixed and split settings
         self.critic = make_critic(obs_dim, n_agents, low, high, share_params=False, **kw)
         self.loss = MultiAgentCQLLoss(
-            self.actor, self.critic, loss_function=cfg.loss_function, alpha_init=cfg.alpha_init,
+            self.actor,
+            self.critic,
+            loss_function=cfg.loss_function,
+            alpha_init=cfg.alpha_init,
             target_entropy=-float(low.numel()),  # -dim(a_i) per AUV ("auto" would count all AUVs)
-            num_random=cfg.num_random, min_q_weight=cfg.min_q_weight, temperature=cfg.temperature,
+            num_random=cfg.num_random,
+            min_q_weight=cfg.min_q_weight,
+            temperature=cfg.temperature,
             deterministic_backup=cfg.deterministic_backup,
         )
-        self.loss.set_keys(action=ACTION_KEY, state_action_value=VALUE_KEY, reward=REWARD_KEY, done=DONE_KEY,
-                           terminated=TERMINATED_KEY)
+        self.loss.set_keys(
+            action=ACTION_KEY,
+            state_action_value=VALUE_KEY,
+            reward=REWARD_KEY,
+            done=DONE_KEY,
+            terminated=TERMINATED_KEY,
+        )
         self.loss.make_value_estimator(gamma=cfg.gamma)
         self.target_updater = SoftUpdate(self.loss, tau=cfg.tau)
-        self.actor_params = [p for p in self.loss.actor_network_params.values(True, True) if p.requires_grad]
-        self.critic_params = [p for p in self.loss.qvalue_network_params.values(True, True) if p.requires_grad]
+        self.actor_params = [
+            p for p in self.loss.actor_network_params.values(True, True) if p.requires_grad
+        ]
+        self.critic_params = [
+            p for p in self.loss.qvalue_network_params.values(True, True) if p.requires_grad
+        ]
         self.optimizers = {
             "opt_actor": torch.optim.Adam(self.actor_params, lr=cfg.lr_actor),
             "opt_critic": torch.optim.Adam(self.critic_params, lr=cfg.lr_critic),
@@ -285,8 +341,12 @@ class CQL(Learner):
         self.n_updates += 1
         out = self.loss(batch)
         actor_key = "loss_actor_bc" if step < self.cfg.bc_updates else "loss_actor"
-        losses = {"loss_qvalue": out["loss_qvalue"], "loss_cql": out["loss_cql"], actor_key: out[actor_key],
-                  "loss_alpha": out["loss_alpha"]}
+        losses = {
+            "loss_qvalue": out["loss_qvalue"],
+            "loss_cql": out["loss_cql"],
+            actor_key: out[actor_key],
+            "loss_alpha": out["loss_alpha"],
+        }
         check_finite(losses, step)
         for opt in self.optimizers.values():
             opt.zero_grad(set_to_none=True)
@@ -297,7 +357,15 @@ class CQL(Learner):
         for opt in self.optimizers.values():
             opt.step()
         self.target_updater.step()
-        keys = ("loss_qvalue", "loss_cql", "loss_actor", "loss_actor_bc", "loss_alpha", "alpha", "entropy")
+        keys = (
+            "loss_qvalue",
+            "loss_cql",
+            "loss_actor",
+            "loss_actor_bc",
+            "loss_alpha",
+            "alpha",
+            "entropy",
+        )
         return {k: out[k].detach() for k in keys}  # tensors: no host round-trip until logged
 
 
@@ -307,8 +375,16 @@ def policy_from_checkpoint(state: dict, env):
     """The trained actor of a CQL checkpoint, for ``env``."""
     cfg = CQLConfig.from_record(state["extra"]["config"])
     specs = AgentSpecs.of_env(env)
-    actor = make_actor(specs.obs_dim, specs.n_agents, specs.action_low, specs.action_high, hidden=cfg.hidden,
-                       depth=cfg.depth, share_params=cfg.share_actor_params, obs_scale=cfg.obs_scale,
-                       device=specs.device)
+    actor = make_actor(
+        specs.obs_dim,
+        specs.n_agents,
+        specs.action_low,
+        specs.action_high,
+        hidden=cfg.hidden,
+        depth=cfg.depth,
+        share_params=cfg.share_actor_params,
+        obs_scale=cfg.obs_scale,
+        device=specs.device,
+    )
     actor.load_state_dict(state["modules"]["actor"])
     return actor

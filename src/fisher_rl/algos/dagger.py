@@ -1,15 +1,17 @@
-"""DAgger (Ross et al. 2011): behaviour cloning on the states the learner itself reaches, labelled by the expert.
+"""DAgger (Ross et al. 2011): behaviour cloning on the states the learner itself
+reaches, labelled by the expert.
 
 The reference for what online expert queries buy: BC's actor and loss
 (:class:`~fisher_rl.algos.bc.BC`), trained off-policy on the one
 :class:`~fisher_rl.train.trainer.Trainer`. The learner drives the training envs with its own
-(stochastic) policy; at every step the sim2sim expert (:class:`~fisher_rl.experts.demos.ExpertPolicy`,
-run in lock-step with the envs, re-anchored at displaced AUVs) labels the state with the action it
-would take, and the labelled steps join a replay buffer: DAgger's aggregate dataset, grown online
-rather than in rounds. Each update fits the NLL of the expert's actions on a batch of the
-demonstrations and one of the labelled steps, weighted by their sizes (the mean over the aggregate).
-``bc_pretrain_updates`` steps on the demonstrations alone come first (DAgger's first policy). Every
-label is an expert query: the run's budget counts them (``expert_labels``).
+(stochastic) policy; at every step the sim2sim expert
+(:class:`~fisher_rl.experts.demos.ExpertPolicy`, run in lock-step with the envs, re-anchored at
+displaced AUVs) labels the state with the action it would take, and the labelled steps join a replay
+buffer: DAgger's aggregate dataset, grown online rather than in rounds. Each update fits the NLL of
+the expert's actions on a batch of the demonstrations and one of the labelled steps, weighted by
+their sizes (the mean over the aggregate). ``bc_pretrain_updates`` steps on the demonstrations alone
+come first (DAgger's first policy). Every label is an expert query: the run's budget counts
+them (``expert_labels``).
 """
 
 from __future__ import annotations
@@ -77,7 +79,8 @@ class LabellingPolicy(TensorDictModuleBase):
 
 
 class DAgger(BC):
-    """BC's actor, trained on the demonstrations and the expert's labels of the learner's own states.
+    """BC's actor, trained on the demonstrations and the expert's labels of
+    the learner's own states.
 
     ``experts``: the demonstrations' flat transitions; ``expert``: the expert policy bound to the
     training envs (its planner keeps one memory per env)."""
@@ -87,12 +90,20 @@ class DAgger(BC):
     EXPERTS = True
     PROGRESS_KEYS = (("loss_bc", "nll"),)
 
-    def __init__(self, cfg: DAggerConfig, specs: AgentSpecs, experiment=None, *, experts: TensorDictBase,
-                 expert=None):
+    def __init__(
+        self,
+        cfg: DAggerConfig,
+        specs: AgentSpecs,
+        experiment=None,
+        *,
+        experts: TensorDictBase,
+        expert=None,
+    ):
         super().__init__(cfg, specs, experiment)
         batch = int(getattr(experiment, "batch_size", 256))
-        self.demos = load_transitions(experts.reshape(-1).select(OBS_KEY, ACTION_KEY), batch_size=batch,
-                                      device=specs.device)
+        self.demos = load_transitions(
+            experts.reshape(-1).select(OBS_KEY, ACTION_KEY), batch_size=batch, device=specs.device
+        )
         self.n_demos = int(experts.numel())
         self.expert = expert
         self.register_buffer("labels", torch.zeros((), dtype=torch.long))  # expert queries so far
@@ -144,7 +155,11 @@ class DAgger(BC):
         if self.cfg.grad_clip > 0:
             nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.grad_clip)
         self.optim.step()
-        return {"loss_bc": loss.detach(), "loss_demos": loss_demo.detach(), "loss_labels": loss_lab.detach()}
+        return {
+            "loss_bc": loss.detach(),
+            "loss_demos": loss_demo.detach(),
+            "loss_labels": loss_lab.detach(),
+        }
 
 
 class _Counter(nn.Module):

@@ -45,8 +45,14 @@ from .common import (
 )
 
 __all__ = [
-    "BatchedSpectralNorm", "GroupedLinear", "Discriminator", "discriminator_loss", "policy_reward",
-    "absorbing_transitions", "AbsorbingRows", "DISCRIMINATOR_MODES",
+    "BatchedSpectralNorm",
+    "GroupedLinear",
+    "Discriminator",
+    "discriminator_loss",
+    "policy_reward",
+    "absorbing_transitions",
+    "AbsorbingRows",
+    "DISCRIMINATOR_MODES",
 ]
 
 DISCRIMINATOR_MODES = DiscriminatorMode.values()
@@ -72,8 +78,12 @@ class BatchedSpectralNorm(nn.Module):
     @torch.no_grad()
     def _power_method(self, weight: torch.Tensor, n: int) -> None:
         for _ in range(n):
-            self._u.copy_(F.normalize(torch.einsum("goi,gi->go", weight, self._v), dim=-1, eps=self.eps))
-            self._v.copy_(F.normalize(torch.einsum("goi,go->gi", weight, self._u), dim=-1, eps=self.eps))
+            self._u.copy_(
+                F.normalize(torch.einsum("goi,gi->go", weight, self._v), dim=-1, eps=self.eps)
+            )
+            self._v.copy_(
+                F.normalize(torch.einsum("goi,go->gi", weight, self._u), dim=-1, eps=self.eps)
+            )
 
     def forward(self, weight: torch.Tensor) -> torch.Tensor:
         if self.training:
@@ -113,9 +123,21 @@ class Discriminator(nn.Module):
     """``D(s, a)`` as logits ``[B, N, 1]`` from ``obs [B, N, obs]``, ``absorbing [B, N, 1]`` and
     ``action [B, N, act]`` (observations scaled by ``obs_scale``, actions mapped to [-1, 1])."""
 
-    def __init__(self, obs_dim: int, n_agents: int, low, high, *, mode: str = "centralized", hidden: int = 256,
-                 depth: int = 2, obs_scale: float = 1.0, use_spectral_norm: bool = True, absorbing_scale: float = 1.0,
-                 device="cpu"):
+    def __init__(
+        self,
+        obs_dim: int,
+        n_agents: int,
+        low,
+        high,
+        *,
+        mode: str = "centralized",
+        hidden: int = 256,
+        depth: int = 2,
+        obs_scale: float = 1.0,
+        use_spectral_norm: bool = True,
+        absorbing_scale: float = 1.0,
+        device="cpu",
+    ):
         super().__init__()
         if not absorbing_scale > 0:
             raise ValueError(f"absorbing_scale must be > 0, got {absorbing_scale}")
@@ -134,21 +156,31 @@ class Discriminator(nn.Module):
             sn = spectral_norm if use_spectral_norm else (lambda m: m)
             self.net = _mlp(nn.Linear, n_agents * self.in_dim, hidden, depth, sn)
         else:
+
             def sn(m):
                 if use_spectral_norm:
-                    parametrize.register_parametrization(m, "weight", BatchedSpectralNorm(m.weight.detach()))
+                    parametrize.register_parametrization(
+                        m, "weight", BatchedSpectralNorm(m.weight.detach())
+                    )
                 return m
 
-            self.net = _mlp(lambda a, b: GroupedLinear(n_agents, a, b), self.in_dim, hidden, depth, sn)
+            self.net = _mlp(
+                lambda a, b: GroupedLinear(n_agents, a, b), self.in_dim, hidden, depth, sn
+            )
         self.to(device)
 
     @property
     def centralized(self) -> bool:
         return self.mode == "centralized"
 
-    def inputs(self, obs: torch.Tensor, absorbing: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    def inputs(
+        self, obs: torch.Tensor, absorbing: torch.Tensor, action: torch.Tensor
+    ) -> torch.Tensor:
         """The normalised per-AUV input ``x [B, N, in_dim]`` (what the gradient penalty sees)."""
-        return torch.cat((self.obs(obs), absorbing.to(obs.dtype) * self.absorbing_scale, self.act(action)), dim=-1)
+        return torch.cat(
+            (self.obs(obs), absorbing.to(obs.dtype) * self.absorbing_scale, self.act(action)),
+            dim=-1,
+        )
 
     def logits_of_inputs(self, x: torch.Tensor) -> torch.Tensor:
         if self.centralized:
@@ -156,12 +188,15 @@ class Discriminator(nn.Module):
             return out.unsqueeze(-2).expand(*x.shape[:-1], 1)
         return self.net(x)  # [B, N, 1]
 
-    def forward(self, obs: torch.Tensor, absorbing: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, obs: torch.Tensor, absorbing: torch.Tensor, action: torch.Tensor
+    ) -> torch.Tensor:
         return self.logits_of_inputs(self.inputs(obs, absorbing, action))
 
     def logits(self, td: TensorDictBase) -> torch.Tensor:
-        """Logits ``[B, N, 1]`` of a batch holding ``("agents", "observation" | "absorbing" | "action")``
-        (a missing absorbing flag counts as 0)."""
+        """Logits ``[B, N, 1]`` of a batch holding
+        ``("agents", "observation" | "absorbing" | "action")`` (a missing
+        absorbing flag counts as 0)."""
         obs = td.get(OBS_KEY)
         absorbing = td.get(ABSORBING_KEY, None)
         if absorbing is None:
@@ -180,8 +215,9 @@ def policy_reward(logits: torch.Tensor) -> torch.Tensor:
     return F.softplus(logits) - F.softplus(-logits)
 
 
-def discriminator_loss(disc: Discriminator, expert: TensorDictBase, policy: TensorDictBase,
-                       gp_weight: float = 1.0) -> dict[str, torch.Tensor]:
+def discriminator_loss(
+    disc: Discriminator, expert: TensorDictBase, policy: TensorDictBase, gp_weight: float = 1.0
+) -> dict[str, torch.Tensor]:
     """BCE-with-logits (expert 1, policy 0) + ``gp_weight`` x gradient penalty on interpolates.
 
     Returns ``loss`` (to backpropagate) and detached metrics: ``bce``, ``grad_penalty``,
@@ -189,17 +225,22 @@ def discriminator_loss(disc: Discriminator, expert: TensorDictBase, policy: Tens
     ``expert_logit``, ``policy_logit`` (means), and ``policy_logits`` (one per policy row and AUV,
     ``[B, N]``; one column when centralised).
     """
+
     def x_of(td):
         obs = td.get(OBS_KEY)
         ab = td.get(ABSORBING_KEY, None)
-        return disc.inputs(obs, obs.new_zeros(*obs.shape[:-1], 1) if ab is None else ab, td.get(ACTION_KEY))
+        return disc.inputs(
+            obs, obs.new_zeros(*obs.shape[:-1], 1) if ab is None else ab, td.get(ACTION_KEY)
+        )
 
     x_e, x_p = x_of(expert), x_of(policy)
     l_e, l_p = disc.logits_of_inputs(x_e), disc.logits_of_inputs(x_p)
     if disc.centralized:  # one score per sample: count it once, not N times
         l_e, l_p = l_e[..., :1, :], l_p[..., :1, :]
-    bce = 0.5 * (F.binary_cross_entropy_with_logits(l_e, torch.ones_like(l_e))
-                 + F.binary_cross_entropy_with_logits(l_p, torch.zeros_like(l_p)))
+    bce = 0.5 * (
+        F.binary_cross_entropy_with_logits(l_e, torch.ones_like(l_e))
+        + F.binary_cross_entropy_with_logits(l_p, torch.zeros_like(l_p))
+    )
     gp = torch.zeros((), device=x_e.device)
     if gp_weight > 0:
         n = min(x_e.shape[0], x_p.shape[0])
@@ -218,15 +259,27 @@ def discriminator_loss(disc: Discriminator, expert: TensorDictBase, policy: Tens
         acc_e = (l_e > 0).float().mean()
         acc_p = (l_p < 0).float().mean()
     return {
-        "loss": loss, "bce": bce.detach(), "grad_penalty": gp.detach(), "expert_accuracy": acc_e,
-        "policy_accuracy": acc_p, "accuracy": 0.5 * (acc_e + acc_p), "expert_logit": l_e.detach().mean(),
-        "policy_logit": l_p.detach().mean(), "policy_logits": l_p.detach().squeeze(-1),
+        "loss": loss,
+        "bce": bce.detach(),
+        "grad_penalty": gp.detach(),
+        "expert_accuracy": acc_e,
+        "policy_accuracy": acc_p,
+        "accuracy": 0.5 * (acc_e + acc_p),
+        "expert_logit": l_e.detach().mean(),
+        "policy_logit": l_p.detach().mean(),
+        "policy_logits": l_p.detach().squeeze(-1),
     }
 
 
 # --------------------------------------------------------------------------- absorbing states
-_TRANSITION_KEYS = (OBS_KEY, ACTION_KEY, ("next", *OBS_KEY), ("next", "done"), ("next", "terminated"),
-                    ("next", "truncated"))
+_TRANSITION_KEYS = (
+    OBS_KEY,
+    ACTION_KEY,
+    ("next", *OBS_KEY),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+)
 
 
 def absorbing_transitions(td: TensorDictBase, absorbing_action: torch.Tensor) -> TensorDictBase:
@@ -265,10 +318,20 @@ def absorbing_transitions(td: TensorDictBase, absorbing_action: torch.Tensor) ->
         act = torch.as_tensor(absorbing_action, dtype=obs.dtype, device=obs.device).expand(k, n, -1)
         false = torch.zeros(k, 1, dtype=torch.bool, device=obs.device)
         loop = TensorDict(
-            {OBS_KEY: obs.new_zeros(shape_obs), ABSORBING_KEY: flag, ACTION_KEY: act.clone(),
-             "next": {OBS_KEY: obs.new_zeros(shape_obs), ABSORBING_KEY: flag.clone(), "done": false,
-                      "terminated": false.clone(), "truncated": false.clone()}},
-            batch_size=[k], device=obs.device,
+            {
+                OBS_KEY: obs.new_zeros(shape_obs),
+                ABSORBING_KEY: flag,
+                ACTION_KEY: act.clone(),
+                "next": {
+                    OBS_KEY: obs.new_zeros(shape_obs),
+                    ABSORBING_KEY: flag.clone(),
+                    "done": false,
+                    "terminated": false.clone(),
+                    "truncated": false.clone(),
+                },
+            },
+            batch_size=[k],
+            device=obs.device,
         )
         td = torch.cat([td, loop.select(*td.keys(True, True))], 0)
     return expand_done_to_agents(td, n)
@@ -292,18 +355,33 @@ class AbsorbingRows(nn.Module):
     its batches, its accuracy, and the absorbing share of the buffer and of the batches.
     """
 
-    def __init__(self, weighting: str, share: float, gamma: float, obs_dim: int, n_agents: int,
-                 absorbing_action: torch.Tensor):
+    def __init__(
+        self,
+        weighting: str,
+        share: float,
+        gamma: float,
+        obs_dim: int,
+        n_agents: int,
+        absorbing_action: torch.Tensor,
+    ):
         super().__init__()
         self.weighting = AbsorbingWeighting.coerce(weighting, "absorbing")
         if not 0.0 <= share < 1.0:
             raise ValueError(f"absorbing_share must be in [0, 1), got {share}")
-        self.share, self.gamma, self.obs_dim, self.n_agents = float(share), float(gamma), obs_dim, n_agents
-        self.register_buffer("action", torch.as_tensor(absorbing_action, dtype=torch.float32).clone())
+        self.share, self.gamma, self.obs_dim, self.n_agents = (
+            float(share),
+            float(gamma),
+            obs_dim,
+            n_agents,
+        )
+        self.register_buffer(
+            "action", torch.as_tensor(absorbing_action, dtype=torch.float32).clone()
+        )
         # rows added to the buffer, and how many of them are absorbing
         self.register_buffer("buffer_rows", torch.zeros((), dtype=torch.long))
         self.register_buffer("buffer_absorbing", torch.zeros((), dtype=torch.long))
-        # since the last diagnostics: D updates, policy rows, absorbing rows; logit sums; accuracy sum
+        # since the last diagnostics: D updates, policy rows, absorbing
+        # rows; logit sums; accuracy sum
         self.register_buffer("sums", torch.zeros(7, dtype=torch.float64))
 
     def count(self, rows: TensorDictBase) -> None:
@@ -324,21 +402,28 @@ class AbsorbingRows(nn.Module):
             n_abs = float(self.buffer_absorbing)
             live = float(self.buffer_rows) - n_abs
             w = 1.0 / (1.0 - self.gamma) if self.gamma < 1 else float("inf")
-            return 0.0 if n_abs == 0 else w * n_abs / (w * n_abs + live) if math.isfinite(w) else 1.0
+            return (
+                0.0 if n_abs == 0 else w * n_abs / (w * n_abs + live) if math.isfinite(w) else 1.0
+            )
         return 0.0
 
     def mix(self, batch: TensorDictBase) -> TensorDictBase:
-        """``batch`` with its last ``round(batch_share() x B)`` rows made the absorbing row (in place)."""
+        """``batch`` with its last ``round(batch_share() x B)`` rows made the
+        absorbing row (in place)."""
         b = batch.shape[0]
         k = min(int(round(self.batch_share() * b)), b - 1)
         if k <= 0:
             return batch
-        rows = batch[b - k:]
-        zero_obs = torch.zeros(k, self.n_agents, self.obs_dim, dtype=self.action.dtype, device=self.action.device)
+        rows = batch[b - k :]
+        zero_obs = torch.zeros(
+            k, self.n_agents, self.obs_dim, dtype=self.action.dtype, device=self.action.device
+        )
         flag = torch.ones(k, self.n_agents, 1, dtype=self.action.dtype, device=self.action.device)
         rows.set_(OBS_KEY, zero_obs)
         rows.set_(ABSORBING_KEY, flag)
-        rows.set_(ACTION_KEY, self.action.expand(k, self.n_agents, -1).to(rows.get(ACTION_KEY).dtype))
+        rows.set_(
+            ACTION_KEY, self.action.expand(k, self.n_agents, -1).to(rows.get(ACTION_KEY).dtype)
+        )
         nxt = rows.get("next")
         nxt.set_(OBS_KEY, zero_obs)
         nxt.set_(ABSORBING_KEY, flag)
@@ -347,21 +432,30 @@ class AbsorbingRows(nn.Module):
                 v = nxt.get(key, None)
                 if v is not None:
                     nxt.set_(key, torch.zeros_like(v))
-        batch[b - k:] = rows
+        batch[b - k :] = rows
         return batch
 
     @torch.no_grad()
     def record(self, policy: TensorDictBase, out: dict) -> None:
-        """Add one discriminator update's batch (``policy``) and :func:`discriminator_loss` output."""
-        logits = out["policy_logits"].mean(-1) if out["policy_logits"].ndim > 1 else out["policy_logits"]
+        """Add one discriminator update's batch (``policy``) and
+        :func:`discriminator_loss` output."""
+        logits = (
+            out["policy_logits"].mean(-1) if out["policy_logits"].ndim > 1 else out["policy_logits"]
+        )
         absorbing = self.absorbing_mask(policy)
         n_abs = absorbing.sum()
         live = (~absorbing).sum()
-        self.sums += torch.stack([
-            torch.ones((), dtype=torch.float64, device=logits.device), live.double() + n_abs.double(), n_abs.double(),
-            out["expert_logit"].double(), (logits * ~absorbing).sum().double() / live.clamp_min(1).double(),
-            (logits * absorbing).sum().double(), out["accuracy"].double(),
-        ])
+        self.sums += torch.stack(
+            [
+                torch.ones((), dtype=torch.float64, device=logits.device),
+                live.double() + n_abs.double(),
+                n_abs.double(),
+                out["expert_logit"].double(),
+                (logits * ~absorbing).sum().double() / live.clamp_min(1).double(),
+                (logits * absorbing).sum().double(),
+                out["accuracy"].double(),
+            ]
+        )
 
     @torch.no_grad()
     def diagnostics(self, disc: Discriminator) -> dict[str, float | None]:
@@ -371,7 +465,9 @@ class AbsorbingRows(nn.Module):
         self.sums.zero_()
         was_training = disc.training
         disc.eval()  # no power iteration: reading the logit leaves D as it is
-        zero = torch.zeros(1, self.n_agents, self.obs_dim, dtype=self.action.dtype, device=self.action.device)
+        zero = torch.zeros(
+            1, self.n_agents, self.obs_dim, dtype=self.action.dtype, device=self.action.device
+        )
         flag = torch.ones(1, self.n_agents, 1, dtype=self.action.dtype, device=self.action.device)
         at_absorbing = float(disc(zero, flag, self.action.expand(1, self.n_agents, -1)).mean())
         disc.train(was_training)
@@ -382,6 +478,7 @@ class AbsorbingRows(nn.Module):
             "disc_absorbing_logit": at_absorbing,
             "disc_batch_absorbing_logit": absorbing / n_abs if n_abs else nan,
             "disc_accuracy": acc / updates if updates else nan,
-            "disc_buffer_absorbing_share": float(self.buffer_absorbing) / max(1, int(self.buffer_rows)),
+            "disc_buffer_absorbing_share": float(self.buffer_absorbing)
+            / max(1, int(self.buffer_rows)),
             "disc_batch_absorbing_share": n_abs / rows if rows else nan,
         }

@@ -53,21 +53,39 @@ from .registry import (
     register_policy_loader,
 )
 
-__all__ = ["GAILConfig", "GAIL", "ReturnScaler", "policy_from_checkpoint", "ROLLOUT_KEYS",
-           "STATE_VALUE_KEY", "LOG_PROB_KEY", "ADVANTAGE_KEY", "VALUE_TARGET_KEY"]
+__all__ = [
+    "GAILConfig",
+    "GAIL",
+    "ReturnScaler",
+    "policy_from_checkpoint",
+    "ROLLOUT_KEYS",
+    "STATE_VALUE_KEY",
+    "LOG_PROB_KEY",
+    "ADVANTAGE_KEY",
+    "VALUE_TARGET_KEY",
+]
 
 STATE_VALUE_KEY = ("agents", "state_value")
 LOG_PROB_KEY = ("agents", "action_log_prob")
 ADVANTAGE_KEY = ("agents", "advantage")
 VALUE_TARGET_KEY = ("agents", "value_target")
-ROLLOUT_KEYS = (OBS_KEY, ACTION_KEY, LOG_PROB_KEY, ("next", *OBS_KEY), ("next", *REWARD_KEY), ("next", "done"),
-                 ("next", "terminated"), ("next", "truncated"))
+ROLLOUT_KEYS = (
+    OBS_KEY,
+    ACTION_KEY,
+    LOG_PROB_KEY,
+    ("next", *OBS_KEY),
+    ("next", *REWARD_KEY),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+)
 
 
 @dataclass
 class GAILConfig(AlgorithmConfig):
-    """Hyperparameters of GAIL + PPO (defaults: ikostrikov's MuJoCo GAIL settings, docs/references.md §6);
-    the frames per PPO iteration are the experiment's ``frames_per_batch`` (2048 by default)."""
+    """Hyperparameters of GAIL + PPO (defaults: ikostrikov's MuJoCo GAIL settings,
+    docs/references.md §6); the frames per PPO iteration are the experiment's
+    ``frames_per_batch`` (2048 by default)."""
 
     # PPO
     lr: float = 3e-4  # actor and critic (one Adam, eps 1e-5)
@@ -84,7 +102,8 @@ class GAILConfig(AlgorithmConfig):
     max_grad_norm: float = 0.5  # over actor + critic together (0: no clipping)
     normalize_advantage: bool = True  # standardised over the whole rollout (per AUV), as ikostrikov
     # discriminator
-    discriminator: DiscriminatorMode = DiscriminatorMode.centralized  # one D over all AUVs (the baseline); decentralized: one per AUV
+    # one D over all AUVs (the baseline); decentralized: one per AUV
+    discriminator: DiscriminatorMode = DiscriminatorMode.centralized
     disc_hidden: int = 100
     disc_depth: int = 2
     lr_discriminator: float = 1e-3  # ikostrikov: Adam's default
@@ -104,17 +123,36 @@ class GAILConfig(AlgorithmConfig):
         return GAIL
 
     def __post_init__(self) -> None:
-        self.discriminator = DiscriminatorMode.coerce(self.discriminator, "discriminator", BAD_DISCRIMINATOR)
-        for name in ("lr", "hidden", "ppo_epochs", "num_minibatches", "disc_hidden", "lr_discriminator",
-                     "disc_batch_size"):
+        self.discriminator = DiscriminatorMode.coerce(
+            self.discriminator, "discriminator", BAD_DISCRIMINATOR
+        )
+        for name in (
+            "lr",
+            "hidden",
+            "ppo_epochs",
+            "num_minibatches",
+            "disc_hidden",
+            "lr_discriminator",
+            "disc_batch_size",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("entropy_coeff", "critic_coeff", "max_grad_norm", "gp_weight", "disc_epochs",
-                     "disc_warmup_iterations", "disc_warmup_epochs"):
+        for name in (
+            "entropy_coeff",
+            "critic_coeff",
+            "max_grad_norm",
+            "gp_weight",
+            "disc_epochs",
+            "disc_warmup_iterations",
+            "disc_warmup_epochs",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
-            raise ValueError(f"gamma must be in (0, 1] and gae_lambda in [0, 1], got {self.gamma}, {self.gae_lambda}")
+            raise ValueError(
+                "gamma must be in (0, 1] and gae_lambda in [0, 1], got "
+                f"{self.gamma}, {self.gae_lambda}"
+            )
         if not 0 < self.clip_epsilon < 1:
             raise ValueError(f"clip_epsilon must be in (0, 1), got {self.clip_epsilon}")
 
@@ -136,7 +174,8 @@ class ReturnScaler(nn.Module):
         self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
         self.register_buffer("mean", torch.zeros((), dtype=torch.float64))
         self.register_buffer("var", torch.ones((), dtype=torch.float64))
-        # the discounted returns of the episodes in flight [num_envs, N] (saved: a resume continues them)
+        # the discounted returns of the episodes in flight [num_envs, N]
+        # (saved: a resume continues them)
         self.register_buffer("ret", torch.zeros(0))
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
@@ -184,15 +223,31 @@ class ReturnScaler(nn.Module):
 
 
 # --------------------------------------------------------------------------- agent
-def make_value_critic(obs_dim: int, n_agents: int, *, hidden: int = 64, depth: int = 2, share_params: bool = True,
-                      obs_scale: float = 1.0, device="cpu") -> TensorDictModule:
+def make_value_critic(
+    obs_dim: int,
+    n_agents: int,
+    *,
+    hidden: int = 64,
+    depth: int = 2,
+    share_params: bool = True,
+    obs_scale: float = 1.0,
+    device="cpu",
+) -> TensorDictModule:
     """Centralised state value (CTDE): ``("agents", "observation")`` of all AUVs ->
     ``("agents", "state_value")`` ``[B, N, 1]``."""
     net = nn.Sequential(
         Affine(torch.full((obs_dim,), float(obs_scale))),
-        MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=1, n_agents=n_agents, centralized=True,
-                      share_params=share_params, depth=depth, num_cells=hidden, activation_class=nn.ReLU,
-                      device=device),
+        MultiAgentMLP(
+            n_agent_inputs=obs_dim,
+            n_agent_outputs=1,
+            n_agents=n_agents,
+            centralized=True,
+            share_params=share_params,
+            depth=depth,
+            num_cells=hidden,
+            activation_class=nn.ReLU,
+            device=device,
+        ),
     ).to(device)
     return TensorDictModule(net, in_keys=[OBS_KEY], out_keys=[STATE_VALUE_KEY])
 
@@ -208,52 +263,117 @@ class GAIL(Learner):
     ROLLOUT_KEYS = ROLLOUT_KEYS  # what the collected batch carries into the update
     PROGRESS_KEYS = (("disc_accuracy", "d_acc"),)
 
-    def __init__(self, cfg: GAILConfig, specs: AgentSpecs, experiment=None, *, experts: TensorDictBase | None = None):
+    def __init__(
+        self,
+        cfg: GAILConfig,
+        specs: AgentSpecs,
+        experiment=None,
+        *,
+        experts: TensorDictBase | None = None,
+    ):
         super().__init__()
         self.cfg, self.specs = cfg, specs
         frames = getattr(experiment, "frames_per_batch", None)
         if frames is not None and cfg.num_minibatches > frames:
-            raise ValueError(f"num_minibatches ({cfg.num_minibatches}) exceeds the experiment's frames_per_batch "
-                             f"({frames})")
+            raise ValueError(
+                f"num_minibatches ({cfg.num_minibatches}) exceeds the experiment's "
+                f"frames_per_batch ({frames})"
+            )
         obs_dim, n_agents, device = specs.obs_dim, specs.n_agents, specs.device
         low = torch.as_tensor(specs.action_low, dtype=torch.float32)
         high = torch.as_tensor(specs.action_high, dtype=torch.float32)
-        kw = {"hidden": cfg.hidden, "depth": cfg.depth, "obs_scale": cfg.obs_scale, "device": device}
-        self.actor = make_actor(obs_dim, n_agents, low, high, share_params=cfg.share_actor_params,
-                                return_log_prob=True, **kw)
-        self.critic = make_value_critic(obs_dim, n_agents, share_params=cfg.share_critic_params, **kw)
-        self.loss = MAPPOLoss(
-            self.actor, self.critic, clip_epsilon=cfg.clip_epsilon, clip_value=cfg.clip_value,
-            entropy_bonus=cfg.entropy_coeff > 0, entropy_coeff=cfg.entropy_coeff, critic_coeff=cfg.critic_coeff,
-            loss_critic_type="l2", normalize_advantage=False,  # done once over the rollout, below
+        kw = {
+            "hidden": cfg.hidden,
+            "depth": cfg.depth,
+            "obs_scale": cfg.obs_scale,
+            "device": device,
+        }
+        self.actor = make_actor(
+            obs_dim,
+            n_agents,
+            low,
+            high,
+            share_params=cfg.share_actor_params,
+            return_log_prob=True,
+            **kw,
         )
-        keys = {"advantage": ADVANTAGE_KEY, "value_target": VALUE_TARGET_KEY, "value": STATE_VALUE_KEY,
-                "reward": REWARD_KEY, "done": DONE_KEY, "terminated": TERMINATED_KEY}
+        self.critic = make_value_critic(
+            obs_dim, n_agents, share_params=cfg.share_critic_params, **kw
+        )
+        self.loss = MAPPOLoss(
+            self.actor,
+            self.critic,
+            clip_epsilon=cfg.clip_epsilon,
+            clip_value=cfg.clip_value,
+            entropy_bonus=cfg.entropy_coeff > 0,
+            entropy_coeff=cfg.entropy_coeff,
+            critic_coeff=cfg.critic_coeff,
+            loss_critic_type="l2",
+            normalize_advantage=False,  # done once over the rollout, below
+        )
+        keys = {
+            "advantage": ADVANTAGE_KEY,
+            "value_target": VALUE_TARGET_KEY,
+            "value": STATE_VALUE_KEY,
+            "reward": REWARD_KEY,
+            "done": DONE_KEY,
+            "terminated": TERMINATED_KEY,
+        }
         self.loss.set_keys(action=ACTION_KEY, sample_log_prob=LOG_PROB_KEY, **keys)
         # GAE over the rollout [num_envs, T] (time = dim 1), on per-AUV rewards and flags
-        self.gae = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=self.critic, time_dim=1,
-                       deactivate_vmap=True)
+        self.gae = GAE(
+            gamma=cfg.gamma,
+            lmbda=cfg.gae_lambda,
+            value_network=self.critic,
+            time_dim=1,
+            deactivate_vmap=True,
+        )
         self.gae.set_keys(**keys)
-        self.disc = Discriminator(obs_dim, n_agents, low, high, mode=cfg.discriminator, hidden=cfg.disc_hidden,
-                                  depth=cfg.disc_depth, obs_scale=cfg.obs_scale,
-                                  use_spectral_norm=cfg.use_spectral_norm, device=device)
+        self.disc = Discriminator(
+            obs_dim,
+            n_agents,
+            low,
+            high,
+            mode=cfg.discriminator,
+            hidden=cfg.disc_hidden,
+            depth=cfg.disc_depth,
+            obs_scale=cfg.obs_scale,
+            use_spectral_norm=cfg.use_spectral_norm,
+            device=device,
+        )
         self.reward_scaler = ReturnScaler(cfg.gamma).to(device)
-        self.params = [p for p in (*self.actor.parameters(), *self.critic.parameters()) if p.requires_grad]
+        self.params = [
+            p for p in (*self.actor.parameters(), *self.critic.parameters()) if p.requires_grad
+        ]
         self.optimizers = {
             "opt_ppo": torch.optim.Adam(self.params, lr=cfg.lr, eps=1e-5),
             "opt_discriminator": torch.optim.Adam(self.disc.parameters(), lr=cfg.lr_discriminator),
         }
         self.n_updates = 0  # PPO gradient steps
         self.register_buffer("iterations", torch.zeros((), dtype=torch.long))  # PPO iterations done
-        self.register_buffer("disc_steps", torch.zeros((), dtype=torch.long))  # discriminator steps done
+        # discriminator steps done
+        self.register_buffer("disc_steps", torch.zeros((), dtype=torch.long))
         self.last_disc_reward = None
-        self.expert = None if experts is None else load_transitions(
-            experts.reshape(-1).select(OBS_KEY, ACTION_KEY), batch_size=cfg.disc_batch_size, device=device)
+        self.expert = (
+            None
+            if experts is None
+            else load_transitions(
+                experts.reshape(-1).select(OBS_KEY, ACTION_KEY),
+                batch_size=cfg.disc_batch_size,
+                device=device,
+            )
+        )
 
     def checkpoint_modules(self) -> dict:
-        """What a checkpoint stores (``loss`` holds actor and critic; ``progress`` the step counts)."""
-        return {"loss": self.loss, "discriminator": self.disc, "reward_scaler": self.reward_scaler,
-                "progress": _Buffers(self, ("iterations", "disc_steps")), **self.optimizers}
+        """What a checkpoint stores (``loss`` holds actor and critic;
+        ``progress`` the step counts)."""
+        return {
+            "loss": self.loss,
+            "discriminator": self.disc,
+            "reward_scaler": self.reward_scaler,
+            "progress": _Buffers(self, ("iterations", "disc_steps")),
+            **self.optimizers,
+        }
 
     @property
     def n_disc_updates(self) -> int:
@@ -266,8 +386,11 @@ class GAIL(Learner):
     def update(self, data: TensorDictBase) -> dict[str, float]:
         """One GAIL iteration on a collected rollout ``data`` ``[num_envs, T]``: the discriminator
         against expert samples (``self.expert``), the rewards relabelled, GAE, PPO."""
-        epochs = self.cfg.disc_warmup_epochs if int(self.iterations) < self.cfg.disc_warmup_iterations \
+        epochs = (
+            self.cfg.disc_warmup_epochs
+            if int(self.iterations) < self.cfg.disc_warmup_iterations
             else self.cfg.disc_epochs
+        )
         out = self.update_discriminator(data.reshape(-1), self.expert, epochs)
         self.last_disc_reward = self.relabel(data).squeeze(-1)
         out.update(self.update_policy(data))
@@ -276,7 +399,8 @@ class GAIL(Learner):
         return out
 
     def step_signals(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
-        """The discriminator's (unscaled) reward of the last rollout, summed per episode in the log."""
+        """The discriminator's (unscaled) reward of the last rollout, summed
+        per episode in the log."""
         return {"disc_return": self.last_disc_reward}
 
     # -- discriminator
@@ -305,7 +429,9 @@ class GAIL(Learner):
         rollout ``data`` ``[E, T]`` and expand the done flags per AUV; returns the unscaled
         reward ``[E, T, N, 1]``."""
         raw = self.disc.reward(data.reshape(-1)).reshape(*data.shape, -1, 1)
-        rew = self.reward_scaler(raw, data.get(("next", "done"))) if self.cfg.reward_scaling else raw
+        rew = (
+            self.reward_scaler(raw, data.get(("next", "done"))) if self.cfg.reward_scaling else raw
+        )
         data.set(("next", *REWARD_KEY), rew)
         expand_done_to_agents(data)
         return raw
@@ -320,7 +446,10 @@ class GAIL(Learner):
         if self.cfg.normalize_advantage:
             adv = data.get(ADVANTAGE_KEY)
             dims = tuple(range(adv.ndim - 2))  # over envs and time, not AUVs
-            data.set(ADVANTAGE_KEY, (adv - adv.mean(dims, keepdim=True)) / (adv.std(dims, keepdim=True) + 1e-5))
+            data.set(
+                ADVANTAGE_KEY,
+                (adv - adv.mean(dims, keepdim=True)) / (adv.std(dims, keepdim=True) + 1e-5),
+            )
         return data
 
     def update_policy(self, data: TensorDictBase) -> dict[str, float]:
@@ -332,18 +461,32 @@ class GAIL(Learner):
         opt = self.optimizers["opt_ppo"]
         out = None
         for _ in range(self.cfg.ppo_epochs):
-            for idx in torch.randperm(n, device=flat.device)[: mb * self.cfg.num_minibatches].split(mb):
+            for idx in torch.randperm(n, device=flat.device)[: mb * self.cfg.num_minibatches].split(
+                mb
+            ):
                 self.n_updates += 1
                 out = self.loss(flat[idx])
-                losses = {k: out[k] for k in ("loss_objective", "loss_critic", "loss_entropy") if k in out.keys()}
+                losses = {
+                    k: out[k]
+                    for k in ("loss_objective", "loss_critic", "loss_entropy")
+                    if k in out.keys()
+                }
                 check_finite(losses, self.n_updates)
                 opt.zero_grad(set_to_none=True)
                 sum(losses.values()).backward()
                 if self.cfg.max_grad_norm > 0:
                     nn.utils.clip_grad_norm_(self.params, self.cfg.max_grad_norm)
                 opt.step()
-        keys = ("loss_objective", "loss_critic", "loss_entropy", "entropy", "clip_fraction", "kl_approx",
-                "explained_variance", "ESS")
+        keys = (
+            "loss_objective",
+            "loss_critic",
+            "loss_entropy",
+            "entropy",
+            "clip_fraction",
+            "kl_approx",
+            "explained_variance",
+            "ESS",
+        )
         return {k: float(out[k].detach().float().mean()) for k in keys if k in out.keys()}
 
 

@@ -73,14 +73,19 @@ class AgentSpecs:
 
     @classmethod
     def of_env(cls, env) -> AgentSpecs:
-        """Read from an env's specs: ``("agents", "observation")`` ``[*, N, obs]`` of a multi-AUV env
-        (``"observation"`` ``[*, obs]`` of a single-AUV one) and its action bounds
+        """Read from an env's specs: ``("agents", "observation")`` ``[*, N, obs]`` of a multi-AUV
+        env (``"observation"`` ``[*, obs]`` of a single-AUV one) and its action bounds
         (``action_low`` / ``action_high``)."""
         keys = env.observation_spec.keys(True, True)
         multi = ("agents", "observation") in keys
         shape = env.observation_spec[("agents", "observation") if multi else "observation"].shape
-        return cls(n_agents=int(shape[-2]) if multi else 1, obs_dim=int(shape[-1]),
-                   action_low=env.action_low.clone(), action_high=env.action_high.clone(), device=env.device)
+        return cls(
+            n_agents=int(shape[-2]) if multi else 1,
+            obs_dim=int(shape[-1]),
+            action_low=env.action_low.clone(),
+            action_high=env.action_high.clone(),
+            device=env.device,
+        )
 
     @property
     def act_dim(self) -> int:
@@ -161,8 +166,9 @@ class Learner(nn.Module):
         """Called after every validation evaluation (e.g. to put a model back in training mode)."""
 
     def check_resume(self, path, extra: Mapping) -> None:
-        """Refuse, with one line, a checkpoint (``path``, its provenance ``extra``) this learner cannot
-        continue (e.g. one of other network sizes); the trainer has checked algorithm and env."""
+        """Refuse, with one line, a checkpoint (``path``, its provenance ``extra``) this learner
+        cannot continue (e.g. one of other network sizes); the trainer has
+        checked algorithm and env."""
 
     # -- checkpoints
     def state_dict(self, *args, **kwargs) -> dict:  # noqa: D102 - nn.Module's, over checkpoint_modules
@@ -172,7 +178,8 @@ class Learner(nn.Module):
         return {k: m.state_dict() for k, m in self.checkpoint_modules().items()}
 
     def load_state_dict(self, state: Mapping, strict: bool = True, assign: bool = False):
-        """Restore what :meth:`state_dict` saved; refuses a state without an entry this learner needs."""
+        """Restore what :meth:`state_dict` saved; refuses a state without an
+        entry this learner needs."""
         mods = self.checkpoint_modules()
         missing = sorted(set(mods) - set(state))
         if missing:

@@ -54,7 +54,13 @@ from .learner import AgentSpecs
 from .off_policy import MultiAgentSAC, SACConfig
 from .registry import check_provenance, load_actor_weights, read_checkpoint, register_policy_loader
 
-__all__ = ["MADACConfig", "MADAC", "mean_abs_q", "make_discriminator", "discriminator_from_checkpoint"]
+__all__ = [
+    "MADACConfig",
+    "MADAC",
+    "mean_abs_q",
+    "make_discriminator",
+    "discriminator_from_checkpoint",
+]
 
 
 @dataclass
@@ -66,28 +72,33 @@ class MADACConfig(SACConfig):
     centralised (every AUV gets the same reward) and one centralised Q head per AUV when not.
     """
 
-    discriminator: DiscriminatorMode = DiscriminatorMode.centralized  # centralized (MADAC) | decentralized (MAIDAC)
+    # centralized (MADAC) | decentralized (MAIDAC)
+    discriminator: DiscriminatorMode = DiscriminatorMode.centralized
     lr_discriminator: float | None = None  # default: lr
     disc_hidden: int = 256  # discriminator width (2 tanh layers)
     disc_depth: int = 2
     gp_weight: float = 1.0  # gradient-penalty factor (paper: 1.0)
     # Off by default although the paper names it: with spectral norm on every layer D is
-    # 1-Lipschitz in the normalised inputs, its logits stay within +-0.2 and MADAC on scenario 1
-    # peaked at 0.79 and collapsed to 0.19 by episode 100; without it (GP 1 only) it reached 0.92
-    # by episode 40 (docs/results.md, Fig. 3). True restores the paper's setting.
+    # 1-Lipschitz in the normalised inputs, which confines its logits, and with them the imitation
+    # reward, to a narrow range; the gradient penalty (gp_weight) alone leaves D free to separate
+    # expert and policy pairs. True restores the paper's setting.
     use_spectral_norm: bool = False
     disc_updates: int = 1  # discriminator updates per SAC update
-    # how DAC's absorbing rows weigh in D's loss and the critic's batches: uniform (as the buffer holds
-    # them, DAC's) | share (absorbing_share of every batch) | occupancy (their discounted occupancy)
+    # how DAC's absorbing rows weigh in D's loss and the critic's batches: uniform (as the buffer
+    # holds them, DAC's) | share (absorbing_share of every batch) | occupancy
+    # (their discounted occupancy)
     absorbing: AbsorbingWeighting = AbsorbingWeighting.uniform
     absorbing_share: float = 0.1
-    # the absorbing flag's value in D's input (DAC's: 1): larger puts the absorbing state farther from
-    # every real (s, a), where a Lipschitz D (spectral norm, gradient penalty) can score it apart
+    # the absorbing flag's value in D's input (DAC's: 1): larger puts the absorbing state farther
+    # from every real (s, a), where a Lipschitz D (spectral norm, gradient
+    # penalty) can score it apart
     absorbing_scale: float = 1.0
     # behaviour cloning from the expert pairs (0: off, the paper's MADAC)
     bc_pretrain_updates: int = 0  # actor-only BC steps before the first collection
-    bc_weight: float = 0.0  # weight of the BC NLL in SAC's actor loss, x max(1, mean |Q|) (TD3+BC's balance)
-    bc_decay_updates: int = 0  # linear decay of bc_weight to 0 over this many SAC updates (0: constant)
+    # weight of the BC NLL in SAC's actor loss, x max(1, mean |Q|) (TD3+BC's balance)
+    bc_weight: float = 0.0
+    # linear decay of bc_weight to 0 over this many SAC updates (0: constant)
+    bc_decay_updates: int = 0
 
     @classmethod
     def associated_class(cls) -> type[MADAC]:
@@ -95,7 +106,9 @@ class MADACConfig(SACConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.discriminator = DiscriminatorMode.coerce(self.discriminator, "discriminator", BAD_DISCRIMINATOR)
+        self.discriminator = DiscriminatorMode.coerce(
+            self.discriminator, "discriminator", BAD_DISCRIMINATOR
+        )
         self.absorbing = AbsorbingWeighting.coerce(self.absorbing, "absorbing")
         if not 0.0 <= self.absorbing_share < 1.0:
             raise ValueError(f"absorbing_share must be in [0, 1), got {self.absorbing_share}")
@@ -103,22 +116,40 @@ class MADACConfig(SACConfig):
             raise ValueError(f"absorbing_scale must be > 0, got {self.absorbing_scale}")
         if not self.disc_hidden > 0:
             raise ValueError(f"disc_hidden must be > 0, got {self.disc_hidden}")
-        for name in ("disc_updates", "gp_weight", "bc_pretrain_updates", "bc_weight", "bc_decay_updates"):
+        for name in (
+            "disc_updates",
+            "gp_weight",
+            "bc_pretrain_updates",
+            "bc_weight",
+            "bc_decay_updates",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
 
 def mean_abs_q(sac_out: TensorDictBase) -> torch.Tensor:
-    """|mean min-Q| of the actor's actions in one ``SACLoss`` output, recovered from what it returns:
-    ``loss_actor = alpha * mean(log pi) - mean(min Q)`` and ``entropy = -mean(log pi)``."""
+    """|mean min-Q| of the actor's actions in one ``SACLoss`` output, recovered from what it
+    returns: ``loss_actor = alpha * mean(log pi) - mean(min Q)`` and ``entropy = -mean(log pi)``."""
     return (-sac_out["alpha"] * sac_out["entropy"] - sac_out["loss_actor"]).detach().abs()
 
 
-def make_discriminator(cfg: MADACConfig, obs_dim: int, n_agents: int, low, high, device="cpu") -> Discriminator:
+def make_discriminator(
+    cfg: MADACConfig, obs_dim: int, n_agents: int, low, high, device="cpu"
+) -> Discriminator:
     """The discriminator that ``cfg`` describes (centralised or per AUV, its width and depth)."""
-    return Discriminator(obs_dim, n_agents, low, high, mode=cfg.discriminator, hidden=cfg.disc_hidden,
-                         depth=cfg.disc_depth, obs_scale=cfg.obs_scale, use_spectral_norm=cfg.use_spectral_norm,
-                         absorbing_scale=cfg.absorbing_scale, device=device)
+    return Discriminator(
+        obs_dim,
+        n_agents,
+        low,
+        high,
+        mode=cfg.discriminator,
+        hidden=cfg.disc_hidden,
+        depth=cfg.disc_depth,
+        obs_scale=cfg.obs_scale,
+        use_spectral_norm=cfg.use_spectral_norm,
+        absorbing_scale=cfg.absorbing_scale,
+        device=device,
+    )
 
 
 class MADAC(MultiAgentSAC):
@@ -129,31 +160,48 @@ class MADAC(MultiAgentSAC):
 
     EXPERTS = True
 
-    def __init__(self, cfg: MADACConfig, specs: AgentSpecs, experiment=None, *, experts: TensorDictBase | None = None):
+    def __init__(
+        self,
+        cfg: MADACConfig,
+        specs: AgentSpecs,
+        experiment=None,
+        *,
+        experts: TensorDictBase | None = None,
+    ):
         self.SHARE_CRITIC_DEFAULT = cfg.discriminator == "centralized"
         super().__init__(cfg, specs, experiment)
         obs_dim, n_agents, device = specs.obs_dim, specs.n_agents, specs.device
         low = torch.as_tensor(specs.action_low, dtype=torch.float32)
         high = torch.as_tensor(specs.action_high, dtype=torch.float32)
         self.disc = make_discriminator(cfg, obs_dim, n_agents, low, high, device=device)
-        self.optimizers["opt_discriminator"] = torch.optim.Adam(self.disc.parameters(),
-                                                                lr=cfg.lr_discriminator or cfg.lr)
-        self.action_to_unit = action_normaliser(low, high).to(device)  # [low, high] -> [-1, 1], for BC
-        self.absorbing_rows = AbsorbingRows(cfg.absorbing, cfg.absorbing_share, cfg.gamma, obs_dim, n_agents,
-                                            self.absorbing_action).to(device)
+        self.optimizers["opt_discriminator"] = torch.optim.Adam(
+            self.disc.parameters(), lr=cfg.lr_discriminator or cfg.lr
+        )
+        # [low, high] -> [-1, 1], for BC
+        self.action_to_unit = action_normaliser(low, high).to(device)
+        self.absorbing_rows = AbsorbingRows(
+            cfg.absorbing, cfg.absorbing_share, cfg.gamma, obs_dim, n_agents, self.absorbing_action
+        ).to(device)
         self.progress = bool(getattr(experiment, "progress", False))
         self.expert = None
         if experts is not None:
             batch_size = getattr(experiment, "batch_size", 256)
-            self.expert = load_transitions(absorbing_transitions(experts.reshape(-1), self.absorbing_action),
-                                           batch_size=batch_size, device=device)
+            self.expert = load_transitions(
+                absorbing_transitions(experts.reshape(-1), self.absorbing_action),
+                batch_size=batch_size,
+                device=device,
+            )
 
     @property
     def ALGO(self) -> str:  # noqa: N802 - the class attribute of MultiAgentSAC, per instance here
         return "madac" if self.cfg.discriminator == "centralized" else "maidac"
 
     def checkpoint_modules(self) -> dict:
-        return {**super().checkpoint_modules(), "discriminator": self.disc, "absorbing_rows": self.absorbing_rows}
+        return {
+            **super().checkpoint_modules(),
+            "discriminator": self.disc,
+            "absorbing_rows": self.absorbing_rows,
+        }
 
     def transitions(self, td: TensorDictBase) -> TensorDictBase:
         """The policy's flat env transitions -> replay-buffer rows (absorbing states, agent-level
@@ -170,7 +218,9 @@ class MADAC(MultiAgentSAC):
     def step_signals(self, flat: TensorDictBase) -> dict[str, torch.Tensor]:
         return {"disc_return": self.disc.reward(flat).squeeze(-1)}
 
-    def update_discriminator(self, policy: TensorDictBase, expert: TensorDictBase) -> dict[str, torch.Tensor]:
+    def update_discriminator(
+        self, policy: TensorDictBase, expert: TensorDictBase
+    ) -> dict[str, torch.Tensor]:
         out = discriminator_loss(self.disc, expert, policy, self.cfg.gp_weight)
         check_finite({"discriminator loss": out["loss"]}, self.n_updates)
         self.absorbing_rows.record(policy, out)
@@ -179,27 +229,33 @@ class MADAC(MultiAgentSAC):
         opt.zero_grad(set_to_none=True)
         out["loss"].backward()
         opt.step()
-        return {f"disc_{k}": v.detach() for k, v in out.items()}  # tensors: no host round-trip until logged
+        # tensors: no host round-trip until logged
+        return {f"disc_{k}": v.detach() for k, v in out.items()}
 
     def bc_loss(self, expert: TensorDictBase) -> torch.Tensor:
         """Negative log-likelihood of the expert actions under the actor, per AUV and step
-        (:func:`~fisher_rl.algos.common.actor_nll`; absorbing rows carry no expert action and are left out)."""
+        (:func:`~fisher_rl.algos.common.actor_nll`; absorbing rows carry no expert
+        action and are left out)."""
         return actor_nll(self.actor, self.action_to_unit, expert)
 
     def bc_weight_now(self) -> float:
-        """``bc_weight`` after ``n_updates`` SAC updates (linear decay over ``bc_decay_updates``)."""
+        """``bc_weight`` after ``n_updates`` SAC updates (linear decay over
+        ``bc_decay_updates``)."""
         cfg = self.cfg
         if cfg.bc_decay_updates == 0:
             return cfg.bc_weight
         return cfg.bc_weight * max(0.0, 1.0 - self.n_updates / cfg.bc_decay_updates)
 
     def pretrain(self) -> dict[str, float]:
-        """``bc_pretrain_updates`` actor-only BC steps on batches of the expert buffer (``self.expert``)."""
+        """``bc_pretrain_updates`` actor-only BC steps on batches of the expert
+        buffer (``self.expert``)."""
         expert = self.expert
         opt, out = self.optimizers["opt_actor"], {}
         steps = range(self.cfg.bc_pretrain_updates)
         if self.progress and self.cfg.bc_pretrain_updates:
-            steps = tqdm(steps, desc="BC pretraining", unit="update", dynamic_ncols=True, leave=False)
+            steps = tqdm(
+                steps, desc="BC pretraining", unit="update", dynamic_ncols=True, leave=False
+            )
         for step in steps:
             loss = self.bc_loss(expert.sample())
             check_finite({"BC pretraining loss": loss}, step)
@@ -250,7 +306,9 @@ def discriminator_from_checkpoint(path, env) -> Discriminator:
     check_provenance(path, state["extra"], algo=("madac", "maidac"), env=env)
     cfg = MADACConfig.from_record(state["extra"]["config"])
     specs = AgentSpecs.of_env(env)
-    disc = make_discriminator(cfg, specs.obs_dim, specs.n_agents, specs.action_low.cpu(), specs.action_high.cpu())
+    disc = make_discriminator(
+        cfg, specs.obs_dim, specs.n_agents, specs.action_low.cpu(), specs.action_high.cpu()
+    )
     disc.load_state_dict(state["modules"]["discriminator"])
     return disc.eval()
 

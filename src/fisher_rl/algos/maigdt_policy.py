@@ -32,7 +32,9 @@ class MAIGDTPolicy(TensorDictModuleBase):
     runs in eval mode); call :meth:`reset` to forget all contexts.
     """
 
-    def __init__(self, model: torch.nn.Module, expert_obs: torch.Tensor, *, name: str = "expert trajectory"):
+    def __init__(
+        self, model: torch.nn.Module, expert_obs: torch.Tensor, *, name: str = "expert trajectory"
+    ):
         super().__init__()
         self.in_keys = [OBS_KEY]
         self.out_keys = [ACTION_KEY]
@@ -40,9 +42,11 @@ class MAIGDTPolicy(TensorDictModuleBase):
         expert_obs = torch.as_tensor(expert_obs, dtype=torch.float32)
         want = (model.n_agents, model.obs_dim)
         if expert_obs.dim() != 3 or tuple(expert_obs.shape[1:]) != want or expert_obs.shape[0] < 1:
-            raise ValueError(f"{name}: conditioning trajectory has shape {list(expert_obs.shape)}, expected "
-                             f"[T, {want[0]}, {want[1]}] (T >= 1 steps of {want[0]} AUVs): "
-                             "another number of AUVs or observation layout")
+            raise ValueError(
+                f"{name}: conditioning trajectory has shape {list(expert_obs.shape)}, expected "
+                f"[T, {want[0]}, {want[1]}] (T >= 1 steps of {want[0]} AUVs): "
+                "another number of AUVs or observation layout"
+            )
         self.register_buffer("expert_obs", expert_obs.clone())
         self.state: dict[str, torch.Tensor] | None = None
 
@@ -52,10 +56,12 @@ class MAIGDTPolicy(TensorDictModuleBase):
     def _alloc(self, e: int, device) -> dict:
         m, k = self.model, self.model.context
         n = m.n_agents
-        return {"s": torch.zeros(e, n, k, m.obs_dim, device=device),
-                "a": torch.zeros(e, n, k, m.act_dim, device=device),
-                "len": torch.zeros(e, dtype=torch.long, device=device),
-                "t": torch.zeros(e, dtype=torch.long, device=device)}
+        return {
+            "s": torch.zeros(e, n, k, m.obs_dim, device=device),
+            "a": torch.zeros(e, n, k, m.act_dim, device=device),
+            "len": torch.zeros(e, dtype=torch.long, device=device),
+            "t": torch.zeros(e, dtype=torch.long, device=device),
+        }
 
     @torch.no_grad()
     def forward(self, td: TensorDictBase) -> TensorDictBase:
@@ -64,7 +70,10 @@ class MAIGDTPolicy(TensorDictModuleBase):
         lead = obs.shape[:-2]
         obs = obs.reshape(-1, m.n_agents, m.env_obs_dim)
         if m.cfg.own_velocity:
-            obs = torch.cat((obs, td.get(OWN_VELOCITY_KEY).reshape(-1, m.n_agents, m.obs_dim - m.env_obs_dim)), dim=-1)
+            obs = torch.cat(
+                (obs, td.get(OWN_VELOCITY_KEY).reshape(-1, m.n_agents, m.obs_dim - m.env_obs_dim)),
+                dim=-1,
+            )
         e, dev = obs.shape[0], obs.device
         reset = episode_start_mask(td, e)
         st = self.state
@@ -86,7 +95,9 @@ class MAIGDTPolicy(TensorDictModuleBase):
         pos = length.clamp(max=k - 1)
         rows = torch.arange(e, device=dev)
         start = t - pos + m.cfg.phi_offset
-        idx = (start.unsqueeze(1) + torch.arange(2 * k - 1, device=dev)).clamp(max=self.expert_obs.shape[0] - 1)
+        idx = (start.unsqueeze(1) + torch.arange(2 * k - 1, device=dev)).clamp(
+            max=self.expert_obs.shape[0] - 1
+        )
         z = m.z(self.expert_obs.to(dev)[idx].transpose(1, 2))  # [E, 2K-1, N, obs] -> [E, N, K, z]
         ctx["s"][rows, :, pos] = obs
         ctx["a"][rows, :, pos] = 0.0  # not yet known; the causal mask hides it from the prediction

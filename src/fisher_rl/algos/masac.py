@@ -28,8 +28,15 @@ from .registry import load_actor_weights, register_policy_loader
 
 __all__ = ["MASACConfig", "MASAC", "env_transitions"]
 
-_KEYS = (OBS_KEY, ACTION_KEY, ("next", *OBS_KEY), ("next", *REWARD_KEY), ("next", "done"), ("next", "terminated"),
-         ("next", "truncated"))
+_KEYS = (
+    OBS_KEY,
+    ACTION_KEY,
+    ("next", *OBS_KEY),
+    ("next", *REWARD_KEY),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+)
 
 
 @dataclass
@@ -59,7 +66,9 @@ class MASAC(MultiAgentSAC):
 
     ALGO = "masac"
 
-    def __init__(self, cfg: MASACConfig, specs: AgentSpecs, experiment=None, *, reward_setting: str = "mixed"):
+    def __init__(
+        self, cfg: MASACConfig, specs: AgentSpecs, experiment=None, *, reward_setting: str = "mixed"
+    ):
         reward_setting = RewardSetting.coerce(reward_setting, "reward")
         super().__init__(cfg, specs, experiment)
         self.reward_setting = str(reward_setting)
@@ -78,7 +87,10 @@ class MASAC(MultiAgentSAC):
 def policy_from_checkpoint(state: dict, env):
     """The trained actor of a MASAC checkpoint, for ``env``."""
     extra = state["extra"]
-    agent = MASAC(MASACConfig.from_record(extra["config"]), AgentSpecs.of_env(env),
-                  reward_setting=extra.get("reward", "mixed"))
+    agent = MASAC(
+        MASACConfig.from_record(extra["config"]),
+        AgentSpecs.of_env(env),
+        reward_setting=extra.get("reward", "mixed"),
+    )
     load_actor_weights(agent, state["modules"])
     return agent.actor

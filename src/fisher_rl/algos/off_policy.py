@@ -46,7 +46,8 @@ class SACConfig(AlgorithmConfig):
     depth: int = 2  # hidden layers of actor and critic
     gamma: float = 0.99
     tau: float = 0.005  # SoftUpdate of the target critics
-    alpha_init: float = 0.1  # every run in docs/results.md used 0.1 (SAC's usual 1.0 is large next to rewards ~ 0.1-1)
+    # below SAC's usual 1.0, which is large next to this task's per-step rewards (~ 0.1-1)
+    alpha_init: float = 0.1
     share_actor_params: bool = True  # one policy for all (identical) AUVs
     share_critic_params: bool | None = None  # None: the algorithm's default
     obs_scale: float = 0.05  # fixed input scaling of observations (m, m/s, dB -> ~[-1, 1])
@@ -66,8 +67,9 @@ class SACConfig(AlgorithmConfig):
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
             raise ValueError(f"gamma and tau must be in (0, 1], got {self.gamma}, {self.tau}")
         if self.compile_scope not in COMPILE_SCOPES:
-            raise ValueError(f"compile_scope must be one of {COMPILE_SCOPES}, "
-                             f"got {self.compile_scope!r}")
+            raise ValueError(
+                f"compile_scope must be one of {COMPILE_SCOPES}, got {self.compile_scope!r}"
+            )
 
 
 class MultiAgentSAC(Learner):
@@ -83,20 +85,37 @@ class MultiAgentSAC(Learner):
         obs_dim, n_agents, device = specs.obs_dim, specs.n_agents, specs.device
         low = torch.as_tensor(specs.action_low, dtype=torch.float32)
         high = torch.as_tensor(specs.action_high, dtype=torch.float32)
-        kw = {"hidden": cfg.hidden, "depth": cfg.depth, "obs_scale": cfg.obs_scale, "device": device}
-        self.actor = make_actor(obs_dim, n_agents, low, high, share_params=cfg.share_actor_params, **kw)
-        share_q = self.SHARE_CRITIC_DEFAULT if cfg.share_critic_params is None else cfg.share_critic_params
+        kw = {
+            "hidden": cfg.hidden,
+            "depth": cfg.depth,
+            "obs_scale": cfg.obs_scale,
+            "device": device,
+        }
+        self.actor = make_actor(
+            obs_dim, n_agents, low, high, share_params=cfg.share_actor_params, **kw
+        )
+        share_q = (
+            self.SHARE_CRITIC_DEFAULT
+            if cfg.share_critic_params is None
+            else cfg.share_critic_params
+        )
         self.critic = make_critic(obs_dim, n_agents, low, high, share_params=share_q, **kw)
         self.loss, self.target_updater = make_sac_loss(self.actor, self.critic, cfg)
         self.register_buffer("absorbing_action", ((low + high) / 2.0).to(device))
-        self.actor_params = [p for p in self.loss.actor_network_params.values(True, True) if p.requires_grad]
-        self.critic_params = [p for p in self.loss.qvalue_network_params.values(True, True) if p.requires_grad]
+        self.actor_params = [
+            p for p in self.loss.actor_network_params.values(True, True) if p.requires_grad
+        ]
+        self.critic_params = [
+            p for p in self.loss.qvalue_network_params.values(True, True) if p.requires_grad
+        ]
         self.optimizers = {
             "opt_actor": torch.optim.Adam(self.actor_params, lr=cfg.lr),
             "opt_critic": torch.optim.Adam(self.critic_params, lr=cfg.lr),
             "opt_alpha": torch.optim.Adam([self.loss.log_alpha], lr=cfg.lr),
         }
-        self._sac_optimizers = [self.optimizers[k] for k in ("opt_actor", "opt_critic", "opt_alpha")]
+        self._sac_optimizers = [
+            self.optimizers[k] for k in ("opt_actor", "opt_critic", "opt_alpha")
+        ]
         if getattr(cfg, "group_optimizers", False):
             self._sac_optimizers = [grouped_optimizer(self._sac_optimizers)]
         self._step_fns = None
@@ -118,8 +137,9 @@ class MultiAgentSAC(Learner):
         return {"loss": self.loss, **self.optimizers}
 
     # -- the shared SAC step
-    def extra_actor_loss(self, sac_out: TensorDictBase, expert: TensorDictBase | None,
-                         weight: torch.Tensor) -> tuple[torch.Tensor, dict] | None:
+    def extra_actor_loss(
+        self, sac_out: TensorDictBase, expert: TensorDictBase | None, weight: torch.Tensor
+    ) -> tuple[torch.Tensor, dict] | None:
         """A term of the actor's parameters only to add to SAC's actor loss, given SACLoss's output
         (e.g. MADAC's behaviour cloning), with its logs; None: none."""
         return None
@@ -129,11 +149,16 @@ class MultiAgentSAC(Learner):
         for opt in self._sac_optimizers:
             opt.zero_grad(set_to_none=False)
 
-    def _forward_backward(self, batch: TensorDictBase, expert: TensorDictBase | None, weight: torch.Tensor):
+    def _forward_backward(
+        self, batch: TensorDictBase, expert: TensorDictBase | None, weight: torch.Tensor
+    ):
         """SACLoss on ``batch``, the extra actor term, and the backward pass: the first half of a
         SAC step (``torch.compile``d with ``cfg.compile`` and ``compile_scope="step"``)."""
         out = self.loss(batch)
-        logs = {k: out[k].detach() for k in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy")}
+        logs = {
+            k: out[k].detach()
+            for k in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy")
+        }
         total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
         extra = self.extra_actor_loss(out, expert, weight)
         if extra is not None:
@@ -158,14 +183,21 @@ class MultiAgentSAC(Learner):
         for opt in self._sac_optimizers:
             opt.step()
 
-    def _step(self, batch: TensorDictBase, expert: TensorDictBase | None, weight: torch.Tensor,
-              n_update: int) -> dict[str, torch.Tensor]:
+    def _step(
+        self,
+        batch: TensorDictBase,
+        expert: TensorDictBase | None,
+        weight: torch.Tensor,
+        n_update: int,
+    ) -> dict[str, torch.Tensor]:
         """The whole SAC step: zeroed gradients, loss and backward, the NaN guard, then the
         optimiser steps (what ``compile_scope="update"`` hands to ``torch.compile``)."""
         self._zero_grad()
         logs = self._forward_backward(batch, expert, weight)
-        check_finite({k: v for k, v in logs.items()
-                      if k.startswith("loss") or k == "extra_actor_loss"}, n_update)
+        check_finite(
+            {k: v for k, v in logs.items() if k.startswith("loss") or k == "extra_actor_loss"},
+            n_update,
+        )
         self._optimizer_step()
         return logs
 
@@ -176,8 +208,11 @@ class MultiAgentSAC(Learner):
             if getattr(self.cfg, "compile", False):
                 scope = getattr(self.cfg, "compile_scope", "step")
                 if scope == "step":
-                    fns = (torch.compile(self._forward_backward),
-                           torch.compile(self._optimizer_step), None)
+                    fns = (
+                        torch.compile(self._forward_backward),
+                        torch.compile(self._optimizer_step),
+                        None,
+                    )
                 elif scope == "optimizer":
                     fns = (self._forward_backward, torch.compile(self._optimizer_step), None)
                 else:
@@ -185,8 +220,12 @@ class MultiAgentSAC(Learner):
             self._step_fns = fns
         return self._step_fns
 
-    def sac_update(self, batch: TensorDictBase, expert: TensorDictBase | None = None,
-                   weight: float | torch.Tensor = 0.0) -> dict[str, torch.Tensor]:
+    def sac_update(
+        self,
+        batch: TensorDictBase,
+        expert: TensorDictBase | None = None,
+        weight: float | torch.Tensor = 0.0,
+    ) -> dict[str, torch.Tensor]:
         """One SAC step (critics, actor, alpha) and the target update, on ``batch`` as it is.
 
         The loss, its backward pass and the optimiser steps are two functions, which ``cfg.compile``
@@ -201,8 +240,10 @@ class MultiAgentSAC(Learner):
             return whole(batch, expert, w, self.n_updates)
         self._zero_grad()
         logs = forward_backward(batch, expert, w)
-        check_finite({k: v for k, v in logs.items() if k.startswith("loss") or k == "extra_actor_loss"},
-                     self.n_updates)
+        check_finite(
+            {k: v for k, v in logs.items() if k.startswith("loss") or k == "extra_actor_loss"},
+            self.n_updates,
+        )
         optimizer_step()
         return logs
 

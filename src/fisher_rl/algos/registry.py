@@ -1,11 +1,16 @@
 """Which algorithm wrote a checkpoint, and how to turn it back into an env policy.
 
-Every training stage writes ``checkpoint.pt`` with :func:`~fisher_rl.algos.common.save_checkpoint`
-and ``extra=checkpoint_provenance(...)``: the algorithm's name, its config, the seed, the
-scenario, the number of AUVs and the observation size.  ``stage=evaluate``, ``stage=dataset`` and
-``resume=true`` read that back through :func:`load_policy` / :func:`check_provenance`, so a
-checkpoint from another algorithm, scenario or observation layout is refused with one line
-naming the file and the mismatch instead of failing deep inside ``load_state_dict``.
+Every training stage runs the one :class:`~fisher_rl.train.trainer.Trainer`:
+:meth:`Trainer.checkpoint() <fisher_rl.train.trainer.Trainer.checkpoint>` writes ``checkpoint.pt``
+with :func:`~fisher_rl.utils.torch_files.save_state`, and
+:meth:`Trainer.save_policy() <fisher_rl.train.trainer.Trainer.save_policy>` writes the policy files
+(``policy.pt``, ``best_policy.pt``, ``safe_policy.pt``, snapshots) with :func:`save_policy_file`.
+The ``extra`` of both holds the trainer's :func:`checkpoint_provenance`: the algorithm's name, its
+config, the seed, the scenario, the number of AUVs and the observation size.  ``stage=evaluate``,
+``stage=dataset`` and ``resume=true`` read that back through :func:`load_policy` /
+:func:`check_provenance`, so a checkpoint from another algorithm, scenario or observation layout
+is refused with one line naming the file and the mismatch instead of failing deep inside
+``load_state_dict``.
 
 An algorithm module registers itself with :func:`register_policy_loader`::
 
@@ -33,8 +38,18 @@ from ..utils.provenance import code_commit, utc_now
 from ..utils.torch_files import load_state, save_state
 
 __all__ = [
-    "register_policy_loader", "checkpoint_provenance", "env_identity", "read_checkpoint", "check_provenance", "load_policy",
-    "save_policy_file", "load_actor_weights", "config_hash", "POLICY_LOADERS", "POLICY_KIND", "import_learners",
+    "register_policy_loader",
+    "checkpoint_provenance",
+    "env_identity",
+    "read_checkpoint",
+    "check_provenance",
+    "load_policy",
+    "save_policy_file",
+    "load_actor_weights",
+    "config_hash",
+    "POLICY_LOADERS",
+    "POLICY_KIND",
+    "import_learners",
 ]
 
 #: the ``kind`` of a policy-only file (:func:`save_policy_file`)
@@ -42,6 +57,7 @@ POLICY_KIND = "fisher_rl.policy"
 
 #: algo name -> loader; filled by the algorithm modules when they are imported.
 POLICY_LOADERS: dict[str, Callable[[dict, Any], Any]] = {}
+
 
 def register_policy_loader(*names: str):
     """Decorator: ``fn(state, env) -> policy`` is how checkpoints of ``names`` are loaded."""
@@ -55,13 +71,25 @@ def register_policy_loader(*names: str):
 
 
 #: the provenance fields a training recipe is identified by (:func:`config_hash`)
-HASHED_FIELDS = ("algo", "config", "experiment", "seed", "scenario", "n_agents", "obs_dim", "reward", "tasks")
+HASHED_FIELDS = (
+    "algo",
+    "config",
+    "experiment",
+    "seed",
+    "scenario",
+    "n_agents",
+    "obs_dim",
+    "reward",
+    "tasks",
+)
 
 
 def config_hash(extra: Mapping) -> str:
     """12 hex digits identifying the recipe a checkpoint was trained with: the SHA-256 of its
     :data:`HASHED_FIELDS` (machine paths, dates and run ids left out)."""
-    blob = json.dumps(json_safe({k: extra.get(k) for k in HASHED_FIELDS}), sort_keys=True, default=str)
+    blob = json.dumps(
+        json_safe({k: extra.get(k) for k in HASHED_FIELDS}), sort_keys=True, default=str
+    )
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
@@ -91,8 +119,14 @@ def save_policy_file(path, modules: Mapping[str, Any], extra: Mapping) -> Path:
     """A policy-only file: the weights the policy runs (``modules``, e.g. ``{"actor": actor}``) and
     the provenance ``extra``, no optimiser, buffer or RNG state. :func:`load_policy` reads it like
     a checkpoint; this is what a results registry keeps."""
-    state = {"kind": POLICY_KIND, "modules": {k: m.state_dict() for k, m in modules.items()}, "extra": dict(extra),
-             "counters": {}, "buffer": None, "rng": None}
+    state = {
+        "kind": POLICY_KIND,
+        "modules": {k: m.state_dict() for k, m in modules.items()},
+        "extra": dict(extra),
+        "counters": {},
+        "buffer": None,
+        "rng": None,
+    }
     return save_state(path, state)
 
 
@@ -107,21 +141,29 @@ def read_checkpoint(path, mmap: bool = False) -> dict:
     return state
 
 
-def check_provenance(path, extra: Mapping, *, algo: str | tuple[str, ...] | None = None, env=None) -> None:
+def check_provenance(
+    path, extra: Mapping, *, algo: str | tuple[str, ...] | None = None, env=None
+) -> None:
     """Refuse a checkpoint written by another algorithm, or for another scenario, number of
     AUVs or observation size than ``env``'s."""
     if algo is not None:
         allowed = (algo,) if isinstance(algo, str) else tuple(algo)
         if extra.get("algo") not in allowed:
-            raise ValueError(f"{path}: checkpoint of algorithm {extra.get('algo')!r}, expected {' or '.join(allowed)}")
+            raise ValueError(
+                f"{path}: checkpoint of algorithm {extra.get('algo')!r}, expected "
+                f"{' or '.join(allowed)}"
+            )
     if env is not None:
         for key, value in env_identity(env).items():
             if key in extra and extra[key] != value:
-                raise ValueError(f"{path}: checkpoint {key} is {extra[key]!r} but the env's is {value!r}")
+                raise ValueError(
+                    f"{path}: checkpoint {key} is {extra[key]!r} but the env's is {value!r}"
+                )
 
 
 def load_actor_weights(agent, modules: Mapping) -> None:
-    """Load a SAC-style agent's actor from a checkpoint (its whole ``loss``) or a policy file (``actor``)."""
+    """Load a SAC-style agent's actor from a checkpoint (its whole ``loss``) or a
+    policy file (``actor``)."""
     if "actor" in modules:
         agent.actor.load_state_dict(modules["actor"])
     else:
@@ -144,6 +186,9 @@ def load_policy(path, env):
     if algo not in POLICY_LOADERS:
         import_learners()
     if algo not in POLICY_LOADERS:
-        raise ValueError(f"{path}: checkpoint names no known algorithm (algo={algo!r}; known: {sorted(POLICY_LOADERS)})")
+        raise ValueError(
+            f"{path}: checkpoint names no known algorithm (algo={algo!r}; known: "
+            f"{sorted(POLICY_LOADERS)})"
+        )
     check_provenance(path, extra, env=env)
     return POLICY_LOADERS[algo](state, env)

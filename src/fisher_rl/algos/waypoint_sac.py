@@ -1,12 +1,14 @@
-"""The point-reaching SAC: the learner of the sim2sim expert's waypoint policy (docs/references.md §4.1).
+"""The point-reaching SAC: the learner of the sim2sim expert's waypoint policy
+(docs/references.md §4.1).
 
 One AUV in :class:`~fisher_rl.envs.waypoint.WaypointEnv` learns to follow a moving goal point with
 plain TorchRL SAC (``SACLoss`` with two Q-nets, ``SoftUpdate``), trained off-policy on the one
 :class:`~fisher_rl.train.trainer.Trainer` like MADAC and MASAC. What makes it reach its tracking
 error within a CPU budget (docs of :mod:`fisher_rl.experts.waypoint_policy`): every transition also
 stored mirrored about the AUV's x axis (``mirror``), potential-based shaping of the rewards it
-learns from (``progress_shaping``), fine goal inputs (``fine_gain``), ``gamma = 0.97``, and an EMA of
-the actor's weights (``ema_decay``), which is the policy that validation scores and the run keeps.
+learns from (``progress_shaping``), fine goal inputs (``fine_gain``), ``gamma = 0.97``, and an EMA
+of the actor's weights (``ema_decay``), which is the policy that validation
+scores and the run keeps.
 """
 
 from __future__ import annotations
@@ -35,8 +37,14 @@ from .registry import register_policy_loader
 __all__ = ["WaypointSACConfig", "WaypointSAC", "WAYPOINT_KEYS"]
 
 #: what the replay buffer keeps of a step
-WAYPOINT_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
-                 ("next", "terminated"))
+WAYPOINT_KEYS = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+)
 
 
 @dataclass
@@ -77,8 +85,10 @@ class WaypointSACConfig(AlgorithmConfig):
         if not 0 <= self.ema_decay < 1:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if not 0 < self.lr_final_fraction <= 1 or self.lr_decay_updates < 1:
-            raise ValueError(f"lr_final_fraction must be in (0, 1] and lr_decay_updates >= 1, got "
-                             f"{self.lr_final_fraction}, {self.lr_decay_updates}")
+            raise ValueError(
+                f"lr_final_fraction must be in (0, 1] and lr_decay_updates >= 1, got "
+                f"{self.lr_final_fraction}, {self.lr_decay_updates}"
+            )
 
 
 class WaypointSAC(Learner):
@@ -92,26 +102,47 @@ class WaypointSAC(Learner):
         super().__init__()
         self.cfg, self.specs = cfg, specs
         bounds = (specs.action_low, specs.action_high)
-        net = {"hidden": cfg.hidden, "obs_scale": cfg.obs_scale, "fine_gain": cfg.fine_gain, "bounds": bounds}
+        net = {
+            "hidden": cfg.hidden,
+            "obs_scale": cfg.obs_scale,
+            "fine_gain": cfg.fine_gain,
+            "bounds": bounds,
+        }
         self.actor = make_waypoint_actor(**net)
         qvalue = make_waypoint_qvalue(**net)
         self.ema_actor = copy.deepcopy(self.actor) if cfg.ema_decay > 0 else None
-        self.loss = SACLoss(self.actor, qvalue, num_qvalue_nets=2, loss_function="l2", alpha_init=cfg.alpha_init,
-                            target_entropy=cfg.target_entropy, action_spec=self.actor.spec)
+        self.loss = SACLoss(
+            self.actor,
+            qvalue,
+            num_qvalue_nets=2,
+            loss_function="l2",
+            alpha_init=cfg.alpha_init,
+            target_entropy=cfg.target_entropy,
+            action_spec=self.actor.spec,
+        )
         self.loss.make_value_estimator(gamma=cfg.gamma)
         self.target_updater = SoftUpdate(self.loss, tau=cfg.tau)
-        self.actor_params = [p for p in self.loss.actor_network_params.values(True, True) if p.requires_grad]
-        self.critic_params = [p for p in self.loss.qvalue_network_params.values(True, True) if p.requires_grad]
+        self.actor_params = [
+            p for p in self.loss.actor_network_params.values(True, True) if p.requires_grad
+        ]
+        self.critic_params = [
+            p for p in self.loss.qvalue_network_params.values(True, True) if p.requires_grad
+        ]
         self.optimizers = {
             "opt_actor": torch.optim.Adam(self.actor_params, lr=cfg.lr_actor),
             "opt_critic": torch.optim.Adam(self.critic_params, lr=cfg.lr_critic),
             "opt_alpha": torch.optim.Adam([self.loss.log_alpha], lr=cfg.lr_alpha),
         }
         # the linear decay of the actor's and the critic's learning rates (torch's scheduler)
-        self.schedulers = {k: torch.optim.lr_scheduler.LinearLR(self.optimizers[k], start_factor=1.0,
-                                                                end_factor=cfg.lr_final_fraction,
-                                                                total_iters=cfg.lr_decay_updates)
-                           for k in ("opt_actor", "opt_critic")}
+        self.schedulers = {
+            k: torch.optim.lr_scheduler.LinearLR(
+                self.optimizers[k],
+                start_factor=1.0,
+                end_factor=cfg.lr_final_fraction,
+                total_iters=cfg.lr_decay_updates,
+            )
+            for k in ("opt_actor", "opt_critic")
+        }
 
     # -- the policy
     def policy(self):
@@ -128,12 +159,17 @@ class WaypointSAC(Learner):
         return {t: self.kept_actor() for t in tasks}
 
     def checkpoint_modules(self) -> dict:
-        mods = {"loss": self.loss, **self.optimizers, **{f"sched_{k}": v for k, v in self.schedulers.items()}}
+        mods = {
+            "loss": self.loss,
+            **self.optimizers,
+            **{f"sched_{k}": v for k, v in self.schedulers.items()},
+        }
         return {**mods, "ema_actor": self.ema_actor} if self.ema_actor is not None else mods
 
     # -- data and updates
     def transitions(self, flat: TensorDictBase) -> TensorDictBase:
-        """The stored keys of flat env steps, shaped (``progress_shaping``) and mirrored (``mirror``)."""
+        """The stored keys of flat env steps, shaped (``progress_shaping``) and
+        mirrored (``mirror``)."""
         rows = flat.select(*WAYPOINT_KEYS)
         if self.cfg.progress_shaping:
             rows = shaped(rows, self.cfg.progress_shaping, self.cfg.gamma)
@@ -154,8 +190,11 @@ class WaypointSAC(Learner):
         self.target_updater.step()
         if self.ema_actor is not None:
             with torch.no_grad():
-                torch._foreach_lerp_(list(self.ema_actor.parameters()), list(self.actor.parameters()),
-                                     1.0 - self.cfg.ema_decay)
+                torch._foreach_lerp_(
+                    list(self.ema_actor.parameters()),
+                    list(self.actor.parameters()),
+                    1.0 - self.cfg.ema_decay,
+                )
         for sched in self.schedulers.values():
             sched.step()
         return {k: out[k].detach() for k in ("loss_qvalue", "loss_actor", "alpha", "entropy")}
@@ -163,8 +202,11 @@ class WaypointSAC(Learner):
 
 @register_policy_loader("waypoint")
 def policy_from_checkpoint(state: Mapping, env):
-    """The kept actor of a point-reaching SAC checkpoint or policy file, for ``env`` (a WaypointEnv)."""
-    learner = WaypointSAC(WaypointSACConfig.from_record(state["extra"]["config"]), AgentSpecs.of_env(env))
+    """The kept actor of a point-reaching SAC checkpoint or policy file, for
+    ``env`` (a WaypointEnv)."""
+    learner = WaypointSAC(
+        WaypointSACConfig.from_record(state["extra"]["config"]), AgentSpecs.of_env(env)
+    )
     modules = state["modules"]
     if "actor" in modules:  # a policy file: the kept actor alone
         learner.actor.load_state_dict(modules["actor"])

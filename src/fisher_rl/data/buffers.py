@@ -27,7 +27,9 @@ class WeightedSliceSampler(Sampler):
     this torchrl build cannot load against torch 2.13; the weights here never change, so an
     inverse-CDF draw (``searchsorted`` on their cumulative sum) is all it takes."""
 
-    def __init__(self, start_weights: torch.Tensor, slice_len: int, generator: torch.Generator | None = None):
+    def __init__(
+        self, start_weights: torch.Tensor, slice_len: int, generator: torch.Generator | None = None
+    ):
         super().__init__()
         w = torch.as_tensor(start_weights, dtype=torch.float64).reshape(-1)
         self.slice_len = int(slice_len)
@@ -36,8 +38,13 @@ class WeightedSliceSampler(Sampler):
 
     def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
         if batch_size % self.slice_len:
-            raise ValueError(f"batch_size ({batch_size}) must be a multiple of slice_len ({self.slice_len})")
-        u = torch.rand(batch_size // self.slice_len, dtype=torch.float64, generator=self._rng) * self._cdf[-1]
+            raise ValueError(
+                f"batch_size ({batch_size}) must be a multiple of slice_len ({self.slice_len})"
+            )
+        u = (
+            torch.rand(batch_size // self.slice_len, dtype=torch.float64, generator=self._rng)
+            * self._cdf[-1]
+        )
         starts = torch.searchsorted(self._cdf, u, right=True).clamp_max(len(self._cdf) - 1)
         return (starts.unsqueeze(1) + torch.arange(self.slice_len)).reshape(-1), {}
 
@@ -86,7 +93,8 @@ def _load(source: str | os.PathLike | TensorDictBase) -> TensorDictBase:
     td = source if isinstance(source, TensorDictBase) else read_dataset(source)
     if td.batch_dims != 1 or td.batch_size[0] == 0:
         raise DatasetError(
-            f"{_name(source)}: expected a non-empty dataset of batch_size [T], got {list(td.batch_size)}"
+            f"{_name(source)}: expected a non-empty dataset of batch_size [T], got "
+            f"{list(td.batch_size)}"
         )
     return td
 
@@ -149,7 +157,8 @@ def load_sequences(
     name = _name(source)
     if slice_len < 1 or batch_size % slice_len:
         raise DatasetError(
-            f"{name}: batch_size ({batch_size}) must be a positive multiple of slice_len ({slice_len})"
+            f"{name}: batch_size ({batch_size}) must be a positive multiple of "
+            f"slice_len ({slice_len})"
         )
     td = _load(source)
     ep = td.get("episode").reshape(-1) if "episode" in td.keys() else None
@@ -158,7 +167,8 @@ def load_sequences(
     longest = int(torch.diff(_episode_bounds(ep)).max())
     if longest < slice_len:
         raise DatasetError(
-            f"{name}: every episode is shorter than slice_len={slice_len} (longest has {longest} steps)"
+            f"{name}: every episode is shorter than slice_len={slice_len} (longest "
+            f"has {longest} steps)"
         )
     if start_weights is None:
         sampler = SliceSampler(
@@ -167,8 +177,12 @@ def load_sequences(
         return _filled(td, sampler, batch_size, device, **rb_kwargs)
     w = torch.as_tensor(start_weights, dtype=torch.float64).reshape(-1)
     if w.shape[0] != len(ep) or not bool(torch.isfinite(w).all()) or bool((w < 0).any()):
-        raise DatasetError(f"{name}: start_weights must be {len(ep)} finite values >= 0, one per step")
+        raise DatasetError(
+            f"{name}: start_weights must be {len(ep)} finite values >= 0, one per step"
+        )
     w = torch.where(slice_starts(ep, slice_len), w, torch.zeros_like(w))
     if not bool((w > 0).any()):
-        raise DatasetError(f"{name}: no step with start_weights > 0 can start a slice of {slice_len} steps")
+        raise DatasetError(
+            f"{name}: no step with start_weights > 0 can start a slice of {slice_len} steps"
+        )
     return _filled(td, WeightedSliceSampler(w, slice_len), batch_size, device, **rb_kwargs)

@@ -70,7 +70,8 @@ def schema() -> bytes:
 
 
 def obstacles_from(metadata: dict[str, Any]) -> list[tuple[float, float, float]]:
-    """``[[x, y, r], ...]`` from ``metadata["scenario"]["obstacles"]`` or ``metadata["obstacles"]``; [] if absent or malformed."""
+    """``[[x, y, r], ...]`` from ``metadata["scenario"]["obstacles"]`` or ``metadata["obstacles"]``;
+    [] if absent or malformed."""
     scenario = metadata.get("scenario")
     obs = scenario.get("obstacles") if isinstance(scenario, dict) else None
     obs = metadata.get("obstacles") if obs is None else obs
@@ -117,7 +118,8 @@ class SceneWriter:
         return cls(td, metadata, every, step_ns)
 
     def _scale(self) -> float:
-        """Marker size: 2% of the extent of all positions, so markers are visible at any world scale."""
+        """Marker size: 2% of the extent of all positions, so markers are
+        visible at any world scale."""
         parts = [p[..., :2].reshape(-1, 2) for p in (self.agents, self.target) if p is not None]
         pts = torch.cat(parts).double() if parts else torch.zeros(0, 2)
         pts = pts[torch.isfinite(pts).all(-1)]
@@ -133,15 +135,21 @@ class SceneWriter:
             )
 
     def add_episodes(self, writer, starts: list[int], lengths: list[int], ids: list[int]) -> None:
-        """Every ``every``-th step of each episode on :data:`TOPIC`; the obstacles once, at the first step."""
+        """Every ``every``-th step of each episode on :data:`TOPIC`; the obstacles
+        once, at the first step."""
         if self.obstacles and starts:
             t_ns = starts[0] * self.step_ns
             entity = _entity("obstacles", t_ns)
             for x, y, r in self.obstacles:
-                entity.cylinders.append(CylinderPrimitive(
-                    pose=Pose(position=Vector3(x=x, y=y, z=0.0), orientation=Quaternion(w=1.0)),
-                    size=Vector3(x=2 * r, y=2 * r, z=0.2 * self.scale), bottom_scale=1.0,
-                    top_scale=1.0, color=_OBSTACLE_COLOR))
+                entity.cylinders.append(
+                    CylinderPrimitive(
+                        pose=Pose(position=Vector3(x=x, y=y, z=0.0), orientation=Quaternion(w=1.0)),
+                        size=Vector3(x=2 * r, y=2 * r, z=0.2 * self.scale),
+                        bottom_scale=1.0,
+                        top_scale=1.0,
+                        color=_OBSTACLE_COLOR,
+                    )
+                )
             update = SceneUpdate(entities=[entity])
             writer.add_message(self.obstacle_channel, t_ns, update.SerializeToString(), t_ns)
         for start, length, episode in zip(starts, lengths, ids, strict=True):
@@ -149,19 +157,30 @@ class SceneWriter:
 
     def _templates(self, n_agents: int) -> tuple[list[SceneEntity], SceneEntity]:
         """One AUV entity per agent and the target entity, all but pose, stamp and metadata values
-        filled in: each step copies them (building every field anew is twice as slow)."""
+        filled in: each step copies them, which is cheaper than building every field anew."""
         s = self.scale
         meta = {"episode": "", "step": ""}
         auvs = []
         for a in range(n_agents):
             e = _entity(f"auv/{a}", 0, meta)
-            e.arrows.append(ArrowPrimitive(shaft_length=1.5 * s, shaft_diameter=0.4 * s,
-                                           head_length=0.8 * s, head_diameter=0.9 * s,
-                                           color=_AUV_COLOR))
+            e.arrows.append(
+                ArrowPrimitive(
+                    shaft_length=1.5 * s,
+                    shaft_diameter=0.4 * s,
+                    head_length=0.8 * s,
+                    head_diameter=0.9 * s,
+                    color=_AUV_COLOR,
+                )
+            )
             auvs.append(e)
         target = _entity("target", 0, meta)
-        target.spheres.append(SpherePrimitive(pose=Pose(orientation=Quaternion(w=1.0)),
-                                              size=Vector3(x=s, y=s, z=s), color=_TARGET_COLOR))
+        target.spheres.append(
+            SpherePrimitive(
+                pose=Pose(orientation=Quaternion(w=1.0)),
+                size=Vector3(x=s, y=s, z=s),
+                color=_TARGET_COLOR,
+            )
+        )
         return auvs, target
 
     def _episode(self, writer, start: int, length: int, episode: int) -> None:
@@ -191,8 +210,9 @@ class SceneWriter:
             writer.add_message(self.channel, t_ns, update.SerializeToString(), t_ns)
 
     @staticmethod
-    def _add(update: SceneUpdate, template: SceneEntity, t_ns: int, episode: int,
-             step: int) -> SceneEntity:
+    def _add(
+        update: SceneUpdate, template: SceneEntity, t_ns: int, episode: int, step: int
+    ) -> SceneEntity:
         """A copy of ``template`` appended to ``update``, stamped and labelled with its episode
         and step."""
         entity = update.entities.add()

@@ -206,14 +206,18 @@ class _Layout:
 
 
 def _too_new(path: Path, version: int) -> str:
-    return f"{path}: dataset schema version {version} is newer than this fisher_rl supports ({SCHEMA_VERSION}); upgrade fisher_rl"
+    return (
+        f"{path}: dataset schema version {version} is newer than this fisher_rl supports "
+        f"({SCHEMA_VERSION}); upgrade fisher_rl"
+    )
 
 
 # ----------------------------------------------------------------------------- messages
 
 
 def _byte_view(t: torch.Tensor) -> np.ndarray:
-    """The raw bytes of ``t`` (C order, host byte order) as a flat uint8 array, no copy if contiguous."""
+    """The raw bytes of ``t`` (C order, host byte order) as a flat uint8 array,
+    no copy if contiguous."""
     return t.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy()
 
 
@@ -257,7 +261,8 @@ def _decode_plan(layout: _Layout, tensors: list[torch.Tensor]) -> list[tuple[int
 def _decode_into(
     src: np.ndarray, plan: list[tuple[int, int, np.ndarray]], row: int, n: int, off: int = 0
 ) -> None:
-    """Copy each key's block of the message at ``src[off:]`` (uint8) into rows ``row:row+n``: one memcpy per key."""
+    """Copy each key's block of the message at ``src[off:]`` (uint8) into rows
+    ``row:row+n``: one memcpy per key."""
     base = off + HEADER.size
     for step_nbytes, step_offset, out in plan:
         a = base + n * step_offset
@@ -292,5 +297,3 @@ class _Sequencer:
         cur[2] += n
         self.next_step += n
         return cur[2] == length
-
-

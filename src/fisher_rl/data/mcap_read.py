@@ -397,7 +397,8 @@ def _chunk_data(
 
 
 def _chunk_messages(buf, channel_id: int) -> Iterator[tuple[int, int]]:
-    """(offset, size) of the payload of each Message record on ``channel_id`` in a chunk's records."""
+    """(offset, size) of the payload of each Message record on
+    ``channel_id`` in a chunk's records."""
     o, end = 0, len(buf)
     while o < end:
         opcode, length = _RECORD.unpack_from(buf, o)
@@ -415,7 +416,8 @@ def iter_episodes(
     keys: Iterable[str | Sequence[str]] | None = None,
     recover: bool = False,
 ) -> Iterator[TensorDict]:
-    """Yield one episode at a time (batch_size ``[L]``), holding one chunk and one episode in memory.
+    """Yield one episode at a time (batch_size ``[L]``), holding one chunk
+    and one episode in memory.
 
     The file is validated before the first episode is yielded. With
     ``recover=True`` a damaged file is read sequentially and iteration stops
@@ -433,7 +435,8 @@ def iter_episodes(
 def _episodes(
     messages: Iterator[bytes], source, path: Path, keys, recover: bool
 ) -> Iterator[TensorDict]:
-    """Assemble episodes from data messages; ``source.layout`` is known once the first one arrives."""
+    """Assemble episodes from data messages; ``source.layout`` is known once
+    the first one arrives."""
     seq = _Sequencer(path)
     layout = tensors = plan = None
     for data in messages:  # a damaged source either raises or (recover) has already stopped
@@ -456,7 +459,8 @@ def _episodes(
 
 
 class _Scan:
-    """Sequential record reader for damaged files: yields data messages until the first bad record."""
+    """Sequential record reader for damaged files: yields data messages
+    until the first bad record."""
 
     def __init__(self, path: Path):
         self.path = path

@@ -53,7 +53,8 @@ def _provenance() -> tuple[str, str]:
 
 
 def _episode_runs(td: TensorDictBase, path: Path) -> tuple[list[int], list[int], list[int]]:
-    """(start, length, id) of each contiguous run of equal ``"episode"`` values; ids must not repeat."""
+    """(start, length, id) of each contiguous run of equal ``"episode"``
+    values; ids must not repeat."""
     if "episode" not in td.keys():
         raise DatasetError(
             f"{path}: dataset has no 'episode' key (required: int64 episode id per step)"
@@ -67,7 +68,8 @@ def _episode_runs(td: TensorDictBase, path: Path) -> tuple[list[int], list[int],
         or ep.numel() != T
     ):
         raise DatasetError(
-            f"{path}: 'episode' must be an integer tensor of shape [T] or [T, 1], got {ep.dtype} {list(ep.shape)}"
+            f"{path}: 'episode' must be an integer tensor of shape [T] or [T, 1], got "
+            f"{ep.dtype} {list(ep.shape)}"
         )
     ep = ep.reshape(T).cpu()
     if T == 0:
@@ -80,7 +82,8 @@ def _episode_runs(td: TensorDictBase, path: Path) -> tuple[list[int], list[int],
     if (counts > 1).any():
         bad = int(uniq[counts > 1][0])
         raise DatasetError(
-            f"{path}: episode id {bad} appears in more than one contiguous run; episodes must be contiguous"
+            f"{path}: episode id {bad} appears in more than one contiguous run; "
+            "episodes must be contiguous"
         )
     return starts.tolist(), lengths.tolist(), ids.tolist()
 
@@ -118,7 +121,8 @@ def write_dataset(
         )
     if not isinstance(td, TensorDictBase) or td.batch_dims != 1:
         raise DatasetError(
-            f"{path}: expected a TensorDict with batch_size [T], got {getattr(td, 'batch_size', type(td))}"
+            f"{path}: expected a TensorDict with batch_size [T], got "
+            f"{getattr(td, 'batch_size', type(td))}"
         )
     if sys.byteorder != "little":
         raise DatasetError(f"{path}: writing on a big-endian host is not supported")
@@ -154,12 +158,13 @@ def write_dataset(
                 enable_data_crcs=True,
             )
             w.start(profile="", library=f"fisher_rl/{version}; {LIBRARY_IDENTIFIER}")
+            now = datetime.datetime.now(datetime.timezone.utc)
             w.add_metadata(META_FORMAT, {
                 "format": FORMAT,
                 "schema_version": str(SCHEMA_VERSION),
                 "code_version": version,
                 "git_hash": git_hash,
-                "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                "created_utc": now.isoformat(timespec="seconds"),
                 "torch_version": torch.__version__,
                 "byte_order": "little",
                 "data_topic": DATA_TOPIC,
@@ -232,5 +237,3 @@ def _publish(tmp: Path, path: Path, overwrite: bool) -> None:
             os.fsync(fd)
         finally:
             os.close(fd)
-
-

@@ -37,8 +37,12 @@ def gather_others(x: torch.Tensor, others: torch.Tensor) -> torch.Tensor:
     return x.index_select(1, others.flatten()).view(b, n, n - 1, f)
 
 
-def world_geometry(pos: torch.Tensor, target: torch.Tensor, obstacles: torch.Tensor,
-                   others: torch.Tensor | None = None) -> Geometry:
+def world_geometry(
+    pos: torch.Tensor,
+    target: torch.Tensor,
+    obstacles: torch.Tensor,
+    others: torch.Tensor | None = None,
+) -> Geometry:
     """``pos`` ``[B, N, 2]``, ``target`` ``[B, 2]``, ``obstacles`` ``[M, 3]``."""
     if others is None:
         others = others_index(pos.shape[-2], pos.device)

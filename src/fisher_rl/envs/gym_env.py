@@ -95,8 +95,10 @@ class TrackingGymEnv(gymnasium.Env):
                 f"{self.metadata['render_modes']}"
             )
         if "num_envs" in kwargs:
-            raise ValueError("TrackingGymEnv is a single environment; num_envs cannot be set "
-                             "(use gymnasium.vector or the TorchRL env for batches)")
+            raise ValueError(
+                "TrackingGymEnv is a single environment; num_envs cannot be set "
+                "(use gymnasium.vector or the TorchRL env for batches)"
+            )
         self.render_mode = render_mode
         self.torchrl_env: TrackingEnv = make_env(
             scenario, num_envs=1, n_agents=n_agents, seed=seed, **kwargs
@@ -118,7 +120,8 @@ class TrackingGymEnv(gymnasium.Env):
         self._action = torch.zeros(1, self.n_agents, 2, device=env.device)
         self._step_in = TensorDict(
             {"agents": TensorDict({"action": self._action}, batch_size=(1, self.n_agents))},
-            batch_size=(1,), device=env.device,
+            batch_size=(1,),
+            device=env.device,
         )
         self._has_reset = False
         self._trail: list[np.ndarray] = []

@@ -23,11 +23,26 @@ __all__ = ["TrackingKernel"]
 
 class TrackingKernel:
     def __init__(
-        self, *, model: VehicleModel, path: CompiledPath, obstacles: torch.Tensor, others: torch.Tensor,
-        sonar: SonarParams, reward: RewardConfig, detection_radius: float, comm_range: float,
-        dt: float, substeps: int, act_low: torch.Tensor, act_high: torch.Tensor,
-        n_obstacles_observed: int, mask_undetected_target: bool, collision_distance: float,
-        lost_target_timeout: float, max_steps: int, compile: bool = False,
+        self,
+        *,
+        model: VehicleModel,
+        path: CompiledPath,
+        obstacles: torch.Tensor,
+        others: torch.Tensor,
+        sonar: SonarParams,
+        reward: RewardConfig,
+        detection_radius: float,
+        comm_range: float,
+        dt: float,
+        substeps: int,
+        act_low: torch.Tensor,
+        act_high: torch.Tensor,
+        n_obstacles_observed: int,
+        mask_undetected_target: bool,
+        collision_distance: float,
+        lost_target_timeout: float,
+        max_steps: int,
+        compile: bool = False,
     ):
         self.model, self.path, self.obstacles, self.others = model, path, obstacles, others
         self.sonar, self.reward_cfg = sonar, reward
@@ -56,11 +71,19 @@ class TrackingKernel:
         auv_vel = torch.stack((c * u - sn * v, sn * u + c * v), dim=-1)
         geo = world_geometry(eta[..., :2], tgt, self.obstacles, self.others)
         obs = build_observation(
-            geo, psi, auv_vel, tgt_vel, self.others, sonar=self.sonar,
-            detection_radius=self.detection_radius, comm_range=self.comm_range,
+            geo,
+            psi,
+            auv_vel,
+            tgt_vel,
+            self.others,
+            sonar=self.sonar,
+            detection_radius=self.detection_radius,
+            comm_range=self.comm_range,
             n_obstacles_observed=self.n_obstacles_observed,
-            mask_undetected_target=self.mask_undetected_target, noise=noise,
-            heading_cos_sin=(c, sn), obstacle_radius=self.obstacles[:, 2],
+            mask_undetected_target=self.mask_undetected_target,
+            noise=noise,
+            heading_cos_sin=(c, sn),
+            obstacle_radius=self.obstacles[:, 2],
         )
         return obs, geo, tgt, tgt_vel
 
@@ -77,7 +100,9 @@ class TrackingKernel:
         steps = steps + 1.0
         obs, geo, tgt, tgt_vel = self.observe(eta, nu, s, speed, noise)
         reward = tracking_reward(geo.d_target, geo.d_others, geo.d_obstacle, self.reward_cfg)
-        collided = (geo.d_obstacle < 0).flatten(1).any(-1) | (geo.d_others < self.collision_distance).flatten(1).any(-1)
+        collided = (geo.d_obstacle < 0).flatten(1).any(-1) | (
+            geo.d_others < self.collision_distance
+        ).flatten(1).any(-1)
         seen = (geo.d_target <= self.detection_radius).any(-1)
         lost = torch.where(seen, torch.zeros_like(lost), lost + self.dt)
         terminated = collided | (lost >= self.lost_target_timeout)

@@ -17,8 +17,12 @@ from ..sim.sonar import SonarParams, passive_echo_margin
 __all__ = ["INDICATORS", "tracking_indicators", "algebraic_connectivity", "closest_obstacle_edge"]
 
 INDICATORS = (
-    "min_distance_mean", "min_distance_std", "consistency_mean", "consistency_std",
-    "min_obstacle_distance", "danger_time",
+    "min_distance_mean",
+    "min_distance_std",
+    "consistency_mean",
+    "consistency_std",
+    "min_obstacle_distance",
+    "danger_time",
 )
 
 
@@ -44,10 +48,13 @@ def algebraic_connectivity(pos: torch.Tensor, sonar: SonarParams = SonarParams()
 
 def closest_obstacle_edge(auv_pos: torch.Tensor, obstacles: torch.Tensor) -> torch.Tensor:
     """``[...]``: the distance from the AUVs ``[..., N, 2]`` to the nearest obstacle edge
-    (``obstacles`` ``[M, 3]``: x, y, radius), the smallest over AUVs and obstacles (+inf for none)."""
+    (``obstacles`` ``[M, 3]``: x, y, radius), the smallest over AUVs and
+    obstacles (+inf for none)."""
     if not obstacles.numel():
         return torch.full(auv_pos.shape[:-2], math.inf, dtype=auv_pos.dtype, device=auv_pos.device)
-    edge = torch.linalg.vector_norm(auv_pos.unsqueeze(-2) - obstacles[:, :2], dim=-1) - obstacles[:, 2]
+    edge = (
+        torch.linalg.vector_norm(auv_pos.unsqueeze(-2) - obstacles[:, :2], dim=-1) - obstacles[:, 2]
+    )
     return edge.flatten(-2).amin(-1)
 
 
@@ -74,7 +81,9 @@ def tracking_indicators(
         valid = torch.ones(auv_pos.shape[:-2], dtype=torch.bool, device=auv_pos.device)
     d_t = torch.linalg.vector_norm(auv_pos - target_pos.unsqueeze(-2), dim=-1).amin(-1)
     iu = torch.triu_indices(n, n, 1, device=auv_pos.device)
-    d_pair = torch.linalg.vector_norm(auv_pos[..., iu[0], :] - auv_pos[..., iu[1], :], dim=-1).mean(-1)
+    d_pair = torch.linalg.vector_norm(auv_pos[..., iu[0], :] - auv_pos[..., iu[1], :], dim=-1).mean(
+        -1
+    )
     md_mean, md_std = _masked_mean_std(d_t, valid)
     c_mean, c_std = _masked_mean_std(d_pair, valid)
     if obstacles.numel():

@@ -33,18 +33,22 @@ def mirror_observation(obs: torch.Tensor) -> torch.Tensor:
     n, d = obs.shape[-2], obs.shape[-1]
     n_others = n - 1
     if d < 4 + 4 * n_others or (d - 4 - 4 * n_others) % 2:
-        raise ValueError(f"observation size {d} does not fit the layout 4 + 4 (N - 1) + 2 N_o for N = {n}")
+        raise ValueError(
+            f"observation size {d} does not fit the layout 4 + 4 (N - 1) + 2 N_o for N = {n}"
+        )
     sign = torch.ones(d, dtype=obs.dtype, device=obs.device)
     sign[1::2] = -1.0
     out = obs.flip(-2) * sign
     if n_others > 1:
-        others = out[..., 4:4 + 4 * n_others].unflatten(-1, (n_others, 4)).flip(-2).flatten(-2)
-        out = torch.cat((out[..., :4], others, out[..., 4 + 4 * n_others:]), dim=-1)
+        others = out[..., 4 : 4 + 4 * n_others].unflatten(-1, (n_others, 4)).flip(-2).flatten(-2)
+        out = torch.cat((out[..., :4], others, out[..., 4 + 4 * n_others :]), dim=-1)
     return out
 
 
 def mirror_action(action: torch.Tensor) -> torch.Tensor:
     """``[..., N, 2]`` (surge speed, yaw rate) actions of the mirrored world, AUVs reversed."""
     if action.shape[-1] != 2:
-        raise ValueError(f"actions have {action.shape[-1]} entries, expected 2 (surge speed, yaw rate)")
+        raise ValueError(
+            f"actions have {action.shape[-1]} entries, expected 2 (surge speed, yaw rate)"
+        )
     return action.flip(-2) * action.new_tensor([1.0, -1.0])

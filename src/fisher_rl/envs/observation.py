@@ -57,11 +57,18 @@ def build_observation(
     m = geo.rel_obstacle.shape[-2]
     vel_others = gather_others(auv_vel, others) - auv_vel.unsqueeze(-2)
     vecs = torch.cat(
-        (geo.rel_target.unsqueeze(-2), (target_vel.unsqueeze(-2) - auv_vel).unsqueeze(-2),
-         geo.rel_others, vel_others, geo.rel_obstacle),
+        (
+            geo.rel_target.unsqueeze(-2),
+            (target_vel.unsqueeze(-2) - auv_vel).unsqueeze(-2),
+            geo.rel_others,
+            vel_others,
+            geo.rel_obstacle,
+        ),
         dim=-2,
     )  # [B, N, 2 + 2 (N-1) + M, 2] world frame
-    c, s = heading_cos_sin if heading_cos_sin is not None else (torch.cos(heading), torch.sin(heading))
+    c, s = (
+        heading_cos_sin if heading_cos_sin is not None else (torch.cos(heading), torch.sin(heading))
+    )
     c, s = c.unsqueeze(-1), s.unsqueeze(-1)
     x, y = vecs[..., 0], vecs[..., 1]
     body = torch.stack((c * x + s * y, c * y - s * x), dim=-1)  # rotate by -heading
@@ -70,15 +77,28 @@ def build_observation(
         rel = rel + noise
     # visibility of each relative-state row: target rows by detection, others by comm range
     ones = torch.ones_like(geo.d_target).unsqueeze(-1)
-    seen_t = (geo.d_target <= detection_radius).unsqueeze(-1).to(rel.dtype) if mask_undetected_target else ones
+    seen_t = (
+        (geo.d_target <= detection_radius).unsqueeze(-1).to(rel.dtype)
+        if mask_undetected_target
+        else ones
+    )
     in_range = (geo.d_others <= comm_range).to(rel.dtype)
     vis = torch.cat((seen_t, seen_t, in_range, in_range), dim=-1)  # [B, N, 2 N]
     rel = rel * vis.unsqueeze(-1)
     target_part = rel[..., :2, :].reshape(b, n, 4)
     # per other AUV: (dx, dy, dvx, dvy)
-    others_part = torch.stack((rel[..., 2 : n + 1, :], rel[..., n + 1 :, :]), dim=-2).reshape(b, n, 4 * (n - 1))
-    obs_part = _obstacle_features(geo.d_obstacle, body[..., 2 * n :, :], sonar, detection_radius,
-                                  n_obstacles_observed, m, obstacle_radius)
+    others_part = torch.stack((rel[..., 2 : n + 1, :], rel[..., n + 1 :, :]), dim=-2).reshape(
+        b, n, 4 * (n - 1)
+    )
+    obs_part = _obstacle_features(
+        geo.d_obstacle,
+        body[..., 2 * n :, :],
+        sonar,
+        detection_radius,
+        n_obstacles_observed,
+        m,
+        obstacle_radius,
+    )
     return torch.cat((target_part, others_part, obs_part), dim=-1)
 
 
@@ -91,7 +111,8 @@ def _obstacle_features(edge, body_rel, sonar, detection_radius, k, m, radius=Non
     centre = (edge + radius) if radius is not None else norm2(body_rel)
     body_rel = body_rel / centre.clamp_min(1e-6).unsqueeze(-1)
     kk = min(k, m)
-    if m == 2:  # the shipped scenarios: an elementwise swap that torch.compile fuses (topk does not)
+    if m == 2:
+        # the shipped scenarios: an elementwise swap that torch.compile fuses (topk does not)
         swap = edge[..., 1] < edge[..., 0]
         e0, e1 = edge[..., 0], edge[..., 1]
         b0, b1 = body_rel[..., 0, :], body_rel[..., 1, :]

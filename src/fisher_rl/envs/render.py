@@ -11,8 +11,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-AUV_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink",
-              "tab:olive", "tab:cyan")
+AUV_COLORS = (
+    "tab:blue",
+    "tab:orange",
+    "tab:green",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+)
 
 #: inches beside a scene's axes that its labels take (left + right: the y tick labels and label;
 #: bottom + top: the x tick labels and label, the title): a figure of the scene's shape plus this
@@ -34,7 +42,9 @@ def disc_corners(obstacles, grow: float = 0.0) -> np.ndarray:
 def scene_extent(parts, pad: float = 6.0) -> tuple[np.ndarray, np.ndarray]:
     """The lower-left and upper-right corners (m) of the points in ``parts`` (arrays ``[..., 2]``),
     ``pad`` beyond them on every side (about the origin when there are none)."""
-    pts = np.concatenate([np.zeros((0, 2)), *(np.asarray(a, dtype=float).reshape(-1, 2) for a in parts)], 0)
+    pts = np.concatenate(
+        [np.zeros((0, 2)), *(np.asarray(a, dtype=float).reshape(-1, 2) for a in parts)], 0
+    )
     pts = pts[np.isfinite(pts).all(1)]
     if not len(pts):
         pts = np.zeros((1, 2))
@@ -75,11 +85,14 @@ def draw_obstacles(ax, obstacles, d_safe: float = 8.0) -> None:
     """Each obstacle as a grey disc with a dashed circle ``d_safe`` beyond its edge."""
     for x, y, r in np.asarray(obstacles).reshape(-1, 3):
         ax.add_patch(plt.Circle((x, y), r, color="0.55", zorder=1))
-        ax.add_patch(plt.Circle((x, y), r + d_safe, fill=False, ls="--", color="0.3", lw=1.0, zorder=1))
+        ax.add_patch(
+            plt.Circle((x, y), r + d_safe, fill=False, ls="--", color="0.3", lw=1.0, zorder=1)
+        )
 
 
-def draw_trajectories(ax, target_xy, auv_xy, obstacles, d_safe: float = 8.0, title: str | None = None,
-                      path_xy=None) -> None:
+def draw_trajectories(
+    ax, target_xy, auv_xy, obstacles, d_safe: float = 8.0, title: str | None = None, path_xy=None
+) -> None:
     """``target_xy`` ``[T, 2]``, ``auv_xy`` ``[T, N, 2]``: a Fig. 2-style plot."""
     draw_obstacles(ax, obstacles, d_safe)
     if path_xy is not None:
@@ -110,12 +123,20 @@ def render_state(env, env_index: int = 0, trail=None) -> np.ndarray:
     scen = env.scenario
     obstacles, d_safe = scen.obstacles.cpu().numpy(), env.reward_cfg.d_safe
     path = scen.path.sample().cpu().numpy()
-    static = [disc_corners(np.concatenate([path, np.full((len(path), 1), env.detection_radius)], 1)),
-              disc_corners(obstacles, d_safe)]
+    static = [
+        disc_corners(np.concatenate([path, np.full((len(path), 1), env.detection_radius)], 1)),
+        disc_corners(obstacles, d_safe),
+    ]
     tgt = env._tgt[env_index].cpu().numpy()
     eta = env._eta[env_index].cpu().numpy()
-    lo, hi = scene_extent([*static, eta[:, :2], disc_corners([[*tgt, env.detection_radius]]),
-                           *([] if trail is None else [trail])])
+    lo, hi = scene_extent(
+        [
+            *static,
+            eta[:, :2],
+            disc_corners([[*tgt, env.detection_radius]]),
+            *([] if trail is None else [trail]),
+        ]
+    )
     w, h = axes_size(*scene_extent(static), area=25.0, width_bounds=(3.5, 9.0))
     fig, ax = plt.subplots(figsize=(w + LABEL_ROOM[0], h + LABEL_ROOM[1]), dpi=80)
     try:

@@ -39,14 +39,18 @@ def reward_terms(d_target, d_auv, d_obstacle, cfg: RewardConfig) -> dict[str, to
     with +inf on the diagonal); ``d_obstacle`` ``[B, N, M]`` is measured to obstacle edges.
     """
     r_ti = (d_target - cfg.d_min_target).clamp_min(0.0)
-    r_o = (cfg.d_safe - d_auv).clamp_min(0.0).sum(-1) + (cfg.d_safe - d_obstacle).clamp_min(0.0).sum(-1)
+    r_o = (cfg.d_safe - d_auv).clamp_min(0.0).sum(-1) + (cfg.d_safe - d_obstacle).clamp_min(
+        0.0
+    ).sum(-1)
     r_l = (d_auv.amin(-1) - cfg.d_min_swarm).clamp_min(0.0)
     if cfg.team_aggregate == "min":
         r_tc = r_ti.amin(-1, keepdim=True).expand_as(r_ti)
     elif cfg.team_aggregate == "max":
         r_tc = r_ti.amax(-1, keepdim=True).expand_as(r_ti)
     else:
-        raise ValueError(f"unknown reward team_aggregate {cfg.team_aggregate!r}; expected 'min' or 'max'")
+        raise ValueError(
+            f"unknown reward team_aggregate {cfg.team_aggregate!r}; expected 'min' or 'max'"
+        )
     return {"r_ti": r_ti, "r_tc": r_tc, "r_o": r_o, "r_l": r_l}
 
 
@@ -54,7 +58,9 @@ def tracking_reward(d_target, d_auv, d_obstacle, cfg: RewardConfig) -> torch.Ten
     """Eq. 15, ``[B, N]``."""
     w1, w2 = reward_weights(cfg.setting)
     t = reward_terms(d_target, d_auv, d_obstacle, cfg)
-    return cfg.a * (w1 * t["r_tc"] + w2 * t["r_ti"]) + cfg.w3 * t["r_o"] + cfg.w4 * t["r_l"] + cfg.r_b
+    return (
+        cfg.a * (w1 * t["r_tc"] + w2 * t["r_ti"]) + cfg.w3 * t["r_o"] + cfg.w4 * t["r_l"] + cfg.r_b
+    )
 
 
 def reward_of_positions(auv_pos, target_pos, obstacles, cfg: RewardConfig) -> torch.Tensor:

@@ -14,14 +14,16 @@ __all__ = ["available_scenarios", "load_scenario_config", "build_scenario"]
 
 
 def build_scenario(scenario, n_agents: int, dt: float) -> Scenario:
-    """Compile a scenario (an id, a YAML path, a dict or a config: a job's ``cfg.scenario_config``) for
-    ``n_agents`` AUVs; checks geometry and the start positions."""
+    """Compile a scenario (an id, a YAML path, a dict or a config: a job's ``cfg.scenario_config``)
+    for ``n_agents`` AUVs; checks geometry and the start positions."""
     cfg = load_scenario_config(scenario)
     name = cfg.name
     obstacles = []
     for k, ob in enumerate(cfg.obstacles):
         if len(ob.center) != 2:
-            raise ValueError(f"scenario {name!r}: obstacle {k} center must be [x, y], got {list(ob.center)}")
+            raise ValueError(
+                f"scenario {name!r}: obstacle {k} center must be [x, y], got {list(ob.center)}"
+            )
         if not ob.radius > 0:
             raise ValueError(f"scenario {name!r}: obstacle {k} has non-positive radius {ob.radius}")
         obstacles.append((float(ob.center[0]), float(ob.center[1]), float(ob.radius)))
@@ -66,7 +68,9 @@ def build_scenario(scenario, n_agents: int, dt: float) -> Scenario:
                 f"scenario {name!r}: AUV {i} starts at {starts[i].tolist()} inside obstacle {k} "
                 f"(center {obstacles_t[k, :2].tolist()}, radius {float(obstacles_t[k, 2])})"
             )
-        t_edge = torch.linalg.norm(scen.target_start - obstacles_t[:, :2], dim=-1) - obstacles_t[:, 2]
+        t_edge = (
+            torch.linalg.norm(scen.target_start - obstacles_t[:, :2], dim=-1) - obstacles_t[:, 2]
+        )
         if (t_edge <= 0).any():
             raise ValueError(f"scenario {name!r}: the target starts inside an obstacle")
     return scen

@@ -3,21 +3,21 @@
 ``batch_size = [num_envs]``; per-AUV entries live in the ``"agents"`` group with shape
 ``[num_envs, n_agents]``.  Keys (all float32 unless said):
 
-==============================  =====================  ==========================================
-key                             shape                  meaning
-==============================  =====================  ==========================================
-``("agents", "observation")``   ``[B, N, obs]``        eq. 10, see :mod:`~fisher_rl.envs.observation`
-``("agents", "action")``        ``[B, N, 2]``          ``[v, omega]`` command, clipped to bounds
-``("agents", "reward")``        ``[B, N, 1]``          eq. 15 (the chosen reward setting)
-``("agents", "position")``      ``[B, N, 2]``          world position (m)
-``("agents", "heading")``       ``[B, N, 1]``          world yaw psi (rad, [-pi, pi))
-``("agents", "velocity")``      ``[B, N, 3]``          body velocity ``[u, v, r]``
-``("target", "position")``      ``[B, 2]``             world position of the target
-``("target", "velocity")``      ``[B, 2]``             world velocity of the target
-``"time"``                      ``[B, 1]``             seconds since the episode started
-``"done"``/``"terminated"``/    ``[B, 1]`` bool        truncated at the end of the target path;
-``"truncated"``                                        terminated on collision or a lost target
-==============================  =====================  ==========================================
+==============================  ===================  ==========================================
+key                             shape                meaning
+==============================  ===================  ==========================================
+``("agents", "observation")``   ``[B, N, obs]``      eq. 10, see :mod:`~fisher_rl.envs.observation`
+``("agents", "action")``        ``[B, N, 2]``        ``[v, omega]`` command, clipped to bounds
+``("agents", "reward")``        ``[B, N, 1]``        eq. 15 (the chosen reward setting)
+``("agents", "position")``      ``[B, N, 2]``        world position (m)
+``("agents", "heading")``       ``[B, N, 1]``        world yaw psi (rad, [-pi, pi))
+``("agents", "velocity")``      ``[B, N, 3]``        body velocity ``[u, v, r]``
+``("target", "position")``      ``[B, 2]``           world position of the target
+``("target", "velocity")``      ``[B, 2]``           world velocity of the target
+``"time"``                      ``[B, 1]``           seconds since the episode started
+``"done"``/``"terminated"``/    ``[B, 1]`` bool      truncated at the end of the target path;
+``"truncated"``                                      terminated on collision or a lost target
+==============================  ===================  ==========================================
 
 All state lives in tensors on ``device``; partial resets use the ``"_reset"`` mask and
 ``torch.where`` (no Python loop over envs).
@@ -77,8 +77,12 @@ class TrackingEnv(EnvBase):
         self.params = dynamics or FossenParams()
         self.gains = ControllerGains(cfg.k_u, cfg.k_r, cfg.max_surge_force, cfg.max_yaw_moment)
         self.sonar = SonarParams(
-            cfg.source_level, cfg.target_strength, cfg.directivity_index,
-            cfg.detection_threshold, cfg.noise_level, cfg.frequency_khz,
+            cfg.source_level,
+            cfg.target_strength,
+            cfg.directivity_index,
+            cfg.detection_threshold,
+            cfg.noise_level,
+            cfg.frequency_khz,
         )
         self.reward_cfg: RewardConfig = cfg.reward
         reward_weights(cfg.reward.setting)  # validate early
@@ -93,13 +97,24 @@ class TrackingEnv(EnvBase):
         self._act_low = torch.tensor([0.0, -cfg.omega_max], device=self.device)
         self._act_high = torch.tensor([cfg.v_max, cfg.omega_max], device=self.device)
         self.kernel = TrackingKernel(
-            model=VehicleModel.build(self.params, self.gains, self.device), path=self.scenario.path,
-            obstacles=self.scenario.obstacles, others=others_index(n_agents, self.device),
-            sonar=self.sonar, reward=self.reward_cfg, detection_radius=self.detection_radius,
-            comm_range=self.comm_range, dt=self.dt, substeps=cfg.substeps, act_low=self._act_low,
-            act_high=self._act_high, n_obstacles_observed=cfg.n_obstacles_observed,
-            mask_undetected_target=cfg.mask_undetected_target, collision_distance=cfg.collision_distance,
-            lost_target_timeout=cfg.lost_target_timeout, max_steps=self.max_steps, compile=cfg.compile,
+            model=VehicleModel.build(self.params, self.gains, self.device),
+            path=self.scenario.path,
+            obstacles=self.scenario.obstacles,
+            others=others_index(n_agents, self.device),
+            sonar=self.sonar,
+            reward=self.reward_cfg,
+            detection_radius=self.detection_radius,
+            comm_range=self.comm_range,
+            dt=self.dt,
+            substeps=cfg.substeps,
+            act_low=self._act_low,
+            act_high=self._act_high,
+            n_obstacles_observed=cfg.n_obstacles_observed,
+            mask_undetected_target=cfg.mask_undetected_target,
+            collision_distance=cfg.collision_distance,
+            lost_target_timeout=cfg.lost_target_timeout,
+            max_steps=self.max_steps,
+            compile=cfg.compile,
         )
         self._make_specs()
         self._alloc_state()
@@ -107,7 +122,8 @@ class TrackingEnv(EnvBase):
 
     @property
     def action_low(self) -> torch.Tensor:
-        """``[2]``: the smallest command ``[v, omega]`` of every AUV (the action spec's lower bound)."""
+        """``[2]``: the smallest command ``[v, omega]`` of every AUV (the
+        action spec's lower bound)."""
         return self._act_low
 
     @property
@@ -123,33 +139,46 @@ class TrackingEnv(EnvBase):
             position=Unbounded(shape=(b, n, 2), device=dev),
             heading=Unbounded(shape=(b, n, 1), device=dev),
             velocity=Unbounded(shape=(b, n, 3), device=dev),
-            shape=(b, n), device=dev,
+            shape=(b, n),
+            device=dev,
         )
         target = Composite(
             position=Unbounded(shape=(b, 2), device=dev),
             velocity=Unbounded(shape=(b, 2), device=dev),
-            shape=(b,), device=dev,
+            shape=(b,),
+            device=dev,
         )
         self.observation_spec = Composite(
-            agents=agents_obs, target=target, time=Unbounded(shape=(b, 1), device=dev),
-            shape=(b,), device=dev,
+            agents=agents_obs,
+            target=target,
+            time=Unbounded(shape=(b, 1), device=dev),
+            shape=(b,),
+            device=dev,
         )
         low = self._act_low.expand(b, n, 2)
         high = self._act_high.expand(b, n, 2)
         self.action_spec = Composite(
-            agents=Composite(action=Bounded(low=low, high=high, shape=(b, n, 2), device=dev),
-                             shape=(b, n), device=dev),
-            shape=(b,), device=dev,
+            agents=Composite(
+                action=Bounded(low=low, high=high, shape=(b, n, 2), device=dev),
+                shape=(b, n),
+                device=dev,
+            ),
+            shape=(b,),
+            device=dev,
         )
         self.reward_spec = Composite(
-            agents=Composite(reward=Unbounded(shape=(b, n, 1), device=dev), shape=(b, n), device=dev),
-            shape=(b,), device=dev,
+            agents=Composite(
+                reward=Unbounded(shape=(b, n, 1), device=dev), shape=(b, n), device=dev
+            ),
+            shape=(b,),
+            device=dev,
         )
         done = Composite(
             done=Unbounded(shape=(b, 1), dtype=torch.bool, device=dev),
             terminated=Unbounded(shape=(b, 1), dtype=torch.bool, device=dev),
             truncated=Unbounded(shape=(b, 1), dtype=torch.bool, device=dev),
-            shape=(b,), device=dev,
+            shape=(b,),
+            device=dev,
         )
         self.done_spec = done
 
@@ -184,15 +213,19 @@ class TrackingEnv(EnvBase):
         """Everything the envs are in (episodes in flight included) and their random streams: what
         a training checkpoint saves so that a resumed run continues every episode where it was."""
         state = {k: getattr(self, k).clone() for k in self._STATE}
-        state["start_cache"] = None if self._start_cache is None else [t.clone() for t in self._start_cache]
+        state["start_cache"] = (
+            None if self._start_cache is None else [t.clone() for t in self._start_cache]
+        )
         return {**state, **self.rng_states()}
 
     def load_simulation_state(self, state) -> None:
         for k in self._STATE:
             v = state[k]
             if v.shape != getattr(self, k).shape:
-                raise ValueError(f"env state {k} has shape {list(v.shape)}, this env's is "
-                                 f"{list(getattr(self, k).shape)} (another num_envs or number of AUVs)")
+                raise ValueError(
+                    f"env state {k} has shape {list(v.shape)}, this env's is "
+                    f"{list(getattr(self, k).shape)} (another num_envs or number of AUVs)"
+                )
             setattr(self, k, v.to(self.device).clone())
         cache = state.get("start_cache")
         self._start_cache = None if cache is None else tuple(t.to(self.device) for t in cache)
@@ -214,7 +247,9 @@ class TrackingEnv(EnvBase):
         jitter settings, so one setting never shifts another's stream."""
         b, n, cfg, scen = self.num_envs, self.n_agents, self.cfg, self.scenario
         u = 2.0 * torch.rand((b, n * 3 + 1), generator=self.rng, device=self.device) - 1.0
-        pos = self._layout(scen.auv_starts().to(self.device)) + cfg.start_jitter * u[:, : 2 * n].view(b, n, 2)
+        pos = self._layout(scen.auv_starts().to(self.device)) + cfg.start_jitter * u[
+            :, : 2 * n
+        ].view(b, n, 2)
         psi = scen.auv_heading + math.radians(cfg.heading_jitter_deg) * u[:, 2 * n : 3 * n]
         eta = torch.cat((pos, wrap_angle(psi).unsqueeze(-1)), dim=-1)
         speed = scen.target_speed * (1.0 + cfg.speed_jitter * u[:, -1])
@@ -233,7 +268,8 @@ class TrackingEnv(EnvBase):
         ang = math.radians(cfg.layout_rotation_deg) * u[:, 1]
         c, s = torch.cos(ang).view(b, 1), torch.sin(ang).view(b, 1)
         d = starts - centre  # [N, 2]
-        rot = torch.stack((c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]), dim=-1)  # [B, N, 2]
+        # [B, N, 2]
+        rot = torch.stack((c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]), dim=-1)
         return centre + scale * rot
 
     def _noise(self):
@@ -245,8 +281,14 @@ class TrackingEnv(EnvBase):
     @property
     def _deterministic_start(self) -> bool:
         c = self.cfg
-        return (c.start_jitter == 0 and c.heading_jitter_deg == 0 and c.speed_jitter == 0 and c.sensor_noise == 0
-                and c.layout_scale_jitter == 0 and c.layout_rotation_deg == 0)
+        return (
+            c.start_jitter == 0
+            and c.heading_jitter_deg == 0
+            and c.speed_jitter == 0
+            and c.sensor_noise == 0
+            and c.layout_scale_jitter == 0
+            and c.layout_rotation_deg == 0
+        )
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         b = self.num_envs
@@ -258,7 +300,9 @@ class TrackingEnv(EnvBase):
             m3 = m.view(b, 1, 1)
             self._eta = torch.where(m3, eta0, self._eta)
             self._nu = self._nu.masked_fill(m3, 0.0)
-            self._s, self._lost, self._steps = (x.masked_fill(m, 0.0) for x in (self._s, self._lost, self._steps))
+            self._s, self._lost, self._steps = (
+                x.masked_fill(m, 0.0) for x in (self._s, self._lost, self._steps)
+            )
             self._tgt = torch.where(m.view(b, 1), tgt0, self._tgt)
             self._tgt_vel = torch.where(m.view(b, 1), vel0, self._tgt_vel)
             obs = torch.where(m3, obs0, self._obs)
@@ -273,7 +317,9 @@ class TrackingEnv(EnvBase):
                 self._eta = torch.where(m.view(b, 1, 1), eta, self._eta)
                 self._nu = self._nu.masked_fill(m.view(b, 1, 1), 0.0)
                 self._speed = torch.where(m, speed, self._speed)
-                self._s, self._lost, self._steps = (x.masked_fill(m, 0.0) for x in (self._s, self._lost, self._steps))
+                self._s, self._lost, self._steps = (
+                    x.masked_fill(m, 0.0) for x in (self._s, self._lost, self._steps)
+                )
             obs, _, self._tgt, self._tgt_vel = self.kernel.observe(
                 self._eta, self._nu, self._s, self._speed, self._noise()
             )
@@ -286,21 +332,33 @@ class TrackingEnv(EnvBase):
     def _pack(self, obs, reward, done, terminated, truncated) -> TensorDict:
         """The output tensordict, built without per-key validation (shapes are ours)."""
         b, n, dev = self.num_envs, self.n_agents, self.device
-        agents = {"observation": obs, "position": self._eta[..., :2], "heading": self._eta[..., 2:],
-                  "velocity": self._nu}
+        agents = {
+            "observation": obs,
+            "position": self._eta[..., :2],
+            "heading": self._eta[..., 2:],
+            "velocity": self._nu,
+        }
         if reward is not None:
             agents["reward"] = reward.unsqueeze(-1)
         return TensorDict._new_unsafe(
             source={
-                # _new_unsafe keeps batch_size as given: a torch.Size, or numel()/reshape() fail later
-                "agents": TensorDict._new_unsafe(source=agents, batch_size=torch.Size((b, n)), device=dev),
+                # _new_unsafe keeps batch_size as given: a torch.Size, or
+                # numel()/reshape() fail later
+                "agents": TensorDict._new_unsafe(
+                    source=agents, batch_size=torch.Size((b, n)), device=dev
+                ),
                 "target": TensorDict._new_unsafe(
-                    source={"position": self._tgt, "velocity": self._tgt_vel}, batch_size=torch.Size((b,)), device=dev
+                    source={"position": self._tgt, "velocity": self._tgt_vel},
+                    batch_size=torch.Size((b,)),
+                    device=dev,
                 ),
                 "time": (self._steps * self.dt).unsqueeze(-1),
-                "done": done, "terminated": terminated, "truncated": truncated,
+                "done": done,
+                "terminated": terminated,
+                "truncated": truncated,
             },
-            batch_size=torch.Size((b,)), device=dev,
+            batch_size=torch.Size((b,)),
+            device=dev,
         )
 
     def _check_action(self, action: torch.Tensor) -> torch.Tensor:
@@ -312,23 +370,36 @@ class TrackingEnv(EnvBase):
         if not bool(torch.isfinite(action).all()):
             env_i, agent_i = (~torch.isfinite(action).all(-1)).nonzero()[0].tolist()
             raise ValueError(
-                f"non-finite action {action[env_i, agent_i].tolist()} for env {env_i}, agent {agent_i}"
+                f"non-finite action {action[env_i, agent_i].tolist()} for env "
+                f"{env_i}, agent {agent_i}"
             )
         return action.to(self._eta.dtype)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = self._check_action(tensordict.get(("agents", "action")))
         old = (self._eta, self._nu, self._s, self._lost, self._steps)
-        (eta, nu, s, lost, steps, obs, reward, tgt, tgt_vel, terminated, truncated) = self.kernel.step(
-            self._eta, self._nu, self._s, self._speed, self._lost, self._steps, action, self._noise()
+        (eta, nu, s, lost, steps, obs, reward, tgt, tgt_vel, terminated, truncated) = (
+            self.kernel.step(
+                self._eta,
+                self._nu,
+                self._s,
+                self._speed,
+                self._lost,
+                self._steps,
+                action,
+                self._noise(),
+            )
         )
         partial = tensordict.get("_step", None)
         if partial is not None:  # envs outside the mask keep their state
             m = partial.reshape(self.num_envs)
             eta, nu, s, lost, steps, obs, tgt, tgt_vel = (
                 torch.where(m.view(-1, *([1] * (new.dim() - 1))), new, prev)
-                for new, prev in zip((eta, nu, s, lost, steps, obs, tgt, tgt_vel),
-                                     (*old, self._obs, self._tgt, self._tgt_vel), strict=True)
+                for new, prev in zip(
+                    (eta, nu, s, lost, steps, obs, tgt, tgt_vel),
+                    (*old, self._obs, self._tgt, self._tgt_vel),
+                    strict=True,
+                )
             )
         self._eta, self._nu, self._s, self._lost, self._steps = eta, nu, s, lost, steps
         self._tgt, self._tgt_vel, self._obs = tgt, tgt_vel, obs
@@ -349,11 +420,21 @@ def _validate_env_cfg(cfg: EnvConfig) -> None:
     if not (isinstance(cfg.substeps, int) and cfg.substeps >= 1):
         raise ValueError(f"env.substeps must be an integer >= 1, got {cfg.substeps}")
     if not (cfg.v_max > 0 and cfg.omega_max > 0):
-        raise ValueError(f"env.v_max and env.omega_max must be > 0, got {cfg.v_max}, {cfg.omega_max}")
+        raise ValueError(
+            f"env.v_max and env.omega_max must be > 0, got {cfg.v_max}, {cfg.omega_max}"
+        )
     if cfg.n_obstacles_observed < 0:
         raise ValueError(f"env.n_obstacles_observed must be >= 0, got {cfg.n_obstacles_observed}")
-    for name in ("collision_distance", "lost_target_timeout", "sensor_noise", "start_jitter",
-                 "heading_jitter_deg", "speed_jitter", "layout_scale_jitter", "layout_rotation_deg"):
+    for name in (
+        "collision_distance",
+        "lost_target_timeout",
+        "sensor_noise",
+        "start_jitter",
+        "heading_jitter_deg",
+        "speed_jitter",
+        "layout_scale_jitter",
+        "layout_rotation_deg",
+    ):
         if getattr(cfg, name) < 0:
             raise ValueError(f"env.{name} must be >= 0, got {getattr(cfg, name)}")
     if cfg.speed_jitter >= 1:
@@ -361,7 +442,9 @@ def _validate_env_cfg(cfg: EnvConfig) -> None:
     if cfg.layout_scale_jitter >= 1:
         raise ValueError(f"env.layout_scale_jitter must be < 1, got {cfg.layout_scale_jitter}")
     if cfg.reward.team_aggregate not in ("min", "max"):
-        raise ValueError(f"unknown reward team_aggregate {cfg.reward.team_aggregate!r}; expected 'min' or 'max'")
+        raise ValueError(
+            f"unknown reward team_aggregate {cfg.reward.team_aggregate!r}; expected 'min' or 'max'"
+        )
 
 
 def _layout_seed(seed: int) -> int:
@@ -392,7 +475,8 @@ def make_env(
         **overrides: any :class:`~fisher_rl.config.EnvConfig` or
             :class:`~fisher_rl.config.RewardConfig` field, e.g. ``substeps=4, d_safe=10``.
 
-    A ``device`` this torch build or machine lacks is a ValueError naming it, before anything is built.
+    A ``device`` this torch build or machine lacks is a ValueError naming it,
+    before anything is built.
     """
     device = check_device(device)
     env_kw, reward_kw = {}, {}
@@ -413,5 +497,12 @@ def make_env(
         dynamics = FossenParams(**dynamics)
     check_int("n_agents", n_agents, 2)
     scen = build_scenario(scenario, n_agents, cfg.dt)
-    return TrackingEnv(scen, n_agents=n_agents, num_envs=num_envs, cfg=cfg, dynamics=dynamics,
-                       seed=seed, device=device)
+    return TrackingEnv(
+        scen,
+        n_agents=n_agents,
+        num_envs=num_envs,
+        cfg=cfg,
+        dynamics=dynamics,
+        seed=seed,
+        device=device,
+    )

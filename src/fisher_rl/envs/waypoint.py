@@ -10,21 +10,21 @@ its front half-plane (``start_bearing_spread_deg``) with a heading within 90 deg
 
 ``batch_size = [num_envs]``.  Keys (float32 unless said):
 
-=====================  ===========  ================================================================
-key                    shape        meaning
-=====================  ===========  ================================================================
-``"observation"``      ``[B, 7]``   :func:`waypoint_observation`, in the AUV's heading frame
-``"action"``           ``[B, 2]``   ``[v, omega]`` command in ``[0, v_max] x [-omega_max, omega_max]``
-``"reward"``           ``[B, 1]``   ``-w_distance * |p_g - p| - w_velocity * mean((v_g - v)^2)``
-``"position"``         ``[B, 2]``   AUV world position (m)
-``"heading"``          ``[B, 1]``   AUV world yaw psi (rad, [-pi, pi))
-``"velocity"``         ``[B, 3]``   AUV body velocity ``[u, v, r]``
-``"goal_position"``    ``[B, 2]``   goal world position (m)
-``"goal_velocity"``    ``[B, 2]``   goal world velocity (m/s)
-``"time"``             ``[B, 1]``   seconds since the reset
-``"done"`` etc.        ``[B, 1]``   truncated after ``max_steps``; terminated when the goal is
-                                    farther than ``terminate_distance`` (0 disables it)
-=====================  ===========  ================================================================
+===================  ==========  ================================================================
+key                  shape       meaning
+===================  ==========  ================================================================
+``"observation"``    ``[B, 7]``  :func:`waypoint_observation`, in the AUV's heading frame
+``"action"``         ``[B, 2]``  ``[v, omega]`` command in ``[0, v_max] x [-omega_max, omega_max]``
+``"reward"``         ``[B, 1]``  ``-w_distance * |p_g - p| - w_velocity * mean((v_g - v)^2)``
+``"position"``       ``[B, 2]``  AUV world position (m)
+``"heading"``        ``[B, 1]``  AUV world yaw psi (rad, [-pi, pi))
+``"velocity"``       ``[B, 3]``  AUV body velocity ``[u, v, r]``
+``"goal_position"``  ``[B, 2]``  goal world position (m)
+``"goal_velocity"``  ``[B, 2]``  goal world velocity (m/s)
+``"time"``           ``[B, 1]``  seconds since the reset
+``"done"`` etc.      ``[B, 1]``  truncated after ``max_steps``; terminated when the goal is
+                                 farther than ``terminate_distance`` (0 disables it)
+===================  ==========  ================================================================
 
 All state is in tensors; partial resets use the ``"_reset"`` mask with ``torch.where``.
 Random numbers come from the env's own ``torch.Generator`` (:meth:`set_seed`), a fixed number
@@ -80,9 +80,18 @@ class WaypointConfig:
 
     def __post_init__(self) -> None:
         check_int("max_steps", self.max_steps, 1)
-        for name in ("terminate_distance", "w_distance", "w_velocity", "start_distance_min",
-                     "start_bearing_spread_deg", "start_heading_spread_deg", "start_speed_max", "goal_speed_max", "goal_accel",
-                     "curvature_rate"):
+        for name in (
+            "terminate_distance",
+            "w_distance",
+            "w_velocity",
+            "start_distance_min",
+            "start_bearing_spread_deg",
+            "start_heading_spread_deg",
+            "start_speed_max",
+            "goal_speed_max",
+            "goal_accel",
+            "curvature_rate",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.start_distance_max < self.start_distance_min:
@@ -125,8 +134,12 @@ def waypoint_observation(
 
 
 def waypoint_reward(
-    auv_eta: torch.Tensor, auv_nu: torch.Tensor, goal_pos: torch.Tensor, goal_vel: torch.Tensor,
-    w_distance: float = 1.0, w_velocity: float = 1.0,
+    auv_eta: torch.Tensor,
+    auv_nu: torch.Tensor,
+    goal_pos: torch.Tensor,
+    goal_vel: torch.Tensor,
+    w_distance: float = 1.0,
+    w_velocity: float = 1.0,
 ) -> torch.Tensor:
     """``[...]`` reward ``-w_distance * |p_g - p| - w_velocity * mean_xy((v_g - v_world)^2)``."""
     dist = torch.linalg.vector_norm(goal_pos - auv_eta[..., :2], dim=-1)
@@ -142,7 +155,8 @@ class WaypointEnv(EnvBase):
     """One AUV follows a goal point moving on a random smooth path (see the module docstring)."""
 
     batch_locked = True
-    #: what checkpoints of a policy trained here record as its task (a TrackingEnv's is its scenario)
+    #: what checkpoints of a policy trained here record as its task (a
+    #: TrackingEnv's is its scenario)
     task_name = "waypoint"
     n_agents = 1
     obs_dim = OBS_DIM
@@ -162,9 +176,13 @@ class WaypointEnv(EnvBase):
         self.env_cfg = env_cfg or EnvConfig()
         ec = self.env_cfg
         if not ec.dt > 0 or not (isinstance(ec.substeps, int) and ec.substeps >= 1):
-            raise ValueError(f"env.dt must be > 0 and env.substeps an integer >= 1, got {ec.dt}, {ec.substeps}")
+            raise ValueError(
+                f"env.dt must be > 0 and env.substeps an integer >= 1, got {ec.dt}, {ec.substeps}"
+            )
         if not (ec.v_max > 0 and ec.omega_max > 0):
-            raise ValueError(f"env.v_max and env.omega_max must be > 0, got {ec.v_max}, {ec.omega_max}")
+            raise ValueError(
+                f"env.v_max and env.omega_max must be > 0, got {ec.v_max}, {ec.omega_max}"
+            )
         self.num_envs = num_envs
         self.dt = float(ec.dt)
         self.substeps = int(ec.substeps)
@@ -183,17 +201,31 @@ class WaypointEnv(EnvBase):
         b, dev = self.num_envs, self.device
         u = lambda *shape: Unbounded(shape=(b, *shape), device=dev)  # noqa: E731
         self.observation_spec = Composite(
-            observation=u(OBS_DIM), position=u(2), heading=u(1), velocity=u(3),
-            goal_position=u(2), goal_velocity=u(2), time=u(1), shape=(b,), device=dev,
+            observation=u(OBS_DIM),
+            position=u(2),
+            heading=u(1),
+            velocity=u(3),
+            goal_position=u(2),
+            goal_velocity=u(2),
+            time=u(1),
+            shape=(b,),
+            device=dev,
         )
         self.action_spec = Composite(
-            action=Bounded(low=self._act_low.expand(b, 2), high=self._act_high.expand(b, 2),
-                           shape=(b, 2), device=dev),
-            shape=(b,), device=dev,
+            action=Bounded(
+                low=self._act_low.expand(b, 2),
+                high=self._act_high.expand(b, 2),
+                shape=(b, 2),
+                device=dev,
+            ),
+            shape=(b,),
+            device=dev,
         )
         self.reward_spec = Composite(reward=u(1), shape=(b,), device=dev)
         flag = lambda: Unbounded(shape=(b, 1), dtype=torch.bool, device=dev)  # noqa: E731
-        self.done_spec = Composite(done=flag(), terminated=flag(), truncated=flag(), shape=(b,), device=dev)
+        self.done_spec = Composite(
+            done=flag(), terminated=flag(), truncated=flag(), shape=(b,), device=dev
+        )
 
     def _alloc_state(self) -> None:
         b, dev = self.num_envs, self.device
@@ -221,7 +253,17 @@ class WaypointEnv(EnvBase):
         """``[2]``: the largest command ``[v, omega]``."""
         return self._act_high
 
-    _STATE = ("_eta", "_nu", "_goal", "_g_heading", "_g_speed", "_g_curv", "_g_speed_set", "_g_curv_set", "_steps")
+    _STATE = (
+        "_eta",
+        "_nu",
+        "_goal",
+        "_g_heading",
+        "_g_speed",
+        "_g_curv",
+        "_g_speed_set",
+        "_g_curv_set",
+        "_steps",
+    )
 
     def rng_states(self) -> dict[str, torch.Tensor]:
         """The env's random stream (what a checkpoint saves to resume exactly)."""
@@ -239,8 +281,10 @@ class WaypointEnv(EnvBase):
         for k in self._STATE:
             v = state[k]
             if v.shape != getattr(self, k).shape:
-                raise ValueError(f"env state {k} has shape {list(v.shape)}, this env's is "
-                                 f"{list(getattr(self, k).shape)} (another num_envs)")
+                raise ValueError(
+                    f"env state {k} has shape {list(v.shape)}, this env's is "
+                    f"{list(getattr(self, k).shape)} (another num_envs)"
+                )
             setattr(self, k, v.to(self.device).clone())
         self.set_rng_states(state)
 
@@ -261,12 +305,16 @@ class WaypointEnv(EnvBase):
         bearing = psi + math.radians(cfg.start_bearing_spread_deg) * (2.0 * u[:, 1] - 1.0)
         dist = cfg.start_distance_min + (cfg.start_distance_max - cfg.start_distance_min) * u[:, 2]
         goal = dist.unsqueeze(-1) * torch.stack((torch.cos(bearing), torch.sin(bearing)), dim=-1)
-        g_heading = wrap_angle(psi + math.radians(cfg.start_heading_spread_deg) * (2.0 * u[:, 3] - 1.0))
+        g_heading = wrap_angle(
+            psi + math.radians(cfg.start_heading_spread_deg) * (2.0 * u[:, 3] - 1.0)
+        )
         g_speed = cfg.start_speed_max * u[:, 4]
         eta = torch.stack((torch.zeros_like(psi), torch.zeros_like(psi), psi), dim=-1)
         nu = torch.stack((g_speed * u[:, 5], torch.zeros_like(psi), torch.zeros_like(psi)), dim=-1)
         kmax = 1.0 / cfg.min_radius
-        curv_set = torch.where(u[:, 6] < cfg.straight_probability, 0.0, kmax * (2.0 * u[:, 7] - 1.0))
+        curv_set = torch.where(
+            u[:, 6] < cfg.straight_probability, 0.0, kmax * (2.0 * u[:, 7] - 1.0)
+        )
         return eta, nu, goal, g_heading, g_speed, curv_set
 
     def _advance_goal(self) -> None:
@@ -274,9 +322,13 @@ class WaypointEnv(EnvBase):
         cfg, dt = self.cfg, self.dt
         u = self._rand(6)
         new_speed = torch.where(u[:, 1] < cfg.stop_probability, 0.0, cfg.goal_speed_max * u[:, 2])
-        self._g_speed_set = torch.where(u[:, 0] < dt / cfg.speed_interval, new_speed, self._g_speed_set)
+        self._g_speed_set = torch.where(
+            u[:, 0] < dt / cfg.speed_interval, new_speed, self._g_speed_set
+        )
         kmax = 1.0 / cfg.min_radius
-        new_curv = torch.where(u[:, 4] < cfg.straight_probability, 0.0, kmax * (2.0 * u[:, 5] - 1.0))
+        new_curv = torch.where(
+            u[:, 4] < cfg.straight_probability, 0.0, kmax * (2.0 * u[:, 5] - 1.0)
+        )
         self._g_curv_set = torch.where(u[:, 3] < dt / cfg.turn_interval, new_curv, self._g_curv_set)
         da = cfg.goal_accel * dt
         speed = self._g_speed + (self._g_speed_set - self._g_speed).clamp(-da, da)
@@ -285,7 +337,9 @@ class WaypointEnv(EnvBase):
         mean_speed = 0.5 * (speed + self._g_speed)
         dh = mean_speed * self._g_curv * dt
         mid = self._g_heading + 0.5 * dh
-        self._goal = self._goal + (mean_speed * dt).unsqueeze(-1) * torch.stack((torch.cos(mid), torch.sin(mid)), -1)
+        self._goal = self._goal + (mean_speed * dt).unsqueeze(-1) * torch.stack(
+            (torch.cos(mid), torch.sin(mid)), -1
+        )
         self._g_heading = wrap_angle(self._g_heading + dh)
         self._g_speed = speed
 
@@ -319,10 +373,15 @@ class WaypointEnv(EnvBase):
         goal_vel = self.goal_velocity()
         src = {
             "observation": waypoint_observation(self._eta, self._nu, self._goal, goal_vel),
-            "position": self._eta[:, :2], "heading": self._eta[:, 2:], "velocity": self._nu,
-            "goal_position": self._goal, "goal_velocity": goal_vel,
+            "position": self._eta[:, :2],
+            "heading": self._eta[:, 2:],
+            "velocity": self._nu,
+            "goal_position": self._goal,
+            "goal_velocity": goal_vel,
             "time": (self._steps * self.dt).unsqueeze(-1),
-            "done": done, "terminated": terminated, "truncated": truncated,
+            "done": done,
+            "terminated": terminated,
+            "truncated": truncated,
         }
         if reward is not None:
             src["reward"] = reward.unsqueeze(-1)
@@ -331,16 +390,24 @@ class WaypointEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
         if action.shape != (self.num_envs, 2):
-            raise ValueError(f"'action' must have shape {[self.num_envs, 2]}, got {list(action.shape)}")
+            raise ValueError(
+                f"'action' must have shape {[self.num_envs, 2]}, got {list(action.shape)}"
+            )
         if not bool(torch.isfinite(action).all()):
             raise ValueError("non-finite action")
-        action = torch.maximum(torch.minimum(action.to(self._eta.dtype), self._act_high), self._act_low)
-        self._eta, self._nu = advance_vehicles(self._eta, self._nu, action, self.model, self.dt, self.substeps)
+        action = torch.maximum(
+            torch.minimum(action.to(self._eta.dtype), self._act_high), self._act_low
+        )
+        self._eta, self._nu = advance_vehicles(
+            self._eta, self._nu, action, self.model, self.dt, self.substeps
+        )
         self._advance_goal()
         self._steps = self._steps + 1.0
         cfg = self.cfg
         goal_vel = self.goal_velocity()
-        reward = waypoint_reward(self._eta, self._nu, self._goal, goal_vel, cfg.w_distance, cfg.w_velocity)
+        reward = waypoint_reward(
+            self._eta, self._nu, self._goal, goal_vel, cfg.w_distance, cfg.w_velocity
+        )
         truncated = (self._steps >= self.max_steps).unsqueeze(-1)
         if cfg.terminate_distance > 0:
             dist = torch.linalg.vector_norm(self._goal - self._eta[:, :2], dim=-1)

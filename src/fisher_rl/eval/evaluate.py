@@ -25,7 +25,9 @@ def per_agent_returns(td) -> torch.Tensor:
 
 
 @torch.no_grad()
-def evaluate_policy(policy, env, normalise: Callable | None = None, *, return_rollout: bool = False):
+def evaluate_policy(
+    policy, env, normalise: Callable | None = None, *, return_rollout: bool = False
+):
     """Mean indicators of deterministic episodes, one per env of ``env``.
 
     Keys: the indicators of :func:`~fisher_rl.eval.rollout.indicators_of_rollout` (means over

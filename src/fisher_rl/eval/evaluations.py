@@ -62,13 +62,17 @@ def find_evaluations(paths: Iterable) -> list[Path]:
         elif p.is_dir():
             hits = sorted({*p.rglob("evaluation.json"), *p.rglob(f"{ENTRY_PREFIX}_*.json")})
             if not hits:
-                raise ValueError(f"{p}: no evaluation.json or registry entry under this directory "
-                                 "(run stage=evaluate first)")
+                raise ValueError(
+                    f"{p}: no evaluation.json or registry entry under this directory "
+                    "(run stage=evaluate first)"
+                )
             latest_of: dict = {}
             kept = [h for h in hits if not _superseded(h, latest_of)]
             if len(kept) < len(hits):
-                print(f"{p}: skipped {len(hits) - len(kept)} evaluation(s) of earlier pipeline configs "
-                      "(not in the latest pipeline.json of their work dir)")
+                print(
+                    f"{p}: skipped {len(hits) - len(kept)} evaluation(s) of earlier pipeline "
+                    "configs (not in the latest pipeline.json of their work dir)"
+                )
             found.extend(kept)
         else:
             raise FileNotFoundError(f"{p}: no such file or directory")
@@ -81,28 +85,41 @@ def load_evaluation(path) -> dict:
     try:
         ev = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not a readable evaluation.json ({type(exc).__name__}: {exc})") from None
+        raise ValueError(
+            f"{path}: not a readable evaluation.json ({type(exc).__name__}: {exc})"
+        ) from None
     if not isinstance(ev, dict) or ev.get("kind") != EVALUATION_KIND:
-        raise ValueError(f"{path}: not a fisher_rl evaluation (kind={ev.get('kind') if isinstance(ev, dict) else None!r})")
+        raise ValueError(
+            f"{path}: not a fisher_rl evaluation "
+            f"(kind={ev.get('kind') if isinstance(ev, dict) else None!r})"
+        )
     missing = [k for k in ("method", "scenario", "n_agents", "summary") if k not in ev]
     if missing:
         raise ValueError(f"{path}: evaluation.json lacks {', '.join(missing)}")
     if not isinstance(ev.get("suite"), dict):
-        raise ValueError(f"{path}: an evaluation made before evaluation suites (on the unperturbed env, every "
-                         "episode the same); re-evaluate its policy with stage=evaluate evaluate.suite=test")
+        raise ValueError(
+            f"{path}: an evaluation made before evaluation suites (on the unperturbed env, every "
+            "episode the same); re-evaluate its policy with stage=evaluate evaluate.suite=test"
+        )
     check_entry(path, ev)
     ev["_path"] = path
     return ev
 
 
-def group_evaluations(evals: list[dict], group: bool = False) -> dict[tuple[str, int, str], list[dict]]:
+def group_evaluations(
+    evals: list[dict], group: bool = False
+) -> dict[tuple[str, int, str], list[dict]]:
     """``{(scenario, n_agents, suite): [evaluations]}``; refuses several groups unless ``group``."""
     groups: dict[tuple[str, int, str], list[dict]] = defaultdict(list)
     for ev in evals:
         groups[(str(ev["scenario"]), int(ev["n_agents"]), str(ev["suite"].get("name")))].append(ev)
     if len(groups) > 1 and not group:
-        what = ", ".join(f"scenario {s} N={n} suite {u} ({len(v)} file(s), e.g. {v[0]['_path']})"
-                         for (s, n, u), v in sorted(groups.items()))
-        raise ValueError(f"evaluations of different scenarios, agent counts or suites: {what}; "
-                         f"pass report.group=true for one table per (scenario, N, suite)")
+        what = ", ".join(
+            f"scenario {s} N={n} suite {u} ({len(v)} file(s), e.g. {v[0]['_path']})"
+            for (s, n, u), v in sorted(groups.items())
+        )
+        raise ValueError(
+            f"evaluations of different scenarios, agent counts or suites: {what}; "
+            f"pass report.group=true for one table per (scenario, N, suite)"
+        )
     return dict(sorted(groups.items()))

@@ -24,11 +24,19 @@ from ..envs.render import (
 )
 from ..utils.io import atomic_path
 
-__all__ = ["plot_rollout", "plot_trajectory_panels", "plot_curves", "plot_intervals", "gif_path", "save_episode_gif"]
+__all__ = [
+    "plot_rollout",
+    "plot_trajectory_panels",
+    "plot_curves",
+    "plot_intervals",
+    "gif_path",
+    "save_episode_gif",
+]
 
 
 def _panel_size(xy: list[np.ndarray], width: float, pad: float = 6.0) -> tuple[float, float]:
-    """(width, height) in inches of an equal-aspect panel that fits the points ``xy`` (each ``[..., 2]``)."""
+    """(width, height) in inches of an equal-aspect panel that fits the points
+    ``xy`` (each ``[..., 2]``)."""
     pts = np.concatenate([np.asarray(a, dtype=float).reshape(-1, 2) for a in xy if np.size(a)], 0)
     span = np.ptp(pts, axis=0) + 2 * pad
     aspect = float(span[1] / max(span[0], 1e-6))
@@ -37,16 +45,25 @@ def _panel_size(xy: list[np.ndarray], width: float, pad: float = 6.0) -> tuple[f
 
 def _obstacle_points(obstacles) -> np.ndarray:
     ob = np.asarray(obstacles, dtype=float).reshape(-1, 3)
-    return np.concatenate([ob[:, :2] - ob[:, 2:], ob[:, :2] + ob[:, 2:]], 0) if len(ob) else np.zeros((0, 2))
+    return (
+        np.concatenate([ob[:, :2] - ob[:, 2:], ob[:, :2] + ob[:, 2:]], 0)
+        if len(ob)
+        else np.zeros((0, 2))
+    )
 
 
 def plot_rollout(env, td, path: Path, env_index: int = 0, title: str | None = None) -> Path:
-    """Save the first episode of env ``env_index`` of a rollout as a PNG, sized to the trajectories."""
+    """Save the first episode of env ``env_index`` of a rollout as a PNG,
+    sized to the trajectories."""
     valid = td.get("valid")[env_index]
-    panel = {"target_xy": td.get(("next", "target", "position"))[env_index][valid].cpu().numpy(),
-             "auv_xy": td.get(("next", "agents", "position"))[env_index][valid].cpu().numpy(),
-             "obstacles": env.scenario.obstacles.cpu().numpy(), "d_safe": env.reward_cfg.d_safe,
-             "path_xy": env.scenario.path.sample().cpu().numpy(), "title": title}
+    panel = {
+        "target_xy": td.get(("next", "target", "position"))[env_index][valid].cpu().numpy(),
+        "auv_xy": td.get(("next", "agents", "position"))[env_index][valid].cpu().numpy(),
+        "obstacles": env.scenario.obstacles.cpu().numpy(),
+        "d_safe": env.reward_cfg.d_safe,
+        "path_xy": env.scenario.path.sample().cpu().numpy(),
+        "title": title,
+    }
     return _save(_trajectory_figure([panel], area=30.0, width_bounds=(4.0, 12.0), dpi=110), path)
 
 
@@ -55,8 +72,14 @@ def plot_rollout(env, td, path: Path, env_index: int = 0, title: str | None = No
 _PANEL_GAP = (0.3, 0.5)
 
 
-def _trajectory_figure(panels: list[dict], title: str | None = None, *, area: float = 20.0,
-                       width_bounds: tuple[float, float] = (3.0, 9.0), dpi: int = 100):
+def _trajectory_figure(
+    panels: list[dict],
+    title: str | None = None,
+    *,
+    area: float = 20.0,
+    width_bounds: tuple[float, float] = (3.0, 9.0),
+    dpi: int = 100,
+):
     """The laid-out figure of :func:`plot_trajectory_panels`. Every panel shows one box:
     everything any panel draws (tracks, the target's path, each obstacle with its ``d_safe``
     circle) and 6 m around it, so the methods compare at one scale and share the outer panels'
@@ -67,7 +90,11 @@ def _trajectory_figure(panels: list[dict], title: str | None = None, *, area: fl
     stack and tall ones stand side by side."""
     parts = []
     for p in panels:
-        parts += [p["target_xy"], p["auv_xy"], disc_corners(p.get("obstacles", []), float(p.get("d_safe", 8.0)))]
+        parts += [
+            p["target_xy"],
+            p["auv_xy"],
+            disc_corners(p.get("obstacles", []), float(p.get("d_safe", 8.0))),
+        ]
         if p.get("path_xy") is not None:
             parts.append(p["path_xy"])
     lo, hi = scene_extent(parts)
@@ -75,20 +102,31 @@ def _trajectory_figure(panels: list[dict], title: str | None = None, *, area: fl
 
     def size(ncols: int) -> tuple[float, float]:
         nrows = math.ceil(len(panels) / ncols)
-        return (ncols * w + (ncols - 1) * _PANEL_GAP[0] + LABEL_ROOM[0],
-                nrows * h + (nrows - 1) * _PANEL_GAP[1] + LABEL_ROOM[1] + (0.4 if title else 0.0))
+        return (
+            ncols * w + (ncols - 1) * _PANEL_GAP[0] + LABEL_ROOM[0],
+            nrows * h + (nrows - 1) * _PANEL_GAP[1] + LABEL_ROOM[1] + (0.4 if title else 0.0),
+        )
 
-    ncols = min(range(1, min(len(panels), 3) + 1), key=lambda c: abs(math.log(size(c)[1] / size(c)[0] / 0.75)))
+    ncols = min(
+        range(1, min(len(panels), 3) + 1),
+        key=lambda c: abs(math.log(size(c)[1] / size(c)[0] / 0.75)),
+    )
     nrows = math.ceil(len(panels) / ncols)
     ncols = math.ceil(len(panels) / nrows)  # rows as even as they can be
     fig, axes = plt.subplots(nrows, ncols, figsize=size(ncols), dpi=dpi, squeeze=False)
-    for ax in axes.flat[len(panels):]:
+    for ax in axes.flat[len(panels) :]:
         ax.set_visible(False)
     for i, (ax, p) in enumerate(zip(axes.flat, panels, strict=False)):
         path_xy = p.get("path_xy")
-        draw_trajectories(ax, np.asarray(p["target_xy"]), np.asarray(p["auv_xy"]),
-                          np.asarray(p.get("obstacles", []), dtype=float).reshape(-1, 3), p.get("d_safe", 8.0),
-                          title=p.get("title"), path_xy=None if path_xy is None else np.asarray(path_xy))
+        draw_trajectories(
+            ax,
+            np.asarray(p["target_xy"]),
+            np.asarray(p["auv_xy"]),
+            np.asarray(p.get("obstacles", []), dtype=float).reshape(-1, 3),
+            p.get("d_safe", 8.0),
+            title=p.get("title"),
+            path_xy=None if path_xy is None else np.asarray(path_xy),
+        )
         if i + ncols < len(panels):  # a panel below shows the same x ticks
             ax.tick_params(labelbottom=False)
             ax.set_xlabel("")
@@ -97,7 +135,7 @@ def _trajectory_figure(panels: list[dict], title: str | None = None, *, area: fl
             ax.set_ylabel("")
     if title:
         fig.suptitle(title)
-    show_extent(fig, axes.flat[:len(panels)], lo, hi, rect=_layout_rect(fig))
+    show_extent(fig, axes.flat[: len(panels)], lo, hi, rect=_layout_rect(fig))
     return fig
 
 
@@ -132,8 +170,13 @@ def plot_trajectory_panels(panels: list[dict], path: Path, title: str | None = N
     return _save(_trajectory_figure(panels, title), path)
 
 
-def plot_curves(series: dict[str, list[tuple[np.ndarray, np.ndarray]]], path: Path, xlabel: str,
-                ylabel: str = "normalised return", title: str | None = None) -> Path:
+def plot_curves(
+    series: dict[str, list[tuple[np.ndarray, np.ndarray]]],
+    path: Path,
+    xlabel: str,
+    ylabel: str = "normalised return",
+    title: str | None = None,
+) -> Path:
     """One line per method: the mean over its runs (seeds) with a ± std band.
 
     ``series[method]`` is a list of ``(x, y)`` runs; they are interpolated onto the first run's
@@ -165,8 +208,16 @@ def plot_curves(series: dict[str, list[tuple[np.ndarray, np.ndarray]]], path: Pa
     if drawn:
         ax.legend(loc="best", fontsize=8)
     else:
-        ax.text(0.5, 0.5, "no curve with finite values", ha="center", va="center",
-                transform=ax.transAxes, fontsize=9, color="0.4")
+        ax.text(
+            0.5,
+            0.5,
+            "no curve with finite values",
+            ha="center",
+            va="center",
+            transform=ax.transAxes,
+            fontsize=9,
+            color="0.4",
+        )
     if title:
         ax.set_title(title, fontsize=10)
     return _save(fig, path)
@@ -185,16 +236,25 @@ def _increasing(x, y) -> tuple[np.ndarray, np.ndarray]:
     return x[last], y[last]
 
 
-def plot_intervals(cells: dict[str, dict[str, tuple[float, float, float] | None]], rows: list[tuple[str, str]],
-                   path: Path, title: str | None = None) -> Path:
+def plot_intervals(
+    cells: dict[str, dict[str, tuple[float, float, float] | None]],
+    rows: list[tuple[str, str]],
+    path: Path,
+    title: str | None = None,
+) -> Path:
     """rliable-style interval plot: one panel per indicator (``rows``: ``(key, label)``), one line
     per method, the IQM as a tick and its 95 % interval as a bar."""
     methods = list(cells)
     ncols = min(len(rows), 4)
     nrows = math.ceil(len(rows) / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols, 0.45 * len(methods) * nrows + 1.2 * nrows),
-                             dpi=100, squeeze=False)
-    for ax in axes.flat[len(rows):]:
+    fig, axes = plt.subplots(
+        nrows,
+        ncols,
+        figsize=(3.4 * ncols, 0.45 * len(methods) * nrows + 1.2 * nrows),
+        dpi=100,
+        squeeze=False,
+    )
+    for ax in axes.flat[len(rows) :]:
         ax.set_visible(False)
     for ax, (key, label) in zip(axes.flat, rows, strict=False):
         drawn = 0
@@ -207,8 +267,18 @@ def plot_intervals(cells: dict[str, dict[str, tuple[float, float, float] | None]
             ax.plot([c[0], c[0]], [i - 0.3, i + 0.3], color="k", lw=1.5)
             drawn += 1
         if not drawn:
-            ax.text(0.5, 0.5, "no finite values\n(no obstacle)" if key == "min_obstacle_distance" else "no values",
-                    ha="center", va="center", transform=ax.transAxes, fontsize=8, color="0.4")
+            ax.text(
+                0.5,
+                0.5,
+                "no finite values\n(no obstacle)"
+                if key == "min_obstacle_distance"
+                else "no values",
+                ha="center",
+                va="center",
+                transform=ax.transAxes,
+                fontsize=8,
+                color="0.4",
+            )
             ax.set_xticks([])
         ax.margins(x=0.08)
         ax.set_yticks(range(len(methods)))
@@ -236,9 +306,17 @@ class _GifWriter(PillowWriter):
         if not self._frames:  # the drawing failed before the first frame: nothing to write
             return
         pal = self._frames[-1].convert("RGB").quantize(colors=self.colors, dither=Image.Dither.NONE)
-        frames = [f.convert("RGB").quantize(palette=pal, dither=Image.Dither.NONE) for f in self._frames]
-        frames[0].save(self.outfile, format="GIF", save_all=True, append_images=frames[1:],
-                       duration=int(round(1000 / self.fps)), loop=0)
+        frames = [
+            f.convert("RGB").quantize(palette=pal, dither=Image.Dither.NONE) for f in self._frames
+        ]
+        frames[0].save(
+            self.outfile,
+            format="GIF",
+            save_all=True,
+            append_images=frames[1:],
+            duration=int(round(1000 / self.fps)),
+            loop=0,
+        )
 
 
 def gif_path(path) -> Path:
@@ -253,7 +331,9 @@ def gif_path(path) -> Path:
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise ValueError(f"cannot create the folder of GIF path {p}: {err.strerror or err}") from None
+        raise ValueError(
+            f"cannot create the folder of GIF path {p}: {err.strerror or err}"
+        ) from None
     return p
 
 
@@ -267,8 +347,10 @@ def _headings(auv: np.ndarray) -> np.ndarray:
 
 
 #: an arrowhead pointing along +y: each AUV's marker, turned to its heading
-_DART = MplPath([(0.0, 1.0), (-0.6, -0.8), (0.0, -0.35), (0.6, -0.8), (0.0, 1.0)],
-                [MplPath.MOVETO, MplPath.LINETO, MplPath.LINETO, MplPath.LINETO, MplPath.CLOSEPOLY])
+_DART = MplPath(
+    [(0.0, 1.0), (-0.6, -0.8), (0.0, -0.35), (0.6, -0.8), (0.0, 1.0)],
+    [MplPath.MOVETO, MplPath.LINETO, MplPath.LINETO, MplPath.LINETO, MplPath.CLOSEPOLY],
+)
 
 
 def _fit_height(fig, ax, aspect: float) -> None:
@@ -284,8 +366,17 @@ def _fit_height(fig, ax, aspect: float) -> None:
     fig.tight_layout()
 
 
-def save_episode_gif(trajectory: dict, path, *, frames: int = 150, fps: int = 12, width: float = 5.0,
-                     dpi: int = 80, title: str | None = None, pad: float = 4.0) -> Path:
+def save_episode_gif(
+    trajectory: dict,
+    path,
+    *,
+    frames: int = 150,
+    fps: int = 12,
+    width: float = 5.0,
+    dpi: int = 80,
+    title: str | None = None,
+    pad: float = 4.0,
+) -> Path:
     """Write one recorded episode as an animated GIF: obstacles with their ``d_safe`` circle, the
     target's path, the target's and each AUV's track so far, each AUV's position and heading, and
     the time in the title.
@@ -294,19 +385,25 @@ def save_episode_gif(trajectory: dict, path, *, frames: int = 150, fps: int = 12
     ``target`` ``[T, 2]``, ``auvs`` ``[T, N, 2]``, ``obstacles`` ``[K, 3]``, ``d_safe``, ``path``
     ``[P, 2]`` (optional), ``stride`` (env steps between rows) and ``dt``, and optionally
     ``headings`` ``[T, N]`` (rad; else the direction of motion). Row ``i`` is the state after
-    ``i * stride + 1`` steps (the ``next`` states of a rollout). Every ``k``-th row is a frame, ``k``
-    the smallest giving at most ``frames`` of them, and the last row always is one. The figure is
-    ``width`` inches wide at ``dpi``, as tall as the data's extent (equal aspect) needs."""
+    ``i * stride + 1`` steps (the ``next`` states of a rollout). Every ``k``-th row is a frame,
+    ``k`` the smallest giving at most ``frames`` of them, and the last row always is one. The figure
+    is ``width`` inches wide at ``dpi``, as tall as the data's extent (equal aspect) needs."""
     path = gif_path(path)
     if frames < 1 or fps < 1:
         raise ValueError(f"save_episode_gif needs frames >= 1 and fps >= 1, got {frames} and {fps}")
     tgt = np.asarray(trajectory["target"], dtype=float).reshape(-1, 2)
     auv = np.asarray(trajectory["auvs"], dtype=float)
     if auv.ndim != 3 or auv.shape[-1] != 2 or len(auv) != len(tgt) or not len(tgt):
-        raise ValueError(f"an episode needs target [T, 2] and auvs [T, N, 2] with T >= 1, got "
-                         f"{list(tgt.shape)} and {list(auv.shape)}")
+        raise ValueError(
+            f"an episode needs target [T, 2] and auvs [T, N, 2] with T >= 1, got "
+            f"{list(tgt.shape)} and {list(auv.shape)}"
+        )
     heading = trajectory.get("headings")
-    heading = _headings(auv) if heading is None else np.asarray(heading, dtype=float).reshape(auv.shape[:2])
+    heading = (
+        _headings(auv)
+        if heading is None
+        else np.asarray(heading, dtype=float).reshape(auv.shape[:2])
+    )
     obstacles = np.asarray(trajectory.get("obstacles") or [], dtype=float).reshape(-1, 3)
     d_safe = float(trajectory.get("d_safe", 8.0))
     path_xy = trajectory.get("path")
@@ -318,17 +415,32 @@ def save_episode_gif(trajectory: dict, path, *, frames: int = 150, fps: int = 12
         rows.append(len(tgt) - 1)
     danger = obstacles.copy()
     danger[:, 2] += d_safe  # the dashed circles belong in the picture too
-    pts = np.concatenate([tgt, auv.reshape(-1, 2), _obstacle_points(danger),
-                          np.zeros((0, 2)) if path_xy is None else path_xy], 0)
+    pts = np.concatenate(
+        [
+            tgt,
+            auv.reshape(-1, 2),
+            _obstacle_points(danger),
+            np.zeros((0, 2)) if path_xy is None else path_xy,
+        ],
+        0,
+    )
     lo, hi = pts.min(0) - pad, pts.max(0) + pad
 
     fig, ax = plt.subplots(figsize=_panel_size([pts], width, pad=pad), dpi=dpi)
     try:
+
         def draw(k: int) -> None:
             ax.clear()
             t = (k * stride + 1) * dt
-            draw_trajectories(ax, tgt[: k + 1], auv[: k + 1], obstacles, d_safe, path_xy=path_xy,
-                              title=f"{title}, t = {t:.0f} s" if title else f"t = {t:.0f} s")
+            draw_trajectories(
+                ax,
+                tgt[: k + 1],
+                auv[: k + 1],
+                obstacles,
+                d_safe,
+                path_xy=path_xy,
+                title=f"{title}, t = {t:.0f} s" if title else f"t = {t:.0f} s",
+            )
             # draw_trajectories marks where each AUV is now with a "^", in AUV order: turn it to
             # the AUV's heading
             now = [ln for ln in ax.lines if ln.get_marker() == "^"]

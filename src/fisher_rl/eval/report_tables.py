@@ -24,10 +24,33 @@ from ..envs.metrics import INDICATORS
 from .statistics import iqm_interval, probability_of_improvement
 from .tables import LABELS
 
-__all__ = ["TABLE_ROWS", "METHOD_ORDER", "INTERVAL_ROWS", "HIGHER_IS_BETTER", "ROW_LABELS", "method_key", "by_method",
-           "method_cells", "interval_cells", "reference_method", "improvement_cells", "budget_cells",
-           "selection_cells", "format_cell", "column_names", "table_md", "interval_md", "improvement_md",
-           "selection_md", "budget_md", "runs_md", "suite_line", "validation_suite_names", "relative", "slug"]
+__all__ = [
+    "TABLE_ROWS",
+    "METHOD_ORDER",
+    "INTERVAL_ROWS",
+    "HIGHER_IS_BETTER",
+    "ROW_LABELS",
+    "method_key",
+    "by_method",
+    "method_cells",
+    "interval_cells",
+    "reference_method",
+    "improvement_cells",
+    "budget_cells",
+    "selection_cells",
+    "format_cell",
+    "column_names",
+    "table_md",
+    "interval_md",
+    "improvement_md",
+    "selection_md",
+    "budget_md",
+    "runs_md",
+    "suite_line",
+    "validation_suite_names",
+    "relative",
+    "slug",
+]
 
 #: rows of Table 2 (+ the journal's algebraic connectivity).
 TABLE_ROWS = (*INDICATORS, "algebraic_connectivity")
@@ -35,24 +58,51 @@ TABLE_ROWS = (*INDICATORS, "algebraic_connectivity")
 #: column order: the paper's FISHER first, then its stage 1, the baselines, the references last
 #: (a variant ``<method>_<variant>``, e.g. ``fisher_nosn`` or ``madac_nosn``, follows its method;
 #: other names come last, alphabetically).
-METHOD_ORDER = ("fisher", "maigdt", "madac", "maidac", "cql", "gail", "masac_cooperative", "masac_mixed", "masac_split",
-                "masac", "experts", "pursuit")
+METHOD_ORDER = (
+    "fisher",
+    "maigdt",
+    "madac",
+    "maidac",
+    "cql",
+    "gail",
+    "masac_cooperative",
+    "masac_mixed",
+    "masac_split",
+    "masac",
+    "experts",
+    "pursuit",
+)
 
 #: the rows of the interval table: the normalised return, then Table 2's
 INTERVAL_ROWS = ("normalised_return", *TABLE_ROWS)
 
 #: which way is better, for the probability of improvement (the target distances have no direction)
-HIGHER_IS_BETTER = {"normalised_return": True, "min_obstacle_distance": True, "algebraic_connectivity": True,
-                    "danger_time": False, "min_distance_std": False, "consistency_std": False}
+HIGHER_IS_BETTER = {
+    "normalised_return": True,
+    "min_obstacle_distance": True,
+    "algebraic_connectivity": True,
+    "danger_time": False,
+    "min_distance_std": False,
+    "consistency_std": False,
+}
 
 #: the budget table's columns
-_BUDGET_COLUMNS = (("env_frames", "env frames"), ("expert_episodes", "expert demos (episodes)"),
-                   ("expert_frames", "expert demo frames"), ("expert_labels", "online expert labels"),
-                   ("dataset_frames", "offline frames"), ("updates", "updates"), ("wall_s", "wall-clock"),
-                   ("threads", "threads"))
+_BUDGET_COLUMNS = (
+    ("env_frames", "env frames"),
+    ("expert_episodes", "expert demos (episodes)"),
+    ("expert_frames", "expert demo frames"),
+    ("expert_labels", "online expert labels"),
+    ("dataset_frames", "offline frames"),
+    ("updates", "updates"),
+    ("wall_s", "wall-clock"),
+    ("threads", "threads"),
+)
 
-ROW_LABELS = {**{k: v[0] for k, v in LABELS.items()}, "algebraic_connectivity": "λ (algebraic connectivity)",
-              "normalised_return": "expert-normalised return"}
+ROW_LABELS = {
+    **{k: v[0] for k, v in LABELS.items()},
+    "algebraic_connectivity": "λ (algebraic connectivity)",
+    "normalised_return": "expert-normalised return",
+}
 
 
 def method_key(name: str):
@@ -68,12 +118,17 @@ def by_method(evals: list[dict]) -> dict[str, list[dict]]:
     out: dict[str, list[dict]] = defaultdict(list)
     for ev in evals:
         out[str(ev["method"])].append(ev)
-    return {m: sorted(out[m], key=lambda e: (e.get("seed") is None, e.get("seed") or 0, str(e["_path"])))
-            for m in sorted(out, key=method_key)}
+    return {
+        m: sorted(
+            out[m], key=lambda e: (e.get("seed") is None, e.get("seed") or 0, str(e["_path"]))
+        )
+        for m in sorted(out, key=method_key)
+    }
 
 
 def _seed_means(evals: list[dict], key: str) -> list[float | None]:
-    """One value per training seed: that seed's evaluation mean (averaged over repeated evaluations)."""
+    """One value per training seed: that seed's evaluation mean (averaged over
+    repeated evaluations)."""
     per_seed: dict = defaultdict(list)
     for ev in evals:
         entry = (ev["summary"] or {}).get(key)
@@ -86,7 +141,9 @@ def _seed_means(evals: list[dict], key: str) -> list[float | None]:
     return out
 
 
-def method_cells(evals: list[dict], rows=TABLE_ROWS) -> dict[str, dict[str, tuple[float, float, int] | None]]:
+def method_cells(
+    evals: list[dict], rows=TABLE_ROWS
+) -> dict[str, dict[str, tuple[float, float, int] | None]]:
     """``{method: {row: (mean, std, n_seeds) or None}}`` across training seeds (population std).
 
     ``None``: no seed has a finite value (e.g. the minimum obstacle distance without obstacles,
@@ -105,7 +162,8 @@ def method_cells(evals: list[dict], rows=TABLE_ROWS) -> dict[str, dict[str, tupl
 
 
 def _runs(evs: list[dict], key: str) -> list[list[float]]:
-    """One list per training seed: that seed's per-episode values of ``key`` (``null``: not finite)."""
+    """One list per training seed: that seed's per-episode values of ``key``
+    (``null``: not finite)."""
     per_seed: dict = defaultdict(list)
     for ev in evs:
         for row in ev.get("rows") or []:
@@ -114,9 +172,13 @@ def _runs(evs: list[dict], key: str) -> list[list[float]]:
     return list(per_seed.values())
 
 
-def interval_cells(evals: list[dict], rows=INTERVAL_ROWS) -> dict[str, dict[str, tuple[float, float, float] | None]]:
+def interval_cells(
+    evals: list[dict], rows=INTERVAL_ROWS
+) -> dict[str, dict[str, tuple[float, float, float] | None]]:
     """``{method: {row: (IQM, low, high) or None}}`` over every (seed x episode) run."""
-    return {m: {k: iqm_interval(_runs(evs, k)) for k in rows} for m, evs in by_method(evals).items()}
+    return {
+        m: {k: iqm_interval(_runs(evs, k)) for k in rows} for m, evs in by_method(evals).items()
+    }
 
 
 def reference_method(methods) -> str | None:
@@ -124,17 +186,25 @@ def reference_method(methods) -> str | None:
     return next((m for m in ("fisher", "maigdt") if m in methods), None)
 
 
-def improvement_cells(evals: list[dict], reference: str) -> dict[str, dict[str, tuple[float, float, float] | None]]:
+def improvement_cells(
+    evals: list[dict], reference: str
+) -> dict[str, dict[str, tuple[float, float, float] | None]]:
     """``{other method: {row: P(reference better), low, high}}`` for the rows with a direction."""
     by = by_method(evals)
     ref = by[reference]
-    return {m: {k: probability_of_improvement(_runs(ref, k), _runs(evs, k), higher=up)
-                for k, up in HIGHER_IS_BETTER.items()}
-            for m, evs in by.items() if m != reference}
+    return {
+        m: {
+            k: probability_of_improvement(_runs(ref, k), _runs(evs, k), higher=up)
+            for k, up in HIGHER_IS_BETTER.items()
+        }
+        for m, evs in by.items()
+        if m != reference
+    }
 
 
 def budget_cells(evals: list[dict]) -> dict[str, dict]:
-    """Per method: the mean over its seeds of each budget total, and whether it queried the expert."""
+    """Per method: the mean over its seeds of each budget total, and whether
+    it queried the expert."""
     out = {}
     for m, evs in by_method(evals).items():
         totals = [Budget.from_record(e.get("budget")).total for e in evs]
@@ -154,9 +224,10 @@ def _selection_x(point: dict) -> tuple[str, float] | None:
 
 
 def selection_cells(evals: list[dict]) -> dict[str, list[dict]]:
-    """``{method: [per seed: {seed, score, at, end, danger_time, safe}]}``: the checkpoint each training
-    run kept on its validation suite, its score there, where it lay on the curve and where the curve
-    ended (the budget actually trained); methods without a selection (the references) are left out.
+    """``{method: [per seed: {seed, score, at, end, danger_time, safe}]}``: the checkpoint each
+    training run kept on its validation suite, its score there, where it lay on the curve and where
+    the curve ended (the budget actually trained); methods without a selection (the
+    references) are left out.
 
     ``at``/``end`` are ``(x kind, x)``, frames for online training and updates for offline;
     ``danger_time`` is that of the kept point, where its curve recorded one. ``safe`` is the best
@@ -174,13 +245,25 @@ def selection_cells(evals: list[dict]) -> dict[str, list[dict]]:
             curve = [r for r in ev.get("validation_curve") or [] if isinstance(r, dict)]
             kept = next((r for r in curve if all(r.get(k) == v for k, v in at_point.items())), None)
             danger = None if kept is None else kept.get("danger_time")
-            safe = [r for r in curve if r.get("danger_time") == 0 and isinstance(r.get("score"), (int, float))]
-            best_safe = max(safe, key=lambda r: r["score"]) if safe else None  # the first of equal scores
-            rows.append({"seed": ev.get("seed"), "score": float(score), "at": _selection_x(at_point),
-                         "end": _selection_x(curve[-1]) if curve else None,
-                         "danger_time": float(danger) if isinstance(danger, (int, float)) else None,
-                         "safe": None if best_safe is None else {"score": float(best_safe["score"]),
-                                                                 "at": _selection_x(best_safe)}})
+            safe = [
+                r
+                for r in curve
+                if r.get("danger_time") == 0 and isinstance(r.get("score"), (int, float))
+            ]
+            # the first of equal scores
+            best_safe = max(safe, key=lambda r: r["score"]) if safe else None
+            rows.append(
+                {
+                    "seed": ev.get("seed"),
+                    "score": float(score),
+                    "at": _selection_x(at_point),
+                    "end": _selection_x(curve[-1]) if curve else None,
+                    "danger_time": float(danger) if isinstance(danger, (int, float)) else None,
+                    "safe": None
+                    if best_safe is None
+                    else {"score": float(best_safe["score"]), "at": _selection_x(best_safe)},
+                }
+            )
         if rows:
             out[method] = rows
     return out
@@ -194,17 +277,28 @@ def _fmt_x(x: tuple[str, float] | None) -> str:
 
 
 def selection_md(cells: dict[str, list[dict]], names: dict) -> list[str]:
-    lines = ["| method | seeds | validation score of the kept checkpoint (mean) | kept at | its validation danger time "
-             "| best danger-free evaluation | training ended at |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "| method | seeds | validation score of the kept checkpoint (mean) | kept at | its "
+        "validation danger time | best danger-free evaluation | training ended at |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for m, rows in cells.items():
         scores = [r["score"] for r in rows]
         seeds = ", ".join("—" if r["seed"] is None else str(r["seed"]) for r in rows)
-        danger = " / ".join("—" if r["danger_time"] is None else f"{r['danger_time']:.1f} s" for r in rows)
-        safe = " / ".join("—" if r.get("safe") is None else f"{r['safe']['score']:.2f} at {_fmt_x(r['safe']['at'])}"
-                          for r in rows)
-        lines.append(f"| {names.get(m, m)} | {seeds} | {' / '.join(f'{v:.2f}' for v in scores)} "
-                     f"({float(np.mean(scores)):.2f}) | {' / '.join(_fmt_x(r['at']) for r in rows)} | {danger} | "
-                     f"{safe} | {' / '.join(_fmt_x(r['end']) for r in rows)} |")
+        danger = " / ".join(
+            "—" if r["danger_time"] is None else f"{r['danger_time']:.1f} s" for r in rows
+        )
+        safe = " / ".join(
+            "—"
+            if r.get("safe") is None
+            else f"{r['safe']['score']:.2f} at {_fmt_x(r['safe']['at'])}"
+            for r in rows
+        )
+        lines.append(
+            f"| {names.get(m, m)} | {seeds} | {' / '.join(f'{v:.2f}' for v in scores)} "
+            f"({float(np.mean(scores)):.2f}) | {' / '.join(_fmt_x(r['at']) for r in rows)} | "
+            f"{danger} | {safe} | {' / '.join(_fmt_x(r['end']) for r in rows)} |"
+        )
     return lines
 
 
@@ -226,63 +320,101 @@ def column_names(methods, budgets: dict) -> dict[str, str]:
 
 def table_md(cells: dict, names: dict) -> list[str]:
     methods = list(cells)
-    lines = ["| indicator | " + " | ".join(names[m] for m in methods) + " |", "| --- |" + " --- |" * len(methods)]
+    lines = [
+        "| indicator | " + " | ".join(names[m] for m in methods) + " |",
+        "| --- |" + " --- |" * len(methods),
+    ]
     for key in TABLE_ROWS:
-        lines.append(f"| {ROW_LABELS.get(key, key)} | "
-                     + " | ".join(format_cell(cells[m][key], key) for m in methods) + " |")
+        lines.append(
+            f"| {ROW_LABELS.get(key, key)} | "
+            + " | ".join(format_cell(cells[m][key], key) for m in methods)
+            + " |"
+        )
     return lines
 
 
 def interval_md(cells: dict, names: dict) -> list[str]:
     methods = list(cells)
-    lines = ["| indicator | " + " | ".join(names[m] for m in methods) + " |", "| --- |" + " --- |" * len(methods)]
+    lines = [
+        "| indicator | " + " | ".join(names[m] for m in methods) + " |",
+        "| --- |" + " --- |" * len(methods),
+    ]
     for key in INTERVAL_ROWS:
         unit = LABELS.get(key, (key, ""))[1]
         row = []
         for m in methods:
             c = cells[m].get(key)
-            row.append("∞ (no obstacle)" if c is None and key == "min_obstacle_distance" else
-                       "—" if c is None else f"{c[0]:.2f} [{c[1]:.2f}, {c[2]:.2f}] {unit}".rstrip())
+            row.append(
+                "∞ (no obstacle)"
+                if c is None and key == "min_obstacle_distance"
+                else "—"
+                if c is None
+                else f"{c[0]:.2f} [{c[1]:.2f}, {c[2]:.2f}] {unit}".rstrip()
+            )
         lines.append(f"| {ROW_LABELS.get(key, key)} | " + " | ".join(row) + " |")
     return lines
 
 
 def improvement_md(cells: dict, reference: str, names: dict) -> list[str]:
     keys = list(HIGHER_IS_BETTER)
-    lines = ["| against | " + " | ".join(f"{ROW_LABELS.get(k, k)} ({'higher' if HIGHER_IS_BETTER[k] else 'lower'})"
-                                         for k in keys) + " |", "| --- |" + " --- |" * len(keys)]
+    lines = [
+        "| against | "
+        + " | ".join(
+            f"{ROW_LABELS.get(k, k)} ({'higher' if HIGHER_IS_BETTER[k] else 'lower'})" for k in keys
+        )
+        + " |",
+        "| --- |" + " --- |" * len(keys),
+    ]
     for m, row in cells.items():
-        vals = ["—" if row[k] is None else f"{row[k][0]:.2f} [{row[k][1]:.2f}, {row[k][2]:.2f}]" for k in keys]
+        vals = [
+            "—" if row[k] is None else f"{row[k][0]:.2f} [{row[k][1]:.2f}, {row[k][2]:.2f}]"
+            for k in keys
+        ]
         lines.append(f"| {names[m]} | " + " | ".join(vals) + " |")
     return lines
 
 
 def _fmt_count(key: str, v: float) -> str:
     if key == "wall_s":
-        return "—" if not v else f"{int(v // 3600)} h {int(v % 3600 // 60):02d} min" if v >= 3600 else f"{v / 60:.1f} min"
+        return (
+            "—"
+            if not v
+            else f"{int(v // 3600)} h {int(v % 3600 // 60):02d} min"
+            if v >= 3600
+            else f"{v / 60:.1f} min"
+        )
     return f"{v:,.0f}"
 
 
 def budget_md(budgets: dict, names: dict) -> list[str]:
-    lines = ["| method | " + " | ".join(lbl for _, lbl in _BUDGET_COLUMNS) + " |",
-             "| --- |" + " --- |" * len(_BUDGET_COLUMNS)]
+    lines = [
+        "| method | " + " | ".join(lbl for _, lbl in _BUDGET_COLUMNS) + " |",
+        "| --- |" + " --- |" * len(_BUDGET_COLUMNS),
+    ]
     for m, b in budgets.items():
         if b["reference"]:
             lines.append(f"| {names[m]} | " + " | ".join(["—"] * len(_BUDGET_COLUMNS)) + " |")
             continue
-        lines.append(f"| {names[m]} | " + " | ".join(_fmt_count(k, b[k]) for k, _ in _BUDGET_COLUMNS) + " |")
+        lines.append(
+            f"| {names[m]} | " + " | ".join(_fmt_count(k, b[k]) for k, _ in _BUDGET_COLUMNS) + " |"
+        )
     return lines
 
 
 def runs_md(evals: list[dict], root: Path) -> list[str]:
-    lines = ["| method | seeds | episodes per evaluation | reward | evaluations |", "| --- | --- | --- | --- | --- |"]
+    lines = [
+        "| method | seeds | episodes per evaluation | reward | evaluations |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for method, evs in by_method(evals).items():
         seeds = sorted({e.get("seed") for e in evs}, key=lambda s: (s is None, s or 0))
         eps = sorted({e.get("n_episodes", len(e.get("rows", []))) for e in evs})
         rewards = sorted({str(e.get("reward", "?")) for e in evs})
         files = ", ".join(f"`{relative(e['_path'], root)}`" for e in evs)
-        lines.append(f"| {method} | {', '.join('—' if s is None else str(s) for s in seeds)} | "
-                     f"{', '.join(map(str, eps))} | {', '.join(rewards)} | {files} |")
+        lines.append(
+            f"| {method} | {', '.join('—' if s is None else str(s) for s in seeds)} | "
+            f"{', '.join(map(str, eps))} | {', '.join(rewards)} | {files} |"
+        )
     return lines
 
 
@@ -296,11 +428,18 @@ def relative(path: Path, root: Path) -> str:
 def suite_line(evs: list[dict]) -> str:
     s = evs[0]["suite"]
     pert = ", ".join(f"{k} {v:g}" for k, v in (s.get("perturbation") or {}).items())
-    return (f"Suite `{s.get('name')}` ({s.get('purpose')}): {s.get('episodes')} episodes per evaluation, seed "
-            f"{s.get('seed')}; per episode: {pert or 'no perturbation'}.")
+    return (
+        f"Suite `{s.get('name')}` ({s.get('purpose')}): {s.get('episodes')} episodes per "
+        f"evaluation, seed {s.get('seed')}; per episode: {pert or 'no perturbation'}."
+    )
 
 
 def validation_suite_names(evs: list[dict]) -> str:
-    names = sorted({str((e.get("selection") or {}).get("suite", {}).get("name")) for e in evs
-                    if (e.get("selection") or {}).get("suite")})
+    names = sorted(
+        {
+            str((e.get("selection") or {}).get("suite", {}).get("name"))
+            for e in evs
+            if (e.get("selection") or {}).get("suite")
+        }
+    )
     return ", ".join(names) or "validation"

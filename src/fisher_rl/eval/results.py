@@ -2,8 +2,9 @@
 
 Layout, under ``results/<experiment>/``::
 
-    <run>/policy.pt                 the policy-only file the entries were measured on (no optimiser,
-                                    buffer or RNG state; absent for the experts and the pursuit policy)
+    <run>/policy.pt                 the policy-only file the entries were measured on (no
+                                    optimiser, buffer or RNG state; absent for the experts and the
+                                    pursuit policy)
     <run>/evaluation_<suite>.json   what ``stage=evaluate`` measured on that suite
 
 ``<run>`` is ``<method>_seed<k>`` (``experts``, ``pursuit`` for the references). An entry has the
@@ -32,9 +33,20 @@ from pathlib import Path
 from ..utils.io import atomic_path, atomic_write_text
 from ..utils.torch_files import load_state
 
-__all__ = ["ENTRY_PREFIX", "TRAJECTORY_STRIDE", "MAX_REGISTRY_BYTES", "MAX_FILE_BYTES", "entry_name", "run_name",
-           "file_sha256", "publish", "portable_entry", "make_portable", "check_entry",
-           "registry_size"]
+__all__ = [
+    "ENTRY_PREFIX",
+    "TRAJECTORY_STRIDE",
+    "MAX_REGISTRY_BYTES",
+    "MAX_FILE_BYTES",
+    "entry_name",
+    "run_name",
+    "file_sha256",
+    "publish",
+    "portable_entry",
+    "make_portable",
+    "check_entry",
+    "registry_size",
+]
 
 ENTRY_PREFIX = "evaluation"
 TRAJECTORY_STRIDE = 5
@@ -59,8 +71,14 @@ def file_sha256(path) -> str:
     return h.hexdigest()
 
 
-def publish(registry, report: dict, policy_path: Path | None, *, run: str | None = None,
-            replace_policy: bool = False) -> Path:
+def publish(
+    registry,
+    report: dict,
+    policy_path: Path | None,
+    *,
+    run: str | None = None,
+    replace_policy: bool = False,
+) -> Path:
     """Write ``report`` (an evaluation) as ``<registry>/<run>/evaluation_<suite>.json``, with the
     evaluated policy file copied beside it as ``policy.pt``; returns the entry's path.
 
@@ -75,23 +93,34 @@ def publish(registry, report: dict, policy_path: Path | None, *, run: str | None
     if policy_path is not None:
         dst = d / "policy.pt"
         sha = report["policy_sha256"]
-        if dst.exists() and dst.resolve() != Path(policy_path).resolve() and file_sha256(dst) != sha:
+        if (
+            dst.exists()
+            and dst.resolve() != Path(policy_path).resolve()
+            and file_sha256(dst) != sha
+        ):
             if not replace_policy:
-                raise FileExistsError(f"{dst} holds another policy (sha256 {file_sha256(dst)[:12]}, this one "
-                                      f"{sha[:12]}); pass evaluate.replace_policy=true if its run was made again")
+                raise FileExistsError(
+                    f"{dst} holds another policy (sha256 {file_sha256(dst)[:12]}, this one "
+                    f"{sha[:12]}); pass evaluate.replace_policy=true if its run was made again"
+                )
             for old in d.glob(f"{ENTRY_PREFIX}_*.json"):
                 old.unlink()
         if not dst.exists() or file_sha256(dst) != sha:
             with atomic_path(dst) as tmp:
                 shutil.copyfile(policy_path, tmp)
         if dst.stat().st_size > MAX_FILE_BYTES:
-            raise ValueError(f"{dst}: {dst.stat().st_size / 1e6:.1f} MB, over the registry's {MAX_FILE_BYTES / 1e6:.0f} MB "
-                             "per file (policy files hold the policy's weights only)")
+            raise ValueError(
+                f"{dst}: {dst.stat().st_size / 1e6:.1f} MB, over the registry's "
+                f"{MAX_FILE_BYTES / 1e6:.0f} MB per file (policy files hold the "
+                "policy's weights only)"
+            )
     entry = d / entry_name(report["suite"]["name"])
     if entry.is_file() and _same_measurement(json.loads(entry.read_text()), report):
         return entry  # measured again with the same result: the entry keeps its first timestamps
     report = portable_entry(report, run, has_policy=policy_path is not None)
-    atomic_write_text(entry, json.dumps({**report, "experiment": registry.name, "run": run}, indent=1))
+    atomic_write_text(
+        entry, json.dumps({**report, "experiment": registry.name, "run": run}, indent=1)
+    )
     return entry
 
 
@@ -129,12 +158,22 @@ def make_portable(registry) -> list[Path]:
 
 
 #: what makes two entries the same measurement (timestamps and the evaluating commit aside)
-MEASUREMENT_KEYS = ("suite", "rows", "policy_sha256", "config_hash", "train_commit", "budget", "selection")
+MEASUREMENT_KEYS = (
+    "suite",
+    "rows",
+    "policy_sha256",
+    "config_hash",
+    "train_commit",
+    "budget",
+    "selection",
+)
 
 
 def _same_measurement(old: dict, new: dict) -> bool:
-    return all(json.dumps(old.get(k), sort_keys=True) == json.dumps(new.get(k), sort_keys=True)
-               for k in MEASUREMENT_KEYS)
+    return all(
+        json.dumps(old.get(k), sort_keys=True) == json.dumps(new.get(k), sort_keys=True)
+        for k in MEASUREMENT_KEYS
+    )
 
 
 def check_entry(entry_path, entry: dict) -> None:
@@ -144,13 +183,17 @@ def check_entry(entry_path, entry: dict) -> None:
         return
     sha = file_sha256(policy)
     if sha != entry["policy_sha256"]:
-        raise ValueError(f"{entry_path}: measured a policy with sha256 {entry['policy_sha256'][:12]}, but {policy} "
-                         f"is {sha[:12]}: re-evaluate it (stage=evaluate evaluate.policy={policy})")
+        raise ValueError(
+            f"{entry_path}: measured a policy with sha256 {entry['policy_sha256'][:12]}, but "
+            f"{policy} is {sha[:12]}: re-evaluate it (stage=evaluate evaluate.policy={policy})"
+        )
     prov = load_state(policy, what="policy file", mmap=True)["extra"]
     for key, pkey in (("config_hash", "config_hash"), ("train_commit", "git_commit")):
         if entry.get(key) != prov.get(pkey):
-            raise ValueError(f"{entry_path}: {key} is {entry.get(key)!r} but its policy file {policy} records "
-                             f"{prov.get(pkey)!r}")
+            raise ValueError(
+                f"{entry_path}: {key} is {entry.get(key)!r} but its policy file {policy} records "
+                f"{prov.get(pkey)!r}"
+            )
 
 
 def registry_size(root) -> tuple[int, list[tuple[Path, int]]]:

@@ -25,7 +25,9 @@ def rollout_episodes(env, policy, max_steps: int | None = None) -> TensorDictBas
     TorchRL's ``env.rollout(break_when_all_done=True)`` stops stepping the envs that are
     done (``"_step"`` mask) and ends when all are, so ``T`` is the longest episode."""
     steps = max_steps or env.max_steps
-    td = env.rollout(steps, policy, break_when_any_done=False, break_when_all_done=True, auto_reset=True)
+    td = env.rollout(
+        steps, policy, break_when_any_done=False, break_when_all_done=True, auto_reset=True
+    )
     td.set("valid", episode_valid_mask(td.get(("next", "done"))))
     return td
 
@@ -57,7 +59,11 @@ def rollout_to_transitions(td: TensorDictBase, first_episode: int = 0) -> Tensor
     """
     valid = td.get("valid")
     b, t = valid.shape
-    ep = torch.arange(first_episode, first_episode + b, device=valid.device).unsqueeze(1).expand(b, t)
+    ep = (
+        torch.arange(first_episode, first_episode + b, device=valid.device)
+        .unsqueeze(1)
+        .expand(b, t)
+    )
     step = torch.arange(t, device=valid.device).unsqueeze(0).expand(b, t)
     out = td.exclude("valid", "_reset", ("next", "_reset"))
     out.set("episode", ep)

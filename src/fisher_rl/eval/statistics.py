@@ -24,14 +24,23 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import stats
 
-__all__ = ["iqm", "iqm_interval", "probability_of_improvement", "resample_runs", "RESAMPLES", "CONFIDENCE",
-           "INTERVAL_METHOD"]
+__all__ = [
+    "iqm",
+    "iqm_interval",
+    "probability_of_improvement",
+    "resample_runs",
+    "RESAMPLES",
+    "CONFIDENCE",
+    "INTERVAL_METHOD",
+]
 
 RESAMPLES = 2000
 CONFIDENCE = 0.95
 #: how the intervals resample, in the report's words
-INTERVAL_METHOD = ("two-level bootstrap: training seeds resampled with replacement, then each drawn seed's "
-                   "episodes")
+INTERVAL_METHOD = (
+    "two-level bootstrap: training seeds resampled with replacement, then each drawn seed's "
+    "episodes"
+)
 _SEED = 0
 _CHUNK = 250  # resamples drawn at once (bounds the memory of a [chunk, seeds x episodes] draw)
 
@@ -56,7 +65,7 @@ def resample_runs(data: list[np.ndarray], n: int, rng: np.random.Generator) -> n
     width = int(sizes.max())
     padded = np.full((len(data), width), np.nan)
     for i, d in enumerate(data):
-        padded[i, :d.size] = d
+        padded[i, : d.size] = d
     seeds = rng.integers(0, len(data), size=(n, len(data)))  # [n, S]
     drawn = sizes[seeds][..., None]  # [n, S, 1]: the episode count of each drawn seed
     episodes = np.floor(rng.random((n, len(data), width)) * drawn).astype(int)
@@ -70,7 +79,9 @@ def _nan_iqm(x: np.ndarray) -> np.ndarray:
     s = np.sort(x, axis=-1)  # NaN last
     m = np.isfinite(s).sum(-1)
     cut = np.floor(0.25 * m).astype(int)  # trim_mean trims int(0.25 m) from each end
-    csum = np.concatenate([np.zeros((s.shape[0], 1)), np.cumsum(np.nan_to_num(s), axis=-1)], axis=-1)
+    csum = np.concatenate(
+        [np.zeros((s.shape[0], 1)), np.cumsum(np.nan_to_num(s), axis=-1)], axis=-1
+    )
     rows = np.arange(s.shape[0])
     return (csum[rows, m - cut] - csum[rows, cut]) / (m - 2 * cut)
 
@@ -109,8 +120,9 @@ def iqm_interval(runs: Sequence[Sequence[float]]) -> tuple[float, float, float] 
     return point, low, high
 
 
-def probability_of_improvement(a_runs: Sequence[Sequence[float]], b_runs: Sequence[Sequence[float]],
-                               higher: bool = True) -> tuple[float, float, float] | None:
+def probability_of_improvement(
+    a_runs: Sequence[Sequence[float]], b_runs: Sequence[Sequence[float]], higher: bool = True
+) -> tuple[float, float, float] | None:
     """``(P(A better than B), low, high)``; each method's seeds, then episodes, are resampled."""
     a, b = _strata(a_runs), _strata(b_runs)
     if not a or not b:

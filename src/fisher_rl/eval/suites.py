@@ -36,9 +36,22 @@ from ..choices import SuitePurpose
 from ..config import CONF_DIR
 
 __all__ = [
-    "Perturbation", "SuiteConfig", "Suite", "SuiteAccessError", "SUITE_DIR", "SUITE_SEED_MIN",
-    "SEED_STRIDE", "TRAINING_SEED_LIMIT", "PURPOSES", "available_suites", "load_suite", "scenario_family",
-    "training_guard", "in_training", "check_suite_seeds", "check_training_seed",
+    "Perturbation",
+    "SuiteConfig",
+    "Suite",
+    "SuiteAccessError",
+    "SUITE_DIR",
+    "SUITE_SEED_MIN",
+    "SEED_STRIDE",
+    "TRAINING_SEED_LIMIT",
+    "PURPOSES",
+    "available_suites",
+    "load_suite",
+    "scenario_family",
+    "training_guard",
+    "in_training",
+    "check_suite_seeds",
+    "check_training_seed",
 ]
 
 SUITE_DIR = CONF_DIR / "suites"
@@ -57,7 +70,8 @@ class SuiteAccessError(ValueError):
 
 @dataclass
 class Perturbation:
-    """What a suite draws per episode (the :class:`~fisher_rl.config.EnvConfig` fields of the same names)."""
+    """What a suite draws per episode (the :class:`~fisher_rl.config.EnvConfig`
+    fields of the same names)."""
 
     start_jitter: float = 0.0  # m, uniform +- on each AUV start coordinate
     heading_jitter_deg: float = 0.0  # uniform +- on each AUV start heading
@@ -77,7 +91,8 @@ class SuiteConfig:
     episodes: int = 20
     seed: int = 0
     perturbation: Perturbation = field(default_factory=Perturbation)
-    # per scenario family (the scenario name's leading digits: "2ccw" -> "2"), fields of perturbation
+    # per scenario family (the scenario name's leading digits: "2ccw" ->
+    # "2"), fields of perturbation
     families: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
@@ -98,8 +113,14 @@ class Suite:
 
     def record(self) -> dict:
         """What an evaluation records about the suite."""
-        return {"name": self.name, "purpose": self.purpose, "family": self.family, "episodes": self.episodes,
-                "seed": self.seed, "perturbation": asdict(self.perturbation)}
+        return {
+            "name": self.name,
+            "purpose": self.purpose,
+            "family": self.family,
+            "episodes": self.episodes,
+            "seed": self.seed,
+            "perturbation": asdict(self.perturbation),
+        }
 
 
 _GUARD = [0]
@@ -120,7 +141,8 @@ def in_training() -> bool:
 
 
 def scenario_family(scenario_name: str) -> str:
-    """The family of a scenario: its name's leading digits (``"2ccw"`` -> ``"2"``), else the name."""
+    """The family of a scenario: its name's leading digits (``"2ccw"`` ->
+    ``"2"``), else the name."""
     m = re.match(r"\d+", str(scenario_name))
     return m.group(0) if m else str(scenario_name)
 
@@ -139,7 +161,9 @@ def _suite_path(name: str) -> Path:
         return path
     path = SUITE_DIR / f"{name}.yaml"
     if not path.is_file():
-        raise ValueError(f"unknown evaluation suite {name!r}; available: {', '.join(available_suites())}")
+        raise ValueError(
+            f"unknown evaluation suite {name!r}; available: {', '.join(available_suites())}"
+        )
     return path
 
 
@@ -152,15 +176,19 @@ def _read(path: Path) -> SuiteConfig:
     if obj.episodes < 1:
         raise ValueError(f"suite {path}: episodes must be >= 1, got {obj.episodes}")
     if obj.seed < SUITE_SEED_MIN:
-        raise ValueError(f"suite {path}: seed {obj.seed} is below {SUITE_SEED_MIN:,} (the range kept for suites, "
-                         "so that no training seed can meet it)")
+        raise ValueError(
+            f"suite {path}: seed {obj.seed} is below {SUITE_SEED_MIN:,} (the range kept for "
+            "suites, so that no training seed can meet it)"
+        )
     known = {f.name for f in fields(Perturbation)}
     for fam, over in obj.families.items():
         bad = sorted(set(over) - known)
         if bad:
             raise ValueError(f"suite {path}: families.{fam} has unknown perturbation key(s) {bad}")
-    for name, v in (*asdict(obj.perturbation).items(),
-                    *((k, v) for over in obj.families.values() for k, v in over.items())):
+    for name, v in (
+        *asdict(obj.perturbation).items(),
+        *((k, v) for over in obj.families.values() for k, v in over.items()),
+    ):
         if v < 0:
             raise ValueError(f"suite {path}: perturbation {name} must be >= 0, got {v}")
     return obj
@@ -171,8 +199,10 @@ def check_suite_seeds(configs: dict[str, SuiteConfig]) -> None:
     items = sorted(configs.items(), key=lambda kv: kv[1].seed)
     for (a, ca), (b, cb) in zip(items, items[1:], strict=False):
         if cb.seed - ca.seed < SEED_STRIDE:
-            raise ValueError(f"suites {a!r} (seed {ca.seed}) and {b!r} (seed {cb.seed}) overlap: suite seeds must "
-                             f"lie at least {SEED_STRIDE} apart (conf/suites/)")
+            raise ValueError(
+                f"suites {a!r} (seed {ca.seed}) and {b!r} (seed {cb.seed}) overlap: suite seeds "
+                f"must lie at least {SEED_STRIDE} apart (conf/suites/)"
+            )
 
 
 def _all_configs(extra: tuple[str, SuiteConfig] | None = None) -> dict[str, SuiteConfig]:
@@ -191,22 +221,36 @@ def load_suite(name: str, scenario_name: str, *, purpose: str | None = None) -> 
     path = _suite_path(str(name))
     cfg = _read(path)
     if cfg.name != path.stem and path.parent == SUITE_DIR:
-        raise ValueError(f"suite {path}: name {cfg.name!r} differs from its file name {path.stem!r}")
+        raise ValueError(
+            f"suite {path}: name {cfg.name!r} differs from its file name {path.stem!r}"
+        )
     if cfg.purpose == "test" and in_training():
-        raise SuiteAccessError(f"suite {cfg.name!r} is a test suite: a training stage may only evaluate on "
-                               "validation suites")
+        raise SuiteAccessError(
+            f"suite {cfg.name!r} is a test suite: a training stage may only evaluate on "
+            "validation suites"
+        )
     if purpose is not None and cfg.purpose != purpose:
-        raise ValueError(f"suite {cfg.name!r} is a {cfg.purpose} suite, but a {purpose} suite is needed here")
+        raise ValueError(
+            f"suite {cfg.name!r} is a {cfg.purpose} suite, but a {purpose} suite is needed here"
+        )
     check_suite_seeds(_all_configs((f"{path}", cfg) if path.parent != SUITE_DIR else None))
     family = scenario_family(scenario_name)
     pert = asdict(cfg.perturbation)
     pert.update(cfg.families.get(family, {}))
-    return Suite(name=cfg.name, purpose=cfg.purpose, family=family, episodes=int(cfg.episodes),
-                 seed=int(cfg.seed) + _family_offset(family), perturbation=Perturbation(**pert))
+    return Suite(
+        name=cfg.name,
+        purpose=cfg.purpose,
+        family=family,
+        episodes=int(cfg.episodes),
+        seed=int(cfg.seed) + _family_offset(family),
+        perturbation=Perturbation(**pert),
+    )
 
 
 def check_training_seed(name: str, seed: int) -> None:
     """Refuse a training seed that could reach the range kept for suites."""
     if not 0 <= int(seed) < TRAINING_SEED_LIMIT:
-        raise ValueError(f"{name}={seed}: training seeds must lie in [0, {TRAINING_SEED_LIMIT:,}) "
-                         f"(seeds from {SUITE_SEED_MIN:,} on belong to the evaluation suites)")
+        raise ValueError(
+            f"{name}={seed}: training seeds must lie in [0, {TRAINING_SEED_LIMIT:,}) "
+            f"(seeds from {SUITE_SEED_MIN:,} on belong to the evaluation suites)"
+        )

@@ -35,7 +35,15 @@ from ..utils.io import atomic_path
 from ..utils.torch_files import load_state, save_state
 from .evaluate import evaluate_policy
 
-__all__ = ["SELECTIONS", "Validation", "BEST_POLICY", "SAFE_POLICY", "POLICY_FILE", "check_select", "danger_of"]
+__all__ = [
+    "SELECTIONS",
+    "Validation",
+    "BEST_POLICY",
+    "SAFE_POLICY",
+    "POLICY_FILE",
+    "check_select",
+    "danger_of",
+]
 
 SELECTIONS = Selection.values()
 BEST_POLICY = "best_policy.pt"
@@ -63,16 +71,34 @@ class Validation:
     ``suite``: the suite's record (:meth:`~fisher_rl.eval.suites.Suite.record`).
     """
 
-    def __init__(self, envs: Mapping, normalisers: Mapping[str, Callable | None], suite: Mapping, select: str = "best"):
+    def __init__(
+        self,
+        envs: Mapping,
+        normalisers: Mapping[str, Callable | None],
+        suite: Mapping,
+        select: str = "best",
+    ):
         check_select(select)
-        self.envs, self.normalisers, self.suite, self.select = dict(envs), dict(normalisers), dict(suite), select
+        self.envs, self.normalisers, self.suite, self.select = (
+            dict(envs),
+            dict(normalisers),
+            dict(suite),
+            select,
+        )
         # every evaluation runs the same episodes: each env's random streams as they are now
-        self._streams = {t: e.rng_states() for t, e in self.envs.items() if hasattr(e, "rng_states")}
+        self._streams = {
+            t: e.rng_states() for t, e in self.envs.items() if hasattr(e, "rng_states")
+        }
 
     @classmethod
     def of_env(cls, env, normalise: Callable | None = None, select: str = "best") -> Validation:
         """Validation on a plain env (its ``num_envs`` episodes), for callers without a suite."""
-        suite = {"name": "custom", "purpose": "validation", "episodes": int(env.num_envs), "seed": None}
+        suite = {
+            "name": "custom",
+            "purpose": "validation",
+            "episodes": int(env.num_envs),
+            "seed": None,
+        }
         return cls({env.scenario.name: env}, {env.scenario.name: normalise}, suite, select)
 
     @classmethod
@@ -119,15 +145,26 @@ class Validation:
         vals = [float(v) for v in vals if v is not None and math.isfinite(float(v))]
         return sum(vals) / len(vals) if vals else -math.inf
 
-    def consider(self, results: Mapping[str, Mapping], counters: dict, out_dir, save_policy: Callable[[Path, dict], None]
-                 ) -> bool:
+    def consider(
+        self,
+        results: Mapping[str, Mapping],
+        counters: dict,
+        out_dir,
+        save_policy: Callable[[Path, dict], None],
+    ) -> bool:
         """Update the running best with one evaluation; with ``select="best"`` save the policy when
         it improves (``save_policy(path, selection_record)``). Returns whether it improved."""
         self.init_counters(counters)
         s = self.score(results)
         danger = danger_of(results)
-        if danger is not None and math.isfinite(s) and (
-                danger < counters["safe_danger"] or (danger == counters["safe_danger"] and s > counters["safe_score"])):
+        if (
+            danger is not None
+            and math.isfinite(s)
+            and (
+                danger < counters["safe_danger"]
+                or (danger == counters["safe_danger"] and s > counters["safe_score"])
+            )
+        ):
             counters["safe_score"], counters["safe_danger"] = s, danger
             for k in _AT:
                 counters[f"safe_{k}"] = int(counters.get(k, -1))
@@ -149,13 +186,24 @@ class Validation:
             score = counters.get(f"{rule}_score")
         else:
             at, score = {k: int(counters.get(k, -1)) for k in _AT}, None
-        rec = {"rule": rule, "metric": "normalised_return", "score": score, "at": at, "suite": self.suite}
+        rec = {
+            "rule": rule,
+            "metric": "normalised_return",
+            "score": score,
+            "at": at,
+            "suite": self.suite,
+        }
         if rule == "safe":
             rec["danger_time"] = counters.get("safe_danger")
         return rec
 
-    def finish(self, counters: Mapping, out_dir, save_policy: Callable[[Path, dict], None],
-               final_extra: Mapping | None = None) -> dict:
+    def finish(
+        self,
+        counters: Mapping,
+        out_dir,
+        save_policy: Callable[[Path, dict], None],
+        final_extra: Mapping | None = None,
+    ) -> dict:
         """Write ``policy.pt``: the best policy (if one was saved) or the last; returns its record.
 
         ``final_extra`` (e.g. the run's final budget and validation curve) replaces those entries
@@ -173,8 +221,12 @@ class Validation:
             state["extra"] = {**state["extra"], **dict(final_extra or {}), "selection": rec}
             return {"record": rec, "state": state}
 
-        picks = {rule: chosen(rule, name) for rule, name in (("best", BEST_POLICY), ("safe", SAFE_POLICY))}
-        if picks["safe"] is not None:  # the safe rule's file, complete, whichever rule policy.pt follows
+        picks = {
+            rule: chosen(rule, name)
+            for rule, name in (("best", BEST_POLICY), ("safe", SAFE_POLICY))
+        }
+        if picks["safe"] is not None:
+            # the safe rule's file, complete, whichever rule policy.pt follows
             save_state(out_dir / SAFE_POLICY, picks["safe"]["state"])
         pick = picks.get(self.select)
         if pick is not None:

@@ -17,8 +17,14 @@ import torch
 
 from ..sim.dynamics import wrap_angle
 
-__all__ = ["APFConfig", "slot_angles", "tracking_slots", "apf_velocity", "velocity_to_command",
-           "clear_of_obstacles"]
+__all__ = [
+    "APFConfig",
+    "slot_angles",
+    "tracking_slots",
+    "apf_velocity",
+    "velocity_to_command",
+    "clear_of_obstacles",
+]
 
 
 COLUMN_ORDERS = ("along_track", "centre_out", "index")
@@ -56,24 +62,26 @@ class APFConfig:
     #: the order of the column: "along_track" (version 4: the AUV whose abreast slot is furthest
     #: ahead first, mirrored slots by index, so no AUV has to fall back past another one on its
     #: own side; AUVs from the front, N = 3: 0, 2, 1; N = 4: 0, 3, 1, 2), "centre_out" (version 3:
-    #: the middle slots' AUVs first, then alternately outwards; N = 4's flank AUVs fell back past
-    #: the middle ones at 6.0 m) or "index" (version 2: AUV 0 first; N = 3's third AUV crossed
-    #: behind the second at 4.7 m in scenario 4). N = 2 gets the same column from all three
+    #: the middle slots' AUVs first, then alternately outwards; N = 4's flank AUVs fall back past
+    #: the middle ones) or "index" (version 2: AUV 0 first; N = 3's third AUV crosses behind the
+    #: second in scenario 4). N = 2 gets the same column from all three
     column_order: str = "along_track"
     #: AUVs from column place ``merge_from_place`` on (0: right behind the target) close in
     #: sideways only once they are less than ``merge_distance`` metres ahead of their column
     #: point (0 m: off; version 4). An AUV falls back no faster than the target swims, so two that
-    #: close in from opposite sides at once met before either had fallen back (N = 4's two
-    #: rearmost AUVs, at 6.6 m). Places 0 and 1 close in at once, as in versions <= 3,
-    #: which leaves N = 2's demonstrations (and Table 2) unchanged; holding place 1 too gives
-    #: N = 4 about 9.2 m instead of 8.0-9.2 m, but changes N = 2
+    #: close in from opposite sides at once meet before either has fallen back (N = 4's two
+    #: rearmost AUVs). Places 0 and 1 close in at once, as in versions <= 3, which leaves N = 2's
+    #: demonstrations unchanged; holding place 1 too would keep N = 4's AUVs further apart, but
+    #: change N = 2's
     merge_distance: float = 16.0
     merge_from_place: int = 2
 
     def __post_init__(self):
         if self.column_order not in COLUMN_ORDERS:
-            raise ValueError(f"column_order must be one of {', '.join(map(repr, COLUMN_ORDERS))}, "
-                             f"got {self.column_order!r}")
+            raise ValueError(
+                f"column_order must be one of {', '.join(map(repr, COLUMN_ORDERS))}, "
+                f"got {self.column_order!r}"
+            )
         if self.merge_distance < 0.0:
             raise ValueError(f"merge_distance must be >= 0 m (0: off), got {self.merge_distance}")
         if self.merge_from_place < 0:
@@ -93,8 +101,13 @@ def _edge_distance(points: torch.Tensor, obstacles: torch.Tensor) -> torch.Tenso
     return (torch.hypot(rel[..., 0], rel[..., 1]) - obstacles[:, 2]).amin(-1)
 
 
-def clear_of_obstacles(points: torch.Tensor, obstacles: torch.Tensor, clearance: float,
-                       max_step: float = math.inf, iters: int = 3) -> torch.Tensor:
+def clear_of_obstacles(
+    points: torch.Tensor,
+    obstacles: torch.Tensor,
+    clearance: float,
+    max_step: float = math.inf,
+    iters: int = 3,
+) -> torch.Tensor:
     """``points`` ``[..., P, 2]`` moved radially out of the ``clearance`` band of every
     obstacle edge, each point by at most ``max_step`` metres.
 
@@ -115,8 +128,15 @@ def clear_of_obstacles(points: torch.Tensor, obstacles: torch.Tensor, clearance:
     return points + step * (max_step / norm.clamp_min(1e-12)).clamp(max=1.0)
 
 
-def tracking_slots(target_pos, target_vel, n_agents: int, cfg: APFConfig, obstacles=None,
-                   column=None, agent_pos=None) -> torch.Tensor:
+def tracking_slots(
+    target_pos,
+    target_vel,
+    n_agents: int,
+    cfg: APFConfig,
+    obstacles=None,
+    column=None,
+    agent_pos=None,
+) -> torch.Tensor:
     """``[B, N, 2]`` slot positions around the target (``[B, 2]`` position and velocity).
 
     In open water the slots stand abreast behind the target (``slot_distance`` away,
@@ -130,11 +150,15 @@ def tracking_slots(target_pos, target_vel, n_agents: int, cfg: APFConfig, obstac
     """
     h = torch.atan2(target_vel[..., 1], target_vel[..., 0]).unsqueeze(-1)
     ang = h + slot_angles(n_agents, cfg, target_pos.device)
-    slots = target_pos.unsqueeze(-2) + cfg.slot_distance * torch.stack((torch.cos(ang), torch.sin(ang)), -1)
+    slots = target_pos.unsqueeze(-2) + cfg.slot_distance * torch.stack(
+        (torch.cos(ang), torch.sin(ang)), -1
+    )
     if obstacles is not None and obstacles.numel():
         if column is None:
             back = -torch.cat((torch.cos(h), torch.sin(h)), -1).unsqueeze(-2)  # [B, 1, 2]
-            column = target_pos.unsqueeze(-2) + column_lags(n_agents, cfg, slots).unsqueeze(-1) * back
+            column = (
+                target_pos.unsqueeze(-2) + column_lags(n_agents, cfg, slots).unsqueeze(-1) * back
+            )
         near = slots if agent_pos is None else torch.cat((slots, agent_pos), dim=-2)
         tight = _edge_distance(near, obstacles).amin(-1, keepdim=True)  # [B, 1]
         w = ((cfg.column_clearance - tight) / cfg.column_blend).clamp(0.0, 1.0).unsqueeze(-1)
@@ -184,8 +208,16 @@ def column_lags(n_agents: int, cfg: APFConfig, like: torch.Tensor) -> torch.Tens
     return cfg.slot_distance + cfg.spacing * rank
 
 
-def apf_velocity(pos, target_pos, target_vel, obstacles, cfg: APFConfig, slots=None,
-                 column=None, feedforward=None) -> torch.Tensor:
+def apf_velocity(
+    pos,
+    target_pos,
+    target_vel,
+    obstacles,
+    cfg: APFConfig,
+    slots=None,
+    column=None,
+    feedforward=None,
+) -> torch.Tensor:
     """Desired world velocity ``[B, N, 2]`` of AUVs at ``pos`` ``[B, N, 2]``.
 
     Feed-forward (the slots' own velocity when given, else the target's) + attraction to
@@ -249,9 +281,14 @@ class FormationField:
             self.track = target_pos.new_zeros(b, h, 2)
             self.ptr, self.previous = 0, None
             mask = torch.ones(b, dtype=torch.bool, device=target_pos.device)
-        self.fresh = mask.clone() if self.fresh is None or self.fresh.shape != mask.shape else (self.fresh | mask)
+        self.fresh = (
+            mask.clone()
+            if self.fresh is None or self.fresh.shape != mask.shape
+            else (self.fresh | mask)
+        )
         if bool(mask.any()):
-            k = (self.ptr - torch.arange(h, device=target_pos.device)) % h  # ring slot of "k steps ago"
+            # ring slot of "k steps ago"
+            k = (self.ptr - torch.arange(h, device=target_pos.device)) % h
             ago = torch.arange(h, device=target_pos.device, dtype=target_pos.dtype)
             line = target_pos.unsqueeze(1) - self.dt * ago.view(1, h, 1) * target_vel.unsqueeze(1)
             filled = self.track.clone()
@@ -260,10 +297,15 @@ class FormationField:
 
     def state(self) -> dict:
         """The field's memory (track, its cursor, the previous step, the fresh envs) as tensors and
-        plain values: what a checkpoint keeps so that a resumed run plans as the uninterrupted one."""
+        plain values: what a checkpoint keeps so that a resumed run plans as
+        the uninterrupted one."""
         prev = None if self.previous is None else [t.clone() for t in self.previous]
-        return {"track": None if self.track is None else self.track.clone(), "ptr": int(self.ptr), "previous": prev,
-                "fresh": None if self.fresh is None else self.fresh.clone()}
+        return {
+            "track": None if self.track is None else self.track.clone(),
+            "ptr": int(self.ptr),
+            "previous": prev,
+            "fresh": None if self.fresh is None else self.fresh.clone(),
+        }
 
     def load_state(self, state: dict) -> None:
         """Restore what :meth:`state` returned."""
@@ -274,7 +316,12 @@ class FormationField:
         """``[B, N, 2]``: where the target was ``column_lags`` metres of track ago."""
         speed = torch.hypot(target_vel[..., 0], target_vel[..., 1]).clamp_min(1e-3)  # [B]
         lags = column_lags(n_agents, self.cfg, target_vel)
-        steps = (lags.unsqueeze(0) / (speed.unsqueeze(-1) * self.dt)).round().long().clamp(0, self.history - 1)
+        steps = (
+            (lags.unsqueeze(0) / (speed.unsqueeze(-1) * self.dt))
+            .round()
+            .long()
+            .clamp(0, self.history - 1)
+        )
         idx = (self.ptr - steps) % self.history  # [B, N]
         return torch.gather(self.track, 1, idx.unsqueeze(-1).expand(-1, -1, 2))
 
@@ -296,20 +343,27 @@ class FormationField:
         if self.previous is None:
             ff = target_vel.unsqueeze(-2).expand_as(slots)
         else:
-            before = tracking_slots(*self.previous[:2], n, self.cfg, self.obstacles, self.previous[2], pos)
+            before = tracking_slots(
+                *self.previous[:2], n, self.cfg, self.obstacles, self.previous[2], pos
+            )
             ff = (slots - before) / self.dt
         ff = torch.where(self.fresh.view(-1, 1, 1), target_vel.unsqueeze(-2), ff)
-        self.previous, self.fresh = (target_pos.clone(), target_vel.clone(), column), torch.zeros_like(self.fresh)
-        return apf_velocity(pos, target_pos, target_vel, self.obstacles, self.cfg, slots=slots, feedforward=ff)
+        self.previous, self.fresh = (
+            (target_pos.clone(), target_vel.clone(), column),
+            torch.zeros_like(self.fresh),
+        )
+        return apf_velocity(
+            pos, target_pos, target_vel, self.obstacles, self.cfg, slots=slots, feedforward=ff
+        )
 
 
 class ParticlePlanner(FormationField):
     """The sim2sim planning world: one massless particle per AUV, moved by the APF field.
 
-    No hydrodynamics: ``x <- x + dt * v_apf(x)``, with the speed capped at ``cfg.v_max``,
-    then projected out of the ``cfg.particle_clearance`` band around obstacles
-    (:func:`clear_of_obstacles`, a correction of at most ``v_max * dt`` per step, so a
-    particle that starts inside the band leaves it smoothly).  The particles' positions and velocities are the
+    No hydrodynamics: ``x <- x + dt * v_apf(x)``, with the speed capped at ``cfg.v_max``, then
+    projected out of the ``cfg.particle_clearance`` band around obstacles
+    (:func:`clear_of_obstacles`, a correction of at most ``v_max * dt`` per step, so a particle that
+    starts inside the band leaves it smoothly).  The particles' positions and velocities are the
     points that the real AUVs then reach with the learned point-reaching policy.
     """
 
@@ -335,8 +389,12 @@ class ParticlePlanner(FormationField):
     def advance(self, target_pos, target_vel) -> tuple[torch.Tensor, torch.Tensor]:
         """Move every particle one step; returns their positions and velocities."""
         v = self.velocity(self.pos, target_pos, target_vel)
-        new = clear_of_obstacles(self.pos + self.dt * v, self.obstacles, self.cfg.particle_clearance,
-                                 max_step=self.cfg.v_max * self.dt)
+        new = clear_of_obstacles(
+            self.pos + self.dt * v,
+            self.obstacles,
+            self.cfg.particle_clearance,
+            max_step=self.cfg.v_max * self.dt,
+        )
         v = (new - self.pos) / self.dt
         self.pos = new
         return self.pos, v

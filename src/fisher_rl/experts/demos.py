@@ -24,13 +24,15 @@ __all__ = ["EXPERT_VERSION", "ExpertPolicy", "load_waypoint_tracker"]
 #: particles' own positions (differenced, it made the particles of N = 3 and 4 chatter at
 #: v_max as the column left scenario 4's obstacles). 3: the column is led by the middle slots'
 #: AUVs, then alternately outwards (``APFConfig.column_order``; in index order N = 3's third AUV
-#: crossed behind the second one at 4.7 m; N = 2's demonstrations are unchanged). 4: the column
-#: keeps the abreast slots' order along the track, and its rear AUVs fall back before closing in
-#: (``column_order="along_track"``, ``merge_distance``; N = 4's closest pass 8.0-9.2 m, was
-#: 6.0-6.3 m; N = 3's 9.2-9.5 m, was 7.7 m; N = 2 unchanged)
+#: crosses behind the second one; N = 2's demonstrations are unchanged). 4: the column keeps the
+#: abreast slots' order along the track, and its rear AUVs fall back before closing in
+#: (``column_order="along_track"``, ``merge_distance``: no AUV has to fall back past another one
+#: on its own side, and two AUVs no longer close in from opposite sides at once; N = 2's
+#: demonstrations are unchanged)
 EXPERT_VERSION = 4
 
-#: ``tracker(eta [B, N, 3], nu [B, N, 3], goal_pos [B, N, 2], goal_vel [B, N, 2]) -> action [B, N, 2]``
+#: ``tracker(eta [B, N, 3], nu [B, N, 3], goal_pos [B, N, 2], goal_vel [B, N, 2])``
+#: ``-> action [B, N, 2]``
 Tracker = Callable[[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 
 
@@ -41,12 +43,24 @@ class ExpertPolicy(TensorDictModuleBase):
     auto-resetting rollouts and collectors.
     """
 
-    in_keys = [("agents", "position"), ("agents", "heading"), ("agents", "velocity"),
-               ("target", "position"), ("target", "velocity"), "time"]
+    in_keys = [
+        ("agents", "position"),
+        ("agents", "heading"),
+        ("agents", "velocity"),
+        ("target", "position"),
+        ("target", "velocity"),
+        "time",
+    ]
     out_keys = [("agents", "action")]
 
-    def __init__(self, obstacles: torch.Tensor, tracker: Tracker, dt: float, cfg: APFConfig | None = None,
-                 reanchor_m: float | None = None):
+    def __init__(
+        self,
+        obstacles: torch.Tensor,
+        tracker: Tracker,
+        dt: float,
+        cfg: APFConfig | None = None,
+        reanchor_m: float | None = None,
+    ):
         super().__init__()
         if reanchor_m is not None and reanchor_m < 0:
             raise ValueError(f"reanchor_m must be >= 0 metres (None: never), got {reanchor_m}")
@@ -59,11 +73,14 @@ class ExpertPolicy(TensorDictModuleBase):
         self.goal_position: torch.Tensor | None = None  # the last APF points, for inspection
 
     @classmethod
-    def for_env(cls, env, tracker: Tracker | None = None, reanchor_m: float | None = None,
-                **apf_overrides) -> ExpertPolicy:
+    def for_env(
+        cls, env, tracker: Tracker | None = None, reanchor_m: float | None = None, **apf_overrides
+    ) -> ExpertPolicy:
         if tracker is None:
             tracker = load_waypoint_tracker(device=env.device)
-        cfg = APFConfig(omega_max=env.cfg.omega_max, **{"v_max": 0.9 * env.cfg.v_max, **apf_overrides})
+        cfg = APFConfig(
+            omega_max=env.cfg.omega_max, **{"v_max": 0.9 * env.cfg.v_max, **apf_overrides}
+        )
         return cls(env.scenario.obstacles, tracker, env.dt, cfg, reanchor_m=reanchor_m)
 
     @torch.no_grad()
@@ -78,7 +95,9 @@ class ExpertPolicy(TensorDictModuleBase):
             self.planner.pos = torch.where(far, pos, self.planner.pos)
         goal, goal_vel = self.planner.advance(tgt, tgt_vel)
         self.goal_position = goal
-        td.set(("agents", "action"), self.tracker(eta, td.get(("agents", "velocity")), goal, goal_vel))
+        td.set(
+            ("agents", "action"), self.tracker(eta, td.get(("agents", "velocity")), goal, goal_vel)
+        )
         return td
 
 

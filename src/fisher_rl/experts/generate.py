@@ -38,7 +38,8 @@ def expert_demonstrations(env, policy: ExpertPolicy | None = None) -> tuple[Tens
     td = rollout_episodes(env, policy)
     ind = indicators_of_rollout(env, td)
     valid = td.get("valid")
-    agent_ret = (td.get(("next", "agents", "reward")).squeeze(-1) * valid.unsqueeze(-1)).sum(1)  # [B, N]
+    # [B, N]
+    agent_ret = (td.get(("next", "agents", "reward")).squeeze(-1) * valid.unsqueeze(-1)).sum(1)
     summary = summarize(ind)
     summary["returns"] = agent_ret.mean(-1).tolist()
     summary["agent_returns"] = agent_ret.tolist()

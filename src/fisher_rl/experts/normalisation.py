@@ -17,8 +17,12 @@ __all__ = ["episode_returns", "normalisation_constants", "ReturnNormaliser"]
 def episode_returns(td, obstacles, reward_cfg, setting: str) -> torch.Tensor:
     """Per-episode return (mean over AUVs) of TED transitions, in reward ``setting``."""
     cfg = replace(reward_cfg, setting=setting)
-    r = reward_of_positions(td.get(("next", "agents", "position")), td.get(("next", "target", "position")),
-                            obstacles, cfg).mean(-1)
+    r = reward_of_positions(
+        td.get(("next", "agents", "position")),
+        td.get(("next", "target", "position")),
+        obstacles,
+        cfg,
+    ).mean(-1)
     ep = td.get("episode")
     ids, inv = torch.unique(ep, return_inverse=True)
     return torch.zeros(len(ids), dtype=r.dtype).index_add_(0, inv, r)
@@ -37,8 +41,9 @@ def normalisation_constants(expert_td, random_td, obstacles, reward_cfg) -> dict
 
 @dataclass(frozen=True)
 class ReturnNormaliser:
-    """``(ret - random) / (expert - random)``: a return as the share of the way from the uniform-random
-    policy's mean return to the expert's (1: the expert's, 0: random), for floats and tensors alike."""
+    """``(ret - random) / (expert - random)``: a return as the share of the way from the
+    uniform-random policy's mean return to the expert's (1: the expert's, 0: random), for
+    floats and tensors alike."""
 
     expert: float
     random: float

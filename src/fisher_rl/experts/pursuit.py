@@ -19,8 +19,13 @@ class PursuitPolicy(TensorDictModuleBase):
     """Writes ``("agents", "action")`` from ``("agents", "position" | "heading")`` and the
     target's ``position``/``velocity``."""
 
-    in_keys = [("agents", "position"), ("agents", "heading"), ("target", "position"),
-               ("target", "velocity"), "time"]
+    in_keys = [
+        ("agents", "position"),
+        ("agents", "heading"),
+        ("target", "position"),
+        ("target", "velocity"),
+        "time",
+    ]
     out_keys = [("agents", "action")]
 
     def __init__(self, obstacles: torch.Tensor, dt: float, cfg: APFConfig | None = None):

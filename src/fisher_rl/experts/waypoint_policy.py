@@ -1,7 +1,7 @@
 """The sim2sim expert's point-reaching policy: SAC in :class:`~fisher_rl.envs.waypoint.WaypointEnv`.
 
-docs/references.md §4.1, step 2: one AUV, in the real simulator without obstacles, learns to follow a
-moving goal point (reward ``-distance - velocity MSE``); each AUV of the multi-agent task then
+docs/references.md §4.1, step 2: one AUV, in the real simulator without obstacles, learns to follow
+a moving goal point (reward ``-distance - velocity MSE``); each AUV of the multi-agent task then
 runs it towards its APF point to produce the expert demonstrations.
 
 Using the shipped policy (``src/fisher_rl/experts/weights/waypoint.pt``)::
@@ -23,8 +23,8 @@ Gaussian mean).
 
 Training (``stage=waypoint``, :mod:`fisher_rl.algos.waypoint_sac` on the one Trainer) is plain
 TorchRL SAC (``SACLoss`` with two Q-nets, ``SoftUpdate``, a ``Collector`` over the batched env, a
-replay buffer); the policy is fully learned (no pursuit law inside).  What brought the error
-under 0.2 m within a CPU budget of about 15 minutes:
+replay buffer); the policy is fully learned (no pursuit law inside).  What lets it track the goal
+closely within a small CPU budget:
 
 * mirror augmentation: every transition is also stored reflected about the AUV's x axis;
 * fine inputs: ``tanh(2 p)`` of the goal's relative position next to the scaled observation;
@@ -54,9 +54,20 @@ from ..utils.io import atomic_path
 from ..utils.torch_files import to_plain
 
 __all__ = [
-    "make_waypoint_actor", "make_waypoint_qvalue", "save_policy", "load_waypoint_policy", "evaluate_tracking",
-    "tracking_errors", "waypoint_action", "waypoint_observation", "mirrored", "shaped", "SHIPPED_WEIGHTS",
-    "HELD_OUT_SEED", "VALIDATION_SEED", "DEFAULT_OBS_SCALE",
+    "make_waypoint_actor",
+    "make_waypoint_qvalue",
+    "save_policy",
+    "load_waypoint_policy",
+    "evaluate_tracking",
+    "tracking_errors",
+    "waypoint_action",
+    "waypoint_observation",
+    "mirrored",
+    "shaped",
+    "SHIPPED_WEIGHTS",
+    "HELD_OUT_SEED",
+    "VALIDATION_SEED",
+    "DEFAULT_OBS_SCALE",
 ]
 
 #: Where ``stage=waypoint waypoint.ship=true`` writes and :func:`load_waypoint_policy` reads.
@@ -78,8 +89,12 @@ class _Affine(nn.Module):
         super().__init__()
         scale = torch.as_tensor(scale, dtype=torch.float32)
         self.register_buffer("scale", scale.clone())
-        self.register_buffer("shift", torch.zeros_like(scale) if shift is None
-                             else torch.as_tensor(shift, dtype=torch.float32).clone())
+        self.register_buffer(
+            "shift",
+            torch.zeros_like(scale)
+            if shift is None
+            else torch.as_tensor(shift, dtype=torch.float32).clone(),
+        )
 
     def forward(self, x):
         return x * self.scale + self.shift
@@ -108,15 +123,20 @@ class _QNet(nn.Module):
         self.obs = _Features(obs_scale, fine_gain)
         half = (act_high - act_low) / 2.0  # actions to [-1, 1]
         self.act = _Affine(1.0 / half, -(act_low + half) / half)
-        self.mlp = MLP(in_features=self.obs.size + 2, out_features=1, num_cells=list(hidden),
-                       activation_class=nn.ReLU)
+        self.mlp = MLP(
+            in_features=self.obs.size + 2,
+            out_features=1,
+            num_cells=list(hidden),
+            activation_class=nn.ReLU,
+        )
 
     def forward(self, observation, action):
         return self.mlp(torch.cat((self.obs(observation), self.act(action)), dim=-1))
 
 
 def _bounds(env_cfg: EnvConfig | None, bounds=None):
-    """The command box: ``bounds`` (``(low, high)``) when given, else ``env_cfg``'s (default: EnvConfig())."""
+    """The command box: ``bounds`` (``(low, high)``) when given, else ``env_cfg``'s
+    (default: EnvConfig())."""
     if bounds is not None:
         return tuple(torch.as_tensor(b, dtype=torch.float32).cpu() for b in bounds)
     env_cfg = env_cfg or EnvConfig()
@@ -124,7 +144,10 @@ def _bounds(env_cfg: EnvConfig | None, bounds=None):
 
 
 def make_waypoint_actor(
-    env_cfg: EnvConfig | None = None, hidden=(256, 256), obs_scale=DEFAULT_OBS_SCALE, fine_gain: float = 0.0,
+    env_cfg: EnvConfig | None = None,
+    hidden=(256, 256),
+    obs_scale=DEFAULT_OBS_SCALE,
+    fine_gain: float = 0.0,
     bounds=None,
 ) -> ProbabilisticActor:
     """``ProbabilisticActor``: ``"observation"`` -> MLP -> ``TanhNormal`` over ``[v, omega]`` in the
@@ -133,24 +156,35 @@ def make_waypoint_actor(
     feats = _Features(obs_scale, fine_gain)
     net = nn.Sequential(
         feats,
-        MLP(in_features=feats.size, out_features=4, num_cells=list(hidden), activation_class=nn.ReLU),
+        MLP(
+            in_features=feats.size, out_features=4, num_cells=list(hidden), activation_class=nn.ReLU
+        ),
         NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=1e-4),
     )
     module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
     return ProbabilisticActor(
-        module, in_keys=["loc", "scale"], out_keys=["action"],
-        spec=Bounded(low=low, high=high, shape=(2,)), distribution_class=TanhNormal,
-        distribution_kwargs={"low": low, "high": high}, default_interaction_type=ExplorationType.RANDOM,
+        module,
+        in_keys=["loc", "scale"],
+        out_keys=["action"],
+        spec=Bounded(low=low, high=high, shape=(2,)),
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": low, "high": high},
+        default_interaction_type=ExplorationType.RANDOM,
     )
 
 
 def make_waypoint_qvalue(
-    env_cfg: EnvConfig | None = None, hidden=(256, 256), obs_scale=DEFAULT_OBS_SCALE, fine_gain: float = 0.0,
+    env_cfg: EnvConfig | None = None,
+    hidden=(256, 256),
+    obs_scale=DEFAULT_OBS_SCALE,
+    fine_gain: float = 0.0,
     bounds=None,
 ) -> ValueOperator:
     """``ValueOperator``: ``("observation", "action")`` -> Q."""
     low, high = _bounds(env_cfg, bounds)
-    return ValueOperator(_QNet(obs_scale, low, high, hidden, fine_gain), in_keys=["observation", "action"])
+    return ValueOperator(
+        _QNet(obs_scale, low, high, hidden, fine_gain), in_keys=["observation", "action"]
+    )
 
 
 #: The task is symmetric under the reflection y -> -y: these observation / action entries flip.
@@ -179,8 +213,13 @@ def mirrored(data):
 # --------------------------------------------------------------------------- evaluation
 @torch.no_grad()
 def tracking_errors(
-    actor, n_paths: int = 16, seed: int = HELD_OUT_SEED, steps: int | None = None,
-    transient: float = 5.0, task: WaypointConfig | None = None, env_cfg: EnvConfig | None = None,
+    actor,
+    n_paths: int = 16,
+    seed: int = HELD_OUT_SEED,
+    steps: int | None = None,
+    transient: float = 5.0,
+    task: WaypointConfig | None = None,
+    env_cfg: EnvConfig | None = None,
     dynamics: FossenParams | None = None,
 ) -> torch.Tensor:
     """``[n_paths]`` mean AUV-goal distance (m) after ``transient`` s, deterministic actions.
@@ -195,7 +234,9 @@ def tracking_errors(
     env = WaypointEnv(num_envs=n_paths, cfg=task, env_cfg=env_cfg, dynamics=dynamics, seed=seed)
     skip = int(round(transient / env.dt))
     if skip >= env.max_steps:
-        raise ValueError(f"transient {transient} s leaves no steps of the {env.max_steps}-step paths")
+        raise ValueError(
+            f"transient {transient} s leaves no steps of the {env.max_steps}-step paths"
+        )
     td = env.reset()
     total = torch.zeros(n_paths)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -207,12 +248,15 @@ def tracking_errors(
 
 
 def evaluate_tracking(actor, n_paths: int = 16, seed: int = HELD_OUT_SEED, **kwargs) -> float:
-    """Mean tracking error (m) over ``n_paths`` held-out goal paths (see :func:`tracking_errors`)."""
+    """Mean tracking error (m) over ``n_paths`` held-out goal paths (see
+    :func:`tracking_errors`)."""
     return float(tracking_errors(actor, n_paths, seed, **kwargs).mean())
 
 
 @torch.no_grad()
-def waypoint_action(actor, auv_eta, auv_nu, goal_pos, goal_vel, deterministic: bool = True) -> torch.Tensor:
+def waypoint_action(
+    actor, auv_eta, auv_nu, goal_pos, goal_vel, deterministic: bool = True
+) -> torch.Tensor:
     """``[..., 2]`` command ``[v, omega]`` of ``actor`` for AUVs at ``auv_eta`` ``[..., 3]`` /
     ``auv_nu`` ``[..., 3]`` towards goals at ``goal_pos`` / ``goal_vel`` ``[..., 2]`` (world)."""
     obs = waypoint_observation(auv_eta, auv_nu, goal_pos, goal_vel)
@@ -234,7 +278,8 @@ def save_policy(path, actor: ProbabilisticActor, meta: dict) -> Path:
     path = Path(path)
     state = {k: v.detach().clone() for k, v in actor.state_dict().items()}
     with atomic_path(path) as tmp:
-        # plain data only (the env config's choices as strings): the file is read with weights_only=True
+        # plain data only (the env config's choices as strings): the file is
+        # read with weights_only=True
         torch.save({"format": FORMAT_VERSION, "state_dict": state, "meta": to_plain(meta)}, tmp)
     return path
 
@@ -247,13 +292,18 @@ def load_waypoint_policy(path=None) -> ProbabilisticActor:
     """
     path = Path(path) if path is not None else SHIPPED_WEIGHTS
     if not path.is_file():
-        raise FileNotFoundError(f"no waypoint policy at {path}; run `python -m fisher_rl stage=waypoint waypoint.ship=true`")
+        raise FileNotFoundError(
+            f"no waypoint policy at {path}; run `python -m fisher_rl "
+            "stage=waypoint waypoint.ship=true`"
+        )
     blob = torch.load(path, map_location="cpu", weights_only=True)
     if blob.get("format") != FORMAT_VERSION:
         raise ValueError(f"{path}: unknown waypoint policy format {blob.get('format')!r}")
     meta = blob["meta"]
     env_cfg = EnvConfig(**{k: v for k, v in meta["env"].items() if k != "reward"})
-    actor = make_waypoint_actor(env_cfg, meta["train"]["hidden"], meta["obs_scale"], meta["train"].get("fine_gain", 0.0))
+    actor = make_waypoint_actor(
+        env_cfg, meta["train"]["hidden"], meta["obs_scale"], meta["train"].get("fine_gain", 0.0)
+    )
     actor.load_state_dict(blob["state_dict"])
     actor.eval()
     actor.meta = meta

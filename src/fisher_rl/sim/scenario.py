@@ -29,8 +29,11 @@ class CompiledPath:
 
     def to(self, device) -> CompiledPath:
         return CompiledPath(
-            self.start.to(device), self.heading.to(device), self.curvature.to(device),
-            self.s0.to(device), self.length,
+            self.start.to(device),
+            self.heading.to(device),
+            self.curvature.to(device),
+            self.s0.to(device),
+            self.length,
         )
 
     def pose_at(self, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -94,8 +97,11 @@ def compile_path(start, heading_deg: float, segments) -> CompiledPath:
         raise ValueError("scenario target path has no segments")
     f = torch.float32
     return CompiledPath(
-        torch.tensor(starts, dtype=f), torch.tensor(heads, dtype=f), torch.tensor(curvs, dtype=f),
-        torch.tensor(s0s, dtype=f), s,
+        torch.tensor(starts, dtype=f),
+        torch.tensor(heads, dtype=f),
+        torch.tensor(curvs, dtype=f),
+        torch.tensor(s0s, dtype=f),
+        s,
     )
 
 

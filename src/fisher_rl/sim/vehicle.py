@@ -35,9 +35,13 @@ class VehicleModel(NamedTuple):
     cmd_map: torch.Tensor  # [2, 3] maps [v, omega] to the velocity set-point [v, 0, omega]
 
     @classmethod
-    def build(cls, p: FossenParams, g: ControllerGains, device=None, dtype=torch.float32) -> VehicleModel:
+    def build(
+        cls, p: FossenParams, g: ControllerGains, device=None, dtype=torch.float32
+    ) -> VehicleModel:
         t = lambda xs: torch.tensor(xs, dtype=dtype, device=device)  # noqa: E731
-        restoring = None if (p.g_x, p.g_y, p.g_psi) == (0.0, 0.0, 0.0) else t([p.g_x, p.g_y, p.g_psi])
+        restoring = (
+            None if (p.g_x, p.g_y, p.g_psi) == (0.0, 0.0, 0.0) else t([p.g_x, p.g_y, p.g_psi])
+        )
         limit = None
         if g.max_surge_force is not None or g.max_yaw_moment is not None:
             inf = float("inf")
@@ -56,7 +60,11 @@ class VehicleModel(NamedTuple):
 
 
 def advance_vehicles(
-    eta: torch.Tensor, nu: torch.Tensor, command: torch.Tensor, model: VehicleModel, dt: float,
+    eta: torch.Tensor,
+    nu: torch.Tensor,
+    command: torch.Tensor,
+    model: VehicleModel,
+    dt: float,
     substeps: int = 1,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Hold ``command = [v, omega]`` for ``dt`` s, in ``substeps`` Euler steps (eq. 3-4).
@@ -91,7 +99,11 @@ def advance_vehicles(
             tau_r = torch.maximum(torch.minimum(tau_r, lim[2]), -lim[2])
         c, s = torch.cos(psi), torch.sin(psi)
         x, y, psi = x + h * (c * u - s * v), y + h * (s * u + c * v), psi + h * r  # J(eta) nu
-        u, v, r = u + h * (tau_u - comp_u) * im_u, v - h * comp_v * im_v, r + h * (tau_r - comp_r) * im_r
+        u, v, r = (
+            u + h * (tau_u - comp_u) * im_u,
+            v - h * comp_v * im_v,
+            r + h * (tau_r - comp_r) * im_r,
+        )
     eta = torch.stack((x, y, wrap_angle(psi)), dim=-1)
     nu = torch.stack((u, v, r), dim=-1)
     nu = nu.masked_fill(nu.abs() < _TINY, 0.0)

@@ -2,8 +2,8 @@
 
 Every module of this package registers its stage when imported
 (:func:`~fisher_rl.stages.registry.register_stage`); importing the package imports them all, then
-the modules of the ``fisher_rl.stages`` entry-point group. ``STAGES`` maps each ``stage=<name>`` to the
-function that runs it, ``LEARNERS`` each training stage to the algorithms it trains.
+the modules of the ``fisher_rl.stages`` entry-point group. ``STAGES`` maps each ``stage=<name>`` to
+the function that runs it, ``LEARNERS`` each training stage to the algorithms it trains.
 """
 
 from __future__ import annotations

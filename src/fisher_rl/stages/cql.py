@@ -41,17 +41,25 @@ class CQLStageConfig:
     algo: CQLConfig = field(default_factory=CQLConfig)
     # in updates: 100,000, a validation every 5,000 (one episode per task), a checkpoint every
     # 10,000, the training losses logged every 100
-    experiment: ExperimentConfig = experiment(updates=100_000, eval_interval=5000, eval_episodes=1,
-                                              checkpoint_interval=10_000, log_interval=100)
+    experiment: ExperimentConfig = experiment(
+        updates=100_000,
+        eval_interval=5000,
+        eval_episodes=1,
+        checkpoint_interval=10_000,
+        log_interval=100,
+    )
     # offline datasets (their union is trained on); default: each task's stage-1 dataset
     dataset_paths: list[str] | None = None
-    tasks: list[str] | None = None  # scenario ids trained together and evaluated on; default: [scenario]
+    # scenario ids trained together and evaluated on; default: [scenario]
+    tasks: list[str] | None = None
     resume: str | None = None  # a CQL checkpoint.pt to continue from
 
 
 def default_dataset_path(cfg: DictConfig) -> Path:
     """``<paths.data>/madac_scenario<id>_n<N>.mcap``: the scenario's stage-1 dataset."""
-    return Path(cfg.paths.data) / f"madac_scenario{Path(str(cfg.scenario)).stem}_n{cfg.n_agents}.mcap"
+    return (
+        Path(cfg.paths.data) / f"madac_scenario{Path(str(cfg.scenario)).stem}_n{cfg.n_agents}.mcap"
+    )
 
 
 def _task_cfg(cfg: DictConfig, task: str) -> DictConfig:
@@ -64,16 +72,20 @@ def _datasets(cfg: DictConfig) -> list[tuple[str, Path]]:
     tasks = [str(t) for t in st.tasks] if st.tasks else None
     paths = [Path(p) for p in st.dataset_paths] if st.dataset_paths else None
     if tasks is not None and paths is not None and len(tasks) != len(paths):
-        raise ValueError(f"cql.dataset_paths has {len(paths)} entries but cql.tasks has {len(tasks)}: "
-                         "give one dataset per task")
+        raise ValueError(
+            f"cql.dataset_paths has {len(paths)} entries but cql.tasks has {len(tasks)}: "
+            "give one dataset per task"
+        )
     if paths is None:
         out = []
         for task in tasks or [str(cfg.scenario)]:
             path = default_dataset_path(_task_cfg(cfg, task))
             if not path.exists():
                 raise FileNotFoundError(
-                    f"{path}: no offline dataset for scenario {task}; make it with `python -m fisher_rl "
-                    f"stage=dataset dataset.checkpoint=<checkpoint.pt> scenario={task} n_agents={cfg.n_agents}` or pass cql.dataset_paths=[...]")
+                    f"{path}: no offline dataset for scenario {task}; make it with `python -m "
+                    f"fisher_rl stage=dataset dataset.checkpoint=<checkpoint.pt> scenario={task} "
+                    f"n_agents={cfg.n_agents}` or pass cql.dataset_paths=[...]"
+                )
             out.append((task, path))
         return out
     return list(zip(tasks or [str(cfg.scenario)] * len(paths), paths, strict=True))
@@ -90,14 +102,19 @@ def cql_data(cfg: DictConfig, st, env, ex: ExperimentConfig) -> TrainingData:
         tasks[task] = (tcfg, ReturnNormaliser.of(meta.get("normalisation"), cfg.reward))
     for task, path in datasets:
         tenv = env_from_config(tasks[task][0])  # the task's obstacles and reward setting
-        if dataset_info(path).metadata.get("action_label") == "clean":  # DART: s' follows another action
-            raise ValueError(f"{path}: its actions are DART labels (action_label=clean), not the actions that "
-                             f"produced the next states; CQL needs dynamics-consistent transitions")
+        if dataset_info(path).metadata.get("action_label") == "clean":
+            # DART: s' follows another action
+            raise ValueError(
+                f"{path}: its actions are DART labels (action_label=clean), not the actions that "
+                f"produced the next states; CQL needs dynamics-consistent transitions"
+            )
         td = read_dataset(path)
         shape = tuple(td.get(OBS_KEY).shape[1:])
         if shape != (env.n_agents, env.obs_dim):
-            raise ValueError(f"{path}: observations are {list(shape)} per step but the env's are "
-                             f"{[env.n_agents, env.obs_dim]} (another N or observation layout)")
+            raise ValueError(
+                f"{path}: observations are {list(shape)} per step but the env's are "
+                f"{[env.n_agents, env.obs_dim]} (another N or observation layout)"
+            )
         tr = offline_transitions(td, tenv.reward_cfg, tenv.scenario.obstacles)
         ret = dataset_returns(tr, td.get("episode")).mean(0)  # [N], mean over episodes
         norm = tasks[task][1]
@@ -107,23 +124,37 @@ def cql_data(cfg: DictConfig, st, env, ex: ExperimentConfig) -> TrainingData:
         if norm is not None:
             s["normalised_return"].append(float(norm(float(ret.mean()))))
         rows.append(tr)
-        print(f"cql: {path} ({task}): {tr.shape[0]} transitions, dataset return {float(ret.mean()):.1f}"
-              + (f" (normalised {s['normalised_return'][-1]:.3f})" if norm is not None else ""))
+        print(
+            f"cql: {path} ({task}): {tr.shape[0]} transitions, dataset return "
+            f"{float(ret.mean()):.1f}"
+            + (f" (normalised {s['normalised_return'][-1]:.3f})" if norm is not None else "")
+        )
     dataset_scores = {}
     for task, s in scores.items():  # a task's score: the mean over its datasets
         d = {"return": sum(s["return"]) / len(s["return"]), "steps": s["steps"]}
         if s["normalised_return"]:
             d["normalised_return"] = sum(s["normalised_return"]) / len(s["normalised_return"])
         dataset_scores[task] = d
-    buffer = load_transitions(torch.cat(rows, 0) if len(rows) > 1 else rows[0], batch_size=ex.batch_size,
-                              device=env.device)
+    buffer = load_transitions(
+        torch.cat(rows, 0) if len(rows) > 1 else rows[0],
+        batch_size=ex.batch_size,
+        device=env.device,
+    )
     return TrainingData(
-        learner_kwargs={"dataset_scores": dataset_scores}, dataset=buffer,
-        normalisers={t: n for t, (_, n) in tasks.items()}, task_cfgs={t: c for t, (c, _) in tasks.items()},
-        extra={"tasks": list(tasks), "reward": cfg.reward, "dataset_paths": [str(p) for _, p in datasets]},
+        learner_kwargs={"dataset_scores": dataset_scores},
+        dataset=buffer,
+        normalisers={t: n for t, (_, n) in tasks.items()},
+        task_cfgs={t: c for t, (c, _) in tasks.items()},
+        extra={
+            "tasks": list(tasks),
+            "reward": cfg.reward,
+            "dataset_paths": [str(p) for _, p in datasets],
+        },
         budget_counts={"dataset_frames": int(sum(s["steps"] for s in scores.values()))},
-        upstream_budgets=[dataset_info(p).metadata.get("budget") for _, p in datasets])
+        upstream_budgets=[dataset_info(p).metadata.get("budget") for _, p in datasets],
+    )
 
 
-train_cql = register_learner("cql", CQLStageConfig, data=cql_data, env=lambda cfg, st: env_from_config(cfg),
-                             label="CQL")
+train_cql = register_learner(
+    "cql", CQLStageConfig, data=cql_data, env=lambda cfg, st: env_from_config(cfg), label="CQL"
+)

@@ -34,8 +34,16 @@ from .common import (
 )
 from .registry import register_stage
 
-__all__ = ["ExpertStageConfig", "run_expert", "expert_dataset_path", "expert_world", "ensure_expert_dataset",
-           "load_experts", "select_experts", "demo_conditions"]
+__all__ = [
+    "ExpertStageConfig",
+    "run_expert",
+    "expert_dataset_path",
+    "expert_world",
+    "ensure_expert_dataset",
+    "load_experts",
+    "select_experts",
+    "demo_conditions",
+]
 
 
 @dataclass
@@ -64,16 +72,36 @@ def expert_world(cfg: DictConfig) -> dict:
     dynamics settings, the expert seed and version, and the disturbances that diversify them.
     The shared file is named by its hash, so a run in another world never reads them."""
     st = _stage_defaults(cfg)
-    disturbances = {k: getattr(st, k) for k in ("start_jitter", "heading_jitter_deg", "speed_jitter", "sensor_noise",
-                                                "random_episodes")}
-    if str(st.conditions) == "suite":  # recorded only when set, so the files of `own` keep their names
-        disturbances = {"conditions": "suite", **demo_conditions(cfg), "random_episodes": st.random_episodes}
+    disturbances = {
+        k: getattr(st, k)
+        for k in (
+            "start_jitter",
+            "heading_jitter_deg",
+            "speed_jitter",
+            "sensor_noise",
+            "random_episodes",
+        )
+    }
+    if str(st.conditions) == "suite":
+        # recorded only when set, so the files of `own` keep their names
+        disturbances = {
+            "conditions": "suite",
+            **demo_conditions(cfg),
+            "random_episodes": st.random_episodes,
+        }
     env = OmegaConf.to_container(cfg.env, resolve=True)
-    env.get("reward", {}).pop("setting", None)  # the file holds the constants of every reward setting
-    return {"expert_version": EXPERT_VERSION, "scenario": str(cfg.scenario),
-            "scenario_config": scenario_config_dict(cfg), "n_agents": int(cfg.n_agents), "env": env,
-            "dynamics": OmegaConf.to_container(cfg.dynamics, resolve=True), "expert_seed": int(cfg.expert_seed),
-            "disturbances": json_safe(disturbances)}
+    # the file holds the constants of every reward setting
+    env.get("reward", {}).pop("setting", None)
+    return {
+        "expert_version": EXPERT_VERSION,
+        "scenario": str(cfg.scenario),
+        "scenario_config": scenario_config_dict(cfg),
+        "n_agents": int(cfg.n_agents),
+        "env": env,
+        "dynamics": OmegaConf.to_container(cfg.dynamics, resolve=True),
+        "expert_seed": int(cfg.expert_seed),
+        "disturbances": json_safe(disturbances),
+    }
 
 
 def expert_world_key(cfg: DictConfig) -> str:
@@ -88,11 +116,15 @@ def expert_dataset_path(cfg: DictConfig) -> Path:
     if st.path:
         return Path(st.path)
     name = Path(str(cfg.scenario)).stem
-    return Path(cfg.paths.data) / f"experts_scenario{name}_n{cfg.n_agents}-{expert_world_key(cfg)}.mcap"
+    return (
+        Path(cfg.paths.data)
+        / f"experts_scenario{name}_n{cfg.n_agents}-{expert_world_key(cfg)}.mcap"
+    )
 
 
 def _stage_defaults(cfg: DictConfig):
-    """``expert.*`` of the job (every stage that reads demonstrations mounts it), else the defaults."""
+    """``expert.*`` of the job (every stage that reads demonstrations mounts
+    it), else the defaults."""
     return cfg.expert if "expert" in cfg and cfg.expert is not None else ExpertStageConfig()
 
 
@@ -101,10 +133,15 @@ def demo_conditions(cfg: DictConfig) -> dict[str, float]:
     st = _stage_defaults(cfg)
     if str(st.conditions) == "suite":
         return suite_conditions(cfg)
-    return {k: getattr(st, k) for k in ("start_jitter", "heading_jitter_deg", "speed_jitter", "sensor_noise")}
+    return {
+        k: getattr(st, k)
+        for k in ("start_jitter", "heading_jitter_deg", "speed_jitter", "sensor_noise")
+    }
 
 
-def generate_expert_dataset(cfg: DictConfig, n_episodes: int, path: Path, overwrite: bool = False) -> dict:
+def generate_expert_dataset(
+    cfg: DictConfig, n_episodes: int, path: Path, overwrite: bool = False
+) -> dict:
     """Run ``n_episodes`` expert episodes as one batch and write them to ``path``.
 
     Seeded by ``cfg.expert_seed``, not the training seed: the file is shared by every job of a
@@ -156,32 +193,34 @@ def ensure_expert_dataset(cfg: DictConfig, n_required: int) -> Path:
     if recorded is not None and recorded != geometry:
         raise DatasetError(
             f"{path}: recorded in another geometry of scenario {cfg.scenario} (obstacles "
-            f"{[(o['center'], o['radius']) for o in recorded['obstacles']]}) than conf/scenarios now gives; "
-            f"regenerate with `{remake} expert.overwrite=true` (or move it aside)"
+            f"{[(o['center'], o['radius']) for o in recorded['obstacles']]}) than conf/scenarios "
+            f"now gives; regenerate with `{remake} expert.overwrite=true` (or move it aside)"
         )
     made_with = int(info.metadata.get("seed", 0))  # older files: the seed of the job that made them
     if made_with != cfg.expert_seed:
         raise DatasetError(
-            f"{path}: made with expert_seed={made_with}, but expert_seed={cfg.expert_seed} was asked; regenerate "
-            f"with `{remake} expert_seed={cfg.expert_seed} expert.overwrite=true` (or move it aside)"
+            f"{path}: made with expert_seed={made_with}, but expert_seed={cfg.expert_seed} was "
+            f"asked; regenerate with `{remake} expert_seed={cfg.expert_seed} "
+            "expert.overwrite=true` (or move it aside)"
         )
     version = info.metadata.get("expert_version", 1)
     if version != EXPERT_VERSION:
         raise DatasetError(
-            f"{path}: made by expert version {version}, but this code makes version {EXPERT_VERSION} "
-            f"(experts/demos.py EXPERT_VERSION); regenerate with `{remake} expert.overwrite=true` (or move it aside)"
+            f"{path}: made by expert version {version}, but this code makes version "
+            f"{EXPERT_VERSION} (experts/demos.py EXPERT_VERSION); regenerate with `{remake} "
+            "expert.overwrite=true` (or move it aside)"
         )
     if info.n_episodes < n_required:
         raise DatasetError(
-            f"{path}: holds {info.n_episodes} expert episodes but n_experts={n_required} were requested; "
-            f"regenerate with `{remake} n_experts={n_required} expert.overwrite=true`"
+            f"{path}: holds {info.n_episodes} expert episodes but n_experts={n_required} were "
+            f"requested; regenerate with `{remake} n_experts={n_required} expert.overwrite=true`"
         )
     return path
 
 
 def load_experts(cfg: DictConfig, expert_path: str | None = None):
-    """``(transitions, metadata, normaliser, path)`` of ``expert_path`` (a stage's own file), else of
-    the run's shared expert file (made if missing); the normaliser is that of ``cfg.reward``."""
+    """``(transitions, metadata, normaliser, path)`` of ``expert_path`` (a stage's own file), else
+    of the run's shared expert file (made if missing); the normaliser is that of ``cfg.reward``."""
     path = expert_path or ensure_expert_dataset(cfg, cfg.n_experts)
     expert_td, meta = read_dataset(path, with_metadata=True)
     if meta.get("kind") != "expert_demonstrations":
@@ -189,7 +228,9 @@ def load_experts(cfg: DictConfig, expert_path: str | None = None):
     return expert_td, meta, ReturnNormaliser.of(meta.get("normalisation"), cfg.reward), path
 
 
-def select_experts(td: TensorDictBase, n_agents: int, obs_dim: int, n_experts: int | None) -> TensorDictBase:
+def select_experts(
+    td: TensorDictBase, n_agents: int, obs_dim: int, n_experts: int | None
+) -> TensorDictBase:
     """The steps of the first ``n_experts`` episodes (by id; all for None) of flat expert
     transitions, refused with one line when their observations are not ``[n_agents, obs_dim]`` (an
     expert file of another N or observation layout)."""
@@ -199,12 +240,16 @@ def select_experts(td: TensorDictBase, n_agents: int, obs_dim: int, n_experts: i
         ep = td.get("episode").reshape(-1)
         ids = torch.unique(ep)
         if n_experts > len(ids):
-            raise ValueError(f"{n_experts} expert episodes requested but the dataset holds {len(ids)}")
+            raise ValueError(
+                f"{n_experts} expert episodes requested but the dataset holds {len(ids)}"
+            )
         td = td[torch.isin(ep, ids[:n_experts])]
     shape = tuple(td.get(("agents", "observation")).shape[1:])
     if shape != (n_agents, obs_dim):
-        raise ValueError(f"expert observations have shape {list(shape)} per step, the env's are "
-                         f"{[n_agents, obs_dim]}: the expert file is for another N or observation layout")
+        raise ValueError(
+            f"expert observations have shape {list(shape)} per step, the env's are "
+            f"{[n_agents, obs_dim]}: the expert file is for another N or observation layout"
+        )
     return td
 
 
@@ -217,8 +262,12 @@ def run_expert(cfg: DictConfig) -> dict:
         raise FileExistsError(f"{path} exists; pass expert.overwrite=true to replace it")
     with torch.no_grad(), file_lock(path):
         meta = generate_expert_dataset(cfg, cfg.n_experts, path, overwrite=st.overwrite)
-    print(format_table({k: tuple(v) for k, v in meta["indicators"].items()},
-                       f"expert demonstrations, scenario {meta['scenario']['name']}, N = {meta['n_agents']}, "
-                       f"{cfg.n_experts} episode(s)"))
+    print(
+        format_table(
+            {k: tuple(v) for k, v in meta["indicators"].items()},
+            f"expert demonstrations, scenario {meta['scenario']['name']}, N = {meta['n_agents']}, "
+            f"{cfg.n_experts} episode(s)",
+        )
+    )
     print(f"dataset: {path}")
     return meta

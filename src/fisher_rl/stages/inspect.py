@@ -28,24 +28,33 @@ def run_inspect(cfg: DictConfig) -> dict:
     td, meta = read_dataset(cfg.path, recover=cfg.inspect.recover, with_metadata=True)
     scen = meta.get("scenario", {})
     lengths = torch.unique_consecutive(td.get("episode"), return_counts=True)[1]
-    n_agents = td.get(("agents", "action")).shape[1] if ("agents", "action") in td.keys(True) else "?"
+    n_agents = (
+        td.get(("agents", "action")).shape[1] if ("agents", "action") in td.keys(True) else "?"
+    )
     lines = [
         f"file:      {cfg.path}",
         f"kind:      {meta.get('kind', '?')}",
         f"scenario:  {scen.get('name', '?')}  ({len(scen.get('obstacles', []))} obstacle(s))",
         f"episodes:  {len(lengths)}   steps: {td.shape[0]}   agents: {n_agents}",
-        f"lengths:   min {int(lengths.min())}, mean {float(lengths.float().mean()):.1f}, max {int(lengths.max())} steps",
-        f"provenance: fisher_rl {info.code_version if info else '?'} (git {info.git_hash[:10] if info else '?'}), "
-        f"seed {meta.get('seed', '?')}, schema v{info.schema_version if info else '?'}",
+        f"lengths:   min {int(lengths.min())}, mean {float(lengths.float().mean()):.1f}, max "
+        f"{int(lengths.max())} steps",
+        f"provenance: fisher_rl {info.code_version if info else '?'} (git "
+        f"{info.git_hash[:10] if info else '?'}), seed {meta.get('seed', '?')}, schema "
+        f"v{info.schema_version if info else '?'}",
     ]
     if info is not None:
-        lines.append(f"size:      {info.file_bytes / 1e6:.2f} MB on disk, {info.decoded_bytes / 1e6:.2f} MB decoded "
-                     f"({info.compression})")
+        lines.append(
+            f"size:      {info.file_bytes / 1e6:.2f} MB on disk, {info.decoded_bytes / 1e6:.2f} MB "
+            f"decoded ({info.compression})"
+        )
     print("\n".join(lines))
     obstacles = torch.tensor(scen.get("obstacles", []), dtype=torch.float32).reshape(-1, 3)
     summary = summarize(dataset_indicators(td, obstacles, float(meta.get("dt", 0.08))))
     print(format_table(summary, "indicators of the recorded episodes (mean ± std over episodes):"))
     if "normalisation" in meta:
         for s, c in meta["normalisation"].items():
-            print(f"  normalisation[{s}]: expert return {c['expert']:.1f}, random return {c['random']:.1f}")
+            print(
+                f"  normalisation[{s}]: expert return {c['expert']:.1f}, random "
+                f"return {c['random']:.1f}"
+            )
     return summary

@@ -35,7 +35,13 @@ from .dataset import OfflineDatasetConfig, training_snapshots, write_offline_dat
 from .expert import load_experts
 from .training import demonstration_data, register_learner
 
-__all__ = ["MADACStageConfig", "MASACStageConfig", "GAILStageConfig", "BCStageConfig", "DAggerStageConfig"]
+__all__ = [
+    "MADACStageConfig",
+    "MASACStageConfig",
+    "GAILStageConfig",
+    "BCStageConfig",
+    "DAggerStageConfig",
+]
 
 #: the online learners' defaults: 200 episodes, a validation every 10 and a checkpoint every 50
 _ONLINE = {"episodes": 200, "eval_interval": 10, "checkpoint_interval": 50}
@@ -43,7 +49,8 @@ _ONLINE = {"episodes": 200, "eval_interval": 10, "checkpoint_interval": 50}
 
 @dataclass
 class MADACStageConfig:
-    """``madac.*``: MADAC / MAIDAC, its experiment, its demonstrations and the dataset it may write."""
+    """``madac.*``: MADAC / MAIDAC, its experiment, its demonstrations and
+    the dataset it may write."""
 
     algo: MADACConfig = field(default_factory=MADACConfig)
     experiment: ExperimentConfig = experiment(**_ONLINE)
@@ -74,30 +81,43 @@ class GAILStageConfig:
 
 @dataclass
 class BCStageConfig:
-    """``bc.*``: behaviour cloning; its experiment (in updates: validated every 250, kept at its best)."""
+    """``bc.*``: behaviour cloning; its experiment (in updates: validated every
+    250, kept at its best)."""
 
     algo: BCConfig = field(default_factory=BCConfig)
-    experiment: ExperimentConfig = experiment(updates=20_000, eval_interval=250, patience=8,
-                                              checkpoint_interval=1000)
+    experiment: ExperimentConfig = experiment(
+        updates=20_000, eval_interval=250, patience=8, checkpoint_interval=1000
+    )
     expert_path: str | None = None
     resume: str | None = None
 
 
 def _one_discriminator(stage: str):
-    """The check that ``<stage>.algo.discriminator`` is the root ``discriminator``'s (it reads it)."""
+    """The check that ``<stage>.algo.discriminator`` is the root
+    ``discriminator``'s (it reads it)."""
+
     def check(cfg: DictConfig, st) -> None:
         same_setting(cfg, "discriminator", st.algo.discriminator, f"{stage}.algo.discriminator")
+
     return check
 
 
 @dataclass
 class DAggerStageConfig:
-    """``dagger.*``: DAgger; its experiment (the learner drives from the first frame; an evaluation every
-    8 episodes, patience 6 from 64 episodes on) and how the expert labels displaced AUVs."""
+    """``dagger.*``: DAgger; its experiment (the learner drives from the first frame; an evaluation
+    every 8 episodes, patience 6 from 64 episodes on) and how the expert labels displaced AUVs."""
 
     algo: DAggerConfig = field(default_factory=DAggerConfig)
-    experiment: ExperimentConfig = experiment(warmup_steps=0, utd=0.25, episodes=200, eval_interval=8,
-                                              patience=6, min_delta=0.02, patience_after=64, checkpoint_interval=8)
+    experiment: ExperimentConfig = experiment(
+        warmup_steps=0,
+        utd=0.25,
+        episodes=200,
+        eval_interval=8,
+        patience=6,
+        min_delta=0.02,
+        patience_after=64,
+        checkpoint_interval=8,
+    )
     expert_path: str | None = None
     resume: str | None = None
     # the expert re-plans from an AUV's own position once it is this far from its APF particle
@@ -113,13 +133,22 @@ def _dagger_data(cfg: DictConfig, st, env, ex):
 
 
 def _madac_dataset(cfg: DictConfig, st, out: Path, metrics: dict) -> None:
-    """With ``madac.dataset.episodes > 0``: the offline dataset of the kept policy and its snapshots."""
+    """With ``madac.dataset.episodes > 0``: the offline dataset of the kept
+    policy and its snapshots."""
     ds: OfflineDatasetConfig = OmegaConf.to_object(st.dataset)
     if ds.episodes > 0:
         _, meta, _, _ = load_experts(cfg, st.expert_path)
-        metrics["dataset"] = str(write_offline_dataset(cfg, out / "checkpoint.pt", ds, meta,
-                                                       out=out / "offline_dataset.mcap", overwrite=True,
-                                                       extra_checkpoints=training_snapshots(out, ds.snapshots)))
+        metrics["dataset"] = str(
+            write_offline_dataset(
+                cfg,
+                out / "checkpoint.pt",
+                ds,
+                meta,
+                out=out / "offline_dataset.mcap",
+                overwrite=True,
+                extra_checkpoints=training_snapshots(out, ds.snapshots),
+            )
+        )
 
 
 def _masac_data(cfg: DictConfig, st, env, ex):
@@ -129,9 +158,17 @@ def _masac_data(cfg: DictConfig, st, env, ex):
     return data
 
 
-train_madac = register_learner("madac", MADACStageConfig, algos=("madac", "maidac"),
-                               check=_one_discriminator("madac"), finish=_madac_dataset, label="MADAC")
+train_madac = register_learner(
+    "madac",
+    MADACStageConfig,
+    algos=("madac", "maidac"),
+    check=_one_discriminator("madac"),
+    finish=_madac_dataset,
+    label="MADAC",
+)
 train_masac = register_learner("masac", MASACStageConfig, data=_masac_data, label="MASAC")
-train_gail = register_learner("gail", GAILStageConfig, check=_one_discriminator("gail"), label="GAIL+PPO")
+train_gail = register_learner(
+    "gail", GAILStageConfig, check=_one_discriminator("gail"), label="GAIL+PPO"
+)
 train_bc = register_learner("bc", BCStageConfig, label="BC")
 train_dagger = register_learner("dagger", DAggerStageConfig, data=_dagger_data, label="DAgger")

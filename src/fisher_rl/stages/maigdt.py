@@ -49,10 +49,17 @@ class MAIGDTStageConfig:
     algo: MAIGDTConfig = field(default_factory=MAIGDTConfig)
     # in updates: 5000, a validation every 250 (4 episodes per task), a checkpoint every 1000, the
     # training losses logged every 50; 64 sequences per update
-    experiment: ExperimentConfig = experiment(updates=5000, eval_interval=250, eval_episodes=4,
-                                              checkpoint_interval=1000, log_interval=50, batch_size=64)
+    experiment: ExperimentConfig = experiment(
+        updates=5000,
+        eval_interval=250,
+        eval_episodes=4,
+        checkpoint_interval=1000,
+        log_interval=50,
+        batch_size=64,
+    )
     tasks: list[str] | None = None  # scenario ids trained together (default: [scenario])
-    dataset_paths: list[str] | None = None  # default: <paths.data>/madac_scenario<task>_n<N>.mcap per task
+    # default: <paths.data>/madac_scenario<task>_n<N>.mcap per task
+    dataset_paths: list[str] | None = None
     expert_paths: list[str] | None = None  # one per task; default: the tasks' shared expert files
     resume: str | None = None  # a checkpoint.pt to continue from
     # reward-free data selection (our addition): a MADAC / MAIDAC checkpoint whose discriminator
@@ -90,8 +97,10 @@ def _dataset_paths(cfg: DictConfig, tasks: list[str]) -> list[Path]:
     for task, p in zip(tasks, paths, strict=True):
         if not p.is_file():
             raise FileNotFoundError(
-                f"{p}: no offline dataset for scenario {task}; make it with `python -m fisher_rl stage=dataset "
-                f"dataset.checkpoint=<checkpoint.pt> scenario={task} n_agents={cfg.n_agents}` or pass maigdt.dataset_paths=[...]")
+                f"{p}: no offline dataset for scenario {task}; make it with `python -m fisher_rl "
+                f"stage=dataset dataset.checkpoint=<checkpoint.pt> scenario={task} "
+                f"n_agents={cfg.n_agents}` or pass maigdt.dataset_paths=[...]"
+            )
     return paths
 
 
@@ -99,14 +108,17 @@ def _expert_paths(cfg: DictConfig, tasks: list[str]) -> list[Path]:
     st = cfg.maigdt
     if st.expert_paths:
         if len(st.expert_paths) != len(tasks):
-            raise ValueError(f"maigdt.expert_paths has {len(st.expert_paths)} entries for {len(tasks)} tasks {tasks}")
+            raise ValueError(
+                f"maigdt.expert_paths has {len(st.expert_paths)} entries for "
+                f"{len(tasks)} tasks {tasks}"
+            )
         return [Path(p) for p in st.expert_paths]
     return [ensure_expert_dataset(_task_cfg(cfg, t), cfg.n_experts) for t in tasks]
 
 
 def _dataset_scores(infos, tasks, envs, normalisers) -> dict[str, dict[str, float]]:
-    """Per task, the mean episode return (and expert-normalised, per AUV) of its dataset(s):
-    a file belongs to the task whose scenario its metadata names (the only task if it names none)."""
+    """Per task, the mean episode return (and expert-normalised, per AUV) of its dataset(s): a file
+    belongs to the task whose scenario its metadata names (the only task if it names none)."""
     by_name = {envs[t].scenario.name: t for t in tasks}
     groups: dict[str, list[torch.Tensor]] = {t: [] for t in tasks}
     for _path, meta, returns in infos:
@@ -135,15 +147,18 @@ def _dataset_scores(infos, tasks, envs, normalisers) -> dict[str, dict[str, floa
 
 
 def _check(cfg: DictConfig, st) -> None:
-    """Refuse tasks and ``maigdt.rank_keep`` / ``rank_by`` settings that cannot go together, before any
-    data is read."""
+    """Refuse tasks and ``maigdt.rank_keep`` / ``rank_by`` settings that cannot go together,
+    before any data is read."""
     tasks = [str(t) for t in (st.tasks or [cfg.scenario])]
     if len(set(tasks)) != len(tasks):
         raise ValueError(f"maigdt.tasks lists a scenario twice: {tasks}")
     if not 0 < st.rank_keep <= 1:
         raise ValueError(f"maigdt.rank_keep must be in (0, 1], got {st.rank_keep}")
     if st.rank_by is None and st.rank_keep < 1:
-        raise ValueError(f"maigdt.rank_keep={st.rank_keep} needs maigdt.rank_by=<a MADAC checkpoint> to rank with")
+        raise ValueError(
+            f"maigdt.rank_keep={st.rank_keep} needs maigdt.rank_by=<a MADAC "
+            "checkpoint> to rank with"
+        )
 
 
 def _select_episodes(td, infos, st, env, normalise_fn) -> tuple:
@@ -153,16 +168,26 @@ def _select_episodes(td, infos, st, env, normalise_fn) -> tuple:
     disc = discriminator_from_checkpoint(st.rank_by, env)
     scores = episode_scores(td, disc.reward)
     td, kept = keep_best_episodes(td, scores, st.rank_keep)
-    returns = torch.cat([r for _, _, r in infos]).mean(-1)  # [episodes], the files' order = td's episode order
-    summary = {"by": str(st.rank_by), "keep": st.rank_keep, "kept": int(kept.sum()), "episodes": len(kept),
-               "score_kept": float(scores[kept].mean()), "score_all": float(scores.mean()),
-               "return_kept": float(returns[kept].mean()), "return_all": float(returns.mean())}
+    # [episodes], the files' order = td's episode order
+    returns = torch.cat([r for _, _, r in infos]).mean(-1)
+    summary = {
+        "by": str(st.rank_by),
+        "keep": st.rank_keep,
+        "kept": int(kept.sum()),
+        "episodes": len(kept),
+        "score_kept": float(scores[kept].mean()),
+        "score_all": float(scores.mean()),
+        "return_kept": float(returns[kept].mean()),
+        "return_all": float(returns.mean()),
+    }
     if normalise_fn is not None:
         summary["normalised_return_kept"] = float(normalise_fn(summary["return_kept"]))
         summary["normalised_return_all"] = float(normalise_fn(summary["return_all"]))
-    print(f"kept {summary['kept']} of {summary['episodes']} episodes, ranked by the discriminator of {st.rank_by}: "
-          f"mean score {summary['score_kept']:.2f} (all {summary['score_all']:.2f}); mean return "
-          f"{summary['return_kept']:.1f} (all {summary['return_all']:.1f})")
+    print(
+        f"kept {summary['kept']} of {summary['episodes']} episodes, ranked by the discriminator of "
+        f"{st.rank_by}: mean score {summary['score_kept']:.2f} (all {summary['score_all']:.2f}); "
+        f"mean return {summary['return_kept']:.1f} (all {summary['return_all']:.1f})"
+    )
     return td, summary
 
 
@@ -189,38 +214,77 @@ def maigdt_data(cfg: DictConfig, st, env, ex: ExperimentConfig) -> TrainingData:
     main = envs[tasks[0]]
     conditions, normalisers = {}, {}
     for task, path in zip(tasks, _expert_paths(cfg, tasks), strict=True):
-        conditions[task], meta = conditioning_trajectory(path, envs[task], algo.condition_episode, algo.own_velocity)
+        conditions[task], meta = conditioning_trajectory(
+            path, envs[task], algo.condition_episode, algo.own_velocity
+        )
         normalisers[task] = ReturnNormaliser.of(meta.get("normalisation"), cfg.reward)
-    td, infos = read_offline_datasets(data_paths, algo, main.n_agents, main.obs_dim, unsafe_lead_s=st.unsafe_lead_s,
-                                      d_safe=float(main.reward_cfg.d_safe))
+    td, infos = read_offline_datasets(
+        data_paths,
+        algo,
+        main.n_agents,
+        main.obs_dim,
+        unsafe_lead_s=st.unsafe_lead_s,
+        d_safe=float(main.reward_cfg.d_safe),
+    )
     scores = _dataset_scores(infos, tasks, envs, normalisers)  # of the files as they are
     td, selection = _select_episodes(td, infos, st, main, normalisers[tasks[0]])
     dropped = None
-    if DROP_KEY in td.keys():  # unsafe steps (maigdt.unsafe_lead_s) and perturbed ones (burst-noise files)
+    if DROP_KEY in td.keys():
+        # unsafe steps (maigdt.unsafe_lead_s) and perturbed ones (burst-noise files)
         td, dropped = drop_flagged_steps(td)
         dropped["unsafe_lead_s"] = st.unsafe_lead_s
-        why = "perturbed" if st.unsafe_lead_s is None else (
-            f"perturbed, or within {st.unsafe_lead_s:g} s of an AUV inside d_safe {main.reward_cfg.d_safe:g} m")
-        print(f"not imitated: {dropped['steps'] - dropped['steps_kept']} of {dropped['steps']} steps ({why}), "
-              f"in {dropped['episodes_touched']} of {dropped['episodes']} episodes; {dropped['runs']} runs remain")
+        why = (
+            "perturbed"
+            if st.unsafe_lead_s is None
+            else (
+                f"perturbed, or within {st.unsafe_lead_s:g} s of an AUV inside d_safe "
+                f"{main.reward_cfg.d_safe:g} m"
+            )
+        )
+        print(
+            f"not imitated: {dropped['steps'] - dropped['steps_kept']} of {dropped['steps']} steps "
+            f"({why}), in {dropped['episodes_touched']} of {dropped['episodes']} episodes; "
+            f"{dropped['runs']} runs remain"
+        )
     budget_counts = _budget_counts(td, infos, conditions)
     if algo.mirror_augment:
         td = with_mirror_images(td)
     weights = slice_start_weights(td, algo.sampling, algo.slice_len)
-    buffer = load_sequences(td.select("agents", "episode").exclude(("agents", "reward")), algo.slice_len,
-                            batch_size=ex.batch_size * algo.slice_len, start_weights=weights)
+    buffer = load_sequences(
+        td.select("agents", "episode").exclude(("agents", "reward")),
+        algo.slice_len,
+        batch_size=ex.batch_size * algo.slice_len,
+        start_weights=weights,
+    )
     del td
-    obs_stats = observation_stats(buffer[: len(buffer)].get(OBS_KEY)) if algo.obs_norm == "dataset" else None
+    obs_stats = (
+        observation_stats(buffer[: len(buffer)].get(OBS_KEY))
+        if algo.obs_norm == "dataset"
+        else None
+    )
     names = {t: envs[t].scenario.name for t in tasks}
-    metrics = {k: v for k, v in (("episode_selection", selection), ("dropped_steps", dropped)) if v is not None}
+    metrics = {
+        k: v
+        for k, v in (("episode_selection", selection), ("dropped_steps", dropped))
+        if v is not None
+    }
     return TrainingData(
         learner_kwargs={"obs_stats": obs_stats, "conditions": conditions, "dataset_scores": scores},
-        dataset=buffer, normalisers=normalisers, task_cfgs={t: _task_cfg(cfg, t) for t in tasks}, env=main,
-        extra={"tasks": tasks, "datasets": [str(p) for p in data_paths],
-               "arch": algo.arch(main.n_agents, main.obs_dim),
-               "condition": {names[t]: c.cpu() for t, c in conditions.items()}},
-        budget_counts=budget_counts, upstream_budgets=[meta.get("budget") for _, meta, _ in infos],
-        scenario_free=len(tasks) > 1, metrics=metrics)
+        dataset=buffer,
+        normalisers=normalisers,
+        task_cfgs={t: _task_cfg(cfg, t) for t in tasks},
+        env=main,
+        extra={
+            "tasks": tasks,
+            "datasets": [str(p) for p in data_paths],
+            "arch": algo.arch(main.n_agents, main.obs_dim),
+            "condition": {names[t]: c.cpu() for t, c in conditions.items()},
+        },
+        budget_counts=budget_counts,
+        upstream_budgets=[meta.get("budget") for _, meta, _ in infos],
+        scenario_free=len(tasks) > 1,
+        metrics=metrics,
+    )
 
 
 def _main_env(cfg: DictConfig, st):
@@ -228,5 +292,6 @@ def _main_env(cfg: DictConfig, st):
     return env_from_config(_task_cfg(cfg, str((st.tasks or [cfg.scenario])[0])))
 
 
-train_maigdt = register_learner("maigdt", MAIGDTStageConfig, data=maigdt_data, check=_check, env=_main_env,
-                                label="MAIGDT")
+train_maigdt = register_learner(
+    "maigdt", MAIGDTStageConfig, data=maigdt_data, check=_check, env=_main_env, label="MAIGDT"
+)

@@ -50,7 +50,15 @@ from .learners import MADACStageConfig, train_madac
 from .maigdt import MAIGDTStageConfig, train_maigdt
 from .registry import register_stage
 
-__all__ = ["PipelineConfig", "run_pipeline", "step_key", "world_of", "Step", "Artefact", "StepRunner"]
+__all__ = [
+    "PipelineConfig",
+    "run_pipeline",
+    "step_key",
+    "world_of",
+    "Step",
+    "Artefact",
+    "StepRunner",
+]
 
 PIPELINE_VERSION = 3  # bump when a step's outputs change meaning: old artefacts are not reused
 
@@ -65,24 +73,42 @@ class PipelineConfig:
     methods: list[str] = field(default_factory=lambda: ["experts", "madac", "maigdt"])
     label: str = "fisher"  # the final (MAIGDT) policy's method name in evaluations and the registry
     stage1_label: str = "madac"  # the stage-1 (MADAC) policy's method name there
-    registry: str | None = None  # results/<experiment>: publish the evaluations there (eval/results.py)
+    # results/<experiment>: publish the evaluations there (eval/results.py)
+    registry: str | None = None
     # train MAIGDT on the expert demonstrations as well as on the stage-1 dataset (our addition:
     # the paper's stage 2 reads the stage-1 rollouts only)
     maigdt_with_experts: bool = False
     # DART rollouts of the expert for MAIGDT (our addition; episodes 0: off): the expert's
     # clean actions in the states of its noisy rollouts, i.e. how it recovers from the deviations
     # that compound in closed loop (scenario 4's gap leaves 2 m between the centre line and d_safe)
-    expert_dart: OfflineDatasetConfig = field(default_factory=lambda: OfflineDatasetConfig(
-        episodes=0, snapshots=0, noise_levels=[0.3, 0.5, 0.7], noise_correlation=0.95, action_label="clean",
-        publish=False))
-    # DAgger-style refinement (our addition; episodes 0: off): the trained MAIGDT drives the expert's
-    # rollouts in bursts (noise_burst of every noise_period steps) and the expert takes over in
-    # between; MAIGDT then trains refine_updates more updates on its data plus these take-overs: the
-    # expert's corrections from the states MAIGDT's own closed loop reaches, which no demonstration shows
-    takeover: OfflineDatasetConfig = field(default_factory=lambda: OfflineDatasetConfig(
-        episodes=0, snapshots=0, noise_levels=[0.0], noise_burst=50, noise_period=100, publish=False))
+    expert_dart: OfflineDatasetConfig = field(
+        default_factory=lambda: OfflineDatasetConfig(
+            episodes=0,
+            snapshots=0,
+            noise_levels=[0.3, 0.5, 0.7],
+            noise_correlation=0.95,
+            action_label="clean",
+            publish=False,
+        )
+    )
+    # DAgger-style refinement (our addition; episodes 0: off): the trained MAIGDT drives the
+    # expert's rollouts in bursts (noise_burst of every noise_period steps) and the expert takes
+    # over in between; MAIGDT then trains refine_updates more updates on its data plus these
+    # take-overs: the expert's corrections from the states MAIGDT's own closed loop reaches,
+    # which no demonstration shows
+    takeover: OfflineDatasetConfig = field(
+        default_factory=lambda: OfflineDatasetConfig(
+            episodes=0,
+            snapshots=0,
+            noise_levels=[0.0],
+            noise_burst=50,
+            noise_period=100,
+            publish=False,
+        )
+    )
     refine_updates: int = 1000
-    refine_rounds: int = 1  # DAgger's iterations: each round's take-overs are driven by the previous round's MAIGDT
+    # DAgger's iterations: each round's take-overs are driven by the previous round's MAIGDT
+    refine_rounds: int = 1
     # MAIGDTConfig.sampling in the refinement rounds (None: as the first round): with the default
     # (episodes drawn uniformly) 30 long take-over episodes are a few % of the draws beside the
     # ~20 runs that every burst episode splits into
@@ -98,18 +124,28 @@ _METHODS = ("experts", "madac", "maigdt", "madac_safe", "maigdt_safe")
 def world_of(cfg: DictConfig) -> dict:
     """What every step's artefact depends on besides its own config: the world the expert
     demonstrations are recorded in (:func:`~fisher_rl.stages.expert.expert_world`: scenario
-    geometry, N, env, dynamics, reward, expert seed) and the training run's seed, envs and conditions."""
-    world = {"version": PIPELINE_VERSION, **expert_world(cfg), "reward": str(cfg.reward), "seed": int(cfg.seed),
-             "num_envs": int(cfg.num_envs)}
-    if str(cfg.get("train_conditions", "nominal")) != "nominal":  # recorded when set: older keys stay valid
+    geometry, N, env, dynamics, reward, expert seed) and the training run's
+    seed, envs and conditions."""
+    world = {
+        "version": PIPELINE_VERSION,
+        **expert_world(cfg),
+        "reward": str(cfg.reward),
+        "seed": int(cfg.seed),
+        "num_envs": int(cfg.num_envs),
+    }
+    if str(cfg.get("train_conditions", "nominal")) != "nominal":
+        # recorded when set: older keys stay valid
         world["train_conditions"] = str(cfg.train_conditions)
     return world
 
 
 def step_key(name: str, settings, inputs: dict[str, str] | None = None, *, world: dict) -> str:
     """12 hex digits of the SHA-256 of a step's name, settings, inputs' keys (by name) and world."""
-    blob = json.dumps(json_safe({"step": name, "settings": settings, "inputs": inputs or {}, "world": world}),
-                      sort_keys=True, default=str)
+    blob = json.dumps(
+        json_safe({"step": name, "settings": settings, "inputs": inputs or {}, "world": world}),
+        sort_keys=True,
+        default=str,
+    )
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
@@ -153,40 +189,65 @@ class Step:
 
     def settings(self) -> Any:
         c = self.config
-        return asdict(c) if is_dataclass(c) else OmegaConf.to_container(c, resolve=True) \
-            if isinstance(c, DictConfig) else c
+        return (
+            asdict(c)
+            if is_dataclass(c)
+            else OmegaConf.to_container(c, resolve=True)
+            if isinstance(c, DictConfig)
+            else c
+        )
 
 
 class StepRunner:
     """Runs declared steps: keying, reuse, resume and progress for every one of them."""
 
     def __init__(self, work: Path, world: dict, n_steps: int):
-        self.work, self.world, self.n, self.i, self.t0 = work, world, n_steps, 0, time.perf_counter()
+        self.work, self.world, self.n, self.i, self.t0 = (
+            work,
+            world,
+            n_steps,
+            0,
+            time.perf_counter(),
+        )
 
     def key(self, step: Step) -> str:
-        return step_key(step.name, step.settings(), {k: a.key for k, a in step.inputs.items()}, world=self.world)
+        return step_key(
+            step.name, step.settings(), {k: a.key for k, a in step.inputs.items()}, world=self.world
+        )
 
     def run(self, step: Step) -> Artefact:
         key = self.key(step)
         out = step.shared if step.shared is not None else self.work / f"{step.name}-{key}"
         artefact = out / step.artefact
         self.i += 1
-        print(f"\n[pipeline {self.i}/{self.n} | {time.perf_counter() - self.t0:6.0f} s] {step.name}: {step.what} "
-              f"-> {artefact}", flush=True)
-        if step.shared is not None:  # a shared file is complete once it exists (written under a temp name)
+        print(
+            f"\n[pipeline {self.i}/{self.n} | {time.perf_counter() - self.t0:6.0f} s] {step.name}: "
+            f"{step.what} -> {artefact}",
+            flush=True,
+        )
+        if step.shared is not None:
+            # a shared file is complete once it exists (written under a temp name)
             step.make(artefact, None)
             return Artefact(step.name, key, artefact)
         if (out / "done.json").is_file():
             print("  reused (complete)")
             return Artefact(step.name, key, artefact)
-        resume = out / "checkpoint.pt" if step.trains and (out / "checkpoint.pt").is_file() else None
+        resume = (
+            out / "checkpoint.pt" if step.trains and (out / "checkpoint.pt").is_file() else None
+        )
         if resume is not None:
             print(f"  continuing from {resume}")
         out.mkdir(parents=True, exist_ok=True)
         made = step.make(out, None if resume is None else str(resume))
-        info = {"key": key, "step": step.name, "inputs": {k: str(a.path) for k, a in step.inputs.items()}}
+        info = {
+            "key": key,
+            "step": step.name,
+            "inputs": {k: str(a.path) for k, a in step.inputs.items()},
+        }
         if isinstance(made, dict):
-            info.update({k: made[k] for k in ("episodes", "frames", "updates", "wall_s") if k in made})
+            info.update(
+                {k: made[k] for k in ("episodes", "frames", "updates", "wall_s") if k in made}
+            )
         atomic_write_text(out / "done.json", json.dumps(json_safe(info), indent=2))
         return Artefact(step.name, key, artefact)
 
@@ -194,25 +255,49 @@ class StepRunner:
 def _check(st) -> None:
     unknown = sorted(set(st.methods) - set(_METHODS))
     if unknown:
-        raise ValueError(f"pipeline.methods: unknown method(s) {unknown}; expected some of {list(_METHODS)}")
+        raise ValueError(
+            f"pipeline.methods: unknown method(s) {unknown}; expected some of {list(_METHODS)}"
+        )
     if st.expert_dart.episodes < 0:
-        raise ValueError(f"pipeline.expert_dart.episodes must be >= 0 (0: no DART step), got {st.expert_dart.episodes}")
+        raise ValueError(
+            "pipeline.expert_dart.episodes must be >= 0 (0: no DART step), got "
+            f"{st.expert_dart.episodes}"
+        )
     if st.takeover.episodes < 0 or st.refine_updates < 1 or st.refine_rounds < 1:
-        raise ValueError(f"pipeline.takeover.episodes must be >= 0 (0: no refinement), pipeline.refine_updates and "
-                         f"pipeline.refine_rounds >= 1; got {st.takeover.episodes}, {st.refine_updates} and "
-                         f"{st.refine_rounds}")
+        raise ValueError(
+            "pipeline.takeover.episodes must be >= 0 (0: no refinement), pipeline.refine_updates "
+            f"and pipeline.refine_rounds >= 1; got {st.takeover.episodes}, {st.refine_updates} "
+            f"and {st.refine_rounds}"
+        )
 
 
-def _rollouts(cfg: DictConfig, ds: OfflineDatasetConfig, source, expert_meta: dict, *, extra=(), driver=None,
-              step: str = "dataset") -> Callable[[Path, str | None], Path]:
+def _rollouts(
+    cfg: DictConfig,
+    ds: OfflineDatasetConfig,
+    source,
+    expert_meta: dict,
+    *,
+    extra=(),
+    driver=None,
+    step: str = "dataset",
+) -> Callable[[Path, str | None], Path]:
     """``make`` of a dataset step: rollouts of ``source`` (a policy file or the experts)."""
     ds = replace(ds, publish=False)
 
     def make(out: Path, _resume) -> Path:
         name = "offline_dataset.mcap" if step == "dataset" else f"{step}.mcap"
-        return write_offline_dataset(cfg, source, ds, expert_meta, out=out / name, overwrite=True,
-                                     extra_checkpoints=list(extra() if callable(extra) else extra), driver=driver,
-                                     step=step)
+        return write_offline_dataset(
+            cfg,
+            source,
+            ds,
+            expert_meta,
+            out=out / name,
+            overwrite=True,
+            extra_checkpoints=list(extra() if callable(extra) else extra),
+            driver=driver,
+            step=step,
+        )
+
     return make
 
 
@@ -221,7 +306,8 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
     st: PipelineConfig = OmegaConf.to_object(cfg.pipeline)
     _check(st)
     madac_cfg: MADACStageConfig = OmegaConf.to_object(cfg.madac)
-    madac_cfg = replace(madac_cfg, dataset=replace(madac_cfg.dataset, episodes=0))  # the dataset is its own step
+    # the dataset is its own step
+    madac_cfg = replace(madac_cfg, dataset=replace(madac_cfg.dataset, episodes=0))
     ds_cfg: OfflineDatasetConfig = OmegaConf.to_object(cfg.dataset.rollout)
     mg_cfg: MAIGDTStageConfig = OmegaConf.to_object(cfg.maigdt)
     ev_base: EvaluateStageConfig = OmegaConf.to_object(cfg.evaluate)
@@ -235,9 +321,16 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
 
     # 1. the sim2sim expert demonstrations: one file per world, shared by every run in paths.data
     expert_file = expert_dataset_path(cfg)
-    experts = runner.run(Step(
-        "experts", {"n_experts": int(cfg.n_experts)}, lambda path, _: ensure_expert_dataset(cfg, cfg.n_experts),
-        artefact=expert_file.name, what=f"{cfg.n_experts} sim2sim demonstrations", shared=expert_file.parent))
+    experts = runner.run(
+        Step(
+            "experts",
+            {"n_experts": int(cfg.n_experts)},
+            lambda path, _: ensure_expert_dataset(cfg, cfg.n_experts),
+            artefact=expert_file.name,
+            what=f"{cfg.n_experts} sim2sim demonstrations",
+            shared=expert_file.parent,
+        )
+    )
     expert_meta = dataset_info(experts.path).metadata
     summary["steps"]["experts"] = str(experts.path)
 
@@ -245,28 +338,62 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
     def make_madac(out: Path, resume):
         bound = replace(madac_cfg, expert_path=str(experts.path), resume=resume)
         return train_madac(with_step(cfg, "madac", bound), out)
-    madac = runner.run(Step("madac", madac_cfg, make_madac, POLICY_FILE, {"experts": experts}, trains=True,
-                            what=f"until {madac_cfg.experiment.episodes} episodes / "
-                                 f"{madac_cfg.experiment.total_frames} frames"
-                                 f"{f' or patience {madac_cfg.experiment.patience}' if madac_cfg.experiment.patience else ''}"))
+
+    madac_patience = madac_cfg.experiment.patience
+    madac = runner.run(
+        Step(
+            "madac",
+            madac_cfg,
+            make_madac,
+            POLICY_FILE,
+            {"experts": experts},
+            trains=True,
+            what=f"until {madac_cfg.experiment.episodes} episodes / "
+            f"{madac_cfg.experiment.total_frames} frames"
+            f"{f' or patience {madac_patience}' if madac_patience else ''}",
+        )
+    )
     summary["steps"]["madac"] = str(madac.path)
 
     # 3. the offline dataset: rollouts of MADAC's kept policy and of its training snapshots
-    dataset = runner.run(Step(
-        "dataset", ds_cfg, _rollouts(cfg, ds_cfg, madac.path, expert_meta,
-                                     extra=lambda: training_snapshots(madac.path.parent, ds_cfg.snapshots)),
-        "offline_dataset.mcap", {"policy": madac}, what=f"{ds_cfg.episodes} rollouts at noise {list(ds_cfg.noise_levels)}"))
+    dataset = runner.run(
+        Step(
+            "dataset",
+            ds_cfg,
+            _rollouts(
+                cfg,
+                ds_cfg,
+                madac.path,
+                expert_meta,
+                extra=lambda: training_snapshots(madac.path.parent, ds_cfg.snapshots),
+            ),
+            "offline_dataset.mcap",
+            {"policy": madac},
+            what=f"{ds_cfg.episodes} rollouts at noise {list(ds_cfg.noise_levels)}",
+        )
+    )
     summary["steps"]["dataset"] = str(dataset.path)
     mg_data = {"dataset": dataset, **({"expert_data": experts} if st.maigdt_with_experts else {})}
 
     # 3b. DART rollouts of the expert (our addition; optional)
     if dart:
         e = st.expert_dart
-        bursts = f" in bursts of {e.noise_burst} of every {e.noise_period} steps" if e.noise_burst else ""
-        mg_data["expert_dart"] = runner.run(Step(
-            "expert_dart", e, _rollouts(cfg, e, EXPERTS, expert_meta, step="expert_dart"), "expert_dart.mcap",
-            {"experts": experts}, what=f"{e.episodes} expert rollouts at noise {list(e.noise_levels)}{bursts}, "
-                                       f"{e.action_label} labels"))
+        bursts = (
+            f" in bursts of {e.noise_burst} of every {e.noise_period} steps"
+            if e.noise_burst
+            else ""
+        )
+        mg_data["expert_dart"] = runner.run(
+            Step(
+                "expert_dart",
+                e,
+                _rollouts(cfg, e, EXPERTS, expert_meta, step="expert_dart"),
+                "expert_dart.mcap",
+                {"experts": experts},
+                what=f"{e.episodes} expert rollouts at noise {list(e.noise_levels)}{bursts}, "
+                f"{e.action_label} labels",
+            )
+        )
         summary["steps"]["expert_dart"] = str(mg_data["expert_dart"].path)
 
     # 4. MAIGDT on the dataset (and, as our additions, the experts' data)
@@ -276,77 +403,149 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
     def make_maigdt(cfg_: MAIGDTStageConfig, data: dict[str, Artefact], updates: int | None = None):
         def make(out: Path, resume):
             ex = cfg_.experiment if updates is None else replace(cfg_.experiment, updates=updates)
-            bound = replace(cfg_, experiment=ex, tasks=None, resume=resume,
-                            dataset_paths=[str(a.path) for k, a in data.items() if k != "rank_by"],
-                            expert_paths=[str(experts.path)],
-                            rank_by=str(data["rank_by"].path) if "rank_by" in data else None)
+            bound = replace(
+                cfg_,
+                experiment=ex,
+                tasks=None,
+                resume=resume,
+                dataset_paths=[str(a.path) for k, a in data.items() if k != "rank_by"],
+                expert_paths=[str(experts.path)],
+                rank_by=str(data["rank_by"].path) if "rank_by" in data else None,
+            )
             return train_maigdt(with_step(cfg, "maigdt", bound), out)
+
         return make
-    maigdt = runner.run(Step("maigdt", mg_cfg, make_maigdt(mg_cfg, mg_data), "checkpoint.pt",
-                             {**mg_data, "experts": experts}, trains=True,
-                             what=f"until {mg_cfg.experiment.updates} updates"
-                                  f"{f' or patience {mg_cfg.experiment.patience}' if mg_cfg.experiment.patience else ''} "
-                                  f"on {len([k for k in mg_data if k != 'rank_by'])} file(s)"))
+
+    maigdt = runner.run(
+        Step(
+            "maigdt",
+            mg_cfg,
+            make_maigdt(mg_cfg, mg_data),
+            "checkpoint.pt",
+            {**mg_data, "experts": experts},
+            trains=True,
+            what=f"until {mg_cfg.experiment.updates} updates"
+            f"{f' or patience {mg_cfg.experiment.patience}' if mg_cfg.experiment.patience else ''} "
+            f"on {len([k for k in mg_data if k != 'rank_by'])} file(s)",
+        )
+    )
     summary["steps"]["maigdt"] = str(maigdt.path)
 
     # 4b. DAgger-style refinement rounds (our addition): the expert's take-overs from the states the
-    # latest MAIGDT drives it to, then that MAIGDT continued on its data and every round's take-overs
+    # latest MAIGDT drives it to, then that MAIGDT continued on its data
+    # and every round's take-overs
     takeovers: dict[str, Artefact] = {}
     for r in range(rounds):
         t = st.takeover
-        takeovers[f"takeover{r}"] = runner.run(Step(
-            "takeover", t, _rollouts(cfg, t, EXPERTS, expert_meta, driver=str(maigdt.path.parent / POLICY_FILE),
-                                     step="takeover"),
-            "takeover.mcap", {"experts": experts, "driver": maigdt},
-            what=f"{t.episodes} expert rollouts, MAIGDT driving {t.noise_burst} of every {t.noise_period} steps "
-                 f"(noise {list(t.noise_levels)}), {t.action_label} labels"))
-        rf_cfg = mg_cfg if st.refine_sampling is None else replace(
-            mg_cfg, algo=replace(mg_cfg.algo, sampling=st.refine_sampling))
+        takeovers[f"takeover{r}"] = runner.run(
+            Step(
+                "takeover",
+                t,
+                _rollouts(
+                    cfg,
+                    t,
+                    EXPERTS,
+                    expert_meta,
+                    driver=str(maigdt.path.parent / POLICY_FILE),
+                    step="takeover",
+                ),
+                "takeover.mcap",
+                {"experts": experts, "driver": maigdt},
+                what=f"{t.episodes} expert rollouts, MAIGDT driving {t.noise_burst} of every "
+                f"{t.noise_period} steps (noise {list(t.noise_levels)}), "
+                f"{t.action_label} labels",
+            )
+        )
+        rf_cfg = (
+            mg_cfg
+            if st.refine_sampling is None
+            else replace(mg_cfg, algo=replace(mg_cfg.algo, sampling=st.refine_sampling))
+        )
         updates = int(mg_cfg.experiment.updates) + (r + 1) * int(st.refine_updates)
         data = {**mg_data, **takeovers}
         previous = maigdt
 
-        def make_refine(out: Path, resume, _make=make_maigdt(rf_cfg, data, updates), _from=previous):
-            return _make(out, resume or str(_from.path))  # continued from the previous round's checkpoint
-        maigdt = runner.run(Step("maigdt_refine", {"maigdt": asdict(rf_cfg), "updates": updates}, make_refine,
-                                 "checkpoint.pt", {**data, "from": previous}, trains=True,
-                                 what=f"round {r + 1}: {st.refine_updates} more updates with {len(takeovers)} "
-                                      f"take-over file(s)"))
+        def make_refine(
+            out: Path, resume, _make=make_maigdt(rf_cfg, data, updates), _from=previous
+        ):
+            # continued from the previous round's checkpoint
+            return _make(out, resume or str(_from.path))
+
+        maigdt = runner.run(
+            Step(
+                "maigdt_refine",
+                {"maigdt": asdict(rf_cfg), "updates": updates},
+                make_refine,
+                "checkpoint.pt",
+                {**data, "from": previous},
+                trains=True,
+                what=f"round {r + 1}: {st.refine_updates} more updates with {len(takeovers)} "
+                f"take-over file(s)",
+            )
+        )
         summary["steps"].setdefault("takeover", []).append(str(takeovers[f"takeover{r}"].path))
         summary["steps"].setdefault("maigdt_refine", []).append(str(maigdt.path))
 
     # 5. evaluations (on the test suite: no step above read it)
-    policies = {"experts": None, "madac": madac,
-                "maigdt": Artefact(maigdt.step, maigdt.key, maigdt.path.parent / POLICY_FILE),
-                "madac_safe": Artefact(madac.step, madac.key, madac.path.parent / SAFE_POLICY),
-                "maigdt_safe": Artefact(maigdt.step, maigdt.key, maigdt.path.parent / SAFE_POLICY)}
-    labels = {"experts": "experts", "madac": st.stage1_label, "maigdt": st.label,
-              "madac_safe": f"{st.stage1_label}_safe", "maigdt_safe": f"{st.label}_safe"}
+    policies = {
+        "experts": None,
+        "madac": madac,
+        "maigdt": Artefact(maigdt.step, maigdt.key, maigdt.path.parent / POLICY_FILE),
+        "madac_safe": Artefact(madac.step, madac.key, madac.path.parent / SAFE_POLICY),
+        "maigdt_safe": Artefact(maigdt.step, maigdt.key, maigdt.path.parent / SAFE_POLICY),
+    }
+    labels = {
+        "experts": "experts",
+        "madac": st.stage1_label,
+        "maigdt": st.label,
+        "madac_safe": f"{st.stage1_label}_safe",
+        "maigdt_safe": f"{st.label}_safe",
+    }
     eval_files = []
     for method in st.methods:
         # registry and replace_policy are about publishing, not the evaluation: not in its key
-        ev_cfg = replace(ev_base, label=ev_base.label or labels[method], registry=None, replace_policy=False,
-                         policy="experts" if policies[method] is None else "")
+        ev_cfg = replace(
+            ev_base,
+            label=ev_base.label or labels[method],
+            registry=None,
+            replace_policy=False,
+            policy="experts" if policies[method] is None else "",
+        )
         pol = policies[method]
 
         def make_eval(out: Path, _resume, _cfg=ev_cfg, _pol=pol):
             bound = _cfg if _pol is None else replace(_cfg, policy=str(_pol.path))
             return run_evaluate(with_step(cfg, "evaluate", bound), out)
-        ev = runner.run(Step(f"evaluate-{method}", ev_cfg, make_eval, "evaluation.json",
-                             {"policy": pol or experts}, what=f"{ev_cfg.episodes or 'the suite'}'s episodes "
-                                                               f"of {ev_cfg.suite}"))
+
+        ev = runner.run(
+            Step(
+                f"evaluate-{method}",
+                ev_cfg,
+                make_eval,
+                "evaluation.json",
+                {"policy": pol or experts},
+                what=f"{ev_cfg.episodes or 'the suite'}'s episodes of {ev_cfg.suite}",
+            )
+        )
         if st.registry:  # published from the step's evaluation (also when the step was reused)
             report = json.loads(ev.path.read_text())
-            entry = publish(st.registry, {k: v for k, v in report.items() if k not in ("dataset", "config")},
-                            None if pol is None else pol.path, replace_policy=ev_base.replace_policy)
+            entry = publish(
+                st.registry,
+                {k: v for k, v in report.items() if k not in ("dataset", "config")},
+                None if pol is None else pol.path,
+                replace_policy=ev_base.replace_policy,
+            )
             print(f"  registry entry: {entry}")
         eval_files.append(ev.path)
     summary["steps"]["evaluate"] = [str(f.parent) for f in eval_files]
 
     # 6. report, from this run's own evaluation files
     runner.i += 1
-    print(f"\n[pipeline {runner.i}/{n_steps} | {time.perf_counter() - runner.t0:6.0f} s] report: Table 2 layout, "
-          "trajectories, training curves", flush=True)
+    print(
+        f"\n[pipeline {runner.i}/{n_steps} | {time.perf_counter() - runner.t0:6.0f} s] report: "
+        "Table 2 layout, trajectories, training curves",
+        flush=True,
+    )
     report = build_report(eval_files, job_dir / "report")
     for made in sorted(report.parent.iterdir()):  # the same files, built once
         if made.is_file():
@@ -354,6 +553,10 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
     summary["report"] = str(report)
     text = json.dumps(json_safe(summary), indent=2)
     atomic_write_text(job_dir / "pipeline.json", text)
-    atomic_write_text(work / "pipeline.json", text)  # the latest run over this work dir (stage=report reads it)
-    print(f"\nreport: {report}  (also {work / 'report' / 'report.md'})  in {time.perf_counter() - runner.t0:.0f} s")
+    # the latest run over this work dir (stage=report reads it)
+    atomic_write_text(work / "pipeline.json", text)
+    print(
+        f"\nreport: {report}  (also {work / 'report' / 'report.md'})  in "
+        f"{time.perf_counter() - runner.t0:.0f} s"
+    )
     return report

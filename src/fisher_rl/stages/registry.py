@@ -27,7 +27,9 @@ STAGES: dict[str, Callable] = {}
 LEARNERS: dict[str, tuple[str, ...]] = {}
 
 
-def register_stage(name: str, schema: type | None = None, *, algos: tuple[str, ...] = (), as_config: bool = False):
+def register_stage(
+    name: str, schema: type | None = None, *, algos: tuple[str, ...] = (), as_config: bool = False
+):
     """Decorator: ``stage=<name>`` runs the decorated ``fn(cfg)``.
 
     ``schema`` (a dataclass) is stored as ``<name>/schema``, which ``conf/<name>/default.yaml``
@@ -38,8 +40,13 @@ def register_stage(name: str, schema: type | None = None, *, algos: tuple[str, .
 
     def deco(fn: Callable) -> Callable:
         known = STAGES.get(name)
-        if known is not None and (known.__module__, known.__qualname__) != (fn.__module__, fn.__qualname__):
-            raise ValueError(f"stage {name!r} is registered twice: by {known.__module__} and by {fn.__module__}")
+        if known is not None and (known.__module__, known.__qualname__) != (
+            fn.__module__,
+            fn.__qualname__,
+        ):
+            raise ValueError(
+                f"stage {name!r} is registered twice: by {known.__module__} and by {fn.__module__}"
+            )
         if schema is not None:
             register_stage_schema(name, schema, as_config=as_config)
         STAGES[name] = fn

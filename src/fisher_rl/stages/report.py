@@ -26,7 +26,9 @@ def run_report(cfg: DictConfig) -> Path:
     if not cfg.path:
         raise ValueError("stage=report needs path=<sweep dir holding evaluation.json files>")
     src = Path(cfg.path)
-    out = Path(cfg.report.out) if cfg.report.out else (src if src.is_dir() else src.parent) / "report"
+    out = (
+        Path(cfg.report.out) if cfg.report.out else (src if src.is_dir() else src.parent) / "report"
+    )
     report = build_report([src], out, group=cfg.report.group)
     text = report.read_text()
     tables = [ln for ln in text.splitlines() if ln.startswith(("## ", "| "))]

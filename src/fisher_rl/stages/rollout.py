@@ -36,17 +36,22 @@ def run_rollout(cfg: DictConfig, out_dir: Path | None = None) -> dict:
     st = cfg.rollout
     if st.episodes < 1:
         raise ValueError(f"rollout.episodes must be >= 1, got {st.episodes}")
-    # rollout.policy is a RolloutPolicy: the schema refuses any other name when the config is composed
+    # rollout.policy is a RolloutPolicy: the schema refuses any other name
+    # when the config is composed
     env = env_from_config(cfg, num_envs=st.episodes)
     policy = PursuitPolicy.for_env(env, slot_distance=st.slot_distance, k_attract=st.gain)
     td = rollout_episodes(env, policy)
     summary = summarize(indicators_of_rollout(env, td))
-    title = (f"pursuit policy, scenario {env.scenario.name}, N = {env.n_agents}, "
-             f"{st.episodes} episode(s), reward = {cfg.reward}")
+    title = (
+        f"pursuit policy, scenario {env.scenario.name}, N = {env.n_agents}, "
+        f"{st.episodes} episode(s), reward = {cfg.reward}"
+    )
     print(format_table(summary, title))
     out = run_dir(out_dir)
     atomic_write_text(out / "indicators.json", json.dumps(json_safe(summary), indent=2))
     if st.plot:
-        png = plot_rollout(env, td, out / "trajectory.png", title=f"Scenario {env.scenario.name}: pursuit policy")
+        png = plot_rollout(
+            env, td, out / "trajectory.png", title=f"Scenario {env.scenario.name}: pursuit policy"
+        )
         print(f"trajectory plot: {png}")
     return summary

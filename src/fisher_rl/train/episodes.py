@@ -32,7 +32,9 @@ def _reward_keys(env) -> tuple:
 def training_env(env) -> TransformedEnv:
     """``env`` with ``StepCounter`` and ``RewardSum`` over its reward (``("agents", "reward")``)."""
     reward, episode = _reward_keys(env)
-    return TransformedEnv(env, Compose(StepCounter(), RewardSum(in_keys=[reward], out_keys=[episode])))
+    return TransformedEnv(
+        env, Compose(StepCounter(), RewardSum(in_keys=[reward], out_keys=[episode]))
+    )
 
 
 def base_env(env):
@@ -40,7 +42,9 @@ def base_env(env):
     return env.base_env if isinstance(env, TransformedEnv) else env
 
 
-def segment_sums(values: torch.Tensor, done: torch.Tensor, carry: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def segment_sums(
+    values: torch.Tensor, done: torch.Tensor, carry: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-episode sums of ``values`` ``[B, T, N]`` with episode ends ``done`` ``[B, T]``.
 
     Returns ``(sums at each step [B, T, N], carry [B, N])``: ``sums[:, t]`` is the sum since the
@@ -51,11 +55,18 @@ def segment_sums(values: torch.Tensor, done: torch.Tensor, carry: torch.Tensor) 
     steps = torch.arange(t, device=done.device).expand(b, t)
     # the last done strictly before each step (-1: none in this batch)
     last = torch.where(done, steps, torch.full_like(steps, -1))
-    before = torch.cat((torch.full_like(last[:, :1], -1), torch.cummax(last, dim=1).values[:, :-1]), dim=1)
-    base = torch.where((before >= 0).unsqueeze(-1), torch.gather(c, 1, before.clamp_min(0).unsqueeze(-1)
-                                                                 .expand_as(c)), -carry.unsqueeze(1).expand_as(c))
+    before = torch.cat(
+        (torch.full_like(last[:, :1], -1), torch.cummax(last, dim=1).values[:, :-1]), dim=1
+    )
+    base = torch.where(
+        (before >= 0).unsqueeze(-1),
+        torch.gather(c, 1, before.clamp_min(0).unsqueeze(-1).expand_as(c)),
+        -carry.unsqueeze(1).expand_as(c),
+    )
     sums = c - base
-    new_carry = torch.where(done[:, -1:].unsqueeze(-1), torch.zeros_like(sums[:, -1:]), sums[:, -1:]).squeeze(1)
+    new_carry = torch.where(
+        done[:, -1:].unsqueeze(-1), torch.zeros_like(sums[:, -1:]), sums[:, -1:]
+    ).squeeze(1)
     return sums, new_carry
 
 
@@ -75,8 +86,11 @@ class EpisodeStats:
     def load_state_dict(self, state: Mapping) -> None:
         self.carry = {k: v.clone() for k, v in state.items()}
 
-    def rows(self, batch: TensorDictBase, signals: Mapping[str, torch.Tensor] | None = None) -> list[dict]:
-        """``batch`` ``[B, T]`` from a :func:`training_env` collector; ``signals``: ``{name: [B, T, N]}``."""
+    def rows(
+        self, batch: TensorDictBase, signals: Mapping[str, torch.Tensor] | None = None
+    ) -> list[dict]:
+        """``batch`` ``[B, T]`` from a :func:`training_env` collector; ``signals``:
+        ``{name: [B, T, N]}``."""
         done = batch.get(("next", "done")).squeeze(-1)  # [B, T]
         if batch.ndim == 1:
             done, batch = done.unsqueeze(0), batch.unsqueeze(0)

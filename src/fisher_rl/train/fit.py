@@ -23,11 +23,26 @@ from .trainer import Trainer
 __all__ = ["fit"]
 
 
-def fit(algo: AlgorithmConfig, experiment: ExperimentConfig, env, *, seed: int = 0, validation=None,
-        dataset=None, normalise: Callable | None = None, out_dir=None, logger=None, resume=None,
-        extra: Mapping | None = None, budget_counts: Mapping | None = None, upstream_budgets=(),
-        scenario_free: bool = False, metrics: Mapping | None = None, sized_env=None,
-        **learner_data) -> tuple[Learner, dict]:
+def fit(
+    algo: AlgorithmConfig,
+    experiment: ExperimentConfig,
+    env,
+    *,
+    seed: int = 0,
+    validation=None,
+    dataset=None,
+    normalise: Callable | None = None,
+    out_dir=None,
+    logger=None,
+    resume=None,
+    extra: Mapping | None = None,
+    budget_counts: Mapping | None = None,
+    upstream_budgets=(),
+    scenario_free: bool = False,
+    metrics: Mapping | None = None,
+    sized_env=None,
+    **learner_data,
+) -> tuple[Learner, dict]:
     """Train ``algo``'s learner as ``experiment`` says.
 
     ``env``: the training env of an online learner (its episode statistics are added when it has
@@ -41,10 +56,22 @@ def fit(algo: AlgorithmConfig, experiment: ExperimentConfig, env, *, seed: int =
     online = learner.SOURCE in ("off_policy", "on_policy")
     tenv = (env if hasattr(env, "base_env") else training_env(env)) if online else None
     source = make_source(learner, tenv, experiment, data=dataset, normalise=normalise)
-    trainer = Trainer(learner, source, experiment, sized, validation=validation, out_dir=out_dir, seed=seed,
-                      logger=logger, resume=resume, extra=extra, budget_counts=budget_counts,
-                      upstream_budgets=upstream_budgets, snapshot_every_checkpoint=learner.SOURCE == "off_policy",
-                      postfix_keys=learner.PROGRESS_KEYS,
-                      metrics_extra=lambda: {**learner.metrics(), **dict(metrics or {})})
+    trainer = Trainer(
+        learner,
+        source,
+        experiment,
+        sized,
+        validation=validation,
+        out_dir=out_dir,
+        seed=seed,
+        logger=logger,
+        resume=resume,
+        extra=extra,
+        budget_counts=budget_counts,
+        upstream_budgets=upstream_budgets,
+        snapshot_every_checkpoint=learner.SOURCE == "off_policy",
+        postfix_keys=learner.PROGRESS_KEYS,
+        metrics_extra=lambda: {**learner.metrics(), **dict(metrics or {})},
+    )
     trainer.scenario_free = scenario_free
     return learner, trainer.run()

@@ -34,8 +34,9 @@ def make_logger(run_dir, exp_name: str, backend: str = "csv"):
         return None
     package = _LOGGER_PACKAGES.get(str(backend))
     if package is not None and importlib.util.find_spec(package) is None:
-        raise ValueError(f"logger={backend} needs the {package} package: "
-                         f"pip install 'fisher_rl[{package}]'")
+        raise ValueError(
+            f"logger={backend} needs the {package} package: pip install 'fisher_rl[{package}]'"
+        )
     run_dir = Path(run_dir)
     if backend == LoggerBackend.wandb:
         offline = {"mode": "offline", "project": "fisher_rl", "reinit": "create_new"}
@@ -65,8 +66,13 @@ def rewind_logger(logger, step: int) -> None:
     if isinstance(logger, CSVLogger):
         experiment = logger.experiment
         scalars = Path(experiment.log_dir, "scalars")
-        for key in [k for k in experiment.files if Path(k).parent.resolve().is_relative_to(scalars.resolve())]:
-            experiment.files.pop(key).close()  # an open append handle would go on writing to the replaced file
+        for key in [
+            k
+            for k in experiment.files
+            if Path(k).parent.resolve().is_relative_to(scalars.resolve())
+        ]:
+            # an open append handle would go on writing to the replaced file
+            experiment.files.pop(key).close()
         for path in sorted(scalars.rglob("*.csv")):
             rows = path.read_text().splitlines(keepends=True)
             kept = [r for r in rows if r.strip() and int(float(r.split(",", 1)[0])) <= step]
@@ -74,7 +80,8 @@ def rewind_logger(logger, step: int) -> None:
                 atomic_write_text(path, "".join(kept))
         return
     if type(logger).__name__ == "TensorboardLogger":
-        # tensorboard is an optional dependency: imported when its logger is in use (no import cycle)
+        # tensorboard is an optional dependency: imported when its logger
+        # is in use (no import cycle)
         from tensorboard.compat.proto.event_pb2 import Event, SessionLog
 
         writer = logger.experiment.file_writer

@@ -10,8 +10,11 @@ __all__ = ["make_replay_buffer", "buffer_state", "load_buffer_state"]
 
 def make_replay_buffer(size: int, batch_size: int, device="cpu") -> TensorDictReplayBuffer:
     """Uniform replay over a ``LazyTensorStorage`` of ``size`` transitions."""
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(int(size), device=torch.device(device)),
-                                  sampler=RandomSampler(), batch_size=int(batch_size))
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(int(size), device=torch.device(device)),
+        sampler=RandomSampler(),
+        batch_size=int(batch_size),
+    )
 
 
 def buffer_state(buffer: TensorDictReplayBuffer) -> dict:
@@ -25,7 +28,8 @@ def buffer_state(buffer: TensorDictReplayBuffer) -> dict:
 
 
 def load_buffer_state(buffer: TensorDictReplayBuffer, state: dict) -> None:
-    """Refill an empty ``buffer`` with what :func:`buffer_state` saved, rows in their storage order."""
+    """Refill an empty ``buffer`` with what :func:`buffer_state` saved, rows
+    in their storage order."""
     if len(buffer):
         raise ValueError("a replay buffer is restored into an empty one only")
     sd = dict(state["state"])

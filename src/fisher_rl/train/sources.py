@@ -1,4 +1,5 @@
-"""Where a learner's batches come from: the three data sources of the :class:`~fisher_rl.train.trainer.Trainer`.
+"""Where a learner's batches come from: the three data sources of the
+:class:`~fisher_rl.train.trainer.Trainer`.
 
 * :class:`OffPolicySource` (MADAC, MAIDAC, MASAC, the point-reaching SAC): a TorchRL ``Collector``
   on ``num_envs`` batched envs fills a replay buffer; after ``warmup_steps`` uniform-random frames
@@ -49,8 +50,10 @@ class _Collecting:
 
     def __init__(self, env, policy, frames_per_batch: int, normalise: Callable | None = None):
         if frames_per_batch % env.batch_size.numel():
-            raise ValueError(f"frames_per_batch ({frames_per_batch}) must be a multiple of num_envs "
-                             f"({env.batch_size.numel()})")
+            raise ValueError(
+                f"frames_per_batch ({frames_per_batch}) must be a multiple of num_envs "
+                f"({env.batch_size.numel()})"
+            )
         self.env, self.policy, self.frames_per_batch = env, policy, int(frames_per_batch)
         self.stats = EpisodeStats(normalise)
         self.episode_steps = base_env(env).max_steps
@@ -62,13 +65,18 @@ class _Collecting:
         base_env(self.env).load_simulation_state(state["env"])
         restore_carrier(self.collector, state["carrier"])
         self.stats.load_state_dict(state["stats"])
-        if state.get("policy") is not None:  # a collecting policy's own memory of the episodes in flight
+        if state.get("policy") is not None:
+            # a collecting policy's own memory of the episodes in flight
             self.policy.load_state_in_flight(state["policy"])
 
     def state_dict(self) -> dict:
         own = self.policy.state_in_flight() if hasattr(self.policy, "state_in_flight") else None
-        return {"env": base_env(self.env).simulation_state(), "carrier": carrier_state(self.collector),
-                "stats": self.stats.state_dict(), "policy": own}
+        return {
+            "env": base_env(self.env).simulation_state(),
+            "carrier": carrier_state(self.collector),
+            "stats": self.stats.state_dict(),
+            "policy": own,
+        }
 
     def close(self) -> None:
         if self.collector is not None:
@@ -79,8 +87,16 @@ class OffPolicySource(_Collecting):
     """Collector + replay buffer. ``transitions(flat) -> rows`` turns env steps into buffer rows;
     ``step_signals(flat) -> {name: [T, N]}`` (optional) are summed per episode in the logs."""
 
-    def __init__(self, env, policy, transitions: Callable, experiment, *, step_signals: Callable | None = None,
-                 normalise: Callable | None = None):
+    def __init__(
+        self,
+        env,
+        policy,
+        transitions: Callable,
+        experiment,
+        *,
+        step_signals: Callable | None = None,
+        normalise: Callable | None = None,
+    ):
         super().__init__(env, policy, experiment.frames_per_batch, normalise)
         self.experiment, self.transitions, self.step_signals = experiment, transitions, step_signals
         self.buffer = make_replay_buffer(experiment.buffer_size, experiment.batch_size, env.device)
@@ -90,8 +106,11 @@ class OffPolicySource(_Collecting):
         """Build the collector for a run at ``frames`` env frames (0, or a resumed run's count)."""
         warmup = self.experiment.warmup_steps
         # warm-up rounds up to whole batches; none again after a resume past it
-        random_frames = 0 if frames >= warmup else \
-            int(math.ceil((warmup - frames) / self.frames_per_batch)) * self.frames_per_batch
+        random_frames = (
+            0
+            if frames >= warmup
+            else int(math.ceil((warmup - frames) / self.frames_per_batch)) * self.frames_per_batch
+        )
         self.learn_from = frames + random_frames  # the frame count at which updates start
         self.frames = frames
         self.collector = make_collector(self.env, self.policy, self.frames_per_batch, random_frames)
@@ -111,9 +130,12 @@ class OffPolicySource(_Collecting):
             self.frames += data.numel()
             flat = data.reshape(-1)
             signals = None
-            if self.step_signals is not None:  # of the learner as it was when these steps were taken
+            if self.step_signals is not None:
+                # of the learner as it was when these steps were taken
                 with torch.no_grad():
-                    signals = {k: v.reshape(*data.shape, -1) for k, v in self.step_signals(flat).items()}
+                    signals = {
+                        k: v.reshape(*data.shape, -1) for k, v in self.step_signals(flat).items()
+                    }
             rows = self.stats.rows(data, signals)
             self.buffer.extend(self.transitions(flat))
             n = 0
@@ -121,15 +143,25 @@ class OffPolicySource(_Collecting):
                 self.update_debt += self.experiment.utd * data.numel()
                 n = int(self.update_debt)
                 self.update_debt -= n
-            yield Iteration(frames=data.numel(), batches=self._updates(n), episodes=lambda r=rows: r)
+            yield Iteration(
+                frames=data.numel(), batches=self._updates(n), episodes=lambda r=rows: r
+            )
 
 
 class OnPolicySource(_Collecting):
-    """Collector only: each batch ``[num_envs, T]`` is one update (the learner's epochs over it). After
-    the update, ``step_signals(batch) -> {name: [B, T, N]}`` are summed per episode."""
+    """Collector only: each batch ``[num_envs, T]`` is one update (the learner's epochs over it).
+    After the update, ``step_signals(batch) -> {name: [B, T, N]}`` are summed per episode."""
 
-    def __init__(self, env, policy, frames_per_batch: int, *, keys=None, step_signals: Callable | None = None,
-                 normalise: Callable | None = None):
+    def __init__(
+        self,
+        env,
+        policy,
+        frames_per_batch: int,
+        *,
+        keys=None,
+        step_signals: Callable | None = None,
+        normalise: Callable | None = None,
+    ):
         super().__init__(env, policy, frames_per_batch, normalise)
         self.keys, self.step_signals = keys, step_signals
         self.buffer = None
@@ -166,7 +198,9 @@ class OfflineSource:
     def iterate(self) -> Iterator[Iteration]:
         while True:
             batch = self.data.sample()
-            yield Iteration(batches=(self.make_batch(batch) if self.make_batch is not None else batch,))
+            yield Iteration(
+                batches=(self.make_batch(batch) if self.make_batch is not None else batch,)
+            )
 
     def state_dict(self) -> dict:
         return {}
@@ -180,14 +214,27 @@ def make_source(learner, env, experiment, *, data=None, normalise: Callable | No
     statistics), or offline on ``data`` (a replay buffer of a dataset, or of the demonstrations),
     each sample shaped by ``learner.offline_batch``."""
     if learner.SOURCE == "off_policy":
-        return OffPolicySource(env, learner.policy(), learner.transitions, experiment,
-                               step_signals=learner.step_signals, normalise=normalise)
+        return OffPolicySource(
+            env,
+            learner.policy(),
+            learner.transitions,
+            experiment,
+            step_signals=learner.step_signals,
+            normalise=normalise,
+        )
     if learner.SOURCE == "on_policy":
-        return OnPolicySource(env, learner.policy(), experiment.frames_per_batch,
-                              keys=getattr(learner, "ROLLOUT_KEYS", None), step_signals=learner.step_signals,
-                              normalise=normalise)
+        return OnPolicySource(
+            env,
+            learner.policy(),
+            experiment.frames_per_batch,
+            keys=getattr(learner, "ROLLOUT_KEYS", None),
+            step_signals=learner.step_signals,
+            normalise=normalise,
+        )
     if learner.SOURCE in ("offline", "demonstrations"):
         if data is None:
-            raise ValueError(f"{learner.ALGO} trains on a dataset ({learner.SOURCE}): none was given")
+            raise ValueError(
+                f"{learner.ALGO} trains on a dataset ({learner.SOURCE}): none was given"
+            )
         return OfflineSource(data, learner.offline_batch)
     raise ValueError(f"{learner.ALGO}: unknown source {learner.SOURCE!r}")

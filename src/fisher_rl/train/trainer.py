@@ -15,8 +15,8 @@ a collector and replay buffer (off-policy), a collector alone (on-policy) or a d
   so that a run killed and resumed ends bit-identical to one that was not;
 * the NaN guard (a non-finite loss stops the run before any optimiser steps on it; the last
   checkpoint is kept);
-* logging through a TorchRL logger (CSV or TensorBoard; a resumed run's log cut back to its checkpoint, so
-  no step is logged twice), the progress bar and ``metrics.json``;
+* logging through a TorchRL logger (CSV or TensorBoard; a resumed run's log cut back to its
+  checkpoint, so no step is logged twice), the progress bar and ``metrics.json``;
 * the budget: env frames, expert data and labels, updates, wall-clock, threads
   (:mod:`fisher_rl.budget`).
 
@@ -53,7 +53,14 @@ from .config import ExperimentConfig
 from .loggers import rewind_logger
 from .replay import buffer_state, load_buffer_state
 
-__all__ = ["Trainer", "HOOKS", "validation_curve", "evaluations_since_best", "CHECKPOINT", "DIAGNOSTIC_PREFIXES"]
+__all__ = [
+    "Trainer",
+    "HOOKS",
+    "validation_curve",
+    "evaluations_since_best",
+    "CHECKPOINT",
+    "DIAGNOSTIC_PREFIXES",
+]
 
 HOOKS = ("post_optim", "post_steps", "post_steps_log")
 #: the learner diagnostics (``Learner.diagnostics``) a validation curve keeps beside the scores
@@ -66,14 +73,27 @@ def validation_curve(history: dict) -> list[dict]:
     danger time and the learner's diagnostics (``disc_*``). A row with each task's indicators under
     its name (CQL, MAIGDT) gives the mean over its tasks of ``normalised_return``, ``return`` and
     ``danger_time``."""
-    keep = ("frames", "episodes", "updates", "normalised_return", "return", "danger_time", "score", "best")
+    keep = (
+        "frames",
+        "episodes",
+        "updates",
+        "normalised_return",
+        "return",
+        "danger_time",
+        "score",
+        "best",
+    )
     out = []
     for r in history.get("evaluations") or []:
         row = {k: r[k] for k in keep if k in r}
         row.update({k: v for k, v in r.items() if k.startswith(DIAGNOSTIC_PREFIXES)})
         tasks = [v for v in r.values() if isinstance(v, dict)]
         for k in ("normalised_return", "return", "danger_time"):
-            vals = [float(t[k]) for t in tasks if isinstance(t.get(k), (int, float)) and not isinstance(t[k], bool)]
+            vals = [
+                float(t[k])
+                for t in tasks
+                if isinstance(t.get(k), (int, float)) and not isinstance(t[k], bool)
+            ]
             if k not in row and vals:
                 row[k] = sum(vals) / len(vals)
         out.append(row)
@@ -115,27 +135,54 @@ class Trainer:
         logger: a TorchRL logger or None.
         resume: a checkpoint to continue from.
         extra: more provenance (e.g. the reward setting, the datasets).
-        budget_counts: what the run read besides its own frames (expert episodes and frames, offline frames).
+        budget_counts: what the run read besides its own frames (expert episodes and frames,
+            offline frames).
         upstream_budgets: the budgets of the artefacts it was made from.
-        snapshot_every_checkpoint: also write ``snapshots/<unit><k>.pt`` (policy only) at each checkpoint.
+        snapshot_every_checkpoint: also write ``snapshots/<unit><k>.pt`` (policy only) at each
+            checkpoint.
         postfix_keys: ``(loss name, short name)`` pairs the progress bar shows.
         metrics_extra: more entries of ``metrics.json``, computed at the end.
     """
 
-    def __init__(self, learner, source, experiment: ExperimentConfig, env, *, validation: Validation | None = None,
-                 out_dir=None, seed: int = 0, logger=None, resume=None, extra: Mapping | None = None,
-                 budget_counts: Mapping | None = None, upstream_budgets=(), snapshot_every_checkpoint: bool = False,
-                 postfix_keys=(), metrics_extra: Callable[[], dict] | None = None):
+    def __init__(
+        self,
+        learner,
+        source,
+        experiment: ExperimentConfig,
+        env,
+        *,
+        validation: Validation | None = None,
+        out_dir=None,
+        seed: int = 0,
+        logger=None,
+        resume=None,
+        extra: Mapping | None = None,
+        budget_counts: Mapping | None = None,
+        upstream_budgets=(),
+        snapshot_every_checkpoint: bool = False,
+        postfix_keys=(),
+        metrics_extra: Callable[[], dict] | None = None,
+    ):
         self.learner, self.source, self.experiment, self.env = learner, source, experiment, env
         self.validation, self.logger, self.seed = validation, logger, int(seed)
         self.out_dir = Path(out_dir) if out_dir is not None else None
         self.resume = None if resume is None else Path(resume)
         self.budget_counts, self.upstream = dict(budget_counts or {}), list(upstream_budgets)
-        self.snapshots, self.postfix_keys, self.metrics_extra = snapshot_every_checkpoint, postfix_keys, metrics_extra
+        self.snapshots, self.postfix_keys, self.metrics_extra = (
+            snapshot_every_checkpoint,
+            postfix_keys,
+            metrics_extra,
+        )
         self.unit = source.unit  # "episodes" (online) or "updates" (offline)
-        self.counters: dict[str, Any] = {"frames": 0, "episodes": 0, "updates": 0, "iterations": 0, "wall_s": 0.0,
-                                         "next_eval": experiment.eval_interval,
-                                         "next_checkpoint": experiment.checkpoint_interval}
+        self.counters: dict[str, Any] = {
+            "frames": 0,
+            "episodes": 0,
+            "updates": 0,
+            "iterations": 0,
+            "wall_s": 0.0,
+            "next_eval": experiment.eval_interval,
+            "next_checkpoint": experiment.checkpoint_interval,
+        }
         Validation.init_counters(self.counters)
         self.history: dict[str, list] = {"episodes": [], "train": [], "evaluations": []}
         self.last: dict[str, Any] = {}
@@ -187,24 +234,46 @@ class Trainer:
     def _budget(self) -> dict:
         self.counters["wall_s"] = self._wall_before + time.perf_counter() - self._t_start
         b = Budget.merged(self.upstream)
-        b.set_part(self.part_id, self.learner.ALGO, env_frames=int(self.counters["frames"]),
-                   updates=int(self.counters["updates"]), wall_s=round(self.counters["wall_s"], 1),
-                   threads=torch.get_num_threads(), **{**self.budget_counts, **self.learner.budget_counts()})
+        b.set_part(
+            self.part_id,
+            self.learner.ALGO,
+            env_frames=int(self.counters["frames"]),
+            updates=int(self.counters["updates"]),
+            wall_s=round(self.counters["wall_s"], 1),
+            threads=torch.get_num_threads(),
+            **{**self.budget_counts, **self.learner.budget_counts()},
+        )
         return b.record()
 
     def _provenance(self) -> dict:
         cfg = self.learner.cfg
         algo = asdict(cfg) if is_dataclass(cfg) else dict(cfg)
-        prov = checkpoint_provenance(self.learner.ALGO, algo, self.env, self.seed, experiment=asdict(self.experiment),
-                                     **self.learner.provenance(), **self.extra, part_id=self.part_id)
+        prov = checkpoint_provenance(
+            self.learner.ALGO,
+            algo,
+            self.env,
+            self.seed,
+            experiment=asdict(self.experiment),
+            **self.learner.provenance(),
+            **self.extra,
+            part_id=self.part_id,
+        )
         if self.scenario_free:  # a multi-task policy: loadable in each task's scenario
             prov.pop("scenario")
         return prov
 
     def save_policy(self, path, selection: Mapping | None = None, **more) -> None:
-        save_policy_file(path, self.learner.policy_modules(),
-                         {**self.provenance, "selection": selection, "budget": self._budget(),
-                          "validation_curve": validation_curve(self.history), **more})
+        save_policy_file(
+            path,
+            self.learner.policy_modules(),
+            {
+                **self.provenance,
+                "selection": selection,
+                "budget": self._budget(),
+                "validation_curve": validation_curve(self.history),
+                **more,
+            },
+        )
 
     def checkpoint(self) -> None:
         if self.out_dir is None:
@@ -231,8 +300,10 @@ class Trainer:
         check_provenance(self.resume, saved, algo=self.learner.ALGO, env=self.env)
         self.learner.check_resume(self.resume, saved)
         if "source" not in state:
-            raise ValueError(f"{self.resume}: a checkpoint of the training loops before the one trainer (no source "
-                             "state: it cannot resume exactly); train again from scratch")
+            raise ValueError(
+                f"{self.resume}: a checkpoint of the training loops before the one trainer (no "
+                "source state: it cannot resume exactly); train again from scratch"
+            )
         try:
             self.learner.load_state_dict(state["modules"])
         except ValueError as err:
@@ -251,15 +322,20 @@ class Trainer:
 
     # ------------------------------------------------------------------ the loop
     def stalled(self) -> bool:
-        """Early stopping: ``patience`` validations in a row without a gain of more than ``min_delta``. Read from the
-        history, so a resumed run stops where the uninterrupted one would."""
+        """Early stopping: ``patience`` validations in a row without a gain of more than
+        ``min_delta``. Read from the history, so a resumed run stops where the
+        uninterrupted one would."""
         ex = self.experiment
         if self.counters[self.unit] < ex.patience_after:
-            return False  # the early, flat part of a curve is not a plateau (Keras' start_from_epoch)
+            # the early, flat part of a curve is not a plateau (Keras' start_from_epoch)
+            return False
         if self.unit == "episodes" and self.counters["frames"] < ex.patience_after_frames:
             return False
-        return ex.patience > 0 and self.validation is not None \
+        return (
+            ex.patience > 0
+            and self.validation is not None
             and evaluations_since_best(self.history, float(ex.min_delta)) >= ex.patience
+        )
 
     def _finished(self) -> bool:
         c, ex = self.counters, self.experiment
@@ -296,9 +372,15 @@ class Trainer:
         row.update(self.learner.diagnostics())
         self.history["evaluations"].append(row)
         if self.logger is not None:
-            flat = {k: val for k, val in row.items() if isinstance(val, (int, float)) and not isinstance(val, bool)}
+            flat = {
+                k: val
+                for k, val in row.items()
+                if isinstance(val, (int, float)) and not isinstance(val, bool)
+            }
             if nested:
-                flat.update({f"{task}/{k}": val for task, ev in results.items() for k, val in ev.items()})
+                flat.update(
+                    {f"{task}/{k}": val for task, ev in results.items() for k, val in ev.items()}
+                )
             step = c.get("frames") or c.get("updates", 0)
             for k, val in flat.items():
                 self.logger.log_scalar(f"eval/{k}", float(val), step=step)
@@ -307,8 +389,11 @@ class Trainer:
 
     def _evaluated_now(self) -> bool:
         evs = self.history["evaluations"]
-        return bool(evs) and evs[-1].get("updates") == self.counters["updates"] \
+        return (
+            bool(evs)
+            and evs[-1].get("updates") == self.counters["updates"]
             and evs[-1].get("frames", 0) == self.counters.get("frames", 0)
+        )
 
     def _log_step(self) -> int:
         """The step the logger files a row under: env frames online, updates offline."""
@@ -320,7 +405,8 @@ class Trainer:
             interval = self.experiment.log_interval or 1
             if c["updates"] % interval and not self._finished():
                 return
-        row = {k: _as_float(v) for k, v in self.last.items()}  # the losses' host round-trip, when logged
+        # the losses' host round-trip, when logged
+        row = {k: _as_float(v) for k, v in self.last.items()}
         if self.unit == "updates":
             self.history["train"].append({"updates": c["updates"], **row})
         step = self._log_step()
@@ -354,7 +440,12 @@ class Trainer:
 
         ex = self.experiment
         if self.unit == "updates":
-            self.bar = tqdm(total=ex.updates, initial=self.counters["updates"], unit="update", dynamic_ncols=True)
+            self.bar = tqdm(
+                total=ex.updates,
+                initial=self.counters["updates"],
+                unit="update",
+                dynamic_ncols=True,
+            )
         else:
             # the most frames the budget can take: the envs step together, so the episodes end at
             # most num_envs at a time, each full one after episode_steps steps, and frames come in
@@ -366,11 +457,14 @@ class Trainer:
             if ex.total_frames is not None:
                 frames = min(frames, ex.total_frames)
             total = math.ceil(frames / batch) * batch
-            self.bar = tqdm(total=total, initial=self.counters["frames"], unit="frame", dynamic_ncols=True)
+            self.bar = tqdm(
+                total=total, initial=self.counters["frames"], unit="frame", dynamic_ncols=True
+            )
 
     @restores_torch_threads
     def run(self) -> dict:
-        """Train until the budget is spent; returns the metrics (also written to ``metrics.json``)."""
+        """Train until the budget is spent; returns the metrics (also
+        written to ``metrics.json``)."""
         ex = self.experiment
         torch.set_num_threads(ex.num_threads)
         self._t_start = time.perf_counter()
@@ -402,7 +496,11 @@ class Trainer:
                 if self._due("next_checkpoint", ex.checkpoint_interval):
                     self.checkpoint()
                 if self.bar is not None:
-                    self.bar.n = self.counters["frames"] if self.unit == "episodes" else self.counters["updates"]
+                    self.bar.n = (
+                        self.counters["frames"]
+                        if self.unit == "episodes"
+                        else self.counters["updates"]
+                    )
                     self.bar.set_postfix(self._progress(), refresh=False)
                     self.bar.refresh()
                 if self._finished():
@@ -420,24 +518,36 @@ class Trainer:
         selection = None
         if self.out_dir is not None:
             selection = (self.validation or Validation.none(ex.select)).finish(
-                self.counters, self.out_dir, self.save_policy,
-                {"budget": self._budget(), "validation_curve": validation_curve(self.history)})
+                self.counters,
+                self.out_dir,
+                self.save_policy,
+                {"budget": self._budget(), "validation_curve": validation_curve(self.history)},
+            )
         wall = time.perf_counter() - self._t_start
         n_upd = self.counters["updates"] - start_updates
         metrics = {
-            "algo": self.learner.ALGO, **{k: self.counters[k] for k in ("frames", "episodes", "updates", "iterations")},
-            "wall_s": wall, "update_s": self.update_time,
+            "algo": self.learner.ALGO,
+            **{k: self.counters[k] for k in ("frames", "episodes", "updates", "iterations")},
+            "wall_s": wall,
+            "update_s": self.update_time,
             "updates_per_s": n_upd / self.update_time if self.update_time > 0 else None,
-            # samples an update reads (replay rows, dataset rows or sequences) per second of updating
-            "samples_per_s": n_upd * ex.batch_size / self.update_time if self.update_time > 0 else None,
+            # samples an update reads (replay rows, dataset rows or
+            # sequences) per second of updating
+            "samples_per_s": n_upd * ex.batch_size / self.update_time
+            if self.update_time > 0
+            else None,
             "frames_per_s": (self.counters["frames"] - start_frames) / wall if wall > 0 else None,
-            "last": {k: _as_float(v) for k, v in self.last.items()}, "history": self.history,
+            "last": {k: _as_float(v) for k, v in self.last.items()},
+            "history": self.history,
             "resumed_from": None if self.resume is None else str(self.resume),
             "stopped_by": "patience" if self.stalled() else "budget",
-            "budget": self._budget(), "selection": selection,
+            "budget": self._budget(),
+            "selection": selection,
             "final": self.history["evaluations"][-1] if self.history["evaluations"] else {},
             **(self.metrics_extra() if self.metrics_extra is not None else {}),
         }
         if self.out_dir is not None:
-            atomic_write_text(self.out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2))
+            atomic_write_text(
+                self.out_dir / "metrics.json", json.dumps(json_safe(metrics), indent=2)
+            )
         return metrics

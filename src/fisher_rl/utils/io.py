@@ -37,7 +37,8 @@ def atomic_write_text(path, text: str) -> Path:
 
 
 def atomic_copy(src, dst) -> Path:
-    """Copy the file ``src`` onto ``dst`` (its bytes and modification time) through a temporary name."""
+    """Copy the file ``src`` onto ``dst`` (its bytes and modification time)
+    through a temporary name."""
     with atomic_path(dst) as tmp:
         shutil.copy2(src, tmp)
     return Path(dst)

@@ -13,7 +13,11 @@ __all__ = ["rng_state", "set_rng_state"]
 
 def rng_state(env=None) -> dict:
     """The global torch / numpy / random states, plus ``env``'s own streams when given."""
-    state = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    state = {
+        "torch": torch.get_rng_state(),
+        "numpy": np.random.get_state(),
+        "python": random.getstate(),
+    }
     if env is not None and hasattr(env, "rng_states"):
         state.update(env.rng_states())
     elif env is not None and getattr(env, "rng", None) is not None:

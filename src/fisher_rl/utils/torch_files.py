@@ -35,7 +35,11 @@ def to_plain(obj: Any) -> Any:
     """``obj`` with every TensorDict, numpy array, numpy scalar and Enum member (a config's choice,
     :mod:`fisher_rl.choices`) turned into plain data."""
     if isinstance(obj, TensorDictBase):  # nested tensordicts keep their own batch sizes
-        return {_TD: True, "data": {k: to_plain(v) for k, v in obj.items()}, "batch_size": list(obj.batch_size)}
+        return {
+            _TD: True,
+            "data": {k: to_plain(v) for k, v in obj.items()},
+            "batch_size": list(obj.batch_size),
+        }
     if isinstance(obj, np.ndarray):
         return {_ND: torch.from_numpy(np.ascontiguousarray(obj)).clone(), "dtype": str(obj.dtype)}
     if isinstance(obj, np.generic):
@@ -87,16 +91,29 @@ def load_state(path, *, what: str = "file", mmap: bool = False) -> Any:
         state = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
     except pickle.UnpicklingError as exc:
         text = str(exc)
-        lines = [ln.strip() for ln in text.split("WeightsUnpickler error:")[-1].splitlines()[1:] if ln.strip()]
-        reason = next((ln for ln in lines if "GLOBAL" in ln), lines[0] if lines else type(exc).__name__)
+        lines = [
+            ln.strip()
+            for ln in text.split("WeightsUnpickler error:")[-1].splitlines()[1:]
+            if ln.strip()
+        ]
+        reason = next(
+            (ln for ln in lines if "GLOBAL" in ln), lines[0] if lines else type(exc).__name__
+        )
         if "GLOBAL" not in text:  # not a torch file at all
             raise ValueError(f"{path}: not a readable {what} ({reason[:200]})") from None
-        raise UnsafeFileError(f"{path}: refused: this {what} holds Python objects other than tensors and plain "
-                              f"data, which could run code when loaded ({reason[:160]})") from None
+        raise UnsafeFileError(
+            f"{path}: refused: this {what} holds Python objects other than tensors and plain "
+            f"data, which could run code when loaded ({reason[:160]})"
+        ) from None
     except RuntimeError as exc:
         if mmap and "mmap" in str(exc):
             return load_state(path, what=what, mmap=False)
-        raise ValueError(f"{path}: not a readable {what} ({str(exc).splitlines()[0][:200]})") from None
+        raise ValueError(
+            f"{path}: not a readable {what} ({str(exc).splitlines()[0][:200]})"
+        ) from None
     except Exception as exc:  # truncated, not a torch file, ...
-        raise ValueError(f"{path}: not a readable {what} ({type(exc).__name__}: {str(exc).splitlines()[0][:200] if str(exc) else ''})") from None
+        raise ValueError(
+            f"{path}: not a readable {what} ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0][:200] if str(exc) else ''})"
+        ) from None
     return from_plain(state)

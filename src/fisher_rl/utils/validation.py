@@ -30,8 +30,10 @@ def check_device(device) -> torch.device:
         if count == 0:
             raise ValueError(f"device {name!r} is not available: no CUDA device is visible")
         if dev.index is not None and dev.index >= count:
-            raise ValueError(f"device {name!r} is not available: CUDA device index {dev.index} is out of range "
-                             f"({count} device(s) visible)")
+            raise ValueError(
+                f"device {name!r} is not available: CUDA device index {dev.index} is out of range "
+                f"({count} device(s) visible)"
+            )
     elif dev.type == "mps":
         if not torch.backends.mps.is_available():
             raise ValueError(f"device {name!r} is not available: no MPS device on this machine")
