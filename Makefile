@@ -35,6 +35,7 @@ check-install: $(STAMP)
 
 lint: $(STAMP)
 	$(VPY) -m ruff check src tests benchmarks experiments
+	$(VPY) -m ruff format --check src tests benchmarks experiments
 
 clean:
 	rm -rf $(VENV) outputs multirun .pytest_cache

@@ -4,7 +4,7 @@
 # training under the suites' conditions. Every evaluation logs the discriminator's logits (disc_*).
 #   python -m fisher_rl -cd experiments -cn stage1_recipe -m                      # 10 jobs, 2 at a time
 #   python -m fisher_rl -cd experiments -cn stage1_recipe -m method=stage1_bc seed=0   # one job
-#   python experiments/plot_training.py multirun/stage1_recipe/<time> --stage 1 --discriminator
+#   python experiments/plot_training.py multirun/stage1_recipe/<time> --discriminator --x frames
 # Nothing here reads the test suite: the choice is made on the validation scores in metrics.json.
 defaults:
   - config
