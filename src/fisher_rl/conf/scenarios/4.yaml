@@ -5,7 +5,7 @@
 # passes through the gap between the discs, so no tracker can keep more clearance there than
 # the target's own 18 - radius. With 8 m that is 10.0 m, yet the paper's FISHER keeps 10.41 +-
 # 0.09 m and the journal's experts 10.8 m; 7.2 m (within the +-1 m reading) gives the target
-# 10.8 m and the sim2sim experts keep 10.7 m.
+# 10.8 m, the journal experts' clearance.
 name: "4"
 description: dense, obstacles of radius 7.2 at (0, +-18); three-quarter turn about the upper one, out to (-1, 73)
 obstacles:
