@@ -28,7 +28,8 @@ settings that differ between the jobs read (n_experts, tasks, swept overrides
 other than the seed); the seeds of a label are one band: the runs are interpolated onto the first
 run's x points inside the range all runs cover, then mean ± population std (as
 ``fisher_rl.eval.plots.plot_curves``). Prints the final value of each method (mean ± std over its
-runs) and the wall-clock of each job (``wall_s`` in ``metrics.json``).
+runs), per job what its validation evaluations offer the ``best`` and ``safe`` selection rules,
+and the wall-clock of each job (``wall_s`` in ``metrics.json``).
 """
 
 from __future__ import annotations
@@ -504,6 +505,46 @@ def final_table(series, dataset, stage: int) -> list[str]:
     return lines
 
 
+def _at(row: dict) -> str:
+    """Where an evaluation lay: its env frames, or its updates for a job without env frames."""
+    frames, updates = row.get("frames"), row.get("updates")
+    if _num(frames) and frames > 0:
+        return f"{frames / 1000:.1f}k fr"
+    return f"{int(updates)} upd" if _num(updates) else "-"
+
+
+def selection_table(jobs: list[Job], stage: int) -> list[str]:
+    """Per job, what its validation evaluations offer each selection rule: the best score and
+    where it lay with its danger time (``best``), the best among those with zero danger time
+    (``safe``), the last evaluation, and how the run ended (``partial``: no ``metrics.json``)."""
+    head = (
+        f"{'method':<32} {'seed':>4} {'evals':>5} {'best (danger s) at':>26} "
+        f"{'best danger-free at':>22} {'last at':>20} ended"
+    )
+    lines = [head]
+    for j in jobs:
+        m = j.metrics.get(stage) or {}
+        rows = [
+            r for r in (m.get("history") or {}).get("evaluations") or [] if _num(r.get("score"))
+        ]
+        if not rows:
+            continue
+        best = max(rows, key=lambda r: r["score"])
+        free = [r for r in rows if _num(r.get("danger_time")) and r["danger_time"] == 0]
+        safe = max(free, key=lambda r: r["score"]) if free else None
+        danger = best.get("danger_time")
+        d = f"{danger:.1f}" if _num(danger) else "-"
+        kept = f"{best['score']:.3f} ({d}) {_at(best)}"
+        kept_safe = f"{safe['score']:.3f} {_at(safe)}" if safe else "-"
+        last = f"{rows[-1]['score']:.3f} {_at(rows[-1])}"
+        ended = "partial" if m.get("partial") else m.get("stopped_by", "-")
+        lines.append(
+            f"{j.label[:32]:<32} {str(j.seed):>4} {len(rows):>5} {kept:>26} {kept_safe:>22} "
+            f"{last:>20} {ended}"
+        )
+    return lines
+
+
 def _duration(s: float | None) -> str:
     if s is None:
         return "-"
@@ -616,6 +657,8 @@ def main(argv=None) -> int:
         title=args.title or f"{what}: mean ± std across seeds",
     )
     print("\n".join(final_table(series, dataset, stage)))
+    print()
+    print("\n".join(selection_table(jobs, stage)))
     print()
     print("\n".join(wall_table(jobs)))
     print(f"\nfigure: {out}")

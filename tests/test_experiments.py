@@ -514,6 +514,23 @@ def test_unfinished_job_reads_its_csv_rows_and_the_discriminator_table(tmp_path)
     assert paper.endswith("1/1") and fixed.endswith("0/1")  # 0.4 > -0.2; -3.0 < -0.2
 
 
+def test_selection_table_gives_each_rule_its_evaluation(tmp_path):
+    pt = _load_script("plot_training")
+    cfg, ov, metrics = _stage1(0, [10, 20, 30], [0.5, 0.9, 0.7], 1.0)
+    rows = metrics["history"]["evaluations"]
+    for r, danger in zip(rows, [0.0, 2.5, 0.0], strict=True):
+        r["score"], r["danger_time"] = r["normalised_return"], danger
+    metrics["stopped_by"] = "patience"
+    _fake_job(tmp_path, "0_madac_seed0", cfg, ov, metrics)
+    jobs = pt.find_jobs([tmp_path])
+    pt.label_jobs(jobs)
+    line = pt.selection_table(jobs, 1)[1].split()
+    # best: 0.9 at 2,000 frames with 2.5 s of danger; safe: the best of the danger-free 0.5 and 0.7
+    assert line[:3] == ["madac", "0", "3"]
+    assert line[3:11] == ["0.900", "(2.5)", "2.0k", "fr", "0.700", "3.0k", "fr", "0.700"]
+    assert line[-1] == "patience"
+
+
 def test_evaluate_sweep_command_reads_the_job_config(tmp_path):
     es = _load_script("evaluate_sweep")
     job = tmp_path / "0_method=masac_split,seed=2"
