@@ -197,13 +197,21 @@ def test_each_stage1_candidate_changes_one_thing_of_the_papers_recipe():
     assert paper["patience_after_frames"] == masac.patience_after_frames
     changes = {
         m: {k for k in paper if settings(m)[k] != paper[k]}
-        for m in ("stage1_absorbing", "stage1_dac", "stage1_bc", "stage1_suite")
+        for m in (
+            "stage1_absorbing",
+            "stage1_dac",
+            "stage1_bc",
+            "stage1_suite",
+            "stage1_bc_absorbing",
+        )
     }
     assert changes == {
         "stage1_absorbing": {"absorbing", "absorbing_scale"},
         "stage1_dac": {"use_spectral_norm", "gp_weight", "lr_discriminator"},
         "stage1_bc": {"bc_pretrain_updates", "bc_weight"},
         "stage1_suite": {"train_conditions", "expert_conditions"},
+        # the one combination: BC anchoring with the absorbing fix
+        "stage1_bc_absorbing": {"bc_pretrain_updates", "bc_weight", "absorbing", "absorbing_scale"},
     }
 
 
