@@ -102,7 +102,14 @@ EXPECTED = {
     "stage1_recipe": (
         {
             m: "madac"
-            for m in ("stage1_paper", "stage1_absorbing", "stage1_dac", "stage1_bc", "stage1_suite")
+            for m in (
+                "stage1_paper",
+                "stage1_absorbing",
+                "stage1_dac",
+                "stage1_bc",
+                "stage1_suite",
+                "stage1_bc_absorbing",
+            )
         },
         {
             "method": [
@@ -111,6 +118,7 @@ EXPECTED = {
                 "stage1_dac",
                 "stage1_bc",
                 "stage1_suite",
+                "stage1_bc_absorbing",
             ],
             "seed": ["0", "1"],
         },
