@@ -1,0 +1,2 @@
+- method=stage1_paper
+- seed=0

@@ -1,0 +1,2 @@
+- method=stage1_bc_absorbing
+- seed=0

@@ -1,0 +1,3 @@
+- method=stage1_absorbing
+- seed=0
+- resume=true

@@ -1,0 +1,2 @@
+- method=stage1_absorbing
+- seed=1

@@ -1,0 +1,2 @@
+- method=stage1_bc
+- seed=0
