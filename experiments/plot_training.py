@@ -50,6 +50,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
+from fisher_rl.eval.report_tables import best_danger_free, selection_x  # noqa: E402
+
 STAGE1 = ("madac", "gail", "masac")
 STAGE2 = ("maigdt", "cql")
 DEFAULT_X = {1: "episodes", 2: "updates"}
@@ -507,10 +509,10 @@ def final_table(series, dataset, stage: int) -> list[str]:
 
 def _at(row: dict) -> str:
     """Where an evaluation lay: its env frames, or its updates for a job without env frames."""
-    frames, updates = row.get("frames"), row.get("updates")
-    if _num(frames) and frames > 0:
-        return f"{frames / 1000:.1f}k fr"
-    return f"{int(updates)} upd" if _num(updates) else "-"
+    x = selection_x(row)
+    if x is None:
+        return "-"
+    return f"{x[1] / 1000:.1f}k fr" if x[0] == "frames" else f"{int(x[1])} upd"
 
 
 def selection_table(jobs: list[Job], stage: int) -> list[str]:
@@ -530,8 +532,7 @@ def selection_table(jobs: list[Job], stage: int) -> list[str]:
         if not rows:
             continue
         best = max(rows, key=lambda r: r["score"])
-        free = [r for r in rows if _num(r.get("danger_time")) and r["danger_time"] == 0]
-        safe = max(free, key=lambda r: r["score"]) if free else None
+        safe = best_danger_free(rows)
         danger = best.get("danger_time")
         d = f"{danger:.1f}" if _num(danger) else "-"
         kept = f"{best['score']:.3f} ({d}) {_at(best)}"

@@ -214,13 +214,22 @@ def budget_cells(evals: list[dict]) -> dict[str, dict]:
     return out
 
 
-def _selection_x(point: dict) -> tuple[str, float] | None:
+def selection_x(point: dict) -> tuple[str, float] | None:
     """Where a training point lies: its env frames, else (an offline stage) its updates."""
     for key in ("frames", "updates"):
         v = point.get(key)
         if isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0:
             return key, float(v)
     return None
+
+
+def best_danger_free(curve: list[dict]) -> dict | None:
+    """The best-scoring validation evaluation with no time inside d_safe (the first of equal
+    scores); None when there is none or the curve records no danger time."""
+    safe = [
+        r for r in curve if r.get("danger_time") == 0 and isinstance(r.get("score"), (int, float))
+    ]
+    return max(safe, key=lambda r: r["score"]) if safe else None
 
 
 def selection_cells(evals: list[dict]) -> dict[str, list[dict]]:
@@ -245,23 +254,17 @@ def selection_cells(evals: list[dict]) -> dict[str, list[dict]]:
             curve = [r for r in ev.get("validation_curve") or [] if isinstance(r, dict)]
             kept = next((r for r in curve if all(r.get(k) == v for k, v in at_point.items())), None)
             danger = None if kept is None else kept.get("danger_time")
-            safe = [
-                r
-                for r in curve
-                if r.get("danger_time") == 0 and isinstance(r.get("score"), (int, float))
-            ]
-            # the first of equal scores
-            best_safe = max(safe, key=lambda r: r["score"]) if safe else None
+            best_safe = best_danger_free(curve)
             rows.append(
                 {
                     "seed": ev.get("seed"),
                     "score": float(score),
-                    "at": _selection_x(at_point),
-                    "end": _selection_x(curve[-1]) if curve else None,
+                    "at": selection_x(at_point),
+                    "end": selection_x(curve[-1]) if curve else None,
                     "danger_time": float(danger) if isinstance(danger, (int, float)) else None,
                     "safe": None
                     if best_safe is None
-                    else {"score": float(best_safe["score"]), "at": _selection_x(best_safe)},
+                    else {"score": float(best_safe["score"]), "at": selection_x(best_safe)},
                 }
             )
         if rows:
