@@ -1,7 +1,8 @@
 """Evaluate every trained job of a sweep: ``stage=evaluate`` on each job's kept policy.
 
     python experiments/evaluate_sweep.py <multirun dir> [--suite test] [--episodes N]
-        [--registry DIR] [--safe] [--force] [--dry-run] [--report] [-- <extra overrides>]
+        [--registry DIR] [--safe] [--label NAME] [--force] [--dry-run] [--report]
+        [-- <extra overrides>]
 
 For every job directory below the sweep directory (one holding ``.hydra/config.yaml`` and a
 ``checkpoint.pt``), runs, one after the other,
@@ -13,7 +14,9 @@ For every job directory below the sweep directory (one holding ``.hydra/config.y
 
 (``policy.pt``: the policy the run kept, best on validation by default; ``checkpoint.pt`` for a
 job made before runs kept one; with ``--safe`` also ``safe_policy.pt``, the safe selection rule's,
-into ``<job>/evaluation_safe``, reported as ``<method>_safe``),
+into ``<job>/evaluation_safe``, reported as ``<method>_safe``; ``--label NAME``: the method's name
+in the report instead of the checkpoint's, ``NAME_safe`` for the safe rule's policy, for a recipe
+of ours trained by a stage of the paper's),
 
 with the job's settings read from its ``.hydra/config.yaml`` and from the directory the sweep was
 launched from (``hydra.runtime.cwd``, so that a relative ``paths.data`` means the same). Jobs
@@ -65,9 +68,11 @@ def evaluate_command(
     suite: str = "test",
     registry: Path | None = None,
     rule: str = "best",
+    label: str | None = None,
 ) -> tuple[list[str], Path]:
     """``(argv, cwd)`` of the ``stage=evaluate`` run of one job's policy kept by ``rule`` (``best``:
-    ``policy.pt``, the run's own choice; ``safe``: ``safe_policy.pt``)."""
+    ``policy.pt``, the run's own choice; ``safe``: ``safe_policy.pt``), published as ``label``
+    (``label_safe`` for the safe rule) where given."""
     cfg = yaml.safe_load((job / ".hydra" / "config.yaml").read_text()) or {}
     hydra_file = job / ".hydra" / "hydra.yaml"
     cwd = Path.cwd()
@@ -99,6 +104,11 @@ def evaluate_command(
         *([f"evaluate.episodes={episodes}"] if episodes else []),
         *([f"evaluate.registry={quote(Path(registry).resolve())}"] if registry else []),
         f"hydra.run.dir={quote((job / EVALUATION_DIRS[rule]).resolve())}",
+        *(
+            [f"evaluate.label={label}_safe" if rule == "safe" else f"evaluate.label={label}"]
+            if label
+            else []
+        ),
         *extra,
     ]
     return argv, cwd
@@ -129,6 +139,11 @@ def main(argv=None) -> int:
         help="also evaluate each job's safe_policy.pt (the safe rule)",
     )
     ap.add_argument(
+        "--label",
+        default=None,
+        help="the method's name in the report (default: the checkpoint's; NAME_safe for --safe)",
+    )
+    ap.add_argument(
         "--force", action="store_true", help="re-evaluate jobs that already have evaluation.json"
     )
     ap.add_argument("--dry-run", action="store_true", help="print the commands only")
@@ -156,7 +171,9 @@ def main(argv=None) -> int:
                     f"[{k}/{len(jobs)}] {name}: no safe_policy.pt (a run from before the safe rule)"
                 )
                 continue
-            cmd, cwd = evaluate_command(job, args.episodes, extra, args.suite, args.registry, rule)
+            cmd, cwd = evaluate_command(
+                job, args.episodes, extra, args.suite, args.registry, rule, args.label
+            )
             print(
                 f"[{k}/{len(jobs)}] {name}\n  (cd {cwd} && python {' '.join(cmd[1:])})", flush=True
             )

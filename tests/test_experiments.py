@@ -607,6 +607,11 @@ def test_evaluate_sweep_command_reads_the_job_config(tmp_path):
     safe, _ = es.evaluate_command(job, None, rule="safe")
     assert f"evaluate.policy='{(job / 'safe_policy.pt').resolve()}'" in safe
     assert f"hydra.run.dir='{(job / 'evaluation_safe').resolve()}'" in safe
+    # a recipe of ours trained by the paper's stage: its own name, and the safe rule's after it
+    assert not any(a.startswith("evaluate.label") for a in argv + safe)
+    named, _ = es.evaluate_command(job, None, label="stage1_dac")
+    named_safe, _ = es.evaluate_command(job, None, rule="safe", label="stage1_dac")
+    assert "evaluate.label=stage1_dac" in named and "evaluate.label=stage1_dac_safe" in named_safe
 
 
 # --------------------------------------------------------------------------- diagnose_maigdt.py

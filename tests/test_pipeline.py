@@ -476,3 +476,52 @@ def test_pipeline_end_to_end_reuse_and_partial_rerun(world, capsys):
     # own evaluations, not from those the previous run's pipeline.json lists
     again = STAGES["pipeline"](_cfg(*base, "seed=1")).read_text()
     assert "| indicator | fisher | madac | experts |" in again
+
+
+def test_stage2_from_a_finished_stage1_run(world, capsys):
+    """``pipeline.stage1_from``: stage 2 rolls out a finished stage=madac run's kept policy and
+    snapshots (no MADAC trained here), its budget carries that run's part, and a run from another
+    seed or a directory without a kept policy is refused by name."""
+    scen, root = world
+    base = [f"scenario='{scen}'", *TINY]
+    run = root / "stage1"
+    stage1 = [o for o in base if o.startswith(("scenario", "n_experts", "madac."))]
+    STAGES["madac"](_cfg("stage=madac", *stage1), run)
+    policy = run / "policy.pt"
+    assert policy.is_file() and sorted((run / "snapshots").glob("episode*.pt"))
+    STAGES["pipeline"](
+        _cfg(
+            *base,
+            f"pipeline.stage1_from={run}",
+            "pipeline.methods=[maigdt]",
+            "pipeline.label=fisher_x",
+        )
+    )
+    work = root / "data" / "pipeline"
+    assert not list(work.glob("madac-*")) and not list(work.glob("evaluate-madac-*"))
+    (ds,) = work.glob("dataset-*")
+    sources = dataset_info(ds / "offline_dataset.mcap").metadata["checkpoints"]
+    snaps = sorted((run / "snapshots").glob("episode*.pt"))[:-1]
+    assert sources[0] == str(policy) and set(sources[1:]) <= {str(p) for p in snaps}
+    (ev,) = work.glob("evaluate-maigdt-*")
+    rows = json.loads((ev / "evaluation.json").read_text())
+    assert rows["method"] == "fisher_x"
+    part = read_checkpoint(policy)["extra"]["part_id"]
+    parts = rows["budget"]["parts"]
+    assert parts[part]["step"] == "madac" and parts[part]["env_frames"] > 0
+    assert sorted(p["step"] for p in parts.values()) == ["dataset", "madac", "maigdt"]
+    # the stage-1 run is part of every downstream key: the same run again reuses every step
+    capsys.readouterr()
+    STAGES["pipeline"](
+        _cfg(
+            *base,
+            f"pipeline.stage1_from={run}",
+            "pipeline.methods=[maigdt]",
+            "pipeline.label=fisher_x",
+        )
+    )
+    assert capsys.readouterr().out.count("reused (complete)") == 3  # dataset, maigdt, evaluation
+    with pytest.raises(ValueError, match=r"stage1_from: .* seed=0 \(this job: 1\)"):
+        STAGES["pipeline"](_cfg(*base, f"pipeline.stage1_from={run}", "seed=1"))
+    with pytest.raises(FileNotFoundError, match="holds no policy.pt"):
+        STAGES["pipeline"](_cfg(*base, f"pipeline.stage1_from={root}"))

@@ -36,13 +36,15 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from ..algos.registry import read_checkpoint
 from ..choices import Sampling
 from ..data import dataset_info
+from ..envs.scenarios import build_scenario
 from ..eval.report import build_report
 from ..eval.results import publish
 from ..eval.validation import POLICY_FILE, SAFE_POLICY
 from ..utils.io import atomic_copy, atomic_write_text, json_safe
-from .common import EXPERTS, run_dir
+from .common import EXPERTS, run_dir, scenario_of
 from .dataset import OfflineDatasetConfig, training_snapshots, write_offline_dataset
 from .evaluate import EvaluateStageConfig, run_evaluate
 from .expert import ensure_expert_dataset, expert_dataset_path, expert_world
@@ -73,6 +75,10 @@ class PipelineConfig:
     methods: list[str] = field(default_factory=lambda: ["experts", "madac", "maigdt"])
     label: str = "fisher"  # the final (MAIGDT) policy's method name in evaluations and the registry
     stage1_label: str = "madac"  # the stage-1 (MADAC) policy's method name there
+    # a finished stage-1 run (a stage=madac job's directory): stage 2 rolls out its kept policy
+    # and its training snapshots instead of training MADAC here, so that FISHER can be built on a
+    # stage-1 recipe chosen on validation without training it twice (madac.* is then not read)
+    stage1_from: str | None = None
     # results/<experiment>: publish the evaluations there (eval/results.py)
     registry: str | None = None
     # train MAIGDT on the expert demonstrations as well as on the stage-1 dataset (our addition:
@@ -271,6 +277,35 @@ def _check(st) -> None:
         )
 
 
+def stage1_run(cfg: DictConfig, run: Path) -> Artefact:
+    """The stage-1 artefact of a finished ``stage=madac`` run (``pipeline.stage1_from``): its kept
+    ``policy.pt``, keyed by the file's SHA-256, after checking that it was trained in this job's
+    world (scenario, N, reward, seed)."""
+    run = Path(run).expanduser().resolve()
+    policy = run / POLICY_FILE
+    if not policy.is_file():
+        raise FileNotFoundError(
+            f"pipeline.stage1_from: {run} holds no {POLICY_FILE} (not a finished stage=madac run)"
+        )
+    extra = dict(read_checkpoint(policy, mmap=True)["extra"])
+    if extra.get("algo") != "madac":
+        raise ValueError(
+            f"pipeline.stage1_from: {policy} is a {extra.get('algo')!r} policy, not a MADAC one"
+        )
+    want = {
+        "scenario": build_scenario(scenario_of(cfg), cfg.n_agents, float(cfg.env.dt)).name,
+        "n_agents": int(cfg.n_agents),
+        "reward": str(cfg.reward),
+        "seed": int(cfg.seed),
+    }
+    have = {k: extra.get(k) for k in want}
+    wrong = [f"{k}={have[k]!r} (this job: {v!r})" for k, v in want.items() if have[k] != v]
+    if wrong:
+        raise ValueError(f"pipeline.stage1_from: {policy} was trained with " + ", ".join(wrong))
+    digest = hashlib.sha256(policy.read_bytes()).hexdigest()[:12]
+    return Artefact("madac", f"run-{digest}", policy)
+
+
 def _rollouts(
     cfg: DictConfig,
     ds: OfflineDatasetConfig,
@@ -340,19 +375,24 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | None = None) -> Path:
         return train_madac(with_step(cfg, "madac", bound), out)
 
     madac_patience = madac_cfg.experiment.patience
-    madac = runner.run(
-        Step(
-            "madac",
-            madac_cfg,
-            make_madac,
-            POLICY_FILE,
-            {"experts": experts},
-            trains=True,
-            what=f"until {madac_cfg.experiment.episodes} episodes / "
-            f"{madac_cfg.experiment.total_frames} frames"
-            f"{f' or patience {madac_patience}' if madac_patience else ''}",
+    if st.stage1_from:
+        madac = stage1_run(cfg, Path(st.stage1_from))
+        runner.i += 1
+        print(f"\n[pipeline {runner.i}/{n_steps}] madac: the finished run {madac.path}", flush=True)
+    else:
+        madac = runner.run(
+            Step(
+                "madac",
+                madac_cfg,
+                make_madac,
+                POLICY_FILE,
+                {"experts": experts},
+                trains=True,
+                what=f"until {madac_cfg.experiment.episodes} episodes / "
+                f"{madac_cfg.experiment.total_frames} frames"
+                f"{f' or patience {madac_patience}' if madac_patience else ''}",
+            )
         )
-    )
     summary["steps"]["madac"] = str(madac.path)
 
     # 3. the offline dataset: rollouts of MADAC's kept policy and of its training snapshots

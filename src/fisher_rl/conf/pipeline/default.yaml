@@ -7,6 +7,9 @@ defaults:
 
 work_dir: null        # default: <paths.data>/pipeline (artefacts keyed by config hash)
 methods: [experts, madac, maigdt]
+# a finished stage=madac run's directory: stage 2 rolls out its kept policy and snapshots instead
+# of training MADAC (madac.* is then not read; the run must match this job's scenario, N, reward, seed)
+stage1_from: null
 maigdt_with_experts: false  # true: MAIGDT also trains on the expert demonstrations (our addition)
 # DART rollouts of the expert for MAIGDT (our addition; 0: off): its noise-free actions in the
 # states of noisy rollouts. Levels x half action range, AR(1) in time (docs/maigdt.md)
