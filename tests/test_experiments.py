@@ -92,6 +92,7 @@ EXPECTED = {
             "fisher_nosn": "pipeline",
             "fisher_augmented": "pipeline",
             "fisher_dagger": "pipeline",
+            "fisher_dac": "pipeline",
         },
         {
             "method": ["fisher", "masac_cooperative", "masac_mixed", "masac_split"],
@@ -280,6 +281,19 @@ def test_methods_set_what_they_name():
     assert not nosn.madac.algo.use_spectral_norm
     assert (nosn.pipeline.label, nosn.pipeline.stage1_label) == ("fisher_nosn", "madac_nosn")
     assert OmegaConf.to_container(nosn.maigdt) == OmegaConf.to_container(fisher.maigdt)
+    # fisher_dac: stage1_dac's MADAC (what the recipe sweep trains), fisher's stage 2 exactly
+    dac_f, dac_1 = (
+        _compose("table2", "method=fisher_dac"),
+        _compose("stage1_recipe", "method=stage1_dac"),
+    )
+    for part in ("algo", "experiment"):
+        assert OmegaConf.to_container(dac_f.madac[part]) == OmegaConf.to_container(
+            dac_1.madac[part]
+        ), part
+    for key in ("dataset", "maigdt", "expert"):
+        assert OmegaConf.to_container(dac_f[key]) == OmegaConf.to_container(fisher[key]), key
+    assert (dac_f.pipeline.label, dac_f.pipeline.stage1_label) == ("fisher_dac", "stage1_dac")
+    assert dac_f.pipeline.stage1_from is None and "madac" in dac_f.pipeline.methods
     # fisher_noact: the same stage 1 and dataset (so a fisher job's steps are reused), MAIGDT on
     # (z, s) without action tokens, and only its own policy published
     noact_f = _compose("table2", "method=fisher_noact")
