@@ -1,0 +1,2 @@
+- method=stage1_dac
+- seed=1
