@@ -93,6 +93,7 @@ EXPECTED = {
             "fisher_augmented": "pipeline",
             "fisher_dagger": "pipeline",
             "fisher_dac": "pipeline",
+            "fisher_dac_kept": "pipeline",
         },
         {
             "method": ["fisher", "masac_cooperative", "masac_mixed", "masac_split"],
@@ -294,6 +295,17 @@ def test_methods_set_what_they_name():
         assert OmegaConf.to_container(dac_f[key]) == OmegaConf.to_container(fisher[key]), key
     assert (dac_f.pipeline.label, dac_f.pipeline.stage1_label) == ("fisher_dac", "stage1_dac")
     assert dac_f.pipeline.stage1_from is None and "madac" in dac_f.pipeline.methods
+    # fisher_dac_kept: the same, its dataset drawn from the kept policy alone
+    kept = _compose("table2", "method=fisher_dac_kept")
+    assert kept.pipeline.label == "fisher_dac_kept" and kept.dataset.rollout.snapshots == 0
+    diff = {
+        k
+        for k, v in OmegaConf.to_container(kept.dataset.rollout).items()
+        if v != OmegaConf.to_container(dac_f.dataset.rollout)[k]
+    }
+    assert diff == {"snapshots"} and kept.dataset.rollout.episodes == 40
+    for key in ("madac", "maigdt"):
+        assert OmegaConf.to_container(kept[key]) == OmegaConf.to_container(dac_f[key]), key
     # fisher_noact: the same stage 1 and dataset (so a fisher job's steps are reused), MAIGDT on
     # (z, s) without action tokens, and only its own policy published
     noact_f = _compose("table2", "method=fisher_noact")
