@@ -41,7 +41,7 @@ from ..choices import Sampling
 from ..data import dataset_info
 from ..envs.scenarios import build_scenario
 from ..eval.report import build_report
-from ..eval.results import publish
+from ..eval.results import file_sha256, publish
 from ..eval.validation import POLICY_FILE, SAFE_POLICY
 from ..utils.io import atomic_copy, atomic_write_text, json_safe
 from .common import EXPERTS, run_dir, scenario_of
@@ -302,8 +302,7 @@ def stage1_run(cfg: DictConfig, run: Path) -> Artefact:
     wrong = [f"{k}={have[k]!r} (this job: {v!r})" for k, v in want.items() if have[k] != v]
     if wrong:
         raise ValueError(f"pipeline.stage1_from: {policy} was trained with " + ", ".join(wrong))
-    digest = hashlib.sha256(policy.read_bytes()).hexdigest()[:12]
-    return Artefact("madac", f"run-{digest}", policy)
+    return Artefact("madac", f"run-{file_sha256(policy)[:12]}", policy)
 
 
 def _rollouts(
